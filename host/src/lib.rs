@@ -24,5 +24,6 @@ pub mod kinematics;
 pub mod model;
 pub mod scalar;
 pub mod synthesis;
+pub mod telemetry;
 pub mod trajectory;
 pub mod urdf;
