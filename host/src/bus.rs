@@ -9,20 +9,22 @@ use sim::bus::{Endpoint, Ideal, Medium};
 use sim::emulator::{Emulator, EmulatorOptions};
 use std::time::{Duration, Instant};
 
-/// A frame as the coordinator sees it: 11-bit identifier, payload, FD or classic, and the
-/// receive timestamp (µs of the back-end's clock; 0 on frames to send).
+/// A frame as the coordinator sees it: 11-bit identifier, payload (up to 64 bytes, stored inline
+/// so that the cyclic path never allocates), FD or classic, and the receive timestamp (µs of the
+/// back-end's clock; 0 on frames to send).
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Frame {
     pub id: u16,
-    pub data: Vec<u8>,
+    pub data: heapless::Vec<u8, 64>,
     pub fd: bool,
     pub t_us: u64,
 }
 
 impl Frame {
-    /// A frame to send.
-    pub fn new(id: u16, data: &[u8], fd: bool) -> Frame {
-        Frame { id, data: data.to_vec(), fd, t_us: 0 }
+    /// A frame to send; [`BusError::BadFrame`] if `data` is longer than 64 bytes.
+    pub fn new(id: u16, data: &[u8], fd: bool) -> Result<Frame, BusError> {
+        let data = heapless::Vec::from_slice(data).map_err(|_| BusError::BadFrame { id, len: data.len(), what: "payload above 64 bytes" })?;
+        Ok(Frame { id, data, fd, t_us: 0 })
     }
 }
 
@@ -117,7 +119,7 @@ impl AnyFrame for socketcan::CanFrame {
 fn to_frame<F: AnyFrame>(f: &F, t_us: u64) -> Option<Frame> {
     match f.id() {
         Id::Standard(s) if !f.is_remote_frame() && !f.is_error() => {
-            Some(Frame { id: s.as_raw(), data: f.data().to_vec(), fd: f.is_fd(), t_us })
+            heapless::Vec::from_slice(f.data()).ok().map(|data| Frame { id: s.as_raw(), data, fd: f.is_fd(), t_us })
         }
         _ => None,
     }
@@ -365,9 +367,9 @@ mod tests {
     #[test]
     fn socketcan_frames_classic_and_fd_round_trip_through_embedded_can() {
         let mut bus = SocketBus::new(FakeSocket::<socketcan::CanAnyFrame>::new());
-        bus.send(&Frame::new(0x123, &[1, 2, 3], false)).unwrap();
+        bus.send(&Frame::new(0x123, &[1, 2, 3], false).unwrap()).unwrap();
         let fd: Vec<u8> = (0..24).collect();
-        bus.send(&Frame::new(0x200, &fd, true)).unwrap();
+        bus.send(&Frame::new(0x200, &fd, true).unwrap()).unwrap();
         let s = bus.socket_mut();
         assert_eq!(s.tx.len(), 2);
         assert!(matches!(s.tx[0], socketcan::CanAnyFrame::Normal(_)));
@@ -390,15 +392,15 @@ mod tests {
     #[test]
     fn socketcan_rejects_bad_frames_and_reports_a_full_queue() {
         let mut bus = SocketBus::new(FakeSocket::<socketcan::CanAnyFrame>::new());
-        assert!(matches!(bus.send(&Frame::new(0x800, &[0], false)), Err(BusError::BadFrame { .. })));
-        assert!(matches!(bus.send(&Frame::new(0x100, &[0; 9], false)), Err(BusError::BadFrame { .. })));
-        assert!(matches!(bus.send(&Frame::new(0x100, &[0; 65], true)), Err(BusError::BadFrame { .. })));
+        assert!(matches!(bus.send(&Frame::new(0x800, &[0], false).unwrap()), Err(BusError::BadFrame { .. })));
+        assert!(matches!(bus.send(&Frame::new(0x100, &[0; 9], false).unwrap()), Err(BusError::BadFrame { .. })));
+        assert!(matches!(Frame::new(0x100, &[0; 65], true), Err(BusError::BadFrame { .. })));
         bus.socket_mut().full = true;
-        assert!(matches!(bus.send(&Frame::new(0x100, &[0], false)), Err(BusError::Full)));
+        assert!(matches!(bus.send(&Frame::new(0x100, &[0], false).unwrap()), Err(BusError::Full)));
         // A classic-only socket refuses FD frames.
         let mut classic = SocketBus::new(FakeSocket::<socketcan::CanFrame>::new());
-        assert!(matches!(classic.send(&Frame::new(0x100, &[0; 12], true)), Err(BusError::BadFrame { .. })));
-        classic.send(&Frame::new(0x100, &[7; 8], false)).unwrap();
+        assert!(matches!(classic.send(&Frame::new(0x100, &[0; 12], true).unwrap()), Err(BusError::BadFrame { .. })));
+        classic.send(&Frame::new(0x100, &[7; 8], false).unwrap()).unwrap();
         assert_eq!(classic.socket_mut().tx[0].data(), &[7; 8]);
     }
 
@@ -423,7 +425,7 @@ mod tests {
         assert_eq!(bus.now_us(), 1_000);
         assert_eq!(bus.recv().unwrap(), None, "undiscovered modules are silent");
         // A discovery query is answered by module 0, timestamped on the virtual clock.
-        bus.send(&Frame::new(protocol::can::ids::DISCOVERY_COMMAND, &[1, 0, 0, 0, 0, 0, 0, 0], false)).unwrap();
+        bus.send(&Frame::new(protocol::can::ids::DISCOVERY_COMMAND, &[1, 0, 0, 0, 0, 0, 0, 0], false).unwrap()).unwrap();
         bus.wait_us(2_000);
         let f = bus.recv().unwrap().expect("identify");
         assert_eq!(f.id, protocol::can::ids::DISCOVERY_REPLY);

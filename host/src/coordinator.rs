@@ -148,7 +148,7 @@ impl<B: CanBus> Link<B> {
     pub fn send(&mut self, m: &Message) -> Result<(), BusError> {
         let mut buf = [0u8; protocol::can::MAX_PAYLOAD];
         let (id, len) = m.emit(&mut buf).map_err(|_| BusError::BadFrame { id: m.id(), len: 0, what: "message does not encode" })?;
-        self.bus.send(&Frame::new(id, &buf[..len], len > 8))
+        self.bus.send(&Frame::new(id, &buf[..len], len > 8)?)
     }
 
     fn fill(&mut self) -> Result<(), BusError> {
