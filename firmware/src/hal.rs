@@ -6,6 +6,20 @@
 
 use embedded_hal::digital::{InputPin, OutputPin};
 
+/// A bus frame type that can also be built as a CAN FD frame with bit-rate switch.
+///
+/// `embedded-can` 0.4 has no FD frame API, so the node asks its controller's frame type through
+/// this trait when [`crate::Config::fd`] is set. A classic-only controller implements it with the
+/// default (`None`): the node then sends classic frames.
+pub trait FdFrame: embedded_can::Frame {
+    /// An FD data frame with bit-rate switch, identifier `id`, payload `data` (≤ 64 bytes, a valid
+    /// FD length); `None` if the controller cannot send FD.
+    fn new_fd(id: embedded_can::StandardId, data: &[u8]) -> Option<Self> {
+        let _ = (id, data);
+        None
+    }
+}
+
 /// A monotonic clock.
 pub trait Clock {
     /// Microseconds since an arbitrary epoch; never decreases.

@@ -50,12 +50,12 @@
 //!    `W · cycle_us + cycle_us / 2` (at most 10 ms) of clock time, so a silent bus (no SYNC either)
 //!    also stops the joints;
 //! 4. the output for the drive state goes to each joint, saturated with its own unit's data at
-//!    `min(torque_max, σ_m · current_max)` (torque mode) or `min(current_max, torque_max / σ_m)`
-//!    (current mode);
+//!    `min(torque_max, σ_r σ_m · current_max)` (torque mode) or `min(current_max, torque_max /
+//!    (σ_r σ_m))` (current mode), σ_m the motor torque constant, σ_r the gear ratio;
 //! 5. one feedback frame per joint with the drive state, tagged `c mod 4`; a quick stop ends
 //!    when every joint is at standstill.
 
-use crate::hal::{Aux, ChainPort, Clock, ControlMode, JointIo, JointSample};
+use crate::hal::{Aux, ChainPort, Clock, ControlMode, FdFrame, JointIo, JointSample};
 use crate::store::{Aligned, Calibration, Key, Store, StoreError, BUFFER_SLACK};
 use crate::{load_record, RecordFault};
 use embedded_can::{nb::Can, Frame, Id, StandardId};
@@ -112,6 +112,10 @@ pub struct Config {
     pub control: ControlMode,
     /// Largest block size the node offers or accepts, 1..=127.
     pub block_size: u8,
+    /// Send every frame as CAN FD with bit-rate switch (a CAN FD bus: the 8-byte feedback frames
+    /// then take a fraction of a classic frame's time, `protocol::can::timing`). Received frames
+    /// may be classic or FD either way. Default false.
+    pub fd: bool,
 }
 
 impl Default for Config {
@@ -125,6 +129,7 @@ impl Default for Config {
             heartbeat_ms: HEARTBEAT_PERIOD_MS,
             control: ControlMode::Torque,
             block_size: DEFAULT_BLOCK_SIZE,
+            fd: false,
         }
     }
 }
@@ -161,7 +166,8 @@ struct JointData {
     velocity_max: f32,
     torque_max: f32,
     current_max: f32,
-    /// σ_m, N·m/A.
+    /// Joint torque per ampere of motor current, σ_r σ_m (σ_m is the motor's torque constant,
+    /// Tab. 2.2), N·m/A (N/A).
     torque_constant: f32,
     /// σ_r.
     gear_ratio: f32,
@@ -285,7 +291,10 @@ fn to_q15(x: f32) -> i16 {
     libm::roundf(x * 32768.0).clamp(-32767.0, 32767.0) as i16
 }
 
-impl<B: Can, F: NorFlash, P: ChainPort, K: Clock, J: JointIo, const N: usize> Node<B, F, P, K, J, N> {
+impl<B: Can, F: NorFlash, P: ChainPort, K: Clock, J: JointIo, const N: usize> Node<B, F, P, K, J, N>
+where
+    B::Frame: FdFrame,
+{
     /// Boots the node: reads serial, calibration and record from `store`, checks the record,
     /// releases every enable-out, switches the power stage off with the brake engaged.
     pub fn new(bus: B, store: Store<F>, chain: P, clock: K, joint: J, cfg: Config) -> Self {
@@ -383,7 +392,7 @@ impl<B: Can, F: NorFlash, P: ChainPort, K: Clock, J: JointIo, const N: usize> No
                         velocity_max: limits.velocity_max,
                         torque_max: limits.torque_max,
                         current_max: limits.current_max,
-                        torque_constant: unit.drive.torque_constant,
+                        torque_constant: unit.drive.torque_constant * unit.drive.gear_ratio,
                         gear_ratio: unit.drive.gear_ratio,
                     }),
                     Unit::Link { .. } => None,
@@ -494,8 +503,9 @@ impl<B: Can, F: NorFlash, P: ChainPort, K: Clock, J: JointIo, const N: usize> No
             match self.bus.receive() {
                 Ok(frame) => {
                     if let (Id::Standard(id), false) = (frame.id(), frame.is_remote_frame()) {
-                        let mut data = [0u8; 8];
-                        let len = frame.data().len().min(8);
+                        // Classic (≤ 8) or FD (≤ 64) payload, e.g. the FD command frame.
+                        let mut data = [0u8; protocol::can::MAX_PAYLOAD];
+                        let len = frame.data().len().min(data.len());
                         data[..len].copy_from_slice(&frame.data()[..len]);
                         self.handle_frame(id.as_raw(), &data[..len]);
                     }
@@ -1132,7 +1142,9 @@ impl<B: Can, F: NorFlash, P: ChainPort, K: Clock, J: JointIo, const N: usize> No
     fn flush_tx(&mut self) {
         while let Some(f) = self.tx.pop_front() {
             let Some(sid) = StandardId::new(f.id) else { continue };
-            let Some(frame) = B::Frame::new(sid, &f.data[..f.len as usize]) else { continue };
+            let data = &f.data[..f.len as usize];
+            let fd = if self.cfg.fd { B::Frame::new_fd(sid, data) } else { None };
+            let Some(frame) = fd.or_else(|| B::Frame::new(sid, data)) else { continue };
             match self.bus.transmit(&frame) {
                 Ok(None) => {}
                 Ok(Some(displaced)) => {

@@ -33,6 +33,8 @@ struct TFrame {
     remote: bool,
 }
 
+impl crate::FdFrame for TFrame {}
+
 impl Frame for TFrame {
     fn new(id: impl Into<Id>, data: &[u8]) -> Option<Self> {
         (data.len() <= 8).then(|| TFrame { id: id.into(), data: data.to_vec(), remote: false })
@@ -250,10 +252,12 @@ impl FakeJoint {
 type Flash = RamFlash<4, 4096>;
 type TestNode = Node<TestCan, Flash, TestChain, TestClock, FakeJoint>;
 
-/// Torque limit 40 N·m, current limit 8 A, σ_m = 3 N·m/A: the drive saturates at 24 N·m.
+/// Torque limit 40 N·m, current limit 8 A, gear ratio σ_r = 64 and motor torque constant σ_m =
+/// 3/64 N·m/A (3 N·m/A at the joint, exact in binary): the drive saturates at 24 N·m.
 const TORQUE_MAX: f32 = 40.0;
 const CURRENT_MAX: f32 = 8.0;
-const TORQUE_CONSTANT: f32 = 3.0;
+const GEAR_RATIO: f32 = 64.0;
+const TORQUE_CONSTANT: f32 = 3.0 / 64.0;
 const SATURATION: f32 = 24.0;
 
 fn body(mass: f32) -> RigidBody<f32> {
@@ -269,7 +273,7 @@ fn joint_record(serial: u32, revision: u16, mass: f32) -> ModuleRecord {
         distal: PartKinematics { a: 0.0, alpha: -core::f32::consts::FRAC_PI_2, p: 0.05, n: 0.11, delta: 0.0 },
         proximal_body: body(0.9),
         distal_body: body(mass),
-        drive: Drive { gear_ratio: 100.0, torque_constant: TORQUE_CONSTANT, rotor_inertia: 1.3e-5, viscous: 0.8, coulomb: 1.4 },
+        drive: Drive { gear_ratio: GEAR_RATIO, torque_constant: TORQUE_CONSTANT, rotor_inertia: 1.3e-5, viscous: 0.8, coulomb: 1.4 },
     };
     let mut r = ModuleRecord {
         identity: Identity { type_id: 7, serial, revision, name: heapless::String::try_from("test-joint").unwrap() },
@@ -726,7 +730,7 @@ fn setpoints_saturate_at_the_record_limits() {
     r.enable();
     r.cycle(0, Some(32767));
     let fb = r.cycle(1, Some(-32767));
-    assert_eq!(r.joint.command(), SATURATION, "min(torque_max, σ_m · current_max)");
+    assert_eq!(r.joint.command(), SATURATION, "min(torque_max, σ_r σ_m · current_max)");
     assert!(fb.warning, "saturation is flagged");
     r.cycle(2, Some(16384));
     assert_eq!(r.joint.command(), -SATURATION);
@@ -1144,7 +1148,7 @@ fn single_precision_feedback_counts_equal_the_protocol_conversion() {
 // Complex modules: several joints per node.
 // ---------------------------------------------------------------------------------------------
 
-/// Joint 1 of the two-axis module: torque 10 N·m, current 2 A, σ_m = 3 → saturates at 6 N·m;
+/// Joint 1 of the two-axis module: torque 10 N·m, current 2 A, σ_r σ_m = 3 N·m/A → saturates at 6 N·m;
 /// position limits ±1 rad.
 const J1_TORQUE_MAX: f32 = 10.0;
 const J1_SATURATION: f32 = 6.0;

@@ -171,6 +171,12 @@ impl CanFrame {
     }
 }
 
+impl firmware::FdFrame for CanFrame {
+    fn new_fd(id: embedded_can::StandardId, data: &[u8]) -> Option<Self> {
+        CanFrame::new_fd(id, data, true)
+    }
+}
+
 impl Frame for CanFrame {
     fn new(id: impl Into<Id>, data: &[u8]) -> Option<Self> {
         if data.len() > 8 {
@@ -817,14 +823,17 @@ impl<M: Medium> embedded_can::nb::Can for Endpoint<M> {
         }
     }
 
-    /// The next received *classic* frame (FD frames: [`Endpoint::receive_fd`]).
+    /// The next received frame, classic or FD, in delivery order (an FD controller's receive
+    /// FIFO; [`CanFrame`] carries either kind); a receive overrun is reported once.
     fn receive(&mut self) -> nb::Result<CanFrame, BusError> {
-        let mut c = self.bus.lock();
-        let p = &mut c.ports[self.me];
-        if p.overrun {
-            p.overrun = false;
-            return Err(nb::Error::Other(BusError::Overrun));
+        {
+            let mut c = self.bus.lock();
+            let p = &mut c.ports[self.me];
+            if p.overrun {
+                p.overrun = false;
+                return Err(nb::Error::Other(BusError::Overrun));
+            }
         }
-        p.rx.pop_front().ok_or(nb::Error::WouldBlock)
+        self.receive_any()
     }
 }

@@ -14,6 +14,9 @@ pub struct BoardFrame {
     pub data: [u8; 8],
 }
 
+/// The board's controller model is classic CAN only.
+impl firmware::FdFrame for BoardFrame {}
+
 impl Frame for BoardFrame {
     fn new(id: impl Into<Id>, data: &[u8]) -> Option<Self> {
         match id.into() {
