@@ -110,8 +110,9 @@ pub struct RigidBody<S> {
 pub struct Drive<S> {
     /// Gear ratio σ_r (motor turns per joint turn), dimensionless, > 0.
     pub gear_ratio: S,
-    /// Torque constant σ_m: joint torque per ampere of motor current as the thesis's tables give it,
-    /// N·m/A (N/A for prismatic), > 0.
+    /// Motor torque constant σ_m (Tab. 2.2; e.g. 0.0429 N·m/A in Tab. 3.4): motor torque per
+    /// ampere, motor side, N·m/A. The joint torque per ampere is σ_r σ_m (N/A for prismatic).
+    /// > 0.
     pub torque_constant: S,
     /// Rotor inertia I_m about the motor axis, kg·m².
     pub rotor_inertia: S,

@@ -16,8 +16,8 @@
 //!   revolution (metre for prismatic joints) and add optional Gaussian noise in counts from a
 //!   PRNG seeded with [`EmulatorOptions::seed`] and the module index. The motor driver turns the
 //!   node's command into a motor current (current mode: the command itself; torque mode: `τ /
-//!   σ_m`), clamps it at the record's `current_max` and applies `σ_r · k_m · i` to the joint,
-//!   with the motor constant `k_m = σ_m / σ_r` (the record's torque constant σ_m is link side).
+//!   (σ_r σ_m)`), clamps it at the record's `current_max` and applies `σ_r σ_m i` to the joint
+//!   (σ_m is the motor's torque constant, motor side, Tab. 2.2).
 //!   An engaged brake holds its joint: after every sub-step its velocity is set to zero and
 //!   its position kept (an ideal brake without a slip model; a stiff viscous brake torque would
 //!   make the explicit 10 kHz integration unstable for light links).
@@ -214,11 +214,11 @@ impl JointIo for EmuJoints {
         let Some(d) = self.drives.get(joint as usize).copied() else { return };
         let current = match self.mode {
             ControlMode::Current => value as f64,
-            ControlMode::Torque => value as f64 / d.torque_constant,
+            ControlMode::Torque => value as f64 / (d.gear_ratio * d.torque_constant),
         };
         let current = current.clamp(-d.current_max, d.current_max);
-        let k_m = d.torque_constant / d.gear_ratio;
-        lock(&self.world).tau[d.joint] = d.gear_ratio * k_m * current;
+        // Motor torque σ_m·i through the gear: σ_r σ_m i at the joint.
+        lock(&self.world).tau[d.joint] = d.gear_ratio * d.torque_constant * current;
     }
     fn set_brake(&mut self, joint: u8, engaged: bool) {
         if let Some(d) = self.drives.get(joint as usize) {

@@ -18,7 +18,7 @@ fn scara3() -> Vec<(ModuleData<f64>, usize, u32)> {
     let pk = |a: f64, n: f64| PartKinematics { a, alpha: 0.0, p: 0.0, n, delta: 0.0 };
     (0..3u32)
         .map(|k| {
-            let drive = Drive { gear_ratio: 100.0, torque_constant: 5.0, rotor_inertia: 1.0e-5, viscous: 0.5, coulomb: 0.3 };
+            let drive = Drive { gear_ratio: 100.0, torque_constant: 0.05, rotor_inertia: 1.0e-5, viscous: 0.5, coulomb: 0.3 };
             let m = module(
                 &format!("scara-{k}"),
                 [joint_unit(
@@ -317,7 +317,8 @@ fn a_torque_command_on_joint_1_accelerates_it_and_feedback_equals_the_plant_with
 #[test]
 fn current_limit_of_the_motor_driver_saturates_the_joint_torque() {
     let (emu, _) = emulator();
-    // 100 % of torque_max = 200 N·m asked, 15 A · 5 N·m/A = 75 N·m possible: the node saturates
+    // 100 % of torque_max = 200 N·m asked, 15 A · σ_r σ_m = 15 A · 100 · 0.05 N·m/A = 75 N·m
+    // possible: the node saturates
     // at the same limit the driver has.
     let mut j = EmuJoints {
         world: emu.world.clone(),
