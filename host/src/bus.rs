@@ -211,15 +211,47 @@ impl AnyFrame for sim::bus::CanFrame {
 
 /// The in-process emulator with a host endpoint on its bus; virtual clock (frame timestamps are
 /// the end of frame on the virtual bus).
+///
+/// Like a SocketCAN interface's transmit queue in front of the controller's mailboxes, frames
+/// sent while the host endpoint's [`sim::bus::TX_MAILBOXES`] mailboxes are busy wait in a software
+/// queue of [`EMU_TX_QUEUE`] frames (allocated once), moved on to the mailboxes in order as they free
+/// up; a full queue is [`BusError::Full`].
 pub struct EmuBus<M: Medium + 'static = Ideal> {
     emu: Emulator<M>,
     ep: Endpoint<M>,
+    queue: std::collections::VecDeque<sim::bus::CanFrame>,
 }
+
+/// Length of [`EmuBus`]'s software transmit queue, frames.
+pub const EMU_TX_QUEUE: usize = 64;
 
 impl<M: Medium + 'static> EmuBus<M> {
     pub fn new(emu: Emulator<M>) -> Self {
         let ep = emu.bus().endpoint();
-        EmuBus { emu, ep }
+        EmuBus { emu, ep, queue: std::collections::VecDeque::with_capacity(EMU_TX_QUEUE) }
+    }
+
+    /// Moves queued frames into free mailboxes, oldest first.
+    fn pump(&mut self) -> Result<(), BusError> {
+        use embedded_can::nb::Can;
+        while let Some(f) = self.queue.front() {
+            match self.ep.transmit(f) {
+                Ok(displaced) => {
+                    self.queue.pop_front();
+                    if let Some(d) = displaced {
+                        // A lower-priority frame gave its mailbox up: it goes out next.
+                        self.queue.push_front(d);
+                        return Ok(());
+                    }
+                }
+                Err(nb::Error::WouldBlock) => return Ok(()),
+                Err(nb::Error::Other(e)) => {
+                    self.queue.pop_front();
+                    return Err(BusError::Io(format!("{e:?}")));
+                }
+            }
+        }
+        Ok(())
     }
     pub fn emulator(&self) -> &Emulator<M> {
         &self.emu
@@ -231,13 +263,12 @@ impl<M: Medium + 'static> EmuBus<M> {
 
 impl<M: Medium + 'static> CanBus for EmuBus<M> {
     fn send(&mut self, frame: &Frame) -> Result<(), BusError> {
-        use embedded_can::nb::Can;
         let f: sim::bus::CanFrame = from_frame(frame)?;
-        match self.ep.transmit(&f) {
-            Ok(_) => Ok(()),
-            Err(nb::Error::WouldBlock) => Err(BusError::Full),
-            Err(nb::Error::Other(e)) => Err(BusError::Io(format!("{e:?}"))),
+        if self.queue.len() >= EMU_TX_QUEUE {
+            return Err(BusError::Full);
         }
+        self.queue.push_back(f);
+        self.pump()
     }
     fn recv(&mut self) -> Result<Option<Frame>, BusError> {
         use embedded_can::nb::Can;
@@ -254,7 +285,19 @@ impl<M: Medium + 'static> CanBus for EmuBus<M> {
         }
     }
     fn wait_us(&mut self, dt_us: u64) {
-        self.emu.advance(dt_us);
+        if self.queue.is_empty() {
+            self.emu.advance(dt_us);
+            return;
+        }
+        // Step finely while frames wait, so they reach the mailboxes as soon as one frees up.
+        let end = self.emu.now_us() + dt_us;
+        while self.emu.now_us() < end {
+            self.emu.advance((end - self.emu.now_us()).min(100));
+            let _ = self.pump();
+            if self.queue.is_empty() {
+                self.emu.advance(end.saturating_sub(self.emu.now_us()));
+            }
+        }
     }
     fn now_us(&self) -> u64 {
         self.emu.now_us()

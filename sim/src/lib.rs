@@ -24,3 +24,4 @@
 pub mod bus;
 pub mod emulator;
 pub mod plant;
+pub mod presets;

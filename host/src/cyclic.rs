@@ -1,0 +1,548 @@
+//! The coordinator's cyclic exchange with the discovered modules (protocol `can::cyclic`,
+//! `can::nmt`): enabling the drives, one SYNC → feedback → command round per control period, the
+//! safe stop, and the supervision that notices a module going away or a new one appearing.
+//!
+//! # One cycle (period T)
+//!
+//! 1. [`Cyclic::sync`] at the cycle start t_k: SYNC with counter `c`. Every module samples its
+//!    joints at the SYNC, answers one feedback frame per joint tagged `c mod 4`, and switches to
+//!    the set-points of cycle `c − 1`.
+//! 2. [`Cyclic::collect`] receives until every joint's feedback of cycle `c` is in or the
+//!    deadline `t_k + deadline_us` passes (a **deadline miss**). A joint without fresh feedback keeps
+//!    its last velocity and its position is extrapolated by `q̇·T` (a **lost feedback frame**).
+//! 3. The controller computes τ from that feedback; [`Cyclic::command`] sends the set-points of
+//!    cycle `c` (Q15 of each joint's `torque_max`: four joints per classic frame, or all in one FD
+//!    frame); the drives apply them from SYNC `c + 1`, so actuation lags sampling by one period.
+//!
+//! Positions arrive as 24-bit counts of 2⁻²⁰ rad (±8 rad, wrapping) and are unwrapped here.
+//!
+//! # Supervision ([`Event`])
+//!
+//! * A module whose joints send no feedback for [`CyclicOptions::lost_after`] cycles in a row,
+//!   or whose heartbeat (every 100 ms) is not heard for [`CyclicOptions::heartbeat_timeout_us`],
+//!   is [`Event::Lost`] (unplugged, powered off, or bus-off: a bus-off node is silent).
+//! * Every [`CyclicOptions::probe_us`] the last module is asked to enable its successor connector
+//!   ([`discovery::Command::EnableSuccessor`]); a module sensed behind it is [`Event::Appeared`].
+//!   A boot-up heartbeat of a known address is [`Event::Rebooted`].
+//! * Emergencies are passed on as [`Event::Emergency`]; feedback with a drive state other than
+//!   operation enabled while the run expects torque is [`Event::DriveDisabled`].
+//!
+//! The per-cycle calls allocate nothing (events go to a fixed-capacity queue; `host/tests/no_alloc.rs`).
+
+use crate::bus::{BusError, CanBus, Frame};
+use crate::coordinator::Discovery;
+use crate::model::MAX_DOF;
+use protocol::can::cyclic::{setpoint_from_fraction, ClassicCommand, DriveControl, DriveState, FdCommand, Feedback, Sync, JOINTS_PER_CLASSIC_COMMAND, POSITION_LSB, VELOCITY_LSB};
+use protocol::can::discovery::{Command, Reply};
+use protocol::can::ids::NodeId;
+use protocol::can::nmt::{ErrorCode, NmtCommand, NmtCs, NmtState, HEARTBEAT_PERIOD_MS};
+use protocol::can::Message;
+
+/// Most modules the coordinator supervises (the address range).
+pub const MAX_MODULES: usize = 32;
+
+/// Options of the cyclic exchange.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CyclicOptions {
+    /// Control period T, µs.
+    pub period_us: u64,
+    /// Feedback deadline after the SYNC, µs (< period).
+    pub deadline_us: u64,
+    /// Commands in one CAN FD frame (else classic frames of four joints).
+    pub fd: bool,
+    /// Cycles in a row without any feedback of a module before it counts as lost.
+    pub lost_after: u32,
+    /// Heartbeat consumer time, µs (default 2.5 heartbeat periods).
+    pub heartbeat_timeout_us: u64,
+    /// Period of the successor probe at the end of the chain, µs (0 = never).
+    pub probe_us: u64,
+    /// Receive poll step while waiting, µs.
+    pub poll_us: u64,
+}
+
+impl CyclicOptions {
+    /// Options for `rate_hz`: deadline at 60 % of the period, modules lost after 3 silent cycles.
+    pub fn for_rate(rate_hz: f64, fd: bool) -> Self {
+        let period_us = (1e6 / rate_hz).round().max(100.0) as u64;
+        CyclicOptions {
+            period_us,
+            deadline_us: period_us * 6 / 10,
+            fd,
+            lost_after: 3,
+            heartbeat_timeout_us: HEARTBEAT_PERIOD_MS as u64 * 2500,
+            probe_us: 100_000,
+            poll_us: 100.min(period_us / 4).max(10),
+        }
+    }
+}
+
+/// Something the supervision noticed (module indices in chain order, joints from 0).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Event {
+    /// No feedback / heartbeat from module `module` any more.
+    Lost { module: usize, serial: u32, cycles: u32 },
+    /// A module is sensed behind the last module's connector (plugged in).
+    Appeared { behind: usize },
+    /// Module `module` sent a boot-up heartbeat (it was reset or power-cycled).
+    Rebooted { module: usize },
+    /// Emergency of module `module`.
+    Emergency { module: usize, node: u8, code: u16, register: u8 },
+    /// Joint `joint`'s drive reports `state` although operation should be enabled.
+    DriveDisabled { joint: usize, state: DriveState },
+}
+
+impl core::fmt::Display for Event {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            Event::Lost { module, serial, cycles } => write!(f, "module {module} (serial {serial:#010x}) lost: no feedback or heartbeat for {cycles} cycle(s) (unplugged, powered off or bus-off)"),
+            Event::Appeared { behind } => write!(f, "a module was plugged in behind module {behind}"),
+            Event::Rebooted { module } => write!(f, "module {module} rebooted"),
+            Event::Emergency { module, node, code, register } => write!(f, "emergency from module {module} (node {node}): code {code:#06x} ({}), register {register:#04x}", error_name(*code)),
+            Event::DriveDisabled { joint, state } => write!(f, "joint {} drive left operation: {state:?}", joint + 1),
+        }
+    }
+}
+
+/// Name of an emergency code (protocol `nmt::ErrorCode`).
+pub fn error_name(code: u16) -> &'static str {
+    match ErrorCode(code) {
+        ErrorCode::NO_ERROR => "no error",
+        ErrorCode::GENERIC => "generic",
+        ErrorCode::OVERCURRENT => "over-current",
+        ErrorCode::OVERVOLTAGE => "over-voltage",
+        ErrorCode::TEMPERATURE => "over-temperature",
+        ErrorCode::STORAGE => "storage",
+        ErrorCode::RECORD_INVALID => "record invalid",
+        ErrorCode::ENCODER => "encoder",
+        ErrorCode::CAN_OVERRUN => "CAN overrun",
+        ErrorCode::CAN_PASSIVE => "CAN error passive",
+        ErrorCode::HEARTBEAT_LOST => "host heartbeat lost",
+        ErrorCode::BUS_OFF_RECOVERED => "recovered from bus-off",
+        ErrorCode::COMMAND_TIMEOUT => "command watchdog",
+        ErrorCode::LIMIT => "position/velocity limit",
+        _ => "unknown",
+    }
+}
+
+/// Counters of the exchange.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct CycleStats {
+    /// SYNCs sent.
+    pub cycles: u64,
+    /// Cycles whose feedback was not complete at the deadline.
+    pub deadline_misses: u64,
+    /// Feedback frames expected but not received by the deadline.
+    pub feedback_lost: u64,
+    /// Feedback frames of an earlier cycle received late (ignored).
+    pub feedback_late: u64,
+    /// Frames that did not parse as protocol messages.
+    pub unparsable: u64,
+    /// Events dropped because the event queue was full.
+    pub events_dropped: u64,
+}
+
+#[derive(Clone, Copy, Debug)]
+struct JointSlot {
+    node: NodeId,
+    module: usize,
+    torque_max: f64,
+    /// Unwrapped position, counts.
+    counts: i64,
+    last_raw: i32,
+    seen: bool,
+}
+
+#[derive(Clone, Copy, Debug)]
+struct ModuleSlot {
+    first_node: u8,
+    nodes: u8,
+    joints: u8,
+    serial: u32,
+    /// Cycles in a row without feedback of any of its joints.
+    silent: u32,
+    last_heartbeat_us: u64,
+    lost: bool,
+}
+
+/// Why the cyclic exchange could not proceed.
+#[derive(Debug, thiserror::Error)]
+pub enum CyclicError {
+    #[error("bus: {0}")]
+    Bus(#[from] BusError),
+    #[error("model has {model} joints, discovery found {found}")]
+    Dof { model: usize, found: usize },
+    #[error("more than {MAX_DOF} joints")]
+    TooManyJoints,
+    #[error("joint {joint} (module {module}): drive did not reach operation enabled within {timeout_ms} ms (state {state:?}){why}")]
+    EnableFailed { joint: usize, module: usize, state: Option<DriveState>, timeout_ms: u64, why: String },
+}
+
+/// The cyclic exchange with one discovered chain (see the module doc).
+pub struct Cyclic {
+    opt: CyclicOptions,
+    joints: heapless::Vec<JointSlot, MAX_DOF>,
+    modules: heapless::Vec<ModuleSlot, MAX_MODULES>,
+    last_address: Option<NodeId>,
+    counter: u8,
+    cycle_start_us: u64,
+    next_probe_us: u64,
+    q: [f64; MAX_DOF],
+    qd: [f64; MAX_DOF],
+    fresh: [bool; MAX_DOF],
+    drive: [Option<DriveState>; MAX_DOF],
+    events: heapless::Deque<Event, 32>,
+    stats: CycleStats,
+}
+
+impl Cyclic {
+    /// The exchange with the modules of `d`; `torque_max[i]` is joint i's set-point full scale
+    /// (N·m, from its record's limits).
+    pub fn new(d: &Discovery, torque_max: &[f64], opt: CyclicOptions) -> Result<Self, CyclicError> {
+        let mut joints = heapless::Vec::new();
+        let mut modules = heapless::Vec::new();
+        for (k, m) in d.modules.iter().enumerate() {
+            let _ = modules.push(ModuleSlot {
+                first_node: m.address.get(),
+                nodes: m.joints.max(1),
+                joints: m.joints,
+                serial: m.serial,
+                silent: 0,
+                last_heartbeat_us: 0,
+                lost: false,
+            });
+            for j in 0..m.joints {
+                let node = NodeId::new(m.address.get() + j).ok_or(CyclicError::TooManyJoints)?;
+                let i = joints.len();
+                let tm = *torque_max.get(i).ok_or(CyclicError::Dof { model: torque_max.len(), found: d.dof() })?;
+                joints.push(JointSlot { node, module: k, torque_max: tm, counts: 0, last_raw: 0, seen: false }).map_err(|_| CyclicError::TooManyJoints)?;
+            }
+        }
+        if joints.len() != torque_max.len() {
+            return Err(CyclicError::Dof { model: torque_max.len(), found: joints.len() });
+        }
+        Ok(Cyclic {
+            opt,
+            joints,
+            modules,
+            last_address: d.modules.last().map(|m| m.address),
+            counter: 0,
+            cycle_start_us: 0,
+            next_probe_us: 0,
+            q: [0.0; MAX_DOF],
+            qd: [0.0; MAX_DOF],
+            fresh: [false; MAX_DOF],
+            drive: [None; MAX_DOF],
+            events: heapless::Deque::new(),
+            stats: CycleStats::default(),
+        })
+    }
+
+    /// Number of joints.
+    pub fn dof(&self) -> usize {
+        self.joints.len()
+    }
+    /// The options.
+    pub fn options(&self) -> &CyclicOptions {
+        &self.opt
+    }
+    /// Measured positions of the last cycle (rad or m), unwrapped; extrapolated where lost.
+    pub fn q(&self) -> &[f64] {
+        &self.q[..self.joints.len()]
+    }
+    /// Measured velocities of the last cycle.
+    pub fn qd(&self) -> &[f64] {
+        &self.qd[..self.joints.len()]
+    }
+    /// Last reported drive state of joint i.
+    pub fn drive_state(&self, i: usize) -> Option<DriveState> {
+        self.drive.get(i).copied().flatten()
+    }
+    /// Counters.
+    pub fn stats(&self) -> CycleStats {
+        self.stats
+    }
+    /// The next supervision event, if any.
+    pub fn next_event(&mut self) -> Option<Event> {
+        self.events.pop_front()
+    }
+    /// Start of the current cycle (the SYNC), µs of the bus clock.
+    pub fn cycle_start_us(&self) -> u64 {
+        self.cycle_start_us
+    }
+
+    fn event(&mut self, e: Event) {
+        if self.events.push_back(e).is_err() {
+            self.stats.events_dropped += 1;
+        }
+    }
+
+    fn send<B: CanBus>(&mut self, bus: &mut B, m: &Message) -> Result<(), BusError> {
+        let mut buf = [0u8; protocol::can::MAX_PAYLOAD];
+        let (id, len) = m.emit(&mut buf).map_err(|_| BusError::BadFrame { id: m.id(), len: 0, what: "message does not encode" })?;
+        bus.send(&Frame::new(id, &buf[..len], len > 8)?)
+    }
+
+    /// Broadcasts a drive control word.
+    pub fn drive_control<B: CanBus>(&mut self, bus: &mut B, c: DriveControl) -> Result<(), BusError> {
+        self.send(bus, &Message::DriveControl(None, c))
+    }
+
+    /// Broadcasts an NMT command.
+    pub fn nmt<B: CanBus>(&mut self, bus: &mut B, cs: NmtCs) -> Result<(), BusError> {
+        self.send(bus, &Message::Nmt(NmtCommand { cs, node: None }))
+    }
+
+    /// Sends the SYNC that starts the next cycle.
+    pub fn sync<B: CanBus>(&mut self, bus: &mut B) -> Result<(), BusError> {
+        self.cycle_start_us = bus.now_us();
+        self.fresh = [false; MAX_DOF];
+        let counter = self.counter;
+        self.send(bus, &Message::Sync(Sync { counter }))?;
+        self.stats.cycles += 1;
+        if self.opt.probe_us > 0 && self.cycle_start_us >= self.next_probe_us {
+            self.next_probe_us = self.cycle_start_us + self.opt.probe_us;
+            if let Some(address) = self.last_address {
+                self.send(bus, &Message::DiscoveryCommand(Command::EnableSuccessor { address, connector: 0 }))?;
+            }
+        }
+        Ok(())
+    }
+
+    fn module_of_node(&self, node: u8) -> Option<usize> {
+        self.modules.iter().position(|m| node >= m.first_node && node < m.first_node + m.nodes)
+    }
+
+    fn take(&mut self, f: &Frame) {
+        let Ok(m) = Message::parse(f.id, &f.data) else {
+            self.stats.unparsable += 1;
+            return;
+        };
+        match m {
+            Message::Feedback(node, fb) => self.on_feedback(node, &fb),
+            Message::Heartbeat(node, hb) => {
+                if let Some(k) = self.module_of_node(node.get()) {
+                    self.modules[k].last_heartbeat_us = f.t_us.max(self.modules[k].last_heartbeat_us);
+                    if hb.state == NmtState::BootUp && self.modules[k].first_node == node.get() {
+                        self.event(Event::Rebooted { module: k });
+                    }
+                }
+            }
+            Message::Emergency(node, em) => {
+                let module = self.module_of_node(node.get()).unwrap_or(usize::MAX);
+                if em.code != ErrorCode::NO_ERROR {
+                    self.event(Event::Emergency { module, node: node.get(), code: em.code.0, register: em.register });
+                }
+            }
+            Message::DiscoveryReply(Reply::Successor { address, occupied, .. }) if Some(address) == self.last_address && occupied != 0 => {
+                let behind = self.modules.len().saturating_sub(1);
+                self.event(Event::Appeared { behind });
+            }
+            _ => {}
+        }
+    }
+
+    fn on_feedback(&mut self, node: NodeId, fb: &Feedback) {
+        let Some(i) = self.joints.iter().position(|s| s.node == node) else { return };
+        if fb.cycle_mod4 != self.counter % 4 {
+            self.stats.feedback_late += 1;
+            return;
+        }
+        let s = &mut self.joints[i];
+        if s.seen {
+            // 24-bit wrap: the shortest step between two samples.
+            let mut d = (fb.position as i64 - s.last_raw as i64).rem_euclid(1 << 24);
+            if d >= 1 << 23 {
+                d -= 1 << 24;
+            }
+            s.counts += d;
+        } else {
+            s.counts = fb.position as i64;
+            s.seen = true;
+        }
+        s.last_raw = fb.position;
+        self.q[i] = s.counts as f64 * POSITION_LSB;
+        self.qd[i] = fb.velocity as f64 * VELOCITY_LSB;
+        self.drive[i] = Some(fb.drive);
+        self.fresh[i] = true;
+    }
+
+    /// Receives everything queued on `bus` now.
+    pub fn drain<B: CanBus>(&mut self, bus: &mut B) -> Result<(), BusError> {
+        while let Some(f) = bus.recv()? {
+            self.take(&f);
+        }
+        Ok(())
+    }
+
+    /// Receives until every joint's feedback of this cycle is in or the deadline passes (see the
+    /// module doc). Returns whether the feedback is complete; updates the supervision.
+    pub fn collect<B: CanBus>(&mut self, bus: &mut B) -> Result<bool, BusError> {
+        let deadline = self.cycle_start_us + self.opt.deadline_us;
+        let n = self.joints.len();
+        let complete = loop {
+            self.drain(bus)?;
+            if self.fresh[..n].iter().all(|f| *f) {
+                break true;
+            }
+            if bus.now_us() >= deadline {
+                break false;
+            }
+            let step = self.opt.poll_us.min(deadline - bus.now_us()).max(1);
+            bus.wait_us(step);
+        };
+        self.finish_cycle(complete, bus.now_us());
+        Ok(complete)
+    }
+
+    fn finish_cycle(&mut self, complete: bool, now_us: u64) {
+        let n = self.joints.len();
+        let dt = self.opt.period_us as f64 * 1e-6;
+        if !complete {
+            self.stats.deadline_misses += 1;
+        }
+        for i in 0..n {
+            if !self.fresh[i] {
+                self.stats.feedback_lost += 1;
+                self.q[i] += self.qd[i] * dt;
+            }
+        }
+        for k in 0..self.modules.len() {
+            let m = self.modules[k];
+            if m.lost {
+                continue;
+            }
+            let heard = (0..n).any(|i| self.joints[i].module == k && self.fresh[i]);
+            let silent = if heard || m.joints == 0 { 0 } else { m.silent + 1 };
+            self.modules[k].silent = silent;
+            if m.last_heartbeat_us == 0 {
+                self.modules[k].last_heartbeat_us = now_us;
+            }
+            let hb_lost = now_us.saturating_sub(self.modules[k].last_heartbeat_us) > self.opt.heartbeat_timeout_us;
+            if silent >= self.opt.lost_after || hb_lost {
+                self.modules[k].lost = true;
+                let cycles = if hb_lost { (self.opt.heartbeat_timeout_us / self.opt.period_us.max(1)) as u32 } else { silent };
+                self.event(Event::Lost { module: k, serial: m.serial, cycles });
+            }
+        }
+        self.counter = self.counter.wrapping_add(1);
+    }
+
+    /// Sends the set-points of this cycle: `tau[i]` N·m (N), clamped to ±`torque_max` by the Q15
+    /// encoding.
+    pub fn command<B: CanBus>(&mut self, bus: &mut B, tau: &[f64]) -> Result<(), BusError> {
+        let n = self.joints.len();
+        let mut sp = [0i16; MAX_DOF];
+        for i in 0..n {
+            let s = &self.joints[i];
+            sp[i] = setpoint_from_fraction((tau.get(i).copied().unwrap_or(0.0) / s.torque_max) as f32);
+        }
+        if self.opt.fd {
+            let mut c = FdCommand { setpoints: heapless::Vec::new() };
+            for &v in &sp[..n] {
+                let _ = c.setpoints.push(v);
+            }
+            self.send(bus, &Message::FdCommand(c))
+        } else {
+            for (k, chunk) in sp[..n].chunks(JOINTS_PER_CLASSIC_COMMAND).enumerate() {
+                let mut c = ClassicCommand { frame: k as u8, setpoints: heapless::Vec::new() };
+                for &v in chunk {
+                    let _ = c.setpoints.push(v);
+                }
+                self.send(bus, &Message::ClassicCommand(c))?;
+            }
+            Ok(())
+        }
+    }
+
+    /// Waits until the start of the next cycle (`cycle_start + period`).
+    pub fn wait_next<B: CanBus>(&mut self, bus: &mut B) -> Result<(), BusError> {
+        let next = self.cycle_start_us + self.opt.period_us;
+        while bus.now_us() < next {
+            let step = (next - bus.now_us()).min(self.opt.poll_us.max(1) * 10);
+            bus.wait_us(step);
+            self.drain(bus)?;
+        }
+        Ok(())
+    }
+
+    /// Whether every joint reported operation enabled in the last cycle.
+    pub fn all_enabled(&self) -> bool {
+        (0..self.joints.len()).all(|i| self.drive[i] == Some(DriveState::OperationEnabled))
+    }
+
+    /// Module index of joint i.
+    pub fn module_of_joint(&self, i: usize) -> usize {
+        self.joints[i].module
+    }
+
+    /// Enables the drives: NMT start, shutdown → enable operation, then cycles with `hold(q, qd,
+    /// tau)` computing the torques (e.g. gravity compensation at the measured q) until every joint
+    /// reports operation enabled, at most `timeout_us`. Drives that never enable are named, with
+    /// any emergency their module sent.
+    pub fn enable<B: CanBus>(&mut self, bus: &mut B, timeout_us: u64, mut hold: impl FnMut(&[f64], &[f64], &mut [f64])) -> Result<(), CyclicError> {
+        self.drain(bus)?;
+        self.nmt(bus, NmtCs::Start)?;
+        self.drive_control(bus, DriveControl::Shutdown)?;
+        // First feedback (drives ready, brakes on): the measured q before any torque.
+        let start = bus.now_us();
+        let mut tau = [0.0; MAX_DOF];
+        let mut enabled_sent = false;
+        let mut emergencies: Vec<Event> = Vec::new();
+        loop {
+            self.sync(bus)?;
+            let complete = self.collect(bus)?;
+            while let Some(e) = self.next_event() {
+                if matches!(e, Event::Emergency { .. }) {
+                    emergencies.push(e);
+                }
+            }
+            let n = self.dof();
+            if complete {
+                hold(&self.q[..n], &self.qd[..n], &mut tau[..n]);
+                self.command(bus, &tau[..n])?;
+                if self.all_enabled() {
+                    self.wait_next(bus)?;
+                    return Ok(());
+                }
+                if !enabled_sent {
+                    // Torques of the measured pose are queued: now release the brakes.
+                    self.drive_control(bus, DriveControl::EnableOperation)?;
+                    enabled_sent = true;
+                }
+            }
+            if bus.now_us() - start > timeout_us {
+                let joint = (0..n).find(|&i| self.drive[i] != Some(DriveState::OperationEnabled)).unwrap_or(0);
+                let module = if n > 0 { self.joints[joint].module } else { 0 };
+                let why: String = emergencies.iter().filter(|e| matches!(e, Event::Emergency { module: m, .. } if *m == module)).map(|e| format!("; {e}")).collect();
+                return Err(CyclicError::EnableFailed { joint: joint + 1, module, state: self.drive[joint], timeout_ms: timeout_us / 1000, why });
+            }
+            self.wait_next(bus)?;
+        }
+    }
+
+    /// Safe stop: broadcast quick stop, keep cycling with zero set-points until every joint
+    /// reports a state without torque (or `timeout_us`), then disable voltage. Returns the bus
+    /// time at which the quick stop was sent.
+    pub fn safe_stop<B: CanBus>(&mut self, bus: &mut B, timeout_us: u64) -> Result<u64, BusError> {
+        let t0 = bus.now_us();
+        self.drive_control(bus, DriveControl::QuickStop)?;
+        let zero = [0.0; MAX_DOF];
+        while bus.now_us() - t0 < timeout_us {
+            self.sync(bus)?;
+            self.collect(bus)?;
+            let n = self.dof();
+            self.command(bus, &zero[..n])?;
+            let settled = (0..n).all(|i| self.joints_module_lost(i) || !matches!(self.drive[i], Some(DriveState::OperationEnabled) | Some(DriveState::QuickStopActive)));
+            self.wait_next(bus)?;
+            if settled {
+                break;
+            }
+        }
+        self.drive_control(bus, DriveControl::DisableVoltage)?;
+        Ok(t0)
+    }
+
+    fn joints_module_lost(&self, i: usize) -> bool {
+        self.modules[self.joints[i].module].lost
+    }
+}

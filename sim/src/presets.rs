@@ -1,0 +1,23 @@
+//! Emulator set-ups the coordinator uses (so that the host never names firmware types).
+
+use crate::bus::BusTiming;
+use crate::emulator::EmulatorOptions;
+use firmware::QuickStop;
+
+/// Emulator options for a control run at `rate_hz`: CAN FD 1 Mbit/s arbitration, 5 Mbit/s data
+/// (or classic CAN at 1 Mbit/s when `fd` is false), every node told the SYNC period (so its
+/// command watchdog is `watchdog_cycles` periods, at most 10 ms), and a quick stop that engages the
+/// brakes (the safe reaction for an arm under gravity).
+pub fn control(rate_hz: f64, fd: bool) -> EmulatorOptions {
+    let mut o = EmulatorOptions::default();
+    o.timing = if fd { BusTiming::Fd { nominal: 1_000_000, data: 5_000_000 } } else { BusTiming::Classic { bitrate: 1_000_000 } };
+    o.node.cycle_us = (1e6 / rate_hz.clamp(1.0, 10_000.0)).round() as u32;
+    o.node.quick_stop = QuickStop::Brake;
+    o.node.fd = fd;
+    o
+}
+
+/// The nodes' command watchdog for these options: `(cycles, µs)`.
+pub fn watchdog(o: &EmulatorOptions) -> (u8, u64) {
+    o.node.watchdog()
+}
