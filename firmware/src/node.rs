@@ -253,6 +253,17 @@ fn register_for(code: ErrorCode) -> u8 {
     }
 }
 
+/// Whether a node may act on a frame with 11-bit identifier `id` in some NMT state: its kind is
+/// one [`nmt::accepts`] in pre-operational, operational or stopped (NMT, SYNC, command frames,
+/// drive control, discovery commands, transfer requests, download segments). [`Node::handle_frame`]
+/// drops every other frame (feedback, heartbeats, emergencies, responses, upload segments and
+/// discovery replies of other nodes, unknown identifiers) in every state without any effect, so a
+/// board may program its CAN controller's acceptance filter with this and such frames need not
+/// wake the node. Remote and extended frames are dropped as well.
+pub fn accepts_id(id: u16) -> bool {
+    ids::classify(id).is_some_and(|k| [NmtState::PreOperational, NmtState::Operational, NmtState::Stopped].iter().any(|&s| nmt::accepts(s, k)))
+}
+
 /// [`Feedback::position_from_rad`] in single precision: `rad · 2²⁰` is exact in f32 (a power of two),
 /// so the count equals the f64 computation for every f32 input, without soft-float f64 on an M4F.
 pub fn position_counts(rad: f32) -> i32 {
@@ -513,6 +524,53 @@ impl<B: Can, F: NorFlash, P: ChainPort, K: Clock, J: JointIo, const N: usize> No
         self.timers();
         self.pump_upload();
         self.flush_tx();
+    }
+
+    /// The earliest clock time, µs, at which [`Node::poll`] may do anything *without a newly
+    /// received frame or receive error*; `None` if it never would. A board (or the emulator) may
+    /// skip `poll` while the CAN receive side is empty (no frame, no overrun) and the clock reads
+    /// less than this.
+    ///
+    /// **Invariant** (conservative): if `next_deadline_us()` is `None` or `Some(t)` with
+    /// `now < t`, a `poll` at clock time `now` with nothing to receive calls nothing on the joints,
+    /// the chain port or the store, hands no frame to `transmit` and leaves every node state
+    /// unchanged — skipping it changes nothing. `Some(0)` (or any past time) means "poll now":
+    /// the transmit queue holds frames or an upload block has segments left to queue. The
+    /// deadlines are those of [`Node::poll`]'s timers: the next heartbeat (addressed node), the
+    /// time-based command watchdog (operation enabled: trips when more than the watchdog limit has
+    /// passed since the last complete command set) and the tick of a running stop reaction (quick
+    /// stop, fault reaction: once per cycle period, it may end the quick stop at standstill).
+    /// The value changes only in `poll`, `handle_frame`, `bus_off` and the setters: read it again
+    /// after calling any of them.
+    pub fn next_deadline_us(&self) -> Option<u64> {
+        if !self.tx.is_empty() {
+            return Some(0);
+        }
+        if let (Some(_), Some(u)) = (self.address, self.upload) {
+            if u.next <= u.sent {
+                return Some(0);
+            }
+        }
+        let mut next: Option<u64> = None;
+        let mut at = |t: u64| next = Some(next.map_or(t, |n| n.min(t)));
+        if self.address.is_some() {
+            at(self.next_heartbeat_us);
+        }
+        if self.drive == DriveState::OperationEnabled {
+            let (_, limit_us) = self.cfg.watchdog();
+            // `now − last_valid > limit` ⇔ `now ≥ last_valid + limit + 1`.
+            at(self.last_valid_us.saturating_add(limit_us).saturating_add(1));
+        }
+        if self.drive == DriveState::QuickStopActive || (self.drive == DriveState::Fault && self.fault_reaction) {
+            at(self.last_tick_us.saturating_add(self.cfg.cycle_us as u64));
+        }
+        next
+    }
+
+    /// Whether a [`Node::poll`] at clock time `now_us` with nothing received would do nothing
+    /// (see [`Node::next_deadline_us`]).
+    pub fn is_idle(&self, now_us: u64) -> bool {
+        self.next_deadline_us().is_none_or(|t| now_us < t)
     }
 
     /// The board's CAN driver reports bus-off. Under torque this is a fault (reaction, latched);

@@ -1341,3 +1341,137 @@ fn watchdog_zeroes_both_joints_and_a_limit_on_either_joint_stops_the_whole_modul
     assert_eq!(limit.map(|i| i >> 24), Some(1), "the emergency names joint 1");
     assert_eq!(c.b.drive_state(), DriveState::OperationEnabled, "the other module keeps running");
 }
+
+// ---------------------------------------------------------------------------------------------
+// Idle polls: `next_deadline_us` / `is_idle` and `accepts_id`.
+// ---------------------------------------------------------------------------------------------
+
+/// Everything outside the node a poll could touch, plus the node's observable state.
+#[derive(Debug, PartialEq)]
+struct Observed {
+    samples: usize,
+    command: u32,
+    brake: bool,
+    address: Option<NodeId>,
+    nmt: protocol::can::nmt::NmtState,
+    drive: DriveState,
+    missed: u8,
+    deadline: Option<u64>,
+}
+
+fn observe(r: &Rig) -> Observed {
+    let j = r.joint.0.borrow();
+    Observed {
+        samples: j[0].samples,
+        command: j[0].command.to_bits(),
+        brake: j[0].brake,
+        address: r.node.address(),
+        nmt: r.node.nmt_state(),
+        drive: r.node.drive_state(),
+        missed: r.node.missed_cycles(),
+        deadline: r.node.next_deadline_us(),
+    }
+}
+
+/// Randomized: the host sends random protocol traffic at random instants; whenever the node has
+/// nothing to receive and `is_idle(now)` holds, a poll must send nothing and change nothing (the
+/// invariant of `Node::next_deadline_us` the emulator's wake-up rule relies on). Frames whose
+/// identifier `accepts_id` rejects never change anything either. Also checks that idle polls do
+/// happen (the check is not vacuous) and that non-idle ones act.
+#[test]
+fn idle_polls_change_nothing_and_rejected_identifiers_are_ignored() {
+    let mut seed = 0x1234_5678_9ABC_DEF1u64;
+    let mut rnd = move |n: u64| {
+        seed ^= seed << 13;
+        seed ^= seed >> 7;
+        seed ^= seed << 17;
+        seed % n
+    };
+    let (mut idle_checked, mut acted) = (0, 0);
+    for run in 0..40 {
+        let quick_stop = [QuickStop::ZeroTorque, QuickStop::Damping, QuickStop::Brake][run % 3];
+        let mut r = rig(Config { quick_stop, heartbeat_ms: 50 + run as u32, cycle_us: 1000 + 500 * (run as u32 % 3), ..Config::default() });
+        for step in 0..600u32 {
+            // Random host traffic.
+            let a = Some(n(1));
+            match rnd(24) {
+                0 => r.host.send(Message::DiscoveryCommand(Command::Assign { serial: 42, address: n(1), first_joint: 0 })),
+                1 => r.host.send(Message::DiscoveryCommand(Command::Reset)),
+                2 => r.host.send(Message::Nmt(NmtCommand { cs: NmtCs::Start, node: None })),
+                3 => r.host.send(Message::Nmt(NmtCommand { cs: [NmtCs::Stop, NmtCs::EnterPreOperational, NmtCs::ResetCommunication][rnd(3) as usize], node: None })),
+                4 | 5 => {
+                    let c = [DriveControl::Shutdown, DriveControl::EnableOperation, DriveControl::QuickStop, DriveControl::FaultReset, DriveControl::DisableVoltage][rnd(5) as usize];
+                    r.host.send(Message::DriveControl(a.filter(|_| rnd(2) == 0), c));
+                }
+                6..=9 => r.host.send(Message::Sync(Sync { counter: (step % 256) as u8 })),
+                10..=13 => r.host.send(Message::ClassicCommand(ClassicCommand { frame: 0, setpoints: heapless::Vec::from_slice(&[rnd(2000) as i16 - 1000, 0, 0, 0]).unwrap() })),
+                14 => r.host.send(Message::Request(n(1), Request::UploadInit { block_size: 1 + rnd(20) as u8 })),
+                15 => r.host.send(Message::Request(n(1), Request::BlockAck { ack_seq: rnd(8) as u8, block_size: 1 + rnd(20) as u8 })),
+                16 => r.host.send(Message::DiscoveryCommand(Command::Query)),
+                17 => {
+                    // A frame some node would never act on: must change nothing, in any state.
+                    let id = loop {
+                        let id = rnd(0x800) as u16;
+                        if !crate::node::accepts_id(id) {
+                            break id;
+                        }
+                    };
+                    let len = rnd(9) as usize;
+                    let data: Vec<u8> = (0..len).map(|_| rnd(256) as u8).collect();
+                    r.host.recv();
+                    let before = observe(&r);
+                    r.node.handle_frame(id, &data);
+                    assert_eq!(observe(&r), before, "frame {id:#x} {data:?} rejected by accepts_id changed the node");
+                    assert!(r.host.recv().is_empty(), "frame {id:#x} rejected by accepts_id made the node send");
+                }
+                _ => {}
+            }
+            let v = [0.0, 0.005, 0.3, 1.0][rnd(4) as usize];
+            r.joint.set(0.1, v);
+            // Up to 4 polls at random instants.
+            for _ in 0..1 + rnd(4) {
+                let now = r.clock.0.get();
+                match (rnd(3), r.node.next_deadline_us()) {
+                    // Right before or right at the deadline: the boundary the invariant is about.
+                    (0, Some(t)) if t > now => r.clock.0.set(t - rnd(2)),
+                    _ => r.clock.advance([0, 1, 50, 100, 100, 400, 1000, 3000][rnd(8) as usize]),
+                }
+                let rx_empty = r.bus.borrow().queues[r.node.bus_mut().me].is_empty();
+                let now = r.clock.0.get();
+                if rx_empty && r.node.is_idle(now) {
+                    r.host.recv();
+                    let before = observe(&r);
+                    r.node.poll();
+                    assert_eq!(observe(&r), before, "run {run} step {step}: an idle poll at {now} µs changed the node");
+                    assert!(r.host.recv().is_empty(), "run {run} step {step}: an idle poll at {now} µs sent frames");
+                    idle_checked += 1;
+                } else {
+                    r.node.poll();
+                    acted += 1;
+                }
+            }
+        }
+    }
+    assert!(idle_checked > 1000 && acted > 1000, "idle {idle_checked}, acted {acted}");
+}
+
+#[test]
+fn deadlines_of_heartbeat_watchdog_and_stop_reaction() {
+    let mut r = rig(Config { heartbeat_ms: 100, ..Config::default() });
+    assert_eq!(r.node.next_deadline_us(), None, "unaddressed and idle: never");
+    r.assign();
+    assert_eq!(r.node.next_deadline_us(), Some(100_000), "next heartbeat");
+    assert!(r.node.is_idle(99_999) && !r.node.is_idle(100_000));
+    r.nmt(NmtCs::Start);
+    r.drive(DriveControl::Shutdown);
+    r.drive(DriveControl::EnableOperation);
+    let (_, limit) = r.node.config().watchdog();
+    assert_eq!(r.node.next_deadline_us(), Some(limit + 1), "watchdog (last valid command at 0)");
+    r.clock.advance(limit + 1);
+    r.node.poll();
+    assert_eq!(r.node.drive_state(), DriveState::Fault);
+    // A pending frame: poll now.
+    r.host.send(Message::Sync(Sync { counter: 0 }));
+    r.node.handle_frame(protocol::can::ids::SYNC, &[0]);
+    assert_eq!(r.node.next_deadline_us(), Some(0));
+}
