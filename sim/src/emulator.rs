@@ -27,10 +27,25 @@
 //! [`Emulator::advance`] runs in sub-steps of [`EmulatorOptions::substep_us`] (default 100 µs,
 //! i.e. the plant at 10 kHz): step the plant over the sub-step with the torques held from the
 //! last commands, advance the bus to the end of the sub-step (arbitration, delivery), then poll
-//! every powered node once. Each module runs in its own thread; the emulator hands each thread one
-//! poll per sub-step and waits until all have finished (a barrier), so all nodes act at the same
-//! virtual instant and the run is deterministic: the bus orders their frames by identifier, and
-//! every thread touches only its own node and its own joints' torques.
+//! the powered nodes that have something to do (below). Each module runs in its own thread; the
+//! emulator hands each woken thread one poll (a `Job::Poll`, no allocation) and waits until all
+//! have finished (a barrier), so all nodes act at the same virtual instant and the run is
+//! deterministic: the bus orders their frames by identifier, and every thread touches only its own
+//! node and its own joints' torques.
+//!
+//! **Wake-up rule.** A powered node is polled in a sub-step iff (a) its endpoint has a classic
+//! frame or an overrun error to receive ([`Bus::rx_ready`]), or (b) the sub-step's end time has
+//! reached the node's [`Node::next_deadline_us`], which its thread reports after every job: `0`
+//! while it has frames queued for the bus or upload segments to queue, else the earliest of its
+//! next heartbeat, its time-based command watchdog and its stop-reaction tick. By the invariant
+//! documented (and tested) on [`Node::next_deadline_us`], every poll skipped would have done
+//! nothing, so a run gives the same frames and plant states as one polling every node every
+//! sub-step ([`EmulatorOptions::poll_every_substep`], the reference the test
+//! `skipping_idle_polls_changes_no_frame_and_no_plant_state` compares with). Each node's
+//! endpoint also has an acceptance filter ([`firmware::node::accepts_id`]): other nodes'
+//! feedback, heartbeats, emergencies, responses, upload segments and discovery replies, which a
+//! node drops in every state, never reach its queue, so they do not wake it. A sub-step in which
+//! no node is woken costs the plant step and the bus only.
 //!
 //! # Plugging
 //!
@@ -41,7 +56,8 @@
 //! modules `..=k` back: each powers up with a new node reading its flash (boot, silent until its
 //! enable-in is asserted). [`Emulator::power_cycle`]`(k)` does both for module `k` alone.
 
-use crate::bus::{Bus, BusClock, BusTiming, Endpoint, Ideal, Medium};
+use crate::bus::{Bus, BusClock, BusTiming, CanFrame, Endpoint, Ideal, Medium, NodeIndex};
+use embedded_can::Frame as _;
 use crate::plant::{Plant, PlantError, PlantOptions};
 use firmware::store::{Aligned, Key, BUFFER_SLACK};
 use firmware::{Aux, ChainPort, Config, ControlMode, JointIo, JointSample, Node, RamFlash, SensorFault, Store};
@@ -50,6 +66,7 @@ use protocol::can::ids::NodeId;
 use protocol::can::nmt::NmtState;
 use protocol::{JointType, ModuleData, ModuleRecord, Unit, MAX_RECORD_LEN};
 use std::sync::mpsc;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 
@@ -76,6 +93,9 @@ pub struct EmulatorOptions {
     pub encoder_noise: f64,
     /// Seed of the encoder noise.
     pub seed: u64,
+    /// Reference mode: poll every powered node at every sub-step and install no acceptance
+    /// filters (the behaviour before the wake-up rule; slower, for equivalence tests).
+    pub poll_every_substep: bool,
 }
 
 impl Default for EmulatorOptions {
@@ -88,6 +108,7 @@ impl Default for EmulatorOptions {
             encoder_counts: 65_536.0,
             encoder_noise: 0.0,
             seed: 1,
+            poll_every_substep: false,
         }
     }
 }
@@ -237,12 +258,30 @@ struct Slot<M: Medium> {
     flash: Option<Flash>,
 }
 
-type Job<M> = Box<dyn FnOnce(&mut Slot<M>) + Send>;
+/// One job for a module thread: the per-sub-step poll (no allocation), or anything else.
+enum Job<M: Medium> {
+    Poll,
+    Run(Box<dyn FnOnce(&mut Slot<M>) + Send>),
+}
+
+/// `next_deadline_us` of a node, `u64::MAX` for none (or no node).
+const NEVER: u64 = u64::MAX;
 
 struct ModuleThread<M: Medium> {
     jobs: mpsc::Sender<Job<M>>,
-    done: mpsc::Receiver<()>,
+    /// After every job: the node's [`Node::next_deadline_us`] (`NEVER` for none).
+    done: mpsc::Receiver<u64>,
     thread: Option<JoinHandle<()>>,
+    /// The last deadline `done` reported.
+    deadline: AtomicU64,
+    /// Bus index of the module's current endpoint.
+    endpoint: NodeIndex,
+}
+
+/// The acceptance filter of every node's endpoint: what [`firmware::node::accepts_id`] lets
+/// through (standard data frames only, as [`Node::poll`] takes).
+fn node_filter(f: &CanFrame) -> bool {
+    !f.is_remote_frame() && f.standard_id().is_some_and(firmware::node::accepts_id)
 }
 
 /// Everything needed to power a module up.
@@ -263,6 +302,15 @@ pub struct Emulator<M: Medium + 'static = Ideal> {
     specs: Vec<ModuleSpec>,
     options: EmulatorOptions,
     tau: Vec<f64>,
+    /// Reused per sub-step: powered modules, their endpoints, receive-ready flags, woken modules.
+    powered: Vec<usize>,
+    endpoints: Vec<NodeIndex>,
+    rx_ready: Vec<bool>,
+    woken: Vec<usize>,
+    /// Polls handed to module threads so far.
+    polls: u64,
+    /// Reused by the brake hold of `step_plant`: q before the step, q, q̇, θ, θ̇.
+    brake_buf: [Vec<f64>; 5],
 }
 
 fn copy_flash(f: &Flash) -> Flash {
@@ -334,22 +382,43 @@ impl<M: Medium + 'static> Emulator<M> {
         let mut threads = Vec::new();
         for (k, flash) in flashes.into_iter().enumerate() {
             let (jobs, rx) = mpsc::channel::<Job<M>>();
-            let (done_tx, done) = mpsc::channel();
+            let (done_tx, done) = mpsc::channel::<u64>();
             let thread = std::thread::Builder::new()
                 .name(format!("module-{k}"))
                 .spawn(move || {
                     let mut slot = Slot { node: None, flash: Some(flash) };
                     while let Ok(job) = rx.recv() {
-                        job(&mut slot);
-                        if done_tx.send(()).is_err() {
+                        match job {
+                            Job::Poll => {
+                                if let Some(n) = slot.node.as_mut() {
+                                    n.poll();
+                                }
+                            }
+                            Job::Run(f) => f(&mut slot),
+                        }
+                        let deadline = slot.node.as_ref().and_then(|n| n.next_deadline_us()).unwrap_or(NEVER);
+                        if done_tx.send(deadline).is_err() {
                             break;
                         }
                     }
                 })
                 .expect("spawn module thread");
-            threads.push(ModuleThread { jobs, done, thread: Some(thread) });
+            threads.push(ModuleThread { jobs, done, thread: Some(thread), deadline: AtomicU64::new(NEVER), endpoint: 0 });
         }
-        let mut emu = Emulator { bus, world, threads, specs, options, tau: vec![0.0; n] };
+        let mut emu = Emulator {
+            bus,
+            world,
+            threads,
+            specs,
+            options,
+            tau: vec![0.0; n],
+            powered: Vec::new(),
+            endpoints: Vec::new(),
+            rx_ready: Vec::new(),
+            woken: Vec::new(),
+            polls: 0,
+            brake_buf: Default::default(),
+        };
         for k in 0..assembly.len() {
             emu.power_on(k);
         }
@@ -361,17 +430,21 @@ impl<M: Medium + 'static> Emulator<M> {
         let (tx, rx) = mpsc::channel();
         let t = &self.threads[k];
         t.jobs
-            .send(Box::new(move |s: &mut Slot<M>| {
+            .send(Job::Run(Box::new(move |s: &mut Slot<M>| {
                 let _ = tx.send(f(s));
-            }))
+            })))
             .expect("module thread alive");
-        t.done.recv().expect("module thread alive");
+        t.deadline.store(t.done.recv().expect("module thread alive"), Ordering::Relaxed);
         rx.recv().expect("job ran")
     }
 
     fn power_on(&mut self, k: usize) {
         let spec = self.specs[k].clone();
-        let ep = self.bus.endpoint();
+        let mut ep = self.bus.endpoint();
+        if !self.options.poll_every_substep {
+            ep.set_acceptance_filter(Some(node_filter));
+        }
+        self.threads[k].endpoint = ep.index();
         let clock = self.bus.clock();
         let chain = EmuChain { world: self.world.clone(), k, outputs: spec.outputs };
         let joints = EmuJoints {
@@ -407,6 +480,11 @@ impl<M: Medium + 'static> Emulator<M> {
         }
     }
 
+    /// Node polls handed to the module threads so far (a measure of the wake-up rule's effect).
+    pub fn polls(&self) -> u64 {
+        self.polls
+    }
+
     /// Number of modules.
     pub fn modules(&self) -> usize {
         self.specs.len()
@@ -436,14 +514,20 @@ impl<M: Medium + 'static> Emulator<M> {
 
     fn step_plant(&mut self, dt: f64) {
         let mut w = lock(&self.world);
-        let q_before = w.plant.q().to_vec();
         self.tau.copy_from_slice(&w.tau);
         let World { plant, brake, .. } = &mut *w;
+        let braked = brake.iter().any(|b| *b);
+        let [q_before, q, qd, theta, theta_d] = &mut self.brake_buf;
+        if braked {
+            q_before.clear();
+            q_before.extend_from_slice(plant.q());
+        }
         plant.step(&self.tau, dt);
-        if brake.iter().any(|b| *b) {
-            let mut q = plant.q().to_vec();
-            let mut qd = plant.qd().to_vec();
-            let (theta, theta_d) = (plant.theta().to_vec(), plant.theta_d().to_vec());
+        if braked {
+            for (v, s) in [(&mut *q, plant.q()), (&mut *qd, plant.qd()), (&mut *theta, plant.theta()), (&mut *theta_d, plant.theta_d())] {
+                v.clear();
+                v.extend_from_slice(s);
+            }
             for j in 0..q.len() {
                 if brake[j] {
                     q[j] = q_before[j];
@@ -451,26 +535,40 @@ impl<M: Medium + 'static> Emulator<M> {
                 }
             }
             // `set_state` also resets the motor side of elastic joints: put it back.
-            plant.set_state(&q, &qd);
-            plant.set_motor_state(&theta, &theta_d);
+            plant.set_state(q, qd);
+            plant.set_motor_state(theta, theta_d);
         }
     }
 
-    fn poll_all(&self) {
-        let powered: Vec<usize> = {
+    /// Polls the powered nodes that have something to do at this instant (the wake-up rule of
+    /// the module doc) and waits for them.
+    fn poll_all(&mut self) {
+        {
             let w = lock(&self.world);
-            (0..self.specs.len()).filter(|&k| w.plugged[k]).collect()
-        };
-        for &k in &powered {
-            let job: Job<M> = Box::new(|s: &mut Slot<M>| {
-                if let Some(n) = s.node.as_mut() {
-                    n.poll();
-                }
-            });
-            self.threads[k].jobs.send(job).expect("module thread alive");
+            self.powered.clear();
+            self.powered.extend((0..self.specs.len()).filter(|&k| w.plugged[k]));
         }
-        for &k in &powered {
-            self.threads[k].done.recv().expect("module thread alive");
+        self.woken.clear();
+        if self.options.poll_every_substep {
+            self.woken.extend_from_slice(&self.powered);
+        } else {
+            let now = self.bus.now_us();
+            self.endpoints.clear();
+            self.endpoints.extend(self.powered.iter().map(|&k| self.threads[k].endpoint));
+            self.bus.rx_ready(&self.endpoints, &mut self.rx_ready);
+            for (i, &k) in self.powered.iter().enumerate() {
+                if self.rx_ready[i] || self.threads[k].deadline.load(Ordering::Relaxed) <= now {
+                    self.woken.push(k);
+                }
+            }
+        }
+        self.polls += self.woken.len() as u64;
+        for &k in &self.woken {
+            self.threads[k].jobs.send(Job::Poll).expect("module thread alive");
+        }
+        for &k in &self.woken {
+            let t = &self.threads[k];
+            t.deadline.store(t.done.recv().expect("module thread alive"), Ordering::Relaxed);
         }
     }
 

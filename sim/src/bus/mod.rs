@@ -33,7 +33,10 @@
 //! of higher priority than the lowest-priority pending one displaces it (`Ok(Some(displaced))`,
 //! as `embedded-can` specifies), otherwise `WouldBlock`. Receive side: [`RX_QUEUE`] frames per
 //! kind; an overflow loses the new frame and the next `receive` reports
-//! [`embedded_can::ErrorKind::Overrun`] once.
+//! [`embedded_can::ErrorKind::Overrun`] once. An endpoint may install an acceptance filter
+//! ([`Endpoint::set_acceptance_filter`], as a controller's filter banks): classic frames it
+//! rejects are never queued; [`Bus::rx_ready`] / [`Endpoint::rx_ready`] tell whether a receive
+//! would return something.
 
 pub mod candump;
 pub mod fault;
@@ -365,7 +368,13 @@ struct Port {
     received: u64,
     /// Unplugged or powered off ([`Endpoint::detach`]): receives nothing, sends nothing.
     detached: bool,
+    /// Acceptance filter of classic frames ([`Endpoint::set_acceptance_filter`]).
+    filter: Option<AcceptanceFilter>,
 }
+
+/// A receive acceptance filter: classic frames for which it returns `false` are not received
+/// (as a CAN controller's identifier filter banks; see [`Endpoint::set_acceptance_filter`]).
+pub type AcceptanceFilter = fn(&CanFrame) -> bool;
 
 struct Core<M> {
     timing: BusTiming,
@@ -449,6 +458,9 @@ impl<M: Medium> Core<M> {
                     continue;
                 }
                 let p = &mut self.ports[i];
+                if !t.frame.fd && p.filter.is_some_and(|accept| !accept(&t.frame)) {
+                    continue;
+                }
                 let q = if t.frame.fd { &mut p.rx_fd } else { &mut p.rx };
                 if q.len() >= RX_QUEUE {
                     p.overrun = true;
@@ -638,6 +650,14 @@ impl<M: Medium> Bus<M> {
         f(&mut self.lock().medium)
     }
 
+    /// Per endpoint of `nodes`, whether a classic `receive` would return something (a frame or
+    /// an overrun error), under one lock; written to `out` (resized to `nodes.len()`).
+    pub fn rx_ready(&self, nodes: &[NodeIndex], out: &mut Vec<bool>) {
+        let c = self.lock();
+        out.clear();
+        out.extend(nodes.iter().map(|&i| c.ports.get(i).is_some_and(|p| !p.rx.is_empty() || p.overrun)));
+    }
+
     /// A [`firmware::Clock`] reading this bus's virtual time.
     pub fn clock(&self) -> BusClock<M> {
         BusClock { bus: self.clone() }
@@ -727,6 +747,21 @@ impl<M: Medium> Endpoint<M> {
     pub fn counters(&self) -> (u64, u64) {
         let c = self.bus.lock();
         (c.ports[self.me].sent, c.ports[self.me].received)
+    }
+
+    /// Installs (`Some`) or removes (`None`) the receive acceptance filter of classic frames: a
+    /// frame it rejects is not queued, not counted as received and cannot overrun the queue (FD
+    /// frames are not filtered). Takes effect for deliveries from now on.
+    pub fn set_acceptance_filter(&mut self, filter: Option<AcceptanceFilter>) {
+        self.bus.lock().ports[self.me].filter = filter;
+    }
+
+    /// Whether a classic [`embedded_can::nb::Can::receive`] would return something now (a frame
+    /// or an overrun error).
+    pub fn rx_ready(&self) -> bool {
+        let c = self.bus.lock();
+        let p = &c.ports[self.me];
+        !p.rx.is_empty() || p.overrun
     }
 
     /// Frames waiting in this endpoint's mailboxes.

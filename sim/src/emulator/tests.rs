@@ -188,7 +188,7 @@ fn modules_boot_up_only_when_enabled_in_chain_order() {
 }
 
 /// Uploads module `address`'s record over the transfer protocol.
-fn upload(emu: &mut Emulator, host: &mut Host, address: NodeId) -> (Vec<u8>, u32) {
+fn upload<M: Medium + 'static>(emu: &mut Emulator<M>, host: &mut Host<M>, address: NodeId) -> (Vec<u8>, u32) {
     let mut log = Vec::new();
     host.send(Message::Request(address, Request::UploadInit { block_size: 16 }));
     let (len, bs) = host
@@ -267,7 +267,7 @@ fn enabled_arm() -> (Emulator, Host) {
 
 /// One 2 ms cycle: SYNC `c`, then the set-points (Q15 of torque_max); returns the feedback per
 /// address with the plant's q at every sub-step boundary of the cycle.
-fn cycle(emu: &mut Emulator, host: &mut Host, c: u8, setpoints: [i16; 3]) -> (Vec<(u8, Feedback)>, Vec<Vec<f64>>) {
+fn cycle<M: Medium + 'static>(emu: &mut Emulator<M>, host: &mut Host<M>, c: u8, setpoints: [i16; 3]) -> (Vec<(u8, Feedback)>, Vec<Vec<f64>>) {
     host.send(Message::Sync(Sync { counter: c }));
     host.send(Message::ClassicCommand(ClassicCommand { frame: 0, setpoints: protocol::heapless::Vec::from_slice(&setpoints).unwrap() }));
     let mut fb = Vec::new();
@@ -484,4 +484,92 @@ fn a_capture_around_the_emulator_bus_records_the_boot_ups_in_chain_order() {
     assert_eq!(boots, [1, 2, 3], "{text}");
     // The host's own frames are on the capture too (it records the wire).
     assert!(msgs.iter().any(|m| matches!(m, Message::DiscoveryCommand(Command::Query))));
+}
+
+/// Bit patterns of the plant state and drive torques.
+fn plant_bits<M: Medium + 'static>(emu: &Emulator<M>) -> Vec<u64> {
+    emu.q().iter().chain(emu.qd().iter()).chain(emu.drive_torque().iter()).map(|x| x.to_bits()).chain(emu.brakes().iter().map(|b| *b as u64)).collect()
+}
+
+/// Everything observable of one scripted run: the wire (candump text with timestamps), what the
+/// host received (with timestamps), the plant state and drive torques every 500 µs, the number of
+/// polls handed out. Discovery, record upload, enable, torque cycles, a silent bus (watchdog,
+/// damping fault reaction), fault reset and re-enable, NMT stop (quick stop ending at standstill),
+/// heartbeats, unplugging and plugging; encoder noise on.
+fn scripted_run(poll_every_substep: bool) -> (String, Vec<(u64, Message)>, Vec<Vec<u64>>, u64) {
+    let out = SharedBuf::default();
+    let medium = crate::bus::candump::Capture::new(Ideal, out.clone());
+    let node = Config { quick_stop: firmware::QuickStop::Damping, damping: 3.0, heartbeat_ms: 40, ..Config::default() };
+    let options = EmulatorOptions { node, encoder_noise: 1.5, seed: 7, poll_every_substep, ..Default::default() };
+    let mut emu = Emulator::with_medium(&scara3(), options, medium).unwrap();
+    let mut host = Host::new(&emu);
+    let mut plant = Vec::new();
+    let mut log = Vec::new();
+    let run = |emu: &mut Emulator<_>, host: &mut Host<_>, us: u64, plant: &mut Vec<Vec<u64>>, log: &mut Vec<(u64, Message)>| {
+        for _ in 0..us / 500 {
+            emu.advance(500);
+            plant.push(plant_bits(emu));
+            log.extend(host.recv());
+        }
+    };
+    run(&mut emu, &mut host, 20_000, &mut plant, &mut log);
+    let (found, l) = discover(&mut emu, &mut host);
+    log.extend(l);
+    assert_eq!(found.len(), 3);
+    let (bytes, _) = upload(&mut emu, &mut host, found[1].address);
+    assert!(!bytes.is_empty());
+    host.send(Message::Nmt(NmtCommand { cs: NmtCs::Start, node: None }));
+    run(&mut emu, &mut host, 1_000, &mut plant, &mut log);
+    let enable = |emu: &mut Emulator<_>, host: &mut Host<_>, plant: &mut Vec<Vec<u64>>, log: &mut Vec<(u64, Message)>| {
+        for c in [DriveControl::FaultReset, DriveControl::Shutdown, DriveControl::EnableOperation] {
+            host.send(Message::DriveControl(None, c));
+            emu.advance(700);
+            plant.push(plant_bits(emu));
+            log.extend(host.recv());
+        }
+    };
+    enable(&mut emu, &mut host, &mut plant, &mut log);
+    for c in 0..30u8 {
+        let (fb, qs) = cycle(&mut emu, &mut host, c, [600, -400, 300]);
+        assert_eq!(fb.len(), 3);
+        plant.extend(qs.iter().map(|q| q.iter().map(|x| x.to_bits()).collect()));
+    }
+    // Silent bus: watchdog, damping fault reaction driven by the node's own ticks.
+    run(&mut emu, &mut host, 30_000, &mut plant, &mut log);
+    let states: Vec<DriveState> = (0..3).map(|k| emu.node_state(k).unwrap().2).collect();
+    assert_eq!(states, [DriveState::Fault; 3], "the watchdog tripped");
+    enable(&mut emu, &mut host, &mut plant, &mut log);
+    for c in 30..40u8 {
+        cycle(&mut emu, &mut host, c, [-600, 400, 0]);
+    }
+    host.send(Message::Nmt(NmtCommand { cs: NmtCs::Stop, node: None }));
+    run(&mut emu, &mut host, 60_000, &mut plant, &mut log);
+    host.send(Message::Nmt(NmtCommand { cs: NmtCs::EnterPreOperational, node: None }));
+    run(&mut emu, &mut host, 100_000, &mut plant, &mut log);
+    emu.unplug(2);
+    run(&mut emu, &mut host, 100_000, &mut plant, &mut log);
+    emu.plug(2);
+    run(&mut emu, &mut host, 100_000, &mut plant, &mut log);
+    let text = String::from_utf8(out.0.lock().unwrap().clone()).unwrap();
+    (text, log, plant, emu.polls())
+}
+
+#[test]
+fn skipping_idle_polls_changes_no_frame_and_no_plant_state() {
+    let (wire_ref, log_ref, plant_ref, polls_ref) = scripted_run(true);
+    let (wire, log, plant, polls) = scripted_run(false);
+    assert!(wire_ref.lines().count() > 250, "a busy run: {} frames", wire_ref.lines().count());
+    assert!(log_ref.iter().any(|(_, m)| matches!(m, Message::Emergency(_, e) if e.code == ErrorCode::COMMAND_TIMEOUT)));
+    // Identical frames (identifiers, data, timestamps) on the wire and at the host.
+    for (i, (a, b)) in wire_ref.lines().zip(wire.lines()).enumerate() {
+        assert_eq!(a, b, "wire frame {i} differs");
+    }
+    assert_eq!(wire_ref.lines().count(), wire.lines().count());
+    assert_eq!(log_ref, log);
+    // Identical plant state, bit for bit.
+    assert_eq!(plant_ref.len(), plant.len());
+    for (i, (a, b)) in plant_ref.iter().zip(&plant).enumerate() {
+        assert_eq!(a, b, "plant state {i} differs");
+    }
+    assert!(polls * 3 < polls_ref, "most polls skipped: {polls} of {polls_ref}");
 }
