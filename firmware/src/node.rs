@@ -543,9 +543,24 @@ impl<B: Can, F: NorFlash, P: ChainPort, K: Clock, J: JointIo, const N: usize> No
     /// The value changes only in `poll`, `handle_frame`, `bus_off` and the setters: read it again
     /// after calling any of them.
     pub fn next_deadline_us(&self) -> Option<u64> {
-        if !self.tx.is_empty() {
+        if self.transmit_queued() {
             return Some(0);
         }
+        self.timer_deadline_us()
+    }
+
+    /// Whether frames wait in the software transmit queue. `poll` hands the head to `transmit`
+    /// and stops at the first `WouldBlock` with the head back in place (a displaced frame becomes
+    /// the new head): so while the controller's mailboxes stay as they were after a `poll` that
+    /// left frames queued with every mailbox full (and the controller on the bus), another `poll`
+    /// would get `WouldBlock` again and change nothing on the transmit side.
+    pub fn transmit_queued(&self) -> bool {
+        !self.tx.is_empty()
+    }
+
+    /// [`Node::next_deadline_us`] without the frames already queued ([`Node::transmit_queued`]):
+    /// `Some(0)` while an upload block has segments left to queue, else the earliest timer.
+    pub fn timer_deadline_us(&self) -> Option<u64> {
         if let (Some(_), Some(u)) = (self.address, self.upload) {
             if u.next <= u.sent {
                 return Some(0);

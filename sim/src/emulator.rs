@@ -34,12 +34,14 @@
 //! node and its own joints' torques.
 //!
 //! **Wake-up rule.** A powered node is polled in a sub-step iff (a) its endpoint has a classic
-//! frame or an overrun error to receive ([`Bus::rx_ready`]), or (b) the sub-step's end time has
-//! reached the node's [`Node::next_deadline_us`], which its thread reports after every job: `0`
-//! while it has frames queued for the bus or upload segments to queue, else the earliest of its
-//! next heartbeat, its time-based command watchdog and its stop-reaction tick. By the invariant
-//! documented (and tested) on [`Node::next_deadline_us`], every poll skipped would have done
-//! nothing, so a run gives the same frames and plant states as one polling every node every
+//! frame or an overrun error to receive ([`Bus::port_state`]), or (b) the sub-step's end time has
+//! reached the node's [`Node::timer_deadline_us`] (`0` while upload segments wait to be queued,
+//! else the earliest of its next heartbeat, its time-based command watchdog and its
+//! stop-reaction tick), or (c) it has frames queued for the bus ([`Node::transmit_queued`]) and
+//! its last poll did not leave them stalled behind full mailboxes — or the mailboxes changed since
+//! (one of its frames won arbitration). The thread reports deadline and queue after every job. By
+//! the invariants documented (and tested) on [`Node::next_deadline_us`] and
+//! [`Node::transmit_queued`], every poll skipped would have done nothing, so a run gives the same frames and plant states as one polling every node every
 //! sub-step ([`EmulatorOptions::poll_every_substep`], the reference the test
 //! `skipping_idle_polls_changes_no_frame_and_no_plant_state` compares with). Each node's
 //! endpoint also has an acceptance filter ([`firmware::node::accepts_id`]): other nodes'
@@ -56,7 +58,7 @@
 //! modules `..=k` back: each powers up with a new node reading its flash (boot, silent until its
 //! enable-in is asserted). [`Emulator::power_cycle`]`(k)` does both for module `k` alone.
 
-use crate::bus::{Bus, BusClock, BusTiming, CanFrame, Endpoint, Ideal, Medium, NodeIndex};
+use crate::bus::{Bus, BusClock, BusTiming, CanFrame, Endpoint, Ideal, Medium, NodeIndex, PortState};
 use embedded_can::Frame as _;
 use crate::plant::{Plant, PlantError, PlantOptions};
 use firmware::store::{Aligned, Key, BUFFER_SLACK};
@@ -66,7 +68,7 @@ use protocol::can::ids::NodeId;
 use protocol::can::nmt::NmtState;
 use protocol::{JointType, ModuleData, ModuleRecord, Unit, MAX_RECORD_LEN};
 use std::sync::mpsc;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 
@@ -264,18 +266,30 @@ enum Job<M: Medium> {
     Run(Box<dyn FnOnce(&mut Slot<M>) + Send>),
 }
 
-/// `next_deadline_us` of a node, `u64::MAX` for none (or no node).
+/// `timer_deadline_us` of a node, `u64::MAX` for none (or no node); also "not stalled".
 const NEVER: u64 = u64::MAX;
 
 struct ModuleThread<M: Medium> {
     jobs: mpsc::Sender<Job<M>>,
-    /// After every job: the node's [`Node::next_deadline_us`] (`NEVER` for none).
-    done: mpsc::Receiver<u64>,
+    /// After every job: the node's [`Node::timer_deadline_us`] (`NEVER` for none) and
+    /// [`Node::transmit_queued`].
+    done: mpsc::Receiver<(u64, bool)>,
     thread: Option<JoinHandle<()>>,
-    /// The last deadline `done` reported.
+    /// The last report of `done`.
     deadline: AtomicU64,
+    tx_queued: AtomicBool,
+    /// The endpoint's `tx_epoch` after the last poll if that poll left frames queued with every
+    /// mailbox full (transmit stalled), else `NEVER`.
+    stalled: AtomicU64,
     /// Bus index of the module's current endpoint.
     endpoint: NodeIndex,
+}
+
+impl<M: Medium> ModuleThread<M> {
+    fn report(&self, (deadline, tx_queued): (u64, bool)) {
+        self.deadline.store(deadline, Ordering::Relaxed);
+        self.tx_queued.store(tx_queued, Ordering::Relaxed);
+    }
 }
 
 /// The acceptance filter of every node's endpoint: what [`firmware::node::accepts_id`] lets
@@ -305,7 +319,7 @@ pub struct Emulator<M: Medium + 'static = Ideal> {
     /// Reused per sub-step: powered modules, their endpoints, receive-ready flags, woken modules.
     powered: Vec<usize>,
     endpoints: Vec<NodeIndex>,
-    rx_ready: Vec<bool>,
+    ports: Vec<PortState>,
     woken: Vec<usize>,
     /// Polls handed to module threads so far.
     polls: u64,
@@ -382,7 +396,7 @@ impl<M: Medium + 'static> Emulator<M> {
         let mut threads = Vec::new();
         for (k, flash) in flashes.into_iter().enumerate() {
             let (jobs, rx) = mpsc::channel::<Job<M>>();
-            let (done_tx, done) = mpsc::channel::<u64>();
+            let (done_tx, done) = mpsc::channel::<(u64, bool)>();
             let thread = std::thread::Builder::new()
                 .name(format!("module-{k}"))
                 .spawn(move || {
@@ -396,14 +410,14 @@ impl<M: Medium + 'static> Emulator<M> {
                             }
                             Job::Run(f) => f(&mut slot),
                         }
-                        let deadline = slot.node.as_ref().and_then(|n| n.next_deadline_us()).unwrap_or(NEVER);
-                        if done_tx.send(deadline).is_err() {
+                        let report = slot.node.as_ref().map_or((NEVER, false), |n| (n.timer_deadline_us().unwrap_or(NEVER), n.transmit_queued()));
+                        if done_tx.send(report).is_err() {
                             break;
                         }
                     }
                 })
                 .expect("spawn module thread");
-            threads.push(ModuleThread { jobs, done, thread: Some(thread), deadline: AtomicU64::new(NEVER), endpoint: 0 });
+            threads.push(ModuleThread { jobs, done, thread: Some(thread), deadline: AtomicU64::new(NEVER), tx_queued: AtomicBool::new(false), stalled: AtomicU64::new(NEVER), endpoint: 0 });
         }
         let mut emu = Emulator {
             bus,
@@ -414,7 +428,7 @@ impl<M: Medium + 'static> Emulator<M> {
             tau: vec![0.0; n],
             powered: Vec::new(),
             endpoints: Vec::new(),
-            rx_ready: Vec::new(),
+            ports: Vec::new(),
             woken: Vec::new(),
             polls: 0,
             brake_buf: Default::default(),
@@ -434,7 +448,8 @@ impl<M: Medium + 'static> Emulator<M> {
                 let _ = tx.send(f(s));
             })))
             .expect("module thread alive");
-        t.deadline.store(t.done.recv().expect("module thread alive"), Ordering::Relaxed);
+        t.report(t.done.recv().expect("module thread alive"));
+        t.stalled.store(NEVER, Ordering::Relaxed);
         rx.recv().expect("job ran")
     }
 
@@ -555,9 +570,11 @@ impl<M: Medium + 'static> Emulator<M> {
             let now = self.bus.now_us();
             self.endpoints.clear();
             self.endpoints.extend(self.powered.iter().map(|&k| self.threads[k].endpoint));
-            self.bus.rx_ready(&self.endpoints, &mut self.rx_ready);
+            self.bus.port_state(&self.endpoints, &mut self.ports);
             for (i, &k) in self.powered.iter().enumerate() {
-                if self.rx_ready[i] || self.threads[k].deadline.load(Ordering::Relaxed) <= now {
+                let (t, p) = (&self.threads[k], self.ports[i]);
+                let transmit = t.tx_queued.load(Ordering::Relaxed) && t.stalled.load(Ordering::Relaxed) != p.tx_epoch;
+                if p.rx_ready || transmit || t.deadline.load(Ordering::Relaxed) <= now {
                     self.woken.push(k);
                 }
             }
@@ -568,7 +585,17 @@ impl<M: Medium + 'static> Emulator<M> {
         }
         for &k in &self.woken {
             let t = &self.threads[k];
-            t.deadline.store(t.done.recv().expect("module thread alive"), Ordering::Relaxed);
+            t.report(t.done.recv().expect("module thread alive"));
+        }
+        // Transmit stalls: frames left queued behind full mailboxes wait for the mailboxes to
+        // change (a frame of theirs wins arbitration) unless something else wakes the node.
+        self.endpoints.clear();
+        self.endpoints.extend(self.woken.iter().map(|&k| self.threads[k].endpoint));
+        self.bus.port_state(&self.endpoints, &mut self.ports);
+        for (i, &k) in self.woken.iter().enumerate() {
+            let (t, p) = (&self.threads[k], self.ports[i]);
+            let stalled = t.tx_queued.load(Ordering::Relaxed) && p.tx_full;
+            t.stalled.store(if stalled { p.tx_epoch } else { NEVER }, Ordering::Relaxed);
         }
     }
 

@@ -35,8 +35,8 @@
 //! kind; an overflow loses the new frame and the next `receive` reports
 //! [`embedded_can::ErrorKind::Overrun`] once. An endpoint may install an acceptance filter
 //! ([`Endpoint::set_acceptance_filter`], as a controller's filter banks): classic frames it
-//! rejects are never queued; [`Bus::rx_ready`] / [`Endpoint::rx_ready`] tell whether a receive
-//! would return something.
+//! rejects are never queued; [`Bus::port_state`] / [`Endpoint::rx_ready`] tell whether a receive
+//! would return something and whether the mailboxes are full or changed.
 
 pub mod candump;
 pub mod fault;
@@ -370,6 +370,19 @@ struct Port {
     detached: bool,
     /// Acceptance filter of classic frames ([`Endpoint::set_acceptance_filter`]).
     filter: Option<AcceptanceFilter>,
+    /// Counts every change of `tx` (queued, displaced, won arbitration, discarded).
+    tx_epoch: u64,
+}
+
+/// What [`Bus::port_state`] reports of an endpoint.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct PortState {
+    /// A classic `receive` would return something (a frame or an overrun error).
+    pub rx_ready: bool,
+    /// Every transmit mailbox is taken, and the endpoint is attached and not bus-off.
+    pub tx_full: bool,
+    /// Changes whenever the transmit mailboxes change.
+    pub tx_epoch: u64,
 }
 
 /// A receive acceptance filter: classic frames for which it returns `false` are not received
@@ -408,7 +421,10 @@ impl<M: Medium> Core<M> {
             self.medium.contender(now).map(|f| (f.priority(), None, f));
         for i in 0..self.ports.len() {
             if self.bus_off(i) {
-                self.ports[i].tx.clear();
+                if !self.ports[i].tx.is_empty() {
+                    self.ports[i].tx.clear();
+                    self.ports[i].tx_epoch += 1;
+                }
                 continue;
             }
             let Some(&(_, f)) = self.ports[i].tx.iter().min_by_key(|(s, f)| (f.priority(), *s)) else { continue };
@@ -422,6 +438,7 @@ impl<M: Medium> Core<M> {
             let port = &mut self.ports[i];
             let k = port.tx.iter().enumerate().min_by_key(|(_, (s, f))| (f.priority(), *s)).map(|(k, _)| k).unwrap();
             port.tx.remove(k);
+            port.tx_epoch += 1;
         }
         let end = now + dur;
         self.in_flight = Some(Transfer { sender, frame: frame.with_timestamp_ns(end), start_ns: now, end_ns: end });
@@ -650,12 +667,18 @@ impl<M: Medium> Bus<M> {
         f(&mut self.lock().medium)
     }
 
-    /// Per endpoint of `nodes`, whether a classic `receive` would return something (a frame or
-    /// an overrun error), under one lock; written to `out` (resized to `nodes.len()`).
-    pub fn rx_ready(&self, nodes: &[NodeIndex], out: &mut Vec<bool>) {
+    /// The [`PortState`] of every endpoint of `nodes`, under one lock; written to `out`.
+    pub fn port_state(&self, nodes: &[NodeIndex], out: &mut Vec<PortState>) {
         let c = self.lock();
         out.clear();
-        out.extend(nodes.iter().map(|&i| c.ports.get(i).is_some_and(|p| !p.rx.is_empty() || p.overrun)));
+        out.extend(nodes.iter().map(|&i| match c.ports.get(i) {
+            Some(p) => PortState {
+                rx_ready: !p.rx.is_empty() || p.overrun,
+                tx_full: p.tx.len() >= TX_MAILBOXES && !p.detached && !c.bus_off(i),
+                tx_epoch: p.tx_epoch,
+            },
+            None => PortState::default(),
+        }));
     }
 
     /// A [`firmware::Clock`] reading this bus's virtual time.
@@ -733,6 +756,7 @@ impl<M: Medium> Endpoint<M> {
         let p = &mut c.ports[self.me];
         p.detached = true;
         p.tx.clear();
+        p.tx_epoch += 1;
         p.rx.clear();
         p.rx_fd.clear();
         p.overrun = false;
@@ -796,6 +820,7 @@ impl<M: Medium> Endpoint<M> {
             displaced = Some(worst);
         }
         port.tx.push((seq, f));
+        port.tx_epoch += 1;
         // Arbitration runs when the clock next advances: every frame queued at the same virtual
         // instant contends.
         Ok(displaced)

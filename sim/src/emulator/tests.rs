@@ -542,6 +542,17 @@ fn scripted_run(poll_every_substep: bool) -> (String, Vec<(u64, Message)>, Vec<V
     for c in 30..40u8 {
         cycle(&mut emu, &mut host, c, [-600, 400, 0]);
     }
+    // A congested bus: SYNC and commands every 400 µs, more frames than fit: feedback waits in
+    // the nodes' queues behind full mailboxes.
+    for c in 40..100u8 {
+        host.send(Message::Sync(Sync { counter: c }));
+        host.send(Message::ClassicCommand(ClassicCommand { frame: 0, setpoints: protocol::heapless::Vec::from_slice(&[100, -100, 50]).unwrap() }));
+        for _ in 0..4 {
+            emu.advance(100);
+            plant.push(plant_bits(&emu));
+            log.extend(host.recv());
+        }
+    }
     host.send(Message::Nmt(NmtCommand { cs: NmtCs::Stop, node: None }));
     run(&mut emu, &mut host, 60_000, &mut plant, &mut log);
     host.send(Message::Nmt(NmtCommand { cs: NmtCs::EnterPreOperational, node: None }));
