@@ -819,3 +819,36 @@ mod candump_props {
         }
     }
 }
+
+#[test]
+fn an_acceptance_filter_keeps_rejected_classic_frames_out_and_port_state_tracks_mailboxes() {
+    let bus = Bus::ideal(CLASSIC_1M);
+    let mut filtered = bus.endpoint();
+    let mut plain = bus.endpoint();
+    let mut tx = bus.endpoint();
+    filtered.set_acceptance_filter(Some(|f: &CanFrame| f.standard_id() == Some(0x080)));
+    let mut st = Vec::new();
+    bus.port_state(&[filtered.index(), tx.index()], &mut st);
+    assert_eq!((st[0].rx_ready, st[1].tx_full), (false, false));
+    let epoch0 = st[1].tx_epoch;
+    for id in [0x181, 0x080, 0x701] {
+        send(&mut tx, std_frame(id, &[1]));
+    }
+    bus.port_state(&[filtered.index(), tx.index()], &mut st);
+    assert!(st[1].tx_full, "three mailboxes taken");
+    assert_ne!(st[1].tx_epoch, epoch0);
+    let full_epoch = st[1].tx_epoch;
+    // A lower-priority frame is refused without changing the mailboxes.
+    assert!(matches!(tx.transmit(&std_frame(0x7FF, &[])), Err(nb::Error::WouldBlock)));
+    bus.port_state(&[tx.index()], &mut st);
+    assert_eq!(st[0].tx_epoch, full_epoch);
+    bus.run_until_idle();
+    bus.port_state(&[filtered.index(), tx.index()], &mut st);
+    assert!(st[0].rx_ready && filtered.rx_ready() && !st[1].tx_full);
+    assert_ne!(st[1].tx_epoch, full_epoch, "frames won arbitration");
+    let ids = |ep: &mut Endpoint| ep.drain().iter().map(|f| f.standard_id().unwrap()).collect::<Vec<_>>();
+    assert_eq!(ids(&mut filtered), [0x080]);
+    assert_eq!(ids(&mut plain), [0x080, 0x181, 0x701]);
+    assert_eq!(filtered.counters().1, 1, "rejected frames are not counted as received");
+    assert!(!filtered.rx_ready());
+}
