@@ -10,12 +10,22 @@
 //! `EmulatorOptions::poll_every_substep` (every node polled every sub-step, no acceptance
 //! filters: the scheme before the wake-up rule). Prints wall time, real-time factor and polls.
 //!
-//! Measured in one session on the shared 2-core build machine (other builds running):
-//! before the change (boxed closure per poll, every node every sub-step) idle 1.1–1.3×; after:
+//! Measured in one session (2026-12-13) on the shared 2-core build machine with other builds
+//! running (load average 6–7, so ±50 % between runs). Before the wake-up rule (commit 056d999:
+//! one boxed closure per node per sub-step, this example's idle scenario only): 1.1×, 1.1×, 1.3×.
+//! After (three runs each; the reference mode is the old polling scheme with the new hand-off):
 //!
 //! ```text
-//! RESULTS_PLACEHOLDER
+//! idle         every sub-step (reference) : real-time factor 1.0x / 1.7x / 0.8x, 8.00 polls/sub-step
+//! idle         wake-up rule               : real-time factor 54x / 52x / 60x,     0.00 polls/sub-step
+//! cyclic 1 kHz every sub-step (reference) : real-time factor 1.2x / 1.8x / 2.1x, 8.00 polls/sub-step
+//! cyclic 1 kHz wake-up rule               : real-time factor 4.5x / 4.6x / 5.6x, 2.75 polls/sub-step
 //! ```
+//!
+//! (On a less loaded moment: cyclic 2.6x → 6.2x.) The 1 kHz cycle of six joints does not fit a
+//! classic 1 Mbit/s bus (≈ 4.9 of 6 feedback frames per cycle get through): feedback waits in the
+//! nodes' queues behind full mailboxes, which no longer wakes them. What still wakes every node
+//! is each SYNC and each command frame (three frames per cycle), one thread hand-off each.
 //!
 //! `cargo run --release -p modrob-sim --example emulator_rtf`
 
