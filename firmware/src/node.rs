@@ -10,6 +10,11 @@
 //! frames at the tail. `embedded-can` frames are classic (≤ 8 bytes); a board with a CAN FD
 //! controller passes the FD command frame to [`Node::handle_frame`] directly.
 //!
+//! A caller may skip polls that cannot do anything: [`Node::next_deadline_us`] (with
+//! [`Node::timer_deadline_us`] / [`Node::transmit_queued`]) says until when a poll with nothing
+//! received is a no-op, and [`accepts_id`] which identifiers a node may act on at all (for the CAN
+//! controller's acceptance filter). The emulator (`modrob-sim`) wakes its node threads by these.
+//!
 //! # States
 //!
 //! * NMT ([`protocol::can::nmt`]): an unaddressed module is pre-operational and silent except
