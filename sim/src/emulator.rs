@@ -260,10 +260,13 @@ struct Slot<M: Medium> {
     flash: Option<Flash>,
 }
 
+/// Work on a module's slot other than the poll.
+type SlotFn<M> = Box<dyn FnOnce(&mut Slot<M>) + Send>;
+
 /// One job for a module thread: the per-sub-step poll (no allocation), or anything else.
 enum Job<M: Medium> {
     Poll,
-    Run(Box<dyn FnOnce(&mut Slot<M>) + Send>),
+    Run(SlotFn<M>),
 }
 
 /// `timer_deadline_us` of a node, `u64::MAX` for none (or no node); also "not stalled".
