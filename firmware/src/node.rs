@@ -10,6 +10,11 @@
 //! frames at the tail. `embedded-can` frames are classic (≤ 8 bytes); a board with a CAN FD
 //! controller passes the FD command frame to [`Node::handle_frame`] directly.
 //!
+//! A caller may skip polls that cannot do anything: [`Node::next_deadline_us`] (with
+//! [`Node::timer_deadline_us`] / [`Node::transmit_queued`]) says until when a poll with nothing
+//! received is a no-op, and [`accepts_id`] which identifiers a node may act on at all (for the CAN
+//! controller's acceptance filter). The emulator (`modrob-sim`) wakes its node threads by these.
+//!
 //! # States
 //!
 //! * NMT ([`protocol::can::nmt`]): an unaddressed module is pre-operational and silent except
@@ -257,6 +262,17 @@ fn register_for(code: ErrorCode) -> u8 {
         c if (c.0 & 0xF000) == 0x8000 => 0x11,
         _ => 0x01,
     }
+}
+
+/// Whether a node may act on a frame with 11-bit identifier `id` in some NMT state: its kind is
+/// one [`nmt::accepts`] in pre-operational, operational or stopped (NMT, SYNC, command frames,
+/// drive control, discovery commands, transfer requests, download segments). [`Node::handle_frame`]
+/// drops every other frame (feedback, heartbeats, emergencies, responses, upload segments and
+/// discovery replies of other nodes, unknown identifiers) in every state without any effect, so a
+/// board may program its CAN controller's acceptance filter with this and such frames need not
+/// wake the node. Remote and extended frames are dropped as well.
+pub fn accepts_id(id: u16) -> bool {
+    ids::classify(id).is_some_and(|k| [NmtState::PreOperational, NmtState::Operational, NmtState::Stopped].iter().any(|&s| nmt::accepts(s, k)))
 }
 
 /// [`Feedback::position_from_rad`] in single precision: `rad · 2²⁰` is exact in f32 (a power of two),
@@ -523,6 +539,68 @@ where
         self.timers();
         self.pump_upload();
         self.flush_tx();
+    }
+
+    /// The earliest clock time, µs, at which [`Node::poll`] may do anything *without a newly
+    /// received frame or receive error*; `None` if it never would. A board (or the emulator) may
+    /// skip `poll` while the CAN receive side is empty (no frame, no overrun) and the clock reads
+    /// less than this.
+    ///
+    /// **Invariant** (conservative): if `next_deadline_us()` is `None` or `Some(t)` with
+    /// `now < t`, a `poll` at clock time `now` with nothing to receive calls nothing on the joints,
+    /// the chain port or the store, hands no frame to `transmit` and leaves every node state
+    /// unchanged — skipping it changes nothing. `Some(0)` (or any past time) means "poll now":
+    /// the transmit queue holds frames or an upload block has segments left to queue. The
+    /// deadlines are those of [`Node::poll`]'s timers: the next heartbeat (addressed node), the
+    /// time-based command watchdog (operation enabled: trips when more than the watchdog limit has
+    /// passed since the last complete command set) and the tick of a running stop reaction (quick
+    /// stop, fault reaction: once per cycle period, it may end the quick stop at standstill).
+    /// The value changes only in `poll`, `handle_frame`, `bus_off` and the setters: read it again
+    /// after calling any of them.
+    pub fn next_deadline_us(&self) -> Option<u64> {
+        if self.transmit_queued() {
+            return Some(0);
+        }
+        self.timer_deadline_us()
+    }
+
+    /// Whether frames wait in the software transmit queue. `poll` hands the head to `transmit`
+    /// and stops at the first `WouldBlock` with the head back in place (a displaced frame becomes
+    /// the new head): so while the controller's mailboxes stay as they were after a `poll` that
+    /// left frames queued with every mailbox full (and the controller on the bus), another `poll`
+    /// would get `WouldBlock` again and change nothing on the transmit side.
+    pub fn transmit_queued(&self) -> bool {
+        !self.tx.is_empty()
+    }
+
+    /// [`Node::next_deadline_us`] without the frames already queued ([`Node::transmit_queued`]):
+    /// `Some(0)` while an upload block has segments left to queue, else the earliest timer.
+    pub fn timer_deadline_us(&self) -> Option<u64> {
+        if let (Some(_), Some(u)) = (self.address, self.upload) {
+            if u.next <= u.sent {
+                return Some(0);
+            }
+        }
+        let mut next: Option<u64> = None;
+        let mut at = |t: u64| next = Some(next.map_or(t, |n| n.min(t)));
+        if self.address.is_some() {
+            at(self.next_heartbeat_us);
+        }
+        if self.drive == DriveState::OperationEnabled {
+            let (_, limit_us) = self.cfg.watchdog();
+            // `now − last_valid > limit` ⇔ `now ≥ last_valid + limit + 1`.
+            at(self.last_valid_us.saturating_add(limit_us).saturating_add(1));
+        }
+        if self.drive == DriveState::QuickStopActive || (self.drive == DriveState::Fault && self.fault_reaction) {
+            at(self.last_tick_us.saturating_add(self.cfg.cycle_us as u64));
+        }
+        next
+    }
+
+    /// Whether a [`Node::poll`] at clock time `now_us` with nothing received would do nothing
+    /// (see [`Node::next_deadline_us`]).
+    pub fn is_idle(&self, now_us: u64) -> bool {
+        self.next_deadline_us().is_none_or(|t| now_us < t)
     }
 
     /// The board's CAN driver reports bus-off. Under torque this is a fault (reaction, latched);

@@ -33,7 +33,10 @@
 //! of higher priority than the lowest-priority pending one displaces it (`Ok(Some(displaced))`,
 //! as `embedded-can` specifies), otherwise `WouldBlock`. Receive side: [`RX_QUEUE`] frames per
 //! kind; an overflow loses the new frame and the next `receive` reports
-//! [`embedded_can::ErrorKind::Overrun`] once.
+//! [`embedded_can::ErrorKind::Overrun`] once. An endpoint may install an acceptance filter
+//! ([`Endpoint::set_acceptance_filter`], as a controller's filter banks): classic frames it
+//! rejects are never queued; [`Bus::port_state`] / [`Endpoint::rx_ready`] tell whether a receive
+//! would return something and whether the mailboxes are full or changed.
 
 pub mod candump;
 pub mod fault;
@@ -371,7 +374,26 @@ struct Port {
     received: u64,
     /// Unplugged or powered off ([`Endpoint::detach`]): receives nothing, sends nothing.
     detached: bool,
+    /// Acceptance filter of classic frames ([`Endpoint::set_acceptance_filter`]).
+    filter: Option<AcceptanceFilter>,
+    /// Counts every change of `tx` (queued, displaced, won arbitration, discarded).
+    tx_epoch: u64,
 }
+
+/// What [`Bus::port_state`] reports of an endpoint.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct PortState {
+    /// A classic `receive` would return something (a frame or an overrun error).
+    pub rx_ready: bool,
+    /// Every transmit mailbox is taken, and the endpoint is attached and not bus-off.
+    pub tx_full: bool,
+    /// Changes whenever the transmit mailboxes change.
+    pub tx_epoch: u64,
+}
+
+/// A receive acceptance filter: classic frames for which it returns `false` are not received
+/// (as a CAN controller's identifier filter banks; see [`Endpoint::set_acceptance_filter`]).
+pub type AcceptanceFilter = fn(&CanFrame) -> bool;
 
 struct Core<M> {
     timing: BusTiming,
@@ -405,7 +427,10 @@ impl<M: Medium> Core<M> {
             self.medium.contender(now).map(|f| (f.priority(), None, f));
         for i in 0..self.ports.len() {
             if self.bus_off(i) {
-                self.ports[i].tx.clear();
+                if !self.ports[i].tx.is_empty() {
+                    self.ports[i].tx.clear();
+                    self.ports[i].tx_epoch += 1;
+                }
                 continue;
             }
             let Some(&(_, f)) = self.ports[i].tx.iter().min_by_key(|(s, f)| (f.priority(), *s)) else { continue };
@@ -419,6 +444,7 @@ impl<M: Medium> Core<M> {
             let port = &mut self.ports[i];
             let k = port.tx.iter().enumerate().min_by_key(|(_, (s, f))| (f.priority(), *s)).map(|(k, _)| k).unwrap();
             port.tx.remove(k);
+            port.tx_epoch += 1;
         }
         let end = now + dur;
         self.in_flight = Some(Transfer { sender, frame: frame.with_timestamp_ns(end), start_ns: now, end_ns: end });
@@ -455,6 +481,9 @@ impl<M: Medium> Core<M> {
                     continue;
                 }
                 let p = &mut self.ports[i];
+                if !t.frame.fd && p.filter.is_some_and(|accept| !accept(&t.frame)) {
+                    continue;
+                }
                 let q = if t.frame.fd { &mut p.rx_fd } else { &mut p.rx };
                 if q.len() >= RX_QUEUE {
                     p.overrun = true;
@@ -644,6 +673,20 @@ impl<M: Medium> Bus<M> {
         f(&mut self.lock().medium)
     }
 
+    /// The [`PortState`] of every endpoint of `nodes`, under one lock; written to `out`.
+    pub fn port_state(&self, nodes: &[NodeIndex], out: &mut Vec<PortState>) {
+        let c = self.lock();
+        out.clear();
+        out.extend(nodes.iter().map(|&i| match c.ports.get(i) {
+            Some(p) => PortState {
+                rx_ready: !p.rx.is_empty() || p.overrun,
+                tx_full: p.tx.len() >= TX_MAILBOXES && !p.detached && !c.bus_off(i),
+                tx_epoch: p.tx_epoch,
+            },
+            None => PortState::default(),
+        }));
+    }
+
     /// A [`firmware::Clock`] reading this bus's virtual time.
     pub fn clock(&self) -> BusClock<M> {
         BusClock { bus: self.clone() }
@@ -719,6 +762,7 @@ impl<M: Medium> Endpoint<M> {
         let p = &mut c.ports[self.me];
         p.detached = true;
         p.tx.clear();
+        p.tx_epoch += 1;
         p.rx.clear();
         p.rx_fd.clear();
         p.overrun = false;
@@ -733,6 +777,21 @@ impl<M: Medium> Endpoint<M> {
     pub fn counters(&self) -> (u64, u64) {
         let c = self.bus.lock();
         (c.ports[self.me].sent, c.ports[self.me].received)
+    }
+
+    /// Installs (`Some`) or removes (`None`) the receive acceptance filter of classic frames: a
+    /// frame it rejects is not queued, not counted as received and cannot overrun the queue (FD
+    /// frames are not filtered). Takes effect for deliveries from now on.
+    pub fn set_acceptance_filter(&mut self, filter: Option<AcceptanceFilter>) {
+        self.bus.lock().ports[self.me].filter = filter;
+    }
+
+    /// Whether a classic [`embedded_can::nb::Can::receive`] would return something now (a frame
+    /// or an overrun error).
+    pub fn rx_ready(&self) -> bool {
+        let c = self.bus.lock();
+        let p = &c.ports[self.me];
+        !p.rx.is_empty() || p.overrun
     }
 
     /// Frames waiting in this endpoint's mailboxes.
@@ -767,6 +826,7 @@ impl<M: Medium> Endpoint<M> {
             displaced = Some(worst);
         }
         port.tx.push((seq, f));
+        port.tx_epoch += 1;
         // Arbitration runs when the clock next advances: every frame queued at the same virtual
         // instant contends.
         Ok(displaced)
