@@ -34,8 +34,8 @@
 //! as `embedded-can` specifies), otherwise `WouldBlock`. Receive side: [`RX_QUEUE`] frames per
 //! kind; an overflow loses the new frame and the next `receive` reports
 //! [`embedded_can::ErrorKind::Overrun`] once. An endpoint may install an acceptance filter
-//! ([`Endpoint::set_acceptance_filter`], as a controller's filter banks): classic frames it
-//! rejects are never queued; [`Bus::port_state`] / [`Endpoint::rx_ready`] tell whether a receive
+//! ([`Endpoint::set_acceptance_filter`], as a controller's filter banks): frames it rejects are
+//! never queued; [`Bus::port_state`] / [`Endpoint::rx_ready`] tell whether a receive
 //! would return something and whether the mailboxes are full or changed.
 
 pub mod candump;
@@ -374,7 +374,7 @@ struct Port {
     received: u64,
     /// Unplugged or powered off ([`Endpoint::detach`]): receives nothing, sends nothing.
     detached: bool,
-    /// Acceptance filter of classic frames ([`Endpoint::set_acceptance_filter`]).
+    /// Receive acceptance filter ([`Endpoint::set_acceptance_filter`]).
     filter: Option<AcceptanceFilter>,
     /// Counts every change of `tx` (queued, displaced, won arbitration, discarded).
     tx_epoch: u64,
@@ -383,7 +383,7 @@ struct Port {
 /// What [`Bus::port_state`] reports of an endpoint.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct PortState {
-    /// A classic `receive` would return something (a frame or an overrun error).
+    /// A `receive` would return something (a classic or FD frame, or an overrun error).
     pub rx_ready: bool,
     /// Every transmit mailbox is taken, and the endpoint is attached and not bus-off.
     pub tx_full: bool,
@@ -391,7 +391,7 @@ pub struct PortState {
     pub tx_epoch: u64,
 }
 
-/// A receive acceptance filter: classic frames for which it returns `false` are not received
+/// A receive acceptance filter: frames for which it returns `false` are not received
 /// (as a CAN controller's identifier filter banks; see [`Endpoint::set_acceptance_filter`]).
 pub type AcceptanceFilter = fn(&CanFrame) -> bool;
 
@@ -481,7 +481,7 @@ impl<M: Medium> Core<M> {
                     continue;
                 }
                 let p = &mut self.ports[i];
-                if !t.frame.fd && p.filter.is_some_and(|accept| !accept(&t.frame)) {
+                if p.filter.is_some_and(|accept| !accept(&t.frame)) {
                     continue;
                 }
                 let q = if t.frame.fd { &mut p.rx_fd } else { &mut p.rx };
@@ -679,7 +679,7 @@ impl<M: Medium> Bus<M> {
         out.clear();
         out.extend(nodes.iter().map(|&i| match c.ports.get(i) {
             Some(p) => PortState {
-                rx_ready: !p.rx.is_empty() || p.overrun,
+                rx_ready: !p.rx.is_empty() || !p.rx_fd.is_empty() || p.overrun,
                 tx_full: p.tx.len() >= TX_MAILBOXES && !p.detached && !c.bus_off(i),
                 tx_epoch: p.tx_epoch,
             },
@@ -779,19 +779,19 @@ impl<M: Medium> Endpoint<M> {
         (c.ports[self.me].sent, c.ports[self.me].received)
     }
 
-    /// Installs (`Some`) or removes (`None`) the receive acceptance filter of classic frames: a
-    /// frame it rejects is not queued, not counted as received and cannot overrun the queue (FD
-    /// frames are not filtered). Takes effect for deliveries from now on.
+    /// Installs (`Some`) or removes (`None`) the receive acceptance filter (classic and FD
+    /// frames): a frame it rejects is not queued, not counted as received and cannot overrun the
+    /// queue. Takes effect for deliveries from now on.
     pub fn set_acceptance_filter(&mut self, filter: Option<AcceptanceFilter>) {
         self.bus.lock().ports[self.me].filter = filter;
     }
 
-    /// Whether a classic [`embedded_can::nb::Can::receive`] would return something now (a frame
-    /// or an overrun error).
+    /// Whether [`embedded_can::nb::Can::receive`] would return something now (a classic or FD
+    /// frame, or an overrun error).
     pub fn rx_ready(&self) -> bool {
         let c = self.bus.lock();
         let p = &c.ports[self.me];
-        !p.rx.is_empty() || p.overrun
+        !p.rx.is_empty() || !p.rx_fd.is_empty() || p.overrun
     }
 
     /// Frames waiting in this endpoint's mailboxes.
