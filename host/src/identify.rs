@@ -29,7 +29,7 @@
 //!
 //! Units: SI — rad, rad/s, rad/s², N·m, kg·m², s (m, N, kg for prismatic joints).
 
-use crate::dynamics::{nea, nea_rigid, DynModel};
+use crate::dynamics::{nea, nea_rigid, DynModel, LinkParams};
 use crate::model::{Model, MAX_DOF};
 use crate::telemetry::Sample;
 use crate::trajectory::{self, JointTrajectory};
@@ -168,11 +168,14 @@ pub struct Options {
     pub torque_delay: f64,
     /// Seconds left out at the start and the end of the log (filter edge transients). Default 0.1.
     pub trim: f64,
+    /// [`check_model`] only: below this |q̇| a joint is at rest and its Coulomb friction static
+    /// (anywhere within ±β_c), rad/s. Default 1e-3.
+    pub rest_speed: f64,
 }
 
 impl Default for Options {
     fn default() -> Self {
-        Options { cutoff_hz: 20.0, min_speed: 0.05, torque_delay: 1.5, trim: 0.1 }
+        Options { cutoff_hz: 20.0, min_speed: 0.05, torque_delay: 1.5, trim: 0.1, rest_speed: 1e-3 }
     }
 }
 
@@ -193,8 +196,8 @@ fn process(model: &Model, samples: &[Sample], dt: f64, o: &Options) -> Result<Pr
     if !(dt > 0.0 && dt.is_finite()) {
         return Err(IdentifyError::InvalidArgument("dt must be > 0"));
     }
-    if !(o.min_speed >= 0.0 && o.torque_delay >= 0.0 && o.trim >= 0.0) {
-        return Err(IdentifyError::InvalidArgument("min_speed, torque_delay and trim must be ≥ 0"));
+    if !(o.min_speed >= 0.0 && o.torque_delay >= 0.0 && o.trim >= 0.0 && o.rest_speed >= 0.0) {
+        return Err(IdentifyError::InvalidArgument("min_speed, torque_delay, trim and rest_speed must be ≥ 0"));
     }
     if let Some(s) = samples.iter().find(|s| s.n != n) {
         return Err(IdentifyError::DofMismatch { got: s.n, dof: n });
@@ -419,7 +422,14 @@ pub fn check_model(model: &Model, samples: &[Sample], dt: f64) -> Result<ModelCh
 /// The model check of §2.6.3 (Fig. 2.13): for every sample the torque the synthesized model
 /// predicts, full NEA ([`nea`]: M q̈ + C q̇ + g + β_v q̇ + β_c sign(q̇) + σ_r² I_m q̈) at the filtered
 /// measured (q, q̇, q̈), against the filtered applied torque; per joint the RMS difference (N·m)
-/// and its ratio to the RMS applied torque. All samples are used (no speed threshold).
+/// and its ratio to the RMS applied torque. All samples are used.
+///
+/// One deviation from the literal sign(q̇) (sign(0) = 0): a joint slower than
+/// [`Options::rest_speed`] is at rest, and the Coulomb friction of a resting joint is static —
+/// any value within ±β_c; the value in that band closest to the applied torque is taken. With the
+/// literal sign, the sign of a filtered creeping velocity (|q̇| ~ 1e-6 rad/s) switched the full
+/// ±β_c on and off: on the emulator with the rest-to-rest Tab. B.1 motion and a perfect model the
+/// check then reported up to 17 % (joint 5, β_c = 2.1 N·m; measured), all of it from the rests.
 pub fn check_model_with(model: &Model, samples: &[Sample], dt: f64, options: &Options) -> Result<ModelCheck, IdentifyError> {
     const NEED: usize = 10;
     let n = model.dof();
@@ -430,7 +440,14 @@ pub fn check_model_with(model: &Model, samples: &[Sample], dt: f64, options: &Op
     if p.last <= p.first {
         return Err(IdentifyError::TooFewSamples { joint: 0, got: 0, need: NEED });
     }
-    let dm = DynModel::new(model);
+    // The Coulomb terms are added outside the NEA (static at rest).
+    let mut dm = DynModel::new(model);
+    let mut bc = [0.0; MAX_DOF];
+    for j in 0..n {
+        bc[j] = dm.links()[j].coulomb;
+        let l = LinkParams { coulomb: 0.0, ..dm.links()[j] };
+        dm.set_link_params(j, l);
+    }
     let (mut q, mut qd, mut qdd, mut pred) = ([0.0; MAX_DOF], [0.0; MAX_DOF], [0.0; MAX_DOF], [0.0; MAX_DOF]);
     let (mut sd, mut sa) = ([0.0; MAX_DOF], [0.0; MAX_DOF]);
     for k in p.first..p.last {
@@ -438,6 +455,11 @@ pub fn check_model_with(model: &Model, samples: &[Sample], dt: f64, options: &Op
         nea(&dm, &q[..n], &qd[..n], &qdd[..n], &mut pred[..n]);
         for j in 0..n {
             let u = p.u[j][k];
+            pred[j] += if qd[j].abs() >= options.rest_speed {
+                bc[j] * qd[j].signum()
+            } else {
+                (u - pred[j]).clamp(-bc[j].abs(), bc[j].abs())
+            };
             sd[j] += (u - pred[j]) * (u - pred[j]);
             sa[j] += u * u;
         }
