@@ -119,3 +119,33 @@ fn kinematics_trajectories_and_clik_steps_do_not_allocate() {
     });
     assert_eq!(count, 0, "{count} allocations");
 }
+
+/// One control cycle of a CLIK run as `modrob bench` times it (`control_cycle_pb_clik`): CLIK step
+/// (§2.5.2) then the passivity-based controller step (eq. 2.35) on the 6-axis Tab. 3.4 arm.
+#[test]
+fn clik_plus_passivity_based_control_cycle_does_not_allocate() {
+    use modrob::clik::{Clik, ClikGains, TaskTrajectory, Whiteboard};
+    use modrob::control::{FrictionGuess, JointController, PassivityBased, PbGains};
+    use modrob::kinematics::tool_frame;
+    let model = examples::tab34();
+    let n = model.dof();
+    let q0 = [-0.6, -1.2, 1.2, 0.0, -1.2, -1.2];
+    let task = Whiteboard::new(&tool_frame(&model, &q0), 1.0);
+    let refs: Vec<_> = (0..200).map(|k| task.sample(k as f64 * 1e-3)).collect();
+    let mut clik = Clik::new(&model, &q0, ClikGains::default());
+    let mut pb = PassivityBased::new(&model, PbGains::default_for(n), FrictionGuess::Nominal);
+    let count = allocations(|| {
+        let mut r = modrob::trajectory::Sample { derivs: [[0.0; MAX_DOF]; 5] };
+        let mut tau = [0.0; MAX_DOF];
+        for reference in &refs {
+            std::hint::black_box(clik.step(&model, reference, 1e-3));
+            r.derivs[0] = clik.q;
+            r.derivs[1] = clik.qd;
+            r.derivs[2] = clik.qdd;
+            let q = clik.q;
+            std::hint::black_box(pb.step(&q[..n], &clik.qd[..n], &r, 1e-3, &mut tau));
+        }
+        std::hint::black_box(&tau);
+    });
+    assert_eq!(count, 0, "{count} allocations");
+}

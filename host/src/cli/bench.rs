@@ -11,8 +11,10 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 /// Time fk, jacobian_and_dot, nea, nea_star, mass_matrix, coriolis_matrix, forward_dynamics,
-/// ianea_star and ejnea on an assembly: median ns per call over ≥ 100 000 calls on varied states,
-/// after a warm-up. Build with --release for meaningful figures.
+/// ianea_star, ejnea and one control cycle `control_cycle_pb_clik` (a second-order CLIK step,
+/// §2.5.2, feeding a passivity-based controller step, eq. 2.35) on an assembly: median ns per call
+/// over ≥ 100 000 calls on varied states, after a warm-up. Build with --release for meaningful
+/// figures.
 #[derive(Debug, clap::Args)]
 pub struct BenchArgs {
     /// Built-in assembly name or assembly TOML file.
@@ -53,6 +55,8 @@ fn median_ns(calls: usize, mut f: impl FnMut(usize)) -> f64 {
 
 pub fn run(args: &BenchArgs) -> CmdResult {
     let mut model = load_model(&args.assembly)?;
+    // The control cycle runs on the model as synthesized (no stiffness added).
+    let rigid_model = model.clone();
     // ejnea needs stiffnesses; give rigid joints a nominal one for timing only.
     for l in model.links.iter_mut() {
         if l.elastic.is_none() {
@@ -140,6 +144,37 @@ pub fn run(args: &BenchArgs) -> CmdResult {
         dynamics::ejnea(&dm, &s[0][..n], &s[1][..n], &s[3][..n], &s[4][..n], &s[5][..n], &mut t);
         black_box(&t);
     })));
+    {
+        // One control cycle of a CLIK run: CLIK step to the task reference (whiteboard task around
+        // the pose q0 of Tab. 3.4's tests), then the PB controller tracking the CLIK output from a
+        // measured state near it. References precomputed; the cycle itself allocates nothing
+        // (host/tests/no_alloc.rs).
+        use crate::clik::{Clik, ClikGains, TaskTrajectory, Whiteboard};
+        use crate::control::{FrictionGuess, JointController, PassivityBased, PbGains};
+        let model = &rigid_model;
+        let mut q0 = [0.0; MAX_DOF];
+        for (x, v) in q0.iter_mut().zip([-0.6, -1.2, 1.2, 0.0, -1.2, -1.2]).take(n) {
+            *x = v;
+        }
+        let task = Whiteboard::new(&kinematics::tool_frame(model, &q0[..n]), 1.0);
+        let refs: Vec<_> = (0..STATES).map(|k| task.sample(k as f64 * 1e-3)).collect();
+        let mut clik = Clik::new(model, &q0[..n], ClikGains::default());
+        let mut pb = PassivityBased::new(model, PbGains::default_for(n), FrictionGuess::Nominal);
+        let mut r = crate::trajectory::Sample { derivs: [[0.0; MAX_DOF]; 5] };
+        let (mut q, mut qd) = ([0.0; MAX_DOF], [0.0; MAX_DOF]);
+        res.push(("control_cycle_pb_clik", median_ns(calls, |k| {
+            black_box(clik.step(model, &refs[k], 1e-3));
+            r.derivs[0] = clik.q;
+            r.derivs[1] = clik.qd;
+            r.derivs[2] = clik.qdd;
+            for i in 0..n {
+                q[i] = clik.q[i] + 1e-3 * st[k][0][i];
+                qd[i] = clik.qd[i] + 1e-2 * st[k][1][i];
+            }
+            black_box(pb.step(&q[..n], &qd[..n], &r, 1e-3, &mut t));
+            black_box(&t);
+        })));
+    }
     if args.json {
         let mut ns = serde_json::Map::new();
         for (k, v) in &res {
@@ -149,7 +184,7 @@ pub fn run(args: &BenchArgs) -> CmdResult {
     } else {
         println!("{} ({n} DOF), median ns per call:", args.assembly);
         for (k, v) in &res {
-            println!("  {k:<18} {v:>9.1}");
+            println!("  {k:<21} {v:>9.1}");
         }
     }
     Ok(ExitCode::SUCCESS)
