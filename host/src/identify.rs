@@ -29,6 +29,10 @@
 //!
 //! Units: SI — rad, rad/s, rad/s², N·m, kg·m², s (m, N, kg for prismatic joints).
 
+// Index loops over parallel per-joint arrays read more clearly than zips; `!(x >= a)` is meant:
+// it rejects NaN too.
+#![allow(clippy::needless_range_loop, clippy::neg_cmp_op_on_partial_ord)]
+
 use crate::dynamics::{nea, nea_rigid, DynModel, LinkParams};
 use crate::model::{Model, MAX_DOF};
 use crate::telemetry::Sample;

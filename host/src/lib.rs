@@ -6,7 +6,8 @@
 //! NEA, NEA*, IANEA*, NEA′/NEA″/EJNEA, mass matrix, forward dynamics), reference trajectories
 //! ([`trajectory`]), closed-loop inverse kinematics ([`clik`]), joint-space control ([`control`]:
 //! inverse dynamics, passivity-based, adaptive friction compensation and the decentralized PID
-//! baseline), offline drive identification and the model check of §2.6.2–2.6.3 ([`identify`]) and URDF export ([`urdf`]). Number types: [`scalar`], [`interval`]. Module catalogs
+//! baseline), offline drive identification and the model check of §2.6.2–2.6.3 ([`identify`])
+//! and URDF export ([`urdf`]). Number types: [`scalar`], [`interval`]. Module catalogs
 //! and assemblies are TOML files ([`catalog`]); the `modrob` command line lives in [`cli`].
 //!
 //! Depends on `modrob-protocol` for the module data types; never on the firmware or the emulator.
