@@ -406,6 +406,7 @@ pub struct JointCheck {
 /// Result of [`check_model`]: one [`JointCheck`] per joint and the samples compared.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ModelCheck {
+    /// One entry per joint, in joint order.
     pub joints: Vec<JointCheck>,
     /// Samples compared (after trimming the ends).
     pub samples_used: usize,
