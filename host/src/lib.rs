@@ -22,6 +22,7 @@ pub mod dynamics;
 pub mod interval;
 pub mod kinematics;
 pub mod model;
+pub mod plot;
 pub mod scalar;
 pub mod synthesis;
 pub mod telemetry;
