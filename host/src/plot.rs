@@ -400,7 +400,7 @@ mod tests {
         let p = d.join("flat.svg");
         plot_series(&p, "one point", "t", "y", &[("c", vec![(1.0, 2.0)])]).unwrap();
         let p = d.join("log.svg");
-        let l: Vec<_> = (1..100).map(|k| (k as f64, 10f64.powi(-(k as i32) / 10))).collect();
+        let l: Vec<_> = (1..100).map(|k| (k as f64, 10f64.powi(-k / 10))).collect();
         plot_series_log_y(&p, "log axis", "t", "y", &[("l", l)]).unwrap();
         check_svg(&p, "log axis");
         std::fs::remove_dir_all(&d).unwrap();

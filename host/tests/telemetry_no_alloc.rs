@@ -58,7 +58,7 @@ fn sample(k: u64) -> Sample {
         s.e[i] = 1e-3;
         s.tau[i] = 2.0 * s.q_d[i];
     }
-    if k % 2 == 0 {
+    if k.is_multiple_of(2) {
         s.task = Some(TaskSample { quat_d: [1.0, 0.0, 0.0, 0.0], quat: [1.0, 0.0, 0.0, 0.0], ..Default::default() });
     }
     s
