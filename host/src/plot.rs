@@ -27,6 +27,20 @@ pub const MAX_POINTS: usize = 2000;
 /// Size of every plot, px.
 pub const SIZE: (u32, u32) = (900, 540);
 
+/// Line colours (the "tab10" palette), reused cyclically for more than ten series.
+const COLORS: [RGBColor; 10] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+    RGBColor(188, 189, 34),
+    RGBColor(23, 190, 207),
+];
+
 /// What went wrong drawing a plot.
 #[derive(Debug, thiserror::Error)]
 pub enum PlotError {
@@ -275,11 +289,11 @@ where
                 .configure_mesh()
                 .x_desc(panel.x_label)
                 .y_desc(panel.y_label)
-                .y_label_formatter(&|v: &f64| format!("{v:.3e}"))
+                .y_label_formatter(&|v: &f64| format!("{v:.2e}"))
                 .draw()
                 .map_err(|e| e.to_string())?;
             for (i, (name, pts)) in prep.series.iter().enumerate() {
-                let color = Palette99::pick(i).to_rgba();
+                let color = COLORS[i % COLORS.len()];
                 chart
                     .draw_series(LineSeries::new(pts.iter().copied(), color.stroke_width(1)))
                     .map_err(|e| e.to_string())?
@@ -288,6 +302,7 @@ where
             }
             chart
                 .configure_series_labels()
+                .position(SeriesLabelPosition::UpperRight)
                 .background_style(WHITE.mix(0.85))
                 .border_style(BLACK)
                 .draw()
