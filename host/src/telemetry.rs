@@ -278,8 +278,9 @@ impl Recorder {
     /// Closes the channel, waits for the writer thread to write everything still queued, closes
     /// the files (MCAP summary and footer) and returns the kept samples and the counts.
     ///
-    /// Errors: the first write error of the writer thread (it keeps draining the channel after
-    /// one, so the counts stay meaningful only through `Ok`), or a panic of the thread.
+    /// Errors: the first write error of the writer thread (after one it stops writing but keeps
+    /// draining the channel, so `push` never blocks; the files are then incomplete), or a panic
+    /// of the thread.
     pub fn finish(mut self) -> Result<Recording, TelemetryError> {
         drop(self.tx.take());
         let handle = self.handle.take().expect("finish is called once");
