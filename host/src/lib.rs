@@ -25,6 +25,7 @@ pub mod identify;
 pub mod interval;
 pub mod kinematics;
 pub mod model;
+pub mod plot;
 pub mod run;
 pub mod scalar;
 pub mod synthesis;
