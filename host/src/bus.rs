@@ -50,6 +50,24 @@ pub trait CanBus {
     fn wait_us(&mut self, dt_us: u64);
     /// The back-end's clock, µs.
     fn now_us(&self) -> u64;
+    /// Bus statistics since the last [`CanBus::reset_stats`], where the back-end can measure them
+    /// (the emulator; `None` on SocketCAN).
+    fn stats(&self) -> Option<BusCounters> {
+        None
+    }
+    /// Restarts the statistics.
+    fn reset_stats(&mut self) {}
+}
+
+/// What a back-end can count about the bus itself.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct BusCounters {
+    /// Share of the time the bus was occupied by frames, 0..1.
+    pub load: f64,
+    /// Frames on the bus.
+    pub frames: u64,
+    /// Frames lost on the wire (dropped or corrupted: a CRC error at every receiver).
+    pub lost: u64,
 }
 
 impl<B: CanBus + ?Sized> CanBus for Box<B> {
@@ -64,6 +82,12 @@ impl<B: CanBus + ?Sized> CanBus for Box<B> {
     }
     fn now_us(&self) -> u64 {
         (**self).now_us()
+    }
+    fn stats(&self) -> Option<BusCounters> {
+        (**self).stats()
+    }
+    fn reset_stats(&mut self) {
+        (**self).reset_stats()
     }
 }
 
@@ -301,6 +325,13 @@ impl<M: Medium + 'static> CanBus for EmuBus<M> {
     }
     fn now_us(&self) -> u64 {
         self.emu.now_us()
+    }
+    fn stats(&self) -> Option<BusCounters> {
+        let s = self.emu.bus().stats();
+        Some(BusCounters { load: s.load(), frames: s.frames, lost: s.dropped + s.crc_errors })
+    }
+    fn reset_stats(&mut self) {
+        self.emu.bus().reset_stats();
     }
 }
 

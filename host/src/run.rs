@@ -334,7 +334,8 @@ pub struct RunReport {
     pub max_err_rad: f64,
     pub rms_err_rad: f64,
     pub deadline_misses: u64,
-    /// Share of the bus time occupied by frames over the run (emulator; `null` on SocketCAN).
+    /// Share of the bus time occupied by frames from the start of tracking to the end (emulator;
+    /// `null` on SocketCAN).
     pub bus_load: Option<f64>,
     /// Feedback frames expected but not received in time.
     pub frames_lost: u64,
@@ -545,6 +546,9 @@ pub fn run<B: CanBus>(link: &mut Link<B>, spec: &RunSpec, hooks: &mut Hooks<'_, 
         let t_ref_start = t_ref;
         let mut stop_cause: Option<Event> = None;
         let bus_start = link.bus().now_us();
+        if reassemblies.is_empty() {
+            link.bus_mut().reset_stats();
+        }
         loop {
             let bus = link.bus_mut();
             cyc.sync(bus)?;
@@ -689,7 +693,7 @@ pub fn run<B: CanBus>(link: &mut Link<B>, spec: &RunSpec, hooks: &mut Hooks<'_, 
         max_err_rad: m.max_err,
         rms_err_rad: rms((m.sq, m.count)),
         deadline_misses: total_stats.deadline_misses,
-        bus_load: None,
+        bus_load: link.bus().stats().map(|s| s.load),
         frames_lost: total_stats.feedback_lost,
         ik_pos_err_m: task.then_some(m.ik_pos),
         ik_ori_err_rad: task.then_some(m.ik_ori),
@@ -727,5 +731,23 @@ mod tests {
         assert_eq!((r.modules, r.dof), (m.len(), 6));
         assert!(r.max_err_rad <= 2e-3, "{}", r.max_err_rad);
         assert_eq!(r.deadline_misses, 0);
+    }
+}
+
+#[cfg(test)]
+mod task_tests {
+    use super::*;
+    use crate::bus::emulate;
+    use crate::catalog::load_assembly;
+
+    #[test]
+    fn whiteboard_task_on_lwa4p_approaches_the_start_and_tracks() {
+        let m = load_assembly("lwa4p", None).unwrap().modules;
+        let mut link = Link::new(emulate(&m, sim::presets::control(1000.0, true)).unwrap(), 100);
+        let spec = RunSpec { task: Some(TaskSpec::Whiteboard), duration_s: Some(3.0), ..RunSpec::default() };
+        let r = run(&mut link, &spec, &mut Hooks::default()).unwrap();
+        eprintln!("{r:?}");
+        assert!(r.ik_pos_err_m.unwrap() <= 1e-5 && r.ik_ori_err_rad.unwrap() <= 1e-4, "{r:?}");
+        assert!(r.task_pos_err_m.unwrap() <= 2e-3, "{r:?}");
     }
 }
