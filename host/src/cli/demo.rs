@@ -1,21 +1,56 @@
-//! `modrob demo`.
+//! `modrob demo`: the main job on the built-in emulator.
+use super::run_cmd::{execute, exit_code, summary, RunArgs};
 use super::CmdResult;
-use std::process::ExitCode;
+use crate::bus::BusSpec;
+use crate::run::ControllerKind;
+use std::path::PathBuf;
 
-/// Start the emulator with the built-in `lwa4p` arm, discover it, synthesize its model and track a
-/// trajectory. Until the emulator lands this only says so and exits 0.
+/// Start the emulator with the built-in `lwa4p` arm (firmware in every module, CAN FD bus,
+/// physics plant from the module chain), discover it over the emulated bus, synthesize its model,
+/// track Tab. B.1 (quintic via points, App. B) with passivity-based control (eq. 2.35) at 1 kHz,
+/// write SVG plots of the joint errors and torques and print a summary. Equivalent to `modrob run
+/// --bus sim:lwa4p --controller pb --trajectory b1 --rate 1000 --plot DIR`.
 #[derive(Debug, clap::Args)]
 pub struct DemoArgs {
-    /// Print a single JSON document on stdout.
+    /// Directory for the SVG plots.
+    #[arg(long, default_value = "modrob-demo")]
+    pub plot: PathBuf,
+    /// Also write the telemetry as MCAP here.
+    #[arg(long)]
+    pub log: Option<PathBuf>,
+    /// Print the summary as one JSON document on the last stdout line: `{"modules", "dof",
+    /// "controller", "rate_hz", "duration_s", "max_err_rad", "rms_err_rad", "deadline_misses",
+    /// "bus_load", "frames_lost", …}` (`max_err_rad`: largest ‖e(t)‖ after the first 0.5 s).
     #[arg(long)]
     pub json: bool,
 }
 
 pub fn run(args: &DemoArgs) -> CmdResult {
+    let run_args = RunArgs {
+        bus: BusSpec::Sim("lwa4p".into()),
+        controller: ControllerKind::Pb,
+        trajectory: "b1".into(),
+        task: None,
+        task_start: None,
+        friction_guess: super::run_cmd::GuessArg::Nominal,
+        payload: None,
+        gains: None,
+        repeat: 1,
+        rate: 1000.0,
+        duration: None,
+        classic: false,
+        loss: 0.0,
+        unstable_rad: 0.5,
+        log: args.log.clone(),
+        csv: None,
+        capture: None,
+        plot: Some(args.plot.clone()),
+        json: args.json,
+    };
+    let f = execute(&run_args)?;
+    print!("{}", summary(&f));
     if args.json {
-        println!("{{\"status\": \"demo arrives with the emulator\"}}");
-    } else {
-        println!("demo arrives with the emulator (issue 5); try `modrob model --assembly lwa4p`");
+        println!("{}", serde_json::to_string(&f.report)?);
     }
-    Ok(ExitCode::SUCCESS)
+    Ok(exit_code(&f.report))
 }

@@ -12,6 +12,7 @@ mod demo;
 mod discover;
 mod eval;
 pub mod model_cmd;
+pub mod run_cmd;
 mod urdf_cmd;
 mod validate_cmd;
 
@@ -33,6 +34,9 @@ pub enum Command {
     Demo(demo::DemoArgs),
     /// Discover the modules on a bus, upload and validate their records, synthesize the model.
     Discover(discover::DiscoverArgs),
+    /// Run a controller on the arm: discover, synthesize, enable, track, stop safely; logs,
+    /// plots, JSON summary. Exit code 1 if the run was stopped as unstable.
+    Run(run_cmd::RunArgs),
     /// List the built-in assemblies.
     Assemblies(assemblies::AssembliesArgs),
     /// Synthesize an assembly's model (D-H table, link dynamics, bounds) from its module data.
@@ -55,6 +59,7 @@ pub fn main(cli: Cli) -> ExitCode {
     let result = match &cli.command {
         Command::Demo(a) => demo::run(a),
         Command::Discover(a) => discover::run(a),
+        Command::Run(a) => run_cmd::run_cmd(a),
         Command::Assemblies(a) => assemblies::run(a),
         Command::Model(a) => model_cmd::run(a),
         Command::Urdf(a) => urdf_cmd::run(a),

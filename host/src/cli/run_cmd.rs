@@ -1,0 +1,352 @@
+//! `modrob run`: a controlled run of the arm on a bus (the emulator or SocketCAN), with telemetry
+//! logs, plots and a JSON summary ([`crate::run`]).
+use super::CmdResult;
+use crate::bus::{BusSpec, CanBus, EmuBus, SocketBus};
+use crate::catalog;
+use crate::control::FrictionGuess;
+use crate::coordinator::{Link, Options as DiscoverOptions};
+use crate::run::{run, ControllerKind, Gains, Hooks, RunReport, RunSpec, TaskSpec, TrajectorySpec};
+use crate::telemetry::{Recorder, Sample};
+use crate::trajectory::{Blend, ViaPoints};
+use sim::bus::candump::Capture;
+use sim::bus::fault::{FaultInjector, Faults};
+use sim::bus::{Ideal, Medium};
+use sim::emulator::Emulator;
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
+
+/// Friction guess of the model-based controllers.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum GuessArg {
+    /// The module data's β_v, β_c.
+    Nominal,
+    /// β_v = β_c = 0 (Fig. 2.16).
+    Zero,
+}
+
+/// Run a controller on the arm: discover, synthesize, enable, track a joint-space trajectory
+/// (or a task-space one through CLIK), stop safely. Exit code 0 when the run completed, 1 when it
+/// was stopped because the tracking error exceeded `--unstable-rad`, 2 on errors.
+#[derive(Debug, Clone, clap::Args)]
+pub struct RunArgs {
+    /// `sim:ASSEMBLY` (the emulator running a built-in assembly or an assembly file) or
+    /// `socketcan:IFACE`.
+    #[arg(long, default_value = "sim:lwa4p")]
+    pub bus: BusSpec,
+    /// Joint-space controller: inverse dynamics (eq. 2.31), passivity-based (eq. 2.35), PB with
+    /// adaptive friction compensation (eqs. 2.37–2.39), decentralized PID (§2.6.4).
+    #[arg(long, value_enum, default_value_t = ControllerKind::Pb)]
+    pub controller: ControllerKind,
+    /// Joint trajectory: `b1` (Tab. B.1, quintic), `b2`–`b4` (Tab. B.2–B.4, septic), `sin2`
+    /// (sin² moves, §4.7.1) or a CSV file of via points (`t,q1,…,qN`, `-` = no knot). An arm with
+    /// N ≠ 6 joints uses the first min(N, 6) columns and holds further joints at 0.
+    #[arg(long, default_value = "b1")]
+    pub trajectory: String,
+    /// Task-space reference through second-order CLIK instead of `--trajectory`: `whiteboard`
+    /// (writes "MR" on a vertical board in front of the start pose).
+    #[arg(long)]
+    pub task: Option<String>,
+    /// Start configuration of a task run, comma-separated joint values (rad / m); default a
+    /// well-conditioned pose for 6 or 7 joints.
+    #[arg(long, value_delimiter = ',')]
+    pub task_start: Option<Vec<f64>>,
+    /// Friction the model-based controllers start from.
+    #[arg(long, value_enum, default_value_t = GuessArg::Nominal)]
+    pub friction_guess: GuessArg,
+    /// Payload at the tool, kg (emulator only: added to the plant's truth, unknown to the
+    /// controller).
+    #[arg(long)]
+    pub payload: Option<f64>,
+    /// Gains file (TOML: `[id] omega_n, zeta, ki`, `[pb] k, weighted`, `[pbafc] k_viscous,
+    /// k_coulomb`, `[pid] omega_n, zeta, integral_ratio`; every entry optional).
+    #[arg(long)]
+    pub gains: Option<PathBuf>,
+    /// Run the trajectory K times back to back.
+    #[arg(long, default_value_t = 1)]
+    pub repeat: usize,
+    /// Control rate, Hz.
+    #[arg(long, default_value_t = 1000.0)]
+    pub rate: f64,
+    /// Reference time to run, s (default: the trajectory's duration × `--repeat`).
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Classic CAN (1 Mbit/s) instead of CAN FD (1 / 5 Mbit/s). Six joints at 1 kHz do not fit
+    /// classic CAN (`modrob bus-budget`).
+    #[arg(long)]
+    pub classic: bool,
+    /// Emulator only: probability that a frame is lost on the wire.
+    #[arg(long, default_value_t = 0.0)]
+    pub loss: f64,
+    /// ‖e‖ above which the run counts as unstable and is stopped safely, rad.
+    #[arg(long, default_value_t = 0.5)]
+    pub unstable_rad: f64,
+    /// Telemetry as MCAP (one JSON channel per quantity).
+    #[arg(long)]
+    pub log: Option<PathBuf>,
+    /// Telemetry as CSV (one row per cycle).
+    #[arg(long)]
+    pub csv: Option<PathBuf>,
+    /// Emulator only: bus capture in can-utils candump log format.
+    #[arg(long)]
+    pub capture: Option<PathBuf>,
+    /// Write SVG plots (joint errors, error norm, torques, task errors) into this directory.
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
+    /// Print one JSON document (the summary) as the last stdout line.
+    #[arg(long)]
+    pub json: bool,
+}
+
+impl RunArgs {
+    /// The run specification of these arguments (reads `--gains` and a trajectory file).
+    pub fn spec(&self) -> Result<RunSpec, Box<dyn std::error::Error>> {
+        let trajectory = match self.trajectory.as_str() {
+            "b1" => TrajectorySpec::Table(1),
+            "b2" => TrajectorySpec::Table(2),
+            "b3" => TrajectorySpec::Table(3),
+            "b4" => TrajectorySpec::Table(4),
+            "sin2" => TrajectorySpec::Sin2,
+            file => {
+                let text = std::fs::read_to_string(file).map_err(|e| format!("--trajectory {file}: {e} (expected b1, b2, b3, b4, sin2 or a CSV file)"))?;
+                TrajectorySpec::File(ViaPoints::from_csv(&text, Blend::Quintic).map_err(|e| format!("--trajectory {file}: {e}"))?)
+            }
+        };
+        let task = match self.task.as_deref() {
+            None => None,
+            Some("whiteboard") => Some(TaskSpec::Whiteboard),
+            Some(other) => return Err(format!("--task {other}: unknown task (expected `whiteboard`)").into()),
+        };
+        let gains = match &self.gains {
+            None => Gains::default(),
+            Some(p) => {
+                let text = std::fs::read_to_string(p).map_err(|e| format!("--gains {}: {e}", p.display()))?;
+                Gains::from_toml(&text).map_err(|e| format!("--gains {}: {e}", p.display()))?
+            }
+        };
+        if !(self.rate.is_finite() && self.rate > 0.0 && self.rate <= 10_000.0) {
+            return Err(format!("--rate {}: must be in (0, 10000] Hz", self.rate).into());
+        }
+        if self.repeat == 0 {
+            return Err("--repeat 0: must be at least 1".into());
+        }
+        if let Some(d) = self.duration {
+            if !(d.is_finite() && d > 0.0) {
+                return Err(format!("--duration {d}: must be a positive number of seconds").into());
+            }
+        }
+        if !(0.0..1.0).contains(&self.loss) {
+            return Err(format!("--loss {}: must be in [0, 1)", self.loss).into());
+        }
+        if let Some(p) = self.payload {
+            if !(p.is_finite() && p >= 0.0) {
+                return Err(format!("--payload {p}: must be a mass ≥ 0 kg").into());
+            }
+        }
+        if !(self.unstable_rad.is_finite() && self.unstable_rad > 0.0) {
+            return Err(format!("--unstable-rad {}: must be > 0", self.unstable_rad).into());
+        }
+        Ok(RunSpec {
+            controller: self.controller,
+            gains,
+            friction_guess: match self.friction_guess {
+                GuessArg::Nominal => FrictionGuess::Nominal,
+                GuessArg::Zero => FrictionGuess::Zero,
+            },
+            trajectory,
+            task,
+            task_start: self.task_start.clone(),
+            rate_hz: self.rate,
+            fd: !self.classic,
+            duration_s: self.duration,
+            repeat: self.repeat,
+            unstable_rad: self.unstable_rad,
+            ..RunSpec::default()
+        })
+    }
+}
+
+/// What a finished run hands back to the caller (`run`, `demo`).
+pub struct Finished {
+    pub report: RunReport,
+    pub samples: Vec<Sample>,
+    pub plots: Vec<PathBuf>,
+    /// Wall time of the whole command, s.
+    pub wall_s: f64,
+    /// Bus label.
+    pub bus: String,
+}
+
+/// A progress bar on stderr fed from an atomic counter by its own thread, so that the control
+/// loop never draws (hidden when stderr is not a terminal).
+struct Progress {
+    stop: Arc<AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Progress {
+    fn start(total_ms: u64, counter: Arc<AtomicU64>, quiet: bool) -> Self {
+        let stop = Arc::new(AtomicBool::new(false));
+        let s = stop.clone();
+        let thread = (!quiet).then(|| {
+            std::thread::spawn(move || {
+                let bar = indicatif::ProgressBar::with_draw_target(Some(total_ms), indicatif::ProgressDrawTarget::stderr());
+                if let Ok(style) = indicatif::ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} ms of reference") {
+                    bar.set_style(style);
+                }
+                while !s.load(Ordering::Relaxed) {
+                    bar.set_position(counter.load(Ordering::Relaxed));
+                    std::thread::sleep(std::time::Duration::from_millis(100));
+                }
+                bar.finish_and_clear();
+            })
+        });
+        Progress { stop, thread }
+    }
+}
+
+impl Drop for Progress {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+fn drive<B: CanBus>(bus: B, spec: &RunSpec, args: &RunArgs, expected: Option<usize>, label: &str) -> Result<Finished, Box<dyn std::error::Error>> {
+    let start = std::time::Instant::now();
+    let mut spec = spec.clone();
+    spec.discover = DiscoverOptions { expected, ..DiscoverOptions::default() };
+    let mut link = Link::new(bus, spec.discover.poll_us);
+    let keep = args.plot.is_some();
+    let recorder = Recorder::new(args.log.as_deref(), args.csv.as_deref(), keep)?;
+    let counter = Arc::new(AtomicU64::new(0));
+    let nominal = match &spec.task {
+        Some(_) => 12.0,
+        None => spec.trajectory.build(1).duration() * spec.repeat as f64,
+    };
+    let total_ms = (spec.duration_s.unwrap_or(nominal) * 1000.0) as u64;
+    let progress = Progress::start(total_ms, counter.clone(), args.json);
+    let mut sink = |s: &Sample| {
+        recorder.push(s);
+    };
+    let mut hooks: Hooks<'_, B> = Hooks { telemetry: Some(&mut sink), tick: None, progress: Some(&counter) };
+    let result = run(&mut link, &spec, &mut hooks);
+    drop(hooks);
+    drop(progress);
+    let recording = recorder.finish()?;
+    let report = result?;
+    if recording.dropped > 0 {
+        eprintln!("warning: {} telemetry sample(s) dropped (logger too slow)", recording.dropped);
+    }
+    let plots = match &args.plot {
+        Some(dir) => {
+            std::fs::create_dir_all(dir).map_err(|e| format!("--plot {}: {e}", dir.display()))?;
+            crate::plot::plot_run(dir, &recording.samples, &format!("{} on {label}, {} Hz", report.controller, report.rate_hz))?
+        }
+        None => Vec::new(),
+    };
+    Ok(Finished { report, samples: recording.samples, plots, wall_s: start.elapsed().as_secs_f64(), bus: label.to_string() })
+}
+
+fn on_emulator<M: Medium + 'static>(asm: &[(protocol::ModuleData<f64>, usize, u32)], options: sim::emulator::EmulatorOptions, medium: M, spec: &RunSpec, args: &RunArgs, label: &str) -> Result<Finished, Box<dyn std::error::Error>> {
+    let emu = Emulator::with_medium(asm, options, medium)?;
+    drive(EmuBus::new(emu), spec, args, Some(asm.len()), label)
+}
+
+/// Runs `args` and returns the report, the samples kept and the plots written.
+pub fn execute(args: &RunArgs) -> Result<Finished, Box<dyn std::error::Error>> {
+    let spec = args.spec()?;
+    match &args.bus {
+        BusSpec::Sim(name) => {
+            let loaded = catalog::load_assembly(name, None)?;
+            let asm: Vec<_> = loaded.modules.iter().enumerate().map(|(k, m)| (m.data.clone(), m.connector, crate::bus::sim_serial(m, k))).collect();
+            let mut options = sim::presets::control(spec.rate_hz, spec.fd);
+            if let Some(kg) = args.payload.filter(|kg| *kg > 0.0) {
+                options.plant.payload = Some(sim::plant::arms::point_mass(kg, [0.0; 3]));
+            }
+            let faults = Faults { drop_prob: args.loss, ..Faults::default() };
+            let injector = FaultInjector::new(Ideal, faults, 1);
+            let label = format!("sim:{}", loaded.name);
+            match &args.capture {
+                Some(path) => {
+                    let file = std::fs::File::create(path).map_err(|e| format!("--capture {}: {e}", path.display()))?;
+                    let out: Box<dyn Write + Send> = Box::new(std::io::BufWriter::new(file));
+                    on_emulator(&asm, options, Capture::new(injector, out), &spec, args, &label)
+                }
+                None => on_emulator(&asm, options, injector, &spec, args, &label),
+            }
+        }
+        BusSpec::SocketCan(iface) => {
+            if args.payload.is_some() || args.loss > 0.0 || args.capture.is_some() {
+                return Err("--payload, --loss and --capture act on the emulator; use a sim: bus (for a capture of a real bus use candump)".into());
+            }
+            drive(SocketBus::open(iface)?, &spec, args, None, &format!("socketcan:{iface}"))
+        }
+    }
+}
+
+/// The human summary of a run.
+pub fn summary(f: &Finished) -> String {
+    let r = &f.report;
+    let mut s = format!(
+        "{} module(s), {} joint(s) on {}: {} at {} Hz for {:.2} s of reference\n",
+        r.modules, r.dof, f.bus, r.controller, r.rate_hz, r.duration_s
+    );
+    s += &format!("  tracking (after 0.5 s): max ‖e‖ = {:.3e} rad, RMS ‖e‖ = {:.3e} rad\n", r.max_err_rad, r.rms_err_rad);
+    if let (Some(a), Some(b)) = (r.err_first_third_rad, r.err_last_third_rad) {
+        s += &format!("  adaptation: RMS ‖e‖ first third {a:.3e} rad, last third {b:.3e} rad (ratio {:.2})\n", if a > 0.0 { b / a } else { 0.0 });
+    }
+    if let (Some(p), Some(o), Some(t)) = (r.ik_pos_err_m, r.ik_ori_err_rad, r.task_pos_err_m) {
+        s += &format!("  task: CLIK error ≤ {p:.2e} m / {o:.2e} rad, tool position error ≤ {t:.2e} m\n");
+    }
+    s += &format!(
+        "  bus: load {}, {} deadline miss(es), {} feedback frame(s) lost; host compute {:.1} µs mean, {:.1} µs max per cycle\n",
+        r.bus_load.map_or("n/a".into(), |l| format!("{:.1} %", 100.0 * l)),
+        r.deadline_misses,
+        r.frames_lost,
+        r.compute_us_mean,
+        r.compute_us_max
+    );
+    if r.saturated_cycles > 0 {
+        s += &format!("  {} cycle(s) with a joint at its torque limit\n", r.saturated_cycles);
+    }
+    for x in &r.reassemblies {
+        s += &format!(
+            "  re-assembly at t_ref = {:.3} s: {} → stopped after {:.1} period(s), now {} module(s) / {} joint(s), down {:.3} s\n",
+            x.t_ref, x.cause, x.stop_periods, x.modules, x.dof, x.downtime_s
+        );
+    }
+    for e in &r.events {
+        s += &format!("  event: {e}\n");
+    }
+    if let Some(t) = r.unstable_at_s {
+        s += &format!("  UNSTABLE: ‖e‖ exceeded the threshold at t_ref = {t:.3} s; the arm was stopped safely\n");
+    }
+    for p in &f.plots {
+        s += &format!("  plot: {}\n", p.display());
+    }
+    s += &format!("  wall time {:.2} s\n", f.wall_s);
+    s
+}
+
+/// The exit code of a finished run: 1 if it was stopped as unstable.
+pub fn exit_code(r: &RunReport) -> ExitCode {
+    if r.unstable_at_s.is_some() {
+        ExitCode::from(1)
+    } else {
+        ExitCode::SUCCESS
+    }
+}
+
+pub fn run_cmd(args: &RunArgs) -> CmdResult {
+    let f = execute(args)?;
+    print!("{}", summary(&f));
+    if args.json {
+        println!("{}", serde_json::to_string(&f.report)?);
+    }
+    Ok(exit_code(&f.report))
+}
