@@ -210,7 +210,34 @@ pub enum TrajectorySpec {
 }
 
 impl TrajectorySpec {
-    /// The trajectory for `n` joints.
+    /// The trajectory for the joints of `model`. The built-in tables and sin² moves are in
+    /// radians; on a prismatic joint a table value v becomes `c + v · 0.8 h / (π/2)`, with c and h
+    /// the middle and half-width of its position limits (so ±π/2 spans 80 % of the stroke). File
+    /// trajectories are used as they are (in the joints' own units).
+    pub fn for_model(&self, model: &Model) -> Box<dyn JointTrajectory + Send> {
+        let n = model.dof();
+        let inner = self.build(n);
+        if matches!(self, TrajectorySpec::File(_)) {
+            return inner;
+        }
+        let mut offset = [0.0; MAX_DOF];
+        let mut scale = [1.0; MAX_DOF];
+        let mut any = false;
+        for (j, (dh, link)) in model.joints.iter().zip(&model.links).enumerate() {
+            if dh.joint_type == protocol::JointType::Prismatic {
+                let (lo, hi) = (link.limits.position_min, link.limits.position_max);
+                offset[j] = 0.5 * (lo + hi);
+                scale[j] = 0.8 * 0.5 * (hi - lo) / std::f64::consts::FRAC_PI_2;
+                any = true;
+            }
+        }
+        if !any {
+            return inner;
+        }
+        Box::new(Affine { inner, offset, scale })
+    }
+
+    /// The trajectory for `n` joints, unscaled (radians for the built-ins).
     pub fn build(&self, n: usize) -> Box<dyn JointTrajectory + Send> {
         match self {
             TrajectorySpec::Table(k) => Box::new(
@@ -225,6 +252,31 @@ impl TrajectorySpec {
             TrajectorySpec::Sin2 => Box::new(Sin2::default_for(n)),
             TrajectorySpec::File(v) => Box::new(v.resized(n)),
         }
+    }
+}
+
+/// `offset + scale · inner` per joint (prismatic joints on the built-in references).
+struct Affine {
+    inner: Box<dyn JointTrajectory + Send>,
+    offset: [f64; MAX_DOF],
+    scale: [f64; MAX_DOF],
+}
+
+impl JointTrajectory for Affine {
+    fn dof(&self) -> usize {
+        self.inner.dof()
+    }
+    fn duration(&self) -> f64 {
+        self.inner.duration()
+    }
+    fn sample(&self, t: f64) -> Sample {
+        let mut s = self.inner.sample(t);
+        for (k, d) in s.derivs.iter_mut().enumerate() {
+            for j in 0..MAX_DOF {
+                d[j] = if k == 0 { self.offset[j] + self.scale[j] * d[j] } else { self.scale[j] * d[j] };
+            }
+        }
+        s
     }
 }
 
@@ -275,7 +327,7 @@ pub struct RunSpec {
     pub repeat: usize,
     /// ‖e‖ above this counts as unstable: the run is stopped safely, rad.
     pub unstable_rad: f64,
-    /// Largest joint speed of the approach move, rad/s.
+    /// Largest joint speed of the approach move, rad/s (m/s); at most half each joint's limit.
     pub approach_speed: f64,
     /// Discovery options (expected module count, timeouts).
     pub discover: DiscoverOptions,
@@ -501,7 +553,7 @@ pub fn run<B: CanBus>(link: &mut Link<B>, spec: &RunSpec, hooks: &mut Hooks<'_, 
         // 3. Reference of this assembly.
         let q_meas: Vec<f64> = cyc.q().to_vec();
         let mut reference = match &spec.task {
-            None => Reference::Joint(spec.trajectory.build(n)),
+            None => Reference::Joint(spec.trajectory.for_model(&model)),
             Some(task) => {
                 let q0 = spec.task_start.clone().unwrap_or_else(|| task_start(n));
                 if q0.len() != n {
@@ -535,8 +587,12 @@ pub fn run<B: CanBus>(link: &mut Link<B>, spec: &RunSpec, hooks: &mut Hooks<'_, 
         let start = ref_at(&mut reference, t_ref, &model, false).0;
         let mut a = [0.0; MAX_DOF];
         a[..n].copy_from_slice(&q_meas);
+        // Quintic peak speed 1.875 Δ/t_f: each joint at most `approach_speed` and half its limit.
         let dist = (0..n).map(|j| (start.q()[j] - a[j]).abs()).fold(0.0, f64::max);
-        let approach = if dist > 1e-3 { Some(Approach { a, b: *start.q(), t_f: (1.875 * dist / spec.approach_speed).max(0.5) }) } else { None };
+        let t_f = (0..n)
+            .map(|j| 1.875 * (start.q()[j] - a[j]).abs() / spec.approach_speed.min(0.5 * model.links[j].limits.velocity_max))
+            .fold(0.5, f64::max);
+        let approach = if dist > 1e-3 { Some(Approach { a, b: *start.q(), t_f }) } else { None };
         let t_approach = approach.as_ref().map_or(0.0, |a| a.t_f);
         controller.reset();
 

@@ -1,0 +1,76 @@
+//! `modrob run` and `modrob demo` end to end through the binary: the JSON last line has the
+//! documented keys and agrees with the logs the run wrote (MCAP, CSV, candump capture, SVG plots);
+//! bad arguments fail with exit code 2 and a message naming the argument.
+
+use serde_json::Value;
+use std::process::Command;
+
+fn modrob(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_modrob")).args(args).output().unwrap()
+}
+
+fn last_json(out: &std::process::Output) -> Value {
+    let text = String::from_utf8_lossy(&out.stdout);
+    serde_json::from_str(text.lines().last().expect("some output")).unwrap_or_else(|e| panic!("{e}: {text}"))
+}
+
+#[test]
+fn run_writes_logs_and_a_json_summary_that_agree() {
+    let dir = std::env::temp_dir().join(format!("modrob-cli-run-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = |f: &str| dir.join(f).to_str().unwrap().to_string();
+    let (mcap, csv, cap, plots) = (p("run.mcap"), p("run.csv"), p("run.log"), p("plots"));
+    let out = modrob(&["run", "--bus", "sim:kit/I", "--controller", "id", "--duration", "2", "--log", &mcap, "--csv", &csv, "--capture", &cap, "--plot", &plots, "--json"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let j = last_json(&out);
+    for key in ["modules", "dof", "controller", "rate_hz", "duration_s", "max_err_rad", "rms_err_rad", "deadline_misses", "bus_load", "frames_lost"] {
+        assert!(j.get(key).is_some(), "missing {key}: {j}");
+    }
+    assert_eq!(j["controller"], "id");
+    assert_eq!(j["rate_hz"], 1000.0);
+    let dof = j["dof"].as_u64().unwrap() as usize;
+    assert!((j["duration_s"].as_f64().unwrap() - 2.0).abs() < 2e-3);
+    assert!(j["max_err_rad"].as_f64().unwrap() < 2e-3);
+    let load = j["bus_load"].as_f64().unwrap();
+    assert!(load > 0.0 && load < 1.0, "{load}");
+    // The MCAP holds one sample per cycle and its errors give the reported maximum (kit/I starts
+    // at the trajectory start: no approach move, so cycle time = reference time).
+    let samples = modrob::telemetry::read_mcap(std::path::Path::new(&mcap)).unwrap();
+    assert!(samples.len() >= 2000, "{}", samples.len());
+    assert!(samples.iter().all(|s| s.n == dof));
+    let t_settle = samples.iter().find(|s| s.t > 0.0).map(|_| 0.5).unwrap();
+    let max_logged = samples.iter().filter(|s| s.t >= t_settle + 0.01).map(|s| s.err_norm()).fold(0.0, f64::max);
+    let max_json = j["max_err_rad"].as_f64().unwrap();
+    assert!((max_logged - max_json).abs() <= 0.05 * max_json + 1e-9, "log {max_logged} vs json {max_json}");
+    // CSV: header plus one row per sample.
+    let text = std::fs::read_to_string(&csv).unwrap();
+    assert!(text.starts_with("t,cycle,"));
+    assert_eq!(text.lines().count(), samples.len() + 1);
+    // Capture in candump format, with SYNC frames at 1 kHz.
+    let log = std::fs::read_to_string(&cap).unwrap();
+    let records = sim::bus::candump::parse_log(&log).unwrap();
+    let syncs = records.iter().filter(|r| r.frame.standard_id() == Some(protocol::can::ids::SYNC)).count();
+    assert!(syncs >= 2000, "{syncs} SYNC frames");
+    for f in ["joint_errors.svg", "error_norm.svg", "torques.svg"] {
+        let svg = std::fs::read_to_string(dir.join("plots").join(f)).unwrap();
+        assert!(svg.starts_with("<svg"), "{f}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_arguments_fail_with_exit_code_2_naming_the_argument() {
+    for (args, needle) in [
+        (vec!["run", "--bus", "sim:kit/I", "--rate", "0"], "--rate"),
+        (vec!["run", "--bus", "sim:kit/I", "--trajectory", "/nonexistent.csv"], "--trajectory"),
+        (vec!["run", "--bus", "sim:kit/I", "--task", "scribble"], "--task"),
+        (vec!["run", "--bus", "sim:kit/I", "--repeat", "0"], "--repeat"),
+        (vec!["run", "--bus", "sim:kit/I", "--loss", "1.5"], "--loss"),
+        (vec!["run", "--bus", "sim:no-such-assembly"], "no-such-assembly"),
+    ] {
+        let out = modrob(&args);
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(needle), "{args:?}: {err}");
+    }
+}
