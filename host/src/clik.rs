@@ -243,6 +243,108 @@ impl TaskTrajectory for Whiteboard {
     }
 }
 
+/// Why a task CSV does not parse.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TaskFileError {
+    #[error("line {line}: expected 8 columns t,x,y,z,qw,qx,qy,qz, found {found}")]
+    Columns { line: usize, found: usize },
+    #[error("line {line}, column {column} ({name}): `{text}` is not a finite number")]
+    Number { line: usize, column: usize, name: &'static str, text: String },
+    #[error("line {line}: t = {t} does not come after {prev}")]
+    Time { line: usize, t: f64, prev: f64 },
+    #[error("line {line}: quaternion ({qw}, {qx}, {qy}, {qz}) has norm {norm}, expected ≈ 1 (±1e-3)")]
+    Quaternion { line: usize, qw: f64, qx: f64, qy: f64, qz: f64, norm: f64 },
+    #[error("a task needs at least 2 poses, found {0}")]
+    TooShort(usize),
+}
+
+/// A task-space via-point trajectory (the CLI's `--task FILE`): tool poses at knot times, rest to
+/// rest between consecutive knots with quintic timing s(τ) — the position on the straight line,
+/// the orientation by slerp (angular velocity ω = u·θ·ṡ, u θ the rotation from one knot to the
+/// next), so velocity and acceleration are continuous and zero at every knot.
+///
+/// CSV: a header line, then `t,x,y,z,qw,qx,qy,qz` per knot (s, m, unit quaternion in the world
+/// frame); `#` comments and blank lines are skipped.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TaskViaPoints {
+    times: Vec<f64>,
+    positions: Vec<Vector3<f64>>,
+    orientations: Vec<UnitQuaternion<f64>>,
+}
+
+impl TaskViaPoints {
+    /// Parses the CSV (see the type doc); errors name the line and column.
+    pub fn from_csv(text: &str) -> Result<Self, TaskFileError> {
+        const NAMES: [&str; 8] = ["t", "x", "y", "z", "qw", "qx", "qy", "qz"];
+        let (mut times, mut positions, mut orientations) = (Vec::new(), Vec::new(), Vec::new());
+        for (i, raw) in text.lines().enumerate().skip(1) {
+            let line = i + 1;
+            let l = raw.trim();
+            if l.is_empty() || l.starts_with('#') {
+                continue;
+            }
+            let cols: Vec<&str> = l.split(',').map(str::trim).collect();
+            if cols.len() != 8 {
+                return Err(TaskFileError::Columns { line, found: cols.len() });
+            }
+            let mut v = [0.0; 8];
+            for (c, text) in cols.iter().enumerate() {
+                v[c] = text.parse::<f64>().ok().filter(|x| x.is_finite()).ok_or_else(|| TaskFileError::Number { line, column: c + 1, name: NAMES[c], text: text.to_string() })?;
+            }
+            if let Some(&prev) = times.last() {
+                if v[0] <= prev {
+                    return Err(TaskFileError::Time { line, t: v[0], prev });
+                }
+            }
+            let q = nalgebra::Quaternion::new(v[4], v[5], v[6], v[7]);
+            let norm = q.norm();
+            if (norm - 1.0).abs() > 1e-3 {
+                return Err(TaskFileError::Quaternion { line, qw: v[4], qx: v[5], qy: v[6], qz: v[7], norm });
+            }
+            times.push(v[0]);
+            positions.push(Vector3::new(v[1], v[2], v[3]));
+            orientations.push(UnitQuaternion::from_quaternion(q));
+        }
+        if times.len() < 2 {
+            return Err(TaskFileError::TooShort(times.len()));
+        }
+        Ok(TaskViaPoints { times, positions, orientations })
+    }
+
+    /// The first pose (where the tool must start).
+    pub fn start(&self) -> nalgebra::Isometry3<f64> {
+        nalgebra::Isometry3::from_parts(self.positions[0].into(), self.orientations[0])
+    }
+}
+
+impl TaskTrajectory for TaskViaPoints {
+    fn duration(&self) -> f64 {
+        self.times[self.times.len() - 1] - self.times[0]
+    }
+    fn sample(&self, t: f64) -> TaskReference {
+        let t = t + self.times[0];
+        let last = self.times.len() - 1;
+        let k = self.times.partition_point(|&tk| tk <= t).clamp(1, last) - 1;
+        let (ta, tb) = (self.times[k], self.times[k + 1]);
+        let h = tb - ta;
+        let tau = (t - ta) / h;
+        let (s, sd, sdd) = quintic(tau);
+        let (sd, sdd) = if (0.0..=1.0).contains(&tau) { (sd / h, sdd / (h * h)) } else { (0.0, 0.0) };
+        let d = self.positions[k + 1] - self.positions[k];
+        let rel = self.orientations[k].inverse() * self.orientations[k + 1];
+        let axis_angle = self.orientations[k] * rel.scaled_axis(); // u θ in the world frame
+        let orientation = self.orientations[k] * UnitQuaternion::from_scaled_axis(rel.scaled_axis() * s);
+        TaskReference {
+            position: self.positions[k] + d * s,
+            velocity: d * sd,
+            acceleration: d * sdd,
+            orientation,
+            angular_velocity: axis_angle * sd,
+            angular_acceleration: axis_angle * sdd,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -313,5 +415,34 @@ mod tests {
         }
         assert!((w.sample(0.0).position - start.translation.vector).norm() < 1e-15);
         assert!((w.sample(w.duration()).position - start.translation.vector).norm() < 1e-15);
+    }
+
+    #[test]
+    fn task_csv_via_points_are_continuous_and_errors_name_the_line() {
+        let text = "t,x,y,z,qw,qx,qy,qz\n0,0.4,0,0.5,1,0,0,0\n# corner\n1.5,0.4,0.1,0.5,0.7071067811865476,0,0,0.7071067811865476\n3,0.4,0.1,0.6,1,0,0,0\n";
+        let tr = TaskViaPoints::from_csv(text).unwrap();
+        assert_eq!(tr.duration(), 3.0);
+        // Knots are hit at rest; velocity = derivative of position (central differences).
+        let r = tr.sample(1.5);
+        assert!((r.position - Vector3::new(0.4, 0.1, 0.5)).norm() < 1e-12 && r.velocity.norm() < 1e-12);
+        let h = 1e-5;
+        for &t in &[0.3, 1.0, 2.2] {
+            let (a, b, m) = (tr.sample(t - h), tr.sample(t + h), tr.sample(t));
+            assert!(((b.position - a.position) / (2.0 * h) - m.velocity).norm() < 1e-6);
+            // ω from the quaternion derivative: q̇ = ½ ω ⊗ q (world frame).
+            let dq = (b.orientation.into_inner() - a.orientation.into_inner()) / (2.0 * h);
+            let w = (dq * m.orientation.into_inner().conjugate()) * 2.0;
+            assert!((Vector3::new(w.i, w.j, w.k) - m.angular_velocity).norm() < 1e-6, "t {t}");
+        }
+        for (bad, needle) in [
+            ("t,x\n0,1\n", "line 2"),
+            ("h\n0,0,0,0,1,0,0,0\n0,0,0,0,1,0,0,0\n", "line 3"),
+            ("h\n0,0,0,0,2,0,0,0\n", "norm"),
+            ("h\n0,0,zero,0,1,0,0,0\n", "column 3 (y)"),
+            ("h\n0,0,0,0,1,0,0,0\n", "at least 2"),
+        ] {
+            let e = TaskViaPoints::from_csv(bad).unwrap_err().to_string();
+            assert!(e.contains(needle), "{bad:?}: {e}");
+        }
     }
 }

@@ -27,7 +27,8 @@
 //! errors and the largest actual tool position error.
 
 use crate::bus::CanBus;
-use crate::clik::{Clik, ClikGains, TaskTrajectory, Whiteboard};
+use crate::clik::{Clik, ClikGains, TaskReference, TaskTrajectory, TaskViaPoints, Whiteboard};
+use nalgebra::Vector3;
 use crate::control::{
     DecentralizedPid, FrictionGuess, IdGains, InverseDynamics, JointController, PassivityBased, PassivityBasedAfc, PbGains, PidDesign,
 };
@@ -284,15 +285,38 @@ impl JointTrajectory for Affine {
 /// configuration of each assembly.
 #[derive(Clone, Debug, PartialEq)]
 pub enum TaskSpec {
-    /// The built-in whiteboard writing task ([`Whiteboard`], 1 s per stroke).
+    /// The built-in whiteboard writing task ([`Whiteboard`], 1 s per stroke), starting at the tool
+    /// pose of the start configuration.
     Whiteboard,
+    /// Tool poses from a CSV file ([`TaskViaPoints`]); the start configuration is found by CLIK
+    /// from `task_start` to the first pose.
+    File(TaskViaPoints),
 }
 
 impl TaskSpec {
-    /// The task starting at the tool pose of `model` at `q0`.
-    pub fn build(&self, model: &Model, q0: &[f64]) -> Box<dyn TaskTrajectory + Send> {
+    /// The task for `model` and the joint configuration it starts from: for the whiteboard the
+    /// tool pose at `q_guess`, for a file the configuration that CLIK converges to at its first
+    /// pose starting from `q_guess` (an error if it does not reach it within 1e-6 m / 1e-5 rad).
+    pub fn build(&self, model: &Model, q_guess: &[f64]) -> Result<(Box<dyn TaskTrajectory + Send>, Vec<f64>), String> {
         match self {
-            TaskSpec::Whiteboard => Box::new(Whiteboard::new(&tool_frame(model, q0), 1.0)),
+            TaskSpec::Whiteboard => Ok((Box::new(Whiteboard::new(&tool_frame(model, q_guess), 1.0)), q_guess.to_vec())),
+            TaskSpec::File(v) => {
+                let start = v.sample(0.0);
+                let rest = TaskReference { velocity: Vector3::zeros(), acceleration: Vector3::zeros(), angular_velocity: Vector3::zeros(), angular_acceleration: Vector3::zeros(), ..start };
+                let mut clik = Clik::new(model, q_guess, ClikGains::default());
+                let mut e = Default::default();
+                for _ in 0..20_000 {
+                    e = clik.step(model, &rest, 1e-3);
+                    if e.position < 1e-7 && e.orientation < 1e-6 && clik.qd[..model.dof()].iter().all(|v| v.abs() < 1e-6) {
+                        break;
+                    }
+                }
+                let e: crate::clik::ClikError = e;
+                if e.position > 1e-6 || e.orientation > 1e-5 {
+                    return Err(format!("the task's first pose is not reached from the start configuration (CLIK error {:.2e} m, {:.2e} rad); give --task-start", e.position, e.orientation));
+                }
+                Ok((Box::new(v.clone()), clik.q[..model.dof()].to_vec()))
+            }
         }
     }
 }
@@ -559,7 +583,7 @@ pub fn run<B: CanBus>(link: &mut Link<B>, spec: &RunSpec, hooks: &mut Hooks<'_, 
                 if q0.len() != n {
                     return Err(RunError::Spec(format!("task start has {} values, the arm has {n} joints", q0.len())));
                 }
-                let t = task.build(&model, &q0);
+                let (t, q0) = task.build(&model, &q0).map_err(RunError::Spec)?;
                 Reference::Task { task: t, clik: Box::new(Clik::new(&model, &q0, ClikGains::default())) }
             }
         };
@@ -805,5 +829,29 @@ mod task_tests {
         eprintln!("{r:?}");
         assert!(r.ik_pos_err_m.unwrap() <= 1e-5 && r.ik_ori_err_rad.unwrap() <= 1e-4, "{r:?}");
         assert!(r.task_pos_err_m.unwrap() <= 2e-3, "{r:?}");
+    }
+
+    #[test]
+    fn task_file_starts_by_clik_at_its_first_pose_and_tracks() {
+        let m = load_assembly("lwa4p", None).unwrap().modules;
+        let model = crate::synthesis::synthesize(&m).unwrap().model;
+        // Knots 3 cm and 5 cm away from the tool pose of a nearby configuration.
+        let q = [-0.5, -1.1, 1.3, 0.1, -1.1, -1.3];
+        let p0 = tool_frame(&model, &q);
+        let (p, r) = (p0.translation.vector, p0.rotation.into_inner());
+        let row = |t: f64, dy: f64, dz: f64| format!("{t},{},{},{},{},{},{},{}\n", p.x, p.y + dy, p.z + dz, r.w, r.i, r.j, r.k);
+        let text = format!("t,x,y,z,qw,qx,qy,qz\n{}{}{}", row(0.0, 0.0, 0.0), row(1.5, 0.03, 0.0), row(3.0, 0.03, 0.05));
+        let task = TaskSpec::File(TaskViaPoints::from_csv(&text).unwrap());
+        let mut link = Link::new(emulate(&m, sim::presets::control(1000.0, true)).unwrap(), 100);
+        let spec = RunSpec { task: Some(task), ..RunSpec::default() };
+        let r = run(&mut link, &spec, &mut Hooks::default()).unwrap();
+        eprintln!("{r:?}");
+        assert!((r.duration_s - 3.0).abs() < 2e-3);
+        assert!(r.ik_pos_err_m.unwrap() <= 1e-5 && r.ik_ori_err_rad.unwrap() <= 1e-4, "{r:?}");
+        assert!(r.task_pos_err_m.unwrap() <= 2e-3, "{r:?}");
+        // The arm really went there: the final tool position is the last knot.
+        let q_end = link.bus().emulator().q();
+        let end = tool_frame(&model, &q_end).translation.vector;
+        assert!((end - Vector3::new(p.x, p.y + 0.03, p.z + 0.05)).norm() < 2e-3, "{end:?}");
     }
 }

@@ -46,7 +46,8 @@ pub struct RunArgs {
     #[arg(long, default_value = "b1")]
     pub trajectory: String,
     /// Task-space reference through second-order CLIK instead of `--trajectory`: `whiteboard`
-    /// (writes "MR" on a vertical board in front of the start pose).
+    /// (writes "MR" on a vertical board in front of the start pose) or a CSV file of tool poses
+    /// (`t,x,y,z,qw,qx,qy,qz` per knot after a header line; world frame, m, unit quaternion).
     #[arg(long)]
     pub task: Option<String>,
     /// Start configuration of a task run, comma-separated joint values (rad / m); default a
@@ -117,7 +118,10 @@ impl RunArgs {
         let task = match self.task.as_deref() {
             None => None,
             Some("whiteboard") => Some(TaskSpec::Whiteboard),
-            Some(other) => return Err(format!("--task {other}: unknown task (expected `whiteboard`)").into()),
+            Some(file) => {
+                let text = std::fs::read_to_string(file).map_err(|e| format!("--task {file}: {e} (expected `whiteboard` or a CSV file of poses)"))?;
+                Some(TaskSpec::File(crate::clik::TaskViaPoints::from_csv(&text).map_err(|e| format!("--task {file}: {e}"))?))
+            }
         };
         let gains = match &self.gains {
             None => Gains::default(),
@@ -225,7 +229,8 @@ fn drive<B: CanBus>(bus: B, spec: &RunSpec, args: &RunArgs, expected: Option<usi
     let recorder = Recorder::new(args.log.as_deref(), args.csv.as_deref(), keep)?;
     let counter = Arc::new(AtomicU64::new(0));
     let nominal = match &spec.task {
-        Some(_) => 12.0,
+        Some(TaskSpec::Whiteboard) => 12.0,
+        Some(TaskSpec::File(v)) => crate::clik::TaskTrajectory::duration(v),
         None => spec.trajectory.build(1).duration() * spec.repeat as f64,
     };
     let total_ms = (spec.duration_s.unwrap_or(nominal) * 1000.0) as u64;
