@@ -175,6 +175,8 @@ pub enum CyclicError {
     TooManyJoints,
     #[error("joint {joint} (module {module}): drive did not reach operation enabled within {timeout_ms} ms (state {state:?}){why}")]
     EnableFailed { joint: usize, module: usize, state: Option<DriveState>, timeout_ms: u64, why: String },
+    #[error("the feedback of all {joints} joints never arrived within the {deadline_us} µs deadline in {cycles} cycles (last cycle: {missing} frame(s) missing): the bus cannot carry this rate — see `modrob bus-budget`, use CAN FD or a lower --rate")]
+    FeedbackIncomplete { joints: usize, deadline_us: u64, cycles: u64, missing: usize },
 }
 
 /// The cyclic exchange with one discovered chain (see the module doc).
@@ -487,6 +489,7 @@ impl Cyclic {
         let start = bus.now_us();
         let mut tau = [0.0; MAX_DOF];
         let mut enabled_sent = false;
+        let mut ever_complete = false;
         let mut emergencies: Vec<Event> = Vec::new();
         loop {
             self.sync(bus)?;
@@ -497,6 +500,7 @@ impl Cyclic {
                 }
             }
             let n = self.dof();
+            ever_complete |= complete;
             if complete {
                 hold(&self.q[..n], &self.qd[..n], &mut tau[..n]);
                 self.command(bus, &tau[..n])?;
@@ -511,6 +515,10 @@ impl Cyclic {
                 }
             }
             if bus.now_us() - start > timeout_us {
+                if !ever_complete {
+                    let missing = (0..n).filter(|&i| !self.fresh[i]).count();
+                    return Err(CyclicError::FeedbackIncomplete { joints: n, deadline_us: self.opt.deadline_us, cycles: self.stats.cycles, missing });
+                }
                 let joint = (0..n).find(|&i| self.drive[i] != Some(DriveState::OperationEnabled)).unwrap_or(0);
                 let module = if n > 0 { self.joints[joint].module } else { 0 };
                 let why: String = emergencies.iter().filter(|e| matches!(e, Event::Emergency { module: m, .. } if *m == module)).map(|e| format!("; {e}")).collect();
