@@ -207,6 +207,26 @@ pub enum TrajectorySpec {
     Sin2,
     /// Via points from a CSV file (per-joint columns; resized like the tables).
     File(ViaPoints),
+    /// Built by a function of the DOF (library callers, e.g. the identification excitation of
+    /// `identify::run_identification`).
+    Custom(CustomTrajectory),
+}
+
+/// The builder of a [`TrajectorySpec::Custom`]: called with the DOF of every assembly. Compares
+/// equal only to itself (the same `Arc`).
+#[derive(Clone)]
+pub struct CustomTrajectory(pub std::sync::Arc<dyn Fn(usize) -> Box<dyn JointTrajectory + Send> + Send + Sync>);
+
+impl std::fmt::Debug for CustomTrajectory {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("CustomTrajectory(fn)")
+    }
+}
+
+impl PartialEq for CustomTrajectory {
+    fn eq(&self, other: &Self) -> bool {
+        std::sync::Arc::ptr_eq(&self.0, &other.0)
+    }
 }
 
 impl TrajectorySpec {
@@ -224,6 +244,7 @@ impl TrajectorySpec {
             ),
             TrajectorySpec::Sin2 => Box::new(Sin2::default_for(n)),
             TrajectorySpec::File(v) => Box::new(v.resized(n)),
+            TrajectorySpec::Custom(f) => (f.0)(n),
         }
     }
 }
