@@ -377,6 +377,153 @@ pub fn check_record(index: usize, serial: u32, joints: u8, bytes: &[u8], crc: u3
     Ok(record)
 }
 
+/// Makes every module forget its address so that the chain can be discovered again: NMT
+/// enter-pre-operational to all (a module acts on discovery commands only when pre-operational,
+/// e.g. not after a run), then discovery `Reset`, sent twice, 5 ms apart; drops what was received
+/// meanwhile. Call it with every drive disabled (a run's safe stop).
+pub fn reset_chain<B: CanBus>(link: &mut Link<B>) -> Result<(), BusError> {
+    use protocol::can::nmt::{NmtCommand, NmtCs};
+    link.send(&Message::Nmt(NmtCommand { cs: NmtCs::EnterPreOperational, node: None }))?;
+    link.bus_mut().wait_us(2_000);
+    for _ in 0..2 {
+        link.send(&Message::DiscoveryCommand(Command::Reset))?;
+        link.bus_mut().wait_us(5_000);
+    }
+    link.flush()
+}
+
+/// Why a record write (service-mode download) failed.
+#[derive(Debug, thiserror::Error)]
+pub enum WriteError {
+    #[error("bus: {0}")]
+    Bus(#[from] BusError),
+    #[error("module {index} (serial {serial}): no {what} within {timeout_us} µs")]
+    NoAnswer { index: usize, serial: u32, what: &'static str, timeout_us: u64 },
+    #[error("module {index} (serial {serial}): {step} aborted by the module with code {code:#010x} ({})", abort_name(*code))]
+    Aborted { index: usize, serial: u32, step: &'static str, code: u32 },
+    #[error("module {index} (serial {serial}): the new record does not encode: {reason}")]
+    Encode { index: usize, serial: u32, reason: String },
+    #[error("module {index} (serial {serial}): read-back mismatch: {reason}")]
+    ReadBack { index: usize, serial: u32, reason: String },
+}
+
+fn abort_name(code: u32) -> &'static str {
+    use protocol::can::transfer::AbortCode as A;
+    match A(code) {
+        A::TIMEOUT => "timeout",
+        A::UNKNOWN_COMMAND => "unknown command",
+        A::BLOCK_SIZE => "invalid block size",
+        A::SEQUENCE => "invalid sequence number",
+        A::CRC => "CRC error",
+        A::OUT_OF_MEMORY => "record too large",
+        A::ACCESS => "wrong unlock key",
+        A::READ_ONLY => "write outside service mode",
+        A::LENGTH => "length mismatch",
+        A::INVALID_RECORD => "record fails validation",
+        A::STORE => "flash write or read-back failed",
+        A::STATE => "not allowed in this state: the module must be pre-operational with the drive disabled",
+        _ => "unknown abort code",
+    }
+}
+
+/// Writes `record` into the flash of discovered module `m` through service mode
+/// (`can::transfer`): unlock with `service_key(serial)`, download (block transfer, resending from
+/// the last acknowledged segment), end with the CRC (the module validates and stages), commit
+/// (the module writes flash and reads it back), lock; then the host uploads the record again and
+/// compares it byte for byte with what was sent (read-back). The module must be pre-operational
+/// with its drive disabled (else the unlock is aborted with `STATE`). Returns the record read back.
+/// On any failure after the unlock, service mode is locked again (best effort).
+pub fn write_record<B: CanBus>(link: &mut Link<B>, m: &Discovered, record: &ModuleRecord, opt: &Options) -> Result<ModuleRecord, WriteError> {
+    let (index, serial, address) = (m.index, m.serial, m.address);
+    let mut buf = [0u8; protocol::MAX_RECORD_LEN];
+    let len = protocol::encode(record, &mut buf).map_err(|e| WriteError::Encode { index, serial, reason: format!("{e:?}") })?;
+    let bytes = &buf[..len];
+    let r = write_locked(link, m, bytes, opt);
+    let lock = link.ask(&Message::Request(address, Request::ServiceLock), opt.timeout_us, opt.retries, |msg| match msg {
+        Message::Response(a, Response::ServiceAck { op: protocol::can::transfer::ServiceOp::Lock, .. }) if *a == address => Some(()),
+        _ => None,
+    });
+    r?;
+    lock?.ok_or(WriteError::NoAnswer { index, serial, what: "service lock acknowledgement", timeout_us: opt.timeout_us })?;
+    // Read-back: upload what the module now holds.
+    let (back, crc) = match upload(link, address, opt.block_size, opt.timeout_us, opt.retries)? {
+        None => return Err(WriteError::NoAnswer { index, serial, what: "read-back upload", timeout_us: opt.timeout_us }),
+        Some(Err(code)) => return Err(WriteError::Aborted { index, serial, step: "read-back upload", code }),
+        Some(Ok(x)) => x,
+    };
+    if back != bytes {
+        return Err(WriteError::ReadBack { index, serial, reason: format!("{} bytes read back differ from the {} written", back.len(), bytes.len()) });
+    }
+    check_record(index, serial, m.joints, &back, crc).map_err(|e| WriteError::ReadBack { index, serial, reason: e.to_string() })
+}
+
+fn write_locked<B: CanBus>(link: &mut Link<B>, m: &Discovered, bytes: &[u8], opt: &Options) -> Result<(), WriteError> {
+    use protocol::can::transfer::{service_key, Segmenter, ServiceOp};
+    let (index, serial, address, t, r) = (m.index, m.serial, m.address, opt.timeout_us, opt.retries);
+    let no = |what| WriteError::NoAnswer { index, serial, what, timeout_us: t };
+    let aborted = |step, code: u32| WriteError::Aborted { index, serial, step, code };
+    let crc = transfer_crc(bytes);
+    // Unlock.
+    let unlock = link.ask(&Message::Request(address, Request::ServiceUnlock { key: service_key(serial) }), t, r, |msg| match msg {
+        Message::Response(a, Response::ServiceAck { op: ServiceOp::Unlock, .. }) if *a == address => Some(Ok(())),
+        Message::Response(a, Response::Abort { code }) if *a == address => Some(Err(code.0)),
+        _ => None,
+    })?;
+    unlock.ok_or(no("service unlock acknowledgement"))?.map_err(|c| aborted("service unlock", c))?;
+    // Download, restarted from the init when a block is not acknowledged.
+    let mut attempts = 0;
+    'download: loop {
+        attempts += 1;
+        if attempts > r as usize + 1 {
+            return Err(no("download block acknowledgement"));
+        }
+        let init = link.ask(&Message::Request(address, Request::DownloadInit { len: bytes.len() as u16, block_size: opt.block_size }), t, r, |msg| match msg {
+            Message::Response(a, Response::DownloadInitAck { block_size }) if *a == address => Some(Ok(*block_size)),
+            Message::Response(a, Response::Abort { code }) if *a == address => Some(Err(code.0)),
+            _ => None,
+        })?;
+        let bs = init.ok_or(no("download init acknowledgement"))?.map_err(|c| aborted("download init", c))?;
+        let mut seg = Segmenter::new(bytes, bs).map_err(|c| aborted("download init", c.0))?;
+        loop {
+            link.flush()?;
+            for seq in 1..=seg.block_len() {
+                let s = seg.segment(seq).expect("segment of the current block");
+                link.send(&Message::DownloadSegment(address, s))?;
+            }
+            let ack = link.wait(t, |msg| match msg {
+                Message::Response(a, Response::BlockAck { ack_seq, block_size }) if *a == address => Some(Ok((*ack_seq, *block_size))),
+                Message::Response(a, Response::Abort { code }) if *a == address => Some(Err(code.0)),
+                _ => None,
+            })?;
+            match ack {
+                None => continue 'download,
+                Some(Err(c)) => return Err(aborted("download", c)),
+                Some(Ok((ack_seq, next))) => {
+                    if seg.ack(ack_seq, next).map_err(|c| aborted("download", c.0))? {
+                        break 'download;
+                    }
+                }
+            }
+        }
+    }
+    let end = link.ask(&Message::Request(address, Request::DownloadEnd { crc }), t, r, |msg| match msg {
+        Message::Response(a, Response::DownloadEndAck { crc: c }) if *a == address => Some(Ok(*c)),
+        Message::Response(a, Response::Abort { code }) if *a == address => Some(Err(code.0)),
+        _ => None,
+    })?;
+    end.ok_or(no("download end acknowledgement"))?.map_err(|c| aborted("download end", c))?;
+    let commit = link.ask(&Message::Request(address, Request::ServiceCommit { crc }), t, r, |msg| match msg {
+        Message::Response(a, Response::ServiceAck { op: ServiceOp::Commit, crc: c, .. }) if *a == address => Some(Ok(*c)),
+        Message::Response(a, Response::Abort { code }) if *a == address => Some(Err(code.0)),
+        _ => None,
+    })?;
+    let flashed = commit.ok_or(no("service commit acknowledgement"))?.map_err(|c| aborted("service commit", c))?;
+    if flashed != crc {
+        return Err(WriteError::ReadBack { index, serial, reason: format!("the module reports CRC {flashed:#010x} of its flash, {crc:#010x} was written") });
+    }
+    Ok(())
+}
+
 /// Discovers the chain on `link`, uploads and checks every record, synthesizes the model.
 pub fn discover<B: CanBus>(link: &mut Link<B>, opt: &Options) -> Result<Discovery, DiscoverError> {
     // A lost address acknowledgement cannot be asked for again (an addressed module ignores
