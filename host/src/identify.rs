@@ -653,6 +653,173 @@ pub fn excitation_at(model: &Model, joint: usize, q0: &[f64], duration: f64) -> 
     Ok(Excitation { n, joint, q0: q0a, segments: segs, duration: t, amplitude: d })
 }
 
+// ---------------------------------------------------------------------------------------------
+// Identification over the bus, write-back of the identified drive
+// ---------------------------------------------------------------------------------------------
+
+/// Settings of [`run_identification`].
+#[derive(Clone, Debug)]
+pub struct BusOptions {
+    /// Length of the excitation ([`excitation`]), s. Default 40.
+    pub duration_s: f64,
+    /// Controller tracking the excitation (built from the records, nominal friction). Default PB.
+    pub controller: crate::run::ControllerKind,
+    /// Control rate, Hz. Default 1000.
+    pub rate_hz: f64,
+    /// Commands in CAN FD frames. Default true.
+    pub fd: bool,
+    /// Discovery options.
+    pub discover: crate::coordinator::Options,
+    /// Signal processing of the identification.
+    pub identify: Options,
+}
+
+impl Default for BusOptions {
+    fn default() -> Self {
+        BusOptions {
+            duration_s: 40.0,
+            controller: crate::run::ControllerKind::Pb,
+            rate_hz: 1000.0,
+            fd: true,
+            discover: crate::coordinator::Options::default(),
+            identify: Options::default(),
+        }
+    }
+}
+
+/// Result of [`run_identification`].
+#[derive(Debug)]
+pub struct BusIdentification {
+    /// The estimate (joint index 0-based).
+    pub identified: Identified,
+    /// The drive of the joint in the module record the model was built from (before the run).
+    pub record_drive: protocol::Drive<f64>,
+    /// The discovery made before the run (modules, records, model).
+    pub discovery: crate::coordinator::Discovery,
+    /// The report of the excitation run.
+    pub report: crate::run::RunReport,
+    /// Control cycles logged (samples given to [`identify_joint_with`]).
+    pub samples: usize,
+}
+
+/// Why an identification over the bus or a write-back failed.
+#[derive(Debug, thiserror::Error)]
+pub enum BusIdentifyError {
+    #[error("discovery: {0}")]
+    Discover(#[from] crate::coordinator::DiscoverError),
+    #[error("excitation run: {0}")]
+    Run(#[from] crate::run::RunError),
+    #[error("{0}")]
+    Identify(#[from] IdentifyError),
+    #[error("excitation run stopped: ‖e‖ above the instability threshold at t = {0:.3} s")]
+    Unstable(f64),
+    #[error("record write: {0}")]
+    Write(#[from] crate::coordinator::WriteError),
+    #[error("bus: {0}")]
+    Bus(#[from] crate::bus::BusError),
+}
+
+/// Identifies joint `joint` (0-based) of the arm behind `link` through the real cyclic loop
+/// (§2.6.2): resets the chain's addresses ([`crate::coordinator::reset_chain`]), discovers it and
+/// synthesizes the model, resets it again and runs the [`excitation`] of that joint
+/// (`options.duration_s`, the others held at 0) with [`crate::run::run`] (approach, enable,
+/// cyclic control, safe stop), logs every cycle's [`Sample`] through `Hooks::telemetry` and
+/// fits [`identify_joint_with`] at the control period.
+pub fn run_identification<B: crate::bus::CanBus>(
+    link: &mut crate::coordinator::Link<B>,
+    joint: usize,
+    options: &BusOptions,
+) -> Result<BusIdentification, BusIdentifyError> {
+    use crate::run::{run, CustomTrajectory, Hooks, RunSpec, TrajectorySpec};
+    // The chain may have been discovered before (a run, an earlier identification): modules with
+    // an address do not answer a discovery query.
+    crate::coordinator::reset_chain(link)?;
+    let discovery = crate::coordinator::discover(link, &options.discover)?;
+    let model = discovery.synthesis.model.clone();
+    let exc = excitation(&model, joint, options.duration_s)?;
+    crate::coordinator::reset_chain(link)?;
+    // Built once per assembly; `max_reassemblies: 0` makes a change of the chain end the run with
+    // an error, so it is never built for another DOF.
+    let build = move |_dof: usize| -> Box<dyn JointTrajectory + Send> { Box::new(exc.clone()) };
+    let spec = RunSpec {
+        controller: options.controller,
+        trajectory: TrajectorySpec::Custom(CustomTrajectory(std::sync::Arc::new(build))),
+        rate_hz: options.rate_hz,
+        fd: options.fd,
+        discover: options.discover.clone(),
+        max_reassemblies: 0,
+        ..RunSpec::default()
+    };
+    let mut samples: Vec<Sample> = Vec::with_capacity((options.duration_s * options.rate_hz) as usize + 1000);
+    let mut sink = |s: &Sample| samples.push(s.clone());
+    let report = run(link, &spec, &mut Hooks { telemetry: Some(&mut sink), ..Hooks::default() })?;
+    if let Some(t) = report.unstable_at_s {
+        return Err(BusIdentifyError::Unstable(t));
+    }
+    let dt = crate::cyclic::CyclicOptions::for_rate(options.rate_hz, options.fd).period_us as f64 * 1e-6;
+    let identified = identify_joint_with(&model, &samples, joint, dt, &options.identify)?;
+    Ok(BusIdentification { identified, record_drive: model.links[joint].drive, discovery, report, samples: samples.len() })
+}
+
+/// The record of discovered module holding joint `joint` (0-based) with that joint's drive
+/// replaced by `drive` (f32), the revision incremented, and — where the record carries Tab. 3.1
+/// bounds that do not contain a new value — the bound widened to it. Returns the module index
+/// and the new record.
+pub fn record_with_drive(
+    discovery: &crate::coordinator::Discovery,
+    joint: usize,
+    drive: &protocol::Drive<f64>,
+) -> Result<(usize, protocol::ModuleRecord), IdentifyError> {
+    let dof = discovery.dof();
+    let m = discovery
+        .modules
+        .iter()
+        .find(|m| (m.first_joint as usize..m.first_joint as usize + m.joints as usize).contains(&joint))
+        .ok_or(IdentifyError::JointOutOfRange { joint, dof })?;
+    let k = joint - m.first_joint as usize;
+    let mut rec = m.record.clone();
+    let unit = rec.units.iter_mut().filter(|u| matches!(u, protocol::Unit::Joint { .. })).nth(k).ok_or(IdentifyError::JointOutOfRange { joint, dof })?;
+    let protocol::Unit::Joint { unit, bounds, .. } = unit else { unreachable!() };
+    let d = &mut unit.drive;
+    d.rotor_inertia = drive.rotor_inertia as f32;
+    d.viscous = drive.viscous as f32;
+    d.coulomb = drive.coulomb as f32;
+    if let Some(b) = bounds {
+        let widen = |b: &mut protocol::Bound<f32>, v: f32| {
+            b.lo = b.lo.min(v);
+            b.hi = b.hi.max(v);
+        };
+        widen(&mut b.drive.rotor_inertia, d.rotor_inertia);
+        widen(&mut b.drive.viscous, d.viscous);
+        widen(&mut b.drive.coulomb, d.coulomb);
+    }
+    rec.identity.revision = rec.identity.revision.wrapping_add(1);
+    Ok((m.index, rec))
+}
+
+/// Writes the identified I_m (= I_eq / σ_r²), β_v and β_c of `id.joint` into the record of the
+/// module that holds it ([`record_with_drive`], [`crate::coordinator::write_record`]: service
+/// mode, download, commit, read-back). Puts that module into NMT pre-operational first (service
+/// mode is refused while operational; its drive must be disabled, as after a run's safe stop).
+/// Returns the module index and the record read back.
+pub fn write_identified<B: crate::bus::CanBus>(
+    link: &mut crate::coordinator::Link<B>,
+    discovery: &crate::coordinator::Discovery,
+    id: &Identified,
+    options: &crate::coordinator::Options,
+) -> Result<(usize, protocol::ModuleRecord), BusIdentifyError> {
+    use protocol::can::nmt::{NmtCommand, NmtCs};
+    use protocol::can::Message;
+    let joint = id.joint;
+    let drive = id.to_drive(discovery.synthesis.model.links.get(joint).ok_or(IdentifyError::JointOutOfRange { joint, dof: discovery.dof() })?.drive);
+    let (k, rec) = record_with_drive(discovery, joint, &drive)?;
+    let m = &discovery.modules[k];
+    link.send(&Message::Nmt(NmtCommand { cs: NmtCs::EnterPreOperational, node: Some(m.address) }))?;
+    link.bus_mut().wait_us(5_000);
+    let back = crate::coordinator::write_record(link, m, &rec, options)?;
+    Ok((k, back))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
