@@ -8,9 +8,11 @@ use std::process::ExitCode;
 mod assemblies;
 mod bus_budget;
 mod bench;
+mod check_model;
 mod demo;
 mod discover;
 mod eval;
+mod identify;
 pub mod model_cmd;
 mod urdf_cmd;
 mod validate_cmd;
@@ -48,6 +50,11 @@ pub enum Command {
     Eval(eval::EvalArgs),
     /// Median ns per call of the kinematics and dynamics algorithms on an assembly.
     Bench(bench::BenchArgs),
+    /// Identify a joint's rotor inertia and friction over a bus (§2.6.2); `--write` stores them
+    /// into the module's record through service mode.
+    Identify(identify::IdentifyArgs),
+    /// Check a model against a logged run (MCAP): per-joint RMS torque difference (§2.6.3).
+    CheckModel(check_model::CheckModelArgs),
 }
 
 /// Runs a parsed command line and returns the process exit code.
@@ -62,6 +69,8 @@ pub fn main(cli: Cli) -> ExitCode {
         Command::BusBudget(a) => bus_budget::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Bench(a) => bench::run(a),
+        Command::Identify(a) => identify::run(a),
+        Command::CheckModel(a) => check_model::run(a),
     };
     match result {
         Ok(code) => code,
