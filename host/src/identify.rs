@@ -751,7 +751,7 @@ pub fn run_identification<B: crate::bus::CanBus>(
         ..RunSpec::default()
     };
     let mut samples: Vec<Sample> = Vec::with_capacity((options.duration_s * options.rate_hz) as usize + 1000);
-    let mut sink = |s: &Sample| samples.push(s.clone());
+    let mut sink = |s: &Sample| samples.push(*s);
     let report = run(link, &spec, &mut Hooks { telemetry: Some(&mut sink), ..Hooks::default() })?;
     if let Some(t) = report.unstable_at_s {
         return Err(BusIdentifyError::Unstable(t));
