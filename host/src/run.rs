@@ -689,6 +689,8 @@ pub fn run<B: CanBus>(link: &mut Link<B>, spec: &RunSpec, hooks: &mut Hooks<'_, 
                 pending_event = Some((e, t_ref, event_us));
                 // Let the chain settle (a module being plugged boots), then forget all addresses.
                 link.bus_mut().wait_us(50_000);
+                // Modules act on discovery commands only when pre-operational (`nmt::accepts`).
+                link.send(&protocol::can::Message::Nmt(protocol::can::nmt::NmtCommand { cs: protocol::can::nmt::NmtCs::EnterPreOperational, node: None }))?;
                 for _ in 0..2 {
                     link.send(&protocol::can::Message::DiscoveryCommand(protocol::can::discovery::Command::Reset))?;
                     link.bus_mut().wait_us(5_000);
