@@ -719,4 +719,37 @@ mod tests {
         assert!(crc(check_record(0, 8, j, bytes, transfer_crc(bytes)).unwrap_err()).contains("holds serial 7"));
         assert!(crc(check_record(0, 7, j + 1, bytes, transfer_crc(bytes)).unwrap_err()).contains("acknowledged"));
     }
+
+    #[test]
+    fn write_record_commits_and_reads_back_and_refusals_name_the_module() {
+        use protocol::can::nmt::{NmtCommand, NmtCs};
+        let m = asm("kit/III");
+        let mut link = Link::new(emulate(&m, EmulatorOptions::default()).unwrap(), 100);
+        let opt = opts(Some(m.len()));
+        let d = discover(&mut link, &opt).unwrap();
+        let target = &d.modules[1];
+        let mut rec = target.record.clone();
+        rec.identity.revision += 1;
+        let back = write_record(&mut link, target, &rec, &opt).unwrap();
+        assert_eq!(back, rec);
+        let mut buf = [0u8; protocol::MAX_RECORD_LEN];
+        let n = protocol::encode(&rec, &mut buf).unwrap();
+        assert_eq!(link.bus().emulator().flashed_record(1).as_deref(), Some(&buf[..n]));
+        // A record of another serial: the module refuses it at the download end.
+        let mut other = rec.clone();
+        other.identity.serial ^= 1;
+        let e = write_record(&mut link, target, &other, &opt).unwrap_err();
+        assert!(matches!(e, WriteError::Aborted { index: 1, step: "download end", .. }), "{e}");
+        assert!(e.to_string().contains("fails validation"), "{e}");
+        // Operational: service mode is refused.
+        link.send(&Message::Nmt(NmtCommand { cs: NmtCs::Start, node: None })).unwrap();
+        link.bus_mut().wait_us(5_000);
+        let e = write_record(&mut link, target, &rec, &opt).unwrap_err();
+        assert!(matches!(e, WriteError::Aborted { index: 1, step: "service unlock", .. }), "{e}");
+        assert!(e.to_string().contains(&format!("module 1 (serial {})", target.serial)) && e.to_string().contains("pre-operational"), "{e}");
+        // After reset_chain the chain is discovered again, with the new record.
+        reset_chain(&mut link).unwrap();
+        let again = discover(&mut link, &opt).unwrap();
+        assert_eq!(again.modules[1].record, rec);
+    }
 }
