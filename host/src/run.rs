@@ -208,6 +208,26 @@ pub enum TrajectorySpec {
     Sin2,
     /// Via points from a CSV file (per-joint columns; resized like the tables).
     File(ViaPoints),
+    /// Built by a function of the DOF (library callers, e.g. the identification excitation of
+    /// `identify::run_identification`).
+    Custom(CustomTrajectory),
+}
+
+/// The builder of a [`TrajectorySpec::Custom`]: called with the DOF of every assembly. Compares
+/// equal only to itself (the same `Arc`).
+#[derive(Clone)]
+pub struct CustomTrajectory(pub std::sync::Arc<dyn Fn(usize) -> Box<dyn JointTrajectory + Send> + Send + Sync>);
+
+impl std::fmt::Debug for CustomTrajectory {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("CustomTrajectory(fn)")
+    }
+}
+
+impl PartialEq for CustomTrajectory {
+    fn eq(&self, other: &Self) -> bool {
+        std::sync::Arc::ptr_eq(&self.0, &other.0)
+    }
 }
 
 impl TrajectorySpec {
@@ -252,6 +272,7 @@ impl TrajectorySpec {
             ),
             TrajectorySpec::Sin2 => Box::new(Sin2::default_for(n)),
             TrajectorySpec::File(v) => Box::new(v.resized(n)),
+            TrajectorySpec::Custom(f) => (f.0)(n),
         }
     }
 }
@@ -748,6 +769,8 @@ pub fn run<B: CanBus>(link: &mut Link<B>, spec: &RunSpec, hooks: &mut Hooks<'_, 
                 pending_event = Some((e, t_ref, event_us));
                 // Let the chain settle (a module being plugged boots), then forget all addresses.
                 link.bus_mut().wait_us(50_000);
+                // Modules act on discovery commands only when pre-operational (`nmt::accepts`).
+                link.send(&protocol::can::Message::Nmt(protocol::can::nmt::NmtCommand { cs: protocol::can::nmt::NmtCs::EnterPreOperational, node: None }))?;
                 for _ in 0..2 {
                     link.send(&protocol::can::Message::DiscoveryCommand(protocol::can::discovery::Command::Reset))?;
                     link.bus_mut().wait_us(5_000);
