@@ -8,44 +8,17 @@ use host::bus::emulate;
 use host::catalog::load_assembly;
 use host::control::FrictionGuess;
 use host::coordinator::Link;
-use host::run::{run, ControllerKind, CustomTrajectory, Gains, Hooks, PbGainsFile, RunReport, RunSpec, TaskSpec, TrajectorySpec};
-use host::trajectory::{table_b1, JointTrajectory, Sample, ViaPoints};
+use host::run::{run, ControllerKind, Gains, Hooks, PbGainsFile, RunReport, RunSpec, TaskSpec, TrajectorySpec};
+use host::trajectory::{table_b1, JointTrajectory};
 use protocol::{Inertia, RigidBody};
 use sim::emulator::EmulatorOptions;
 use sim::plant::PlantOptions;
-use std::sync::Arc;
 use std::time::Instant;
 
-/// Tab. B.1 resized to the DOF and slowed down by `k` ≥ 1 (time t ↦ t / k).
-struct Stretched {
-    inner: ViaPoints,
-    k: f64,
-}
-
-impl JointTrajectory for Stretched {
-    fn dof(&self) -> usize {
-        self.inner.dof()
-    }
-    fn duration(&self) -> f64 {
-        self.k * self.inner.duration()
-    }
-    fn sample(&self, t: f64) -> Sample {
-        let mut s = self.inner.sample(t / self.k);
-        let mut f = 1.0;
-        for d in s.derivs.iter_mut() {
-            d.iter_mut().for_each(|v| *v *= f);
-            f /= self.k;
-        }
-        s
-    }
-}
-
-/// Tab. B.1 on `assembly`, slowed down just enough that its peak joint speed is at most 90 % of
-/// the records' `velocity_max` (the modules quick-stop a joint faster than that: Tab. B.1 as
-/// printed reaches 1.276 rad/s on joint 2 at t ≈ 13 s, above the LWA 4P's 1.2566 rad/s, and the
-/// drive's LIMIT emergency ended every first attempt of these runs at t ≈ 13 s). Returns the
-/// spec's trajectory and the factor (printed).
-fn b1_within_limits(assembly: &str) -> (TrajectorySpec, f64) {
+/// Tab. B.1 on `assembly` (the built-in `b1`), after checking that its peak joint speed stays
+/// below the records' `velocity_max` (the modules quick-stop a joint faster than that; Tab. B.1
+/// peaks at 1.28 rad/s on joint 2 at t ≈ 13 s, and the catalogs' limit is 1.5 rad/s).
+fn b1_within_limits(assembly: &str) -> TrajectorySpec {
     let modules = load_assembly(assembly, None).unwrap().modules;
     let model = host::synthesis::synthesize(&modules).unwrap().model;
     let n = model.dof();
@@ -57,10 +30,9 @@ fn b1_within_limits(assembly: &str) -> (TrajectorySpec, f64) {
             ratio = ratio.max(s.derivs[1][j].abs() / model.links[j].limits.velocity_max);
         }
     }
-    let k = (ratio / 0.9).max(1.0);
-    let f = move |dof: usize| -> Box<dyn JointTrajectory + Send> { Box::new(Stretched { inner: table_b1().resized(dof), k }) };
-    eprintln!("{assembly}: Tab. B.1 peak speed {:.3} × velocity_max: slowed down ×{k:.3} ({:.2} s)", ratio, k * b1.duration());
-    (TrajectorySpec::Custom(CustomTrajectory(Arc::new(f))), k)
+    eprintln!("{assembly}: Tab. B.1 peak speed {ratio:.3} × velocity_max");
+    assert!(ratio < 0.95, "{assembly}: Tab. B.1 reaches {ratio:.3} × velocity_max");
+    TrajectorySpec::Table(1)
 }
 
 fn options(plant: PlantOptions) -> EmulatorOptions {
@@ -96,12 +68,11 @@ fn run_on(assembly: &str, spec: &RunSpec, plant: PlantOptions, label: &str) -> R
 }
 
 fn joint_spec(assembly: &str, controller: ControllerKind) -> RunSpec {
-    RunSpec { controller, trajectory: b1_within_limits(assembly).0, ..RunSpec::default() }
+    RunSpec { controller, trajectory: b1_within_limits(assembly), ..RunSpec::default() }
 }
 
-/// ID, PB and PBAFC (default gains, nominal friction) track the whole of Tab. B.1 (18 s, slowed
-/// down to the velocity limits: [`b1_within_limits`]) within
-/// 2e-3 rad on lwa4p (6 DOF) and kit/VI (7 DOF), over the bus.
+/// ID, PB and PBAFC (default gains, nominal friction) track the whole of Tab. B.1 (18 s,
+/// [`b1_within_limits`]) within 2e-3 rad on lwa4p (6 DOF) and kit/VI (7 DOF), over the bus.
 #[test]
 fn model_based_controllers_track_b1_within_2e_3_rad_over_the_bus() {
     for name in ["lwa4p", "kit/VI"] {
