@@ -631,6 +631,13 @@ impl<M: Medium + 'static> Emulator<M> {
         }
     }
 
+    /// Bus endpoint index of module `k`'s node (for [`crate::bus::fault::FaultInjector::bus_off`]):
+    /// modules attach in chain order at construction (module k = endpoint k), a module powered up
+    /// again gets a new endpoint.
+    pub fn endpoint_index(&self, k: usize) -> NodeIndex {
+        self.threads[k].endpoint
+    }
+
     /// Whether module `k` is plugged in.
     pub fn is_plugged(&self, k: usize) -> bool {
         lock(&self.world).plugged[k]
