@@ -375,6 +375,9 @@ pub enum RunError {
     Spec(String),
     #[error("too many re-assemblies ({0})")]
     TooManyReassemblies(usize),
+    /// The chain could not be discovered again after a re-assembly (e.g. a module lost bus-off).
+    #[error("rediscovery after \"{cause}\" failed: {error}")]
+    Rediscover { cause: String, error: DiscoverError },
 }
 
 /// Hooks into a run (all optional): telemetry sink, per-cycle callback on the bus (e.g. the
@@ -472,7 +475,10 @@ pub fn run<B: CanBus>(link: &mut Link<B>, spec: &RunSpec, hooks: &mut Hooks<'_, 
     let mut end_ref = f64::INFINITY;
     loop {
         // 1. Discovery and model.
-        let d = discover(link, &spec.discover)?;
+        let d = discover(link, &spec.discover).map_err(|error| match reassemblies.last() {
+            Some(r) => RunError::Rediscover { cause: r.cause.clone(), error },
+            None => RunError::Discover(error),
+        })?;
         let model = d.synthesis.model.clone();
         let n = model.dof();
         if n == 0 || n > MAX_DOF {
@@ -668,6 +674,8 @@ pub fn run<B: CanBus>(link: &mut Link<B>, spec: &RunSpec, hooks: &mut Hooks<'_, 
                 pending_event = Some((e, t_ref, event_us));
                 // Let the chain settle (a module being plugged boots), then forget all addresses.
                 link.bus_mut().wait_us(50_000);
+                // Operational nodes ignore discovery commands: back to pre-operational first.
+                link.send(&protocol::can::Message::Nmt(protocol::can::nmt::NmtCommand { cs: protocol::can::nmt::NmtCs::EnterPreOperational, node: None }))?;
                 for _ in 0..2 {
                     link.send(&protocol::can::Message::DiscoveryCommand(protocol::can::discovery::Command::Reset))?;
                     link.bus_mut().wait_us(5_000);
