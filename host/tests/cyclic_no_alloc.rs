@@ -1,0 +1,204 @@
+//! Proves that the coordinator's cyclic path never touches the heap: `Cyclic::sync` + `collect` +
+//! a controller step + `Cyclic::command` (+ `wait_next`), cycle after cycle, over a fake
+//! [`CanBus`] whose queues are allocated once and that answers every SYNC with one feedback frame
+//! per joint (and sends the modules' heartbeats), counted by a global allocator.
+
+use modrob::bus::{BusError, CanBus, Frame};
+use modrob::catalog::load_assembly;
+use modrob::control::{FrictionGuess, JointController, PassivityBased, PbGains};
+use modrob::coordinator::{discover, Discovery, Link, Options};
+use modrob::cyclic::{Cyclic, CyclicOptions};
+use modrob::model::MAX_DOF;
+use modrob::run::torque_limits;
+use modrob::trajectory::{table_b1, JointTrajectory};
+use protocol::can::cyclic::{AuxKind, DriveState, Feedback, POSITION_LSB};
+use protocol::can::ids::{self, NodeId};
+use protocol::can::nmt::{Heartbeat, NmtState};
+use protocol::can::Message;
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::collections::VecDeque;
+
+struct Counting;
+
+thread_local! {
+    static ARMED: Cell<bool> = const { Cell::new(false) };
+    static COUNT: Cell<usize> = const { Cell::new(0) };
+}
+
+// SAFETY: defers to the system allocator; only counts, on the calling thread, while armed.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        let _ = ARMED.try_with(|a| {
+            if a.get() {
+                COUNT.with(|c| c.set(c.get() + 1));
+            }
+        });
+        unsafe { System.alloc(l) }
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        unsafe { System.dealloc(p, l) }
+    }
+    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
+        let _ = ARMED.try_with(|a| {
+            if a.get() {
+                COUNT.with(|c| c.set(c.get() + 1));
+            }
+        });
+        unsafe { System.realloc(p, l, n) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn allocations(f: impl FnOnce()) -> usize {
+    COUNT.with(|c| c.set(0));
+    ARMED.with(|a| a.set(true));
+    f();
+    ARMED.with(|a| a.set(false));
+    COUNT.with(|c| c.get())
+}
+
+/// Receive queue capacity of the fake bus (allocated once; never exceeded).
+const RX_CAPACITY: usize = 256;
+
+/// An in-memory bus standing in for the modules of a discovery: feedback on every SYNC (positions
+/// following a slow sine), heartbeats every 100 ms; everything else sent is counted and dropped.
+struct FakeBus {
+    now_us: u64,
+    rx: VecDeque<Frame>,
+    /// (feedback node, joint index).
+    joints: Vec<(NodeId, usize)>,
+    /// First node of every module.
+    modules: Vec<NodeId>,
+    next_heartbeat_us: u64,
+    sent: u64,
+    feedback_sent: u64,
+}
+
+impl FakeBus {
+    fn new(d: &Discovery) -> Self {
+        let mut joints = Vec::new();
+        for m in &d.modules {
+            for j in 0..m.joints {
+                joints.push((NodeId::new(m.address.get() + j).unwrap(), m.first_joint as usize + j as usize));
+            }
+        }
+        FakeBus {
+            now_us: 0,
+            rx: VecDeque::with_capacity(RX_CAPACITY),
+            joints,
+            modules: d.modules.iter().map(|m| m.address).collect(),
+            next_heartbeat_us: 0,
+            sent: 0,
+            feedback_sent: 0,
+        }
+    }
+
+    fn push(&mut self, m: &Message, delay_us: u64) {
+        if self.rx.len() >= RX_CAPACITY {
+            return; // an overrun: the frame is lost (never a reallocation)
+        }
+        let mut buf = [0u8; protocol::can::MAX_PAYLOAD];
+        let (id, len) = m.emit(&mut buf).unwrap();
+        let mut f = Frame::new(id, &buf[..len], false).unwrap();
+        f.t_us = self.now_us + delay_us;
+        self.rx.push_back(f);
+    }
+}
+
+impl CanBus for FakeBus {
+    fn send(&mut self, frame: &Frame) -> Result<(), BusError> {
+        self.sent += 1;
+        if frame.id == ids::SYNC {
+            let counter = frame.data[0];
+            let t = self.now_us as f64 * 1e-6;
+            for i in 0..self.joints.len() {
+                let (node, j) = self.joints[i];
+                let q = 0.3 * (t + j as f64).sin();
+                let fb = Feedback {
+                    drive: DriveState::OperationEnabled,
+                    warning: false,
+                    aux_kind: AuxKind::None,
+                    cycle_mod4: counter % 4,
+                    position: (q / POSITION_LSB).round() as i32,
+                    velocity: 0,
+                    aux: 0,
+                };
+                self.push(&Message::Feedback(node, fb), 40 + 10 * i as u64);
+                self.feedback_sent += 1;
+            }
+        }
+        Ok(())
+    }
+    fn recv(&mut self) -> Result<Option<Frame>, BusError> {
+        Ok(self.rx.pop_front())
+    }
+    fn wait_us(&mut self, dt_us: u64) {
+        self.now_us += dt_us;
+        if self.now_us >= self.next_heartbeat_us {
+            self.next_heartbeat_us = self.now_us + 100_000;
+            for k in 0..self.modules.len() {
+                let hb = Heartbeat { state: NmtState::Operational, service_mode: false, record_valid: true, drive: DriveState::OperationEnabled };
+                self.push(&Message::Heartbeat(self.modules[k], hb), 0);
+            }
+        }
+    }
+    fn now_us(&self) -> u64 {
+        self.now_us
+    }
+}
+
+#[test]
+fn the_counter_sees_an_allocation() {
+    assert_eq!(allocations(|| drop(std::hint::black_box(vec![1u8; 10]))), 1);
+}
+
+#[test]
+fn the_cyclic_path_does_not_allocate() {
+    let m = load_assembly("lwa4p", None).unwrap().modules;
+    let mut link = Link::new(modrob::bus::emulate(&m, sim::presets::control(1000.0, true)).unwrap(), 100);
+    let d = discover(&mut link, &Options { expected: Some(m.len()), ..Options::default() }).unwrap();
+    drop(link);
+    let model = d.synthesis.model.clone();
+    let n = model.dof();
+    for fd in [true, false] {
+        let mut bus = FakeBus::new(&d);
+        let mut cyc = Cyclic::new(&d, &torque_limits(&d), CyclicOptions::for_rate(1000.0, fd)).unwrap();
+        let mut controller = PassivityBased::new(&model, PbGains::default_for(n), FrictionGuess::Nominal);
+        let reference = table_b1().resized(n);
+        let mut tau = [0.0; MAX_DOF];
+        let mut misses = 0u64;
+        let mut cycle = |bus: &mut FakeBus, cyc: &mut Cyclic, k: u64| {
+            cyc.sync(bus).unwrap();
+            if !cyc.collect(bus).unwrap() {
+                misses += 1;
+            }
+            let r = reference.sample(k as f64 * 1e-3);
+            controller.step(cyc.q(), cyc.qd(), &r, 1e-3, &mut tau[..n]);
+            cyc.command(bus, &tau[..n]).unwrap();
+            while let Some(e) = cyc.next_event() {
+                panic!("event {e}");
+            }
+            cyc.wait_next(bus).unwrap();
+        };
+        // Warm-up outside the count (the first cycles set up the unwrapping), then 2 s counted.
+        for k in 0..10 {
+            cycle(&mut bus, &mut cyc, k);
+        }
+        let count = allocations(|| {
+            for k in 10..2010 {
+                cycle(&mut bus, &mut cyc, k);
+            }
+        });
+        let st = cyc.stats();
+        eprintln!("fd {fd}: {count} allocations in 2000 cycles; {} frames sent, {} feedback frames, stats {st:?}, misses {misses}", bus.sent, bus.feedback_sent);
+        assert_eq!(count, 0, "the cyclic path allocated (fd {fd})");
+        assert_eq!(misses, 0);
+        assert_eq!(st.feedback_lost, 0);
+        assert!(cyc.all_enabled());
+        // The exchange really ran: positions follow the fake's sine.
+        assert!(cyc.q().iter().any(|q| q.abs() > 1e-3), "{:?}", cyc.q());
+    }
+}
