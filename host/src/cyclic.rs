@@ -41,6 +41,9 @@ use protocol::can::Message;
 /// Most modules the coordinator supervises (the address range).
 pub const MAX_MODULES: usize = 32;
 
+/// [`Cyclic::enable`] repeats a lagging module's missing enable step after this long, µs.
+const ENABLE_RETRY_US: u64 = 20_000;
+
 /// Options of the cyclic exchange.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct CyclicOptions {
@@ -477,8 +480,9 @@ impl Cyclic {
 
     /// Enables the drives: NMT start, shutdown → enable operation, then cycles with `hold(q, qd,
     /// tau)` computing the torques (e.g. gravity compensation at the measured q) until every joint
-    /// reports operation enabled, at most `timeout_us`. Drives that never enable are named, with
-    /// any emergency their module sent.
+    /// reports operation enabled, at most `timeout_us`; a module still lagging after 20 ms gets
+    /// its missing step again (the broadcasts may be lost). Drives that never enable are named,
+    /// with any emergency their module sent.
     pub fn enable<B: CanBus>(&mut self, bus: &mut B, timeout_us: u64, mut hold: impl FnMut(&[f64], &[f64], &mut [f64])) -> Result<(), CyclicError> {
         self.drain(bus)?;
         self.nmt(bus, NmtCs::Start)?;
@@ -487,6 +491,7 @@ impl Cyclic {
         let start = bus.now_us();
         let mut tau = [0.0; MAX_DOF];
         let mut enabled_sent = false;
+        let mut last_retry = start;
         let mut emergencies: Vec<Event> = Vec::new();
         loop {
             self.sync(bus)?;
@@ -508,7 +513,15 @@ impl Cyclic {
                     // Torques of the measured pose are queued: now release the brakes.
                     self.drive_control(bus, DriveControl::EnableOperation)?;
                     enabled_sent = true;
+                    last_retry = bus.now_us();
                 }
+            }
+            if bus.now_us() - last_retry >= ENABLE_RETRY_US {
+                // A broadcast may have been lost on the bus: repeat the step each lagging module
+                // still needs, to that module only (enable operation once the holding torques
+                // have been sent).
+                last_retry = bus.now_us();
+                self.retry_enable(bus, enabled_sent)?;
             }
             if bus.now_us() - start > timeout_us {
                 let joint = (0..n).find(|&i| self.drive[i] != Some(DriveState::OperationEnabled)).unwrap_or(0);
@@ -518,6 +531,28 @@ impl Cyclic {
             }
             self.wait_next(bus)?;
         }
+    }
+
+    /// Repeats, to each module whose joints are not all operation enabled, the step it misses:
+    /// NMT start (no feedback yet), shutdown and enable operation (switch-on disabled), enable
+    /// operation (ready to switch on).
+    fn retry_enable<B: CanBus>(&mut self, bus: &mut B, enable: bool) -> Result<(), BusError> {
+        for k in 0..self.modules.len() {
+            let Some(i) = (0..self.joints.len()).find(|&i| self.joints[i].module == k && self.drive[i] != Some(DriveState::OperationEnabled)) else { continue };
+            let Some(node) = NodeId::new(self.modules[k].first_node) else { continue };
+            match self.drive[i] {
+                None => self.send(bus, &Message::Nmt(NmtCommand { cs: NmtCs::Start, node: Some(node) }))?,
+                Some(DriveState::SwitchOnDisabled) => {
+                    self.send(bus, &Message::DriveControl(Some(node), DriveControl::Shutdown))?;
+                    if enable {
+                        self.send(bus, &Message::DriveControl(Some(node), DriveControl::EnableOperation))?;
+                    }
+                }
+                Some(DriveState::ReadyToSwitchOn) if enable => self.send(bus, &Message::DriveControl(Some(node), DriveControl::EnableOperation))?,
+                _ => {}
+            }
+        }
+        Ok(())
     }
 
     /// Safe stop: broadcast quick stop, keep cycling with zero set-points until every joint
