@@ -490,10 +490,14 @@ pub fn run<B: CanBus>(link: &mut Link<B>, spec: &RunSpec, hooks: &mut Hooks<'_, 
         let dm = DynModel::new(&model);
         let mut g = [0.0; MAX_DOF];
         // 2. Enable, holding the measured pose.
-        cyc.enable(link.bus_mut(), 200_000, |q, _qd, tau| {
+        if let Err(e) = cyc.enable(link.bus_mut(), 200_000, |q, _qd, tau| {
             gravity(&dm, q, &mut g[..q.len()]);
             tau.copy_from_slice(&g[..q.len()]);
-        })?;
+        }) {
+            // Drives that did enable must not be left to their command watchdogs.
+            let _ = cyc.safe_stop(link.bus_mut(), 200_000);
+            return Err(e.into());
+        }
         if let Some((e, t_ev, bus_ev)) = pending_event.take() {
             let now = link.bus().now_us();
             let last = reassemblies.last_mut().filter(|r: &&mut Reassembly| r.t_bus == bus_ev as f64 * 1e-6);
