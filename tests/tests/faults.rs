@@ -6,7 +6,7 @@
 use host::bus::{sim_serial, CanBus, EmuBus};
 use host::catalog::load_assembly;
 use host::coordinator::{discover, DiscoverError, Link, Options};
-use host::cyclic::{Cyclic, CyclicOptions, Event};
+use host::cyclic::{Cyclic, CyclicError, CyclicOptions, Event};
 use host::dynamics::{gravity, DynModel};
 use host::model::{ModuleInstance, MAX_DOF};
 use host::run::{run, torque_limits, Hooks, RunError, RunSpec};
@@ -458,4 +458,81 @@ fn a_capture_of_a_run_decodes_with_the_projects_dbc() {
     );
     assert!(syncs >= 500, "{syncs} SYNCs");
     assert!(compared >= 6 * 450, "{compared} feedback frames compared");
+}
+
+/// Bus-off of one endpoint during a time window (set through `Bus::with_medium`), around `M`.
+struct BusOffWindow<M> {
+    inner: M,
+    node: sim::bus::NodeIndex,
+    from_ns: u64,
+    until_ns: u64,
+}
+
+impl<M: Medium> Medium for BusOffWindow<M> {
+    fn on_wire(&mut self, t: &sim::bus::Transfer) -> sim::bus::Fate {
+        self.inner.on_wire(t)
+    }
+    fn is_bus_off(&self, node: sim::bus::NodeIndex, now_ns: u64) -> bool {
+        (node == self.node && now_ns >= self.from_ns && now_ns < self.until_ns) || self.inner.is_bus_off(node, now_ns)
+    }
+    fn contender(&mut self, now_ns: u64) -> Option<sim::bus::CanFrame> {
+        self.inner.contender(now_ns)
+    }
+    fn next_change_ns(&self, now_ns: u64) -> Option<u64> {
+        [self.from_ns, self.until_ns].into_iter().filter(|&t| t > now_ns).chain(self.inner.next_change_ns(now_ns)).min()
+    }
+}
+
+#[test]
+fn transient_bus_off_rediscovers_but_the_latched_watchdog_fault_stops_the_run_safely() {
+    let (m, a) = assembly("lwa4p");
+    let k = joint_modules(&m)[1];
+    let serial = a[k].2;
+    let mut link = link_over(&a, BusOffWindow { inner: Ideal, node: usize::MAX, from_ns: u64::MAX, until_ns: u64::MAX });
+    let ep = link.bus().emulator().endpoint_index(k);
+    let progress = AtomicU64::new(0);
+    let off_at = Cell::new(None::<u64>);
+    let mut tick = |bus: &mut EmuBus<BusOffWindow<Ideal>>, _: f64| {
+        if off_at.get().is_none() && progress.load(Ordering::Relaxed) >= 1000 {
+            let now = bus.now_us();
+            bus.emulator().bus().with_medium(|w| {
+                w.node = ep;
+                w.from_ns = now * 1000;
+                w.until_ns = (now + 20_000) * 1000;
+            });
+            off_at.set(Some(now));
+        }
+    };
+    let spec = RunSpec { duration_s: Some(3.0), max_reassemblies: 2, discover: Options { expected: Some(m.len()), ..Options::default() }, ..RunSpec::default() };
+    let r = run(&mut link, &spec, &mut Hooks { tick: Some(&mut tick), progress: Some(&progress), ..Hooks::default() });
+    eprintln!("transient bus-off (20 ms) of module {k} at {:?} µs: {:?}", off_at.get(), r.as_ref().map_err(|e| e.to_string()));
+    // The module is back and rediscovered, but its command watchdog tripped while it was deaf:
+    // its drive fault is latched (the coordinator does not reset faults by itself), so enabling
+    // fails naming it, and the drives that did enable are stopped safely at once.
+    let e = r.expect_err("a latched drive fault must stop the run");
+    assert!(matches!(&e, RunError::Cyclic(CyclicError::EnableFailed { module, state: Some(DriveState::Fault), .. }) if *module == k), "{e:?}");
+    assert!(e.to_string().contains(&format!("(module {k})")), "{e}");
+    let emu = link.bus().emulator();
+    let jm = joint_modules(&m);
+    let states = drive_states(emu, &jm);
+    eprintln!("transient bus-off: {serial:#010x}: drive states {states:?}, torques {:?}, brakes {:?}", emu.drive_torque(), emu.brakes());
+    assert!(states.iter().all(|s| !matches!(s, DriveState::OperationEnabled | DriveState::QuickStopActive)), "{states:?}");
+    assert!(emu.drive_torque().iter().all(|t| *t == 0.0), "{:?}", emu.drive_torque());
+    assert!(emu.brakes().iter().all(|b| *b), "{:?}", emu.brakes());
+}
+
+/// Seeds under which, at 1 % loss, a broadcast of the enable sequence was lost (seed 2: an NMT
+/// start, the module never answered; seed 21: a shutdown, the drive stayed switch-on disabled)
+/// and the run failed to enable before `Cyclic::enable` repeated the missing steps.
+#[test]
+fn enabling_survives_lost_enable_broadcasts() {
+    let (m, a) = assembly("lwa4p");
+    for seed in [2, 21] {
+        let faults = Faults { drop_prob: 0.01, ..Faults::default() };
+        let mut link = link_over(&a, FaultInjector::new(Ideal, faults, seed));
+        let spec = RunSpec { duration_s: Some(1.0), discover: Options { expected: Some(m.len()), retries: 5, ..Options::default() }, ..RunSpec::default() };
+        let r = run(&mut link, &spec, &mut Hooks::default()).unwrap_or_else(|e| panic!("seed {seed}: {e}"));
+        eprintln!("lost enable broadcasts, seed {seed}: max_err {:.3e} rad, frames_lost {}", r.max_err_rad, r.frames_lost);
+        assert!(r.max_err_rad <= 2e-3 && r.reassemblies.is_empty(), "seed {seed}: {r:?}");
+    }
 }
