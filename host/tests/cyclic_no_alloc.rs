@@ -178,7 +178,7 @@ fn the_cyclic_path_does_not_allocate() {
             let r = reference.sample(k as f64 * 1e-3);
             controller.step(cyc.q(), cyc.qd(), &r, 1e-3, &mut tau[..n]);
             cyc.command(bus, &tau[..n]).unwrap();
-            while let Some(e) = cyc.next_event() {
+            if let Some(e) = cyc.next_event() {
                 panic!("event {e}");
             }
             cyc.wait_next(bus).unwrap();

@@ -116,7 +116,7 @@ fn silent_coordinator_puts_every_module_in_quick_stop_within_its_watchdog() {
         t_last = bus.now_us();
     }
     assert!(cyc.all_enabled());
-    while let Some(e) = cyc.next_event() {
+    if let Some(e) = cyc.next_event() {
         panic!("event while holding: {e}");
     }
     let jm = joint_modules(&m);
@@ -374,12 +374,15 @@ fn value(sig: &[(String, f64)], name: &str) -> f64 {
     sig.iter().find(|(n, _)| n == name).unwrap_or_else(|| panic!("signal {name} missing")).1
 }
 
+/// (bus time µs, q, q̇) of the plant.
+type PlantSample = (u64, Vec<f64>, Vec<f64>);
+
 #[test]
 fn a_capture_of_a_run_decodes_with_the_projects_dbc() {
     let (m, a) = assembly("lwa4p");
     let mut link = link_over(&a, Capture::new(Ideal, Vec::<u8>::new()));
     // Plant state once per control cycle (after the cycle's feedback is in).
-    let plant: RefCell<Vec<(u64, Vec<f64>, Vec<f64>)>> = RefCell::new(Vec::new());
+    let plant: RefCell<Vec<PlantSample>> = RefCell::new(Vec::new());
     let mut tick = |bus: &mut EmuBus<Capture<Ideal, Vec<u8>>>, _: f64| {
         let e = bus.emulator();
         plant.borrow_mut().push((bus.now_us(), e.q(), e.qd()));
