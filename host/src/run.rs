@@ -472,6 +472,9 @@ pub enum RunError {
     Spec(String),
     #[error("too many re-assemblies ({0})")]
     TooManyReassemblies(usize),
+    /// The chain could not be discovered again after a re-assembly (e.g. a module lost bus-off).
+    #[error("rediscovery after \"{cause}\" failed: {error}")]
+    Rediscover { cause: String, error: DiscoverError },
 }
 
 /// Hooks into a run (all optional): telemetry sink, per-cycle callback on the bus (e.g. the
@@ -569,7 +572,10 @@ pub fn run<B: CanBus>(link: &mut Link<B>, spec: &RunSpec, hooks: &mut Hooks<'_, 
     let mut end_ref = f64::INFINITY;
     loop {
         // 1. Discovery and model.
-        let d = discover(link, &spec.discover)?;
+        let d = discover(link, &spec.discover).map_err(|error| match reassemblies.last() {
+            Some(r) => RunError::Rediscover { cause: r.cause.clone(), error },
+            None => RunError::Discover(error),
+        })?;
         let model = d.synthesis.model.clone();
         let n = model.dof();
         if n == 0 || n > MAX_DOF {
@@ -581,10 +587,14 @@ pub fn run<B: CanBus>(link: &mut Link<B>, spec: &RunSpec, hooks: &mut Hooks<'_, 
         let dm = DynModel::new(&model);
         let mut g = [0.0; MAX_DOF];
         // 2. Enable, holding the measured pose.
-        cyc.enable(link.bus_mut(), 200_000, |q, _qd, tau| {
+        if let Err(e) = cyc.enable(link.bus_mut(), 200_000, |q, _qd, tau| {
             gravity(&dm, q, &mut g[..q.len()]);
             tau.copy_from_slice(&g[..q.len()]);
-        })?;
+        }) {
+            // Drives that did enable must not be left to their command watchdogs.
+            let _ = cyc.safe_stop(link.bus_mut(), 200_000);
+            return Err(e.into());
+        }
         if let Some((e, t_ev, bus_ev)) = pending_event.take() {
             let now = link.bus().now_us();
             let last = reassemblies.last_mut().filter(|r: &&mut Reassembly| r.t_bus == bus_ev as f64 * 1e-6);
