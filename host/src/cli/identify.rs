@@ -144,6 +144,7 @@ mod tests {
     /// The whole command on the emulator, with the write-back (service mode, commit, read-back).
     #[test]
     fn identifies_and_writes_joint_3_of_lwa4p_on_the_emulator() {
-        assert!(run(&args("sim:lwa4p", 3, 15.0, true)).is_ok());
+        let r = run(&args("sim:lwa4p", 3, 20.0, true));
+        assert!(r.is_ok(), "{:?}", r.err().map(|e| e.to_string()));
     }
 }
