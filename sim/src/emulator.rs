@@ -52,11 +52,29 @@
 //! # Plugging
 //!
 //! [`Emulator::unplug`]`(k)` powers off modules `k..`: their endpoints [`Endpoint::detach`] (no
-//! more frames to or from them), their enable lines fall, their drives output nothing and their
-//! brakes are released (no power: a real brake would engage — the plant keeps the bodies, so an
-//! unplugged joint just coasts; the plant is not re-assembled). [`Emulator::plug`]`(k)` plugs
-//! modules `..=k` back: each powers up with a new node reading its flash (boot, silent until its
-//! enable-in is asserted). [`Emulator::power_cycle`]`(k)` does both for module `k` alone.
+//! more frames to or from them), their enable lines fall and their drives output nothing; and the
+//! plant is **re-assembled** without them (their bodies are no longer attached to the arm, so they
+//! no longer load it: see *Re-assembly*). [`Emulator::plug`]`(k)` plugs modules `..=k` back: each
+//! powers up with a new node reading its flash (boot, silent until its enable-in is asserted), and
+//! the plant is re-assembled with them. [`Emulator::power_cycle`]`(k)` does both for module `k`
+//! alone, without touching the plant (the module stays mounted).
+//!
+//! # Re-assembly
+//!
+//! Modules are always plugged as a prefix of the chain (`unplug(k)` takes `k..` away, `plug(k)`
+//! brings `..=k` back), and the plant simulates exactly the plugged prefix: it is rebuilt with
+//! [`Plant::from_modules`] from the plugged modules whenever the prefix changes (a payload of
+//! [`PlantOptions::payload`] sits at the output of the last plugged module). The joints of the
+//! modules that stay keep their state (link side q, q̇ and motor side θ, θ̇, and their torques and
+//! brakes); joints that join the plant start at rest at q = 0 (a module being mounted is at its
+//! zero position). Plant joint `j` is the `j`-th joint unit of the chain counting from the base, so
+//! a prefix's joint indices never change. With no joint plugged there is no plant (an empty
+//! [`Emulator::q`]).
+//!
+//! [`Emulator::reassemble`]`(k, tail)` replaces modules `k..` by `tail` (other modules, e.g. a link
+//! module in place of a joint module, each with its own flash, serial and node thread): the old
+//! modules `k..` are unplugged and dropped, the new ones are unplugged until [`Emulator::plug`].
+//! The rebuilds happen at the virtual instant of the call, so runs stay deterministic.
 
 use crate::bus::{Bus, BusClock, BusTiming, CanFrame, Endpoint, Ideal, Medium, NodeIndex, PortState};
 use embedded_can::Frame as _;
@@ -128,6 +146,8 @@ pub enum EmulatorError {
     Connector { module: usize, connector: usize },
     #[error("substep_us must be 1..=100")]
     Substep,
+    #[error("module {0}: no such position in the chain")]
+    Module(usize),
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -135,8 +155,9 @@ pub enum EmulatorError {
 // ---------------------------------------------------------------------------------------------
 
 struct World {
-    plant: Plant,
-    /// Joint torque of each drive, N·m.
+    /// The plant of the plugged prefix of the chain (`None`: no joint plugged).
+    plant: Option<Plant>,
+    /// Joint torque of each drive of the whole chain (plugged or not, indexed like the plant), N·m.
     tau: Vec<f64>,
     brake: Vec<bool>,
     /// Module k is plugged into the chain (and powered).
@@ -225,7 +246,8 @@ impl JointIo for EmuJoints {
         let d = *self.drives.get(joint as usize).ok_or(SensorFault)?;
         let (q, qd) = {
             let w = lock(&self.world);
-            (w.plant.q()[d.joint], w.plant.qd()[d.joint])
+            let p = w.plant.as_ref().filter(|p| d.joint < p.dof()).ok_or(SensorFault)?;
+            (p.q()[d.joint], p.qd()[d.joint])
         };
         let lsb = self.lsb(&d);
         let (nq, nv) = if self.noise > 0.0 { (self.noise * self.gauss(), self.noise * self.gauss()) } else { (0.0, 0.0) };
@@ -307,6 +329,74 @@ struct ModuleSpec {
     outputs: u8,
     drives: Vec<DriveSpec>,
     serial: u32,
+    /// The module data and the output connector its successor hangs on (plant rebuilds).
+    data: ModuleData<f64>,
+    connector: usize,
+}
+
+/// Module `k`'s spec and freshly written flash; its joints are plant joints `first_joint..`.
+fn prepare(k: usize, m: &ModuleData<f64>, connector: usize, serial: u32, first_joint: usize) -> Result<(ModuleSpec, Flash), EmulatorError> {
+    if connector >= m.connector_count() {
+        return Err(EmulatorError::Connector { module: k, connector });
+    }
+    let mut rec: ModuleRecord = m.map(&|x: f64| x as f32);
+    rec.identity.serial = serial;
+    let mut buf = [0u8; MAX_RECORD_LEN];
+    let len = protocol::encode(&rec, &mut buf).map_err(|_| EmulatorError::Encode(k))?;
+    let mut store = Store::new(Flash::new(), 0..Flash::CAPACITY as u32).map_err(|e| EmulatorError::Store(k, e))?;
+    let mut scratch = Aligned::<{ MAX_RECORD_LEN + BUFFER_SLACK }>::zeroed();
+    store.write(Key::Record, &buf[..len], &mut scratch.0).map_err(|e| EmulatorError::Store(k, e))?;
+    store.set_serial(serial, &mut scratch.0).map_err(|e| EmulatorError::Store(k, e))?;
+    let mut drives = Vec::new();
+    for u in &m.units {
+        if let Unit::Joint { unit, limits, .. } = u {
+            drives.push(DriveSpec {
+                joint: first_joint + drives.len(),
+                gear_ratio: unit.drive.gear_ratio,
+                torque_constant: unit.drive.torque_constant,
+                current_max: limits.current_max,
+                prismatic: unit.joint_type == JointType::Prismatic,
+            });
+        }
+    }
+    let spec = ModuleSpec { outputs: m.connector_count().min(8) as u8, drives, serial, data: m.clone(), connector };
+    Ok((spec, store.into_flash()))
+}
+
+/// Starts module `k`'s thread holding `flash` (powered off).
+fn spawn_module<M: Medium + 'static>(k: usize, flash: Flash) -> ModuleThread<M> {
+    let (jobs, rx) = mpsc::channel::<Job<M>>();
+    let (done_tx, done) = mpsc::channel::<(u64, bool)>();
+    let thread = std::thread::Builder::new()
+        .name(format!("module-{k}"))
+        .spawn(move || {
+            let mut slot = Slot { node: None, flash: Some(flash) };
+            while let Ok(job) = rx.recv() {
+                match job {
+                    Job::Poll => {
+                        if let Some(n) = slot.node.as_mut() {
+                            n.poll();
+                        }
+                    }
+                    Job::Run(f) => f(&mut slot),
+                }
+                let report = slot.node.as_ref().map_or((NEVER, false), |n| (n.timer_deadline_us().unwrap_or(NEVER), n.transmit_queued()));
+                if done_tx.send(report).is_err() {
+                    break;
+                }
+            }
+        })
+        .expect("spawn module thread");
+    ModuleThread { jobs, done, thread: Some(thread), deadline: AtomicU64::new(NEVER), tx_queued: AtomicBool::new(false), stalled: AtomicU64::new(NEVER), endpoint: 0 }
+}
+
+/// Ends a module thread: closing its job channel ends it.
+fn stop_module<M: Medium + 'static>(t: &mut ModuleThread<M>) {
+    let (tx, _) = mpsc::channel();
+    drop(std::mem::replace(&mut t.jobs, tx));
+    if let Some(h) = t.thread.take() {
+        let _ = h.join();
+    }
 }
 
 /// The emulated assembly: bus, plant and one firmware node thread per module. `M` is the bus
@@ -358,7 +448,7 @@ impl<M: Medium + 'static> Emulator<M> {
         let n = plant.dof();
         let bus = Bus::new(options.timing, medium);
         let world = Arc::new(Mutex::new(World {
-            plant,
+            plant: Some(plant),
             tau: vec![0.0; n],
             brake: vec![false; n],
             plugged: vec![true; assembly.len()],
@@ -366,61 +456,13 @@ impl<M: Medium + 'static> Emulator<M> {
             connector: assembly.iter().map(|(_, c, _)| *c).collect(),
         }));
         let mut specs = Vec::new();
-        let mut flashes = Vec::new();
+        let mut threads = Vec::new();
         let mut next_joint = 0;
         for (k, (m, connector, serial)) in assembly.iter().enumerate() {
-            if *connector >= m.connector_count() {
-                return Err(EmulatorError::Connector { module: k, connector: *connector });
-            }
-            let mut rec: ModuleRecord = m.map(&|x: f64| x as f32);
-            rec.identity.serial = *serial;
-            let mut buf = [0u8; MAX_RECORD_LEN];
-            let len = protocol::encode(&rec, &mut buf).map_err(|_| EmulatorError::Encode(k))?;
-            let mut store = Store::new(Flash::new(), 0..Flash::CAPACITY as u32).map_err(|e| EmulatorError::Store(k, e))?;
-            let mut scratch = Aligned::<{ MAX_RECORD_LEN + BUFFER_SLACK }>::zeroed();
-            store.write(Key::Record, &buf[..len], &mut scratch.0).map_err(|e| EmulatorError::Store(k, e))?;
-            store.set_serial(*serial, &mut scratch.0).map_err(|e| EmulatorError::Store(k, e))?;
-            flashes.push(store.into_flash());
-            let mut drives = Vec::new();
-            for u in &m.units {
-                if let Unit::Joint { unit, limits, .. } = u {
-                    drives.push(DriveSpec {
-                        joint: next_joint,
-                        gear_ratio: unit.drive.gear_ratio,
-                        torque_constant: unit.drive.torque_constant,
-                        current_max: limits.current_max,
-                        prismatic: unit.joint_type == JointType::Prismatic,
-                    });
-                    next_joint += 1;
-                }
-            }
-            specs.push(ModuleSpec { outputs: m.connector_count().min(8) as u8, drives, serial: *serial });
-        }
-        let mut threads = Vec::new();
-        for (k, flash) in flashes.into_iter().enumerate() {
-            let (jobs, rx) = mpsc::channel::<Job<M>>();
-            let (done_tx, done) = mpsc::channel::<(u64, bool)>();
-            let thread = std::thread::Builder::new()
-                .name(format!("module-{k}"))
-                .spawn(move || {
-                    let mut slot = Slot { node: None, flash: Some(flash) };
-                    while let Ok(job) = rx.recv() {
-                        match job {
-                            Job::Poll => {
-                                if let Some(n) = slot.node.as_mut() {
-                                    n.poll();
-                                }
-                            }
-                            Job::Run(f) => f(&mut slot),
-                        }
-                        let report = slot.node.as_ref().map_or((NEVER, false), |n| (n.timer_deadline_us().unwrap_or(NEVER), n.transmit_queued()));
-                        if done_tx.send(report).is_err() {
-                            break;
-                        }
-                    }
-                })
-                .expect("spawn module thread");
-            threads.push(ModuleThread { jobs, done, thread: Some(thread), deadline: AtomicU64::new(NEVER), tx_queued: AtomicBool::new(false), stalled: AtomicU64::new(NEVER), endpoint: 0 });
+            let (spec, flash) = prepare(k, m, *connector, *serial, next_joint)?;
+            next_joint += spec.drives.len();
+            specs.push(spec);
+            threads.push(spawn_module::<M>(k, flash));
         }
         let mut emu = Emulator {
             bus,
@@ -498,6 +540,94 @@ impl<M: Medium + 'static> Emulator<M> {
         }
     }
 
+    /// Rebuilds the plant from the plugged prefix of the chain, keeping the state of the joints
+    /// both plants have and starting new ones at rest at 0 (module doc, *Re-assembly*).
+    fn rebuild_plant(&mut self) {
+        let mut w = lock(&self.world);
+        let p = w.plugged.iter().take_while(|p| **p).count();
+        let modules: Vec<(ModuleData<f64>, usize)> = self.specs[..p].iter().map(|s| (s.data.clone(), s.connector)).collect();
+        let mut plant = match Plant::from_modules(&modules, self.options.plant.clone()) {
+            Ok(plant) => plant,
+            Err(PlantError::NoJoints) => {
+                w.plant = None;
+                return;
+            }
+            // Every prefix of a chain that built (checked by `new` and `reassemble`) builds too.
+            Err(e) => panic!("plant of the plugged modules: {e}"),
+        };
+        if let Some(old) = w.plant.as_ref() {
+            let n = plant.dof();
+            let keep = old.dof().min(n);
+            let pad = |v: &[f64]| -> Vec<f64> { (0..n).map(|j| if j < keep { v[j] } else { 0.0 }).collect() };
+            let (q, qd, th, thd) = (pad(old.q()), pad(old.qd()), pad(old.theta()), pad(old.theta_d()));
+            plant.set_state(&q, &qd);
+            plant.set_motor_state(&th, &thd);
+        }
+        w.plant = Some(plant);
+    }
+
+    /// Replaces modules `k..` by `new_tail` (per module its data, the output connector its
+    /// successor hangs on, and its serial number; see the module doc, *Re-assembly*). The old
+    /// modules `k..` are unplugged (powered off, their bodies taken off the plant) and dropped with
+    /// their flash; the new modules are **unplugged** until [`Emulator::plug`] (each then boots
+    /// from its own freshly written flash, like at [`Emulator::new`]). The plant of the plugged
+    /// prefix `..k` keeps its state. `new_tail` may be empty (the chain just gets shorter).
+    ///
+    /// # Errors
+    /// If `k > self.modules()`, or the new chain `..k` + `new_tail` would not build (a record
+    /// does not encode, a connector is out of range, the plant fails, e.g. no joint at all);
+    /// nothing is changed then.
+    pub fn reassemble(&mut self, k: usize, new_tail: &[(ModuleData<f64>, usize, u32)]) -> Result<(), EmulatorError> {
+        if k > self.specs.len() {
+            return Err(EmulatorError::Module(k));
+        }
+        let mut chain: Vec<(ModuleData<f64>, usize)> = self.specs[..k].iter().map(|s| (s.data.clone(), s.connector)).collect();
+        chain.extend(new_tail.iter().map(|(m, c, _)| (m.clone(), *c)));
+        Plant::from_modules(&chain, self.options.plant.clone())?;
+        let mut next_joint: usize = self.specs[..k].iter().map(|s| s.drives.len()).sum();
+        let mut prepared = Vec::new();
+        for (i, (m, c, serial)) in new_tail.iter().enumerate() {
+            let (spec, flash) = prepare(k + i, m, *c, *serial, next_joint)?;
+            next_joint += spec.drives.len();
+            prepared.push((spec, flash));
+        }
+        self.unplug(k);
+        for mut t in self.threads.drain(k..) {
+            stop_module(&mut t);
+        }
+        self.specs.truncate(k);
+        for (i, (spec, flash)) in prepared.into_iter().enumerate() {
+            self.specs.push(spec);
+            self.threads.push(spawn_module::<M>(k + i, flash));
+        }
+        let len = self.specs.len();
+        {
+            let mut w = lock(&self.world);
+            w.plugged.resize(len, false);
+            w.enable_out.resize(len, false);
+            w.connector = self.specs.iter().map(|s| s.connector).collect();
+            w.tau.resize(next_joint, 0.0);
+            w.brake.resize(next_joint, false);
+        }
+        self.tau.resize(next_joint, 0.0);
+        Ok(())
+    }
+
+    /// Joints of the plant (the joint units of the plugged prefix of the chain).
+    pub fn plant_dof(&self) -> usize {
+        lock(&self.world).plant.as_ref().map_or(0, |p| p.dof())
+    }
+
+    /// Module `k`'s data and the output connector its successor hangs on.
+    pub fn module_data(&self, k: usize) -> (&ModuleData<f64>, usize) {
+        (&self.specs[k].data, self.specs[k].connector)
+    }
+
+    /// Module `k`'s serial number.
+    pub fn serial(&self, k: usize) -> u32 {
+        self.specs[k].serial
+    }
+
     /// Node polls handed to the module threads so far (a measure of the wake-up rule's effect).
     pub fn polls(&self) -> u64 {
         self.polls
@@ -534,13 +664,16 @@ impl<M: Medium + 'static> Emulator<M> {
         let mut w = lock(&self.world);
         self.tau.copy_from_slice(&w.tau);
         let World { plant, brake, .. } = &mut *w;
+        let Some(plant) = plant.as_mut() else { return };
+        let n = plant.dof();
+        let brake = &brake[..n];
         let braked = brake.iter().any(|b| *b);
         let [q_before, q, qd, theta, theta_d] = &mut self.brake_buf;
         if braked {
             q_before.clear();
             q_before.extend_from_slice(plant.q());
         }
-        plant.step(&self.tau, dt);
+        plant.step(&self.tau[..n], dt);
         if braked {
             for (v, s) in [(&mut *q, plant.q()), (&mut *qd, plant.qd()), (&mut *theta, plant.theta()), (&mut *theta_d, plant.theta_d())] {
                 v.clear();
@@ -604,22 +737,37 @@ impl<M: Medium + 'static> Emulator<M> {
 
     /// Unplugs module `k` and everything after it (see the module doc). No-op for modules already
     /// unplugged.
+    /// The plant is rebuilt without their bodies (module doc, *Re-assembly*).
     pub fn unplug(&mut self, k: usize) {
+        let mut changed = false;
         for m in k..self.specs.len() {
             if lock(&self.world).plugged[m] {
                 self.power_off(m);
                 lock(&self.world).plugged[m] = false;
+                changed = true;
             }
+        }
+        if changed {
+            self.rebuild_plant();
         }
     }
 
-    /// Plugs modules `..=k` back in (those that were unplugged power up afresh).
+    /// Plugs modules `..=k` back in (those that were unplugged power up afresh); the plant is
+    /// rebuilt with their bodies, their joints at rest at 0 (module doc, *Re-assembly*).
     pub fn plug(&mut self, k: usize) {
+        if self.specs.is_empty() {
+            return;
+        }
+        let mut changed = false;
         for m in 0..=k.min(self.specs.len() - 1) {
             if !lock(&self.world).plugged[m] {
                 lock(&self.world).plugged[m] = true;
                 self.power_on(m);
+                changed = true;
             }
+        }
+        if changed {
+            self.rebuild_plant();
         }
     }
 
@@ -642,27 +790,34 @@ impl<M: Medium + 'static> Emulator<M> {
         w.plugged[k] && (k == 0 || (w.plugged[k - 1] && w.enable_out[k - 1]))
     }
 
-    /// The plant's joint positions.
+    /// The plant's joint positions (one per joint of the plugged prefix, [`Emulator::plant_dof`]).
     pub fn q(&self) -> Vec<f64> {
-        lock(&self.world).plant.q().to_vec()
+        lock(&self.world).plant.as_ref().map_or(Vec::new(), |p| p.q().to_vec())
     }
 
     /// The plant's joint velocities.
     pub fn qd(&self) -> Vec<f64> {
-        lock(&self.world).plant.qd().to_vec()
+        lock(&self.world).plant.as_ref().map_or(Vec::new(), |p| p.qd().to_vec())
     }
 
-    /// Sets the plant state.
+    /// Sets the plant state (no-op without a plant).
+    ///
+    /// # Panics
+    /// If a slice length differs from [`Emulator::plant_dof`].
     pub fn set_state(&mut self, q: &[f64], qd: &[f64]) {
-        lock(&self.world).plant.set_state(q, qd);
+        if let Some(p) = lock(&self.world).plant.as_mut() {
+            p.set_state(q, qd);
+        }
     }
 
-    /// The drive torques the plant receives (without the brakes), N·m.
+    /// The drive torques of every joint of the chain (the plant receives those of its joints;
+    /// without the brakes), N·m.
     pub fn drive_torque(&self) -> Vec<f64> {
         lock(&self.world).tau.clone()
     }
 
-    /// Whether each joint's brake is engaged.
+    /// Whether each joint's brake is engaged (every joint of the chain, plugged or not: an
+    /// unplugged module's brakes read released, it has no power).
     pub fn brakes(&self) -> Vec<bool> {
         lock(&self.world).brake.clone()
     }
@@ -699,12 +854,7 @@ impl<M: Medium + 'static> Emulator<M> {
 impl<M: Medium + 'static> Drop for Emulator<M> {
     fn drop(&mut self) {
         for t in &mut self.threads {
-            // Closing the job channel ends the thread.
-            let (tx, _) = mpsc::channel();
-            drop(std::mem::replace(&mut t.jobs, tx));
-            if let Some(h) = t.thread.take() {
-                let _ = h.join();
-            }
+            stop_module(t);
         }
     }
 }

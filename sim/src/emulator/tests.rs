@@ -585,3 +585,78 @@ fn skipping_idle_polls_changes_no_frame_and_no_plant_state() {
     }
     assert!(polls * 3 < polls_ref, "most polls skipped: {polls} of {polls_ref}");
 }
+
+/// A 0.3 m link module (no joint).
+fn link_module(serial: u32) -> (ModuleData<f64>, usize, u32) {
+    use crate::plant::arms::link_unit;
+    let m = module("link-300", [link_unit(protocol::LinkKinematics { a: 0.3, alpha: 0.0, p: 0.0, n: 0.0, delta_in: 0.0, delta_out: 0.0 }, box_body(0.5, [0.15, 0.0, 0.0], [0.3, 0.05, 0.05]))]);
+    (m, 0, serial)
+}
+
+#[test]
+fn unplugging_takes_the_bodies_off_the_plant_and_plugging_puts_them_back_at_rest() {
+    let (mut emu, _) = emulator();
+    assert_eq!(emu.plant_dof(), 3);
+    emu.set_state(&[0.3, -0.2, 0.1], &[0.5, 0.0, -1.0]);
+    emu.unplug(2);
+    assert_eq!(emu.plant_dof(), 2);
+    assert_eq!((emu.q(), emu.qd()), (vec![0.3, -0.2], vec![0.5, 0.0]), "prefix state kept");
+    emu.advance(10_000);
+    assert_eq!(emu.q().len(), 2);
+    emu.unplug(0);
+    assert_eq!((emu.plant_dof(), emu.q()), (0, vec![]));
+    emu.advance(1_000);
+    emu.plug(1);
+    assert_eq!(emu.plant_dof(), 2);
+    assert_eq!(emu.q(), vec![0.0, 0.0], "joints mounted afresh start at 0");
+    emu.plug(2);
+    assert_eq!(emu.plant_dof(), 3);
+}
+
+#[test]
+fn reassembling_the_tail_rebuilds_the_plant_keeps_the_prefix_and_the_new_modules_are_discovered_after_plugging() {
+    let (mut emu, asm) = emulator();
+    let mut host = Host::new(&emu);
+    discover(&mut emu, &mut host);
+    emu.set_state(&[0.3, -0.2, 0.1], &[0.0, 0.4, 0.0]);
+    // Module 1 (a joint) is replaced by a link; module 2 goes back on behind it.
+    emu.reassemble(1, &[link_module(4242), asm[2].clone()]).unwrap();
+    assert_eq!(emu.modules(), 3);
+    assert!(emu.is_plugged(0) && !emu.is_plugged(1) && !emu.is_plugged(2), "new modules wait to be plugged");
+    assert_eq!((emu.plant_dof(), emu.q(), emu.qd()), (1, vec![0.3], vec![0.0]));
+    assert_eq!(emu.brakes().len(), 2);
+    emu.plug(2);
+    assert_eq!((emu.plant_dof(), emu.q()), (2, vec![0.3, 0.0]));
+    assert_eq!(emu.serial(1), 4242);
+    // Forget the old addresses (module 0 is still addressed) and walk the new chain.
+    for _ in 0..2 {
+        host.send(Message::DiscoveryCommand(Command::Reset));
+        emu.advance(2_000);
+    }
+    host.recv();
+    let (found, _) = discover(&mut emu, &mut host);
+    assert_eq!(found.iter().map(|f| (f.serial, f.joints)).collect::<Vec<_>>(), [(1000, 1), (4242, 0), (1014, 1)]);
+    // The new chain's joints are driven: module 2's drive is plant joint 1.
+    assert_eq!(emu.encoder_resolution(1), 2.0 * std::f64::consts::PI / 65_536.0);
+    // Bad tails change nothing.
+    assert!(matches!(emu.reassemble(5, &[]), Err(EmulatorError::Module(5))));
+    assert!(matches!(emu.reassemble(0, &[link_module(1)]), Err(EmulatorError::Plant(_))));
+    assert_eq!((emu.modules(), emu.plant_dof()), (3, 2));
+}
+
+#[test]
+fn reassembly_is_deterministic() {
+    let run = || {
+        let (mut emu, asm) = emulator();
+        emu.set_state(&[0.3, -0.2, 0.1], &[0.0, 0.4, 0.2]);
+        emu.advance(5_000);
+        emu.reassemble(1, &[link_module(4242), asm[2].clone()]).unwrap();
+        emu.advance(5_000);
+        emu.plug(2);
+        emu.advance(20_000);
+        emu.unplug(2);
+        emu.advance(5_000);
+        (emu.q().iter().map(|x| x.to_bits()).collect::<Vec<_>>(), emu.qd().iter().map(|x| x.to_bits()).collect::<Vec<_>>())
+    };
+    assert_eq!(run(), run());
+}
