@@ -26,6 +26,7 @@ pub mod interval;
 pub mod kinematics;
 pub mod model;
 pub mod plot;
+pub mod reassemble;
 pub mod run;
 pub mod scalar;
 pub mod synthesis;
