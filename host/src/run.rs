@@ -666,8 +666,12 @@ pub fn run<B: CanBus>(link: &mut Link<B>, spec: &RunSpec, hooks: &mut Hooks<'_, 
                     downtime_s: 0.0,
                 });
                 pending_event = Some((e, t_ref, event_us));
-                // Let the chain settle (a module being plugged boots), then forget all addresses.
+                // Let the chain settle (a module being plugged boots), then forget all addresses:
+                // operational modules ignore discovery commands (`nmt::accepts`), so send them
+                // to pre-operational first.
                 link.bus_mut().wait_us(50_000);
+                cyc.nmt(link.bus_mut(), protocol::can::nmt::NmtCs::EnterPreOperational)?;
+                link.bus_mut().wait_us(5_000);
                 for _ in 0..2 {
                     link.send(&protocol::can::Message::DiscoveryCommand(protocol::can::discovery::Command::Reset))?;
                     link.bus_mut().wait_us(5_000);
