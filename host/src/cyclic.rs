@@ -22,7 +22,10 @@
 //!   or whose heartbeat (every 100 ms) is not heard for [`CyclicOptions::heartbeat_timeout_us`],
 //!   is [`Event::Lost`] (unplugged, powered off, or bus-off: a bus-off node is silent).
 //! * Every [`CyclicOptions::probe_us`] the last module is asked to enable its successor connector
-//!   ([`discovery::Command::EnableSuccessor`]); a module sensed behind it is [`Event::Appeared`].
+//!   ([`discovery::Command::EnableSuccessor`]; a module sensed behind it is [`Event::Appeared`])
+//!   and a discovery [`Command::Query`] is broadcast: operational modules ignore both
+//!   (`nmt::accepts`), but an unaddressed module enabled behind the chain answers the query
+//!   (`Identify`): [`Event::Appeared`] too.
 //!   A boot-up heartbeat of a known address is [`Event::Rebooted`].
 //! * Emergencies are passed on as [`Event::Emergency`]; feedback with a drive state other than
 //!   operation enabled while the run expects torque is [`Event::DriveDisabled`].
@@ -304,6 +307,9 @@ impl Cyclic {
             if let Some(address) = self.last_address {
                 self.send(bus, &Message::DiscoveryCommand(Command::EnableSuccessor { address, connector: 0 }))?;
             }
+            // Operational modules ignore discovery commands: only an unaddressed (pre-operational)
+            // module whose enable-in is asserted, i.e. one plugged in behind the chain, answers.
+            self.send(bus, &Message::DiscoveryCommand(Command::Query))?;
         }
         Ok(())
     }
@@ -332,6 +338,10 @@ impl Cyclic {
                 if em.code != ErrorCode::NO_ERROR {
                     self.event(Event::Emergency { module, node: node.get(), code: em.code.0, register: em.register });
                 }
+            }
+            Message::DiscoveryReply(Reply::Identify { .. }) => {
+                let behind = self.modules.len().saturating_sub(1);
+                self.event(Event::Appeared { behind });
             }
             Message::DiscoveryReply(Reply::Successor { address, occupied, .. }) if Some(address) == self.last_address && occupied != 0 => {
                 let behind = self.modules.len().saturating_sub(1);
