@@ -60,7 +60,7 @@ pub enum Action {
     /// `power-cycle K`.
     PowerCycle(usize),
     /// `swap K MOD`: module K replaced, the tail after it kept.
-    Swap(usize, NewModule),
+    Swap(usize, Box<NewModule>),
     /// `replace K MOD...`: modules K.. replaced by the list.
     Replace(usize, Vec<NewModule>),
 }
@@ -70,8 +70,11 @@ pub enum Action {
 pub struct NewModule {
     /// As written, e.g. `kit:kit-link-straight`.
     pub name: String,
+    /// The catalog module's data, `identity.serial` set to `serial`.
     pub data: ModuleData<f64>,
+    /// Output connector its successor hangs on.
     pub connector: usize,
+    /// Serial number of the new physical module.
     pub serial: u32,
 }
 
@@ -82,6 +85,7 @@ pub struct ScriptEvent {
     pub t_s: f64,
     /// 1-based line number in the script.
     pub line: usize,
+    /// What happens.
     pub action: Action,
 }
 
@@ -89,16 +93,20 @@ pub struct ScriptEvent {
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
 #[error("line {line}, {field} `{value}`: {reason}")]
 pub struct ScriptError {
+    /// 1-based line number (0: the file could not be read).
     pub line: usize,
     /// `time`, `verb`, `module`, `module type`, `catalog`, `connector`, `serial` or `arguments`.
     pub field: &'static str,
+    /// The offending value as written (empty when missing).
     pub value: String,
+    /// What is wrong with it.
     pub reason: String,
 }
 
 /// A parsed re-assembly script and how far it has been applied.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Script {
+    /// The events, in file order (times non-decreasing).
     pub events: Vec<ScriptEvent>,
     /// Events applied so far.
     next: usize,
@@ -174,7 +182,7 @@ impl Script {
                 "swap" => {
                     let k = parse_index(line, f.next())?;
                     let m = f.next().ok_or_else(|| err(line, "module type", "", "missing CATALOG:TYPE"))?;
-                    Action::Swap(k, parse_module(line, 0, m)?)
+                    Action::Swap(k, Box::new(parse_module(line, 0, m)?))
                 }
                 "replace" => {
                     let k = parse_index(line, f.next())?;
