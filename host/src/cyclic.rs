@@ -76,7 +76,7 @@ impl CyclicOptions {
             fd,
             lost_after: 3,
             heartbeat_timeout_us: HEARTBEAT_PERIOD_MS as u64 * 2500,
-            probe_us: 100_000,
+            probe_us: 20_000,
             poll_us: 100.min(period_us / 4).max(10),
         }
     }

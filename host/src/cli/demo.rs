@@ -45,6 +45,7 @@ pub fn run(args: &DemoArgs) -> CmdResult {
         csv: None,
         capture: None,
         plot: Some(args.plot.clone()),
+        reassemble: None,
         json: args.json,
     };
     let f = execute(&run_args)?;

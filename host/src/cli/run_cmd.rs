@@ -5,6 +5,7 @@ use crate::bus::{BusSpec, CanBus, EmuBus, SocketBus};
 use crate::catalog;
 use crate::control::FrictionGuess;
 use crate::coordinator::{Link, Options as DiscoverOptions};
+use crate::reassemble::Script;
 use crate::run::{run, ControllerKind, Gains, Hooks, RunReport, RunSpec, TaskSpec, TrajectorySpec};
 use crate::telemetry::{Recorder, Sample};
 use crate::trajectory::{Blend, ViaPoints};
@@ -96,6 +97,12 @@ pub struct RunArgs {
     /// Write SVG plots (joint errors, error norm, torques, task errors) into this directory.
     #[arg(long)]
     pub plot: Option<PathBuf>,
+    /// Emulator only: a re-assembly script of timed `unplug K`, `plug K|all`, `power-cycle K`,
+    /// `swap K CATALOG:TYPE`, `replace K MOD…` events (bus time in s, modules 0-based in chain
+    /// order; see README). The coordinator notices each change, stops safely, rediscovers,
+    /// re-synthesizes and resumes.
+    #[arg(long)]
+    pub reassemble: Option<PathBuf>,
     /// Print one JSON document (the summary) as the last stdout line.
     #[arg(long)]
     pub json: bool,
@@ -220,7 +227,7 @@ impl Drop for Progress {
     }
 }
 
-fn drive<B: CanBus>(bus: B, spec: &RunSpec, args: &RunArgs, expected: Option<usize>, label: &str) -> Result<Finished, Box<dyn std::error::Error>> {
+fn drive<B: CanBus>(bus: B, spec: &RunSpec, args: &RunArgs, expected: Option<usize>, label: &str, tick: Option<&mut dyn FnMut(&mut B, f64)>) -> Result<Finished, Box<dyn std::error::Error>> {
     let start = std::time::Instant::now();
     let mut spec = spec.clone();
     spec.discover = DiscoverOptions { expected, ..DiscoverOptions::default() };
@@ -238,7 +245,12 @@ fn drive<B: CanBus>(bus: B, spec: &RunSpec, args: &RunArgs, expected: Option<usi
     let mut sink = |s: &Sample| {
         recorder.push(s);
     };
-    let mut hooks: Hooks<'_, B> = Hooks { telemetry: Some(&mut sink), tick: None, progress: Some(&counter) };
+    let mut tick = tick;
+    let tick: Option<&mut dyn FnMut(&mut B, f64)> = match tick.as_mut() {
+        Some(f) => Some(&mut **f),
+        None => None,
+    };
+    let mut hooks: Hooks<'_, B> = Hooks { telemetry: Some(&mut sink), tick, progress: Some(&counter) };
     let result = run(&mut link, &spec, &mut hooks);
     drop(hooks);
     drop(progress);
@@ -259,7 +271,21 @@ fn drive<B: CanBus>(bus: B, spec: &RunSpec, args: &RunArgs, expected: Option<usi
 
 fn on_emulator<M: Medium + 'static>(asm: &[(protocol::ModuleData<f64>, usize, u32)], options: sim::emulator::EmulatorOptions, medium: M, spec: &RunSpec, args: &RunArgs, label: &str) -> Result<Finished, Box<dyn std::error::Error>> {
     let emu = Emulator::with_medium(asm, options, medium)?;
-    drive(EmuBus::new(emu), spec, args, Some(asm.len()), label)
+    match &args.reassemble {
+        None => drive(EmuBus::new(emu), spec, args, Some(asm.len()), label, None),
+        Some(path) => {
+            let mut script = Script::from_file(path).map_err(|e| format!("--reassemble {}: {e}", path.display()))?;
+            let mut tick = |bus: &mut EmuBus<M>, t: f64| script.tick(bus, t);
+            // The chain changes: the module count is not known in advance.
+            let f = drive(EmuBus::new(emu), spec, args, None, label, Some(&mut tick))?;
+            for (t, line, r) in &script.log {
+                if let Err(e) = r {
+                    eprintln!("warning: --reassemble line {line} at t = {t:.3} s: {e}");
+                }
+            }
+            Ok(f)
+        }
+    }
 }
 
 /// Runs `args` and returns the report, the samples kept and the plots written.
@@ -289,7 +315,10 @@ pub fn execute(args: &RunArgs) -> Result<Finished, Box<dyn std::error::Error>> {
             if args.payload.is_some() || args.loss > 0.0 || args.capture.is_some() {
                 return Err("--payload, --loss and --capture act on the emulator; use a sim: bus (for a capture of a real bus use candump)".into());
             }
-            drive(SocketBus::open(iface)?, &spec, args, None, &format!("socketcan:{iface}"))
+            if args.reassemble.is_some() {
+                return Err("--reassemble acts on the emulator; on a real bus, re-assemble by hand (the coordinator notices it)".into());
+            }
+            drive(SocketBus::open(iface)?, &spec, args, None, &format!("socketcan:{iface}"), None)
         }
     }
 }
