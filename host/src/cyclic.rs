@@ -21,11 +21,11 @@
 //! * A module whose joints send no feedback for [`CyclicOptions::lost_after`] cycles in a row,
 //!   or whose heartbeat (every 100 ms) is not heard for [`CyclicOptions::heartbeat_timeout_us`],
 //!   is [`Event::Lost`] (unplugged, powered off, or bus-off: a bus-off node is silent).
-//! * Every [`CyclicOptions::probe_us`] the last module is asked to enable its successor connector
-//!   ([`discovery::Command::EnableSuccessor`]; a module sensed behind it is [`Event::Appeared`])
-//!   and a discovery [`Command::Query`] is broadcast: operational modules ignore both
-//!   (`nmt::accepts`), but an unaddressed module enabled behind the chain answers the query
-//!   (`Identify`): [`Event::Appeared`] too.
+//! * Every [`CyclicOptions::probe_us`] (20 ms) a discovery [`Command::Query`] is broadcast:
+//!   operational modules ignore it (`nmt::accepts`), but an unaddressed module whose enable-in is
+//!   asserted — one plugged in behind the last module, whose enable-out discovery left on — answers
+//!   (`Identify`): [`Event::Appeared`]. (A module plugged behind a connector other than the last
+//!   one discovery enabled stays unnoticed until the next rediscovery.)
 //!   A boot-up heartbeat of a known address is [`Event::Rebooted`].
 //! * Emergencies are passed on as [`Event::Emergency`]; feedback with a drive state other than
 //!   operation enabled while the run expects torque is [`Event::DriveDisabled`].
@@ -60,7 +60,7 @@ pub struct CyclicOptions {
     pub lost_after: u32,
     /// Heartbeat consumer time, µs (default 2.5 heartbeat periods).
     pub heartbeat_timeout_us: u64,
-    /// Period of the successor probe at the end of the chain, µs (0 = never).
+    /// Period of the probe for modules plugged in behind the chain, µs (0 = never).
     pub probe_us: u64,
     /// Receive poll step while waiting, µs.
     pub poll_us: u64,
@@ -309,9 +309,6 @@ impl Cyclic {
         self.stats.cycles += 1;
         if self.opt.probe_us > 0 && self.cycle_start_us >= self.next_probe_us {
             self.next_probe_us = self.cycle_start_us + self.opt.probe_us;
-            if let Some(address) = self.last_address {
-                self.send(bus, &Message::DiscoveryCommand(Command::EnableSuccessor { address, connector: 0 }))?;
-            }
             // Operational modules ignore discovery commands: only an unaddressed (pre-operational)
             // module whose enable-in is asserted, i.e. one plugged in behind the chain, answers.
             self.send(bus, &Message::DiscoveryCommand(Command::Query))?;

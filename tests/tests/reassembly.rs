@@ -161,7 +161,7 @@ fn a_module_unplugged_mid_trajectory_stops_safely_within_5_periods_and_plugged_b
     assert_eq!((r.modules, r.dof), (m.len(), 6));
     // Tracking error per assembly after its first 0.5 s of tracking (as the report's), split at
     // the plug: between mounting the modules (bus t = 4.0 s) and noticing them (the successor
-    // probe, every 100 ms) the 5-DOF controller does not know the mass it carries.
+    // probe, every 20 ms) the 5-DOF controller does not know the mass it carries.
     let starts = [0.0, a.t_ref, b.t_ref];
     let (mut before, mut blind, mut after) = (0.0f64, 0.0f64, 0.0f64);
     for (i, &(t, t_ref_ms, e)) in samples.iter().enumerate() {
@@ -176,6 +176,8 @@ fn a_module_unplugged_mid_trajectory_stops_safely_within_5_periods_and_plugged_b
     }
     eprintln!("  max ‖e‖ after 0.5 s of tracking: {before:.3e} rad before the plug, {blind:.3e} rad between plugging (4.0 s) and noticing it ({:.3} s), {after:.3e} rad after the restart; report max_err {:.3e} rad", b.t_bus, r.max_err_rad);
     assert!(before <= 2e-3 && after <= 2e-3, "{before} {after}");
-    assert!(r.max_err_rad <= 3e-3, "{}", r.max_err_rad);
+    // Including the window in which the old controller carries the new, unknown module (at most
+    // one probe period, `CyclicOptions::probe_us` = 20 ms).
+    assert!(r.max_err_rad <= 2e-3, "{}", r.max_err_rad);
     assert!(r.unstable_at_s.is_none());
 }
