@@ -74,3 +74,35 @@ fn bad_arguments_fail_with_exit_code_2_naming_the_argument() {
         assert!(err.contains(needle), "{args:?}: {err}");
     }
 }
+
+/// The README's first command with `--json`: the figure (max ‖e‖ ≤ 2e-3 rad after 0.5 s on
+/// Tab. B.1 with PB at 1 kHz over the emulated lwa4p) and its keys; the plots are written.
+#[test]
+fn demo_tracks_tab_b1_within_2e_3_rad_and_prints_the_json_line_last() {
+    let dir = std::env::temp_dir().join(format!("modrob-cli-demo-{}", std::process::id()));
+    let out = modrob(&["demo", "--json", "--plot", dir.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let j = last_json(&out);
+    assert_eq!((j["modules"].as_u64(), j["dof"].as_u64(), j["controller"].as_str()), (Some(5), Some(6), Some("pb")));
+    assert_eq!(j["rate_hz"], 1000.0);
+    assert!((j["duration_s"].as_f64().unwrap() - 18.0).abs() < 2e-3, "{j}");
+    let max = j["max_err_rad"].as_f64().unwrap();
+    assert!(max > 0.0 && max <= 2e-3, "{j}");
+    assert!(j["rms_err_rad"].as_f64().unwrap() <= max);
+    assert_eq!(j["deadline_misses"], 0);
+    assert_eq!(j["frames_lost"], 0);
+    assert!(dir.join("joint_errors.svg").exists() && dir.join("torques.svg").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// An unstable run is stopped safely and reported with exit code 1 (here: the decentralized PID
+/// on the 7-DOF kit/VI against a tight threshold).
+#[test]
+fn a_run_stopped_as_unstable_exits_with_1_and_says_when() {
+    let out = modrob(&["run", "--bus", "sim:kit/VI", "--controller", "pid", "--unstable-rad", "0.005", "--json"]);
+    assert_eq!(out.status.code(), Some(1), "{}", String::from_utf8_lossy(&out.stderr));
+    let j = last_json(&out);
+    let t = j["unstable_at_s"].as_f64().expect("unstable_at_s");
+    assert!(t > 0.0 && t < 18.0, "{j}");
+    assert!(String::from_utf8_lossy(&out.stdout).contains("UNSTABLE"));
+}
