@@ -605,9 +605,14 @@ where
 
     /// The board's CAN driver reports bus-off. Under torque this is a fault (reaction, latched);
     /// the emergency [`ErrorCode::BUS_OFF_RECOVERED`] is queued and goes out once the controller is
-    /// back on the bus. Torque is never re-enabled by the node.
+    /// back on the bus. Torque is never re-enabled by the node. The node also releases every
+    /// enable-out: it can no longer take part in discovery, and its successor must not be
+    /// mistaken for it (with the line released, discovery reports this module as silent).
     pub fn bus_off(&mut self) {
         self.fault(ErrorCode::BUS_OFF_RECOVERED, 0);
+        for c in 0..self.chain.outputs() {
+            self.chain.set_enable_out(c, false);
+        }
     }
 
     fn timers(&mut self) {

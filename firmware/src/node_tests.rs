@@ -898,10 +898,14 @@ fn bus_off_latches_a_fault_and_torque_never_comes_back_by_itself() {
     r.cycle(0, Some(10000));
     r.cycle(1, Some(10000));
     assert!(r.joint.command() > 0.0);
+    // Its successor's enable line is on (as discovery leaves it on the last module).
+    r.node.chain_mut().set_enable_out(0, true);
+    assert!(r.node.chain_mut().0.enable_out[0].0.get());
     r.bus.borrow_mut().offline = true;
     r.node.bus_off();
     assert_eq!(r.node.drive_state(), DriveState::Fault);
     assert_eq!(r.joint.command(), 0.0);
+    assert!(!r.node.chain_mut().0.enable_out[0].0.get(), "a bus-off node releases its successor's enable line");
     r.node.poll();
     r.bus.borrow_mut().offline = false;
     r.node.poll();

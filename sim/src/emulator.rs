@@ -34,12 +34,14 @@
 //! node and its own joints' torques.
 //!
 //! **Wake-up rule.** A powered node is polled in a sub-step iff (a) its endpoint has a classic
-//! frame or an overrun error to receive ([`Bus::port_state`]), or (b) the sub-step's end time has
+//! frame (classic or FD) or an overrun error to receive ([`Bus::port_state`]), or (b) the sub-step's end time has
 //! reached the node's [`Node::timer_deadline_us`] (`0` while upload segments wait to be queued,
 //! else the earliest of its next heartbeat, its time-based command watchdog and its
 //! stop-reaction tick), or (c) it has frames queued for the bus ([`Node::transmit_queued`]) and
 //! its last poll did not leave them stalled behind full mailboxes — or the mailboxes changed since
-//! (one of its frames won arbitration). The thread reports deadline and queue after every job. By
+//! (one of its frames won arbitration), or (d) its endpoint went bus-off or came back since its
+//! last poll (the controller's status-change interrupt: the poll first calls
+//! [`Node::bus_off`] on a change to bus-off, as a board loop does). The thread reports deadline and queue after every job. By
 //! the invariants documented (and tested) on [`Node::next_deadline_us`] and
 //! [`Node::transmit_queued`], every poll skipped would have done nothing, so a run gives the same frames and plant states as one polling every node every
 //! sub-step ([`EmulatorOptions::poll_every_substep`], the reference the test
@@ -308,6 +310,9 @@ struct ModuleThread<M: Medium> {
     stalled: AtomicU64,
     /// Bus index of the module's current endpoint.
     endpoint: NodeIndex,
+    /// The bus-off state the node was last polled in (a change wakes it: the controller's
+    /// status-change interrupt).
+    bus_off: AtomicBool,
 }
 
 impl<M: Medium> ModuleThread<M> {
@@ -375,6 +380,10 @@ fn spawn_module<M: Medium + 'static>(k: usize, flash: Flash) -> ModuleThread<M> 
                 match job {
                     Job::Poll => {
                         if let Some(n) = slot.node.as_mut() {
+                            // The CAN controller's status-change interrupt, as a board loop does.
+                            if n.bus_mut().state_changed() == Some(crate::bus::NodeState::BusOff) {
+                                n.bus_off();
+                            }
                             n.poll();
                         }
                     }
@@ -387,7 +396,7 @@ fn spawn_module<M: Medium + 'static>(k: usize, flash: Flash) -> ModuleThread<M> 
             }
         })
         .expect("spawn module thread");
-    ModuleThread { jobs, done, thread: Some(thread), deadline: AtomicU64::new(NEVER), tx_queued: AtomicBool::new(false), stalled: AtomicU64::new(NEVER), endpoint: 0 }
+    ModuleThread { jobs, done, thread: Some(thread), deadline: AtomicU64::new(NEVER), tx_queued: AtomicBool::new(false), stalled: AtomicU64::new(NEVER), endpoint: 0, bus_off: AtomicBool::new(false) }
 }
 
 /// Ends a module thread: closing its job channel ends it.
@@ -710,7 +719,9 @@ impl<M: Medium + 'static> Emulator<M> {
             for (i, &k) in self.powered.iter().enumerate() {
                 let (t, p) = (&self.threads[k], self.ports[i]);
                 let transmit = t.tx_queued.load(Ordering::Relaxed) && t.stalled.load(Ordering::Relaxed) != p.tx_epoch;
-                if p.rx_ready || transmit || t.deadline.load(Ordering::Relaxed) <= now {
+                let bus_off_changed = p.bus_off != t.bus_off.load(Ordering::Relaxed);
+                if p.rx_ready || transmit || bus_off_changed || t.deadline.load(Ordering::Relaxed) <= now {
+                    t.bus_off.store(p.bus_off, Ordering::Relaxed);
                     self.woken.push(k);
                 }
             }

@@ -251,7 +251,9 @@ fn bus_off_module_is_detected_reported_and_the_arm_stopped_safely() {
     // fails, naming the lost module.
     let e = r.expect_err("a bus-off module cannot be rediscovered: the run must fail");
     let msg = e.to_string();
-    assert!(matches!(&e, RunError::Rediscover { cause, error: DiscoverError::Missing { .. } | DiscoverError::Silent { .. } } if cause.contains("lost")), "{e:?}");
+    // The bus-off node released its successor's enable line (firmware `Node::bus_off`), so the
+    // rediscovery names it silent instead of mistaking its successor for it.
+    assert!(matches!(&e, RunError::Rediscover { cause, error: DiscoverError::Silent { index, .. } } if cause.contains("lost") && *index == k), "{e:?}");
     assert!(msg.contains(&format!("module {k} (serial {serial:#010x}) lost")), "{msg}");
     assert!(end - off < 1_000_000, "the run took {} µs after the bus-off", end - off);
     // The arm is stopped: no drive enabled, no torque, every brake engaged.

@@ -389,6 +389,8 @@ pub struct PortState {
     pub tx_full: bool,
     /// Changes whenever the transmit mailboxes change.
     pub tx_epoch: u64,
+    /// The endpoint is bus-off ([`Endpoint::state`]).
+    pub bus_off: bool,
 }
 
 /// A receive acceptance filter: frames for which it returns `false` are not received
@@ -682,6 +684,7 @@ impl<M: Medium> Bus<M> {
                 rx_ready: !p.rx.is_empty() || !p.rx_fd.is_empty() || p.overrun,
                 tx_full: p.tx.len() >= TX_MAILBOXES && !p.detached && !c.bus_off(i),
                 tx_epoch: p.tx_epoch,
+                bus_off: c.bus_off(i),
             },
             None => PortState::default(),
         }));
