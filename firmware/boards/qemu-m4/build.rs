@@ -16,7 +16,7 @@ fn record(revision: u16, mass: f32) -> ModuleRecord {
         distal: PartKinematics { a: 0.0, alpha: -core::f32::consts::FRAC_PI_2, p: 0.05, n: 0.11, delta: 0.0 },
         proximal_body: body(0.9),
         distal_body: body(mass),
-        drive: Drive { gear_ratio: 100.0, torque_constant: 3.0, rotor_inertia: 1.3e-5, viscous: 0.8, coulomb: 1.4 },
+        drive: Drive { gear_ratio: 64.0, torque_constant: 3.0 / 64.0, rotor_inertia: 1.3e-5, viscous: 0.8, coulomb: 1.4 },
     };
     let mut r = ModuleRecord {
         identity: Identity { type_id: 7, serial: SERIAL, revision, name: heapless::String::try_from("qemu-joint").unwrap() },

@@ -243,6 +243,7 @@ pub fn run() -> u32 {
     let applied = node.joint_mut().command;
     cycle(node, 2, Some(0));
     let saturated = node.joint_mut().command;
+    // Saturation min(torque_max 40, σ_r σ_m · current_max = 64 · 3/64 · 8) = 24 N·m (build.rs).
     t.check(before == 0.0 && applied == 10.0 && saturated == 24.0, "cyclic: apply at next SYNC, saturate");
 
     // Watchdog.
