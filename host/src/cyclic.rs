@@ -444,9 +444,8 @@ impl Cyclic {
     pub fn command<B: CanBus>(&mut self, bus: &mut B, tau: &[f64]) -> Result<(), BusError> {
         let n = self.joints.len();
         let mut sp = [0i16; MAX_DOF];
-        for i in 0..n {
-            let s = &self.joints[i];
-            sp[i] = setpoint_from_fraction((tau.get(i).copied().unwrap_or(0.0) / s.torque_max) as f32);
+        for (i, (v, s)) in sp.iter_mut().zip(self.joints.iter()).enumerate() {
+            *v = setpoint_from_fraction((tau.get(i).copied().unwrap_or(0.0) / s.torque_max) as f32);
         }
         if self.opt.fd {
             let mut c = FdCommand { setpoints: heapless::Vec::new() };

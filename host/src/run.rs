@@ -410,7 +410,8 @@ pub struct Reassembly {
     pub t_bus: f64,
     /// What was noticed.
     pub cause: String,
-    /// Periods from the event to the quick stop being sent.
+    /// Periods from noticing the event to sending the quick stop (the event itself is noticed 3
+    /// periods after a module's last feedback, [`CyclicOptions::lost_after`]).
     pub stop_periods: f64,
     /// Modules and joints found by the rediscovery.
     pub modules: usize,
@@ -477,13 +478,16 @@ pub enum RunError {
     Rediscover { cause: String, error: DiscoverError },
 }
 
+/// A per-cycle callback on the bus: `(bus, bus time in s)`.
+pub type TickHook<'a, B> = &'a mut dyn FnMut(&mut B, f64);
+
 /// Hooks into a run (all optional): telemetry sink, per-cycle callback on the bus (e.g. the
 /// re-assembly script acting on the emulator), a progress counter.
 pub struct Hooks<'a, B> {
     /// Called with every cycle's telemetry (must not block: e.g. `Recorder::push`).
     pub telemetry: Option<&'a mut dyn FnMut(&Telemetry)>,
     /// Called once per cycle with the bus and the bus time, s.
-    pub tick: Option<&'a mut dyn FnMut(&mut B, f64)>,
+    pub tick: Option<TickHook<'a, B>>,
     /// Set to the reference time tracked so far, ms (for a progress bar on another thread).
     pub progress: Option<&'a std::sync::atomic::AtomicU64>,
 }
@@ -531,8 +535,6 @@ struct Metrics {
     compute_max: f64,
     compute_sum: f64,
     compute_n: u64,
-    lost_before: u64,
-    misses_before: u64,
 }
 
 /// The reference of the current assembly.
@@ -567,7 +569,8 @@ pub fn run<B: CanBus>(link: &mut Link<B>, spec: &RunSpec, hooks: &mut Hooks<'_, 
     let mut cycle: u64 = 0;
     let mut unstable_at = None;
     let mut total_stats = CycleStats::default();
-    let mut pending_event: Option<(Event, f64, u64)> = None; // (event, t_ref, bus µs)
+    // Bus time (µs) of the event that started the re-assembly in progress.
+    let mut reassembling_since: Option<u64> = None;
     let (modules, dof);
     let mut end_ref = f64::INFINITY;
     loop {
@@ -595,15 +598,10 @@ pub fn run<B: CanBus>(link: &mut Link<B>, spec: &RunSpec, hooks: &mut Hooks<'_, 
             let _ = cyc.safe_stop(link.bus_mut(), 200_000);
             return Err(e.into());
         }
-        if let Some((e, t_ev, bus_ev)) = pending_event.take() {
-            let now = link.bus().now_us();
-            let last = reassemblies.last_mut().filter(|r: &&mut Reassembly| r.t_bus == bus_ev as f64 * 1e-6);
-            if let Some(r) = last {
-                r.modules = d.modules.len();
-                r.dof = n;
-                r.downtime_s = (now - bus_ev) as f64 * 1e-6;
-            }
-            let _ = (e, t_ev);
+        if let (Some(since), Some(r)) = (reassembling_since.take(), reassemblies.last_mut()) {
+            r.modules = d.modules.len();
+            r.dof = n;
+            r.downtime_s = link.bus().now_us().saturating_sub(since) as f64 * 1e-6;
         }
         // 3. Reference of this assembly.
         let q_meas: Vec<f64> = cyc.q().to_vec();
@@ -622,7 +620,10 @@ pub fn run<B: CanBus>(link: &mut Link<B>, spec: &RunSpec, hooks: &mut Hooks<'_, 
         if end_ref.is_infinite() {
             end_ref = spec.duration_s.unwrap_or(period * spec.repeat as f64);
         }
-        let ref_at = |reference: &mut Reference, t: f64, model: &Model, advance: bool| -> (Sample, Option<(f64, f64, [f64; 3], [f64; 4])>) {
+        // The joint reference at reference time t and, for task runs, (CLIK position error, CLIK
+        // orientation error, reference position, reference quaternion [w, x, y, z]).
+        type TaskPoint = (f64, f64, [f64; 3], [f64; 4]);
+        let ref_at = |reference: &mut Reference, t: f64, model: &Model, advance: bool| -> (Sample, Option<TaskPoint>) {
             let tt = if period > 0.0 && spec.repeat > 1 { t % period } else { t };
             match reference {
                 Reference::Joint(tr) => (tr.sample(tt), None),
@@ -656,7 +657,6 @@ pub fn run<B: CanBus>(link: &mut Link<B>, spec: &RunSpec, hooks: &mut Hooks<'_, 
         let mut t_local = 0.0f64; // time since enabling
         let t_ref_start = t_ref;
         let mut stop_cause: Option<Event> = None;
-        let bus_start = link.bus().now_us();
         if reassemblies.is_empty() {
             link.bus_mut().reset_stats();
         }
@@ -761,7 +761,6 @@ pub fn run<B: CanBus>(link: &mut Link<B>, spec: &RunSpec, hooks: &mut Hooks<'_, 
         total_stats.cycles += st.cycles;
         total_stats.deadline_misses += st.deadline_misses;
         total_stats.feedback_lost += st.feedback_lost;
-        let _ = (m.lost_before, m.misses_before, bus_start);
         match stop_cause {
             Some(e) if unstable_at.is_none() => {
                 if reassemblies.len() >= spec.max_reassemblies {
@@ -776,7 +775,7 @@ pub fn run<B: CanBus>(link: &mut Link<B>, spec: &RunSpec, hooks: &mut Hooks<'_, 
                     dof: 0,
                     downtime_s: 0.0,
                 });
-                pending_event = Some((e, t_ref, event_us));
+                reassembling_since = Some(event_us);
                 // Let the chain settle (a module being plugged boots), then forget all addresses:
                 // operational modules ignore discovery commands (`nmt::accepts`), so send them
                 // to pre-operational first.

@@ -6,7 +6,7 @@ use crate::catalog;
 use crate::control::FrictionGuess;
 use crate::coordinator::{Link, Options as DiscoverOptions};
 use crate::reassemble::Script;
-use crate::run::{run, ControllerKind, Gains, Hooks, RunReport, RunSpec, TaskSpec, TrajectorySpec};
+use crate::run::{run, ControllerKind, Gains, Hooks, RunReport, RunSpec, TaskSpec, TickHook, TrajectorySpec};
 use crate::telemetry::{Recorder, Sample};
 use crate::trajectory::{Blend, ViaPoints};
 use sim::bus::candump::Capture;
@@ -227,7 +227,7 @@ impl Drop for Progress {
     }
 }
 
-fn drive<B: CanBus>(bus: B, spec: &RunSpec, args: &RunArgs, expected: Option<usize>, label: &str, tick: Option<&mut dyn FnMut(&mut B, f64)>) -> Result<Finished, Box<dyn std::error::Error>> {
+fn drive<B: CanBus>(bus: B, spec: &RunSpec, args: &RunArgs, expected: Option<usize>, label: &str, tick: Option<TickHook<'_, B>>) -> Result<Finished, Box<dyn std::error::Error>> {
     let start = std::time::Instant::now();
     let mut spec = spec.clone();
     spec.discover = DiscoverOptions { expected, ..DiscoverOptions::default() };
@@ -242,17 +242,19 @@ fn drive<B: CanBus>(bus: B, spec: &RunSpec, args: &RunArgs, expected: Option<usi
     };
     let total_ms = (spec.duration_s.unwrap_or(nominal) * 1000.0) as u64;
     let progress = Progress::start(total_ms, counter.clone(), args.json);
-    let mut sink = |s: &Sample| {
-        recorder.push(s);
+    let result = {
+        let mut sink = |s: &Sample| {
+            recorder.push(s);
+        };
+        let mut tick = tick;
+        // Shorten the callback's trait-object lifetime to the hooks' one.
+        let tick: Option<&mut dyn FnMut(&mut B, f64)> = match tick.as_mut() {
+            Some(f) => Some(&mut **f),
+            None => None,
+        };
+        let mut hooks: Hooks<'_, B> = Hooks { telemetry: Some(&mut sink), tick, progress: Some(&counter) };
+        run(&mut link, &spec, &mut hooks)
     };
-    let mut tick = tick;
-    let tick: Option<&mut dyn FnMut(&mut B, f64)> = match tick.as_mut() {
-        Some(f) => Some(&mut **f),
-        None => None,
-    };
-    let mut hooks: Hooks<'_, B> = Hooks { telemetry: Some(&mut sink), tick, progress: Some(&counter) };
-    let result = run(&mut link, &spec, &mut hooks);
-    drop(hooks);
     drop(progress);
     let recording = recorder.finish()?;
     let report = result?;
