@@ -27,8 +27,9 @@
 //!   (`Identify`): [`Event::Appeared`]. (A module plugged behind a connector other than the last
 //!   one discovery enabled stays unnoticed until the next rediscovery.)
 //!   A boot-up heartbeat of a known address is [`Event::Rebooted`].
-//! * Emergencies are passed on as [`Event::Emergency`]; feedback with a drive state other than
-//!   operation enabled while the run expects torque is [`Event::DriveDisabled`].
+//! * Emergencies are passed on as [`Event::Emergency`]; a drive that leaves operation enabled
+//!   between [`Cyclic::enable`] and [`Cyclic::safe_stop`] (its module quick-stopped it: limit,
+//!   watchdog, fault) is [`Event::DriveDisabled`].
 //!
 //! The per-cycle calls allocate nothing (events go to a fixed-capacity queue; `host/tests/no_alloc.rs`).
 
@@ -200,6 +201,9 @@ pub struct Cyclic {
     drive: [Option<DriveState>; MAX_DOF],
     events: heapless::Deque<Event, 32>,
     stats: CycleStats,
+    /// Between a successful [`Cyclic::enable`] and [`Cyclic::safe_stop`]: a drive leaving
+    /// operation enabled is an [`Event::DriveDisabled`].
+    supervise_drives: bool,
 }
 
 impl Cyclic {
@@ -242,6 +246,7 @@ impl Cyclic {
             drive: [None; MAX_DOF],
             events: heapless::Deque::new(),
             stats: CycleStats::default(),
+            supervise_drives: false,
         })
     }
 
@@ -374,8 +379,11 @@ impl Cyclic {
         s.last_raw = fb.position;
         self.q[i] = s.counts as f64 * POSITION_LSB;
         self.qd[i] = fb.velocity as f64 * VELOCITY_LSB;
-        self.drive[i] = Some(fb.drive);
+        let was = self.drive[i].replace(fb.drive);
         self.fresh[i] = true;
+        if self.supervise_drives && was == Some(DriveState::OperationEnabled) && fb.drive != DriveState::OperationEnabled {
+            self.event(Event::DriveDisabled { joint: i, state: fb.drive });
+        }
     }
 
     /// Receives everything queued on `bus` now.
@@ -516,6 +524,7 @@ impl Cyclic {
                 hold(&self.q[..n], &self.qd[..n], &mut tau[..n]);
                 self.command(bus, &tau[..n])?;
                 if self.all_enabled() {
+                    self.supervise_drives = true;
                     self.wait_next(bus)?;
                     return Ok(());
                 }
@@ -574,6 +583,7 @@ impl Cyclic {
     /// time at which the quick stop was sent.
     pub fn safe_stop<B: CanBus>(&mut self, bus: &mut B, timeout_us: u64) -> Result<u64, BusError> {
         let t0 = bus.now_us();
+        self.supervise_drives = false;
         self.drive_control(bus, DriveControl::QuickStop)?;
         let zero = [0.0; MAX_DOF];
         while bus.now_us() - t0 < timeout_us {

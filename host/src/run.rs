@@ -450,6 +450,10 @@ pub struct RunReport {
     /// Reference time at which ‖e‖ exceeded the instability threshold (the run was stopped).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub unstable_at_s: Option<f64>,
+    /// Why the run was stopped early: a drive left operation (its module quick-stopped it on a
+    /// limit, its watchdog or a fault), so the whole arm was stopped safely.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub halted: Option<String>,
     /// Cycles with at least one joint at its torque limit.
     pub saturated_cycles: u64,
     /// Largest and mean host computation per cycle (receive to command), µs of wall time.
@@ -568,6 +572,7 @@ pub fn run<B: CanBus>(link: &mut Link<B>, spec: &RunSpec, hooks: &mut Hooks<'_, 
     let mut t_ref = 0.0f64; // reference time tracked so far
     let mut cycle: u64 = 0;
     let mut unstable_at = None;
+    let mut halted: Option<String> = None;
     let mut total_stats = CycleStats::default();
     // Bus time (µs) of the event that started the re-assembly in progress.
     let mut reassembling_since: Option<u64> = None;
@@ -739,14 +744,22 @@ pub fn run<B: CanBus>(link: &mut Link<B>, spec: &RunSpec, hooks: &mut Hooks<'_, 
                         stop_cause = Some(e);
                         break;
                     }
-                    Event::DriveDisabled { .. } | Event::Emergency { .. } => {
+                    Event::DriveDisabled { .. } => {
+                        // One module stopped its drive (limit, watchdog, fault): the arm cannot be
+                        // controlled as modelled, so everything stops safely.
+                        let text = format!("t = {:.3} s: {e}", link.bus().now_us() as f64 * 1e-6);
+                        events.push(text.clone());
+                        halted = Some(text);
+                        break;
+                    }
+                    Event::Emergency { .. } => {
                         if events.len() < 100 {
                             events.push(format!("t = {:.3} s: {e}", link.bus().now_us() as f64 * 1e-6));
                         }
                     }
                 }
             }
-            if stop_cause.is_some() {
+            if stop_cause.is_some() || halted.is_some() {
                 break;
             }
             if let Some(f) = hooks.tick.as_mut() {
@@ -757,12 +770,18 @@ pub fn run<B: CanBus>(link: &mut Link<B>, spec: &RunSpec, hooks: &mut Hooks<'_, 
         }
         let event_us = link.bus().now_us();
         let stopped_at = cyc.safe_stop(link.bus_mut(), 2_000_000)?;
+        // Emergencies that explain a halt arrive with or just after the drive state.
+        while let Some(e) = cyc.next_event() {
+            if matches!(e, Event::Emergency { .. }) && events.len() < 100 {
+                events.push(format!("t = {:.3} s: {e}", event_us as f64 * 1e-6));
+            }
+        }
         let st = cyc.stats();
         total_stats.cycles += st.cycles;
         total_stats.deadline_misses += st.deadline_misses;
         total_stats.feedback_lost += st.feedback_lost;
         match stop_cause {
-            Some(e) if unstable_at.is_none() => {
+            Some(e) if unstable_at.is_none() && halted.is_none() => {
                 if reassemblies.len() >= spec.max_reassemblies {
                     return Err(RunError::TooManyReassemblies(reassemblies.len()));
                 }
@@ -815,6 +834,7 @@ pub fn run<B: CanBus>(link: &mut Link<B>, spec: &RunSpec, hooks: &mut Hooks<'_, 
         err_first_third_rad: (spec.controller == ControllerKind::Pbafc).then(|| rms(m.thirds[0])),
         err_last_third_rad: (spec.controller == ControllerKind::Pbafc).then(|| rms(m.thirds[2])),
         unstable_at_s: unstable_at,
+        halted,
         saturated_cycles: m.saturated_cycles,
         compute_us_max: m.compute_max,
         compute_us_mean: if m.compute_n > 0 { m.compute_sum / m.compute_n as f64 } else { 0.0 },

@@ -106,3 +106,23 @@ fn a_run_stopped_as_unstable_exits_with_1_and_says_when() {
     assert!(t > 0.0 && t < 18.0, "{j}");
     assert!(String::from_utf8_lossy(&out.stdout).contains("UNSTABLE"));
 }
+
+/// A reference faster than a joint's velocity limit: the module quick-stops that drive, the
+/// coordinator halts the whole run safely, names the joint and the emergency, and exits 1.
+#[test]
+fn a_drive_stopped_by_its_module_halts_the_run_with_exit_code_1() {
+    let dir = std::env::temp_dir().join(format!("modrob-cli-halt-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let csv = dir.join("fast.csv");
+    // 1.5 rad in 0.5 s: quintic peak 5.6 rad/s, above kit/I's 1.5 rad/s.
+    std::fs::write(&csv, "t,q1,q2\n0,0,0\n1,0,0\n1.5,1.5,0\n3,1.5,0\n").unwrap();
+    let out = modrob(&["run", "--bus", "sim:kit/I", "--trajectory", csv.to_str().unwrap(), "--json"]);
+    assert_eq!(out.status.code(), Some(1), "{}", String::from_utf8_lossy(&out.stderr));
+    let j = last_json(&out);
+    let why = j["halted"].as_str().expect("halted");
+    assert!(why.contains("joint 1 drive left operation"), "{why}");
+    let events = j["events"].to_string();
+    assert!(events.contains("position/velocity limit"), "{events}");
+    assert!(j["duration_s"].as_f64().unwrap() < 1.5, "{j}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

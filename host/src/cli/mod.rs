@@ -37,7 +37,7 @@ pub enum Command {
     /// Discover the modules on a bus, upload and validate their records, synthesize the model.
     Discover(discover::DiscoverArgs),
     /// Run a controller on the arm: discover, synthesize, enable, track, stop safely; logs,
-    /// plots, JSON summary. Exit code 1 if the run was stopped as unstable.
+    /// plots, JSON summary. Exit code 1 if the run was stopped early (unstable, or a drive stopped).
     Run(run_cmd::RunArgs),
     /// List the built-in assemblies.
     Assemblies(assemblies::AssembliesArgs),

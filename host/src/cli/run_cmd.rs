@@ -30,7 +30,8 @@ pub enum GuessArg {
 
 /// Run a controller on the arm: discover, synthesize, enable, track a joint-space trajectory
 /// (or a task-space one through CLIK), stop safely. Exit code 0 when the run completed, 1 when it
-/// was stopped because the tracking error exceeded `--unstable-rad`, 2 on errors.
+/// was stopped early — the tracking error exceeded `--unstable-rad`, or a module stopped a drive
+/// (limit, watchdog, fault) and the whole arm was stopped safely —, 2 on errors.
 #[derive(Debug, Clone, clap::Args)]
 pub struct RunArgs {
     /// `sim:ASSEMBLY` (the emulator running a built-in assembly or an assembly file) or
@@ -359,6 +360,9 @@ pub fn summary(f: &Finished) -> String {
     for e in &r.events {
         s += &format!("  event: {e}\n");
     }
+    if let Some(h) = &r.halted {
+        s += &format!("  HALTED: {h}; the arm was stopped safely\n");
+    }
     if let Some(t) = r.unstable_at_s {
         s += &format!("  UNSTABLE: ‖e‖ exceeded the threshold at t_ref = {t:.3} s; the arm was stopped safely\n");
     }
@@ -369,9 +373,9 @@ pub fn summary(f: &Finished) -> String {
     s
 }
 
-/// The exit code of a finished run: 1 if it was stopped as unstable.
+/// The exit code of a finished run: 1 if it was stopped as unstable or halted.
 pub fn exit_code(r: &RunReport) -> ExitCode {
-    if r.unstable_at_s.is_some() {
+    if r.unstable_at_s.is_some() || r.halted.is_some() {
         ExitCode::from(1)
     } else {
         ExitCode::SUCCESS
