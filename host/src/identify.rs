@@ -410,6 +410,11 @@ pub struct ModelCheck {
     pub joints: Vec<JointCheck>,
     /// Samples compared (after trimming the ends).
     pub samples_used: usize,
+    /// Per compared sample: its time (s), and per joint the filtered applied and the predicted
+    /// torque, N·m (N) — the curves of Fig. 2.13.
+    pub t: Vec<f64>,
+    pub applied: Vec<Vec<f64>>,
+    pub predicted: Vec<Vec<f64>>,
 }
 
 impl ModelCheck {
@@ -455,7 +460,11 @@ pub fn check_model_with(model: &Model, samples: &[Sample], dt: f64, options: &Op
     }
     let (mut q, mut qd, mut qdd, mut pred) = ([0.0; MAX_DOF], [0.0; MAX_DOF], [0.0; MAX_DOF], [0.0; MAX_DOF]);
     let (mut sd, mut sa) = ([0.0; MAX_DOF], [0.0; MAX_DOF]);
+    let used = p.last - p.first;
+    let mut t = Vec::with_capacity(used);
+    let (mut applied, mut predicted) = (vec![Vec::with_capacity(used); n], vec![Vec::with_capacity(used); n]);
     for k in p.first..p.last {
+        t.push(samples[k].t);
         p.state(n, k, &mut q, &mut qd, &mut qdd);
         nea(&dm, &q[..n], &qd[..n], &qdd[..n], &mut pred[..n]);
         for j in 0..n {
@@ -467,6 +476,8 @@ pub fn check_model_with(model: &Model, samples: &[Sample], dt: f64, options: &Op
             };
             sd[j] += (u - pred[j]) * (u - pred[j]);
             sa[j] += u * u;
+            applied[j].push(u);
+            predicted[j].push(pred[j]);
         }
     }
     let m = (p.last - p.first) as f64;
@@ -477,7 +488,7 @@ pub fn check_model_with(model: &Model, samples: &[Sample], dt: f64, options: &Op
             JointCheck { joint: j, rms_diff: d, rms_applied: a, relative }
         })
         .collect();
-    Ok(ModelCheck { joints, samples_used: p.last - p.first })
+    Ok(ModelCheck { joints, samples_used: used, t, applied, predicted })
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -25,9 +25,30 @@ pub struct CheckModelArgs {
     /// Or the model discovered on a bus: `sim:ASSEMBLY` or `socketcan:IFACE`.
     #[arg(long)]
     pub bus: Option<BusSpec>,
+    /// Write Fig. 2.13-style SVGs into this directory: per joint the applied and the predicted
+    /// torque over time (`torque_check_joint{J}.svg`).
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
     /// Print one JSON document: `{"samples", "dt", "joints": [{"joint", "rms_diff", "rms_applied", "relative"}], "max_relative"}`.
     #[arg(long)]
     pub json: bool,
+}
+
+/// Writes one SVG per joint: applied vs predicted torque (Fig. 2.13).
+pub fn plot_check(dir: &std::path::Path, c: &ModelCheck) -> Result<Vec<PathBuf>, Box<dyn std::error::Error>> {
+    std::fs::create_dir_all(dir).map_err(|e| format!("--plot {}: {e}", dir.display()))?;
+    let mut out = Vec::new();
+    for (j, (a, p)) in c.applied.iter().zip(&c.predicted).enumerate() {
+        let path = dir.join(format!("torque_check_joint{}.svg", j + 1));
+        let series = [
+            ("applied", c.t.iter().copied().zip(a.iter().copied()).collect::<Vec<_>>()),
+            ("predicted by the synthesized model", c.t.iter().copied().zip(p.iter().copied()).collect::<Vec<_>>()),
+        ];
+        let title = format!("joint {}: applied vs predicted torque (relative RMS error {:.2} %)", j + 1, 100.0 * c.joints[j].relative);
+        crate::plot::plot_series(&path, &title, "t [s]", "torque [N·m]", &series)?;
+        out.push(path);
+    }
+    Ok(out)
 }
 
 /// The control period of a log: the median spacing of its sample times, s.
@@ -75,6 +96,10 @@ pub fn run(args: &CheckModelArgs) -> CmdResult {
     let t: Vec<f64> = samples.iter().map(|s| s.t).collect();
     let dt = log_period(&t).ok_or_else(|| format!("{}: cannot tell the control period from the sample times", args.log.display()))?;
     let c = check_model(&model, &samples, dt).map_err(|e| format!("{}: {e}", args.log.display()))?;
+    let plots = match &args.plot {
+        Some(dir) => plot_check(dir, &c)?,
+        None => Vec::new(),
+    };
     if args.json {
         let doc = json!({
             "samples": c.samples_used,
@@ -86,6 +111,9 @@ pub fn run(args: &CheckModelArgs) -> CmdResult {
     } else {
         println!("{}: {} samples at {:.3} ms", args.log.display(), samples.len(), dt * 1e3);
         println!("{}", table(&c));
+        for p in &plots {
+            println!("plot: {}", p.display());
+        }
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -119,8 +147,14 @@ mod tests {
         let c = check_model(&model, &samples, 1e-3).unwrap();
         eprintln!("{}", table(&c));
         assert!(c.max_relative() < 0.05, "{c:?}");
-        let args = |assembly: &str, log: PathBuf| CheckModelArgs { log, assembly: Some(assembly.into()), bus: None, json: true };
+        let args = |assembly: &str, log: PathBuf| CheckModelArgs { log, assembly: Some(assembly.into()), bus: None, plot: None, json: true };
         assert!(run(&args("lwa4p", path.clone())).is_ok());
+        // Fig. 2.13: one plot per joint, applied and predicted curves.
+        let plots = plot_check(&dir.join("plots"), &c).unwrap();
+        assert_eq!(plots.len(), 6);
+        let svg = std::fs::read_to_string(&plots[0]).unwrap();
+        assert!(svg.starts_with("<svg") && svg.contains("predicted by the synthesized model"));
+        assert_eq!((c.t.len(), c.applied[0].len(), c.predicted[5].len()), (c.samples_used, c.samples_used, c.samples_used));
         let e = run(&args("kit/I", path.clone())).unwrap_err().to_string();
         assert!(e.contains("the log has 6 joints, the model 2"), "{e}");
         let e = run(&args("lwa4p", dir.join("nope.mcap"))).unwrap_err().to_string();
