@@ -191,7 +191,6 @@ pub struct Cyclic {
     opt: CyclicOptions,
     joints: heapless::Vec<JointSlot, MAX_DOF>,
     modules: heapless::Vec<ModuleSlot, MAX_MODULES>,
-    last_address: Option<NodeId>,
     counter: u8,
     cycle_start_us: u64,
     next_probe_us: u64,
@@ -236,7 +235,6 @@ impl Cyclic {
             opt,
             joints,
             modules,
-            last_address: d.modules.last().map(|m| m.address),
             counter: 0,
             cycle_start_us: 0,
             next_probe_us: 0,
@@ -347,10 +345,6 @@ impl Cyclic {
                 }
             }
             Message::DiscoveryReply(Reply::Identify { .. }) => {
-                let behind = self.modules.len().saturating_sub(1);
-                self.event(Event::Appeared { behind });
-            }
-            Message::DiscoveryReply(Reply::Successor { address, occupied, .. }) if Some(address) == self.last_address && occupied != 0 => {
                 let behind = self.modules.len().saturating_sub(1);
                 self.event(Event::Appeared { behind });
             }
