@@ -18,7 +18,8 @@
 //!
 //! # Supervision ([`Event`])
 //!
-//! * A module whose joints send no feedback for [`CyclicOptions::lost_after`] cycles in a row,
+//! * A module whose joints send no feedback at all (late feedback counts) for
+//!   [`CyclicOptions::lost_after`] cycles in a row,
 //!   or whose heartbeat (every 100 ms) is not heard for [`CyclicOptions::heartbeat_timeout_us`],
 //!   is [`Event::Lost`] (unplugged, powered off, or bus-off: a bus-off node is silent).
 //! * Every [`CyclicOptions::probe_us`] (20 ms) a discovery [`Command::Query`] is broadcast:
@@ -197,6 +198,9 @@ pub struct Cyclic {
     q: [f64; MAX_DOF],
     qd: [f64; MAX_DOF],
     fresh: [bool; MAX_DOF],
+    /// Some feedback of the module (of this cycle, or a late one of an earlier cycle) arrived since
+    /// the last cycle was finished: it is alive even when it misses deadlines.
+    heard: [bool; MAX_MODULES],
     drive: [Option<DriveState>; MAX_DOF],
     events: heapless::Deque<Event, 32>,
     stats: CycleStats,
@@ -241,6 +245,7 @@ impl Cyclic {
             q: [0.0; MAX_DOF],
             qd: [0.0; MAX_DOF],
             fresh: [false; MAX_DOF],
+            heard: [false; MAX_MODULES],
             drive: [None; MAX_DOF],
             events: heapless::Deque::new(),
             stats: CycleStats::default(),
@@ -354,6 +359,7 @@ impl Cyclic {
 
     fn on_feedback(&mut self, node: NodeId, fb: &Feedback) {
         let Some(i) = self.joints.iter().position(|s| s.node == node) else { return };
+        self.heard[self.joints[i].module] = true;
         if fb.cycle_mod4 != self.counter % 4 {
             self.stats.feedback_late += 1;
             return;
@@ -425,7 +431,8 @@ impl Cyclic {
             if m.lost {
                 continue;
             }
-            let heard = (0..n).any(|i| self.joints[i].module == k && self.fresh[i]);
+            // Late feedback counts: a module that misses deadlines is slow, not gone.
+            let heard = self.heard[k];
             let silent = if heard || m.joints == 0 { 0 } else { m.silent + 1 };
             self.modules[k].silent = silent;
             if m.last_heartbeat_us == 0 {
@@ -438,6 +445,8 @@ impl Cyclic {
                 self.event(Event::Lost { module: k, serial: m.serial, cycles });
             }
         }
+        // Frames that come in from now on (late ones included) count towards the next cycle.
+        self.heard = [false; MAX_MODULES];
         self.counter = self.counter.wrapping_add(1);
     }
 
@@ -597,5 +606,47 @@ impl Cyclic {
 
     fn joints_module_lost(&self, i: usize) -> bool {
         self.modules[self.joints[i].module].lost
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bus::emulate;
+    use crate::catalog::load_assembly;
+    use crate::coordinator::{discover, Link, Options};
+
+    /// Feedback that always misses a (too short) deadline still shows the modules alive: deadline
+    /// misses and late frames are counted, no module is declared lost. With the deadline back at
+    /// 60 % of the period every cycle is complete.
+    #[test]
+    fn late_feedback_is_a_deadline_miss_not_a_lost_module() {
+        let m = load_assembly("kit/I", None).unwrap().modules;
+        let mut link = Link::new(emulate(&m, sim::presets::control(1000.0, true)).unwrap(), 100);
+        let d = discover(&mut link, &Options::default()).unwrap();
+        let tm: Vec<f64> = d.synthesis.model.links.iter().map(|l| l.limits.torque_max).collect();
+        for (deadline_us, expect_complete) in [(40, false), (600, true)] {
+            let opt = CyclicOptions { deadline_us, ..CyclicOptions::for_rate(1000.0, true) };
+            let mut c = Cyclic::new(&d, &tm, opt).unwrap();
+            c.nmt(link.bus_mut(), NmtCs::Start).unwrap();
+            let mut complete = 0;
+            for _ in 0..50 {
+                c.sync(link.bus_mut()).unwrap();
+                complete += c.collect(link.bus_mut()).unwrap() as u32;
+                c.wait_next(link.bus_mut()).unwrap();
+            }
+            let mut lost = 0;
+            while let Some(e) = c.next_event() {
+                lost += matches!(e, Event::Lost { .. }) as u32;
+            }
+            let s = c.stats();
+            assert_eq!(lost, 0, "deadline {deadline_us} µs: {s:?}");
+            if expect_complete {
+                assert_eq!((complete, s.deadline_misses), (50, 0), "{s:?}");
+            } else {
+                assert_eq!((complete, s.deadline_misses), (0, 50), "{s:?}");
+                assert!(s.feedback_late >= 40, "{s:?}");
+            }
+        }
     }
 }
