@@ -568,11 +568,14 @@ pub fn run<B: CanBus>(link: &mut Link<B>, spec: &RunSpec, hooks: &mut Hooks<'_, 
     let dt = copt.period_us as f64 * 1e-6;
     let mut m = Metrics::default();
     let mut reassemblies: Vec<Reassembly> = Vec::new();
-    let mut events: Vec<String> = Vec::new();
+    // Supervision events with their bus time (µs), kept as `Copy` values in a buffer reserved up
+    // front, so that the control loop never allocates or formats; written out after the run.
+    const MAX_EVENTS: usize = 100;
+    let mut noted: Vec<(u64, Event)> = Vec::with_capacity(MAX_EVENTS);
+    let mut halted_by: Option<(u64, Event)> = None;
     let mut t_ref = 0.0f64; // reference time tracked so far
     let mut cycle: u64 = 0;
     let mut unstable_at = None;
-    let mut halted: Option<String> = None;
     let mut total_stats = CycleStats::default();
     // Bus time (µs) of the event that started the re-assembly in progress.
     let mut reassembling_since: Option<u64> = None;
@@ -747,19 +750,21 @@ pub fn run<B: CanBus>(link: &mut Link<B>, spec: &RunSpec, hooks: &mut Hooks<'_, 
                     Event::DriveDisabled { .. } => {
                         // One module stopped its drive (limit, watchdog, fault): the arm cannot be
                         // controlled as modelled, so everything stops safely.
-                        let text = format!("t = {:.3} s: {e}", link.bus().now_us() as f64 * 1e-6);
-                        events.push(text.clone());
-                        halted = Some(text);
+                        let at = (link.bus().now_us(), e);
+                        if noted.len() < MAX_EVENTS {
+                            noted.push(at);
+                        }
+                        halted_by = Some(at);
                         break;
                     }
                     Event::Emergency { .. } => {
-                        if events.len() < 100 {
-                            events.push(format!("t = {:.3} s: {e}", link.bus().now_us() as f64 * 1e-6));
+                        if noted.len() < MAX_EVENTS {
+                            noted.push((link.bus().now_us(), e));
                         }
                     }
                 }
             }
-            if stop_cause.is_some() || halted.is_some() {
+            if stop_cause.is_some() || halted_by.is_some() {
                 break;
             }
             if let Some(f) = hooks.tick.as_mut() {
@@ -772,8 +777,8 @@ pub fn run<B: CanBus>(link: &mut Link<B>, spec: &RunSpec, hooks: &mut Hooks<'_, 
         let stopped_at = cyc.safe_stop(link.bus_mut(), 2_000_000)?;
         // Emergencies that explain a halt arrive with or just after the drive state.
         while let Some(e) = cyc.next_event() {
-            if matches!(e, Event::Emergency { .. }) && events.len() < 100 {
-                events.push(format!("t = {:.3} s: {e}", event_us as f64 * 1e-6));
+            if matches!(e, Event::Emergency { .. }) && noted.len() < MAX_EVENTS {
+                noted.push((event_us, e));
             }
         }
         let st = cyc.stats();
@@ -781,7 +786,7 @@ pub fn run<B: CanBus>(link: &mut Link<B>, spec: &RunSpec, hooks: &mut Hooks<'_, 
         total_stats.deadline_misses += st.deadline_misses;
         total_stats.feedback_lost += st.feedback_lost;
         match stop_cause {
-            Some(e) if unstable_at.is_none() && halted.is_none() => {
+            Some(e) if unstable_at.is_none() && halted_by.is_none() => {
                 if reassemblies.len() >= spec.max_reassemblies {
                     return Err(RunError::TooManyReassemblies(reassemblies.len()));
                 }
@@ -816,6 +821,9 @@ pub fn run<B: CanBus>(link: &mut Link<B>, spec: &RunSpec, hooks: &mut Hooks<'_, 
         }
     }
     let rms = |(s, c): (f64, u64)| if c > 0 { (s / c as f64).sqrt() } else { 0.0 };
+    let text = |(t_us, e): &(u64, Event)| format!("t = {:.3} s: {e}", *t_us as f64 * 1e-6);
+    let events: Vec<String> = noted.iter().map(text).collect();
+    let halted = halted_by.as_ref().map(text);
     let task = spec.task.is_some();
     Ok(RunReport {
         modules,
