@@ -71,9 +71,18 @@ mod tests {
     use protocol::*;
 
     fn record(mass: f32) -> ModuleRecord {
-        let body = RigidBody { mass, com: [0.0, 0.0, 0.1], inertia: Inertia { xx: 0.02, yy: 0.02, zz: 0.01, xy: 0.0, xz: 0.0, yz: 0.0 } };
-        let mut r = ModuleRecord { identity: Identity::default(), units: protocol::heapless::Vec::new(), alt_outputs: protocol::heapless::Vec::new() };
-        let _ = r.units.push(Unit::Link { unit: LinkUnit { kinematics: LinkKinematics::default(), body }, bounds: None });
+        let body = RigidBody {
+            mass,
+            com: [0.0, 0.0, 0.1],
+            inertia: Inertia { xx: 0.02, yy: 0.02, zz: 0.01, xy: 0.0, xz: 0.0, yz: 0.0 },
+        };
+        let mut r = ModuleRecord {
+            identity: Identity::default(),
+            units: protocol::heapless::Vec::new(),
+            alt_outputs: protocol::heapless::Vec::new(),
+        };
+        let _ =
+            r.units.push(Unit::Link { unit: LinkUnit { kinematics: LinkKinematics::default(), body }, bounds: None });
         r
     }
 

@@ -65,16 +65,16 @@ use crate::store::{Aligned, Calibration, Key, Store, StoreError, BUFFER_SLACK};
 use crate::{load_record, RecordFault};
 use embedded_can::{nb::Can, Frame, Id, StandardId};
 use embedded_storage_async::nor_flash::NorFlash;
-use protocol::heapless::{self, Deque};
 use protocol::can::cyclic::{AuxKind, DriveControl, DriveState, Feedback, DEFLECTION_LSB, SETPOINT_NONE};
 use protocol::can::discovery::{self, NO_JOINT};
 use protocol::can::ids::{self, NodeId};
 use protocol::can::nmt::{self, Emergency, ErrorCode, Heartbeat, NmtCs, NmtState, HEARTBEAT_PERIOD_MS};
 use protocol::can::transfer::{
-    self, service_key, service_unlock_allowed, transfer_crc, AbortCode, Request, Response, Segment, ServiceOp, DEFAULT_BLOCK_SIZE,
-    SEGMENT_DATA,
+    self, service_key, service_unlock_allowed, transfer_crc, AbortCode, Request, Response, Segment, ServiceOp,
+    DEFAULT_BLOCK_SIZE, SEGMENT_DATA,
 };
 use protocol::can::Message;
+use protocol::heapless::{self, Deque};
 use protocol::{Unit, MAX_RECORD_LEN, MAX_UNITS};
 
 /// Frames taken from the bus per [`Node::poll`].
@@ -272,7 +272,9 @@ fn register_for(code: ErrorCode) -> u8 {
 /// board may program its CAN controller's acceptance filter with this and such frames need not
 /// wake the node. Remote and extended frames are dropped as well.
 pub fn accepts_id(id: u16) -> bool {
-    ids::classify(id).is_some_and(|k| [NmtState::PreOperational, NmtState::Operational, NmtState::Stopped].iter().any(|&s| nmt::accepts(s, k)))
+    ids::classify(id).is_some_and(|k| {
+        [NmtState::PreOperational, NmtState::Operational, NmtState::Stopped].iter().any(|&s| nmt::accepts(s, k))
+    })
 }
 
 /// [`Feedback::position_from_rad`] in single precision: `rad · 2²⁰` is exact in f32 (a power of two),
@@ -401,18 +403,22 @@ where
                 self.serial = rec.identity.serial;
                 self.type_id = rec.identity.type_id;
                 self.revision = rec.identity.revision;
-                self.joints = rec.units.iter().filter_map(|u| match u {
-                    Unit::Joint { unit, limits, .. } => Some(JointData {
-                        position_min: limits.position_min,
-                        position_max: limits.position_max,
-                        velocity_max: limits.velocity_max,
-                        torque_max: limits.torque_max,
-                        current_max: limits.current_max,
-                        torque_constant: unit.drive.torque_constant * unit.drive.gear_ratio,
-                        gear_ratio: unit.drive.gear_ratio,
-                    }),
-                    Unit::Link { .. } => None,
-                }).collect();
+                self.joints = rec
+                    .units
+                    .iter()
+                    .filter_map(|u| match u {
+                        Unit::Joint { unit, limits, .. } => Some(JointData {
+                            position_min: limits.position_min,
+                            position_max: limits.position_max,
+                            velocity_max: limits.velocity_max,
+                            torque_max: limits.torque_max,
+                            current_max: limits.current_max,
+                            torque_constant: unit.drive.torque_constant * unit.drive.gear_ratio,
+                            gear_ratio: unit.drive.gear_ratio,
+                        }),
+                        Unit::Link { .. } => None,
+                    })
+                    .collect();
             }
             Err(f) => self.record_state = RecordState::Bad(f),
         }
@@ -629,7 +635,8 @@ where
         // Without SYNCs (silent bus, NMT not operational) a running stop reaction keeps itself
         // going: sample and update the output once per cycle period, so a damping torque follows
         // the joint's speed and a quick stop ends at standstill.
-        let reacting = self.drive == DriveState::QuickStopActive || (self.drive == DriveState::Fault && self.fault_reaction);
+        let reacting =
+            self.drive == DriveState::QuickStopActive || (self.drive == DriveState::Fault && self.fault_reaction);
         if reacting && now.saturating_sub(self.last_tick_us) >= self.cfg.cycle_us as u64 {
             self.last_tick_us = now;
             let mut v = [0.0; MAX_UNITS];
@@ -775,7 +782,14 @@ where
             Command::Query => {
                 if self.address.is_none() && self.chain.enable_in() {
                     let outputs = self.chain.outputs();
-                    self.send(&Message::DiscoveryReply(Reply::Identify { serial: self.serial, type_id: self.type_id, outputs }), false);
+                    self.send(
+                        &Message::DiscoveryReply(Reply::Identify {
+                            serial: self.serial,
+                            type_id: self.type_id,
+                            outputs,
+                        }),
+                        false,
+                    );
                 }
             }
             Command::Assign { serial, address, first_joint } => {
@@ -803,7 +817,10 @@ where
                             occupied |= 1 << c;
                         }
                     }
-                    self.send(&Message::DiscoveryReply(Reply::Successor { address, enabled: connector, occupied }), false);
+                    self.send(
+                        &Message::DiscoveryReply(Reply::Successor { address, enabled: connector, occupied }),
+                        false,
+                    );
                 }
             }
             Command::Reset => {
@@ -875,7 +892,9 @@ where
         // Limits of any joint → quick stop of the module. Written so that NaN counts as outside.
         if self.drive == DriveState::OperationEnabled {
             for (j, (d, s)) in self.joints.iter().zip(self.last_sample.iter()).enumerate() {
-                let inside = s.position >= d.position_min && s.position <= d.position_max && libm::fabsf(s.velocity) <= d.velocity_max;
+                let inside = s.position >= d.position_min
+                    && s.position <= d.position_max
+                    && libm::fabsf(s.velocity) <= d.velocity_max;
                 if !inside {
                     let info = (j as u32) << 24 | (position_counts(s.position) as u32 & 0x00FF_FFFF);
                     self.drive = DriveState::QuickStopActive;
@@ -904,12 +923,17 @@ where
                 Aux::Current(i) => (AuxKind::Current, to_q15(i / d.current_max)),
                 Aux::MotorPosition(theta) => {
                     let x = (theta / d.gear_ratio - s.position) / DEFLECTION_LSB as f32;
-                    (AuxKind::Deflection, if x.is_finite() { libm::roundf(x).clamp(-32768.0, 32767.0) as i16 } else { 0 })
+                    (
+                        AuxKind::Deflection,
+                        if x.is_finite() { libm::roundf(x).clamp(-32768.0, 32767.0) as i16 } else { 0 },
+                    )
                 }
             };
             let fb = Feedback {
                 drive: self.drive,
-                warning: self.saturated & (1 << j) != 0 || sensor_ok & (1 << j) == 0 || self.record_state != RecordState::Valid,
+                warning: self.saturated & (1 << j) != 0
+                    || sensor_ok & (1 << j) == 0
+                    || self.record_state != RecordState::Valid,
                 aux_kind,
                 cycle_mod4: counter % 4,
                 position: position_counts(s.position),
@@ -1063,7 +1087,8 @@ where
                 }
                 let bs = block_size.min(bs_max);
                 self.staged = None;
-                self.download = Some(Download { len: len as usize, received: 0, block_size: bs, last_good: 0, done: false });
+                self.download =
+                    Some(Download { len: len as usize, received: 0, block_size: bs, last_good: 0, done: false });
                 self.respond(Response::DownloadInitAck { block_size: bs });
             }
             Request::DownloadEnd { crc } => {
@@ -1189,7 +1214,12 @@ where
 
     fn heartbeat(&mut self, state: NmtState) {
         if let Some(a) = self.address {
-            let hb = Heartbeat { state, service_mode: self.service, record_valid: self.record_state == RecordState::Valid, drive: self.drive };
+            let hb = Heartbeat {
+                state,
+                service_mode: self.service,
+                record_valid: self.record_state == RecordState::Valid,
+                drive: self.drive,
+            };
             self.send(&Message::Heartbeat(a, hb), false);
         }
     }

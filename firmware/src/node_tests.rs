@@ -195,7 +195,15 @@ struct JointState {
 struct FakeJoint(Rc<RefCell<Vec<JointState>>>);
 
 fn fake_joints(n: usize) -> FakeJoint {
-    let one = || JointState { position: 0.1, velocity: 0.0, aux: Aux::None, fail: false, samples: 0, command: f32::NAN, brake: false };
+    let one = || JointState {
+        position: 0.1,
+        velocity: 0.0,
+        aux: Aux::None,
+        fail: false,
+        samples: 0,
+        command: f32::NAN,
+        brake: false,
+    };
     FakeJoint(Rc::new(RefCell::new((0..n).map(|_| one()).collect())))
 }
 
@@ -262,7 +270,11 @@ const SATURATION: f32 = 24.0;
 
 fn body(mass: f32) -> RigidBody<f32> {
     // Inertia about the frame origin: I_c + m (c² 1 − c cᵀ) with c = (0, 0, 0.05).
-    RigidBody { mass, com: [0.0, 0.0, 0.05], inertia: Inertia { xx: 0.0125, yy: 0.0125, zz: 0.005, xy: 0.0, xz: 0.0, yz: 0.0 } }
+    RigidBody {
+        mass,
+        com: [0.0, 0.0, 0.05],
+        inertia: Inertia { xx: 0.0125, yy: 0.0125, zz: 0.005, xy: 0.0, xz: 0.0, yz: 0.0 },
+    }
 }
 
 fn joint_record(serial: u32, revision: u16, mass: f32) -> ModuleRecord {
@@ -273,7 +285,13 @@ fn joint_record(serial: u32, revision: u16, mass: f32) -> ModuleRecord {
         distal: PartKinematics { a: 0.0, alpha: -core::f32::consts::FRAC_PI_2, p: 0.05, n: 0.11, delta: 0.0 },
         proximal_body: body(0.9),
         distal_body: body(mass),
-        drive: Drive { gear_ratio: GEAR_RATIO, torque_constant: TORQUE_CONSTANT, rotor_inertia: 1.3e-5, viscous: 0.8, coulomb: 1.4 },
+        drive: Drive {
+            gear_ratio: GEAR_RATIO,
+            torque_constant: TORQUE_CONSTANT,
+            rotor_inertia: 1.3e-5,
+            viscous: 0.8,
+            coulomb: 1.4,
+        },
     };
     let mut r = ModuleRecord {
         identity: Identity { type_id: 7, serial, revision, name: heapless::String::try_from("test-joint").unwrap() },
@@ -283,7 +301,13 @@ fn joint_record(serial: u32, revision: u16, mass: f32) -> ModuleRecord {
     r.units
         .push(Unit::Joint {
             unit,
-            limits: JointLimits { position_min: -2.9, position_max: 2.9, velocity_max: 2.0, torque_max: TORQUE_MAX, current_max: CURRENT_MAX },
+            limits: JointLimits {
+                position_min: -2.9,
+                position_max: 2.9,
+                velocity_max: 2.0,
+                torque_max: TORQUE_MAX,
+                current_max: CURRENT_MAX,
+            },
             elastic: None,
             bounds: None,
         })
@@ -323,16 +347,22 @@ impl Host {
     /// Every message received since the last call, parsed.
     fn recv(&self) -> Vec<Message> {
         let mut b = self.can.bus.borrow_mut();
-        b.queues[self.can.me].drain(..).map(|f| {
-            let Id::Standard(id) = f.id else { panic!("extended frame on the bus") };
-            Message::parse(id.as_raw(), &f.data).expect("a node sent an unparsable frame")
-        }).collect()
+        b.queues[self.can.me]
+            .drain(..)
+            .map(|f| {
+                let Id::Standard(id) = f.id else { panic!("extended frame on the bus") };
+                Message::parse(id.as_raw(), &f.data).expect("a node sent an unparsable frame")
+            })
+            .collect()
     }
     fn responses(&self, node: u8) -> Vec<Response> {
-        self.recv().into_iter().filter_map(|m| match m {
-            Message::Response(n, r) if n.get() == node => Some(r),
-            _ => None,
-        }).collect()
+        self.recv()
+            .into_iter()
+            .filter_map(|m| match m {
+                Message::Response(n, r) if n.get() == node => Some(r),
+                _ => None,
+            })
+            .collect()
     }
     fn one_response(&self, node: &mut TestNode) -> Response {
         node.poll();
@@ -365,7 +395,14 @@ fn rig_with_joints(store: Store<Flash>, cfg: Config, joint: FakeJoint) -> Rig {
     let bus: Bus = Rc::default();
     let host = Host { can: endpoint(&bus) };
     let clock = TestClock::default();
-    let chain = TestChain(DaisyChain { enable_in: wire(true), enable_out: [wire(false), wire(false), wire(false)], sense: [wire(false), wire(false), wire(false)] }, 1);
+    let chain = TestChain(
+        DaisyChain {
+            enable_in: wire(true),
+            enable_out: [wire(false), wire(false), wire(false)],
+            sense: [wire(false), wire(false), wire(false)],
+        },
+        1,
+    );
     let node = Node::new(endpoint(&bus), store, chain, clock.clone(), joint.clone(), cfg);
     Rig { host, node, joint, clock, bus }
 }
@@ -405,15 +442,23 @@ impl Rig {
     fn sync(&mut self, c: u8) -> Feedback {
         self.host.send(Message::Sync(Sync { counter: c }));
         self.node.poll();
-        let fb: Vec<Feedback> = self.host.recv().into_iter().filter_map(|m| match m {
-            Message::Feedback(_, f) => Some(f),
-            _ => None,
-        }).collect();
+        let fb: Vec<Feedback> = self
+            .host
+            .recv()
+            .into_iter()
+            .filter_map(|m| match m {
+                Message::Feedback(_, f) => Some(f),
+                _ => None,
+            })
+            .collect();
         assert_eq!(fb.len(), 1, "one feedback frame per SYNC");
         fb[0]
     }
     fn command(&mut self, raw: i16) {
-        self.host.send(Message::ClassicCommand(ClassicCommand { frame: 0, setpoints: heapless::Vec::from_slice(&[raw, 0, 0, 0]).unwrap() }));
+        self.host.send(Message::ClassicCommand(ClassicCommand {
+            frame: 0,
+            setpoints: heapless::Vec::from_slice(&[raw, 0, 0, 0]).unwrap(),
+        }));
         self.node.poll();
     }
     /// One cycle period with an optional command.
@@ -426,10 +471,14 @@ impl Rig {
         fb
     }
     fn emergencies(&self) -> Vec<ErrorCode> {
-        self.host.recv().into_iter().filter_map(|m| match m {
-            Message::Emergency(_, e) => Some(e.code),
-            _ => None,
-        }).collect()
+        self.host
+            .recv()
+            .into_iter()
+            .filter_map(|m| match m {
+                Message::Emergency(_, e) => Some(e.code),
+                _ => None,
+            })
+            .collect()
     }
 }
 
@@ -458,7 +507,14 @@ fn three_node_daisy_chain_is_discovered_in_chain_order_with_successor_connectors
         }
         let chain = TestChain(DaisyChain { enable_in: lines[i].clone(), enable_out: outs, sense }, outputs);
         let rec = bytes(&joint_record(serial, 1, 2.0));
-        nodes.push(Node::new(endpoint(&bus), store_with(Some(&rec)), chain, clock.clone(), fake_joint(), Config::default()));
+        nodes.push(Node::new(
+            endpoint(&bus),
+            store_with(Some(&rec)),
+            chain,
+            clock.clone(),
+            fake_joint(),
+            Config::default(),
+        ));
     }
     let run = |nodes: &mut Vec<TestNode>| {
         for _ in 0..4 {
@@ -475,10 +531,14 @@ fn three_node_daisy_chain_is_discovered_in_chain_order_with_successor_connectors
     for k in 1..=8u8 {
         host.send(Message::DiscoveryCommand(Command::Query));
         run(&mut nodes);
-        let ids: Vec<(u32, u8)> = host.recv().into_iter().filter_map(|m| match m {
-            Message::DiscoveryReply(Reply::Identify { serial, outputs, .. }) => Some((serial, outputs)),
-            _ => None,
-        }).collect();
+        let ids: Vec<(u32, u8)> = host
+            .recv()
+            .into_iter()
+            .filter_map(|m| match m {
+                Message::DiscoveryReply(Reply::Identify { serial, outputs, .. }) => Some((serial, outputs)),
+                _ => None,
+            })
+            .collect();
         if ids.is_empty() {
             break;
         }
@@ -491,16 +551,31 @@ fn three_node_daisy_chain_is_discovered_in_chain_order_with_successor_connectors
         host.send(Message::DiscoveryCommand(Command::Assign { serial, address: n(k), first_joint: k - 1 }));
         run(&mut nodes);
         let got = host.recv();
-        assert!(got.contains(&Message::DiscoveryReply(Reply::AddressAck { serial, address: n(k), joints: 1 })), "{got:?}");
-        assert!(got.iter().any(|m| matches!(m, Message::Heartbeat(a, hb) if *a == n(k) && hb.is_boot_up() && hb.record_valid)), "boot-up message after address assignment: {got:?}");
+        assert!(
+            got.contains(&Message::DiscoveryReply(Reply::AddressAck { serial, address: n(k), joints: 1 })),
+            "{got:?}"
+        );
+        assert!(
+            got.iter()
+                .any(|m| matches!(m, Message::Heartbeat(a, hb) if *a == n(k) && hb.is_boot_up() && hb.record_valid)),
+            "boot-up message after address assignment: {got:?}"
+        );
         let mut succ = None;
         for c in 0..outputs {
             host.send(Message::DiscoveryCommand(Command::EnableSuccessor { address: n(k), connector: c }));
             run(&mut nodes);
-            let occ: Vec<u8> = host.recv().into_iter().filter_map(|m| match m {
-                Message::DiscoveryReply(Reply::Successor { address, enabled, occupied }) if address == n(k) && enabled == c => Some(occupied),
-                _ => None,
-            }).collect();
+            let occ: Vec<u8> = host
+                .recv()
+                .into_iter()
+                .filter_map(|m| match m {
+                    Message::DiscoveryReply(Reply::Successor { address, enabled, occupied })
+                        if address == n(k) && enabled == c =>
+                    {
+                        Some(occupied)
+                    }
+                    _ => None,
+                })
+                .collect();
             assert_eq!(occ.len(), 1);
             if occ[0] & (1 << c) != 0 {
                 succ = Some(c);
@@ -591,7 +666,11 @@ fn record_upload_equals_the_flashed_record_with_block_acks_and_resends() {
     r.host.send(Message::Request(n(1), Request::BlockAck { ack_seq: 0, block_size: 4 }));
     r.node.poll();
     let after: Vec<Message> = r.host.recv();
-    assert_eq!(after, [Message::Response(n(1), Response::Abort { code: AbortCode::UNKNOWN_COMMAND })], "no segments after an abort");
+    assert_eq!(
+        after,
+        [Message::Response(n(1), Response::Abort { code: AbortCode::UNKNOWN_COMMAND })],
+        "no segments after an abort"
+    );
     // Upload is also served while operational.
     r.nmt(NmtCs::Start);
     assert_eq!(upload(&mut r, 127, None).0, rec);
@@ -607,7 +686,11 @@ fn download(r: &mut Rig, rec: &[u8]) -> Response {
     while base < chunks.len() {
         let end = (base + block_size as usize).min(chunks.len());
         for (i, c) in chunks[base..end].iter().enumerate() {
-            let seg = Segment { seq: i as u8 + 1, last: base + i + 1 == chunks.len(), data: heapless::Vec::from_slice(c).unwrap() };
+            let seg = Segment {
+                seq: i as u8 + 1,
+                last: base + i + 1 == chunks.len(),
+                data: heapless::Vec::from_slice(c).unwrap(),
+            };
             r.host.send(Message::DownloadSegment(n(1), seg));
         }
         let Response::BlockAck { ack_seq, .. } = r.host.one_response(&mut r.node) else { panic!() };
@@ -639,7 +722,10 @@ fn service_mode_write_commits_to_flash_and_reads_back() {
     r.host.send(Message::Request(n(1), Request::ServiceCommit { crc: transfer_crc(&new) ^ 1 }));
     assert_eq!(r.host.one_response(&mut r.node), Response::Abort { code: AbortCode::CRC });
     r.host.send(Message::Request(n(1), Request::ServiceCommit { crc: transfer_crc(&new) }));
-    assert_eq!(r.host.one_response(&mut r.node), Response::ServiceAck { op: ServiceOp::Commit, revision: 2, crc: transfer_crc(&new) });
+    assert_eq!(
+        r.host.one_response(&mut r.node),
+        Response::ServiceAck { op: ServiceOp::Commit, revision: 2, crc: transfer_crc(&new) }
+    );
     // Read-back by upload, then lock.
     assert_eq!(upload(&mut r, 32, None).0, new);
     r.host.send(Message::Request(n(1), Request::ServiceLock));
@@ -681,7 +767,10 @@ fn service_mode_write_is_refused_without_unlock_with_a_wrong_key_and_while_opera
     r.nmt(NmtCs::EnterPreOperational);
     unlock(&mut r);
     assert_eq!(download(&mut r, &bytes(&joint_record(7, 2, 2.5))), Response::Abort { code: AbortCode::INVALID_RECORD });
-    assert_eq!(download(&mut r, &bytes(&joint_record(42, 2, -1.0))), Response::Abort { code: AbortCode::INVALID_RECORD });
+    assert_eq!(
+        download(&mut r, &bytes(&joint_record(42, 2, -1.0))),
+        Response::Abort { code: AbortCode::INVALID_RECORD }
+    );
     // Nothing reached the flash.
     r.nmt(NmtCs::ResetNode);
     assert_eq!(r.node.record_bytes(), &old[..]);
@@ -713,7 +802,9 @@ fn cyclic_exchange_samples_on_sync_and_applies_the_command_at_the_next_sync() {
     assert!((fb.position_rad() - 0.6).abs() < 1e-5, "feedback carries the sample of this SYNC");
     // The CAN FD command frame reaches the node through handle_frame: slot 0 of 3.
     let mut buf = [0u8; 64];
-    let (id, len) = Message::FdCommand(FdCommand { setpoints: heapless::Vec::from_slice(&[-4096, 5, 6]).unwrap() }).emit(&mut buf).unwrap();
+    let (id, len) = Message::FdCommand(FdCommand { setpoints: heapless::Vec::from_slice(&[-4096, 5, 6]).unwrap() })
+        .emit(&mut buf)
+        .unwrap();
     r.node.handle_frame(id, &buf[..len]);
     assert_eq!(r.joint.command(), 10.0);
     r.sync(8);
@@ -877,7 +968,12 @@ fn heartbeat_every_period_and_calibration_offset_in_feedback() {
     for _ in 0..10 {
         r.clock.advance(50_000);
         r.node.poll();
-        beats += r.host.recv().iter().filter(|m| matches!(m, Message::Heartbeat(a, h) if *a == n(1) && !h.is_boot_up())).count();
+        beats += r
+            .host
+            .recv()
+            .iter()
+            .filter(|m| matches!(m, Message::Heartbeat(a, h) if *a == n(1) && !h.is_boot_up()))
+            .count();
     }
     assert_eq!(beats, 5, "100 ms heartbeat over 500 ms");
     r.nmt(NmtCs::Start);
@@ -958,10 +1054,15 @@ fn assert_refuses_enable(mut r: Rig) {
     assert!(r.emergencies().contains(&ErrorCode::RECORD_INVALID));
     r.clock.advance(200_000);
     r.node.poll();
-    let hb: Vec<bool> = r.host.recv().into_iter().filter_map(|m| match m {
-        Message::Heartbeat(_, h) => Some(h.record_valid),
-        _ => None,
-    }).collect();
+    let hb: Vec<bool> = r
+        .host
+        .recv()
+        .into_iter()
+        .filter_map(|m| match m {
+            Message::Heartbeat(_, h) => Some(h.record_valid),
+            _ => None,
+        })
+        .collect();
     assert_eq!(hb, [false]);
     r.command(20000);
     r.host.send(Message::Sync(Sync { counter: 0 }));
@@ -1047,7 +1148,11 @@ fn arbitrary_frames_in_every_state_never_panic_nor_enable_torque_without_the_seq
         }
         let x = next();
         // Mostly identifiers of the plan, sometimes anything.
-        let id = if x & 1 == 0 { [0x000, 0x080, 0x100, 0x108, 0x201, 0x200, 0x601, 0x681, 0x7E5][(x >> 8) as usize % 9] } else { (x >> 8) as u16 & 0x7FF };
+        let id = if x & 1 == 0 {
+            [0x000, 0x080, 0x100, 0x108, 0x201, 0x200, 0x601, 0x681, 0x7E5][(x >> 8) as usize % 9]
+        } else {
+            (x >> 8) as u16 & 0x7FF
+        };
         let len = (x >> 24) as usize % 9;
         let data: Vec<u8> = (0..len).map(|_| next() as u8).collect();
         // Never let a random frame reset the node into a state the test did not choose: skip
@@ -1102,7 +1207,10 @@ fn flash_power_loss_sweep_leaves_old_or_new_record_never_corrupt() {
             flash.bytes_until_shutoff = None;
             // Power comes back: a new store over the same flash.
             let mut s = Store::new(flash, Mock::FULL_FLASH_RANGE).unwrap();
-            let range = s.read(Key::Record, &mut scratch.0).unwrap_or_else(|e| panic!("fill {fill} cut {cut}: {e:?}")).expect("record lost");
+            let range = s
+                .read(Key::Record, &mut scratch.0)
+                .unwrap_or_else(|e| panic!("fill {fill} cut {cut}: {e:?}"))
+                .expect("record lost");
             let got = scratch.0[range].to_vec();
             assert!(got == old || got == new, "fill {fill} cut {cut}: corrupt record");
             assert!(crate::load_record(&got).is_ok());
@@ -1115,7 +1223,8 @@ fn flash_power_loss_sweep_leaves_old_or_new_record_never_corrupt() {
                 break;
             }
             // The interrupted write is repaired: the next write succeeds.
-            s.write(Key::Record, &new, &mut scratch.0).unwrap_or_else(|e| panic!("fill {fill} cut {cut}: rewrite {e:?}"));
+            s.write(Key::Record, &new, &mut scratch.0)
+                .unwrap_or_else(|e| panic!("fill {fill} cut {cut}: rewrite {e:?}"));
             cut += 1;
             sweeps += 1;
         }
@@ -1123,7 +1232,6 @@ fn flash_power_loss_sweep_leaves_old_or_new_record_never_corrupt() {
     assert!(sweeps > 90 * old.len(), "swept {sweeps} cut points");
     assert!(erasing_sweeps > 0, "no sweep crossed a page erase");
 }
-
 
 #[test]
 fn single_precision_feedback_counts_equal_the_protocol_conversion() {
@@ -1133,7 +1241,24 @@ fn single_precision_feedback_counts_equal_the_protocol_conversion() {
         assert_eq!(position_counts(v), Feedback::position_from_rad(v as f64), "position {v}");
         assert_eq!(velocity_counts(v), Feedback::velocity_from_rad_s(v as f64), "velocity {v}");
     };
-    for v in [0.0, -0.0, 1.0, -1.0, 8.0, -8.0, 7.999_999, 1e-7, -1e-7, 1e12, -1e12, f32::MAX, f32::MIN, f32::NAN, f32::INFINITY, 3.0e38] {
+    for v in [
+        0.0,
+        -0.0,
+        1.0,
+        -1.0,
+        8.0,
+        -8.0,
+        7.999_999,
+        1e-7,
+        -1e-7,
+        1e12,
+        -1e12,
+        f32::MAX,
+        f32::MIN,
+        f32::NAN,
+        f32::INFINITY,
+        3.0e38,
+    ] {
         check(v);
     }
     for _ in 0..200_000 {
@@ -1162,7 +1287,13 @@ const J1_SATURATION: f32 = 6.0;
 fn two_joint_record(serial: u32) -> ModuleRecord {
     let mut r = joint_record(serial, 1, 2.0);
     let Unit::Joint { unit, .. } = r.units[0].clone() else { unreachable!() };
-    let limits = JointLimits { position_min: -1.0, position_max: 1.0, velocity_max: 2.0, torque_max: J1_TORQUE_MAX, current_max: 2.0 };
+    let limits = JointLimits {
+        position_min: -1.0,
+        position_max: 1.0,
+        velocity_max: 2.0,
+        torque_max: J1_TORQUE_MAX,
+        current_max: 2.0,
+    };
     r.units.push(Unit::Joint { unit, limits, elastic: None, bounds: None }).unwrap();
     r
 }
@@ -1191,13 +1322,20 @@ impl Chain2 {
     fn sync(&mut self, c: u8) -> Vec<(u8, Feedback)> {
         self.send(Message::Sync(Sync { counter: c }));
         self.clock.advance(2000);
-        self.host.recv().into_iter().filter_map(|m| match m {
-            Message::Feedback(a, f) => Some((a.get(), f)),
-            _ => None,
-        }).collect()
+        self.host
+            .recv()
+            .into_iter()
+            .filter_map(|m| match m {
+                Message::Feedback(a, f) => Some((a.get(), f)),
+                _ => None,
+            })
+            .collect()
     }
     fn command(&mut self, sp: &[i16]) {
-        self.send(Message::ClassicCommand(ClassicCommand { frame: 0, setpoints: heapless::Vec::from_slice(sp).unwrap() }));
+        self.send(Message::ClassicCommand(ClassicCommand {
+            frame: 0,
+            setpoints: heapless::Vec::from_slice(sp).unwrap(),
+        }));
     }
     fn commands(&self) -> [f32; 3] {
         [self.ja.command_of(0), self.ja.command_of(1), self.jb.command_of(0)]
@@ -1211,11 +1349,39 @@ fn two_joint_chain() -> Chain2 {
     let clock = TestClock::default();
     let line_a = wire(true);
     let line_b = wire(false);
-    let chain_a = TestChain(DaisyChain { enable_in: line_a, enable_out: [line_b.clone(), wire(false), wire(false)], sense: [wire(true), wire(false), wire(false)] }, 1);
-    let chain_b = TestChain(DaisyChain { enable_in: line_b, enable_out: [wire(false), wire(false), wire(false)], sense: [wire(false), wire(false), wire(false)] }, 1);
+    let chain_a = TestChain(
+        DaisyChain {
+            enable_in: line_a,
+            enable_out: [line_b.clone(), wire(false), wire(false)],
+            sense: [wire(true), wire(false), wire(false)],
+        },
+        1,
+    );
+    let chain_b = TestChain(
+        DaisyChain {
+            enable_in: line_b,
+            enable_out: [wire(false), wire(false), wire(false)],
+            sense: [wire(false), wire(false), wire(false)],
+        },
+        1,
+    );
     let (ja, jb) = (fake_joints(2), fake_joint());
-    let a = Node::new(endpoint(&bus), store_with(Some(&bytes(&two_joint_record(500)))), chain_a, clock.clone(), ja.clone(), Config::default());
-    let b = Node::new(endpoint(&bus), store_with(Some(&bytes(&joint_record(600, 1, 2.0)))), chain_b, clock.clone(), jb.clone(), Config::default());
+    let a = Node::new(
+        endpoint(&bus),
+        store_with(Some(&bytes(&two_joint_record(500)))),
+        chain_a,
+        clock.clone(),
+        ja.clone(),
+        Config::default(),
+    );
+    let b = Node::new(
+        endpoint(&bus),
+        store_with(Some(&bytes(&joint_record(600, 1, 2.0)))),
+        chain_b,
+        clock.clone(),
+        jb.clone(),
+        Config::default(),
+    );
     let mut c = Chain2 { host, a, b, ja, jb, clock };
     assert_eq!((c.a.joint_count(), c.b.joint_count()), (2, 1));
 
@@ -1228,12 +1394,23 @@ fn two_joint_chain() -> Chain2 {
         let Some(serial) = c.host.recv().into_iter().find_map(|m| match m {
             Message::DiscoveryReply(Reply::Identify { serial, .. }) => Some(serial),
             _ => None,
-        }) else { break };
+        }) else {
+            break;
+        };
         c.send(Message::DiscoveryCommand(Command::Assign { serial, address: n(address), first_joint: first }));
-        let joints = c.host.recv().into_iter().find_map(|m| match m {
-            Message::DiscoveryReply(Reply::AddressAck { serial: s, address: a, joints }) if s == serial && a == n(address) => Some(joints),
-            _ => None,
-        }).expect("address acknowledged");
+        let joints = c
+            .host
+            .recv()
+            .into_iter()
+            .find_map(|m| match m {
+                Message::DiscoveryReply(Reply::AddressAck { serial: s, address: a, joints })
+                    if s == serial && a == n(address) =>
+                {
+                    Some(joints)
+                }
+                _ => None,
+            })
+            .expect("address acknowledged");
         found.push((serial, address, first, joints));
         c.send(Message::DiscoveryCommand(Command::EnableSuccessor { address: n(address), connector: 0 }));
         c.host.recv();
@@ -1271,7 +1448,9 @@ fn two_joint_module_gets_consecutive_joints_feedback_per_joint_and_both_commands
     assert_eq!(c.commands(), [10.0, -0.25 * J1_TORQUE_MAX, 20.0]);
     // The FD frame: all joints by index.
     let mut buf = [0u8; 64];
-    let (id, len) = Message::FdCommand(FdCommand { setpoints: heapless::Vec::from_slice(&[-4096, 16384, 0]).unwrap() }).emit(&mut buf).unwrap();
+    let (id, len) = Message::FdCommand(FdCommand { setpoints: heapless::Vec::from_slice(&[-4096, 16384, 0]).unwrap() })
+        .emit(&mut buf)
+        .unwrap();
     c.a.handle_frame(id, &buf[..len]);
     c.b.handle_frame(id, &buf[..len]);
     c.sync(7);
@@ -1300,7 +1479,10 @@ fn two_joint_module_saturates_each_joint_at_its_own_limits() {
     let cfg = Config { control: ControlMode::Current, ..Config::default() };
     let mut r = rig_with_joints(store_with(Some(&bytes(&two_joint_record(42)))), cfg, fake_joints(2));
     r.enable();
-    r.host.send(Message::ClassicCommand(ClassicCommand { frame: 0, setpoints: heapless::Vec::from_slice(&[-32767, 32767]).unwrap() }));
+    r.host.send(Message::ClassicCommand(ClassicCommand {
+        frame: 0,
+        setpoints: heapless::Vec::from_slice(&[-32767, 32767]).unwrap(),
+    }));
     r.node.poll();
     r.host.send(Message::Sync(Sync { counter: 0 }));
     r.node.poll();
@@ -1326,7 +1508,9 @@ fn watchdog_zeroes_both_joints_and_a_limit_on_either_joint_stops_the_whole_modul
     }
     assert_eq!(c.commands(), [0.0, 0.0, 0.0], "both joints of A (and B) at zero torque");
     assert_eq!(c.b.drive_state(), DriveState::Fault);
-    assert!(seen.iter().any(|m| matches!(m, Message::Emergency(a, e) if *a == n(1) && e.code == ErrorCode::COMMAND_TIMEOUT)));
+    assert!(seen
+        .iter()
+        .any(|m| matches!(m, Message::Emergency(a, e) if *a == n(1) && e.code == ErrorCode::COMMAND_TIMEOUT)));
 
     // Re-enable, then drive A's joint 1 (not joint 0) past its own ±1 rad limit.
     c.send(Message::DriveControl(None, DriveControl::FaultReset));
@@ -1398,23 +1582,47 @@ fn idle_polls_change_nothing_and_rejected_identifiers_are_ignored() {
     let (mut idle_checked, mut acted) = (0, 0);
     for run in 0..40 {
         let quick_stop = [QuickStop::ZeroTorque, QuickStop::Damping, QuickStop::Brake][run % 3];
-        let mut r = rig(Config { quick_stop, heartbeat_ms: 50 + run as u32, cycle_us: 1000 + 500 * (run as u32 % 3), ..Config::default() });
+        let mut r = rig(Config {
+            quick_stop,
+            heartbeat_ms: 50 + run as u32,
+            cycle_us: 1000 + 500 * (run as u32 % 3),
+            ..Config::default()
+        });
         for step in 0..600u32 {
             // Random host traffic.
             let a = Some(n(1));
             match rnd(24) {
-                0 => r.host.send(Message::DiscoveryCommand(Command::Assign { serial: 42, address: n(1), first_joint: 0 })),
+                0 => r.host.send(Message::DiscoveryCommand(Command::Assign {
+                    serial: 42,
+                    address: n(1),
+                    first_joint: 0,
+                })),
                 1 => r.host.send(Message::DiscoveryCommand(Command::Reset)),
                 2 => r.host.send(Message::Nmt(NmtCommand { cs: NmtCs::Start, node: None })),
-                3 => r.host.send(Message::Nmt(NmtCommand { cs: [NmtCs::Stop, NmtCs::EnterPreOperational, NmtCs::ResetCommunication][rnd(3) as usize], node: None })),
+                3 => r.host.send(Message::Nmt(NmtCommand {
+                    cs: [NmtCs::Stop, NmtCs::EnterPreOperational, NmtCs::ResetCommunication][rnd(3) as usize],
+                    node: None,
+                })),
                 4 | 5 => {
-                    let c = [DriveControl::Shutdown, DriveControl::EnableOperation, DriveControl::QuickStop, DriveControl::FaultReset, DriveControl::DisableVoltage][rnd(5) as usize];
+                    let c = [
+                        DriveControl::Shutdown,
+                        DriveControl::EnableOperation,
+                        DriveControl::QuickStop,
+                        DriveControl::FaultReset,
+                        DriveControl::DisableVoltage,
+                    ][rnd(5) as usize];
                     r.host.send(Message::DriveControl(a.filter(|_| rnd(2) == 0), c));
                 }
                 6..=9 => r.host.send(Message::Sync(Sync { counter: (step % 256) as u8 })),
-                10..=13 => r.host.send(Message::ClassicCommand(ClassicCommand { frame: 0, setpoints: heapless::Vec::from_slice(&[rnd(2000) as i16 - 1000, 0, 0, 0]).unwrap() })),
+                10..=13 => r.host.send(Message::ClassicCommand(ClassicCommand {
+                    frame: 0,
+                    setpoints: heapless::Vec::from_slice(&[rnd(2000) as i16 - 1000, 0, 0, 0]).unwrap(),
+                })),
                 14 => r.host.send(Message::Request(n(1), Request::UploadInit { block_size: 1 + rnd(20) as u8 })),
-                15 => r.host.send(Message::Request(n(1), Request::BlockAck { ack_seq: rnd(8) as u8, block_size: 1 + rnd(20) as u8 })),
+                15 => r.host.send(Message::Request(
+                    n(1),
+                    Request::BlockAck { ack_seq: rnd(8) as u8, block_size: 1 + rnd(20) as u8 },
+                )),
                 16 => r.host.send(Message::DiscoveryCommand(Command::Query)),
                 17 => {
                     // A frame some node would never act on: must change nothing, in any state.

@@ -23,7 +23,11 @@ pub struct Frame {
 impl Frame {
     /// A frame to send; [`BusError::BadFrame`] if `data` is longer than 64 bytes.
     pub fn new(id: u16, data: &[u8], fd: bool) -> Result<Frame, BusError> {
-        let data = heapless::Vec::from_slice(data).map_err(|_| BusError::BadFrame { id, len: data.len(), what: "payload above 64 bytes" })?;
+        let data = heapless::Vec::from_slice(data).map_err(|_| BusError::BadFrame {
+            id,
+            len: data.len(),
+            what: "payload above 64 bytes",
+        })?;
         Ok(Frame { id, data, fd, t_us: 0 })
     }
 }
@@ -152,7 +156,11 @@ fn to_frame<F: AnyFrame>(f: &F, t_us: u64) -> Option<Frame> {
 fn from_frame<F: AnyFrame>(f: &Frame) -> Result<F, BusError> {
     let bad = |what| BusError::BadFrame { id: f.id, len: f.data.len(), what };
     let id = StandardId::new(f.id).ok_or(bad("identifier above 0x7FF"))?;
-    F::build(id, &f.data, f.fd).ok_or(bad(if f.fd { "FD payload above 64 bytes or FD unsupported" } else { "classic payload above 8 bytes" }))
+    F::build(id, &f.data, f.fd).ok_or(bad(if f.fd {
+        "FD payload above 64 bytes or FD unsupported"
+    } else {
+        "classic payload above 8 bytes"
+    }))
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -345,8 +353,12 @@ pub fn sim_serial(m: &crate::model::ModuleInstance, k: usize) -> u32 {
 }
 
 /// Builds the emulator of `modules` on an ideal bus, serials from [`sim_serial`].
-pub fn emulate(modules: &[crate::model::ModuleInstance], options: EmulatorOptions) -> Result<EmuBus, sim::emulator::EmulatorError> {
-    let asm: Vec<_> = modules.iter().enumerate().map(|(k, m)| (m.data.clone(), m.connector, sim_serial(m, k))).collect();
+pub fn emulate(
+    modules: &[crate::model::ModuleInstance],
+    options: EmulatorOptions,
+) -> Result<EmuBus, sim::emulator::EmulatorError> {
+    let asm: Vec<_> =
+        modules.iter().enumerate().map(|(k, m)| (m.data.clone(), m.connector, sim_serial(m, k))).collect();
     Ok(EmuBus::new(Emulator::new(&asm, options)?))
 }
 
@@ -385,7 +397,8 @@ impl std::str::FromStr for BusSpec {
             "sim" => Ok(BusSpec::Sim(rest.to_string())),
             "socketcan" if rest.is_empty() => Err(BusSpecError::Empty(s.to_string(), "interface")),
             "socketcan" => {
-                if rest.len() > 15 || rest.chars().any(|c| c == '/' || c == ':' || c.is_whitespace() || c.is_control()) {
+                if rest.len() > 15 || rest.chars().any(|c| c == '/' || c == ':' || c.is_whitespace() || c.is_control())
+                {
                     Err(BusSpecError::BadIface(s.to_string()))
                 } else {
                     Ok(BusSpec::SocketCan(rest.to_string()))
@@ -483,7 +496,18 @@ mod tests {
         assert_eq!("sim:kit/IV".parse(), Ok(BusSpec::Sim("kit/IV".into())));
         assert_eq!("socketcan:can0".parse(), Ok(BusSpec::SocketCan("can0".into())));
         assert_eq!("sim:a:b".parse::<BusSpec>().unwrap().to_string(), "sim:a:b");
-        for bad in ["", "sim", "can0", "sim:", "sim: ", "socketcan:", "socketcan:averyveryverylongname", "socketcan:a/b", "pcan:x", ":x"] {
+        for bad in [
+            "",
+            "sim",
+            "can0",
+            "sim:",
+            "sim: ",
+            "socketcan:",
+            "socketcan:averyveryverylongname",
+            "socketcan:a/b",
+            "pcan:x",
+            ":x",
+        ] {
             let e = bad.parse::<BusSpec>().unwrap_err();
             assert!(e.to_string().contains(&format!("`{bad}`")), "{e}");
         }
@@ -499,7 +523,8 @@ mod tests {
         assert_eq!(bus.now_us(), 1_000);
         assert_eq!(bus.recv().unwrap(), None, "undiscovered modules are silent");
         // A discovery query is answered by module 0, timestamped on the virtual clock.
-        bus.send(&Frame::new(protocol::can::ids::DISCOVERY_COMMAND, &[1, 0, 0, 0, 0, 0, 0, 0], false).unwrap()).unwrap();
+        bus.send(&Frame::new(protocol::can::ids::DISCOVERY_COMMAND, &[1, 0, 0, 0, 0, 0, 0, 0], false).unwrap())
+            .unwrap();
         bus.wait_us(2_000);
         let f = bus.recv().unwrap().expect("identify");
         assert_eq!(f.id, protocol::can::ids::DISCOVERY_REPLY);

@@ -352,20 +352,13 @@ impl Catalog {
     /// its bare name.
     fn find_assembly(&self, name: &str, short: bool) -> Option<&Assembly> {
         self.assemblies.iter().find(|a| {
-            self.assembly_name(a) == name
-                || format!("{}/{}", self.name, a.name) == name
-                || (short && a.name == name)
+            self.assembly_name(a) == name || format!("{}/{}", self.name, a.name) == name || (short && a.name == name)
         })
     }
 
     /// Number of joints of an assembly of this catalog (unknown module types count 0).
     pub fn dof(&self, assembly: &Assembly) -> usize {
-        assembly
-            .modules
-            .iter()
-            .filter_map(|e| self.module(&e.module_type))
-            .map(|m| m.data.joint_count())
-            .sum()
+        assembly.modules.iter().filter_map(|e| self.module(&e.module_type)).map(|m| m.data.joint_count()).sum()
     }
 
     /// Resolves one of this catalog's assemblies (or any assembly over it) to module instances.
@@ -720,13 +713,8 @@ fn build_catalog(text: &str, origin: &str) -> Result<(Catalog, Vec<Problem>), Ca
             modules: entries(a.modules),
         })
         .collect();
-    let catalog = Catalog {
-        name: raw.name,
-        description: raw.description,
-        origin: origin.to_string(),
-        modules,
-        assemblies,
-    };
+    let catalog =
+        Catalog { name: raw.name, description: raw.description, origin: origin.to_string(), modules, assemblies };
     problems.extend(validate_catalog(&catalog));
     Ok((catalog, problems))
 }
@@ -736,10 +724,7 @@ fn build_catalog(text: &str, origin: &str) -> Result<(Catalog, Vec<Problem>), Ca
 pub fn parse_assembly(text: &str, origin: &str) -> Result<AssemblyFile, CatalogError> {
     let raw: AssemblyFileToml = from_toml(text, origin)?;
     let name = raw.name.unwrap_or_else(|| {
-        Path::new(origin)
-            .file_stem()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_else(|| origin.to_string())
+        Path::new(origin).file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| origin.to_string())
     });
     Ok(AssemblyFile {
         catalog: raw.catalog,
@@ -901,10 +886,9 @@ impl Cx<'_> {
             JointTypeToml::Prismatic => JointType::Prismatic,
         };
         if joint_type == JointType::Prismatic {
-            for (field, a) in [
-                ("limits.position_min", j.limits.position_min),
-                ("limits.position_max", j.limits.position_max),
-            ] {
+            for (field, a) in
+                [("limits.position_min", j.limits.position_min), ("limits.position_max", j.limits.position_max)]
+            {
                 if a.text {
                     self.push(Some(u), field, a.rad.to_string(), ProblemKind::AngleForLength);
                 }
@@ -937,19 +921,13 @@ impl Cx<'_> {
             torque_max: l.torque_max,
             current_max: l.current_max,
         };
-        let elastic =
-            j.elastic.as_ref().map(|e| Elasticity { stiffness: e.stiffness, link_damping: e.link_damping });
+        let elastic = j.elastic.as_ref().map(|e| Elasticity { stiffness: e.stiffness, link_damping: e.link_damping });
         let bounds = j.bounds.as_ref().map(|b| {
             let exact = unit.bounds_or_exact(&None);
             let db = &b.drive;
             let pick = |v: Option<[f64; 2]>, nominal: Bound<f64>| v.map(bound).unwrap_or(nominal);
             JointBounds {
-                proximal_body: self.body_bounds(
-                    u,
-                    &proximal_body,
-                    &b.proximal_body,
-                    "bounds.proximal_body.inertia",
-                ),
+                proximal_body: self.body_bounds(u, &proximal_body, &b.proximal_body, "bounds.proximal_body.inertia"),
                 distal_body: self.body_bounds(u, &distal_body, &b.distal_body, "bounds.distal_body.inertia"),
                 drive: DriveBounds {
                     viscous: pick(db.viscous, exact.drive.viscous),
@@ -1017,14 +995,7 @@ fn part(p: &PartToml) -> PartKinematics<f64> {
 }
 
 fn link_kin(k: &LinkKinToml) -> LinkKinematics<f64> {
-    LinkKinematics {
-        a: k.a,
-        alpha: k.alpha.rad,
-        p: k.p,
-        n: k.n,
-        delta_in: k.delta_in.rad,
-        delta_out: k.delta_out.rad,
-    }
+    LinkKinematics { a: k.a, alpha: k.alpha.rad, p: k.p, n: k.n, delta_in: k.delta_in.rad, delta_out: k.delta_out.rad }
 }
 
 /// The upper triangle of a row-major tensor.
@@ -1111,8 +1082,7 @@ fn enclose_origin(ic: &Inertia<Bound<f64>>, m: Bound<f64>, c: &[Bound<f64>; 3]) 
 pub fn validate_catalog(catalog: &Catalog) -> Vec<Problem> {
     let mut problems = Vec::new();
     for (i, m) in catalog.modules.iter().enumerate() {
-        let mut cx =
-            Cx { origin: &catalog.origin, module: i, module_type: m.name(), problems: &mut problems };
+        let mut cx = Cx { origin: &catalog.origin, module: i, module_type: m.name(), problems: &mut problems };
         pv::validate_module(&m.data, Some(i), &mut |p| cx.data(p));
         if let Some(first) = catalog.modules[..i].iter().position(|o| o.name() == m.name()) {
             cx.push(None, "name", format!("{:?}", m.name()), ProblemKind::DuplicateModuleType { first });
@@ -1145,17 +1115,16 @@ pub fn validate_catalog(catalog: &Catalog) -> Vec<Problem> {
 /// more than [`MAX_DOF`] joints. (Too many units or connectors in one module are catalog problems.)
 pub fn validate_assembly(catalog: &Catalog, assembly: &Assembly) -> Vec<Problem> {
     let mut problems = Vec::new();
-    let problem =
-        |module: Option<usize>, module_type: Option<&str>, unit, field: &str, value: String, kind| Problem {
-            origin: assembly.origin.clone(),
-            assembly: Some(assembly.name.clone()),
-            module,
-            module_type: module_type.map(str::to_string),
-            unit,
-            field: field.to_string(),
-            value,
-            kind,
-        };
+    let problem = |module: Option<usize>, module_type: Option<&str>, unit, field: &str, value: String, kind| Problem {
+        origin: assembly.origin.clone(),
+        assembly: Some(assembly.name.clone()),
+        module,
+        module_type: module_type.map(str::to_string),
+        unit,
+        field: field.to_string(),
+        value,
+        kind,
+    };
     let mut joints = 0;
     for (i, e) in assembly.modules.iter().enumerate() {
         let ty = Some(e.module_type.as_str());
@@ -1263,8 +1232,7 @@ pub fn read_catalog(path: &Path) -> Result<Catalog, CatalogError> {
 }
 
 fn read(path: &Path) -> Result<String, CatalogError> {
-    std::fs::read_to_string(path)
-        .map_err(|source| CatalogError::Io { path: path.display().to_string(), source })
+    std::fs::read_to_string(path).map_err(|source| CatalogError::Io { path: path.display().to_string(), source })
 }
 
 /// What `modrob validate --catalog FILE [--assembly FILE]` reports: every problem of the catalog
@@ -1302,14 +1270,8 @@ fn catalog_ref(reference: &str, base_dir: &Path) -> Result<Catalog, CatalogError
 /// of an assembly file. With `catalog_file`, that catalog is used instead: `name_or_path` may then
 /// also name one of its assemblies (`III` or `kit/III`), and an assembly file's own `catalog`
 /// reference is ignored.
-pub fn load_assembly(
-    name_or_path: &str,
-    catalog_file: Option<&Path>,
-) -> Result<LoadedAssembly, CatalogError> {
-    let loaded = |catalog: &Catalog,
-                  assembly: &Assembly,
-                  name: String|
-     -> Result<LoadedAssembly, CatalogError> {
+pub fn load_assembly(name_or_path: &str, catalog_file: Option<&Path>) -> Result<LoadedAssembly, CatalogError> {
+    let loaded = |catalog: &Catalog, assembly: &Assembly, name: String| -> Result<LoadedAssembly, CatalogError> {
         Ok(LoadedAssembly { name, catalog: catalog.name.clone(), modules: catalog.instantiate(assembly)? })
     };
     if let Some(cf) = catalog_file {
@@ -1319,8 +1281,7 @@ pub fn load_assembly(
         }
         let path = Path::new(name_or_path);
         if !path.is_file() {
-            let known =
-                catalog.assemblies.iter().map(|a| catalog.assembly_name(a)).collect::<Vec<_>>().join(", ");
+            let known = catalog.assemblies.iter().map(|a| catalog.assembly_name(a)).collect::<Vec<_>>().join(", ");
             return Err(CatalogError::UnknownAssembly { name: name_or_path.to_string(), known });
         }
         let file = parse_assembly(&read(path)?, name_or_path)?;
@@ -1349,16 +1310,10 @@ mod tests {
     // ---- an independent model of the module chain: module transforms multiplied in order --------
 
     fn rz(t: f64) -> Isometry3<f64> {
-        Isometry3::from_parts(
-            Translation3::identity(),
-            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), t),
-        )
+        Isometry3::from_parts(Translation3::identity(), UnitQuaternion::from_axis_angle(&Vector3::z_axis(), t))
     }
     fn rx(t: f64) -> Isometry3<f64> {
-        Isometry3::from_parts(
-            Translation3::identity(),
-            UnitQuaternion::from_axis_angle(&Vector3::x_axis(), t),
-        )
+        Isometry3::from_parts(Translation3::identity(), UnitQuaternion::from_axis_angle(&Vector3::x_axis(), t))
     }
     fn tz(d: f64) -> Isometry3<f64> {
         Isometry3::translation(0.0, 0.0, d)
@@ -1461,13 +1416,7 @@ mod tests {
             (0.0, 0.0, 0.155, 0.0),
         ];
         rows.iter()
-            .map(|&(alpha, a, d, theta)| crate::model::DhJoint {
-                joint_type: JointType::Revolute,
-                a,
-                alpha,
-                d,
-                theta,
-            })
+            .map(|&(alpha, a, d, theta)| crate::model::DhJoint { joint_type: JointType::Revolute, a, alpha, d, theta })
             .collect()
     }
 
@@ -1592,8 +1541,7 @@ mod tests {
             assert_eq!(a.name, info.name);
             assert_eq!(a.catalog, info.catalog);
             assert_eq!(a.modules.iter().map(|m| m.data.joint_count()).sum::<usize>(), info.dof);
-            let serials: std::collections::HashSet<_> =
-                a.modules.iter().map(|m| m.data.identity.serial).collect();
+            let serials: std::collections::HashSet<_> = a.modules.iter().map(|m| m.data.identity.serial).collect();
             assert_eq!(serials.len(), a.modules.len(), "{}: serials are set from the assembly", info.name);
         }
         assert!(matches!(load_assembly("kit/VII", None), Err(CatalogError::UnknownAssembly { .. })));
@@ -1682,9 +1630,7 @@ mod tests {
     #[test]
     fn lwa4p_end_effector_bounds_enclose_the_tab_3_4_ranges_about_the_origin() {
         let c = builtin_catalog("lwa4p").unwrap();
-        let Unit::Link { bounds: Some(b), .. } = c.module("lwa4p-gripper").unwrap().data.units[0] else {
-            panic!()
-        };
+        let Unit::Link { bounds: Some(b), .. } = c.module("lwa4p-gripper").unwrap().data.units[0] else { panic!() };
         assert_eq!((b.mass.lo, b.mass.hi), (1.5, 3.0));
         assert_eq!((b.com[2].lo, b.com[2].hi), (-0.042, 0.042));
         let mut seed = 3;
@@ -1692,11 +1638,7 @@ mod tests {
             let mut r = |lo: f64, hi: f64| lo + (hi - lo) * pseudo_random(&mut seed);
             let m = r(1.5, 3.0);
             let cz = r(-0.042, 0.042);
-            let ic = Matrix3::from_diagonal(&Vector3::new(
-                r(1.9e-3, 3.8e-3),
-                r(1.8e-3, 3.6e-3),
-                r(0.63e-3, 1.26e-3),
-            ));
+            let ic = Matrix3::from_diagonal(&Vector3::new(r(1.9e-3, 3.8e-3), r(1.8e-3, 3.6e-3), r(0.63e-3, 1.26e-3)));
             let cv = Vector3::new(0.0, 0.0, cz);
             let io = ic + m * (cv.norm_squared() * Matrix3::identity() - cv * cv.transpose());
             let bm = b.inertia.matrix();
@@ -1784,10 +1726,7 @@ mod tests {
         let a = load_assembly("lwa4p", None).unwrap();
         let m = crate::synthesis::synthesize(&a.modules).unwrap().model;
         let tol = 1e-12;
-        assert!(
-            (m.base.to_homogeneous() - Matrix4::identity()).abs().max() < tol,
-            "base = D-H frame 0 = world"
-        );
+        assert!((m.base.to_homogeneous() - Matrix4::identity()).abs().max() < tol, "base = D-H frame 0 = world");
         assert!((m.tool.to_homogeneous() - Matrix4::identity()).abs().max() < tol, "tool = D-H frame 6");
         for (k, (got, want)) in m.joints.iter().zip(tab_3_4_dh()).enumerate() {
             let at = format!("row {}: {got:?} vs {want:?}", k + 1);
@@ -1808,13 +1747,7 @@ mod tests {
             .links
             .iter()
             .map(|l| {
-                (
-                    l.drive.viscous,
-                    l.drive.coulomb,
-                    l.drive.rotor_inertia,
-                    l.drive.gear_ratio,
-                    l.drive.torque_constant,
-                )
+                (l.drive.viscous, l.drive.coulomb, l.drive.rotor_inertia, l.drive.gear_ratio, l.drive.torque_constant)
             })
             .collect();
         let tab = [
@@ -1836,8 +1769,7 @@ mod tests {
         assert!(b6.mass.contains(1.5) && b6.mass.contains(3.0));
         assert!(b6.com[2].contains(-0.042) && b6.com[2].contains(0.042));
         assert!(b6.com[2].width() < 0.084 + 1e-12, "the gripper is the only massive part: exact range {:?}", b6.com[2]);
-        for (i, (lo, hi)) in [(1.9e-3, 3.8e-3), (1.8e-3, 3.6e-3), (0.63e-3, 1.26e-3)].into_iter().enumerate()
-        {
+        for (i, (lo, hi)) in [(1.9e-3, 3.8e-3), (1.8e-3, 3.6e-3), (0.63e-3, 1.26e-3)].into_iter().enumerate() {
             assert!(
                 b6.inertia[i][i].contains(lo) && b6.inertia[i][i].contains(hi),
                 "I6[{i}][{i}] = {:?}",
@@ -1852,10 +1784,7 @@ mod tests {
         let m = crate::synthesis::synthesize(&a.modules).unwrap().model;
         let tol = 1e-12;
         for j in &m.joints {
-            assert!(
-                (j.a - 1.0).abs() < tol && j.alpha.abs() < tol && j.d.abs() < tol && j.theta.abs() < tol,
-                "{j:?}"
-            );
+            assert!((j.a - 1.0).abs() < tol && j.alpha.abs() < tol && j.d.abs() < tol && j.theta.abs() < tol, "{j:?}");
         }
         // The joint axes are horizontal in the world: gravity acts in the plane of motion.
         assert!((m.base * Vector3::z()).z.abs() < tol);
@@ -1887,8 +1816,7 @@ mod tests {
         let mut prismatic = false;
         for info in builtin_assemblies() {
             let a = load_assembly(&info.name, None).unwrap();
-            let syn =
-                crate::synthesis::synthesize(&a.modules).unwrap_or_else(|e| panic!("{}: {e}", info.name));
+            let syn = crate::synthesis::synthesize(&a.modules).unwrap_or_else(|e| panic!("{}: {e}", info.name));
             assert_eq!(syn.model.dof(), info.dof, "{}", info.name);
             // Relations between consecutive joint axes (the last entry relates joint N to the tool).
             let joints = &syn.relations[..info.dof - 1];
@@ -1940,8 +1868,7 @@ mod tests {
         ] {
             assert_eq!(parse_angle(t), Ok(v), "{t}");
         }
-        for t in ["", "pi/0", "nan", "inf", "-inf", "2x", "--1", "pi*2", "deg", "pipi", "1/2", "pi/", "1e400"]
-        {
+        for t in ["", "pi/0", "nan", "inf", "-inf", "2x", "--1", "pi*2", "deg", "pipi", "1/2", "pi/", "1e400"] {
             assert!(parse_angle(t).is_err(), "{t:?} should be rejected");
         }
     }
@@ -2023,7 +1950,9 @@ alpha = "90deg"
             matches!(&e, CatalogError::Toml { location, .. } if location == "module #2 (`t-fork`), output connector 1: "),
             "{e}"
         );
-        let text = format!("{GOOD}\n[[assemblies]]\nname = \"x\"\nmodules = [{{ type = \"t-joint\", serial = 1, conector = 1 }}]\n");
+        let text = format!(
+            "{GOOD}\n[[assemblies]]\nname = \"x\"\nmodules = [{{ type = \"t-joint\", serial = 1, conector = 1 }}]\n"
+        );
         let e = parse_catalog(&text, "t.toml").unwrap_err();
         assert!(
             matches!(&e, CatalogError::Toml { location, message, .. } if location == "assembly #0 (`x`): " && message.contains("conector")),
@@ -2094,13 +2023,10 @@ alpha = "90deg"
         let text = with(GOOD, "[[modules.alt_outputs]]", &format!("{five}[[modules.alt_outputs]]"));
         let p = invalid(&text);
         assert!(
-            p.iter()
-                .any(|p| p.kind == ProblemKind::TooManyUnits { count: 5, max: MAX_UNITS }
-                    && p.module == Some(2)),
+            p.iter().any(|p| p.kind == ProblemKind::TooManyUnits { count: 5, max: MAX_UNITS } && p.module == Some(2)),
             "{p:?}"
         );
-        let text =
-            format!("{GOOD}\n[[modules.alt_outputs]]\n[[modules.alt_outputs]]\n[[modules.alt_outputs]]\n");
+        let text = format!("{GOOD}\n[[modules.alt_outputs]]\n[[modules.alt_outputs]]\n[[modules.alt_outputs]]\n");
         let p = invalid(&text);
         assert!(p.iter().any(|p| matches!(p.kind, ProblemKind::TooManyConnectors { count: 5, .. })), "{p:?}");
         let text = with(
@@ -2114,8 +2040,7 @@ alpha = "90deg"
 
     fn assembly_problems(modules: &str) -> Vec<Problem> {
         let catalog = parse_catalog(GOOD, "t.toml").unwrap();
-        let file =
-            parse_assembly(&format!("catalog = \"t.toml\"\nmodules = [{modules}]"), "dir/arm.toml").unwrap();
+        let file = parse_assembly(&format!("catalog = \"t.toml\"\nmodules = [{modules}]"), "dir/arm.toml").unwrap();
         assert_eq!(file.assembly.name, "arm");
         let problems = validate_assembly(&catalog, &file.assembly);
         assert_eq!(catalog.instantiate(&file.assembly).is_err(), !problems.is_empty());
@@ -2129,25 +2054,15 @@ alpha = "90deg"
 
         let p = assembly_problems(r#"{ type = "t-base", serial = 1 }, { type = "t-jiont", serial = 2 }"#);
         assert_eq!(p.len(), 2, "{p:?}"); // unknown type, and then no joints
-        assert_eq!(
-            (p[0].module, p[0].field.as_str(), &p[0].kind),
-            (Some(1), "type", &ProblemKind::UnknownModuleType)
-        );
+        assert_eq!((p[0].module, p[0].field.as_str(), &p[0].kind), (Some(1), "type", &ProblemKind::UnknownModuleType));
         assert!(p[0].value.contains("t-jiont"));
         assert_eq!(p[1].kind, ProblemKind::NoJoints);
 
-        let p = assembly_problems(
-            r#"{ type = "t-joint", serial = 2 }, { type = "t-fork", serial = 3, connector = 2 }"#,
-        );
+        let p =
+            assembly_problems(r#"{ type = "t-joint", serial = 2 }, { type = "t-fork", serial = 3, connector = 2 }"#);
         assert_eq!(p.len(), 1, "{p:?}");
-        assert_eq!(
-            p[0].kind,
-            ProblemKind::Data(pv::ProblemKind::MissingConnector { requested: 2, available: 2 })
-        );
-        assert_eq!(
-            (p[0].module, p[0].module_type.as_deref(), p[0].value.as_str()),
-            (Some(1), Some("t-fork"), "2")
-        );
+        assert_eq!(p[0].kind, ProblemKind::Data(pv::ProblemKind::MissingConnector { requested: 2, available: 2 }));
+        assert_eq!((p[0].module, p[0].module_type.as_deref(), p[0].value.as_str()), (Some(1), Some("t-fork"), "2"));
         assert_eq!(p[0].assembly.as_deref(), Some("arm"));
 
         let p = assembly_problems(r#"{ type = "t-joint", serial = 2 }, { type = "t-joint", serial = 2 }"#);
@@ -2163,15 +2078,14 @@ alpha = "90deg"
             [&ProblemKind::TooManyJoints { count: 17, max: MAX_DOF }]
         );
 
-        assert_eq!(
-            assembly_problems("").iter().map(|p| &p.kind).collect::<Vec<_>>(),
-            [&ProblemKind::EmptyAssembly]
-        );
+        assert_eq!(assembly_problems("").iter().map(|p| &p.kind).collect::<Vec<_>>(), [&ProblemKind::EmptyAssembly]);
     }
 
     #[test]
     fn bad_named_assembly_makes_the_catalog_invalid() {
-        let text = format!("{GOOD}\n[[assemblies]]\nname = \"x\"\nmodules = [{{ type = \"t-joint\", serial = 1, connector = 1 }}]\n");
+        let text = format!(
+            "{GOOD}\n[[assemblies]]\nname = \"x\"\nmodules = [{{ type = \"t-joint\", serial = 1, connector = 1 }}]\n"
+        );
         let p = invalid(&text);
         assert_eq!(p.len(), 1, "{p:?}");
         assert_eq!(p[0].assembly.as_deref(), Some("x"));
@@ -2186,16 +2100,10 @@ alpha = "90deg"
         let dir = std::env::temp_dir().join(format!("modrob-validate-test-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         std::fs::write(dir.join("t.toml"), with(GOOD, "mass = 1.0", "mass = -1.0")).unwrap();
-        std::fs::write(
-            dir.join("a.toml"),
-            "catalog = \"t.toml\"\nmodules = [{ type = \"t-nope\", serial = 1 }]",
-        )
-        .unwrap();
+        std::fs::write(dir.join("a.toml"), "catalog = \"t.toml\"\nmodules = [{ type = \"t-nope\", serial = 1 }]")
+            .unwrap();
         let p = validate_files(&dir.join("t.toml"), Some(&dir.join("a.toml"))).unwrap();
-        assert!(
-            p.iter().any(|p| p.field.contains("mass") && p.module_type.as_deref() == Some("t-joint")),
-            "{p:?}"
-        );
+        assert!(p.iter().any(|p| p.field.contains("mass") && p.module_type.as_deref() == Some("t-joint")), "{p:?}");
         assert!(
             p.iter().any(|p| p.kind == ProblemKind::UnknownModuleType && p.assembly.as_deref() == Some("a")),
             "{p:?}"
@@ -2228,18 +2136,15 @@ alpha = "90deg"
         // An explicit catalog overrides the file's reference; its named assemblies are found too.
         let a = load_assembly(dir.join("rel.toml").to_str().unwrap(), Some(&dir.join("sub/t.toml"))).unwrap();
         assert_eq!(a.catalog, "t");
-        let e =
-            load_assembly(dir.join("kit.toml").to_str().unwrap(), Some(&dir.join("sub/t.toml"))).unwrap_err();
+        let e = load_assembly(dir.join("kit.toml").to_str().unwrap(), Some(&dir.join("sub/t.toml"))).unwrap_err();
         assert!(e.problems().iter().any(|p| p.kind == ProblemKind::UnknownModuleType), "{e}");
         let e = load_assembly("nope", Some(&dir.join("sub/t.toml"))).unwrap_err();
         assert!(matches!(e, CatalogError::UnknownAssembly { .. }), "{e}");
 
-        std::fs::write(dir.join("bad.toml"), format!("catalog = \"nowhere.toml\"\nmodules = [{arm}]"))
-            .unwrap();
+        std::fs::write(dir.join("bad.toml"), format!("catalog = \"nowhere.toml\"\nmodules = [{arm}]")).unwrap();
         let e = load_assembly(dir.join("bad.toml").to_str().unwrap(), None).unwrap_err();
         assert!(matches!(e, CatalogError::UnknownCatalog { .. }), "{e}");
-        let e = load_assembly(dir.join("rel.toml").to_str().unwrap(), Some(&dir.join("missing.toml")))
-            .unwrap_err();
+        let e = load_assembly(dir.join("rel.toml").to_str().unwrap(), Some(&dir.join("missing.toml"))).unwrap_err();
         assert!(matches!(e, CatalogError::Io { .. }), "{e}");
         std::fs::remove_dir_all(&dir).unwrap();
     }

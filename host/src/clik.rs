@@ -289,7 +289,12 @@ impl TaskViaPoints {
             }
             let mut v = [0.0; 8];
             for (c, text) in cols.iter().enumerate() {
-                v[c] = text.parse::<f64>().ok().filter(|x| x.is_finite()).ok_or_else(|| TaskFileError::Number { line, column: c + 1, name: NAMES[c], text: text.to_string() })?;
+                v[c] = text.parse::<f64>().ok().filter(|x| x.is_finite()).ok_or_else(|| TaskFileError::Number {
+                    line,
+                    column: c + 1,
+                    name: NAMES[c],
+                    text: text.to_string(),
+                })?;
             }
             if let Some(&prev) = times.last() {
                 if v[0] <= prev {

@@ -665,7 +665,10 @@ mod tests {
     fn integral_action_rejects_a_constant_disturbance() {
         let model = planar2();
         let id0 = hold_against_disturbance(&mut InverseDynamics::new(&model, IdGains::default()), 20.0);
-        let id_i = hold_against_disturbance(&mut InverseDynamics::new(&model, IdGains { ki: 5000.0, ..IdGains::default() }), 20.0);
+        let id_i = hold_against_disturbance(
+            &mut InverseDynamics::new(&model, IdGains { ki: 5000.0, ..IdGains::default() }),
+            20.0,
+        );
         let mut g = PbGains::default_for(2);
         let pb0 = hold_against_disturbance(&mut PassivityBased::new(&model, g, FrictionGuess::Nominal), 20.0);
         g.ki = [200.0; MAX_DOF];
@@ -766,8 +769,13 @@ mod tests {
         let model = planar2();
         let n = 2;
         let id = closed_loop(&model, &mut InverseDynamics::new(&model, IdGains::default()), 6.0);
-        let pb = closed_loop(&model, &mut PassivityBased::new(&model, PbGains::default_for(n), FrictionGuess::Nominal), 6.0);
-        let afc = closed_loop(&model, &mut PassivityBasedAfc::new(&model, PbGains::default_for(n), FrictionGuess::Nominal), 6.0);
+        let pb =
+            closed_loop(&model, &mut PassivityBased::new(&model, PbGains::default_for(n), FrictionGuess::Nominal), 6.0);
+        let afc = closed_loop(
+            &model,
+            &mut PassivityBasedAfc::new(&model, PbGains::default_for(n), FrictionGuess::Nominal),
+            6.0,
+        );
         eprintln!("planar2 on its own model, b1 0–6 s: max ‖e‖ ID {id:.3e}, PB {pb:.3e}, PBAFC {afc:.3e} rad");
         assert!(id < 2e-3 && pb < 2e-3 && afc < 2e-3);
     }

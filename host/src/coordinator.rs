@@ -147,7 +147,8 @@ impl<B: CanBus> Link<B> {
 
     pub fn send(&mut self, m: &Message) -> Result<(), BusError> {
         let mut buf = [0u8; protocol::can::MAX_PAYLOAD];
-        let (id, len) = m.emit(&mut buf).map_err(|_| BusError::BadFrame { id: m.id(), len: 0, what: "message does not encode" })?;
+        let (id, len) =
+            m.emit(&mut buf).map_err(|_| BusError::BadFrame { id: m.id(), len: 0, what: "message does not encode" })?;
         self.bus.send(&Frame::new(id, &buf[..len], len > 8)?)
     }
 
@@ -170,7 +171,13 @@ impl<B: CanBus> Link<B> {
 
     /// Sends `m` and waits up to `timeout_us` for an answer `pick` accepts; repeats `m` up to
     /// `retries` times on no answer.
-    pub fn ask<T>(&mut self, m: &Message, timeout_us: u64, retries: u8, mut pick: impl FnMut(&Message) -> Option<T>) -> Result<Option<T>, BusError> {
+    pub fn ask<T>(
+        &mut self,
+        m: &Message,
+        timeout_us: u64,
+        retries: u8,
+        mut pick: impl FnMut(&Message) -> Option<T>,
+    ) -> Result<Option<T>, BusError> {
         self.flush()?;
         for _ in 0..=retries {
             self.send(m)?;
@@ -183,7 +190,11 @@ impl<B: CanBus> Link<B> {
 
     /// Waits up to `timeout_us` for a message `pick` accepts; messages it does not accept are
     /// dropped. `None` on timeout.
-    pub fn wait<T>(&mut self, timeout_us: u64, mut pick: impl FnMut(&Message) -> Option<T>) -> Result<Option<T>, BusError> {
+    pub fn wait<T>(
+        &mut self,
+        timeout_us: u64,
+        mut pick: impl FnMut(&Message) -> Option<T>,
+    ) -> Result<Option<T>, BusError> {
         let end = self.bus.now_us() + timeout_us;
         loop {
             self.fill()?;
@@ -218,7 +229,9 @@ fn walk<B: CanBus>(link: &mut Link<B>, opt: &Options) -> Result<Vec<Walked>, Dis
     loop {
         let index = found.len();
         let ident = link.ask(&Message::DiscoveryCommand(Command::Query), t, r, |m| match m {
-            Message::DiscoveryReply(Reply::Identify { serial, type_id, outputs }) => Some((*serial, *type_id, *outputs)),
+            Message::DiscoveryReply(Reply::Identify { serial, type_id, outputs }) => {
+                Some((*serial, *type_id, *outputs))
+            }
             _ => None,
         })?;
         let Some((serial, type_id, outputs)) = ident else {
@@ -242,19 +255,33 @@ fn walk<B: CanBus>(link: &mut Link<B>, opt: &Options) -> Result<Vec<Walked>, Dis
                 return Err(DiscoverError::Unexpected { index, serial, expected });
             }
         }
-        let node = u8::try_from(address).ok().and_then(NodeId::new).ok_or(DiscoverError::Addresses { index, serial })?;
+        let node =
+            u8::try_from(address).ok().and_then(NodeId::new).ok_or(DiscoverError::Addresses { index, serial })?;
         let joints = link
-            .ask(&Message::DiscoveryCommand(Command::Assign { serial, address: node, first_joint }), t, r, |m| match m {
-                Message::DiscoveryReply(Reply::AddressAck { serial: s, address: a, joints }) if *s == serial && *a == node => Some(*joints),
-                _ => None,
-            })?
+            .ask(
+                &Message::DiscoveryCommand(Command::Assign { serial, address: node, first_joint }),
+                t,
+                r,
+                |m| match m {
+                    Message::DiscoveryReply(Reply::AddressAck { serial: s, address: a, joints })
+                        if *s == serial && *a == node =>
+                    {
+                        Some(*joints)
+                    }
+                    _ => None,
+                },
+            )?
             .ok_or(DiscoverError::NoAnswer { index, serial, what: "address acknowledgement", timeout_us: t })?;
         let mut connector = None;
         for c in 0..outputs {
             let occupied = link
-                .ask(&Message::DiscoveryCommand(Command::EnableSuccessor { address: node, connector: c }), t, r, |m| match m {
-                    Message::DiscoveryReply(Reply::Successor { address: a, occupied, .. }) if *a == node => Some(*occupied),
-                    _ => None,
+                .ask(&Message::DiscoveryCommand(Command::EnableSuccessor { address: node, connector: c }), t, r, |m| {
+                    match m {
+                        Message::DiscoveryReply(Reply::Successor { address: a, occupied, .. }) if *a == node => {
+                            Some(*occupied)
+                        }
+                        _ => None,
+                    }
                 })?
                 .ok_or(DiscoverError::NoAnswer { index, serial, what: "successor report", timeout_us: t })?;
             if occupied & (1 << c) != 0 {
@@ -284,12 +311,21 @@ pub type Upload = (Vec<u8>, u32);
 /// stops answering; `Some(Err(code))` if it aborts. A block that stops short (a lost segment) is
 /// acknowledged up to its last in-order segment, so the module resends the rest, up to
 /// `retries` times in a row.
-pub fn upload<B: CanBus>(link: &mut Link<B>, address: NodeId, block_size: u8, timeout_us: u64, retries: u8) -> Result<Option<Result<Upload, u32>>, BusError> {
-    let init = link.ask(&Message::Request(address, Request::UploadInit { block_size }), timeout_us, retries, |m| match m {
-        Message::Response(a, Response::UploadInitAck { len, block_size }) if *a == address => Some(Ok((*len, *block_size))),
-        Message::Response(a, Response::Abort { code }) if *a == address => Some(Err(code.0)),
-        _ => None,
-    })?;
+pub fn upload<B: CanBus>(
+    link: &mut Link<B>,
+    address: NodeId,
+    block_size: u8,
+    timeout_us: u64,
+    retries: u8,
+) -> Result<Option<Result<Upload, u32>>, BusError> {
+    let init =
+        link.ask(&Message::Request(address, Request::UploadInit { block_size }), timeout_us, retries, |m| match m {
+            Message::Response(a, Response::UploadInitAck { len, block_size }) if *a == address => {
+                Some(Ok((*len, *block_size)))
+            }
+            Message::Response(a, Response::Abort { code }) if *a == address => Some(Err(code.0)),
+            _ => None,
+        })?;
     let (len, bs) = match init {
         None => return Ok(None),
         Some(Err(code)) => return Ok(Some(Err(code))),
@@ -355,24 +391,40 @@ pub fn upload<B: CanBus>(link: &mut Link<B>, address: NodeId, block_size: u8, ti
 }
 
 /// Checks one uploaded record: CRC, decode, serial, validation, joint count.
-pub fn check_record(index: usize, serial: u32, joints: u8, bytes: &[u8], crc: u32) -> Result<ModuleRecord, DiscoverError> {
+pub fn check_record(
+    index: usize,
+    serial: u32,
+    joints: u8,
+    bytes: &[u8],
+    crc: u32,
+) -> Result<ModuleRecord, DiscoverError> {
     let corrupt = |reason: String| DiscoverError::Corrupt { index, serial, reason };
     let actual = transfer_crc(bytes);
     if actual != crc {
-        return Err(corrupt(format!("transfer CRC {actual:#010x} of the {} uploaded bytes, the module reported {crc:#010x}", bytes.len())));
+        return Err(corrupt(format!(
+            "transfer CRC {actual:#010x} of the {} uploaded bytes, the module reported {crc:#010x}",
+            bytes.len()
+        )));
     }
     let record = protocol::decode(bytes).map_err(|e| corrupt(format!("does not decode: {e:?}")))?;
     if record.identity.serial != serial {
-        return Err(corrupt(format!("record holds serial {}, the module identified as {serial}", record.identity.serial)));
+        return Err(corrupt(format!(
+            "record holds serial {}, the module identified as {serial}",
+            record.identity.serial
+        )));
     }
     let mut problems = Vec::new();
     protocol::validate::validate_module(&record, Some(index), &mut |p| problems.push(p));
     if let Some(p) = problems.first() {
-        let more = if problems.len() > 1 { format!(" (and {} more problem(s))", problems.len() - 1) } else { String::new() };
+        let more =
+            if problems.len() > 1 { format!(" (and {} more problem(s))", problems.len() - 1) } else { String::new() };
         return Err(corrupt(format!("invalid: {p}{more}")));
     }
     if record.joint_count() != joints as usize {
-        return Err(corrupt(format!("{} joint(s) in the record, {joints} acknowledged at discovery", record.joint_count())));
+        return Err(corrupt(format!(
+            "{} joint(s) in the record, {joints} acknowledged at discovery",
+            record.joint_count()
+        )));
     }
     Ok(record)
 }
@@ -433,28 +485,57 @@ fn abort_name(code: u32) -> &'static str {
 /// compares it byte for byte with what was sent (read-back). The module must be pre-operational
 /// with its drive disabled (else the unlock is aborted with `STATE`). Returns the record read back.
 /// On any failure after the unlock, service mode is locked again (best effort).
-pub fn write_record<B: CanBus>(link: &mut Link<B>, m: &Discovered, record: &ModuleRecord, opt: &Options) -> Result<ModuleRecord, WriteError> {
+pub fn write_record<B: CanBus>(
+    link: &mut Link<B>,
+    m: &Discovered,
+    record: &ModuleRecord,
+    opt: &Options,
+) -> Result<ModuleRecord, WriteError> {
     let (index, serial, address) = (m.index, m.serial, m.address);
     let mut buf = [0u8; protocol::MAX_RECORD_LEN];
-    let len = protocol::encode(record, &mut buf).map_err(|e| WriteError::Encode { index, serial, reason: format!("{e:?}") })?;
+    let len = protocol::encode(record, &mut buf).map_err(|e| WriteError::Encode {
+        index,
+        serial,
+        reason: format!("{e:?}"),
+    })?;
     let bytes = &buf[..len];
     let r = write_locked(link, m, bytes, opt);
-    let lock = link.ask(&Message::Request(address, Request::ServiceLock), opt.timeout_us, opt.retries, |msg| match msg {
-        Message::Response(a, Response::ServiceAck { op: protocol::can::transfer::ServiceOp::Lock, .. }) if *a == address => Some(()),
-        _ => None,
-    });
+    let lock =
+        link.ask(&Message::Request(address, Request::ServiceLock), opt.timeout_us, opt.retries, |msg| match msg {
+            Message::Response(a, Response::ServiceAck { op: protocol::can::transfer::ServiceOp::Lock, .. })
+                if *a == address =>
+            {
+                Some(())
+            }
+            _ => None,
+        });
     r?;
-    lock?.ok_or(WriteError::NoAnswer { index, serial, what: "service lock acknowledgement", timeout_us: opt.timeout_us })?;
+    lock?.ok_or(WriteError::NoAnswer {
+        index,
+        serial,
+        what: "service lock acknowledgement",
+        timeout_us: opt.timeout_us,
+    })?;
     // Read-back: upload what the module now holds.
     let (back, crc) = match upload(link, address, opt.block_size, opt.timeout_us, opt.retries)? {
-        None => return Err(WriteError::NoAnswer { index, serial, what: "read-back upload", timeout_us: opt.timeout_us }),
+        None => {
+            return Err(WriteError::NoAnswer { index, serial, what: "read-back upload", timeout_us: opt.timeout_us })
+        }
         Some(Err(code)) => return Err(WriteError::Aborted { index, serial, step: "read-back upload", code }),
         Some(Ok(x)) => x,
     };
     if back != bytes {
-        return Err(WriteError::ReadBack { index, serial, reason: format!("{} bytes read back differ from the {} written", back.len(), bytes.len()) });
+        return Err(WriteError::ReadBack {
+            index,
+            serial,
+            reason: format!("{} bytes read back differ from the {} written", back.len(), bytes.len()),
+        });
     }
-    check_record(index, serial, m.joints, &back, crc).map_err(|e| WriteError::ReadBack { index, serial, reason: e.to_string() })
+    check_record(index, serial, m.joints, &back, crc).map_err(|e| WriteError::ReadBack {
+        index,
+        serial,
+        reason: e.to_string(),
+    })
 }
 
 fn write_locked<B: CanBus>(link: &mut Link<B>, m: &Discovered, bytes: &[u8], opt: &Options) -> Result<(), WriteError> {
@@ -464,11 +545,16 @@ fn write_locked<B: CanBus>(link: &mut Link<B>, m: &Discovered, bytes: &[u8], opt
     let aborted = |step, code: u32| WriteError::Aborted { index, serial, step, code };
     let crc = transfer_crc(bytes);
     // Unlock.
-    let unlock = link.ask(&Message::Request(address, Request::ServiceUnlock { key: service_key(serial) }), t, r, |msg| match msg {
-        Message::Response(a, Response::ServiceAck { op: ServiceOp::Unlock, .. }) if *a == address => Some(Ok(())),
-        Message::Response(a, Response::Abort { code }) if *a == address => Some(Err(code.0)),
-        _ => None,
-    })?;
+    let unlock = link.ask(
+        &Message::Request(address, Request::ServiceUnlock { key: service_key(serial) }),
+        t,
+        r,
+        |msg| match msg {
+            Message::Response(a, Response::ServiceAck { op: ServiceOp::Unlock, .. }) if *a == address => Some(Ok(())),
+            Message::Response(a, Response::Abort { code }) if *a == address => Some(Err(code.0)),
+            _ => None,
+        },
+    )?;
     unlock.ok_or(no("service unlock acknowledgement"))?.map_err(|c| aborted("service unlock", c))?;
     // Download, restarted from the init when a block is not acknowledged.
     let mut attempts = 0;
@@ -477,11 +563,18 @@ fn write_locked<B: CanBus>(link: &mut Link<B>, m: &Discovered, bytes: &[u8], opt
         if attempts > r as usize + 1 {
             return Err(no("download block acknowledgement"));
         }
-        let init = link.ask(&Message::Request(address, Request::DownloadInit { len: bytes.len() as u16, block_size: opt.block_size }), t, r, |msg| match msg {
-            Message::Response(a, Response::DownloadInitAck { block_size }) if *a == address => Some(Ok(*block_size)),
-            Message::Response(a, Response::Abort { code }) if *a == address => Some(Err(code.0)),
-            _ => None,
-        })?;
+        let init = link.ask(
+            &Message::Request(address, Request::DownloadInit { len: bytes.len() as u16, block_size: opt.block_size }),
+            t,
+            r,
+            |msg| match msg {
+                Message::Response(a, Response::DownloadInitAck { block_size }) if *a == address => {
+                    Some(Ok(*block_size))
+                }
+                Message::Response(a, Response::Abort { code }) if *a == address => Some(Err(code.0)),
+                _ => None,
+            },
+        )?;
         let bs = init.ok_or(no("download init acknowledgement"))?.map_err(|c| aborted("download init", c))?;
         let mut seg = Segmenter::new(bytes, bs).map_err(|c| aborted("download init", c.0))?;
         loop {
@@ -491,7 +584,9 @@ fn write_locked<B: CanBus>(link: &mut Link<B>, m: &Discovered, bytes: &[u8], opt
                 link.send(&Message::DownloadSegment(address, s))?;
             }
             let ack = link.wait(t, |msg| match msg {
-                Message::Response(a, Response::BlockAck { ack_seq, block_size }) if *a == address => Some(Ok((*ack_seq, *block_size))),
+                Message::Response(a, Response::BlockAck { ack_seq, block_size }) if *a == address => {
+                    Some(Ok((*ack_seq, *block_size)))
+                }
                 Message::Response(a, Response::Abort { code }) if *a == address => Some(Err(code.0)),
                 _ => None,
             })?;
@@ -513,13 +608,19 @@ fn write_locked<B: CanBus>(link: &mut Link<B>, m: &Discovered, bytes: &[u8], opt
     })?;
     end.ok_or(no("download end acknowledgement"))?.map_err(|c| aborted("download end", c))?;
     let commit = link.ask(&Message::Request(address, Request::ServiceCommit { crc }), t, r, |msg| match msg {
-        Message::Response(a, Response::ServiceAck { op: ServiceOp::Commit, crc: c, .. }) if *a == address => Some(Ok(*c)),
+        Message::Response(a, Response::ServiceAck { op: ServiceOp::Commit, crc: c, .. }) if *a == address => {
+            Some(Ok(*c))
+        }
         Message::Response(a, Response::Abort { code }) if *a == address => Some(Err(code.0)),
         _ => None,
     })?;
     let flashed = commit.ok_or(no("service commit acknowledgement"))?.map_err(|c| aborted("service commit", c))?;
     if flashed != crc {
-        return Err(WriteError::ReadBack { index, serial, reason: format!("the module reports CRC {flashed:#010x} of its flash, {crc:#010x} was written") });
+        return Err(WriteError::ReadBack {
+            index,
+            serial,
+            reason: format!("the module reports CRC {flashed:#010x} of its flash, {crc:#010x} was written"),
+        });
     }
     Ok(())
 }
@@ -551,7 +652,12 @@ pub fn discover<B: CanBus>(link: &mut Link<B>, opt: &Options) -> Result<Discover
                 // mismatch is reported by `check_record`.
                 Some(Ok((b, c))) if transfer_crc(&b) == c || attempt >= opt.retries => break (b, c),
                 Some(Ok(_)) => DiscoverError::Corrupt { index, serial: w.serial, reason: "transfer CRC".into() },
-                None => DiscoverError::NoAnswer { index, serial: w.serial, what: "record upload", timeout_us: opt.timeout_us },
+                None => DiscoverError::NoAnswer {
+                    index,
+                    serial: w.serial,
+                    what: "record upload",
+                    timeout_us: opt.timeout_us,
+                },
                 Some(Err(code)) => DiscoverError::Aborted { index, serial: w.serial, code },
             };
             attempt += 1;
@@ -564,7 +670,11 @@ pub fn discover<B: CanBus>(link: &mut Link<B>, opt: &Options) -> Result<Discover
             let mut problems = Vec::new();
             protocol::validate::validate_connector(&record, c as usize, Some(index), &mut |p| problems.push(p));
             if let Some(p) = problems.first() {
-                return Err(DiscoverError::Corrupt { index, serial: w.serial, reason: format!("successor on connector {c}: {p}") });
+                return Err(DiscoverError::Corrupt {
+                    index,
+                    serial: w.serial,
+                    reason: format!("successor on connector {c}: {p}"),
+                });
             }
         }
         modules.push(Discovered {
@@ -581,7 +691,10 @@ pub fn discover<B: CanBus>(link: &mut Link<B>, opt: &Options) -> Result<Discover
     }
     let instances: Vec<ModuleInstance> = modules
         .iter()
-        .map(|m| ModuleInstance { data: m.record.map(&|x: f32| x as f64) as ModuleData<f64>, connector: m.connector.unwrap_or(0) as usize })
+        .map(|m| ModuleInstance {
+            data: m.record.map(&|x: f32| x as f64) as ModuleData<f64>,
+            connector: m.connector.unwrap_or(0) as usize,
+        })
         .collect();
     let synthesis = synthesize(&instances)?;
     Ok(Discovery { modules, instances, synthesis })
@@ -631,9 +744,15 @@ mod tests {
         // checked while writing this; four here).
         let faults = Faults { drop_prob: 0.03, ..Faults::default() };
         for seed in [7, 21, 24, 37] {
-            let emu = Emulator::with_medium(&a, EmulatorOptions::default(), FaultInjector::new(sim::bus::Ideal, faults, seed)).unwrap();
+            let emu = Emulator::with_medium(
+                &a,
+                EmulatorOptions::default(),
+                FaultInjector::new(sim::bus::Ideal, faults, seed),
+            )
+            .unwrap();
             let mut link = Link::new(EmuBus::new(emu), 100);
-            let d = discover(&mut link, &Options { retries: 5, ..opts(Some(m.len())) }).unwrap_or_else(|e| panic!("seed {seed}: {e}"));
+            let d = discover(&mut link, &Options { retries: 5, ..opts(Some(m.len())) })
+                .unwrap_or_else(|e| panic!("seed {seed}: {e}"));
             assert_eq!(d.dof(), 5);
             for (f, c) in d.modules.iter().zip(&m) {
                 assert_eq!(f.record, c.data.map(&|x: f64| x as f32));
@@ -650,7 +769,10 @@ mod tests {
         bus.emulator_mut().unplug(m.len() - 2);
         let mut link = Link::new(bus, 100);
         let e = discover(&mut link, &opts(Some(m.len()))).unwrap_err();
-        assert!(matches!(e, DiscoverError::Missing { found, expected } if found == m.len() - 2 && expected == m.len()), "{e}");
+        assert!(
+            matches!(e, DiscoverError::Missing { found, expected } if found == m.len() - 2 && expected == m.len()),
+            "{e}"
+        );
         // Without an expected count, the shorter chain is what there is.
         let m2 = asm("kit/IV");
         let mut bus = emulate(&m2, EmulatorOptions::default()).unwrap();
@@ -664,7 +786,8 @@ mod tests {
     #[test]
     fn a_duplicate_serial_names_both_modules() {
         let m = asm("kit/III");
-        let mut a: Vec<_> = m.iter().enumerate().map(|(k, i)| (i.data.clone(), i.connector, sim_serial(i, k))).collect();
+        let mut a: Vec<_> =
+            m.iter().enumerate().map(|(k, i)| (i.data.clone(), i.connector, sim_serial(i, k))).collect();
         a[2].2 = a[0].2;
         let mut link = Link::new(EmuBus::new(Emulator::new(&a, EmulatorOptions::default()).unwrap()), 100);
         let e = discover(&mut link, &opts(None)).unwrap_err();
@@ -676,7 +799,12 @@ mod tests {
     fn a_silent_module_is_named() {
         let m = asm("kit/III");
         let a: Vec<_> = m.iter().enumerate().map(|(k, i)| (i.data.clone(), i.connector, sim_serial(i, k))).collect();
-        let emu = Emulator::with_medium(&a, EmulatorOptions::default(), FaultInjector::new(sim::bus::Ideal, Faults::default(), 1)).unwrap();
+        let emu = Emulator::with_medium(
+            &a,
+            EmulatorOptions::default(),
+            FaultInjector::new(sim::bus::Ideal, Faults::default(), 1),
+        )
+        .unwrap();
         // Module 1 (bus node 1) is bus-off from the start: plugged, enabled, but never heard.
         emu.bus().with_medium(|f| f.bus_off(1, 0));
         let mut link = Link::new(EmuBus::new(emu), 100);
@@ -688,15 +816,23 @@ mod tests {
     #[test]
     fn a_corrupt_record_names_the_module_and_serial() {
         let m = asm("kit/III");
-        let mut a: Vec<_> = m.iter().enumerate().map(|(k, i)| (i.data.clone(), i.connector, sim_serial(i, k))).collect();
+        let mut a: Vec<_> =
+            m.iter().enumerate().map(|(k, i)| (i.data.clone(), i.connector, sim_serial(i, k))).collect();
         // Flash an invalid record into module 1 (the plant does not use the velocity limit; the
         // validation rejects a negative one).
-        let protocol::Unit::Joint { limits, .. } = a[1].0.units.iter_mut().find(|u| matches!(u, protocol::Unit::Joint { .. })).unwrap() else { unreachable!() };
+        let protocol::Unit::Joint { limits, .. } =
+            a[1].0.units.iter_mut().find(|u| matches!(u, protocol::Unit::Joint { .. })).unwrap()
+        else {
+            unreachable!()
+        };
         limits.velocity_max = -1.0;
         let serial = a[1].2;
         let mut link = Link::new(EmuBus::new(Emulator::new(&a, EmulatorOptions::default()).unwrap()), 100);
         let e = discover(&mut link, &opts(None)).unwrap_err();
-        assert!(matches!(&e, DiscoverError::Corrupt { index: 1, serial: s, reason } if *s == serial && reason.contains("invalid")), "{e}");
+        assert!(
+            matches!(&e, DiscoverError::Corrupt { index: 1, serial: s, reason } if *s == serial && reason.contains("invalid")),
+            "{e}"
+        );
         assert!(e.to_string().contains(&format!("module 1 (serial {serial})")), "{e}");
     }
 
@@ -711,7 +847,8 @@ mod tests {
         let j = rec.joint_count() as u8;
         assert_eq!(check_record(0, 7, j, bytes, transfer_crc(bytes)).unwrap(), rec);
         let crc = |e: DiscoverError| e.to_string();
-        assert!(crc(check_record(3, 7, j, bytes, transfer_crc(bytes) ^ 1).unwrap_err()).contains("module 3 (serial 7): transfer CRC"));
+        assert!(crc(check_record(3, 7, j, bytes, transfer_crc(bytes) ^ 1).unwrap_err())
+            .contains("module 3 (serial 7): transfer CRC"));
         let mut flipped = bytes.to_vec();
         flipped[n / 2] ^= 0x40;
         let c = transfer_crc(&flipped);
@@ -746,7 +883,11 @@ mod tests {
         link.bus_mut().wait_us(5_000);
         let e = write_record(&mut link, target, &rec, &opt).unwrap_err();
         assert!(matches!(e, WriteError::Aborted { index: 1, step: "service unlock", .. }), "{e}");
-        assert!(e.to_string().contains(&format!("module 1 (serial {})", target.serial)) && e.to_string().contains("pre-operational"), "{e}");
+        assert!(
+            e.to_string().contains(&format!("module 1 (serial {})", target.serial))
+                && e.to_string().contains("pre-operational"),
+            "{e}"
+        );
         // After reset_chain the chain is discovered again, with the new record.
         reset_chain(&mut link).unwrap();
         let again = discover(&mut link, &opt).unwrap();

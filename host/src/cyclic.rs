@@ -37,7 +37,10 @@
 use crate::bus::{BusError, CanBus, Frame};
 use crate::coordinator::Discovery;
 use crate::model::MAX_DOF;
-use protocol::can::cyclic::{setpoint_from_fraction, ClassicCommand, DriveControl, DriveState, FdCommand, Feedback, Sync, JOINTS_PER_CLASSIC_COMMAND, POSITION_LSB, VELOCITY_LSB};
+use protocol::can::cyclic::{
+    setpoint_from_fraction, ClassicCommand, DriveControl, DriveState, FdCommand, Feedback, Sync,
+    JOINTS_PER_CLASSIC_COMMAND, POSITION_LSB, VELOCITY_LSB,
+};
 use protocol::can::discovery::{Command, Reply};
 use protocol::can::ids::NodeId;
 use protocol::can::nmt::{ErrorCode, NmtCommand, NmtCs, NmtState, HEARTBEAT_PERIOD_MS};
@@ -229,7 +232,9 @@ impl Cyclic {
                 let node = NodeId::new(m.address.get() + j).ok_or(CyclicError::TooManyJoints)?;
                 let i = joints.len();
                 let tm = *torque_max.get(i).ok_or(CyclicError::Dof { model: torque_max.len(), found: d.dof() })?;
-                joints.push(JointSlot { node, module: k, torque_max: tm, counts: 0, last_raw: 0, seen: false }).map_err(|_| CyclicError::TooManyJoints)?;
+                joints
+                    .push(JointSlot { node, module: k, torque_max: tm, counts: 0, last_raw: 0, seen: false })
+                    .map_err(|_| CyclicError::TooManyJoints)?;
             }
         }
         if joints.len() != torque_max.len() {
@@ -294,7 +299,8 @@ impl Cyclic {
 
     fn send<B: CanBus>(&mut self, bus: &mut B, m: &Message) -> Result<(), BusError> {
         let mut buf = [0u8; protocol::can::MAX_PAYLOAD];
-        let (id, len) = m.emit(&mut buf).map_err(|_| BusError::BadFrame { id: m.id(), len: 0, what: "message does not encode" })?;
+        let (id, len) =
+            m.emit(&mut buf).map_err(|_| BusError::BadFrame { id: m.id(), len: 0, what: "message does not encode" })?;
         bus.send(&Frame::new(id, &buf[..len], len > 8)?)
     }
 
@@ -381,7 +387,10 @@ impl Cyclic {
         self.qd[i] = fb.velocity as f64 * VELOCITY_LSB;
         let was = self.drive[i].replace(fb.drive);
         self.fresh[i] = true;
-        if self.supervise_drives && was == Some(DriveState::OperationEnabled) && fb.drive != DriveState::OperationEnabled {
+        if self.supervise_drives
+            && was == Some(DriveState::OperationEnabled)
+            && fb.drive != DriveState::OperationEnabled
+        {
             self.event(Event::DriveDisabled { joint: i, state: fb.drive });
         }
     }
@@ -441,7 +450,8 @@ impl Cyclic {
             let hb_lost = now_us.saturating_sub(self.modules[k].last_heartbeat_us) > self.opt.heartbeat_timeout_us;
             if silent >= self.opt.lost_after || hb_lost {
                 self.modules[k].lost = true;
-                let cycles = if hb_lost { (self.opt.heartbeat_timeout_us / self.opt.period_us.max(1)) as u32 } else { silent };
+                let cycles =
+                    if hb_lost { (self.opt.heartbeat_timeout_us / self.opt.period_us.max(1)) as u32 } else { silent };
                 self.event(Event::Lost { module: k, serial: m.serial, cycles });
             }
         }
@@ -502,7 +512,12 @@ impl Cyclic {
     /// reports operation enabled, at most `timeout_us`; a module still lagging after 20 ms gets
     /// its missing step again (the broadcasts may be lost). Drives that never enable are named,
     /// with any emergency their module sent.
-    pub fn enable<B: CanBus>(&mut self, bus: &mut B, timeout_us: u64, mut hold: impl FnMut(&[f64], &[f64], &mut [f64])) -> Result<(), CyclicError> {
+    pub fn enable<B: CanBus>(
+        &mut self,
+        bus: &mut B,
+        timeout_us: u64,
+        mut hold: impl FnMut(&[f64], &[f64], &mut [f64]),
+    ) -> Result<(), CyclicError> {
         self.drain(bus)?;
         self.nmt(bus, NmtCs::Start)?;
         self.drive_control(bus, DriveControl::Shutdown)?;
@@ -548,12 +563,27 @@ impl Cyclic {
             if bus.now_us() - start > timeout_us {
                 if !ever_complete {
                     let missing = (0..n).filter(|&i| !self.fresh[i]).count();
-                    return Err(CyclicError::FeedbackIncomplete { joints: n, deadline_us: self.opt.deadline_us, cycles: self.stats.cycles, missing });
+                    return Err(CyclicError::FeedbackIncomplete {
+                        joints: n,
+                        deadline_us: self.opt.deadline_us,
+                        cycles: self.stats.cycles,
+                        missing,
+                    });
                 }
                 let joint = (0..n).find(|&i| self.drive[i] != Some(DriveState::OperationEnabled)).unwrap_or(0);
                 let module = if n > 0 { self.joints[joint].module } else { 0 };
-                let why: String = emergencies.iter().filter(|e| matches!(e, Event::Emergency { module: m, .. } if *m == module)).map(|e| format!("; {e}")).collect();
-                return Err(CyclicError::EnableFailed { joint: joint + 1, module, state: self.drive[joint], timeout_ms: timeout_us / 1000, why });
+                let why: String = emergencies
+                    .iter()
+                    .filter(|e| matches!(e, Event::Emergency { module: m, .. } if *m == module))
+                    .map(|e| format!("; {e}"))
+                    .collect();
+                return Err(CyclicError::EnableFailed {
+                    joint: joint + 1,
+                    module,
+                    state: self.drive[joint],
+                    timeout_ms: timeout_us / 1000,
+                    why,
+                });
             }
             self.wait_next(bus)?;
         }
@@ -564,7 +594,11 @@ impl Cyclic {
     /// operation (ready to switch on).
     fn retry_enable<B: CanBus>(&mut self, bus: &mut B, enable: bool) -> Result<(), BusError> {
         for k in 0..self.modules.len() {
-            let Some(i) = (0..self.joints.len()).find(|&i| self.joints[i].module == k && self.drive[i] != Some(DriveState::OperationEnabled)) else { continue };
+            let Some(i) = (0..self.joints.len())
+                .find(|&i| self.joints[i].module == k && self.drive[i] != Some(DriveState::OperationEnabled))
+            else {
+                continue;
+            };
             let Some(node) = NodeId::new(self.modules[k].first_node) else { continue };
             match self.drive[i] {
                 None => self.send(bus, &Message::Nmt(NmtCommand { cs: NmtCs::Start, node: Some(node) }))?,
@@ -574,7 +608,9 @@ impl Cyclic {
                         self.send(bus, &Message::DriveControl(Some(node), DriveControl::EnableOperation))?;
                     }
                 }
-                Some(DriveState::ReadyToSwitchOn) if enable => self.send(bus, &Message::DriveControl(Some(node), DriveControl::EnableOperation))?,
+                Some(DriveState::ReadyToSwitchOn) if enable => {
+                    self.send(bus, &Message::DriveControl(Some(node), DriveControl::EnableOperation))?
+                }
                 _ => {}
             }
         }
@@ -594,7 +630,10 @@ impl Cyclic {
             self.collect(bus)?;
             let n = self.dof();
             self.command(bus, &zero[..n])?;
-            let settled = (0..n).all(|i| self.joints_module_lost(i) || !matches!(self.drive[i], Some(DriveState::OperationEnabled) | Some(DriveState::QuickStopActive)));
+            let settled = (0..n).all(|i| {
+                self.joints_module_lost(i)
+                    || !matches!(self.drive[i], Some(DriveState::OperationEnabled) | Some(DriveState::QuickStopActive))
+            });
             self.wait_next(bus)?;
             if settled {
                 break;

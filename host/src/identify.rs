@@ -365,7 +365,8 @@ pub fn identify_joint_with(
     if phi.len() < NEED {
         return Err(IdentifyError::TooFewSamples { joint, got: phi.len(), need: NEED });
     }
-    let (theta, _cond) = least_squares3(&phi, &b).map_err(|condition| IdentifyError::RankDeficient { joint, condition })?;
+    let (theta, _cond) =
+        least_squares3(&phi, &b).map_err(|condition| IdentifyError::RankDeficient { joint, condition })?;
     let ss: f64 = phi
         .iter()
         .zip(&b)
@@ -440,7 +441,12 @@ pub fn check_model(model: &Model, samples: &[Sample], dt: f64) -> Result<ModelCh
 /// literal sign, the sign of a filtered creeping velocity (|q̇| ~ 1e-6 rad/s) switched the full
 /// ±β_c on and off: on the emulator with the rest-to-rest Tab. B.1 motion and a perfect model the
 /// check then reported up to 17 % (joint 5, β_c = 2.1 N·m; measured), all of it from the rests.
-pub fn check_model_with(model: &Model, samples: &[Sample], dt: f64, options: &Options) -> Result<ModelCheck, IdentifyError> {
+pub fn check_model_with(
+    model: &Model,
+    samples: &[Sample],
+    dt: f64,
+    options: &Options,
+) -> Result<ModelCheck, IdentifyError> {
     const NEED: usize = 10;
     let n = model.dof();
     if samples.len() < NEED {
@@ -484,7 +490,13 @@ pub fn check_model_with(model: &Model, samples: &[Sample], dt: f64, options: &Op
     let joints = (0..n)
         .map(|j| {
             let (d, a) = ((sd[j] / m).sqrt(), (sa[j] / m).sqrt());
-            let relative = if a > 0.0 { d / a } else if d == 0.0 { 0.0 } else { f64::INFINITY };
+            let relative = if a > 0.0 {
+                d / a
+            } else if d == 0.0 {
+                0.0
+            } else {
+                f64::INFINITY
+            };
             JointCheck { joint: j, rms_diff: d, rms_applied: a, relative }
         })
         .collect();
@@ -769,7 +781,13 @@ pub fn run_identification<B: crate::bus::CanBus>(
     }
     let dt = crate::cyclic::CyclicOptions::for_rate(options.rate_hz, options.fd).period_us as f64 * 1e-6;
     let identified = identify_joint_with(&model, &samples, joint, dt, &options.identify)?;
-    Ok(BusIdentification { identified, record_drive: model.links[joint].drive, discovery, report, samples: samples.len() })
+    Ok(BusIdentification {
+        identified,
+        record_drive: model.links[joint].drive,
+        discovery,
+        report,
+        samples: samples.len(),
+    })
 }
 
 /// The record of discovered module holding joint `joint` (0-based) with that joint's drive
@@ -789,7 +807,12 @@ pub fn record_with_drive(
         .ok_or(IdentifyError::JointOutOfRange { joint, dof })?;
     let k = joint - m.first_joint as usize;
     let mut rec = m.record.clone();
-    let unit = rec.units.iter_mut().filter(|u| matches!(u, protocol::Unit::Joint { .. })).nth(k).ok_or(IdentifyError::JointOutOfRange { joint, dof })?;
+    let unit = rec
+        .units
+        .iter_mut()
+        .filter(|u| matches!(u, protocol::Unit::Joint { .. }))
+        .nth(k)
+        .ok_or(IdentifyError::JointOutOfRange { joint, dof })?;
     let protocol::Unit::Joint { unit, bounds, .. } = unit else { unreachable!() };
     let d = &mut unit.drive;
     d.rotor_inertia = drive.rotor_inertia as f32;
@@ -822,7 +845,15 @@ pub fn write_identified<B: crate::bus::CanBus>(
     use protocol::can::nmt::{NmtCommand, NmtCs};
     use protocol::can::Message;
     let joint = id.joint;
-    let drive = id.to_drive(discovery.synthesis.model.links.get(joint).ok_or(IdentifyError::JointOutOfRange { joint, dof: discovery.dof() })?.drive);
+    let drive = id.to_drive(
+        discovery
+            .synthesis
+            .model
+            .links
+            .get(joint)
+            .ok_or(IdentifyError::JointOutOfRange { joint, dof: discovery.dof() })?
+            .drive,
+    );
     let (k, rec) = record_with_drive(discovery, joint, &drive)?;
     let m = &discovery.modules[k];
     link.send(&Message::Nmt(NmtCommand { cs: NmtCs::EnterPreOperational, node: Some(m.address) }))?;
@@ -973,6 +1004,9 @@ mod tests {
         assert!(matches!(e, IdentifyError::RankDeficient { joint: 3, .. }), "{e:?}");
         assert!(e.to_string().contains("joint 3"));
         assert!(identify_joint(&model, &mv, 3, 0.0).is_err());
-        assert!(matches!(identify_joint(&model, &vec![Sample::zero(2); 100], 0, 1e-3), Err(IdentifyError::DofMismatch { .. })));
+        assert!(matches!(
+            identify_joint(&model, &vec![Sample::zero(2); 100], 0, 1e-3),
+            Err(IdentifyError::DofMismatch { .. })
+        ));
     }
 }

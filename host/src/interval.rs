@@ -44,7 +44,11 @@ fn add_down(a: f64, b: f64) -> f64 {
     if s == f64::INFINITY {
         return f64::MAX;
     }
-    if two_sum_err(a, b, s) < 0.0 { down(s) } else { s }
+    if two_sum_err(a, b, s) < 0.0 {
+        down(s)
+    } else {
+        s
+    }
 }
 #[inline]
 fn add_up(a: f64, b: f64) -> f64 {
@@ -52,7 +56,11 @@ fn add_up(a: f64, b: f64) -> f64 {
     if s == f64::NEG_INFINITY {
         return f64::MIN;
     }
-    if two_sum_err(a, b, s) > 0.0 { up(s) } else { s }
+    if two_sum_err(a, b, s) > 0.0 {
+        up(s)
+    } else {
+        s
+    }
 }
 /// (a·b rounded down, a·b rounded up); 0·∞ is taken as 0 (the limit for bounded members).
 #[inline]
@@ -164,7 +172,12 @@ impl Neg for Interval {
 impl Mul for Interval {
     type Output = Interval;
     fn mul(self, r: Interval) -> Interval {
-        let p = [mul_bounds(self.lo, r.lo), mul_bounds(self.lo, r.hi), mul_bounds(self.hi, r.lo), mul_bounds(self.hi, r.hi)];
+        let p = [
+            mul_bounds(self.lo, r.lo),
+            mul_bounds(self.lo, r.hi),
+            mul_bounds(self.hi, r.lo),
+            mul_bounds(self.hi, r.hi),
+        ];
         let lo = p.iter().map(|x| x.0).fold(f64::INFINITY, f64::min);
         let hi = p.iter().map(|x| x.1).fold(f64::NEG_INFINITY, f64::max);
         Interval { lo, hi }
@@ -177,7 +190,12 @@ impl Div for Interval {
         if r.lo <= 0.0 && r.hi >= 0.0 {
             return Interval::ENTIRE;
         }
-        let p = [div_bounds(self.lo, r.lo), div_bounds(self.lo, r.hi), div_bounds(self.hi, r.lo), div_bounds(self.hi, r.hi)];
+        let p = [
+            div_bounds(self.lo, r.lo),
+            div_bounds(self.lo, r.hi),
+            div_bounds(self.hi, r.lo),
+            div_bounds(self.hi, r.hi),
+        ];
         let lo = p.iter().map(|x| x.0).fold(f64::INFINITY, f64::min);
         let hi = p.iter().map(|x| x.1).fold(f64::NEG_INFINITY, f64::max);
         Interval { lo, hi }

@@ -117,9 +117,7 @@ pub fn jacobian_and_dot(model: &Model, q: &[f64], qd: &[f64]) -> (Jacobian, Jaco
                 let vd = zd.cross(&(pe - o[k])) + z[k].cross(&(pe_dot - odot[k]));
                 ([v.x, v.y, v.z, z[k].x, z[k].y, z[k].z], [vd.x, vd.y, vd.z, zd.x, zd.y, zd.z])
             }
-            JointType::Prismatic => {
-                ([z[k].x, z[k].y, z[k].z, 0.0, 0.0, 0.0], [zd.x, zd.y, zd.z, 0.0, 0.0, 0.0])
-            }
+            JointType::Prismatic => ([z[k].x, z[k].y, z[k].z, 0.0, 0.0, 0.0], [zd.x, zd.y, zd.z, 0.0, 0.0, 0.0]),
         };
         for r in 0..6 {
             j[(r, k)] = col[r];
@@ -166,7 +164,10 @@ mod tests {
     }
 
     fn rows() -> impl Strategy<Value = Vec<(bool, f64, f64, f64, f64)>> {
-        proptest::collection::vec((proptest::bool::weighted(0.25), -0.5..0.5f64, -3.2..3.2f64, -0.5..0.5f64, -3.2..3.2f64), 1..8)
+        proptest::collection::vec(
+            (proptest::bool::weighted(0.25), -0.5..0.5f64, -3.2..3.2f64, -0.5..0.5f64, -3.2..3.2f64),
+            1..8,
+        )
     }
 
     /// Twist of the tool from a finite difference of poses: linear velocity and angular velocity.

@@ -261,12 +261,8 @@ fn draw_file(path: &Path, title: &str, panels: &[Panel]) -> Result<(), PlotError
         match prep {
             Some(prep) => draw_panel(area, panel, prep).map_err(derr)?,
             None => {
-                area.draw(&Text::new(
-                    format!("{}: no data", panel.y_label),
-                    (20, 20),
-                    ("sans-serif", 16).into_font(),
-                ))
-                .map_err(|e| derr(e.to_string()))?;
+                area.draw(&Text::new(format!("{}: no data", panel.y_label), (20, 20), ("sans-serif", 16).into_font()))
+                    .map_err(|e| derr(e.to_string()))?;
             }
         }
     }
@@ -408,8 +404,14 @@ mod tests {
         let d = tmpdir("series");
         let p = d.join("cmp.svg");
         let a: Vec<_> = (0..100).map(|k| (k as f64, (k as f64).sin())).collect();
-        plot_series(&p, "controllers compared", "t [s]", "‖e‖ [rad]", &[("PD", a.clone()), ("ID", vec![(0.0, 0.0), (99.0, 0.0)])])
-            .unwrap();
+        plot_series(
+            &p,
+            "controllers compared",
+            "t [s]",
+            "‖e‖ [rad]",
+            &[("PD", a.clone()), ("ID", vec![(0.0, 0.0), (99.0, 0.0)])],
+        )
+        .unwrap();
         let s = check_svg(&p, "controllers compared");
         assert!(s.contains("PD") && s.contains("ID"));
         let p = d.join("flat.svg");

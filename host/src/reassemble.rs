@@ -140,9 +140,16 @@ fn parse_module(line: usize, pos: usize, s: &str) -> Result<NewModule, ScriptErr
     };
     let (cat, ty) = rest.split_once(':').ok_or_else(|| err(line, "module type", s, "expected CATALOG:TYPE"))?;
     let catalog = builtin_catalog(cat).ok_or_else(|| err(line, "catalog", cat, "no such built-in catalog"))?;
-    let m = catalog.module(ty).ok_or_else(|| err(line, "module type", ty, format!("no such module type in catalog `{cat}`")))?;
+    let m = catalog
+        .module(ty)
+        .ok_or_else(|| err(line, "module type", ty, format!("no such module type in catalog `{cat}`")))?;
     if connector >= m.data.connector_count() {
-        return Err(err(line, "connector", &connector.to_string(), format!("`{ty}` has {} output connector(s)", m.data.connector_count())));
+        return Err(err(
+            line,
+            "connector",
+            &connector.to_string(),
+            format!("`{ty}` has {} output connector(s)", m.data.connector_count()),
+        ));
     }
     let serial = serial.unwrap_or(0x5357_0000 | ((line as u32 & 0xFF) << 8) | (pos as u32 & 0xFF));
     let mut data = m.data.clone();
@@ -159,7 +166,10 @@ impl Script {
             let line = i + 1;
             // `#` also introduces a serial inside MOD: a comment starts at a `#` at the line start
             // or after whitespace.
-            let cut = raw.char_indices().find(|&(p, c)| c == '#' && raw[..p].chars().next_back().is_none_or(char::is_whitespace)).map_or(raw.len(), |(p, _)| p);
+            let cut = raw
+                .char_indices()
+                .find(|&(p, c)| c == '#' && raw[..p].chars().next_back().is_none_or(char::is_whitespace))
+                .map_or(raw.len(), |(p, _)| p);
             let body = &raw[..cut];
             let mut f = body.split_whitespace();
             let Some(t) = f.next() else { continue };
@@ -171,7 +181,9 @@ impl Script {
                 return Err(err(line, "time", t, format!("before the previous event's {last_t} s")));
             }
             last_t = t_s;
-            let verb = f.next().ok_or_else(|| err(line, "verb", "", "missing verb (unplug, plug, power-cycle, swap, replace)"))?;
+            let verb = f
+                .next()
+                .ok_or_else(|| err(line, "verb", "", "missing verb (unplug, plug, power-cycle, swap, replace)"))?;
             let action = match verb {
                 "unplug" => Action::Unplug(parse_index(line, f.next())?),
                 "plug" => match f.next() {
@@ -186,9 +198,15 @@ impl Script {
                 }
                 "replace" => {
                     let k = parse_index(line, f.next())?;
-                    let list = f.by_ref().enumerate().map(|(p, m)| parse_module(line, p, m)).collect::<Result<Vec<_>, _>>()?;
+                    let list =
+                        f.by_ref().enumerate().map(|(p, m)| parse_module(line, p, m)).collect::<Result<Vec<_>, _>>()?;
                     if list.is_empty() {
-                        return Err(err(line, "module type", "", "replace needs at least one CATALOG:TYPE (use unplug to shorten the chain)"));
+                        return Err(err(
+                            line,
+                            "module type",
+                            "",
+                            "replace needs at least one CATALOG:TYPE (use unplug to shorten the chain)",
+                        ));
                     }
                     Action::Replace(k, list)
                 }
@@ -205,7 +223,8 @@ impl Script {
 
     /// Reads and parses a script file (I/O errors as line 0).
     pub fn from_file(path: &std::path::Path) -> Result<Script, ScriptError> {
-        let text = std::fs::read_to_string(path).map_err(|e| err(0, "file", &path.display().to_string(), e.to_string()))?;
+        let text =
+            std::fs::read_to_string(path).map_err(|e| err(0, "file", &path.display().to_string(), e.to_string()))?;
         Script::parse(&text)
     }
 
@@ -314,7 +333,14 @@ mod tests {
         assert_eq!(e("1 swap 2 kit").field, "module type");
         assert!(e("1 unplug x").to_string().starts_with("line 1, module `x`"));
         // Total: arbitrary bytes never panic.
-        for t in ["\u{0}", "1e400 plug 1", "1 plug 99999999999999999999999", "# only\n#", "1 swap 1 :", "1 replace 0 kit:kit-base@#"] {
+        for t in [
+            "\u{0}",
+            "1e400 plug 1",
+            "1 plug 99999999999999999999999",
+            "# only\n#",
+            "1 swap 1 :",
+            "1 replace 0 kit:kit-base@#",
+        ] {
             let _ = Script::parse(t);
         }
         assert!(Script::parse("# only\n   \n").unwrap().events.is_empty());
@@ -324,7 +350,9 @@ mod tests {
     fn ticks_apply_events_in_time_order_on_the_emulator() {
         let m = crate::catalog::load_assembly("kit/V", None).unwrap().modules;
         let mut bus = crate::bus::emulate(&m, sim::emulator::EmulatorOptions::default()).unwrap();
-        let mut s = Script::parse("0.001 unplug 6\n0.002 plug all\n0.003 swap 2 kit:kit-link-straight\n0.004 unplug 42").unwrap();
+        let mut s =
+            Script::parse("0.001 unplug 6\n0.002 plug all\n0.003 swap 2 kit:kit-link-straight\n0.004 unplug 42")
+                .unwrap();
         assert_eq!(bus.emulator().plant_dof(), 6);
         s.tick(&mut bus, 0.0);
         assert!(s.log.is_empty());

@@ -28,17 +28,18 @@
 
 use crate::bus::CanBus;
 use crate::clik::{Clik, ClikGains, TaskReference, TaskTrajectory, TaskViaPoints, Whiteboard};
-use nalgebra::Vector3;
 use crate::control::{
-    DecentralizedPid, FrictionGuess, IdGains, InverseDynamics, JointController, PassivityBased, PassivityBasedAfc, PbGains, PidDesign,
+    DecentralizedPid, FrictionGuess, IdGains, InverseDynamics, JointController, PassivityBased, PassivityBasedAfc,
+    PbGains, PidDesign,
 };
 use crate::coordinator::{discover, DiscoverError, Discovery, Link, Options as DiscoverOptions};
-use crate::cyclic::{Cyclic, CyclicError, CyclicOptions, CycleStats, Event};
+use crate::cyclic::{CycleStats, Cyclic, CyclicError, CyclicOptions, Event};
 use crate::dynamics::{gravity, DynModel};
 use crate::kinematics::tool_frame;
 use crate::model::{Model, MAX_DOF};
 use crate::telemetry::{Sample as Telemetry, TaskSample};
 use crate::trajectory::{table_b1, table_b2, table_b3, table_b4, JointTrajectory, Sample, Sin2, ViaPoints};
+use nalgebra::Vector3;
 use std::time::Instant;
 
 /// Which joint-space controller (the CLI's `--controller`).
@@ -135,7 +136,9 @@ impl Gains {
         let g: Gains = toml::from_str(text).map_err(|e| e.to_string())?;
         let check = |name: &str, v: Option<f64>, zero_ok: bool| -> Result<(), String> {
             match v {
-                Some(x) if !x.is_finite() || x < 0.0 || (x == 0.0 && !zero_ok) => Err(format!("{name} = {x}: must be finite and {}", if zero_ok { "≥ 0" } else { "> 0" })),
+                Some(x) if !x.is_finite() || x < 0.0 || (x == 0.0 && !zero_ok) => {
+                    Err(format!("{name} = {x}: must be finite and {}", if zero_ok { "≥ 0" } else { "> 0" }))
+                }
                 _ => Ok(()),
             }
         };
@@ -153,7 +156,12 @@ impl Gains {
 }
 
 /// Builds the controller `kind` for `model` (gains from `gains`, else the defaults).
-pub fn make_controller(kind: ControllerKind, model: &Model, gains: &Gains, guess: FrictionGuess) -> Box<dyn JointController + Send> {
+pub fn make_controller(
+    kind: ControllerKind,
+    model: &Model,
+    gains: &Gains,
+    guess: FrictionGuess,
+) -> Box<dyn JointController + Send> {
     let n = model.dof();
     let pb = || {
         let d = PbGains::default_for(n);
@@ -165,7 +173,11 @@ pub fn make_controller(kind: ControllerKind, model: &Model, gains: &Gains, guess
     match kind {
         ControllerKind::Id => {
             let d = IdGains::default();
-            let g = IdGains { omega_n: gains.id.omega_n.unwrap_or(d.omega_n), zeta: gains.id.zeta.unwrap_or(d.zeta), ki: gains.id.ki.unwrap_or(d.ki) };
+            let g = IdGains {
+                omega_n: gains.id.omega_n.unwrap_or(d.omega_n),
+                zeta: gains.id.zeta.unwrap_or(d.zeta),
+                ki: gains.id.ki.unwrap_or(d.ki),
+            };
             let mut m = model.clone();
             if guess == FrictionGuess::Zero {
                 for l in &mut m.links {
@@ -323,12 +335,21 @@ impl TaskSpec {
             TaskSpec::Whiteboard => Ok((Box::new(Whiteboard::new(&tool_frame(model, q_guess), 1.0)), q_guess.to_vec())),
             TaskSpec::File(v) => {
                 let start = v.sample(0.0);
-                let rest = TaskReference { velocity: Vector3::zeros(), acceleration: Vector3::zeros(), angular_velocity: Vector3::zeros(), angular_acceleration: Vector3::zeros(), ..start };
+                let rest = TaskReference {
+                    velocity: Vector3::zeros(),
+                    acceleration: Vector3::zeros(),
+                    angular_velocity: Vector3::zeros(),
+                    angular_acceleration: Vector3::zeros(),
+                    ..start
+                };
                 let mut clik = Clik::new(model, q_guess, ClikGains::default());
                 let mut e = Default::default();
                 for _ in 0..20_000 {
                     e = clik.step(model, &rest, 1e-3);
-                    if e.position < 1e-7 && e.orientation < 1e-6 && clik.qd[..model.dof()].iter().all(|v| v.abs() < 1e-6) {
+                    if e.position < 1e-7
+                        && e.orientation < 1e-6
+                        && clik.qd[..model.dof()].iter().all(|v| v.abs() < 1e-6)
+                    {
                         break;
                     }
                 }
@@ -654,7 +675,9 @@ pub fn run<B: CanBus>(link: &mut Link<B>, spec: &RunSpec, hooks: &mut Hooks<'_, 
         // Quintic peak speed 1.875 Δ/t_f: each joint at most `approach_speed` and half its limit.
         let dist = (0..n).map(|j| (start.q()[j] - a[j]).abs()).fold(0.0, f64::max);
         let t_f = (0..n)
-            .map(|j| 1.875 * (start.q()[j] - a[j]).abs() / spec.approach_speed.min(0.5 * model.links[j].limits.velocity_max))
+            .map(|j| {
+                1.875 * (start.q()[j] - a[j]).abs() / spec.approach_speed.min(0.5 * model.links[j].limits.velocity_max)
+            })
             .fold(0.5, f64::max);
         let approach = if dist > 1e-3 { Some(Approach { a, b: *start.q(), t_f }) } else { None };
         let t_approach = approach.as_ref().map_or(0.0, |a| a.t_f);
@@ -674,7 +697,11 @@ pub fn run<B: CanBus>(link: &mut Link<B>, spec: &RunSpec, hooks: &mut Hooks<'_, 
             let complete = cyc.collect(bus)?;
             let t0 = Instant::now();
             let tracking = t_local >= t_approach;
-            let r = if tracking { ref_at(&mut reference, t_ref, &model, true) } else { (approach.as_ref().map(|a| a.sample(t_local)).unwrap_or(start), None) };
+            let r = if tracking {
+                ref_at(&mut reference, t_ref, &model, true)
+            } else {
+                (approach.as_ref().map(|a| a.sample(t_local)).unwrap_or(start), None)
+            };
             let sat = controller.step(cyc.q(), cyc.qd(), &r.0, dt, &mut tau[..n]);
             cyc.command(bus, &tau[..n])?;
             let compute = t0.elapsed().as_secs_f64() * 1e6;
@@ -701,8 +728,16 @@ pub fn run<B: CanBus>(link: &mut Link<B>, spec: &RunSpec, hooks: &mut Hooks<'_, 
                 let fk = tool_frame(&model, cyc.q());
                 let pos = fk.translation.vector;
                 let qv = fk.rotation.into_inner().coords;
-                let task_err = ((pos.x - pos_d[0]).powi(2) + (pos.y - pos_d[1]).powi(2) + (pos.z - pos_d[2]).powi(2)).sqrt();
-                s.task = Some(TaskSample { pos_d, quat_d, pos: [pos.x, pos.y, pos.z], quat: [qv[3], qv[0], qv[1], qv[2]], clik_pos_err: ik_p, clik_ori_err: ik_o });
+                let task_err =
+                    ((pos.x - pos_d[0]).powi(2) + (pos.y - pos_d[1]).powi(2) + (pos.z - pos_d[2]).powi(2)).sqrt();
+                s.task = Some(TaskSample {
+                    pos_d,
+                    quat_d,
+                    pos: [pos.x, pos.y, pos.z],
+                    quat: [qv[3], qv[0], qv[1], qv[2]],
+                    clik_pos_err: ik_p,
+                    clik_ori_err: ik_o,
+                });
                 if settled {
                     m.ik_pos = m.ik_pos.max(ik_p);
                     m.ik_ori = m.ik_ori.max(ik_o);
@@ -901,8 +936,11 @@ mod task_tests {
         let q = [-0.5, -1.1, 1.3, 0.1, -1.1, -1.3];
         let p0 = tool_frame(&model, &q);
         let (p, r) = (p0.translation.vector, p0.rotation.into_inner());
-        let row = |t: f64, dy: f64, dz: f64| format!("{t},{},{},{},{},{},{},{}\n", p.x, p.y + dy, p.z + dz, r.w, r.i, r.j, r.k);
-        let text = format!("t,x,y,z,qw,qx,qy,qz\n{}{}{}", row(0.0, 0.0, 0.0), row(1.5, 0.03, 0.0), row(3.0, 0.03, 0.05));
+        let row = |t: f64, dy: f64, dz: f64| {
+            format!("{t},{},{},{},{},{},{},{}\n", p.x, p.y + dy, p.z + dz, r.w, r.i, r.j, r.k)
+        };
+        let text =
+            format!("t,x,y,z,qw,qx,qy,qz\n{}{}{}", row(0.0, 0.0, 0.0), row(1.5, 0.03, 0.0), row(3.0, 0.03, 0.05));
         let task = TaskSpec::File(TaskViaPoints::from_csv(&text).unwrap());
         let mut link = Link::new(emulate(&m, sim::presets::control(1000.0, true)).unwrap(), 100);
         let spec = RunSpec { task: Some(task), ..RunSpec::default() };

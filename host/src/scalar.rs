@@ -118,11 +118,7 @@ impl Mul for Jet2 {
     /// Leibniz rule: (ab)'' = a''b + 2a'b' + ab''.
     #[inline]
     fn mul(self, r: Jet2) -> Jet2 {
-        Jet2::new(
-            self.v * r.v,
-            self.d1 * r.v + self.v * r.d1,
-            self.d2 * r.v + 2.0 * self.d1 * r.d1 + self.v * r.d2,
-        )
+        Jet2::new(self.v * r.v, self.d1 * r.v + self.v * r.d1, self.d2 * r.v + 2.0 * self.d1 * r.d1 + self.v * r.d2)
     }
 }
 impl core::ops::Mul<f64> for Jet2 {
@@ -205,10 +201,7 @@ impl Real for Jet2 {
     fn sin_cos(self) -> (Jet2, Jet2) {
         let (s, c) = self.v.sin_cos();
         let d1s = self.d1 * self.d1;
-        (
-            Jet2::new(s, c * self.d1, c * self.d2 - s * d1s),
-            Jet2::new(c, -s * self.d1, -s * self.d2 - c * d1s),
-        )
+        (Jet2::new(s, c * self.d1, c * self.d2 - s * d1s), Jet2::new(c, -s * self.d1, -s * self.d2 - c * d1s))
     }
     #[inline]
     fn value(self) -> f64 {

@@ -38,9 +38,7 @@ use crate::interval::Interval;
 use crate::model::{DhJoint, ExtDh, LinkBounds, LinkDynamics, Model, ModuleInstance, MAX_DOF};
 use crate::scalar::Scalar;
 use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion, Vector3};
-use protocol::{
-    JointBounds, JointType, JointUnit, LinkKinematics, PartKinematics, RigidBody, RigidBodyBounds, Unit,
-};
+use protocol::{JointBounds, JointType, JointUnit, LinkKinematics, PartKinematics, RigidBody, RigidBodyBounds, Unit};
 
 /// Below this `‖z_k × z_{k−1}‖` (the sine of the angle between consecutive axes) the axes are
 /// treated as parallel. Module records travel as f32 (rounding ~1e-7 relative), so the tolerances
@@ -188,7 +186,11 @@ enum Elem<'a> {
         elastic: Option<protocol::Elasticity<f64>>,
         bounds: JointBounds<f64>,
     },
-    Link { kin: LinkKinematics<f64>, body: &'a RigidBody<f64>, bounds: RigidBodyBounds<f64> },
+    Link {
+        kin: LinkKinematics<f64>,
+        body: &'a RigidBody<f64>,
+        bounds: RigidBodyBounds<f64>,
+    },
 }
 
 fn flatten(modules: &[ModuleInstance]) -> Result<Vec<Elem<'_>>, SynthesisError> {
@@ -367,7 +369,10 @@ fn compose<S: Scalar>(seg: &Segment, body: &impl Fn(usize, Part) -> Body<S>) -> 
 /// Interval version of [`Aggregate::finish`]: the centre of mass h/[m] is intersected with the
 /// hull of the parts' centres of mass — a mass-weighted mean with weights ≥ 0 lies in their convex
 /// hull — which removes the dependency of `[m][c]/[m]` (exact for a single massive part).
-fn finish_interval(sum: &Aggregate<Interval>, parts: &[(Interval, Vector3<Interval>)]) -> (Interval, Vector3<Interval>, Matrix3<Interval>) {
+fn finish_interval(
+    sum: &Aggregate<Interval>,
+    parts: &[(Interval, Vector3<Interval>)],
+) -> (Interval, Vector3<Interval>, Matrix3<Interval>) {
     if num_traits::Zero::is_zero(&sum.m) {
         return (sum.m, Vector3::zeros(), sum.io);
     }

@@ -129,7 +129,20 @@ impl Sample {
     /// An all-zero sample for `n` joints.
     pub fn zero(n: usize) -> Self {
         let z = [0.0; MAX_DOF];
-        Sample { t: 0.0, cycle: 0, n, q_d: z, qd_d: z, qdd_d: z, q: z, qd: z, tau: z, e: z, deadline_miss: false, task: None }
+        Sample {
+            t: 0.0,
+            cycle: 0,
+            n,
+            q_d: z,
+            qd_d: z,
+            qdd_d: z,
+            q: z,
+            qd: z,
+            tau: z,
+            e: z,
+            deadline_miss: false,
+            task: None,
+        }
     }
     /// ‖e‖ over the `n` joints, rad.
     pub fn err_norm(&self) -> f64 {
@@ -413,9 +426,7 @@ fn de_nums<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error> {
 }
 fn de_arr<'de, D: Deserializer<'de>, const K: usize>(d: D) -> Result<[f64; K], D::Error> {
     let v = de_nums(d)?;
-    v.as_slice()
-        .try_into()
-        .map_err(|_| serde::de::Error::invalid_length(v.len(), &format!("{K} numbers").as_str()))
+    v.as_slice().try_into().map_err(|_| serde::de::Error::invalid_length(v.len(), &format!("{K} numbers").as_str()))
 }
 
 #[derive(Deserialize)]
@@ -534,7 +545,8 @@ fn channel_defs() -> Vec<(&'static str, &'static str, String)> {
                     c(),
                     (
                         "deadline_miss",
-                        r#"{"type": "boolean", "description": "not all feedback arrived before the deadline"}"#.to_string(),
+                        r#"{"type": "boolean", "description": "not all feedback arrived before the deadline"}"#
+                            .to_string(),
                     ),
                 ],
             ),
@@ -587,7 +599,12 @@ impl McapSink {
         serde_json::to_writer(&mut self.buf, msg)
             .map_err(|e| TelemetryError::Io { path: self.path.clone(), source: e.into() })?;
         let ns = if t.is_finite() && t > 0.0 { (t * 1e9).round() as u64 } else { 0 };
-        let header = mcap::records::MessageHeader { channel_id: self.ids[k], sequence: self.seq, log_time: ns, publish_time: ns };
+        let header = mcap::records::MessageHeader {
+            channel_id: self.ids[k],
+            sequence: self.seq,
+            log_time: ns,
+            publish_time: ns,
+        };
         self.seq = self.seq.wrapping_add(1);
         self.w
             .write_to_known_channel(&header, &self.buf)
@@ -597,7 +614,11 @@ impl McapSink {
     fn write(&mut self, s: &Sample) -> Result<(), TelemetryError> {
         let n = s.n.min(MAX_DOF);
         let (t, cycle) = (s.t, s.cycle);
-        self.put(0, t, &DesiredOut { t, cycle, position: &s.q_d[..n], velocity: &s.qd_d[..n], acceleration: &s.qdd_d[..n] })?;
+        self.put(
+            0,
+            t,
+            &DesiredOut { t, cycle, position: &s.q_d[..n], velocity: &s.qd_d[..n], acceleration: &s.qdd_d[..n] },
+        )?;
         self.put(1, t, &ActualOut { t, cycle, position: &s.q[..n], velocity: &s.qd[..n] })?;
         self.put(2, t, &CommandOut { t, cycle, effort: &s.tau[..n] })?;
         self.put(3, t, &ErrorOut { t, cycle, position: &s.e[..n], norm: s.err_norm() })?;
@@ -1032,7 +1053,13 @@ mod tests {
     fn wrong_json_is_an_error_naming_the_topic() {
         let d = tmpdir("json");
         let p = d.join("bad.mcap");
-        handmade(&p, &[(TOPIC_CYCLE, "json", r#"{"t": 0.0, "cycle": 0, "deadline_miss": false}"#), (TOPIC_ACTUAL, "json", "{not json")]);
+        handmade(
+            &p,
+            &[
+                (TOPIC_CYCLE, "json", r#"{"t": 0.0, "cycle": 0, "deadline_miss": false}"#),
+                (TOPIC_ACTUAL, "json", "{not json"),
+            ],
+        );
         let e = read_mcap(&p).unwrap_err();
         assert!(matches!(&e, TelemetryError::Json { topic, .. } if topic == TOPIC_ACTUAL), "{e}");
         assert!(e.to_string().contains("bad.mcap") && e.to_string().contains(TOPIC_ACTUAL), "{e}");
@@ -1041,7 +1068,14 @@ mod tests {
         let e = read_mcap(&p).unwrap_err();
         assert!(matches!(&e, TelemetryError::Json { topic, .. } if topic == TOPIC_COMMANDS), "{e}");
 
-        handmade(&p, &[(TOPIC_TASK, "json", r#"{"t": 0.0, "cycle": 0, "pos_d": [1, 2], "quat_d": [1,0,0,0], "pos": [0,0,0], "quat": [1,0,0,0], "clik_pos_err": 0, "clik_ori_err": 0}"#)]);
+        handmade(
+            &p,
+            &[(
+                TOPIC_TASK,
+                "json",
+                r#"{"t": 0.0, "cycle": 0, "pos_d": [1, 2], "quat_d": [1,0,0,0], "pos": [0,0,0], "quat": [1,0,0,0], "clik_pos_err": 0, "clik_ori_err": 0}"#,
+            )],
+        );
         let e = read_mcap(&p).unwrap_err();
         assert!(matches!(&e, TelemetryError::Json { topic, .. } if topic == TOPIC_TASK), "{e}");
         std::fs::remove_dir_all(&d).unwrap();

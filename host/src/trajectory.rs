@@ -411,7 +411,10 @@ mod tests {
                 for j in 0..traj.dof() {
                     let fd = (sp.derivs[d - 1][j] - sm.derivs[d - 1][j]) / (2.0 * h);
                     let an = s.derivs[d][j];
-                    assert!((fd - an).abs() <= tol[d - 1] * (1.0 + an.abs()), "t = {t}, joint {j}, derivative {d}: analytic {an}, finite difference {fd}");
+                    assert!(
+                        (fd - an).abs() <= tol[d - 1] * (1.0 + an.abs()),
+                        "t = {t}, joint {j}, derivative {d}: analytic {an}, finite difference {fd}"
+                    );
                 }
             }
         }
@@ -419,7 +422,10 @@ mod tests {
 
     fn interior_times(end: f64) -> Vec<f64> {
         // Avoid knots, where higher derivatives jump.
-        (0..200).map(|k| 0.0137 + k as f64 * end / 200.0).filter(|t| (t * 2.0 - (t * 2.0).round()).abs() > 1e-3).collect()
+        (0..200)
+            .map(|k| 0.0137 + k as f64 * end / 200.0)
+            .filter(|t| (t * 2.0 - (t * 2.0).round()).abs() > 1e-3)
+            .collect()
     }
 
     #[test]
@@ -499,10 +505,22 @@ mod tests {
         assert!((tr.sample(1.0).q()[0] - PI / 4.0).abs() < 1e-15);
         assert!((tr.sample(2.0).q()[0] + 3.0 * PI / 8.0).abs() < 1e-15);
         assert!(tr.sample(1.0).qd()[1].abs() > 0.0);
-        assert!(matches!(ViaPoints::from_csv("t,q\n0,x\n", Blend::Quintic), Err(TrajectoryError::BadEntry { row: 1, column: 1, .. })));
-        assert!(matches!(ViaPoints::from_csv("t,q\n1,0\n0,1\n", Blend::Quintic), Err(TrajectoryError::TimesNotIncreasing { .. })));
-        assert!(matches!(ViaPoints::from_csv("t,q\n0,-\n", Blend::Quintic), Err(TrajectoryError::NoKnots { joint: 1 })));
-        assert!(matches!(ViaPoints::from_csv("t,q\n0,1\n1,1,2\n", Blend::Quintic), Err(TrajectoryError::Columns { .. })));
+        assert!(matches!(
+            ViaPoints::from_csv("t,q\n0,x\n", Blend::Quintic),
+            Err(TrajectoryError::BadEntry { row: 1, column: 1, .. })
+        ));
+        assert!(matches!(
+            ViaPoints::from_csv("t,q\n1,0\n0,1\n", Blend::Quintic),
+            Err(TrajectoryError::TimesNotIncreasing { .. })
+        ));
+        assert!(matches!(
+            ViaPoints::from_csv("t,q\n0,-\n", Blend::Quintic),
+            Err(TrajectoryError::NoKnots { joint: 1 })
+        ));
+        assert!(matches!(
+            ViaPoints::from_csv("t,q\n0,1\n1,1,2\n", Blend::Quintic),
+            Err(TrajectoryError::Columns { .. })
+        ));
     }
 
     #[test]

@@ -20,10 +20,38 @@ fn run_writes_logs_and_a_json_summary_that_agree() {
     std::fs::create_dir_all(&dir).unwrap();
     let p = |f: &str| dir.join(f).to_str().unwrap().to_string();
     let (mcap, csv, cap, plots) = (p("run.mcap"), p("run.csv"), p("run.log"), p("plots"));
-    let out = modrob(&["run", "--bus", "sim:kit/I", "--controller", "id", "--duration", "2", "--log", &mcap, "--csv", &csv, "--capture", &cap, "--plot", &plots, "--json"]);
+    let out = modrob(&[
+        "run",
+        "--bus",
+        "sim:kit/I",
+        "--controller",
+        "id",
+        "--duration",
+        "2",
+        "--log",
+        &mcap,
+        "--csv",
+        &csv,
+        "--capture",
+        &cap,
+        "--plot",
+        &plots,
+        "--json",
+    ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let j = last_json(&out);
-    for key in ["modules", "dof", "controller", "rate_hz", "duration_s", "max_err_rad", "rms_err_rad", "deadline_misses", "bus_load", "frames_lost"] {
+    for key in [
+        "modules",
+        "dof",
+        "controller",
+        "rate_hz",
+        "duration_s",
+        "max_err_rad",
+        "rms_err_rad",
+        "deadline_misses",
+        "bus_load",
+        "frames_lost",
+    ] {
         assert!(j.get(key).is_some(), "missing {key}: {j}");
     }
     assert_eq!(j["controller"], "id");

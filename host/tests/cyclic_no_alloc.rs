@@ -101,7 +101,12 @@ impl CanBus for FakeBus {
         if self.now_us >= self.next_heartbeat_us {
             self.next_heartbeat_us = self.now_us + 100_000;
             for k in 0..self.modules.len() {
-                let hb = Heartbeat { state: NmtState::Operational, service_mode: false, record_valid: true, drive: DriveState::OperationEnabled };
+                let hb = Heartbeat {
+                    state: NmtState::Operational,
+                    service_mode: false,
+                    record_valid: true,
+                    drive: DriveState::OperationEnabled,
+                };
                 self.push(&Message::Heartbeat(self.modules[k], hb), 0);
             }
         }

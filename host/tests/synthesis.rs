@@ -81,7 +81,11 @@ fn direct_chain(modules: &[ModuleInstance], q: &[f64]) -> Chain {
                 }
                 Unit::Link { unit, .. } => {
                     parts.push(PlacedBody { frame: t, body: unit.body, link });
-                    let k = if ui == last && m.connector > 0 { m.data.alt_outputs[m.connector - 1] } else { unit.kinematics };
+                    let k = if ui == last && m.connector > 0 {
+                        m.data.alt_outputs[m.connector - 1]
+                    } else {
+                        unit.kinematics
+                    };
                     t = t * m_rz(-k.delta_in) * m_tz(-k.p) * m_tx(k.a) * m_rx(k.alpha) * m_tz(k.n) * m_rz(k.delta_out);
                 }
             }
@@ -98,7 +102,11 @@ fn world_link(parts: &[PlacedBody], link: usize) -> (f64, Vector3<f64>, Matrix3<
         let c = p.frame * Vector4::new(p.body.com[0], p.body.com[1], p.body.com[2], 1.0);
         Vector3::new(c.x, c.y, c.z)
     };
-    let com = if mass > 0.0 { sel.iter().map(|p| world_com(p) * p.body.mass).sum::<Vector3<f64>>() / mass } else { Vector3::zeros() };
+    let com = if mass > 0.0 {
+        sel.iter().map(|p| world_com(p) * p.body.mass).sum::<Vector3<f64>>() / mass
+    } else {
+        Vector3::zeros()
+    };
     let mut inertia = Matrix3::zeros();
     for p in &sel {
         let t = p.body.inertia.matrix();
@@ -118,26 +126,35 @@ fn drive() -> Drive<f64> {
     Drive { gear_ratio: 100.0, torque_constant: 0.1, rotor_inertia: 1e-5, viscous: 1.0, coulomb: 0.5 }
 }
 fn joint_unit() -> impl Strategy<Value = Unit<f64>> {
-    (proptest::bool::weighted(0.25), part_kin(), angle(), part_kin(), body(), body()).prop_map(|(pris, proximal, delta_j, distal, pb, db)| Unit::Joint {
-        unit: JointUnit {
-            joint_type: if pris { JointType::Prismatic } else { JointType::Revolute },
-            proximal,
-            delta_j,
-            distal,
-            proximal_body: pb,
-            distal_body: db,
-            drive: drive(),
+    (proptest::bool::weighted(0.25), part_kin(), angle(), part_kin(), body(), body()).prop_map(
+        |(pris, proximal, delta_j, distal, pb, db)| Unit::Joint {
+            unit: JointUnit {
+                joint_type: if pris { JointType::Prismatic } else { JointType::Revolute },
+                proximal,
+                delta_j,
+                distal,
+                proximal_body: pb,
+                distal_body: db,
+                drive: drive(),
+            },
+            limits: JointLimits {
+                position_min: -3.0,
+                position_max: 3.0,
+                velocity_max: 2.0,
+                torque_max: 100.0,
+                current_max: 10.0,
+            },
+            elastic: None,
+            bounds: None,
         },
-        limits: JointLimits { position_min: -3.0, position_max: 3.0, velocity_max: 2.0, torque_max: 100.0, current_max: 10.0 },
-        elastic: None,
-        bounds: None,
-    })
+    )
 }
 fn link_unit() -> impl Strategy<Value = Unit<f64>> {
     (link_kin(), body()).prop_map(|(kinematics, body)| Unit::Link { unit: LinkUnit { kinematics, body }, bounds: None })
 }
 fn module(units: Vec<Unit<f64>>) -> ModuleInstance {
-    let mut data = ModuleData { identity: Identity::default(), units: heapless::Vec::new(), alt_outputs: heapless::Vec::new() };
+    let mut data =
+        ModuleData { identity: Identity::default(), units: heapless::Vec::new(), alt_outputs: heapless::Vec::new() };
     for u in units {
         data.units.push(u).unwrap();
     }
@@ -215,7 +232,11 @@ proptest! {
 
 fn widen(b: &RigidBody<f64>, rel: f64) -> RigidBodyBounds<f64> {
     let w = |v: f64| Bound { lo: v - rel * v.abs() - 1e-3, hi: v + rel * v.abs() + 1e-3 };
-    RigidBodyBounds { mass: Bound { lo: b.mass * (1.0 - rel), hi: b.mass * (1.0 + rel) }, com: b.com.map(w), inertia: b.inertia.map(&w) }
+    RigidBodyBounds {
+        mass: Bound { lo: b.mass * (1.0 - rel), hi: b.mass * (1.0 + rel) },
+        com: b.com.map(w),
+        inertia: b.inertia.map(&w),
+    }
 }
 
 fn with_bounds(mods: &[ModuleInstance]) -> Vec<ModuleInstance> {
@@ -243,8 +264,18 @@ fn with_bounds(mods: &[ModuleInstance]) -> Vec<ModuleInstance> {
 
 fn sample_body(b: &RigidBodyBounds<f64>, t: &mut impl FnMut() -> f64) -> RigidBody<f64> {
     let mut s = |x: &Bound<f64>| x.lo + (x.hi - x.lo) * t();
-    RigidBody { mass: s(&b.mass), com: [s(&b.com[0]), s(&b.com[1]), s(&b.com[2])], inertia: Inertia {
-        xx: s(&b.inertia.xx), yy: s(&b.inertia.yy), zz: s(&b.inertia.zz), xy: s(&b.inertia.xy), xz: s(&b.inertia.xz), yz: s(&b.inertia.yz) } }
+    RigidBody {
+        mass: s(&b.mass),
+        com: [s(&b.com[0]), s(&b.com[1]), s(&b.com[2])],
+        inertia: Inertia {
+            xx: s(&b.inertia.xx),
+            yy: s(&b.inertia.yy),
+            zz: s(&b.inertia.zz),
+            xy: s(&b.inertia.xy),
+            xz: s(&b.inertia.xz),
+            yz: s(&b.inertia.yz),
+        },
+    }
 }
 
 proptest! {
@@ -296,12 +327,28 @@ proptest! {
 #[test]
 fn interval_synthesis_collapses_to_nominal_for_zero_width_bounds() {
     let j = |mass: f64, a: f64| {
-        let b = RigidBody { mass, com: [0.1, -0.05, 0.2], inertia: Inertia { xx: 0.5, yy: 0.6, zz: 0.7, xy: 0.01, xz: -0.02, yz: 0.03 } };
+        let b = RigidBody {
+            mass,
+            com: [0.1, -0.05, 0.2],
+            inertia: Inertia { xx: 0.5, yy: 0.6, zz: 0.7, xy: 0.01, xz: -0.02, yz: 0.03 },
+        };
         Unit::Joint {
-            unit: JointUnit { joint_type: JointType::Revolute, proximal: PartKinematics::default(), delta_j: 0.3,
-                distal: PartKinematics { a, alpha: 0.4, p: 0.1, n: 0.2, delta: 0.5 }, proximal_body: b, distal_body: b, drive: drive() },
-            limits: JointLimits::default(), elastic: None,
-            bounds: Some(JointBounds { proximal_body: RigidBodyBounds::exact(&b), distal_body: RigidBodyBounds::exact(&b), drive: DriveBounds::exact(&drive()) }),
+            unit: JointUnit {
+                joint_type: JointType::Revolute,
+                proximal: PartKinematics::default(),
+                delta_j: 0.3,
+                distal: PartKinematics { a, alpha: 0.4, p: 0.1, n: 0.2, delta: 0.5 },
+                proximal_body: b,
+                distal_body: b,
+                drive: drive(),
+            },
+            limits: JointLimits::default(),
+            elastic: None,
+            bounds: Some(JointBounds {
+                proximal_body: RigidBodyBounds::exact(&b),
+                distal_body: RigidBodyBounds::exact(&b),
+                drive: DriveBounds::exact(&drive()),
+            }),
         }
     };
     let mods = vec![module(vec![j(2.0, 0.3), j(1.0, 0.2)]), module(vec![j(0.5, 0.0)])];
@@ -322,15 +369,35 @@ fn interval_synthesis_collapses_to_nominal_for_zero_width_bounds() {
 
 fn plain_joint(distal: PartKinematics<f64>, body: RigidBody<f64>) -> Unit<f64> {
     Unit::Joint {
-        unit: JointUnit { joint_type: JointType::Revolute, proximal: PartKinematics::default(), delta_j: 0.0, distal,
-            proximal_body: RigidBody::default(), distal_body: body, drive: drive() },
-        limits: JointLimits::default(), elastic: None, bounds: None,
+        unit: JointUnit {
+            joint_type: JointType::Revolute,
+            proximal: PartKinematics::default(),
+            delta_j: 0.0,
+            distal,
+            proximal_body: RigidBody::default(),
+            distal_body: body,
+            drive: drive(),
+        },
+        limits: JointLimits::default(),
+        elastic: None,
+        bounds: None,
     }
 }
 fn point_mass(mass: f64, com: [f64; 3]) -> RigidBody<f64> {
     let c = Vector3::from(com);
     let io = (Matrix3::identity() * c.norm_squared() - c * c.transpose()) * mass;
-    RigidBody { mass, com, inertia: Inertia { xx: io[(0, 0)], yy: io[(1, 1)], zz: io[(2, 2)], xy: io[(0, 1)], xz: io[(0, 2)], yz: io[(1, 2)] } }
+    RigidBody {
+        mass,
+        com,
+        inertia: Inertia {
+            xx: io[(0, 0)],
+            yy: io[(1, 1)],
+            zz: io[(2, 2)],
+            xy: io[(0, 1)],
+            xz: io[(0, 2)],
+            yz: io[(1, 2)],
+        },
+    }
 }
 
 /// A skewed link module whose joint-axis cross product has components of both signs: the
@@ -339,13 +406,22 @@ fn point_mass(mass: f64, com: [f64; 3]) -> RigidBody<f64> {
 #[test]
 fn skewed_link_geometry_gives_exact_kinematics_where_abs_cross_product_fails() {
     let skew = Unit::Link {
-        unit: LinkUnit { kinematics: LinkKinematics { a: 0.2, alpha: 0.7, p: 0.05, n: 0.1, delta_in: 0.9, delta_out: -0.4 }, body: point_mass(1.0, [0.1, 0.0, 0.0]) },
+        unit: LinkUnit {
+            kinematics: LinkKinematics { a: 0.2, alpha: 0.7, p: 0.05, n: 0.1, delta_in: 0.9, delta_out: -0.4 },
+            body: point_mass(1.0, [0.1, 0.0, 0.0]),
+        },
         bounds: None,
     };
     let mods = vec![
-        module(vec![plain_joint(PartKinematics { a: 0.0, alpha: 0.0, p: -0.1, n: 0.0, delta: 0.3 }, point_mass(1.0, [0.0, 0.0, -0.05]))]),
+        module(vec![plain_joint(
+            PartKinematics { a: 0.0, alpha: 0.0, p: -0.1, n: 0.0, delta: 0.3 },
+            point_mass(1.0, [0.0, 0.0, -0.05]),
+        )]),
         module(vec![skew]),
-        module(vec![plain_joint(PartKinematics { a: 0.1, alpha: 0.0, p: 0.0, n: 0.0, delta: 0.0 }, point_mass(0.5, [0.05, 0.0, 0.0]))]),
+        module(vec![plain_joint(
+            PartKinematics { a: 0.1, alpha: 0.0, p: 0.0, n: 0.0, delta: 0.0 },
+            point_mass(0.5, [0.05, 0.0, 0.0]),
+        )]),
     ];
     let syn = synthesize(&mods).unwrap();
     assert_eq!(syn.relations[0], AxisRelation::Skew);
@@ -355,8 +431,16 @@ fn skewed_link_geometry_gives_exact_kinematics_where_abs_cross_product_fails() {
         assert!((tool - chain.tool).amax() < 1e-12);
     }
     // The synthesis matrix of row 1, and what abs() would make of its cross product.
-    let f_prime = modrob::synthesis::distal_transform(&PartKinematics { a: 0.0, alpha: 0.0, p: -0.1, n: 0.0, delta: 0.3 })
-        * modrob::synthesis::link_transform(&LinkKinematics { a: 0.2, alpha: 0.7, p: 0.05, n: 0.1, delta_in: 0.9, delta_out: -0.4 });
+    let f_prime =
+        modrob::synthesis::distal_transform(&PartKinematics { a: 0.0, alpha: 0.0, p: -0.1, n: 0.0, delta: 0.3 })
+            * modrob::synthesis::link_transform(&LinkKinematics {
+                a: 0.2,
+                alpha: 0.7,
+                p: 0.05,
+                n: 0.1,
+                delta_in: 0.9,
+                delta_out: -0.4,
+            });
     let z_next = f_prime.rotation * Vector3::z();
     let cross = z_next.cross(&Vector3::z());
     assert!(cross.x * cross.y < 0.0, "the test geometry must have mixed-sign cross product components");
@@ -371,10 +455,25 @@ fn skewed_link_geometry_gives_exact_kinematics_where_abs_cross_product_fails() {
 /// (the MATLAB code drops its mass).
 #[test]
 fn mass_of_link_module_after_last_joint_is_kept() {
-    let tube = Unit::Link { unit: LinkUnit { kinematics: LinkKinematics { a: 0.0, alpha: 0.0, p: -0.3, n: 0.0, delta_in: 0.0, delta_out: 0.0 }, body: point_mass(2.0, [0.0, 0.0, 0.15]) }, bounds: None };
-    let gripper = Unit::Link { unit: LinkUnit { kinematics: LinkKinematics { a: 0.0, alpha: 0.0, p: -0.1, n: 0.0, delta_in: 0.0, delta_out: 0.0 }, body: point_mass(0.5, [0.0, 0.0, 0.05]) }, bounds: None };
+    let tube = Unit::Link {
+        unit: LinkUnit {
+            kinematics: LinkKinematics { a: 0.0, alpha: 0.0, p: -0.3, n: 0.0, delta_in: 0.0, delta_out: 0.0 },
+            body: point_mass(2.0, [0.0, 0.0, 0.15]),
+        },
+        bounds: None,
+    };
+    let gripper = Unit::Link {
+        unit: LinkUnit {
+            kinematics: LinkKinematics { a: 0.0, alpha: 0.0, p: -0.1, n: 0.0, delta_in: 0.0, delta_out: 0.0 },
+            body: point_mass(0.5, [0.0, 0.0, 0.05]),
+        },
+        bounds: None,
+    };
     let mods = vec![
-        module(vec![plain_joint(PartKinematics { a: 0.3, alpha: -FRAC_PI_2, p: -0.2, n: 0.0, delta: 0.0 }, point_mass(1.0, [0.0, 0.0, 0.0]))]),
+        module(vec![plain_joint(
+            PartKinematics { a: 0.3, alpha: -FRAC_PI_2, p: -0.2, n: 0.0, delta: 0.0 },
+            point_mass(1.0, [0.0, 0.0, 0.0]),
+        )]),
         module(vec![plain_joint(PartKinematics::default(), point_mass(0.25, [0.0, 0.0, -0.02]))]),
         module(vec![tube]),
         module(vec![gripper]),
@@ -393,10 +492,12 @@ fn mass_of_link_module_after_last_joint_is_kept() {
 /// Each axis relation of Alg. 1 is recognised, with the D-H values the extended convention fixes.
 #[test]
 fn axis_relations_are_classified_with_their_dh_values() {
-    let two = |distal: PartKinematics<f64>| vec![
-        module(vec![plain_joint(distal, point_mass(1.0, [0.1, 0.0, 0.0]))]),
-        module(vec![plain_joint(PartKinematics::default(), point_mass(1.0, [0.0, 0.0, 0.1]))]),
-    ];
+    let two = |distal: PartKinematics<f64>| {
+        vec![
+            module(vec![plain_joint(distal, point_mass(1.0, [0.1, 0.0, 0.0]))]),
+            module(vec![plain_joint(PartKinematics::default(), point_mass(1.0, [0.0, 0.0, 0.1]))]),
+        ]
+    };
     // overlapping: the next axis is the same line, 0.2 further along it.
     let s = synthesize(&two(PartKinematics { a: 0.0, alpha: 0.0, p: -0.2, n: 0.0, delta: 0.7 })).unwrap();
     assert_eq!(s.relations[0], AxisRelation::Overlapping);

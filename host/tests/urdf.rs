@@ -47,7 +47,13 @@ fn urdf_fk(robot: &urdf_rs::Robot, q: &[f64]) -> HashMap<String, Isometry3<f64>>
 fn model(rows: &[(bool, f64, f64, f64, f64)], masses: &[(f64, [f64; 3], [f64; 3], [f64; 3])]) -> Model {
     let joints: Vec<DhJoint> = rows
         .iter()
-        .map(|&(p, a, alpha, d, theta)| DhJoint { joint_type: if p { JointType::Prismatic } else { JointType::Revolute }, a, alpha, d, theta })
+        .map(|&(p, a, alpha, d, theta)| DhJoint {
+            joint_type: if p { JointType::Prismatic } else { JointType::Revolute },
+            a,
+            alpha,
+            d,
+            theta,
+        })
         .collect();
     let links = joints
         .iter()
@@ -60,9 +66,21 @@ fn model(rows: &[(bool, f64, f64, f64, f64)], masses: &[(f64, [f64; 3], [f64; 3]
                 mass,
                 com: Vector3::from(com),
                 inertia,
-                drive: Drive { gear_ratio: 100.0 + k as f64, torque_constant: 0.1, rotor_inertia: 2e-5, viscous: 1.5, coulomb: 0.7 },
+                drive: Drive {
+                    gear_ratio: 100.0 + k as f64,
+                    torque_constant: 0.1,
+                    rotor_inertia: 2e-5,
+                    viscous: 1.5,
+                    coulomb: 0.7,
+                },
                 elastic: (k % 2 == 1).then_some(Elasticity { stiffness: 4650.0, link_damping: 0.1 }),
-                limits: JointLimits { position_min: -2.9, position_max: 2.9, velocity_max: 1.2, torque_max: 200.0, current_max: 12.0 },
+                limits: JointLimits {
+                    position_min: -2.9,
+                    position_max: 2.9,
+                    velocity_max: 1.2,
+                    torque_max: 200.0,
+                    current_max: 12.0,
+                },
             }
         })
         .collect();

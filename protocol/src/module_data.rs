@@ -337,7 +337,11 @@ impl<S: Copy> RigidBodyBounds<S> {
 impl<S: Copy> DriveBounds<S> {
     /// Converts every number with `f`.
     pub fn map<T>(&self, f: &impl Fn(S) -> T) -> DriveBounds<T> {
-        DriveBounds { viscous: self.viscous.map(f), coulomb: self.coulomb.map(f), rotor_inertia: self.rotor_inertia.map(f) }
+        DriveBounds {
+            viscous: self.viscous.map(f),
+            coulomb: self.coulomb.map(f),
+            rotor_inertia: self.rotor_inertia.map(f),
+        }
     }
     /// Zero-width bounds around nominal drive data.
     pub fn exact(drive: &Drive<S>) -> Self {
@@ -397,9 +401,7 @@ impl<S: Copy> Unit<S> {
                 elastic: elastic.as_ref().map(|e| e.map(f)),
                 bounds: bounds.as_ref().map(|b| b.map(f)),
             },
-            Unit::Link { unit, bounds } => {
-                Unit::Link { unit: unit.map(f), bounds: bounds.as_ref().map(|b| b.map(f)) }
-            }
+            Unit::Link { unit, bounds } => Unit::Link { unit: unit.map(f), bounds: bounds.as_ref().map(|b| b.map(f)) },
         }
     }
 }

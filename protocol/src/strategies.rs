@@ -21,7 +21,13 @@ pub fn length() -> impl Strategy<Value = f64> {
 
 /// Proximal/distal part kinematics.
 pub fn part_kin() -> impl Strategy<Value = PartKinematics<f64>> {
-    (length(), angle(), length(), length(), angle()).prop_map(|(a, alpha, p, n, delta)| PartKinematics { a, alpha, p, n, delta })
+    (length(), angle(), length(), length(), angle()).prop_map(|(a, alpha, p, n, delta)| PartKinematics {
+        a,
+        alpha,
+        p,
+        n,
+        delta,
+    })
 }
 
 /// Link-unit kinematics.
@@ -33,7 +39,12 @@ pub fn link_kin() -> impl Strategy<Value = LinkKinematics<f64>> {
 /// A physically valid body: a solid box (mass 0–5 kg, sides 0.01–0.3 m) rotated by random
 /// roll-pitch-yaw angles, its COM anywhere within 0.3 m, inertia about the frame origin.
 pub fn body() -> impl Strategy<Value = RigidBody<f64>> {
-    (0.0..5.0f64, proptest::array::uniform3(-0.3..0.3f64), proptest::array::uniform3(0.01..0.3f64), proptest::array::uniform3(-PI..PI))
+    (
+        0.0..5.0f64,
+        proptest::array::uniform3(-0.3..0.3f64),
+        proptest::array::uniform3(0.01..0.3f64),
+        proptest::array::uniform3(-PI..PI),
+    )
         .prop_map(|(mass, com, dims, rpy)| {
             let [x, y, z] = dims.map(|d| d * d);
             let principal = [(y + z) * mass / 12.0, (x + z) * mass / 12.0, (x + y) * mass / 12.0];
@@ -49,7 +60,14 @@ pub fn body() -> impl Strategy<Value = RigidBody<f64>> {
             RigidBody {
                 mass,
                 com,
-                inertia: Inertia { xx: entry(0, 0), yy: entry(1, 1), zz: entry(2, 2), xy: entry(0, 1), xz: entry(0, 2), yz: entry(1, 2) },
+                inertia: Inertia {
+                    xx: entry(0, 0),
+                    yy: entry(1, 1),
+                    zz: entry(2, 2),
+                    xy: entry(0, 1),
+                    xz: entry(0, 2),
+                    yz: entry(1, 2),
+                },
             }
         })
 }

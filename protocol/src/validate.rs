@@ -62,8 +62,8 @@
 //!   `record.payload`.
 
 use crate::module_data::{
-    Bound, Drive, DriveBounds, Elasticity, JointBounds, JointLimits, JointUnit, LinkKinematics,
-    LinkUnit, ModuleData, PartKinematics, RigidBody, RigidBodyBounds, Unit,
+    Bound, Drive, DriveBounds, Elasticity, JointBounds, JointLimits, JointUnit, LinkKinematics, LinkUnit, ModuleData,
+    PartKinematics, RigidBody, RigidBodyBounds, Unit,
 };
 use crate::record::{DecodeError, RECORD_VERSION};
 
@@ -729,7 +729,11 @@ mod tests {
     }
 
     fn body_bounds(b: &RigidBody<f64>, f: f64) -> RigidBodyBounds<f64> {
-        RigidBodyBounds { mass: around(b.mass, f), com: b.com.map(|c| around(c, f)), inertia: b.inertia.map(&|v| around(v, f)) }
+        RigidBodyBounds {
+            mass: around(b.mass, f),
+            com: b.com.map(|c| around(c, f)),
+            inertia: b.inertia.map(&|v| around(v, f)),
+        }
     }
 
     fn joint(proximal_body: RigidBody<f64>, distal_body: RigidBody<f64>, f: f64) -> Unit<f64> {
@@ -740,12 +744,24 @@ mod tests {
             distal: PartKinematics { a: 0.0, alpha: -core::f64::consts::FRAC_PI_2, p: 0.05, n: 0.11, delta: 0.3 },
             proximal_body,
             distal_body,
-            drive: Drive { gear_ratio: 101.0, torque_constant: 11.2, rotor_inertia: 1.3e-5, viscous: 0.8, coulomb: 1.4 },
+            drive: Drive {
+                gear_ratio: 101.0,
+                torque_constant: 11.2,
+                rotor_inertia: 1.3e-5,
+                viscous: 0.8,
+                coulomb: 1.4,
+            },
         };
         let drive = unit.drive;
         Unit::Joint {
             unit,
-            limits: JointLimits { position_min: -2.9, position_max: 2.9, velocity_max: 2.0, torque_max: 40.0, current_max: 8.0 },
+            limits: JointLimits {
+                position_min: -2.9,
+                position_max: 2.9,
+                velocity_max: 2.0,
+                torque_max: 40.0,
+                current_max: 8.0,
+            },
             elastic: Some(Elasticity { stiffness: 2.0e4, link_damping: 5.0 }),
             bounds: Some(JointBounds {
                 proximal_body: body_bounds(&proximal_body, f),
@@ -770,7 +786,11 @@ mod tests {
     }
 
     fn module(units: Vec<Unit<f64>>, alt: usize) -> ModuleData<f64> {
-        let mut m = ModuleData { identity: Identity::default(), units: heapless::Vec::new(), alt_outputs: heapless::Vec::new() };
+        let mut m = ModuleData {
+            identity: Identity::default(),
+            units: heapless::Vec::new(),
+            alt_outputs: heapless::Vec::new(),
+        };
         for u in units {
             m.units.push(u).unwrap();
         }
@@ -814,7 +834,9 @@ mod tests {
         v[0]
     }
 
-    fn joint_mut(m: &mut ModuleData<f64>) -> (&mut JointUnit<f64>, &mut JointLimits<f64>, &mut Elasticity<f64>, &mut JointBounds<f64>) {
+    fn joint_mut(
+        m: &mut ModuleData<f64>,
+    ) -> (&mut JointUnit<f64>, &mut JointLimits<f64>, &mut Elasticity<f64>, &mut JointBounds<f64>) {
         match &mut m.units[0] {
             Unit::Joint { unit, limits, elastic: Some(e), bounds: Some(b) } => (unit, limits, e, b),
             _ => unreachable!(),
@@ -882,23 +904,28 @@ mod tests {
             let u_ = Some(i);
             match u {
                 Unit::Joint { unit, limits, elastic, bounds } => {
-                    for (name, v) in ["proximal.a", "proximal.alpha", "proximal.p", "proximal.n", "proximal.delta"].into_iter().zip([
-                        &mut unit.proximal.a,
-                        &mut unit.proximal.alpha,
-                        &mut unit.proximal.p,
-                        &mut unit.proximal.n,
-                        &mut unit.proximal.delta,
-                    ]) {
+                    for (name, v) in ["proximal.a", "proximal.alpha", "proximal.p", "proximal.n", "proximal.delta"]
+                        .into_iter()
+                        .zip([
+                            &mut unit.proximal.a,
+                            &mut unit.proximal.alpha,
+                            &mut unit.proximal.p,
+                            &mut unit.proximal.n,
+                            &mut unit.proximal.delta,
+                        ])
+                    {
                         f(u_, name, v);
                     }
                     f(u_, "delta_j", &mut unit.delta_j);
-                    for (name, v) in ["distal.a", "distal.alpha", "distal.p", "distal.n", "distal.delta"].into_iter().zip([
-                        &mut unit.distal.a,
-                        &mut unit.distal.alpha,
-                        &mut unit.distal.p,
-                        &mut unit.distal.n,
-                        &mut unit.distal.delta,
-                    ]) {
+                    for (name, v) in
+                        ["distal.a", "distal.alpha", "distal.p", "distal.n", "distal.delta"].into_iter().zip([
+                            &mut unit.distal.a,
+                            &mut unit.distal.alpha,
+                            &mut unit.distal.p,
+                            &mut unit.distal.n,
+                            &mut unit.distal.delta,
+                        ])
+                    {
                         f(u_, name, v);
                     }
                     visit_body!(f, u_, "proximal_body", &mut unit.proximal_body);
@@ -1027,7 +1054,10 @@ mod tests {
     fn nan_everywhere_gives_exactly_one_non_finite_problem_per_number_with_its_field() {
         let m = realistic().map(&|_| f64::NAN);
         let got = problems(&m, Some(1));
-        assert!(got.iter().all(|p| p.kind == ProblemKind::NonFinite && p.value.is_nan() && p.module == Some(1)), "{got:#?}");
+        assert!(
+            got.iter().all(|p| p.kind == ProblemKind::NonFinite && p.value.is_nan() && p.module == Some(1)),
+            "{got:#?}"
+        );
         let mut got: Vec<_> = got.iter().map(|p| (p.unit, p.field)).collect();
         let mut want = Vec::new();
         visit(&mut m.clone(), &mut |u, name, _| want.push((u, name)));
@@ -1124,7 +1154,10 @@ mod tests {
             assert_problem(p, ProblemKind::Negative, Some(1), Some(0), field);
             assert!(p.value < 0.0);
             // A negative nominal outside a [0, …] bound is additionally outside its bound; nothing else.
-            assert!(got.iter().all(|p| matches!(p.kind, ProblemKind::Negative | ProblemKind::NominalOutsideBounds { .. })), "{got:#?}");
+            assert!(
+                got.iter().all(|p| matches!(p.kind, ProblemKind::Negative | ProblemKind::NominalOutsideBounds { .. })),
+                "{got:#?}"
+            );
         }
     }
 
@@ -1198,7 +1231,13 @@ mod tests {
         let mut m = realistic();
         joint_mut(&mut m).3.proximal_body.com[1] = Bound { lo: 0.2, hi: 0.1 };
         let p = only(problems(&m, Some(0)));
-        assert_problem(p, ProblemKind::BoundsInverted { lo: 0.2, hi: 0.1 }, Some(0), Some(0), "bounds.proximal_body.com");
+        assert_problem(
+            p,
+            ProblemKind::BoundsInverted { lo: 0.2, hi: 0.1 },
+            Some(0),
+            Some(0),
+            "bounds.proximal_body.com",
+        );
         assert_eq!(p.value, 0.2);
     }
 
@@ -1357,9 +1396,21 @@ mod tests {
 
     #[test]
     fn display_names_module_unit_field_value_and_kind() {
-        let p = Problem { module: Some(3), unit: Some(1), field: "distal_body.mass", value: -1.0, kind: ProblemKind::NegativeMass };
+        let p = Problem {
+            module: Some(3),
+            unit: Some(1),
+            field: "distal_body.mass",
+            value: -1.0,
+            kind: ProblemKind::NegativeMass,
+        };
         assert_eq!(p.to_string(), "module 3, unit 1, distal_body.mass = -1: mass is negative");
-        let p = Problem { module: None, unit: None, field: "alt_outputs", value: 4.0, kind: ProblemKind::MissingConnector { requested: 4, available: 2 } };
+        let p = Problem {
+            module: None,
+            unit: None,
+            field: "alt_outputs",
+            value: 4.0,
+            kind: ProblemKind::MissingConnector { requested: 4, available: 2 },
+        };
         assert_eq!(p.to_string(), "alt_outputs = 4: connector 4 requested, the module has 2");
     }
 
@@ -1433,9 +1484,8 @@ mod tests {
     }
 
     fn valid_module() -> impl Strategy<Value = ModuleData<f64>> {
-        (valid_body(), valid_body(), valid_body(), prop_oneof![1 => Just(0.0), 3 => 0.0..0.5f64]).prop_map(|(p, d, l, f)| {
-            module(std::vec![joint(p, d, f), link(l, f)], 1)
-        })
+        (valid_body(), valid_body(), valid_body(), prop_oneof![1 => Just(0.0), 3 => 0.0..0.5f64])
+            .prop_map(|(p, d, l, f)| module(std::vec![joint(p, d, f), link(l, f)], 1))
     }
 
     proptest! {

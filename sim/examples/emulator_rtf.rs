@@ -141,10 +141,22 @@ fn main() {
             }
             for _ in 0..10 {
                 emu.advance(100);
-                feedback += ep.drain().iter().filter(|f| f.standard_id().is_some_and(|id| (FEEDBACK_BASE..FEEDBACK_BASE + 0x80).contains(&id))).count() as u64;
+                feedback += ep
+                    .drain()
+                    .iter()
+                    .filter(|f| f.standard_id().is_some_and(|id| (FEEDBACK_BASE..FEEDBACK_BASE + 0x80).contains(&id)))
+                    .count() as u64;
             }
         }
         let wall = start.elapsed().as_secs_f64();
-        report("cyclic 1 kHz", reference, &emu, sim_s, wall, emu.polls() - p0, &format!(", {:.2} feedback frames/cycle", feedback as f64 / cycles as f64));
+        report(
+            "cyclic 1 kHz",
+            reference,
+            &emu,
+            sim_s,
+            wall,
+            emu.polls() - p0,
+            &format!(", {:.2} feedback frames/cycle", feedback as f64 / cycles as f64),
+        );
     }
 }

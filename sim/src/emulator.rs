@@ -79,16 +79,16 @@
 //! The rebuilds happen at the virtual instant of the call, so runs stay deterministic.
 
 use crate::bus::{Bus, BusClock, BusTiming, CanFrame, Endpoint, Ideal, Medium, NodeIndex, PortState};
-use embedded_can::Frame as _;
 use crate::plant::{Plant, PlantError, PlantOptions};
+use embedded_can::Frame as _;
 use firmware::store::{Aligned, Key, BUFFER_SLACK};
 use firmware::{Aux, ChainPort, Config, ControlMode, JointIo, JointSample, Node, RamFlash, SensorFault, Store};
 use protocol::can::cyclic::DriveState;
 use protocol::can::ids::NodeId;
 use protocol::can::nmt::NmtState;
 use protocol::{JointType, ModuleData, ModuleRecord, Unit, MAX_RECORD_LEN};
-use std::sync::mpsc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc;
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 
@@ -252,7 +252,8 @@ impl JointIo for EmuJoints {
             (p.q()[d.joint], p.qd()[d.joint])
         };
         let lsb = self.lsb(&d);
-        let (nq, nv) = if self.noise > 0.0 { (self.noise * self.gauss(), self.noise * self.gauss()) } else { (0.0, 0.0) };
+        let (nq, nv) =
+            if self.noise > 0.0 { (self.noise * self.gauss(), self.noise * self.gauss()) } else { (0.0, 0.0) };
         let position = ((q / lsb).round() + nq.round()) * lsb;
         let velocity = ((qd / lsb).round() + nv.round()) * lsb;
         Ok(JointSample { position: position as f32, velocity: velocity as f32, aux: Aux::None })
@@ -340,7 +341,13 @@ struct ModuleSpec {
 }
 
 /// Module `k`'s spec and freshly written flash; its joints are plant joints `first_joint..`.
-fn prepare(k: usize, m: &ModuleData<f64>, connector: usize, serial: u32, first_joint: usize) -> Result<(ModuleSpec, Flash), EmulatorError> {
+fn prepare(
+    k: usize,
+    m: &ModuleData<f64>,
+    connector: usize,
+    serial: u32,
+    first_joint: usize,
+) -> Result<(ModuleSpec, Flash), EmulatorError> {
     if connector >= m.connector_count() {
         return Err(EmulatorError::Connector { module: k, connector });
     }
@@ -389,14 +396,26 @@ fn spawn_module<M: Medium + 'static>(k: usize, flash: Flash) -> ModuleThread<M> 
                     }
                     Job::Run(f) => f(&mut slot),
                 }
-                let report = slot.node.as_ref().map_or((NEVER, false), |n| (n.timer_deadline_us().unwrap_or(NEVER), n.transmit_queued()));
+                let report = slot
+                    .node
+                    .as_ref()
+                    .map_or((NEVER, false), |n| (n.timer_deadline_us().unwrap_or(NEVER), n.transmit_queued()));
                 if done_tx.send(report).is_err() {
                     break;
                 }
             }
         })
         .expect("spawn module thread");
-    ModuleThread { jobs, done, thread: Some(thread), deadline: AtomicU64::new(NEVER), tx_queued: AtomicBool::new(false), stalled: AtomicU64::new(NEVER), endpoint: 0, bus_off: AtomicBool::new(false) }
+    ModuleThread {
+        jobs,
+        done,
+        thread: Some(thread),
+        deadline: AtomicU64::new(NEVER),
+        tx_queued: AtomicBool::new(false),
+        stalled: AtomicU64::new(NEVER),
+        endpoint: 0,
+        bus_off: AtomicBool::new(false),
+    }
 }
 
 /// Ends a module thread: closing its job channel ends it.
@@ -441,14 +460,21 @@ impl Emulator<Ideal> {
     /// Builds the emulator from an assembly on an ideal bus: per module its data, the output
     /// connector its successor hangs on, and its serial number. Every module is plugged and
     /// powered at virtual time 0; nothing is discovered yet.
-    pub fn new(assembly: &[(ModuleData<f64>, usize, u32)], options: EmulatorOptions) -> Result<Emulator, EmulatorError> {
+    pub fn new(
+        assembly: &[(ModuleData<f64>, usize, u32)],
+        options: EmulatorOptions,
+    ) -> Result<Emulator, EmulatorError> {
         Emulator::with_medium(assembly, options, Ideal)
     }
 }
 
 impl<M: Medium + 'static> Emulator<M> {
     /// As [`Emulator::new`], on a bus over `medium`.
-    pub fn with_medium(assembly: &[(ModuleData<f64>, usize, u32)], options: EmulatorOptions, medium: M) -> Result<Emulator<M>, EmulatorError> {
+    pub fn with_medium(
+        assembly: &[(ModuleData<f64>, usize, u32)],
+        options: EmulatorOptions,
+        medium: M,
+    ) -> Result<Emulator<M>, EmulatorError> {
         if !(1..=100).contains(&options.substep_us) {
             return Err(EmulatorError::Substep);
         }
@@ -554,7 +580,8 @@ impl<M: Medium + 'static> Emulator<M> {
     fn rebuild_plant(&mut self) {
         let mut w = lock(&self.world);
         let p = w.plugged.iter().take_while(|p| **p).count();
-        let modules: Vec<(ModuleData<f64>, usize)> = self.specs[..p].iter().map(|s| (s.data.clone(), s.connector)).collect();
+        let modules: Vec<(ModuleData<f64>, usize)> =
+            self.specs[..p].iter().map(|s| (s.data.clone(), s.connector)).collect();
         let mut plant = match Plant::from_modules(&modules, self.options.plant.clone()) {
             Ok(plant) => plant,
             Err(PlantError::NoJoints) => {
@@ -590,7 +617,8 @@ impl<M: Medium + 'static> Emulator<M> {
         if k > self.specs.len() {
             return Err(EmulatorError::Module(k));
         }
-        let mut chain: Vec<(ModuleData<f64>, usize)> = self.specs[..k].iter().map(|s| (s.data.clone(), s.connector)).collect();
+        let mut chain: Vec<(ModuleData<f64>, usize)> =
+            self.specs[..k].iter().map(|s| (s.data.clone(), s.connector)).collect();
         chain.extend(new_tail.iter().map(|(m, c, _)| (m.clone(), *c)));
         Plant::from_modules(&chain, self.options.plant.clone())?;
         let mut next_joint: usize = self.specs[..k].iter().map(|s| s.drives.len()).sum();
@@ -684,7 +712,12 @@ impl<M: Medium + 'static> Emulator<M> {
         }
         plant.step(&self.tau[..n], dt);
         if braked {
-            for (v, s) in [(&mut *q, plant.q()), (&mut *qd, plant.qd()), (&mut *theta, plant.theta()), (&mut *theta_d, plant.theta_d())] {
+            for (v, s) in [
+                (&mut *q, plant.q()),
+                (&mut *qd, plant.qd()),
+                (&mut *theta, plant.theta()),
+                (&mut *theta_d, plant.theta_d()),
+            ] {
                 v.clear();
                 v.extend_from_slice(s);
             }
@@ -842,7 +875,8 @@ impl<M: Medium + 'static> Emulator<M> {
 
     /// Encoder resolution of plant joint `j`, rad (m).
     pub fn encoder_resolution(&self, j: usize) -> f64 {
-        let prismatic = self.specs.iter().flat_map(|s| s.drives.iter()).find(|d| d.joint == j).is_some_and(|d| d.prismatic);
+        let prismatic =
+            self.specs.iter().flat_map(|s| s.drives.iter()).find(|d| d.joint == j).is_some_and(|d| d.prismatic);
         if prismatic {
             1.0 / self.options.encoder_counts
         } else {
@@ -861,7 +895,8 @@ impl<M: Medium + 'static> Emulator<M> {
             let mut buf = Aligned::<{ MAX_RECORD_LEN + BUFFER_SLACK }>::zeroed();
             let r = match (&mut s.node, &mut s.flash) {
                 (Some(n), _) => n.store_mut().read(Key::Record, &mut buf.0),
-                (None, Some(f)) => Store::new(copy_flash(f), 0..Flash::CAPACITY as u32).and_then(|mut st| st.read(Key::Record, &mut buf.0)),
+                (None, Some(f)) => Store::new(copy_flash(f), 0..Flash::CAPACITY as u32)
+                    .and_then(|mut st| st.read(Key::Record, &mut buf.0)),
                 _ => return None,
             };
             r.ok().flatten().map(|range| buf.0[range].to_vec())

@@ -47,13 +47,23 @@ fn host_model_and_plant_agree_on_every_builtin_assembly() {
             let frames = dh_frames(&model, &q);
             let host_tool = frames.tool(&model).to_homogeneous();
             let plant_tool = plant.output_pose(&q).to_homogeneous();
-            assert!((host_tool - plant_tool).amax() < 1e-9, "{} at {q:?}: tool poses differ by {}", info.name, (host_tool - plant_tool).amax());
+            assert!(
+                (host_tool - plant_tool).amax() < 1e-9,
+                "{} at {q:?}: tool poses differ by {}",
+                info.name,
+                (host_tool - plant_tool).amax()
+            );
             for k in 0..model.dof() {
                 let (point, axis) = plant.joint_axis(&q, k);
                 let f = frames.frames[k];
                 let z = f.rotation * nalgebra::Vector3::z();
                 assert!((z - axis).norm() < 1e-9, "{} joint {}: axis", info.name, k + 1);
-                assert!((point - f.translation.vector).cross(&z).norm() < 1e-9, "{} joint {}: axis position", info.name, k + 1);
+                assert!(
+                    (point - f.translation.vector).cross(&z).norm() < 1e-9,
+                    "{} joint {}: axis position",
+                    info.name,
+                    k + 1
+                );
             }
         }
     }

@@ -6,9 +6,8 @@
 
 use host::catalog::load_assembly;
 use host::control::{
-    CoulombSign,
-    DecentralizedPid, FrictionGuess, IdGains, InverseDynamics, JointController, PassivityBased, PassivityBasedAfc, PbGains,
-    PidDesign,
+    CoulombSign, DecentralizedPid, FrictionGuess, IdGains, InverseDynamics, JointController, PassivityBased,
+    PassivityBasedAfc, PbGains, PidDesign,
 };
 use host::model::{Model, MAX_DOF};
 use host::synthesis::synthesize;
@@ -133,7 +132,6 @@ fn model_based_controllers_track_b1_within_2e_3_rad() {
     }
 }
 
-
 /// Fig. 2.16: friction guess zero, roughly tuned K_r = Λ = 30 I, K_Δβ = I, b1 three times.
 #[test]
 fn adaptive_friction_compensation_reduces_the_error_over_repetitions() {
@@ -188,7 +186,11 @@ fn decentralized_pid_degrades_with_the_assembly_while_inverse_dynamics_does_not(
     eprintln!(
         "growth kit/I → kit/VI: ID ×{:.2}, PID {}",
         id_large.max_err / id_small.max_err,
-        if pid_large.unstable_at.is_some() { "unstable".to_string() } else { format!("×{:.2}", pid_large.max_err / pid_small.max_err) }
+        if pid_large.unstable_at.is_some() {
+            "unstable".to_string()
+        } else {
+            format!("×{:.2}", pid_large.max_err / pid_small.max_err)
+        }
     );
     assert!(id_large.max_err <= 2.0 * id_small.max_err + 1e-4);
     assert!(pid_large.unstable_at.is_some() || pid_large.max_err >= 3.0 * pid_small.max_err);

@@ -97,8 +97,18 @@ fn decentralized_pid_degrades_with_the_assembly_over_the_bus_while_inverse_dynam
     gains.pid.omega_n = Some(50.0);
     let mut results = Vec::new();
     for name in ["kit/I", "kit/VI"] {
-        let ri = run_on(name, &RunSpec { gains: gains.clone(), ..joint_spec(name, ControllerKind::Id) }, PlantOptions::default(), "id ω_n 50");
-        let rp = run_on(name, &RunSpec { gains: gains.clone(), ..joint_spec(name, ControllerKind::Pid) }, PlantOptions::default(), "pid ω_n 50");
+        let ri = run_on(
+            name,
+            &RunSpec { gains: gains.clone(), ..joint_spec(name, ControllerKind::Id) },
+            PlantOptions::default(),
+            "id ω_n 50",
+        );
+        let rp = run_on(
+            name,
+            &RunSpec { gains: gains.clone(), ..joint_spec(name, ControllerKind::Pid) },
+            PlantOptions::default(),
+            "pid ω_n 50",
+        );
         assert!(ri.unstable_at_s.is_none(), "{name} ID: {ri:?}");
         results.push((ri, rp));
     }
@@ -108,7 +118,11 @@ fn decentralized_pid_degrades_with_the_assembly_over_the_bus_while_inverse_dynam
     eprintln!(
         "growth kit/I → kit/VI: ID ×{:.2}, PID {}",
         id_large.max_err_rad / id_small.max_err_rad,
-        if pid_large.unstable_at_s.is_some() { "unstable".to_string() } else { format!("×{:.2}", pid_large.max_err_rad / pid_small.max_err_rad) }
+        if pid_large.unstable_at_s.is_some() {
+            "unstable".to_string()
+        } else {
+            format!("×{:.2}", pid_large.max_err_rad / pid_small.max_err_rad)
+        }
     );
     assert!(id_large.max_err_rad <= 2.0 * id_small.max_err_rad + 1e-4);
     assert!(pid_large.unstable_at_s.is_some() || pid_large.max_err_rad >= 3.0 * pid_small.max_err_rad);
@@ -119,14 +133,19 @@ fn decentralized_pid_degrades_with_the_assembly_over_the_bus_while_inverse_dynam
 #[test]
 fn adaptive_friction_compensation_reduces_the_error_over_repetitions_over_the_bus() {
     let gains = Gains { pb: PbGainsFile { k: Some(30.0), weighted: Some(false) }, ..Gains::default() };
-    let spec = |c| RunSpec { gains: gains.clone(), friction_guess: FrictionGuess::Zero, repeat: 3, ..joint_spec("lwa4p", c) };
+    let spec =
+        |c| RunSpec { gains: gains.clone(), friction_guess: FrictionGuess::Zero, repeat: 3, ..joint_spec("lwa4p", c) };
     let a = run_on("lwa4p", &spec(ControllerKind::Pbafc), PlantOptions::default(), "pbafc β̂(0) = 0, k 30, b1 ×3");
     assert!(a.unstable_at_s.is_none(), "{a:?}");
     let (a1, a3) = (a.err_first_third_rad.unwrap(), a.err_last_third_rad.unwrap());
     // The report gives the thirds for PBAFC only; the same split of plain PB's run is not in the
     // report, so PB's is measured here from its telemetry.
     let (p1, p3) = thirds_from_telemetry(&spec(ControllerKind::Pb), "pb β = 0, k 30, b1 ×3");
-    eprintln!("lwa4p friction guess zero, b1 ×3: PBAFC thirds ratio {:.3}; PB {p1:.3e} → {p3:.3e} (ratio {:.3})", a3 / a1, p3 / p1);
+    eprintln!(
+        "lwa4p friction guess zero, b1 ×3: PBAFC thirds ratio {:.3}; PB {p1:.3e} → {p3:.3e} (ratio {:.3})",
+        a3 / a1,
+        p3 / p1
+    );
     assert!(a3 <= 0.5 * a1, "PBAFC: {a:?}");
     assert!(p3 > 0.5 * p1, "PB: {p1} → {p3}");
 }
@@ -147,7 +166,13 @@ fn thirds_from_telemetry(spec: &RunSpec, label: &str) -> (f64, f64) {
     let third = tracked.len() / 3;
     let rms = |x: &[f64]| (x.iter().map(|e| e * e).sum::<f64>() / x.len() as f64).sqrt();
     let out = (rms(&tracked[..third]), rms(&tracked[tracked.len() - third..]));
-    eprintln!("lwa4p {label} (thirds from telemetry): {:.3e} → {:.3e}, max_err_rad {:.3e} (wall {:.1} s)", out.0, out.1, r.max_err_rad, wall.elapsed().as_secs_f64());
+    eprintln!(
+        "lwa4p {label} (thirds from telemetry): {:.3e} → {:.3e}, max_err_rad {:.3e} (wall {:.1} s)",
+        out.0,
+        out.1,
+        r.max_err_rad,
+        wall.elapsed().as_secs_f64()
+    );
     out
 }
 
@@ -169,11 +194,21 @@ fn whiteboard_task_over_the_bus_on_lwa4p_and_the_redundant_kit_vi() {
 fn pb_stays_bounded_with_an_unknown_1_kg_payload() {
     let (m, d) = (1.0, 0.05);
     let own = 1e-3; // kg·m², a small body of its own
-    let payload = RigidBody { mass: m, com: [0.0, 0.0, d], inertia: Inertia { xx: own + m * d * d, yy: own + m * d * d, zz: own, xy: 0.0, xz: 0.0, yz: 0.0 } };
+    let payload = RigidBody {
+        mass: m,
+        com: [0.0, 0.0, d],
+        inertia: Inertia { xx: own + m * d * d, yy: own + m * d * d, zz: own, xy: 0.0, xz: 0.0, yz: 0.0 },
+    };
     let plant = PlantOptions { payload: Some(payload), ..PlantOptions::default() };
     let nominal = run_on("lwa4p", &joint_spec("lwa4p", ControllerKind::Pb), PlantOptions::default(), "pb no payload");
-    let r = run_on("lwa4p", &joint_spec("lwa4p", ControllerKind::Pb), plant, "pb 1 kg payload unknown to the controller");
-    eprintln!("lwa4p PB max_err_rad: no payload {:.3e}, 1 kg payload {:.3e} (×{:.2})", nominal.max_err_rad, r.max_err_rad, r.max_err_rad / nominal.max_err_rad);
+    let r =
+        run_on("lwa4p", &joint_spec("lwa4p", ControllerKind::Pb), plant, "pb 1 kg payload unknown to the controller");
+    eprintln!(
+        "lwa4p PB max_err_rad: no payload {:.3e}, 1 kg payload {:.3e} (×{:.2})",
+        nominal.max_err_rad,
+        r.max_err_rad,
+        r.max_err_rad / nominal.max_err_rad
+    );
     assert!(r.unstable_at_s.is_none(), "{r:?}");
     assert!(r.max_err_rad.is_finite() && r.max_err_rad <= 0.05, "{r:?}");
 }

@@ -4,8 +4,8 @@
 
 use host::bus::{emulate, sim_serial};
 use host::catalog::{builtin_assemblies, load_assembly};
-use host::coordinator::{discover, Link, Options};
 use host::cli::model_cmd::model_json;
+use host::coordinator::{discover, Link, Options};
 use host::synthesis::synthesize;
 use protocol::ModuleRecord;
 use sim::emulator::EmulatorOptions;

@@ -54,7 +54,11 @@ fn one_percent_random_frame_loss_keeps_tracking() {
     let (m, a) = assembly("lwa4p");
     let faults = Faults { drop_prob: 0.01, ..Faults::default() };
     let mut link = link_over(&a, FaultInjector::new(Ideal, faults, 11));
-    let spec = RunSpec { duration_s: Some(6.0), discover: Options { expected: Some(m.len()), retries: 5, ..Options::default() }, ..RunSpec::default() };
+    let spec = RunSpec {
+        duration_s: Some(6.0),
+        discover: Options { expected: Some(m.len()), retries: 5, ..Options::default() },
+        ..RunSpec::default()
+    };
     let wall = Instant::now();
     let r = run(&mut link, &spec, &mut Hooks::default()).unwrap_or_else(|e| panic!("run under 1 % loss: {e}"));
     let fs = link.bus().emulator().bus().with_medium(|f| f.stats());
@@ -122,7 +126,11 @@ fn silent_coordinator_puts_every_module_in_quick_stop_within_its_watchdog() {
     let jm = joint_modules(&m);
     let emu = bus.emulator_mut();
     assert!(drive_states(emu, &jm).iter().all(|s| *s == DriveState::OperationEnabled));
-    assert!(emu.drive_torque().iter().any(|t| t.abs() > 1.0), "gravity compensation holds the arm: {:?}", emu.drive_torque());
+    assert!(
+        emu.drive_torque().iter().any(|t| t.abs() > 1.0),
+        "gravity compensation holds the arm: {:?}",
+        emu.drive_torque()
+    );
     // The coordinator falls silent: no SYNC, no command. Watch every joint module's drive.
     let bound = w_us + copt.period_us;
     let mut left: Vec<Option<u64>> = vec![None; jm.len()];
@@ -151,7 +159,10 @@ fn silent_coordinator_puts_every_module_in_quick_stop_within_its_watchdog() {
         assert!(emu.drive_torque().iter().all(|t| *t == 0.0), "torque after the stop: {:?}", emu.drive_torque());
         assert!(emu.brakes().iter().all(|b| *b), "brake released: {:?}", emu.brakes());
         let states = drive_states(emu, &jm);
-        assert!(states.iter().all(|s| !matches!(s, DriveState::OperationEnabled | DriveState::ReadyToSwitchOn)), "{states:?}");
+        assert!(
+            states.iter().all(|s| !matches!(s, DriveState::OperationEnabled | DriveState::ReadyToSwitchOn)),
+            "{states:?}"
+        );
         drift = emu.q().iter().zip(&q_stop).map(|(a, b)| (a - b).abs()).fold(drift, f64::max);
     }
     assert!(drift == 0.0, "joints moved by {drift} rad under engaged brakes");
@@ -165,7 +176,9 @@ fn silent_coordinator_puts_every_module_in_quick_stop_within_its_watchdog() {
             }
         }
     }
-    eprintln!("silent coordinator: command-watchdog emergencies per module {timeouts:?}; joints moved {drift} rad in 1 s");
+    eprintln!(
+        "silent coordinator: command-watchdog emergencies per module {timeouts:?}; joints moved {drift} rad in 1 s"
+    );
     for &k in &jm {
         assert!(timeouts[k] >= 1, "module {k} sent no command-watchdog emergency: {timeouts:?}");
     }
@@ -181,17 +194,32 @@ fn corrupt_record_never_enables_control_and_the_error_names_the_module() {
     let k = joint_modules(&m)[2];
     // An invalid value that encodes and passes the firmware's boot check but not the
     // coordinator's validation: a negative velocity limit.
-    let protocol::Unit::Joint { limits, .. } = a[k].0.units.iter_mut().find(|u| matches!(u, protocol::Unit::Joint { .. })).unwrap() else { unreachable!() };
+    let protocol::Unit::Joint { limits, .. } =
+        a[k].0.units.iter_mut().find(|u| matches!(u, protocol::Unit::Joint { .. })).unwrap()
+    else {
+        unreachable!()
+    };
     limits.velocity_max = -1.0;
     let serial = a[k].2;
     let mut link = link_over(&a, Capture::new(Ideal, Vec::<u8>::new()));
     let ticks = Cell::new(0u64);
     let mut tick = |_: &mut EmuBus<Capture<Ideal, Vec<u8>>>, _: f64| ticks.set(ticks.get() + 1);
-    let spec = RunSpec { duration_s: Some(1.0), discover: Options { expected: Some(m.len()), ..Options::default() }, ..RunSpec::default() };
+    let spec = RunSpec {
+        duration_s: Some(1.0),
+        discover: Options { expected: Some(m.len()), ..Options::default() },
+        ..RunSpec::default()
+    };
     let e = run(&mut link, &spec, &mut Hooks { tick: Some(&mut tick), ..Hooks::default() }).unwrap_err();
     let msg = e.to_string();
-    eprintln!("corrupt record in module {k} (serial {serial:#010x}): `{msg}` after {} µs of bus time, {} control cycles", link.bus().now_us(), ticks.get());
-    assert!(matches!(&e, RunError::Discover(DiscoverError::Corrupt { index, serial: s, .. }) if *index == k && *s == serial), "{e:?}");
+    eprintln!(
+        "corrupt record in module {k} (serial {serial:#010x}): `{msg}` after {} µs of bus time, {} control cycles",
+        link.bus().now_us(),
+        ticks.get()
+    );
+    assert!(
+        matches!(&e, RunError::Discover(DiscoverError::Corrupt { index, serial: s, .. }) if *index == k && *s == serial),
+        "{e:?}"
+    );
     assert!(msg.contains(&format!("module {k} (serial {serial})")), "{msg}");
     assert_eq!(ticks.get(), 0, "control cycles ran");
     // Nothing on the wire ever enabled a drive: no drive control, no SYNC, no command, and no
@@ -202,9 +230,17 @@ fn corrupt_record_never_enables_control_and_the_error_names_the_module() {
     let cyclic: Vec<u16> = records
         .iter()
         .filter_map(|r| r.frame.standard_id())
-        .filter(|&id| id == ids::SYNC || (ids::COMMAND_BASE..=ids::COMMAND_FD).contains(&id) || (ids::FEEDBACK_BASE..ids::DRIVE_CONTROL_BASE + 64).contains(&id))
+        .filter(|&id| {
+            id == ids::SYNC
+                || (ids::COMMAND_BASE..=ids::COMMAND_FD).contains(&id)
+                || (ids::FEEDBACK_BASE..ids::DRIVE_CONTROL_BASE + 64).contains(&id)
+        })
         .collect();
-    eprintln!("corrupt record: {} frames on the wire, {} SYNC/command/feedback/drive-control frames", records.len(), cyclic.len());
+    eprintln!(
+        "corrupt record: {} frames on the wire, {} SYNC/command/feedback/drive-control frames",
+        records.len(),
+        cyclic.len()
+    );
     assert!(cyclic.is_empty(), "cyclic frames on the wire: {cyclic:x?}");
     let states = drive_states(emu, &joint_modules(&m));
     assert!(states.iter().all(|s| *s != DriveState::OperationEnabled), "{states:?}");
@@ -232,7 +268,12 @@ fn bus_off_module_is_detected_reported_and_the_arm_stopped_safely() {
             off_at.set(Some(now));
         }
     };
-    let spec = RunSpec { duration_s: Some(5.0), max_reassemblies: 1, discover: Options { expected: Some(m.len()), ..Options::default() }, ..RunSpec::default() };
+    let spec = RunSpec {
+        duration_s: Some(5.0),
+        max_reassemblies: 1,
+        discover: Options { expected: Some(m.len()), ..Options::default() },
+        ..RunSpec::default()
+    };
     let wall = Instant::now();
     let r = run(&mut link, &spec, &mut Hooks { tick: Some(&mut tick), progress: Some(&progress), ..Hooks::default() });
     let end = link.bus().now_us();
@@ -253,14 +294,20 @@ fn bus_off_module_is_detected_reported_and_the_arm_stopped_safely() {
     let msg = e.to_string();
     // The bus-off node released its successor's enable line (firmware `Node::bus_off`), so the
     // rediscovery names it silent instead of mistaking its successor for it.
-    assert!(matches!(&e, RunError::Rediscover { cause, error: DiscoverError::Silent { index, .. } } if cause.contains("lost") && *index == k), "{e:?}");
+    assert!(
+        matches!(&e, RunError::Rediscover { cause, error: DiscoverError::Silent { index, .. } } if cause.contains("lost") && *index == k),
+        "{e:?}"
+    );
     assert!(msg.contains(&format!("module {k} (serial {serial:#010x}) lost")), "{msg}");
     assert!(end - off < 1_000_000, "the run took {} µs after the bus-off", end - off);
     // The arm is stopped: no drive enabled, no torque, every brake engaged.
     let emu = link.bus().emulator();
     let states = drive_states(emu, &jm);
     eprintln!("bus-off: drive states {states:?}, torques {:?}, brakes {:?}", emu.drive_torque(), emu.brakes());
-    assert!(states.iter().all(|s| !matches!(s, DriveState::OperationEnabled | DriveState::QuickStopActive)), "{states:?}");
+    assert!(
+        states.iter().all(|s| !matches!(s, DriveState::OperationEnabled | DriveState::QuickStopActive)),
+        "{states:?}"
+    );
     assert!(emu.drive_torque().iter().all(|t| *t == 0.0), "{:?}", emu.drive_torque());
     assert!(emu.brakes().iter().all(|b| *b), "{:?}", emu.brakes());
 }
@@ -356,7 +403,8 @@ fn raw_bits(data: &[u8], start: usize, len: usize, signed: bool) -> i64 {
 
 /// The physical values of the signals present in `data`: (name, value).
 fn decode(m: &DbcMessage, data: &[u8]) -> Vec<(String, f64)> {
-    let switch = m.signals.iter().find(|s| s.mux == Some(None)).map(|s| raw_bits(data, s.start, s.len, s.signed) as u64);
+    let switch =
+        m.signals.iter().find(|s| s.mux == Some(None)).map(|s| raw_bits(data, s.start, s.len, s.signed) as u64);
     m.signals
         .iter()
         .filter(|s| match s.mux {
@@ -366,7 +414,14 @@ fn decode(m: &DbcMessage, data: &[u8]) -> Vec<(String, f64)> {
         .filter(|s| s.start + s.len <= data.len() * 8)
         .map(|s| {
             let v = raw_bits(data, s.start, s.len, s.signed) as f64 * s.factor + s.offset;
-            assert!(v >= s.min - 1e-9 && v <= s.max + 1e-9, "{}.{} = {v} outside [{}, {}]", m.name, s.name, s.min, s.max);
+            assert!(
+                v >= s.min - 1e-9 && v <= s.max + 1e-9,
+                "{}.{} = {v} outside [{}, {}]",
+                m.name,
+                s.name,
+                s.min,
+                s.max
+            );
             (s.name.clone(), v)
         })
         .collect()
@@ -389,7 +444,11 @@ fn a_capture_of_a_run_decodes_with_the_projects_dbc() {
         let e = bus.emulator();
         plant.borrow_mut().push((bus.now_us(), e.q(), e.qd()));
     };
-    let spec = RunSpec { duration_s: Some(0.5), discover: Options { expected: Some(m.len()), ..Options::default() }, ..RunSpec::default() };
+    let spec = RunSpec {
+        duration_s: Some(0.5),
+        discover: Options { expected: Some(m.len()), ..Options::default() },
+        ..RunSpec::default()
+    };
     let r = run(&mut link, &spec, &mut Hooks { tick: Some(&mut tick), ..Hooks::default() }).unwrap();
     let plant = plant.into_inner();
     let emu = link.bus().emulator();
@@ -419,15 +478,30 @@ fn a_capture_of_a_run_decodes_with_the_projects_dbc() {
         last_t = rec.t_us;
         let f = &rec.frame;
         let id = f.standard_id().unwrap_or_else(|| panic!("line {}: extended identifier", i + 1));
-        let msg = dbc.iter().find(|d| d.id == id).unwrap_or_else(|| panic!("line {}: identifier {id:#x} not in the DBC", i + 1));
+        let msg = dbc
+            .iter()
+            .find(|d| d.id == id)
+            .unwrap_or_else(|| panic!("line {}: identifier {id:#x} not in the DBC", i + 1));
         let data = embedded_can::Frame::data(f);
         // The DBC length is the largest payload: an FD command carries the arm's joints only, the
         // last segment of a transfer its remaining bytes; everything else is exactly its length.
         let sig = decode(msg, data);
         if msg.fd {
-            assert!(data.len() <= msg.len && protocol::can::timing::fd_dlc(data.len()).is_some(), "line {}: {} with {} bytes", i + 1, msg.name, data.len());
+            assert!(
+                data.len() <= msg.len && protocol::can::timing::fd_dlc(data.len()).is_some(),
+                "line {}: {} with {} bytes",
+                i + 1,
+                msg.name,
+                data.len()
+            );
         } else if msg.name.contains("_SEG_N") && data.len() < msg.len {
-            assert!(data.len() >= 2 && value(&sig, "Last") == 1.0, "line {}: short {} of {} bytes is not the last", i + 1, msg.name, data.len());
+            assert!(
+                data.len() >= 2 && value(&sig, "Last") == 1.0,
+                "line {}: short {} of {} bytes is not the last",
+                i + 1,
+                msg.name,
+                data.len()
+            );
             short_segments += 1;
         } else {
             assert_eq!(data.len(), msg.len, "line {}: {} length", i + 1, msg.name);
@@ -453,7 +527,13 @@ fn a_capture_of_a_run_decodes_with_the_projects_dbc() {
                 let dev = (value(&sig, "Position") - q_sample).abs();
                 max_dev = max_dev.max(dev);
                 compared += 1;
-                assert!(dev <= lsb, "line {}: joint {} position {} vs plant {q_sample} (±{lsb})", i + 1, j + 1, value(&sig, "Position"));
+                assert!(
+                    dev <= lsb,
+                    "line {}: joint {} position {} vs plant {q_sample} (±{lsb})",
+                    i + 1,
+                    j + 1,
+                    value(&sig, "Position")
+                );
             }
         }
     }
@@ -493,7 +573,8 @@ fn transient_bus_off_rediscovers_but_the_latched_watchdog_fault_stops_the_run_sa
     let (m, a) = assembly("lwa4p");
     let k = joint_modules(&m)[1];
     let serial = a[k].2;
-    let mut link = link_over(&a, BusOffWindow { inner: Ideal, node: usize::MAX, from_ns: u64::MAX, until_ns: u64::MAX });
+    let mut link =
+        link_over(&a, BusOffWindow { inner: Ideal, node: usize::MAX, from_ns: u64::MAX, until_ns: u64::MAX });
     let ep = link.bus().emulator().endpoint_index(k);
     let progress = AtomicU64::new(0);
     let off_at = Cell::new(None::<u64>);
@@ -508,20 +589,39 @@ fn transient_bus_off_rediscovers_but_the_latched_watchdog_fault_stops_the_run_sa
             off_at.set(Some(now));
         }
     };
-    let spec = RunSpec { duration_s: Some(3.0), max_reassemblies: 2, discover: Options { expected: Some(m.len()), ..Options::default() }, ..RunSpec::default() };
+    let spec = RunSpec {
+        duration_s: Some(3.0),
+        max_reassemblies: 2,
+        discover: Options { expected: Some(m.len()), ..Options::default() },
+        ..RunSpec::default()
+    };
     let r = run(&mut link, &spec, &mut Hooks { tick: Some(&mut tick), progress: Some(&progress), ..Hooks::default() });
-    eprintln!("transient bus-off (20 ms) of module {k} at {:?} µs: {:?}", off_at.get(), r.as_ref().map_err(|e| e.to_string()));
+    eprintln!(
+        "transient bus-off (20 ms) of module {k} at {:?} µs: {:?}",
+        off_at.get(),
+        r.as_ref().map_err(|e| e.to_string())
+    );
     // The module is back and rediscovered, but its command watchdog tripped while it was deaf:
     // its drive fault is latched (the coordinator does not reset faults by itself), so enabling
     // fails naming it, and the drives that did enable are stopped safely at once.
     let e = r.expect_err("a latched drive fault must stop the run");
-    assert!(matches!(&e, RunError::Cyclic(CyclicError::EnableFailed { module, state: Some(DriveState::Fault), .. }) if *module == k), "{e:?}");
+    assert!(
+        matches!(&e, RunError::Cyclic(CyclicError::EnableFailed { module, state: Some(DriveState::Fault), .. }) if *module == k),
+        "{e:?}"
+    );
     assert!(e.to_string().contains(&format!("(module {k})")), "{e}");
     let emu = link.bus().emulator();
     let jm = joint_modules(&m);
     let states = drive_states(emu, &jm);
-    eprintln!("transient bus-off: {serial:#010x}: drive states {states:?}, torques {:?}, brakes {:?}", emu.drive_torque(), emu.brakes());
-    assert!(states.iter().all(|s| !matches!(s, DriveState::OperationEnabled | DriveState::QuickStopActive)), "{states:?}");
+    eprintln!(
+        "transient bus-off: {serial:#010x}: drive states {states:?}, torques {:?}, brakes {:?}",
+        emu.drive_torque(),
+        emu.brakes()
+    );
+    assert!(
+        states.iter().all(|s| !matches!(s, DriveState::OperationEnabled | DriveState::QuickStopActive)),
+        "{states:?}"
+    );
     assert!(emu.drive_torque().iter().all(|t| *t == 0.0), "{:?}", emu.drive_torque());
     assert!(emu.brakes().iter().all(|b| *b), "{:?}", emu.brakes());
 }
@@ -535,9 +635,16 @@ fn enabling_survives_lost_enable_broadcasts() {
     for seed in [2, 21] {
         let faults = Faults { drop_prob: 0.01, ..Faults::default() };
         let mut link = link_over(&a, FaultInjector::new(Ideal, faults, seed));
-        let spec = RunSpec { duration_s: Some(1.0), discover: Options { expected: Some(m.len()), retries: 5, ..Options::default() }, ..RunSpec::default() };
+        let spec = RunSpec {
+            duration_s: Some(1.0),
+            discover: Options { expected: Some(m.len()), retries: 5, ..Options::default() },
+            ..RunSpec::default()
+        };
         let r = run(&mut link, &spec, &mut Hooks::default()).unwrap_or_else(|e| panic!("seed {seed}: {e}"));
-        eprintln!("lost enable broadcasts, seed {seed}: max_err {:.3e} rad, frames_lost {}", r.max_err_rad, r.frames_lost);
+        eprintln!(
+            "lost enable broadcasts, seed {seed}: max_err {:.3e} rad, frames_lost {}",
+            r.max_err_rad, r.frames_lost
+        );
         assert!(r.max_err_rad <= 2e-3 && r.reassemblies.is_empty(), "seed {seed}: {r:?}");
     }
 }

@@ -143,7 +143,12 @@ fn identification_recovers_the_drive_records_within_5_percent() {
 /// the estimates follow the plant, not the records the model was built from.
 #[test]
 fn identification_follows_the_plant_when_the_records_are_wrong() {
-    let scale = |d: &Drive<f64>| Drive { viscous: 1.3 * d.viscous, coulomb: 0.7 * d.coulomb, rotor_inertia: 1.25 * d.rotor_inertia, ..*d };
+    let scale = |d: &Drive<f64>| Drive {
+        viscous: 1.3 * d.viscous,
+        coulomb: 0.7 * d.coulomb,
+        rotor_inertia: 1.25 * d.rotor_inertia,
+        ..*d
+    };
     let options = PlantOptions { drive_truth: Some(Arc::new(move |_, d| scale(d))), ..PlantOptions::default() };
     let (model, mut plant) = setup(options);
     let records = record_drives(&model);
@@ -155,7 +160,12 @@ fn identification_follows_the_plant_when_the_records_are_wrong() {
         let rec = [r.gear_ratio * r.gear_ratio * r.rotor_inertia, r.viscous, r.coulomb];
         let est = [id.rotor_inertia_eq, id.viscous, id.coulomb];
         for k in 0..3 {
-            assert!(rel(est[k], rec[k]).abs() > 0.15, "joint {j}: parameter {k} {} stays at the record {}", est[k], rec[k]);
+            assert!(
+                rel(est[k], rec[k]).abs() > 0.15,
+                "joint {j}: parameter {k} {} stays at the record {}",
+                est[k],
+                rec[k]
+            );
         }
     }
 }

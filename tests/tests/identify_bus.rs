@@ -31,7 +31,10 @@ fn identification_over_the_bus_recovers_the_plant_within_5_percent_and_writes_th
     let mut o = sim::presets::control(1000.0, true);
     o.plant = PlantOptions { drive_truth: Some(Arc::new(|_, d| scale(d))), ..PlantOptions::default() };
     let mut link = Link::new(emulate(&modules, o).unwrap(), 100);
-    let options = BusOptions { discover: DiscoverOptions { expected: Some(modules.len()), ..DiscoverOptions::default() }, ..BusOptions::default() };
+    let options = BusOptions {
+        discover: DiscoverOptions { expected: Some(modules.len()), ..DiscoverOptions::default() },
+        ..BusOptions::default()
+    };
     let mut last = None;
     for joint in [0, 2] {
         let wall = Instant::now();
@@ -85,9 +88,16 @@ fn identification_over_the_bus_recovers_the_plant_within_5_percent_and_writes_th
     let want = r.identified.to_drive(r.record_drive);
     eprintln!(
         "after write (module {k}): record I_m {:.4e} → {:.4e} kg·m², β_v {:.3} → {:.3}, β_c {:.3} → {:.3}",
-        r.record_drive.rotor_inertia, drive.rotor_inertia, r.record_drive.viscous, drive.viscous, r.record_drive.coulomb, drive.coulomb
+        r.record_drive.rotor_inertia,
+        drive.rotor_inertia,
+        r.record_drive.viscous,
+        drive.viscous,
+        r.record_drive.coulomb,
+        drive.coulomb
     );
-    for (a, b) in [(drive.rotor_inertia, want.rotor_inertia), (drive.viscous, want.viscous), (drive.coulomb, want.coulomb)] {
+    for (a, b) in
+        [(drive.rotor_inertia, want.rotor_inertia), (drive.viscous, want.viscous), (drive.coulomb, want.coulomb)]
+    {
         assert!((a - b).abs() <= 1e-6 * b.abs(), "{a} vs {b}");
     }
     // Another joint's drive is unchanged.

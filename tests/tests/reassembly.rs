@@ -79,9 +79,16 @@ impl Watch {
             return;
         }
         let emu = self.bus.emulator();
-        let joint_modules: Vec<usize> =
-            (0..emu.modules()).filter(|&k| emu.is_plugged(k) && emu.module_data(k).0.units.iter().any(|u| matches!(u, Unit::Joint { .. }))).collect();
-        if self.all_stopped_us.is_none() && joint_modules.iter().all(|&k| emu.node_state(k).is_none_or(|(_, _, d)| d != DriveState::OperationEnabled)) {
+        let joint_modules: Vec<usize> = (0..emu.modules())
+            .filter(|&k| {
+                emu.is_plugged(k) && emu.module_data(k).0.units.iter().any(|u| matches!(u, Unit::Joint { .. }))
+            })
+            .collect();
+        if self.all_stopped_us.is_none()
+            && joint_modules
+                .iter()
+                .all(|&k| emu.node_state(k).is_none_or(|(_, _, d)| d != DriveState::OperationEnabled))
+        {
             self.all_stopped_us = Some(now);
         }
         let n = emu.plant_dof();
@@ -137,7 +144,8 @@ fn a_module_unplugged_mid_trajectory_stops_safely_within_5_periods_and_plugged_b
         samples.push((bus_t.get(), t_ref_ms, s.err_norm()));
     };
     let mut tele = tele;
-    let mut hooks = Hooks { tick: Some(&mut tick), telemetry: Some(&mut tele), progress: Some(&progress), ..Hooks::default() };
+    let mut hooks =
+        Hooks { tick: Some(&mut tick), telemetry: Some(&mut tele), progress: Some(&progress), ..Hooks::default() };
     let wall = Instant::now();
     let r = run(&mut link, &spec(5.0), &mut hooks).unwrap();
     drop(hooks);
@@ -171,7 +179,13 @@ fn a_module_unplugged_mid_trajectory_stops_safely_within_5_periods_and_plugged_b
         if !tracking || t_ref - start < 0.5 {
             continue;
         }
-        let x = if t < 4.0 { &mut before } else if t <= b.t_bus { &mut blind } else { &mut after };
+        let x = if t < 4.0 {
+            &mut before
+        } else if t <= b.t_bus {
+            &mut blind
+        } else {
+            &mut after
+        };
         *x = x.max(e);
     }
     eprintln!("  max ‖e‖ after 0.5 s of tracking: {before:.3e} rad before the plug, {blind:.3e} rad between plugging (4.0 s) and noticing it ({:.3} s), {after:.3e} rad after the restart; report max_err {:.3e} rad", b.t_bus, r.max_err_rad);

@@ -20,7 +20,12 @@ fn unplugging_the_last_module_while_tracking_leads_to_a_reassembly_not_a_discove
             b.emulator_mut().unplug(n - 1);
         }
     };
-    let r = run(&mut link, &RunSpec { duration_s: Some(3.0), ..RunSpec::default() }, &mut Hooks { tick: Some(&mut tick), ..Hooks::default() }).unwrap();
+    let r = run(
+        &mut link,
+        &RunSpec { duration_s: Some(3.0), ..RunSpec::default() },
+        &mut Hooks { tick: Some(&mut tick), ..Hooks::default() },
+    )
+    .unwrap();
     eprintln!("{:?}", r.reassemblies);
     assert_eq!(r.reassemblies.len(), 1, "{r:?}");
     assert_eq!(r.modules, n - 1);

@@ -8,7 +8,11 @@ const SERIAL: u32 = 4711;
 
 /// A valid revolute joint module: limits 40 N·m / 8 A, σ_m = 3 N·m/A (saturation at 24 N·m).
 fn record(revision: u16, mass: f32) -> ModuleRecord {
-    let body = |m: f32| RigidBody { mass: m, com: [0.0, 0.0, 0.05], inertia: Inertia { xx: 0.0125, yy: 0.0125, zz: 0.005, xy: 0.0, xz: 0.0, yz: 0.0 } };
+    let body = |m: f32| RigidBody {
+        mass: m,
+        com: [0.0, 0.0, 0.05],
+        inertia: Inertia { xx: 0.0125, yy: 0.0125, zz: 0.005, xy: 0.0, xz: 0.0, yz: 0.0 },
+    };
     let unit = JointUnit {
         joint_type: JointType::Revolute,
         proximal: PartKinematics { a: 0.0, alpha: 0.0, p: 0.0, n: 0.08, delta: 0.0 },
@@ -16,17 +20,34 @@ fn record(revision: u16, mass: f32) -> ModuleRecord {
         distal: PartKinematics { a: 0.0, alpha: -core::f32::consts::FRAC_PI_2, p: 0.05, n: 0.11, delta: 0.0 },
         proximal_body: body(0.9),
         distal_body: body(mass),
-        drive: Drive { gear_ratio: 64.0, torque_constant: 3.0 / 64.0, rotor_inertia: 1.3e-5, viscous: 0.8, coulomb: 1.4 },
+        drive: Drive {
+            gear_ratio: 64.0,
+            torque_constant: 3.0 / 64.0,
+            rotor_inertia: 1.3e-5,
+            viscous: 0.8,
+            coulomb: 1.4,
+        },
     };
     let mut r = ModuleRecord {
-        identity: Identity { type_id: 7, serial: SERIAL, revision, name: heapless::String::try_from("qemu-joint").unwrap() },
+        identity: Identity {
+            type_id: 7,
+            serial: SERIAL,
+            revision,
+            name: heapless::String::try_from("qemu-joint").unwrap(),
+        },
         units: heapless::Vec::new(),
         alt_outputs: heapless::Vec::new(),
     };
     r.units
         .push(Unit::Joint {
             unit,
-            limits: JointLimits { position_min: -2.9, position_max: 2.9, velocity_max: 2.0, torque_max: 40.0, current_max: 8.0 },
+            limits: JointLimits {
+                position_min: -2.9,
+                position_max: 2.9,
+                velocity_max: 2.0,
+                torque_max: 40.0,
+                current_max: 8.0,
+            },
             elastic: None,
             bounds: None,
         })

@@ -14,10 +14,8 @@ pub struct AssembliesArgs {
 pub fn run(args: &AssembliesArgs) -> CmdResult {
     let list = catalog::builtin_assemblies();
     if args.json {
-        let v: Vec<_> = list
-            .iter()
-            .map(|a| serde_json::json!({"name": a.name, "dof": a.dof, "catalog": a.catalog}))
-            .collect();
+        let v: Vec<_> =
+            list.iter().map(|a| serde_json::json!({"name": a.name, "dof": a.dof, "catalog": a.catalog})).collect();
         println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
         println!("{:<20} {:>4}  catalog", "assembly", "dof");

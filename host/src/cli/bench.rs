@@ -105,45 +105,72 @@ pub fn run(args: &BenchArgs) -> CmdResult {
     let mut ti = [Interval::point(0.0); MAX_DOF];
     let mut m = dynamics::joint_matrix();
     let mut res: Vec<(&str, f64)> = Vec::new();
-    res.push(("fk", median_ns(calls, |k| {
-        black_box(kinematics::tool_frame(&model, &st[k][0][..n]));
-    })));
-    res.push(("jacobian_and_dot", median_ns(calls, |k| {
-        black_box(kinematics::jacobian_and_dot(&model, &st[k][0][..n], &st[k][1][..n]));
-    })));
-    res.push(("nea", median_ns(calls, |k| {
-        let s = &st[k];
-        dynamics::nea(&dm, &s[0][..n], &s[1][..n], &s[3][..n], &mut t);
-        black_box(&t);
-    })));
-    res.push(("nea_star", median_ns(calls, |k| {
-        let s = &st[k];
-        dynamics::nea_star(&dm, &s[0][..n], &s[1][..n], &s[2][..n], &s[3][..n], &mut t);
-        black_box(&t);
-    })));
-    res.push(("mass_matrix", median_ns(calls, |k| {
-        dynamics::mass_matrix(&dm, &st[k][0][..n], &mut m);
-        black_box(&m);
-    })));
-    res.push(("coriolis_matrix", median_ns(calls, |k| {
-        dynamics::coriolis_matrix(&dm, &st[k][0][..n], &st[k][1][..n], &mut m);
-        black_box(&m);
-    })));
-    res.push(("forward_dynamics", median_ns(calls, |k| {
-        let s = &st[k];
-        let _ = dynamics::forward_dynamics(&dm, &s[0][..n], &s[1][..n], &s[3][..n], &mut t);
-        black_box(&t);
-    })));
-    res.push(("ianea_star", median_ns(calls, |k| {
-        let s = &st[k];
-        let _ = dynamics::ianea_star(&dm, &s[0][..n], &s[1][..n], &s[2][..n], &s[3][..n], &mut ti);
-        black_box(&ti);
-    })));
-    res.push(("ejnea", median_ns(calls, |k| {
-        let s = &st[k];
-        dynamics::ejnea(&dm, &s[0][..n], &s[1][..n], &s[3][..n], &s[4][..n], &s[5][..n], &mut t);
-        black_box(&t);
-    })));
+    res.push((
+        "fk",
+        median_ns(calls, |k| {
+            black_box(kinematics::tool_frame(&model, &st[k][0][..n]));
+        }),
+    ));
+    res.push((
+        "jacobian_and_dot",
+        median_ns(calls, |k| {
+            black_box(kinematics::jacobian_and_dot(&model, &st[k][0][..n], &st[k][1][..n]));
+        }),
+    ));
+    res.push((
+        "nea",
+        median_ns(calls, |k| {
+            let s = &st[k];
+            dynamics::nea(&dm, &s[0][..n], &s[1][..n], &s[3][..n], &mut t);
+            black_box(&t);
+        }),
+    ));
+    res.push((
+        "nea_star",
+        median_ns(calls, |k| {
+            let s = &st[k];
+            dynamics::nea_star(&dm, &s[0][..n], &s[1][..n], &s[2][..n], &s[3][..n], &mut t);
+            black_box(&t);
+        }),
+    ));
+    res.push((
+        "mass_matrix",
+        median_ns(calls, |k| {
+            dynamics::mass_matrix(&dm, &st[k][0][..n], &mut m);
+            black_box(&m);
+        }),
+    ));
+    res.push((
+        "coriolis_matrix",
+        median_ns(calls, |k| {
+            dynamics::coriolis_matrix(&dm, &st[k][0][..n], &st[k][1][..n], &mut m);
+            black_box(&m);
+        }),
+    ));
+    res.push((
+        "forward_dynamics",
+        median_ns(calls, |k| {
+            let s = &st[k];
+            let _ = dynamics::forward_dynamics(&dm, &s[0][..n], &s[1][..n], &s[3][..n], &mut t);
+            black_box(&t);
+        }),
+    ));
+    res.push((
+        "ianea_star",
+        median_ns(calls, |k| {
+            let s = &st[k];
+            let _ = dynamics::ianea_star(&dm, &s[0][..n], &s[1][..n], &s[2][..n], &s[3][..n], &mut ti);
+            black_box(&ti);
+        }),
+    ));
+    res.push((
+        "ejnea",
+        median_ns(calls, |k| {
+            let s = &st[k];
+            dynamics::ejnea(&dm, &s[0][..n], &s[1][..n], &s[3][..n], &s[4][..n], &s[5][..n], &mut t);
+            black_box(&t);
+        }),
+    ));
     {
         // One control cycle of a CLIK run: CLIK step to the task reference (whiteboard task around
         // the pose q0 of Tab. 3.4's tests), then the PB controller tracking the CLIK output from a
@@ -162,18 +189,21 @@ pub fn run(args: &BenchArgs) -> CmdResult {
         let mut pb = PassivityBased::new(model, PbGains::default_for(n), FrictionGuess::Nominal);
         let mut r = crate::trajectory::Sample { derivs: [[0.0; MAX_DOF]; 5] };
         let (mut q, mut qd) = ([0.0; MAX_DOF], [0.0; MAX_DOF]);
-        res.push(("control_cycle_pb_clik", median_ns(calls, |k| {
-            black_box(clik.step(model, &refs[k], 1e-3));
-            r.derivs[0] = clik.q;
-            r.derivs[1] = clik.qd;
-            r.derivs[2] = clik.qdd;
-            for i in 0..n {
-                q[i] = clik.q[i] + 1e-3 * st[k][0][i];
-                qd[i] = clik.qd[i] + 1e-2 * st[k][1][i];
-            }
-            black_box(pb.step(&q[..n], &qd[..n], &r, 1e-3, &mut t));
-            black_box(&t);
-        })));
+        res.push((
+            "control_cycle_pb_clik",
+            median_ns(calls, |k| {
+                black_box(clik.step(model, &refs[k], 1e-3));
+                r.derivs[0] = clik.q;
+                r.derivs[1] = clik.qd;
+                r.derivs[2] = clik.qdd;
+                for i in 0..n {
+                    q[i] = clik.q[i] + 1e-3 * st[k][0][i];
+                    qd[i] = clik.qd[i] + 1e-2 * st[k][1][i];
+                }
+                black_box(pb.step(&q[..n], &qd[..n], &r, 1e-3, &mut t));
+                black_box(&t);
+            }),
+        ));
     }
     if args.json {
         let mut ns = serde_json::Map::new();

@@ -2,8 +2,8 @@
 //! (`protocol::can::timing::cycle_budget`).
 use super::CmdResult;
 use protocol::can::ids::MAX_NODES;
-use protocol::MAX_UNITS;
 use protocol::can::timing::{cycle_budget, Bus, CycleBudget};
+use protocol::MAX_UNITS;
 use std::process::ExitCode;
 
 /// Compute the highest cycle rate of the joints of N modules on classic CAN or CAN FD: one SYNC,
@@ -58,9 +58,17 @@ pub fn run(args: &BusBudgetArgs) -> CmdResult {
             Bus::Classic { bitrate } => format!("classic CAN {} kbit/s", bitrate / 1000),
             Bus::Fd { nominal, data } => format!("CAN FD {}/{} kbit/s", nominal / 1000, data / 1000),
         };
-        println!("{} joints of {} modules on {kind}, load ≤ {:.0} % (one feedback frame per joint)", b.joints, args.modules, args.load * 100.0);
+        println!(
+            "{} joints of {} modules on {kind}, load ≤ {:.0} % (one feedback frame per joint)",
+            b.joints,
+            args.modules,
+            args.load * 100.0
+        );
         println!("  frames per cycle  {}", b.frames_per_cycle);
-        println!("  bits per cycle    {} (worst-case stuffing; {} at the data rate)", b.bits_per_cycle, b.data_phase_bits);
+        println!(
+            "  bits per cycle    {} (worst-case stuffing; {} at the data rate)",
+            b.bits_per_cycle, b.data_phase_bits
+        );
         println!("  bus time          {:.1} µs", b.bus_time_us);
         println!("  cycle             {:.1} µs", b.cycle_us);
         println!("  max rate          {:.1} Hz", b.max_rate_hz);
@@ -119,7 +127,10 @@ mod tests {
         assert!(run(&args(6, None, 1.5)).is_err());
         assert!(run(&args(6, Some(0), 0.75)).is_err());
         assert!(run(&BusBudgetArgs { bitrate: 0, ..args(6, None, 0.75) }).is_err());
-        assert!(run(&BusBudgetArgs { joints: Some(9), ..args(2, None, 0.75) }).is_err(), "more than 4 joints per module");
+        assert!(
+            run(&BusBudgetArgs { joints: Some(9), ..args(2, None, 0.75) }).is_err(),
+            "more than 4 joints per module"
+        );
         assert!(run(&BusBudgetArgs { joints: Some(33), ..args(20, None, 0.75) }).is_err());
         assert!(run(&BusBudgetArgs { joints: Some(0), ..args(2, None, 0.75) }).is_err());
     }

@@ -44,7 +44,11 @@ pub fn plot_check(dir: &std::path::Path, c: &ModelCheck) -> Result<Vec<PathBuf>,
             ("applied", c.t.iter().copied().zip(a.iter().copied()).collect::<Vec<_>>()),
             ("predicted by the synthesized model", c.t.iter().copied().zip(p.iter().copied()).collect::<Vec<_>>()),
         ];
-        let title = format!("joint {}: applied vs predicted torque (relative RMS error {:.2} %)", j + 1, 100.0 * c.joints[j].relative);
+        let title = format!(
+            "joint {}: applied vs predicted torque (relative RMS error {:.2} %)",
+            j + 1,
+            100.0 * c.joints[j].relative
+        );
         crate::plot::plot_series(&path, &title, "t [s]", "torque [N·m]", &series)?;
         out.push(path);
     }
@@ -70,7 +74,10 @@ fn model_of(args: &CheckModelArgs) -> Result<Model, Box<dyn std::error::Error>> 
         BusSpec::Sim(a) => {
             let loaded = catalog::load_assembly(a, None)?;
             let opt = Options { expected: Some(loaded.modules.len()), ..opt };
-            discover(&mut Link::new(emulate(&loaded.modules, sim::emulator::EmulatorOptions::default())?, opt.poll_us), &opt)?
+            discover(
+                &mut Link::new(emulate(&loaded.modules, sim::emulator::EmulatorOptions::default())?, opt.poll_us),
+                &opt,
+            )?
         }
         BusSpec::SocketCan(iface) => discover(&mut Link::new(SocketBus::open(iface)?, opt.poll_us), &opt)?,
     };
@@ -80,7 +87,13 @@ fn model_of(args: &CheckModelArgs) -> Result<Model, Box<dyn std::error::Error>> 
 fn table(c: &ModelCheck) -> String {
     let mut s = format!("{:>5}  {:>14}  {:>14}  {:>10}\n", "joint", "rms diff N·m", "rms applied", "relative");
     for j in &c.joints {
-        s += &format!("{:>5}  {:>14.4}  {:>14.4}  {:>9.2} %\n", j.joint + 1, j.rms_diff, j.rms_applied, 100.0 * j.relative);
+        s += &format!(
+            "{:>5}  {:>14.4}  {:>14.4}  {:>9.2} %\n",
+            j.joint + 1,
+            j.rms_diff,
+            j.rms_applied,
+            100.0 * j.relative
+        );
     }
     s + &format!("largest relative error {:.2} % ({} samples)", 100.0 * c.max_relative(), c.samples_used)
 }
@@ -94,7 +107,8 @@ pub fn run(args: &CheckModelArgs) -> CmdResult {
         }
     }
     let t: Vec<f64> = samples.iter().map(|s| s.t).collect();
-    let dt = log_period(&t).ok_or_else(|| format!("{}: cannot tell the control period from the sample times", args.log.display()))?;
+    let dt = log_period(&t)
+        .ok_or_else(|| format!("{}: cannot tell the control period from the sample times", args.log.display()))?;
     let c = check_model(&model, &samples, dt).map_err(|e| format!("{}: {e}", args.log.display()))?;
     let plots = match &args.plot {
         Some(dir) => plot_check(dir, &c)?,
@@ -138,7 +152,12 @@ mod tests {
         let mut sink = |s: &crate::telemetry::Sample| {
             rec.push(s);
         };
-        run_arm(&mut link, &RunSpec { duration_s: Some(3.0), ..RunSpec::default() }, &mut Hooks { telemetry: Some(&mut sink), ..Hooks::default() }).unwrap();
+        run_arm(
+            &mut link,
+            &RunSpec { duration_s: Some(3.0), ..RunSpec::default() },
+            &mut Hooks { telemetry: Some(&mut sink), ..Hooks::default() },
+        )
+        .unwrap();
         rec.finish().unwrap();
         let samples = read_mcap(&path).unwrap();
         let t: Vec<f64> = samples.iter().map(|s| s.t).collect();
@@ -147,14 +166,23 @@ mod tests {
         let c = check_model(&model, &samples, 1e-3).unwrap();
         eprintln!("{}", table(&c));
         assert!(c.max_relative() < 0.05, "{c:?}");
-        let args = |assembly: &str, log: PathBuf| CheckModelArgs { log, assembly: Some(assembly.into()), bus: None, plot: None, json: true };
+        let args = |assembly: &str, log: PathBuf| CheckModelArgs {
+            log,
+            assembly: Some(assembly.into()),
+            bus: None,
+            plot: None,
+            json: true,
+        };
         assert!(run(&args("lwa4p", path.clone())).is_ok());
         // Fig. 2.13: one plot per joint, applied and predicted curves.
         let plots = plot_check(&dir.join("plots"), &c).unwrap();
         assert_eq!(plots.len(), 6);
         let svg = std::fs::read_to_string(&plots[0]).unwrap();
         assert!(svg.starts_with("<svg") && svg.contains("predicted by the synthesized model"));
-        assert_eq!((c.t.len(), c.applied[0].len(), c.predicted[5].len()), (c.samples_used, c.samples_used, c.samples_used));
+        assert_eq!(
+            (c.t.len(), c.applied[0].len(), c.predicted[5].len()),
+            (c.samples_used, c.samples_used, c.samples_used)
+        );
         let e = run(&args("kit/I", path.clone())).unwrap_err().to_string();
         assert!(e.contains("the log has 6 joints, the model 2"), "{e}");
         let e = run(&args("lwa4p", dir.join("nope.mcap"))).unwrap_err().to_string();

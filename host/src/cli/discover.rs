@@ -47,7 +47,10 @@ fn modules_json(d: &Discovery) -> serde_json::Value {
 }
 
 fn modules_table(d: &Discovery) -> String {
-    let mut s = format!("{:>3}  {:>4}  {:<24} {:>6}  {:>10}  {:>9}  {:>6}\n", "#", "addr", "module", "type", "serial", "connector", "joints");
+    let mut s = format!(
+        "{:>3}  {:>4}  {:<24} {:>6}  {:>10}  {:>9}  {:>6}\n",
+        "#", "addr", "module", "type", "serial", "connector", "joints"
+    );
     for m in &d.modules {
         let conn = m.connector.map_or("-".to_string(), |c| format!("{c}/{}", m.outputs));
         s += &format!(
@@ -76,7 +79,12 @@ fn run_on<B: CanBus>(bus: B, name: &str, spec: &BusSpec, opt: &Options, as_json:
         });
         println!("{}", serde_json::to_string_pretty(&doc)?);
     } else {
-        println!("bus {spec}: {} module(s), {} joint(s), discovered at t = {} µs", d.modules.len(), d.dof(), link.bus().now_us());
+        println!(
+            "bus {spec}: {} module(s), {} joint(s), discovered at t = {} µs",
+            d.modules.len(),
+            d.dof(),
+            link.bus().now_us()
+        );
         print!("{}", modules_table(&d));
         println!();
         print!("{}", model_table(name, &d.synthesis));
@@ -93,7 +101,9 @@ pub fn run(args: &DiscoverArgs) -> CmdResult {
             let bus = emulate(&loaded.modules, EmulatorOptions::default())?;
             run_on(bus, &format!("discovered:{}", loaded.name), &args.bus, &opt, args.json)
         }
-        BusSpec::SocketCan(iface) => run_on(SocketBus::open(iface)?, &format!("discovered:{iface}"), &args.bus, &opt, args.json),
+        BusSpec::SocketCan(iface) => {
+            run_on(SocketBus::open(iface)?, &format!("discovered:{iface}"), &args.bus, &opt, args.json)
+        }
     }
 }
 
@@ -121,6 +131,9 @@ mod tests {
         short.emulator_mut().unplug(loaded.modules.len() - 1);
         let spec: BusSpec = "sim:kit/II".parse().unwrap();
         let e = run_on(short, "x", &spec, &opt, true).unwrap_err().to_string();
-        assert!(e.contains(&format!("after {} module(s), {} expected", loaded.modules.len() - 1, loaded.modules.len())), "{e}");
+        assert!(
+            e.contains(&format!("after {} module(s), {} expected", loaded.modules.len() - 1, loaded.modules.len())),
+            "{e}"
+        );
     }
 }

@@ -34,10 +34,8 @@ pub struct EvalArgs {
 }
 
 pub(crate) fn parse_vec3(s: &str) -> Result<[f64; 3], String> {
-    let v: Vec<f64> = s
-        .split(',')
-        .map(|x| x.trim().parse::<f64>().map_err(|e| format!("{x:?}: {e}")))
-        .collect::<Result<_, _>>()?;
+    let v: Vec<f64> =
+        s.split(',').map(|x| x.trim().parse::<f64>().map_err(|e| format!("{x:?}: {e}"))).collect::<Result<_, _>>()?;
     <[f64; 3]>::try_from(v).map_err(|v| format!("expected 3 components, got {}", v.len()))
 }
 

@@ -5,7 +5,9 @@ use super::CmdResult;
 use crate::bus::{emulate, BusSpec, CanBus, SocketBus};
 use crate::catalog;
 use crate::coordinator::{Link, Options};
-use crate::identify::{run_identification, write_identified, BusIdentification, BusIdentifyError, BusOptions, IdentifyError};
+use crate::identify::{
+    run_identification, write_identified, BusIdentification, BusIdentifyError, BusOptions, IdentifyError,
+};
 use crate::run::ControllerKind;
 use std::process::ExitCode;
 
@@ -64,7 +66,12 @@ fn summary(r: &BusIdentification) -> String {
         r.report.deadline_misses
     );
     s += &format!("  {:<34} {:>14} {:>14}\n", "", "identified", "record");
-    s += &format!("  {:<34} {:>14.6e} {:>14.6e}\n", "I_eq = σ_r² I_m  [kg·m²]", id.rotor_inertia_eq, d.gear_ratio * d.gear_ratio * d.rotor_inertia);
+    s += &format!(
+        "  {:<34} {:>14.6e} {:>14.6e}\n",
+        "I_eq = σ_r² I_m  [kg·m²]",
+        id.rotor_inertia_eq,
+        d.gear_ratio * d.gear_ratio * d.rotor_inertia
+    );
     s += &format!("  {:<34} {:>14.6e} {:>14.6e}\n", "I_m  [kg·m²]", id.rotor_inertia, d.rotor_inertia);
     s += &format!("  {:<34} {:>14.6} {:>14.6}\n", "β_v  [N·m·s/rad]", id.viscous, d.viscous);
     s += &format!("  {:<34} {:>14.6} {:>14.6}\n", "β_c  [N·m]", id.coulomb, d.coulomb);
@@ -74,7 +81,12 @@ fn summary(r: &BusIdentification) -> String {
 
 fn run_on<B: CanBus>(bus: B, args: &IdentifyArgs, opt: &Options) -> CmdResult {
     let mut link = Link::new(bus, opt.poll_us);
-    let options = BusOptions { duration_s: args.duration, controller: args.controller, discover: opt.clone(), ..BusOptions::default() };
+    let options = BusOptions {
+        duration_s: args.duration,
+        controller: args.controller,
+        discover: opt.clone(),
+        ..BusOptions::default()
+    };
     let r = run_identification(&mut link, args.joint - 1, &options).map_err(|e| match e {
         BusIdentifyError::Identify(IdentifyError::JointOutOfRange { dof, .. }) => format!("--joint {}: the arm on the bus has {dof} joint(s)", args.joint),
         // The library's messages count joints from 0: say it in the CLI's numbering.
@@ -128,7 +140,15 @@ mod tests {
     use super::*;
 
     fn args(bus: &str, joint: usize, duration: f64, write: bool) -> IdentifyArgs {
-        IdentifyArgs { bus: bus.parse().unwrap(), joint, duration, controller: ControllerKind::Pb, expect: None, write, json: true }
+        IdentifyArgs {
+            bus: bus.parse().unwrap(),
+            joint,
+            duration,
+            controller: ControllerKind::Pb,
+            expect: None,
+            write,
+            json: true,
+        }
     }
 
     #[test]

@@ -6,8 +6,8 @@ use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
 mod assemblies;
-mod bus_budget;
 mod bench;
+mod bus_budget;
 mod check_model;
 mod demo;
 mod discover;

@@ -95,7 +95,10 @@ pub fn model_table(name: &str, syn: &Synthesis) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "assembly {name}: {} joints", m.dof());
     let _ = writeln!(s, "\nD-H table (θ and d at q = 0; SI units)");
-    let _ = writeln!(s, "  i  type        a          alpha      d          theta      gamma      p          n          next axis");
+    let _ = writeln!(
+        s,
+        "  i  type        a          alpha      d          theta      gamma      p          n          next axis"
+    );
     for (i, ((j, e), r)) in m.joints.iter().zip(&m.ext_dh).zip(&syn.relations).enumerate() {
         let t = match j.joint_type {
             JointType::Revolute => "revolute",
@@ -117,7 +120,10 @@ pub fn model_table(name: &str, syn: &Synthesis) -> String {
         );
     }
     let _ = writeln!(s, "\nlink dynamics (COM in DH frame i, inertia about the COM in DH frame i axes)");
-    let _ = writeln!(s, "  i  mass kg    com m                          Ixx      Iyy      Izz      Ixy      Ixz      Iyz      (kg m²)");
+    let _ = writeln!(
+        s,
+        "  i  mass kg    com m                          Ixx      Iyy      Izz      Ixy      Ixz      Iyz      (kg m²)"
+    );
     for (i, l) in m.links.iter().enumerate() {
         let t = &l.inertia;
         let _ = writeln!(

@@ -119,16 +119,22 @@ impl RunArgs {
             "b4" => TrajectorySpec::Table(4),
             "sin2" => TrajectorySpec::Sin2,
             file => {
-                let text = std::fs::read_to_string(file).map_err(|e| format!("--trajectory {file}: {e} (expected b1, b2, b3, b4, sin2 or a CSV file)"))?;
-                TrajectorySpec::File(ViaPoints::from_csv(&text, Blend::Quintic).map_err(|e| format!("--trajectory {file}: {e}"))?)
+                let text = std::fs::read_to_string(file)
+                    .map_err(|e| format!("--trajectory {file}: {e} (expected b1, b2, b3, b4, sin2 or a CSV file)"))?;
+                TrajectorySpec::File(
+                    ViaPoints::from_csv(&text, Blend::Quintic).map_err(|e| format!("--trajectory {file}: {e}"))?,
+                )
             }
         };
         let task = match self.task.as_deref() {
             None => None,
             Some("whiteboard") => Some(TaskSpec::Whiteboard),
             Some(file) => {
-                let text = std::fs::read_to_string(file).map_err(|e| format!("--task {file}: {e} (expected `whiteboard` or a CSV file of poses)"))?;
-                Some(TaskSpec::File(crate::clik::TaskViaPoints::from_csv(&text).map_err(|e| format!("--task {file}: {e}"))?))
+                let text = std::fs::read_to_string(file)
+                    .map_err(|e| format!("--task {file}: {e} (expected `whiteboard` or a CSV file of poses)"))?;
+                Some(TaskSpec::File(
+                    crate::clik::TaskViaPoints::from_csv(&text).map_err(|e| format!("--task {file}: {e}"))?,
+                ))
             }
         };
         let gains = match &self.gains {
@@ -204,8 +210,11 @@ impl Progress {
         let s = stop.clone();
         let thread = (!quiet).then(|| {
             std::thread::spawn(move || {
-                let bar = indicatif::ProgressBar::with_draw_target(Some(total_ms), indicatif::ProgressDrawTarget::stderr());
-                if let Ok(style) = indicatif::ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} ms of reference") {
+                let bar =
+                    indicatif::ProgressBar::with_draw_target(Some(total_ms), indicatif::ProgressDrawTarget::stderr());
+                if let Ok(style) = indicatif::ProgressStyle::with_template(
+                    "{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} ms of reference",
+                ) {
                     bar.set_style(style);
                 }
                 while !s.load(Ordering::Relaxed) {
@@ -228,7 +237,14 @@ impl Drop for Progress {
     }
 }
 
-fn drive<B: CanBus>(bus: B, spec: &RunSpec, args: &RunArgs, expected: Option<usize>, label: &str, tick: Option<TickHook<'_, B>>) -> Result<Finished, Box<dyn std::error::Error>> {
+fn drive<B: CanBus>(
+    bus: B,
+    spec: &RunSpec,
+    args: &RunArgs,
+    expected: Option<usize>,
+    label: &str,
+    tick: Option<TickHook<'_, B>>,
+) -> Result<Finished, Box<dyn std::error::Error>> {
     let start = std::time::Instant::now();
     let mut spec = spec.clone();
     spec.discover = DiscoverOptions { expected, ..DiscoverOptions::default() };
@@ -265,14 +281,31 @@ fn drive<B: CanBus>(bus: B, spec: &RunSpec, args: &RunArgs, expected: Option<usi
     let plots = match &args.plot {
         Some(dir) => {
             std::fs::create_dir_all(dir).map_err(|e| format!("--plot {}: {e}", dir.display()))?;
-            crate::plot::plot_run(dir, &recording.samples, &format!("{} on {label}, {} Hz", report.controller, report.rate_hz))?
+            crate::plot::plot_run(
+                dir,
+                &recording.samples,
+                &format!("{} on {label}, {} Hz", report.controller, report.rate_hz),
+            )?
         }
         None => Vec::new(),
     };
-    Ok(Finished { report, samples: recording.samples, plots, wall_s: start.elapsed().as_secs_f64(), bus: label.to_string() })
+    Ok(Finished {
+        report,
+        samples: recording.samples,
+        plots,
+        wall_s: start.elapsed().as_secs_f64(),
+        bus: label.to_string(),
+    })
 }
 
-fn on_emulator<M: Medium + 'static>(asm: &[(protocol::ModuleData<f64>, usize, u32)], options: sim::emulator::EmulatorOptions, medium: M, spec: &RunSpec, args: &RunArgs, label: &str) -> Result<Finished, Box<dyn std::error::Error>> {
+fn on_emulator<M: Medium + 'static>(
+    asm: &[(protocol::ModuleData<f64>, usize, u32)],
+    options: sim::emulator::EmulatorOptions,
+    medium: M,
+    spec: &RunSpec,
+    args: &RunArgs,
+    label: &str,
+) -> Result<Finished, Box<dyn std::error::Error>> {
     let emu = Emulator::with_medium(asm, options, medium)?;
     match &args.reassemble {
         None => drive(EmuBus::new(emu), spec, args, Some(asm.len()), label, None),
@@ -297,7 +330,12 @@ pub fn execute(args: &RunArgs) -> Result<Finished, Box<dyn std::error::Error>> {
     match &args.bus {
         BusSpec::Sim(name) => {
             let loaded = catalog::load_assembly(name, None)?;
-            let asm: Vec<_> = loaded.modules.iter().enumerate().map(|(k, m)| (m.data.clone(), m.connector, crate::bus::sim_serial(m, k))).collect();
+            let asm: Vec<_> = loaded
+                .modules
+                .iter()
+                .enumerate()
+                .map(|(k, m)| (m.data.clone(), m.connector, crate::bus::sim_serial(m, k)))
+                .collect();
             let mut options = sim::presets::control(spec.rate_hz, spec.fd);
             if let Some(kg) = args.payload.filter(|kg| *kg > 0.0) {
                 options.plant.payload = Some(sim::plant::arms::point_mass(kg, [0.0; 3]));
@@ -333,9 +371,15 @@ pub fn summary(f: &Finished) -> String {
         "{} module(s), {} joint(s) on {}: {} at {} Hz for {:.2} s of reference\n",
         r.modules, r.dof, f.bus, r.controller, r.rate_hz, r.duration_s
     );
-    s += &format!("  tracking (after 0.5 s): max ‖e‖ = {:.3e} rad, RMS ‖e‖ = {:.3e} rad\n", r.max_err_rad, r.rms_err_rad);
+    s += &format!(
+        "  tracking (after 0.5 s): max ‖e‖ = {:.3e} rad, RMS ‖e‖ = {:.3e} rad\n",
+        r.max_err_rad, r.rms_err_rad
+    );
     if let (Some(a), Some(b)) = (r.err_first_third_rad, r.err_last_third_rad) {
-        s += &format!("  adaptation: RMS ‖e‖ first third {a:.3e} rad, last third {b:.3e} rad (ratio {:.2})\n", if a > 0.0 { b / a } else { 0.0 });
+        s += &format!(
+            "  adaptation: RMS ‖e‖ first third {a:.3e} rad, last third {b:.3e} rad (ratio {:.2})\n",
+            if a > 0.0 { b / a } else { 0.0 }
+        );
     }
     if let (Some(p), Some(o), Some(t)) = (r.ik_pos_err_m, r.ik_ori_err_rad, r.task_pos_err_m) {
         s += &format!("  task: CLIK error ≤ {p:.2e} m / {o:.2e} rad, tool position error ≤ {t:.2e} m\n");

@@ -9,26 +9,14 @@ use nalgebra::{Isometry3, Matrix3, UnitQuaternion, Vector3};
 use protocol::{Drive, JointLimits, JointType};
 
 fn model(rows: &[(JointType, f64, f64, f64, f64)], links: Vec<LinkDynamics>, base: Isometry3<f64>) -> Model {
-    let joints: Vec<DhJoint> = rows
-        .iter()
-        .map(|&(joint_type, alpha, a, d, theta)| DhJoint { joint_type, a, alpha, d, theta })
-        .collect();
-    let ext_dh = joints
-        .iter()
-        .map(|j| ExtDh { a: j.a, alpha: j.alpha, gamma: j.theta, p: 0.0, n: j.d })
-        .collect();
+    let joints: Vec<DhJoint> =
+        rows.iter().map(|&(joint_type, alpha, a, d, theta)| DhJoint { joint_type, a, alpha, d, theta }).collect();
+    let ext_dh = joints.iter().map(|j| ExtDh { a: j.a, alpha: j.alpha, gamma: j.theta, p: 0.0, n: j.d }).collect();
     Model { joints, ext_dh, base, tool: Isometry3::identity(), links, bounds: None }
 }
 
 fn link(mass: f64, com: [f64; 3], inertia: Matrix3<f64>, drive: Drive<f64>) -> LinkDynamics {
-    LinkDynamics {
-        mass,
-        com: Vector3::from(com),
-        inertia,
-        drive,
-        elastic: None,
-        limits: JointLimits::default(),
-    }
+    LinkDynamics { mass, com: Vector3::from(com), inertia, drive, elastic: None, limits: JointLimits::default() }
 }
 
 /// Inertia tensor from the Tab. 3.4 entries (off-diagonals listed as I_xy etc., the tensor holds
@@ -50,10 +38,8 @@ pub fn planar2() -> Model {
         link(10.0, [0.5 - 1.0, 0.0, 0.0], inertia(10.0 / 12.0), none),
         link(5.0, [0.5 - 1.0, 0.0, 0.0], inertia(10.0 / 12.0), none),
     ];
-    let base = Isometry3::from_parts(
-        Default::default(),
-        UnitQuaternion::from_axis_angle(&Vector3::x_axis(), FRAC_PI_2),
-    );
+    let base =
+        Isometry3::from_parts(Default::default(), UnitQuaternion::from_axis_angle(&Vector3::x_axis(), FRAC_PI_2));
     let mut mdl = model(&rows, links, base);
     let mut bounds: Vec<LinkBounds> = mdl.links.iter().map(point_bounds).collect();
     bounds[1].mass = Interval::new(5.0, 10.0);
@@ -150,23 +136,16 @@ pub fn prismatic4() -> Model {
         (p, -FRAC_PI_2, 0.0, 0.1, -0.4),
         (r, 0.7, 0.1, 0.05, 0.0),
     ];
-    let drive = |s: f64| Drive {
-        gear_ratio: s,
-        torque_constant: 0.05,
-        rotor_inertia: 2e-5,
-        viscous: 3.0,
-        coulomb: 1.5,
-    };
+    let drive =
+        |s: f64| Drive { gear_ratio: s, torque_constant: 0.05, rotor_inertia: 2e-5, viscous: 3.0, coulomb: 1.5 };
     let links = vec![
         link(4.0, [0.02, -0.05, 0.1], tensor_milli(40.0, 2.0, -1.0, 35.0, 3.0, 20.0), drive(300.0)),
         link(2.5, [-0.1, 0.03, 0.02], tensor_milli(20.0, -1.0, 0.5, 25.0, 1.0, 15.0), drive(120.0)),
         link(1.5, [0.01, 0.02, -0.08], tensor_milli(12.0, 0.5, 1.0, 10.0, -0.8, 6.0), drive(200.0)),
         link(0.8, [0.03, -0.01, 0.04], tensor_milli(4.0, 0.2, -0.1, 5.0, 0.3, 3.0), drive(80.0)),
     ];
-    let base = Isometry3::from_parts(
-        Vector3::new(0.1, -0.2, 0.3).into(),
-        UnitQuaternion::from_euler_angles(0.2, -0.3, 0.5),
-    );
+    let base =
+        Isometry3::from_parts(Vector3::new(0.1, -0.2, 0.3).into(), UnitQuaternion::from_euler_angles(0.2, -0.3, 0.5));
     let mut mdl = model(&rows, links, base);
     mdl.bounds = Some(mdl.links.iter().map(point_bounds).collect());
     mdl

@@ -101,15 +101,7 @@ impl<P: crate::scalar::Scalar> LinkParams<P> {
     /// All parameters zero.
     pub fn zero() -> Self {
         let z = P::zero();
-        LinkParams {
-            mass: z,
-            com: [z; 3],
-            inertia: [[z; 3]; 3],
-            viscous: z,
-            coulomb: z,
-            rotor: z,
-            link_damping: z,
-        }
+        LinkParams { mass: z, com: [z; 3], inertia: [[z; 3]; 3], viscous: z, coulomb: z, rotor: z, link_damping: z }
     }
 }
 
@@ -161,14 +153,8 @@ impl DynModel {
         };
         for (i, j) in model.joints.iter().enumerate() {
             let (sa, ca) = j.alpha.sin_cos();
-            dm.joints[i] = JointGeom {
-                prismatic: j.joint_type == JointType::Prismatic,
-                a: j.a,
-                d: j.d,
-                theta: j.theta,
-                sa,
-                ca,
-            };
+            dm.joints[i] =
+                JointGeom { prismatic: j.joint_type == JointType::Prismatic, a: j.a, d: j.d, theta: j.theta, sa, ca };
         }
         for (i, l) in model.links.iter().enumerate() {
             let sigma2 = l.drive.gear_ratio * l.drive.gear_ratio;

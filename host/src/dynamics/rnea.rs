@@ -96,16 +96,10 @@ pub(crate) fn joint_frame<K: Real>(j: &JointGeom, q: K) -> (Rot<K>, [K; 3]) {
     if j.prismatic {
         let (s, c) = j.theta.sin_cos();
         let d = q + K::from_f64(j.d);
-        (
-            Rot { st: K::from_f64(s), ct: K::from_f64(c), sa: j.sa, ca: j.ca },
-            [K::from_f64(j.a), d * j.sa, d * j.ca],
-        )
+        (Rot { st: K::from_f64(s), ct: K::from_f64(c), sa: j.sa, ca: j.ca }, [K::from_f64(j.a), d * j.sa, d * j.ca])
     } else {
         let (st, ct) = (q + K::from_f64(j.theta)).sin_cos();
-        (
-            Rot { st, ct, sa: j.sa, ca: j.ca },
-            [K::from_f64(j.a), K::from_f64(j.d * j.sa), K::from_f64(j.d * j.ca)],
-        )
+        (Rot { st, ct, sa: j.sa, ca: j.ca }, [K::from_f64(j.a), K::from_f64(j.d * j.sa), K::from_f64(j.d * j.ca)])
     }
 }
 
@@ -176,10 +170,7 @@ pub fn newton_euler<const STAR: bool, K, P, S>(
             let zqa = if STAR { [z, qd_a[i] * j.sa, qd_a[i] * j.ca] } else { zq };
             let lin = add3(cross(wa_i, zq), cross(w_i, zqa));
             let acc = [zi[0] * qdd[i], zi[1] * qdd[i], zi[2] * qdd[i]];
-            a_i = add3(
-                add3(add3(rt.tr(a_p), cross(dw_i, ri)), cross(w_i, cross(wa_i, ri))),
-                add3(lin, acc),
-            );
+            a_i = add3(add3(add3(rt.tr(a_p), cross(dw_i, ri)), cross(w_i, cross(wa_i, ri))), add3(lin, acc));
         }
         // a_c,i = a_i + ω̇ᵢ × r_C + ωᵢ × (ω_a,i × r_C)   (Alg. 4 line 22 for interval r_C)
         let rc = params[i].com;
@@ -224,16 +215,9 @@ pub fn newton_euler<const STAR: bool, K, P, S>(
             dwi[0] * p.inertia[1][0] + dwi[1] * p.inertia[1][1] + dwi[2] * p.inertia[1][2],
             dwi[0] * p.inertia[2][0] + dwi[1] * p.inertia[2][1] + dwi[2] * p.inertia[2][2],
         ];
-        let n_i = add3(
-            add3(add3(n_i, cross_r(p.com, big_f)), cross_r(r[i], f_i)),
-            add3(idw, cross_r(wa[i], iw)),
-        );
+        let n_i = add3(add3(add3(n_i, cross_r(p.com, big_f)), cross_r(r[i], f_i)), add3(idw, cross_r(wa[i], iw)));
         let j = &joints[i];
-        let mut u = if j.prismatic {
-            f_i[1] * j.sa + f_i[2] * j.ca
-        } else {
-            n_i[1] * j.sa + n_i[2] * j.ca
-        };
+        let mut u = if j.prismatic { f_i[1] * j.sa + f_i[2] * j.ca } else { n_i[1] * j.sa + n_i[2] * j.ca };
         match terms {
             JointTerms::Rigid => {}
             JointTerms::Drive => {

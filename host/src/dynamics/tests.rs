@@ -87,7 +87,13 @@ fn check_decomposition(dm: &DynModel, q: &[f64], qd: &[f64], qdd: &[f64]) -> Res
             return Err(format!("rigid[{i}] = {} vs M q̈ + C q̇ + g = {expect}", rigid[i]));
         }
         let l = &dm.links()[i];
-        let s = if qd[i] > 0.0 { 1.0 } else if qd[i] < 0.0 { -1.0 } else { 0.0 };
+        let s = if qd[i] > 0.0 {
+            1.0
+        } else if qd[i] < 0.0 {
+            -1.0
+        } else {
+            0.0
+        };
         let expect = expect + l.rotor * qdd[i] + l.viscous * qd[i] + l.coulomb * s;
         if !close(full[i], expect, 1e-10) {
             return Err(format!("nea[{i}] = {} vs {expect}", full[i]));
@@ -405,7 +411,8 @@ fn ianea_star_encloses_nea_star_for_10k_parameter_sets() {
     for (name, dm) in cases {
         let n = dm.dof();
         let bounds: Vec<_> = dm.bounds().unwrap().to_vec();
-        let (states, sets) = if name.starts_with("tab34") || name.starts_with("prismatic4") { (50, 200) } else { (10, 100) };
+        let (states, sets) =
+            if name.starts_with("tab34") || name.starts_with("prismatic4") { (50, 200) } else { (10, 100) };
         for _ in 0..states {
             let (q, qd, qa, qdd) = (rng.vec(n, 3.0), rng.vec(n, 2.0), rng.vec(n, 2.0), rng.vec(n, 5.0));
             let mut enc = [Interval::point(0.0); MAX_DOF];
@@ -446,10 +453,22 @@ fn ianea_star_collapses_to_nea_star_for_zero_width_bounds() {
     let mut rng = Rng(19);
     for (name, model) in models() {
         let mut dm = DynModel::new(&model);
-        let b = widened(&dm, 0.0).iter().zip(dm.links()).map(|(_, l)| {
-            let p = Interval::point;
-            LinkParams { mass: p(l.mass), com: l.com.map(p), inertia: l.inertia.map(|r| r.map(p)), viscous: p(l.viscous), coulomb: p(l.coulomb), rotor: p(l.rotor), link_damping: p(l.link_damping) }
-        }).collect::<Vec<_>>();
+        let b = widened(&dm, 0.0)
+            .iter()
+            .zip(dm.links())
+            .map(|(_, l)| {
+                let p = Interval::point;
+                LinkParams {
+                    mass: p(l.mass),
+                    com: l.com.map(p),
+                    inertia: l.inertia.map(|r| r.map(p)),
+                    viscous: p(l.viscous),
+                    coulomb: p(l.coulomb),
+                    rotor: p(l.rotor),
+                    link_damping: p(l.link_damping),
+                }
+            })
+            .collect::<Vec<_>>();
         dm.set_bounds(Some(&b));
         let n = dm.dof();
         for _ in 0..100 {
@@ -502,7 +521,10 @@ fn phi_id_bounds_the_perturbation_of_the_true_parameters() {
     }
     let mut nb = DynModel::new(&planar2());
     nb.set_bounds(None);
-    assert_eq!(ianea_star(&nb, &[0.0; 2], &[0.0; 2], &[0.0; 2], &[0.0; 2], &mut [Interval::point(0.0); 2]), Err(NoBounds));
+    assert_eq!(
+        ianea_star(&nb, &[0.0; 2], &[0.0; 2], &[0.0; 2], &[0.0; 2], &mut [Interval::point(0.0); 2]),
+        Err(NoBounds)
+    );
 }
 
 /// Smooth test trajectory q_i(t) = A_i sin(ω_i t + φ_i) and its derivatives up to order 4.
@@ -530,7 +552,8 @@ fn stencil(f: impl Fn(usize) -> f64, h: f64) -> (f64, f64) {
 fn with_elastic_joints(mut model: Model) -> Model {
     for (i, l) in model.links.iter_mut().enumerate() {
         if i % 3 != 2 {
-            l.elastic = Some(protocol::Elasticity { stiffness: 2000.0 + 500.0 * i as f64, link_damping: 0.5 + i as f64 });
+            l.elastic =
+                Some(protocol::Elasticity { stiffness: 2000.0 + 500.0 * i as f64, link_damping: 0.5 + i as f64 });
         }
     }
     model
@@ -631,10 +654,38 @@ fn nea_matches_pinocchio_rnea_on_tab34() {
     // Golden values from Pinocchio 4.1 `rnea` (C++, pip wheel `pin`) on the Tab. 3.4 arm built by
     // hand (joint i about z of DH frame i−1, armature σ_r² I_m, no friction): an independent
     // library and an independent frame convention (spatial algebra in joint frames).
-    let q = [1.7792579057270759, 0.58110096948033929, -0.24450667287490768, 0.90533084055605251, 2.6313162862776442, 0.70488904442182432];
-    let qd = [-1.2662608484265261, -0.21666896980626627, -0.66516555392539489, -1.7743536941515425, -1.9968849409256697, 0.44661264988057514];
-    let qdd = [2.7969099761266127, -4.0002507945615928, -3.5713318558383849, 2.2199877164557336, 4.9221156425350934, -4.9293369135708627];
-    let pin = [6.6546858476505228, -36.882989274758906, 4.1783099832277486, 2.5801036659589816, -0.34845963005398028, -0.84589740199547947];
+    let q = [
+        1.7792579057270759,
+        0.58110096948033929,
+        -0.24450667287490768,
+        0.90533084055605251,
+        2.6313162862776442,
+        0.70488904442182432,
+    ];
+    let qd = [
+        -1.2662608484265261,
+        -0.21666896980626627,
+        -0.66516555392539489,
+        -1.7743536941515425,
+        -1.9968849409256697,
+        0.44661264988057514,
+    ];
+    let qdd = [
+        2.7969099761266127,
+        -4.0002507945615928,
+        -3.5713318558383849,
+        2.2199877164557336,
+        4.9221156425350934,
+        -4.9293369135708627,
+    ];
+    let pin = [
+        6.6546858476505228,
+        -36.882989274758906,
+        4.1783099832277486,
+        2.5801036659589816,
+        -0.34845963005398028,
+        -0.84589740199547947,
+    ];
     let dm = DynModel::new(&tab34());
     let mut tau = [0.0; 6];
     nea_rigid(&dm, &q, &qd, &qdd, &mut tau);

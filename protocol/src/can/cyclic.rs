@@ -54,20 +54,64 @@ pub const VELOCITY_LSB: f64 = 1.0 / 1024.0;
 /// Deflection resolution, rad (or m) per count.
 pub const DEFLECTION_LSB: f64 = 1.0 / 65536.0;
 
-const JOINT_NAMES: [&str; 32] = ["Tau00", "Tau01", "Tau02", "Tau03", "Tau04", "Tau05", "Tau06", "Tau07", "Tau08", "Tau09", "Tau10", "Tau11", "Tau12", "Tau13", "Tau14", "Tau15", "Tau16", "Tau17", "Tau18", "Tau19", "Tau20", "Tau21", "Tau22", "Tau23", "Tau24", "Tau25", "Tau26", "Tau27", "Tau28", "Tau29", "Tau30", "Tau31"];
+const JOINT_NAMES: [&str; 32] = [
+    "Tau00", "Tau01", "Tau02", "Tau03", "Tau04", "Tau05", "Tau06", "Tau07", "Tau08", "Tau09", "Tau10", "Tau11",
+    "Tau12", "Tau13", "Tau14", "Tau15", "Tau16", "Tau17", "Tau18", "Tau19", "Tau20", "Tau21", "Tau22", "Tau23",
+    "Tau24", "Tau25", "Tau26", "Tau27", "Tau28", "Tau29", "Tau30", "Tau31",
+];
 
 /// SYNC signals.
 pub const SYNC_SIGNALS: [Signal; 1] = [Signal::uint("Counter", 0, 8)];
 /// Classic command frame `k` carries joints `4k..4k+4`.
 pub const CLASSIC_COMMAND_SIGNALS: [[Signal; 4]; 8] = [
-    [Signal::int(JOINT_NAMES[0], 0, 16).scaled(Q15, "1"), Signal::int(JOINT_NAMES[1], 16, 16).scaled(Q15, "1"), Signal::int(JOINT_NAMES[2], 32, 16).scaled(Q15, "1"), Signal::int(JOINT_NAMES[3], 48, 16).scaled(Q15, "1")],
-    [Signal::int(JOINT_NAMES[4], 0, 16).scaled(Q15, "1"), Signal::int(JOINT_NAMES[5], 16, 16).scaled(Q15, "1"), Signal::int(JOINT_NAMES[6], 32, 16).scaled(Q15, "1"), Signal::int(JOINT_NAMES[7], 48, 16).scaled(Q15, "1")],
-    [Signal::int(JOINT_NAMES[8], 0, 16).scaled(Q15, "1"), Signal::int(JOINT_NAMES[9], 16, 16).scaled(Q15, "1"), Signal::int(JOINT_NAMES[10], 32, 16).scaled(Q15, "1"), Signal::int(JOINT_NAMES[11], 48, 16).scaled(Q15, "1")],
-    [Signal::int(JOINT_NAMES[12], 0, 16).scaled(Q15, "1"), Signal::int(JOINT_NAMES[13], 16, 16).scaled(Q15, "1"), Signal::int(JOINT_NAMES[14], 32, 16).scaled(Q15, "1"), Signal::int(JOINT_NAMES[15], 48, 16).scaled(Q15, "1")],
-    [Signal::int(JOINT_NAMES[16], 0, 16).scaled(Q15, "1"), Signal::int(JOINT_NAMES[17], 16, 16).scaled(Q15, "1"), Signal::int(JOINT_NAMES[18], 32, 16).scaled(Q15, "1"), Signal::int(JOINT_NAMES[19], 48, 16).scaled(Q15, "1")],
-    [Signal::int(JOINT_NAMES[20], 0, 16).scaled(Q15, "1"), Signal::int(JOINT_NAMES[21], 16, 16).scaled(Q15, "1"), Signal::int(JOINT_NAMES[22], 32, 16).scaled(Q15, "1"), Signal::int(JOINT_NAMES[23], 48, 16).scaled(Q15, "1")],
-    [Signal::int(JOINT_NAMES[24], 0, 16).scaled(Q15, "1"), Signal::int(JOINT_NAMES[25], 16, 16).scaled(Q15, "1"), Signal::int(JOINT_NAMES[26], 32, 16).scaled(Q15, "1"), Signal::int(JOINT_NAMES[27], 48, 16).scaled(Q15, "1")],
-    [Signal::int(JOINT_NAMES[28], 0, 16).scaled(Q15, "1"), Signal::int(JOINT_NAMES[29], 16, 16).scaled(Q15, "1"), Signal::int(JOINT_NAMES[30], 32, 16).scaled(Q15, "1"), Signal::int(JOINT_NAMES[31], 48, 16).scaled(Q15, "1")]
+    [
+        Signal::int(JOINT_NAMES[0], 0, 16).scaled(Q15, "1"),
+        Signal::int(JOINT_NAMES[1], 16, 16).scaled(Q15, "1"),
+        Signal::int(JOINT_NAMES[2], 32, 16).scaled(Q15, "1"),
+        Signal::int(JOINT_NAMES[3], 48, 16).scaled(Q15, "1"),
+    ],
+    [
+        Signal::int(JOINT_NAMES[4], 0, 16).scaled(Q15, "1"),
+        Signal::int(JOINT_NAMES[5], 16, 16).scaled(Q15, "1"),
+        Signal::int(JOINT_NAMES[6], 32, 16).scaled(Q15, "1"),
+        Signal::int(JOINT_NAMES[7], 48, 16).scaled(Q15, "1"),
+    ],
+    [
+        Signal::int(JOINT_NAMES[8], 0, 16).scaled(Q15, "1"),
+        Signal::int(JOINT_NAMES[9], 16, 16).scaled(Q15, "1"),
+        Signal::int(JOINT_NAMES[10], 32, 16).scaled(Q15, "1"),
+        Signal::int(JOINT_NAMES[11], 48, 16).scaled(Q15, "1"),
+    ],
+    [
+        Signal::int(JOINT_NAMES[12], 0, 16).scaled(Q15, "1"),
+        Signal::int(JOINT_NAMES[13], 16, 16).scaled(Q15, "1"),
+        Signal::int(JOINT_NAMES[14], 32, 16).scaled(Q15, "1"),
+        Signal::int(JOINT_NAMES[15], 48, 16).scaled(Q15, "1"),
+    ],
+    [
+        Signal::int(JOINT_NAMES[16], 0, 16).scaled(Q15, "1"),
+        Signal::int(JOINT_NAMES[17], 16, 16).scaled(Q15, "1"),
+        Signal::int(JOINT_NAMES[18], 32, 16).scaled(Q15, "1"),
+        Signal::int(JOINT_NAMES[19], 48, 16).scaled(Q15, "1"),
+    ],
+    [
+        Signal::int(JOINT_NAMES[20], 0, 16).scaled(Q15, "1"),
+        Signal::int(JOINT_NAMES[21], 16, 16).scaled(Q15, "1"),
+        Signal::int(JOINT_NAMES[22], 32, 16).scaled(Q15, "1"),
+        Signal::int(JOINT_NAMES[23], 48, 16).scaled(Q15, "1"),
+    ],
+    [
+        Signal::int(JOINT_NAMES[24], 0, 16).scaled(Q15, "1"),
+        Signal::int(JOINT_NAMES[25], 16, 16).scaled(Q15, "1"),
+        Signal::int(JOINT_NAMES[26], 32, 16).scaled(Q15, "1"),
+        Signal::int(JOINT_NAMES[27], 48, 16).scaled(Q15, "1"),
+    ],
+    [
+        Signal::int(JOINT_NAMES[28], 0, 16).scaled(Q15, "1"),
+        Signal::int(JOINT_NAMES[29], 16, 16).scaled(Q15, "1"),
+        Signal::int(JOINT_NAMES[30], 32, 16).scaled(Q15, "1"),
+        Signal::int(JOINT_NAMES[31], 48, 16).scaled(Q15, "1"),
+    ],
 ];
 /// The FD command frame carries joints `0..32` (padded to the DLC size).
 pub const FD_COMMAND_SIGNALS: [Signal; 32] = [
@@ -102,7 +146,7 @@ pub const FD_COMMAND_SIGNALS: [Signal; 32] = [
     Signal::int(JOINT_NAMES[28], 448, 16).scaled(Q15, "1"),
     Signal::int(JOINT_NAMES[29], 464, 16).scaled(Q15, "1"),
     Signal::int(JOINT_NAMES[30], 480, 16).scaled(Q15, "1"),
-    Signal::int(JOINT_NAMES[31], 496, 16).scaled(Q15, "1")
+    Signal::int(JOINT_NAMES[31], 496, 16).scaled(Q15, "1"),
 ];
 
 const FB_STATE: Signal = Signal::uint("DriveState", 0, 3);
@@ -113,7 +157,8 @@ const FB_POSITION: Signal = Signal::int("Position", 8, 24).scaled(POSITION_LSB, 
 const FB_VELOCITY: Signal = Signal::int("Velocity", 32, 16).scaled(VELOCITY_LSB, "rad/s");
 const FB_AUX: Signal = Signal::int("Aux", 48, 16);
 /// Feedback signals (the aux scaling depends on `AuxKind`; the DBC gives raw counts).
-pub const FEEDBACK_SIGNALS: [Signal; 7] = [FB_STATE, FB_WARNING, FB_AUX_KIND, FB_CYCLE, FB_POSITION, FB_VELOCITY, FB_AUX];
+pub const FEEDBACK_SIGNALS: [Signal; 7] =
+    [FB_STATE, FB_WARNING, FB_AUX_KIND, FB_CYCLE, FB_POSITION, FB_VELOCITY, FB_AUX];
 const DC_CONTROL: Signal = Signal::uint("Control", 0, 8);
 /// Drive-control signals.
 pub const DRIVE_CONTROL_SIGNALS: [Signal; 1] = [DC_CONTROL];
@@ -225,7 +270,8 @@ impl FdCommand {
         if self.setpoints.is_empty() {
             return Err(FrameError::Value { field: "setpoints" });
         }
-        let len = super::timing::fd_padded_len(2 * self.setpoints.len()).ok_or(FrameError::Value { field: "setpoints" })?;
+        let len =
+            super::timing::fd_padded_len(2 * self.setpoints.len()).ok_or(FrameError::Value { field: "setpoints" })?;
         room(buf, len)?;
         for (i, s) in FD_COMMAND_SIGNALS.iter().take(len / 2).enumerate() {
             s.put(buf, self.setpoints.get(i).copied().unwrap_or(SETPOINT_NONE) as i64)?;
@@ -461,14 +507,26 @@ mod tests {
         // 8 rad wraps to −8 rad (24-bit modulo).
         assert_eq!(Feedback::position_from_rad(8.0), -(1 << 23));
         assert_eq!(Feedback::position_from_rad(f64::NAN), 0);
-        let fb = Feedback { position: Feedback::position_from_rad(0.5), velocity: Feedback::velocity_from_rad_s(-3.0), ..sample_fb() };
+        let fb = Feedback {
+            position: Feedback::position_from_rad(0.5),
+            velocity: Feedback::velocity_from_rad_s(-3.0),
+            ..sample_fb()
+        };
         assert!((fb.position_rad() - 0.5).abs() <= POSITION_LSB / 2.0);
         assert!((fb.velocity_rad_s() + 3.0).abs() <= VELOCITY_LSB / 2.0);
         assert_eq!(Feedback::velocity_from_rad_s(1e9), i16::MAX);
     }
 
     fn sample_fb() -> Feedback {
-        Feedback { drive: DriveState::Fault, warning: false, aux_kind: AuxKind::None, cycle_mod4: 0, position: 0, velocity: 0, aux: 0 }
+        Feedback {
+            drive: DriveState::Fault,
+            warning: false,
+            aux_kind: AuxKind::None,
+            cycle_mod4: 0,
+            position: 0,
+            velocity: 0,
+            aux: 0,
+        }
     }
 
     #[test]
@@ -510,7 +568,8 @@ mod tests {
     fn drive_state_machine_enables_torque_only_through_ready_and_latches_faults() {
         use DriveControl as C;
         use DriveState as S;
-        let all_c = [C::DisableVoltage, C::Shutdown, C::EnableOperation, C::DisableOperation, C::QuickStop, C::FaultReset];
+        let all_c =
+            [C::DisableVoltage, C::Shutdown, C::EnableOperation, C::DisableOperation, C::QuickStop, C::FaultReset];
         let all_s = [S::SwitchOnDisabled, S::ReadyToSwitchOn, S::OperationEnabled, S::QuickStopActive, S::Fault];
         for s in all_s {
             for c in all_c {

@@ -31,12 +31,18 @@ fn sender(s: Sender) -> &'static str {
 
 fn value_tables(msg: &str, sig: &str) -> Option<&'static str> {
     match (msg, sig) {
-        (_, "DriveState") => Some(r#"0 "SwitchOnDisabled" 1 "ReadyToSwitchOn" 2 "OperationEnabled" 3 "QuickStopActive" 4 "Fault""#),
-        (m, "State") if m.starts_with("HEARTBEAT") => Some(r#"0 "BootUp" 4 "Stopped" 5 "Operational" 127 "PreOperational""#),
-        (m, "Control") if m.starts_with("DRIVE") => {
-            Some(r#"0 "DisableVoltage" 1 "Shutdown" 2 "EnableOperation" 3 "DisableOperation" 4 "QuickStop" 5 "FaultReset""#)
+        (_, "DriveState") => {
+            Some(r#"0 "SwitchOnDisabled" 1 "ReadyToSwitchOn" 2 "OperationEnabled" 3 "QuickStopActive" 4 "Fault""#)
         }
-        ("NMT", "Command") => Some(r#"1 "Start" 2 "Stop" 128 "EnterPreOperational" 129 "ResetNode" 130 "ResetCommunication""#),
+        (m, "State") if m.starts_with("HEARTBEAT") => {
+            Some(r#"0 "BootUp" 4 "Stopped" 5 "Operational" 127 "PreOperational""#)
+        }
+        (m, "Control") if m.starts_with("DRIVE") => Some(
+            r#"0 "DisableVoltage" 1 "Shutdown" 2 "EnableOperation" 3 "DisableOperation" 4 "QuickStop" 5 "FaultReset""#,
+        ),
+        ("NMT", "Command") => {
+            Some(r#"1 "Start" 2 "Stop" 128 "EnterPreOperational" 129 "ResetNode" 130 "ResetCommunication""#)
+        }
         (m, "AuxKind") if m.starts_with("FEEDBACK") => Some(r#"0 "None" 1 "Torque" 2 "Deflection" 3 "Current""#),
         _ => None,
     }
@@ -140,7 +146,12 @@ fn parse_dbc(text: &str) -> Result<Vec<DbcMessage>, String> {
             let (start, rest) = layout.split_once('|').ok_or_else(|| err("layout |"))?;
             let (len, order) = rest.split_once('@').ok_or_else(|| err("layout @"))?;
             let scale = tl.next().ok_or_else(|| err("scale"))?;
-            let factor = scale.trim_start_matches('(').split(',').next().and_then(|f| f.parse().ok()).ok_or_else(|| err("factor"))?;
+            let factor = scale
+                .trim_start_matches('(')
+                .split(',')
+                .next()
+                .and_then(|f| f.parse().ok())
+                .ok_or_else(|| err("factor"))?;
             let _range = tl.next();
             let unit = tl.next().ok_or_else(|| err("unit"))?.trim_matches('"').to_string();
             msg.signals.push(DbcSignal {
@@ -200,7 +211,8 @@ fn dbc_file_matches_the_rust_message_definitions() {
             assert_eq!(m.fd, d.fd, "{name} frame format");
             assert_eq!(m.signals.len(), d.signals.len(), "{name} signal count");
             for g in d.signals {
-                let s = m.signals.iter().find(|s| s.name == g.name).unwrap_or_else(|| panic!("{name}.{} missing", g.name));
+                let s =
+                    m.signals.iter().find(|s| s.name == g.name).unwrap_or_else(|| panic!("{name}.{} missing", g.name));
                 assert_eq!(*s, expected(g), "{name}.{}", g.name);
             }
         }
@@ -257,7 +269,10 @@ fn dbc_reader_rejects_malformed_lines() {
     assert!(parse_dbc(" SG_ X : 0|8@1+ (1,0) [0|1] \"\" Host").is_err(), "signal before message");
     assert!(parse_dbc("BO_ 12 X 8 Host").is_err(), "no colon");
     assert!(parse_dbc("BO_ 4096 X: 8 Host").is_err(), "extended id");
-    assert_eq!(parse_dbc("BO_ 1 A: 2 Host\n SG_ S : 3|4@1- (0.5,0) [0|1] \"m\" Module").unwrap()[0].signals[0].start, 3);
+    assert_eq!(
+        parse_dbc("BO_ 1 A: 2 Host\n SG_ S : 3|4@1- (0.5,0) [0|1] \"m\" Module").unwrap()[0].signals[0].start,
+        3
+    );
 }
 
 #[test]

@@ -96,7 +96,10 @@ impl Command {
                 if data[1..5].iter().any(|&b| b != 0) {
                     return Err(FrameError::Value { field: "reserved" });
                 }
-                Ok(Command::EnableSuccessor { address: node(ADDR_E.get(data)?, "EnableAddress")?, connector: CONN_E.get(data)? as u8 })
+                Ok(Command::EnableSuccessor {
+                    address: node(ADDR_E.get(data)?, "EnableAddress")?,
+                    connector: CONN_E.get(data)? as u8,
+                })
             }
             4 => zero_from(data, 1).map(|_| Command::Reset),
             _ => Err(FrameError::Value { field: "Cs" }),
@@ -135,7 +138,8 @@ const R_ADDR3: Signal = Signal::uint("SuccAddress", 40, 8).when(0x13);
 const R_ENABLED: Signal = Signal::uint("EnabledConnector", 48, 8).when(0x13);
 const R_OCCUPIED: Signal = Signal::uint("OccupiedMask", 56, 8).when(0x13);
 /// Discovery reply signals.
-pub const REPLY_SIGNALS: [Signal; 10] = [RCS, R_SERIAL1, R_TYPE, R_CONNS, R_SERIAL2, R_ADDR2, R_JOINTS2, R_ADDR3, R_ENABLED, R_OCCUPIED];
+pub const REPLY_SIGNALS: [Signal; 10] =
+    [RCS, R_SERIAL1, R_TYPE, R_CONNS, R_SERIAL2, R_ADDR2, R_JOINTS2, R_ADDR3, R_ENABLED, R_OCCUPIED];
 
 /// Module → host (identifier 0x7E4).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -167,7 +171,11 @@ impl Reply {
                 if joints as usize > MAX_UNITS {
                     return Err(FrameError::Value { field: "AckJoints" });
                 }
-                Ok(Reply::AddressAck { serial: R_SERIAL2.get(data)? as u32, address: node(R_ADDR2.get(data)?, "AckAddress")?, joints })
+                Ok(Reply::AddressAck {
+                    serial: R_SERIAL2.get(data)? as u32,
+                    address: node(R_ADDR2.get(data)?, "AckAddress")?,
+                    joints,
+                })
             }
             0x13 => {
                 if data[1..5].iter().any(|&b| b != 0) {

@@ -174,7 +174,12 @@ mod tests {
         // Lower identifier wins arbitration: every cyclic id (SYNC, commands, feedback) and every
         // emergency must beat every management id except NMT.
         let all = || (0u16..0x800).filter_map(|id| classify(id).map(|k| (id, k)));
-        let cyclic = |k: &IdKind| matches!(k, IdKind::Sync | IdKind::Command(_) | IdKind::CommandFd | IdKind::Feedback(_) | IdKind::Emergency(_));
+        let cyclic = |k: &IdKind| {
+            matches!(
+                k,
+                IdKind::Sync | IdKind::Command(_) | IdKind::CommandFd | IdKind::Feedback(_) | IdKind::Emergency(_)
+            )
+        };
         let worst_cyclic = all().filter(|(_, k)| cyclic(k)).map(|(id, _)| id).max().unwrap();
         let best_mgmt = all().filter(|(_, k)| !cyclic(k) && *k != IdKind::Nmt).map(|(id, _)| id).min().unwrap();
         assert_eq!(worst_cyclic, FEEDBACK_BASE + MAX_NODES as u16);

@@ -303,14 +303,23 @@ mod tests {
         assert!(!accepts(NmtState::PreOperational, IdKind::CommandFd));
         assert!(accepts(NmtState::PreOperational, IdKind::DiscoveryCommand));
         assert!(!accepts(NmtState::Operational, IdKind::DiscoveryCommand));
-        for kind in [IdKind::Sync, IdKind::Command(0), IdKind::DriveControl(None), IdKind::Request(n), IdKind::DiscoveryCommand] {
+        for kind in
+            [IdKind::Sync, IdKind::Command(0), IdKind::DriveControl(None), IdKind::Request(n), IdKind::DiscoveryCommand]
+        {
             assert!(!accepts(NmtState::Stopped, kind));
         }
         assert!(accepts(NmtState::Stopped, IdKind::Nmt));
         assert!(!accepts(NmtState::BootUp, IdKind::Nmt));
         // Frames that modules send are never taken by a module.
         for s in [NmtState::PreOperational, NmtState::Operational] {
-            for kind in [IdKind::Feedback(n), IdKind::Heartbeat(n), IdKind::Emergency(n), IdKind::Response(n), IdKind::UploadSegment(n), IdKind::DiscoveryReply] {
+            for kind in [
+                IdKind::Feedback(n),
+                IdKind::Heartbeat(n),
+                IdKind::Emergency(n),
+                IdKind::Response(n),
+                IdKind::UploadSegment(n),
+                IdKind::DiscoveryReply,
+            ] {
                 assert!(!accepts(s, kind));
             }
         }
@@ -319,11 +328,21 @@ mod tests {
     #[test]
     fn boot_up_and_heartbeat_use_cia_301_state_bytes() {
         let mut buf = [0u8; 8];
-        let boot = Heartbeat { state: NmtState::BootUp, service_mode: false, record_valid: true, drive: DriveState::SwitchOnDisabled };
+        let boot = Heartbeat {
+            state: NmtState::BootUp,
+            service_mode: false,
+            record_valid: true,
+            drive: DriveState::SwitchOnDisabled,
+        };
         assert_eq!(boot.emit(&mut buf), Ok(2));
         assert_eq!(&buf[..2], &[0x00, 0b10]);
         assert!(Heartbeat::parse(&buf[..2]).unwrap().is_boot_up());
-        let op = Heartbeat { state: NmtState::PreOperational, service_mode: true, record_valid: false, drive: DriveState::Fault };
+        let op = Heartbeat {
+            state: NmtState::PreOperational,
+            service_mode: true,
+            record_valid: false,
+            drive: DriveState::Fault,
+        };
         op.emit(&mut buf).unwrap();
         assert_eq!(&buf[..2], &[0x7F, 0b1_0001]);
         assert_eq!(Heartbeat::parse(&buf[..2]), Ok(op));

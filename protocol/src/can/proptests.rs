@@ -82,12 +82,14 @@ fn response() -> impl Strategy<Value = Response> {
 }
 
 fn segment() -> impl Strategy<Value = Segment> {
-    (1u8..=MAX_BLOCK_SIZE, any::<bool>(), proptest::collection::vec(any::<u8>(), 1..=7)).prop_map(|(seq, last, mut d)| {
-        if !last {
-            d.resize(7, 0);
-        }
-        Segment { seq, last, data: heapless::Vec::from_slice(&d).unwrap() }
-    })
+    (1u8..=MAX_BLOCK_SIZE, any::<bool>(), proptest::collection::vec(any::<u8>(), 1..=7)).prop_map(
+        |(seq, last, mut d)| {
+            if !last {
+                d.resize(7, 0);
+            }
+            Segment { seq, last, data: heapless::Vec::from_slice(&d).unwrap() }
+        },
+    )
 }
 
 fn nmt_cs() -> impl Strategy<Value = NmtCs> {
@@ -112,7 +114,12 @@ fn drive_control() -> impl Strategy<Value = DriveControl> {
 }
 
 fn nmt_state() -> impl Strategy<Value = NmtState> {
-    prop_oneof![Just(NmtState::BootUp), Just(NmtState::Stopped), Just(NmtState::Operational), Just(NmtState::PreOperational)]
+    prop_oneof![
+        Just(NmtState::BootUp),
+        Just(NmtState::Stopped),
+        Just(NmtState::Operational),
+        Just(NmtState::PreOperational)
+    ]
 }
 
 fn message() -> impl Strategy<Value = Message> {
@@ -135,24 +142,33 @@ fn message() -> impl Strategy<Value = Message> {
         (node(), segment()).prop_map(|(n, s)| Message::DownloadSegment(n, s)),
         (node(), response()).prop_map(|(n, r)| Message::Response(n, r)),
         (node(), request()).prop_map(|(n, r)| Message::Request(n, r)),
-        (node(), nmt_state(), any::<bool>(), any::<bool>(), drive()).prop_map(|(n, state, service_mode, record_valid, drive)| {
-            Message::Heartbeat(n, Heartbeat { state, service_mode, record_valid, drive })
-        }),
+        (node(), nmt_state(), any::<bool>(), any::<bool>(), drive()).prop_map(
+            |(n, state, service_mode, record_valid, drive)| {
+                Message::Heartbeat(n, Heartbeat { state, service_mode, record_valid, drive })
+            }
+        ),
         prop_oneof![
             (any::<u32>(), any::<u16>(), any::<u8>())
                 .prop_map(|(serial, type_id, outputs)| discovery::Reply::Identify { serial, type_id, outputs }),
             (any::<u32>(), node(), 0..=crate::MAX_UNITS as u8)
                 .prop_map(|(serial, address, joints)| discovery::Reply::AddressAck { serial, address, joints }),
-            (node(), any::<u8>(), any::<u8>())
-                .prop_map(|(address, enabled, occupied)| discovery::Reply::Successor { address, enabled, occupied }),
+            (node(), any::<u8>(), any::<u8>()).prop_map(|(address, enabled, occupied)| discovery::Reply::Successor {
+                address,
+                enabled,
+                occupied
+            }),
         ]
         .prop_map(Message::DiscoveryReply),
         prop_oneof![
             Just(discovery::Command::Query),
             Just(discovery::Command::Reset),
-            (any::<u32>(), node(), any::<u8>())
-                .prop_map(|(serial, address, first_joint)| discovery::Command::Assign { serial, address, first_joint }),
-            (node(), any::<u8>()).prop_map(|(address, connector)| discovery::Command::EnableSuccessor { address, connector }),
+            (any::<u32>(), node(), any::<u8>()).prop_map(|(serial, address, first_joint)| discovery::Command::Assign {
+                serial,
+                address,
+                first_joint
+            }),
+            (node(), any::<u8>())
+                .prop_map(|(address, connector)| discovery::Command::EnableSuccessor { address, connector }),
         ]
         .prop_map(Message::DiscoveryCommand),
     ]

@@ -201,7 +201,7 @@ pub struct CycleBudget {
 
 /// Computes the [`CycleBudget`] of `joints` joints on `bus` at bus-load factor `load` ∈ (0, 1].
 pub fn cycle_budget(joints: usize, bus: Bus, load: f64) -> Result<CycleBudget, TimingError> {
-    use super::cyclic::{JOINTS_PER_CLASSIC_COMMAND, FEEDBACK_LEN, SYNC_LEN};
+    use super::cyclic::{FEEDBACK_LEN, JOINTS_PER_CLASSIC_COMMAND, SYNC_LEN};
     if joints == 0 || joints > MAX_JOINTS {
         return Err(TimingError::Joints { joints });
     }
@@ -289,7 +289,10 @@ mod tests {
         // dynamic stuff ⌊21/4⌋ − 4 = 1.
         assert_eq!(fd_frame_bits(IdFormat::Base11, 0, true), Ok(FdFrameBits { nominal: 34, data: 33 }));
         // 8 bytes: stuffed region 17 + 69 = 86 → 21 stuff bits, 4 in arbitration.
-        assert_eq!(fd_frame_bits(IdFormat::Base11, 8, true), Ok(FdFrameBits { nominal: 34, data: 69 + 17 + 4 + 17 + 6 }));
+        assert_eq!(
+            fd_frame_bits(IdFormat::Base11, 8, true),
+            Ok(FdFrameBits { nominal: 34, data: 69 + 17 + 4 + 17 + 6 })
+        );
         // 16 bytes still CRC-17, 20 bytes CRC-21 with 7 fixed stuff bits.
         let b16 = fd_frame_bits(IdFormat::Base11, 16, true).unwrap();
         let b20 = fd_frame_bits(IdFormat::Base11, 20, true).unwrap();

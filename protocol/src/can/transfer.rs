@@ -178,7 +178,8 @@ const Q_KEY: Signal = Signal::uint("UnlockKey", 32, 32).when(0x50);
 const Q_COMMIT_CRC: Signal = Signal::uint("CommitCrc", 32, 32).when(0x51);
 const Q_ABORT: Signal = Signal::uint("AbortCode", 32, 32).when(0x7F);
 /// Request signals.
-pub const REQUEST_SIGNALS: [Signal; 10] = [Q_CMD, Q_UP_BS, Q_DN_BS, Q_DN_LEN, Q_ACK_SEQ, Q_ACK_BS, Q_END_CRC, Q_KEY, Q_COMMIT_CRC, Q_ABORT];
+pub const REQUEST_SIGNALS: [Signal; 10] =
+    [Q_CMD, Q_UP_BS, Q_DN_BS, Q_DN_LEN, Q_ACK_SEQ, Q_ACK_BS, Q_END_CRC, Q_KEY, Q_COMMIT_CRC, Q_ABORT];
 
 /// Host → module transfer and service requests (identifier `0x600 + n`, 8 bytes, byte 0 = command).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -232,8 +233,13 @@ impl Request {
         exact(data, 8)?;
         let r = match Q_CMD.get(data)? {
             0x10 => Request::UploadInit { block_size: block_size(Q_UP_BS.get(data)?)? },
-            0x20 => Request::DownloadInit { len: Q_DN_LEN.get(data)? as u16, block_size: block_size(Q_DN_BS.get(data)?)? },
-            0x30 => Request::BlockAck { ack_seq: ack_seq(Q_ACK_SEQ.get(data)?)?, block_size: block_size(Q_ACK_BS.get(data)?)? },
+            0x20 => {
+                Request::DownloadInit { len: Q_DN_LEN.get(data)? as u16, block_size: block_size(Q_DN_BS.get(data)?)? }
+            }
+            0x30 => Request::BlockAck {
+                ack_seq: ack_seq(Q_ACK_SEQ.get(data)?)?,
+                block_size: block_size(Q_ACK_BS.get(data)?)?,
+            },
             0x40 => Request::DownloadEnd { crc: Q_END_CRC.get(data)? as u32 },
             0x50 => Request::ServiceUnlock { key: Q_KEY.get(data)? as u32 },
             0x51 => Request::ServiceCommit { crc: Q_COMMIT_CRC.get(data)? as u32 },
@@ -298,8 +304,9 @@ const R_SVC_REV: Signal = Signal::uint("Revision", 16, 16).when(0x5F);
 const R_SVC_CRC: Signal = Signal::uint("RecordCrc", 32, 32).when(0x5F);
 const R_ABORT: Signal = Signal::uint("AbortCode", 32, 32).when(0x7F);
 /// Response signals.
-pub const RESPONSE_SIGNALS: [Signal; 12] =
-    [R_CMD, R_UP_BS, R_UP_LEN, R_DN_BS, R_ACK_SEQ, R_ACK_BS, R_UP_CRC, R_DN_CRC, R_SVC_OP, R_SVC_REV, R_SVC_CRC, R_ABORT];
+pub const RESPONSE_SIGNALS: [Signal; 12] = [
+    R_CMD, R_UP_BS, R_UP_LEN, R_DN_BS, R_ACK_SEQ, R_ACK_BS, R_UP_CRC, R_DN_CRC, R_SVC_OP, R_SVC_REV, R_SVC_CRC, R_ABORT,
+];
 
 /// Module → host transfer and service responses (identifier `0x580 + n`, 8 bytes).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -325,9 +332,14 @@ impl Response {
     pub fn parse(data: &[u8]) -> Result<Response, FrameError> {
         exact(data, 8)?;
         let r = match R_CMD.get(data)? {
-            0x11 => Response::UploadInitAck { len: R_UP_LEN.get(data)? as u16, block_size: block_size(R_UP_BS.get(data)?)? },
+            0x11 => {
+                Response::UploadInitAck { len: R_UP_LEN.get(data)? as u16, block_size: block_size(R_UP_BS.get(data)?)? }
+            }
             0x21 => Response::DownloadInitAck { block_size: block_size(R_DN_BS.get(data)?)? },
-            0x31 => Response::BlockAck { ack_seq: ack_seq(R_ACK_SEQ.get(data)?)?, block_size: block_size(R_ACK_BS.get(data)?)? },
+            0x31 => Response::BlockAck {
+                ack_seq: ack_seq(R_ACK_SEQ.get(data)?)?,
+                block_size: block_size(R_ACK_BS.get(data)?)?,
+            },
             0x41 => Response::UploadEnd { crc: R_UP_CRC.get(data)? as u32 },
             0x42 => Response::DownloadEndAck { crc: R_DN_CRC.get(data)? as u32 },
             0x5F => Response::ServiceAck {

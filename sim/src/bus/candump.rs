@@ -76,14 +76,18 @@ pub enum ParseError {
 
 impl core::fmt::Display for ParseError {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
-        write!(f, "candump line: bad {}", match self {
-            ParseError::Timestamp => "timestamp",
-            ParseError::Interface => "interface",
-            ParseError::Identifier => "identifier",
-            ParseError::Data => "data",
-            ParseError::Flags => "FD flags",
-            ParseError::Length => "length",
-        })
+        write!(
+            f,
+            "candump line: bad {}",
+            match self {
+                ParseError::Timestamp => "timestamp",
+                ParseError::Interface => "interface",
+                ParseError::Identifier => "identifier",
+                ParseError::Data => "data",
+                ParseError::Flags => "FD flags",
+                ParseError::Length => "length",
+            }
+        )
     }
 }
 
@@ -147,7 +151,11 @@ pub fn parse_line(text: &str) -> Result<Record, ParseError> {
 
 /// Parses every non-empty line of a log.
 pub fn parse_log(text: &str) -> Result<Vec<Record>, (usize, ParseError)> {
-    text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()).map(|(i, l)| parse_line(l).map_err(|e| (i + 1, e))).collect()
+    text.lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+        .map(|(i, l)| parse_line(l).map_err(|e| (i + 1, e)))
+        .collect()
 }
 
 /// A [`Medium`] wrapper writing every frame the inner medium delivers to `out` in candump log

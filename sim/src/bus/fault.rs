@@ -84,7 +84,14 @@ pub struct FaultInjector<M> {
 impl<M: Medium> FaultInjector<M> {
     /// Wraps `inner` with `faults`, draws from a PRNG seeded with `seed`.
     pub fn new(inner: M, faults: Faults, seed: u64) -> Self {
-        FaultInjector { inner, faults, rng: SplitMix64::new(seed), stats: FaultStats::default(), bus_off: Vec::new(), babbler: None }
+        FaultInjector {
+            inner,
+            faults,
+            rng: SplitMix64::new(seed),
+            stats: FaultStats::default(),
+            bus_off: Vec::new(),
+            babbler: None,
+        }
     }
     /// The current random fault settings.
     pub fn faults(&self) -> Faults {
@@ -114,7 +121,8 @@ impl<M: Medium> FaultInjector<M> {
     /// A babbling node floods `frame` from `from_us` until `until_us` (exclusive; `u64::MAX` =
     /// for ever): it contends every time the bus is idle.
     pub fn babble(&mut self, frame: CanFrame, from_us: u64, until_us: u64) {
-        self.babbler = Some(Babbler { frame, from_ns: from_us.saturating_mul(1000), until_ns: until_us.saturating_mul(1000) });
+        self.babbler =
+            Some(Babbler { frame, from_ns: from_us.saturating_mul(1000), until_ns: until_us.saturating_mul(1000) });
     }
     /// Stops the babbler.
     pub fn stop_babbling(&mut self) {

@@ -187,13 +187,29 @@ impl Frame for CanFrame {
         }
         let mut d = [0u8; 64];
         d[..data.len()].copy_from_slice(data);
-        Some(CanFrame { id: id.into(), len: data.len() as u8, data: d, fd: false, brs: false, remote: false, timestamp_ns: 0 })
+        Some(CanFrame {
+            id: id.into(),
+            len: data.len() as u8,
+            data: d,
+            fd: false,
+            brs: false,
+            remote: false,
+            timestamp_ns: 0,
+        })
     }
     fn new_remote(id: impl Into<Id>, dlc: usize) -> Option<Self> {
         if dlc > 8 {
             return None;
         }
-        Some(CanFrame { id: id.into(), len: dlc as u8, data: [0; 64], fd: false, brs: false, remote: true, timestamp_ns: 0 })
+        Some(CanFrame {
+            id: id.into(),
+            len: dlc as u8,
+            data: [0; 64],
+            fd: false,
+            brs: false,
+            remote: true,
+            timestamp_ns: 0,
+        })
     }
     fn is_extended(&self) -> bool {
         matches!(self.id, Id::Extended(_))
@@ -498,7 +514,9 @@ impl<M: Medium> Core<M> {
     }
 
     fn pending(&self) -> bool {
-        self.in_flight.is_some() || !self.delayed.is_empty() || self.ports.iter().enumerate().any(|(i, p)| !p.tx.is_empty() && !self.bus_off(i))
+        self.in_flight.is_some()
+            || !self.delayed.is_empty()
+            || self.ports.iter().enumerate().any(|(i, p)| !p.tx.is_empty() && !self.bus_off(i))
     }
 
     /// Advances the clock to `t_ns`, running arbitration, frames and deliveries on the way.
@@ -838,7 +856,9 @@ impl<M: Medium> Endpoint<M> {
     /// Queues a CAN FD frame with 11-bit identifier `id` and up to 64 bytes (padded to the next
     /// FD payload size), with bit-rate switch if `brs`.
     pub fn transmit_fd(&mut self, id: u16, data: &[u8], brs: bool) -> nb::Result<Option<CanFrame>, BusError> {
-        let f = StandardId::new(id).and_then(|s| CanFrame::new_fd(s, data, brs)).ok_or(nb::Error::Other(BusError::FdNotSupported))?;
+        let f = StandardId::new(id)
+            .and_then(|s| CanFrame::new_fd(s, data, brs))
+            .ok_or(nb::Error::Other(BusError::FdNotSupported))?;
         self.send(&f)
     }
 

@@ -466,7 +466,10 @@ fn candump_parser_rejects_malformed_lines() {
         assert!(candump::parse_line(bad).is_err(), "{bad:?}");
     }
     let r = candump::parse_line("(1436509052.249713) can1 123##1DEADBEEF").unwrap();
-    assert_eq!((r.t_us, r.iface.as_str(), r.frame.is_fd(), r.frame.is_brs()), (1_436_509_052_249_713, "can1", true, true));
+    assert_eq!(
+        (r.t_us, r.iface.as_str(), r.frame.is_fd(), r.frame.is_brs()),
+        (1_436_509_052_249_713, "can1", true, true)
+    );
     assert_eq!(r.frame.data(), [0xDE, 0xAD, 0xBE, 0xEF]);
     assert!(candump::parse_line("(0.000001) vcan0 123##0").unwrap().frame.data().is_empty());
 }
@@ -513,7 +516,13 @@ fn dbc_messages() -> Vec<(u16, String, Vec<DbcSignal>)> {
             let (len, order) = r.split_once('@').unwrap();
             assert!(order.starts_with('1'), "Intel byte order");
             let factor = w.next().unwrap().trim_start_matches('(').split(',').next().unwrap().parse().unwrap();
-            out.last_mut().unwrap().2.push((name, start.parse().unwrap(), len.parse().unwrap(), order.ends_with('-'), factor));
+            out.last_mut().unwrap().2.push((
+                name,
+                start.parse().unwrap(),
+                len.parse().unwrap(),
+                order.ends_with('-'),
+                factor,
+            ));
         }
     }
     out
@@ -546,7 +555,10 @@ fn a_capture_of_protocol_frames_decodes_with_the_project_dbc() {
     };
     let msgs = [
         Message::Sync(cyclic::Sync { counter: 42 }),
-        Message::ClassicCommand(ClassicCommand { frame: 0, setpoints: protocol::heapless::Vec::from_slice(&[16384, -8192, 0, 100]).unwrap() }),
+        Message::ClassicCommand(ClassicCommand {
+            frame: 0,
+            setpoints: protocol::heapless::Vec::from_slice(&[16384, -8192, 0, 100]).unwrap(),
+        }),
         Message::Feedback(NodeId::new(3).unwrap(), fb),
     ];
     for m in &msgs {
@@ -630,7 +642,10 @@ mod firmware_node {
     }
 
     fn parsed(host: &mut Endpoint) -> Vec<(u64, Message)> {
-        host.drain().iter().map(|f| (f.timestamp_us(), Message::parse(f.standard_id().unwrap(), f.data()).unwrap())).collect()
+        host.drain()
+            .iter()
+            .map(|f| (f.timestamp_us(), Message::parse(f.standard_id().unwrap(), f.data()).unwrap()))
+            .collect()
     }
 
     #[test]
@@ -653,13 +668,18 @@ mod firmware_node {
         node.poll();
         bus.run_until_idle();
         let got = parsed(&mut host);
-        assert!(got.iter().any(|(_, m)| matches!(m, Message::DiscoveryReply(Reply::AddressAck { serial: 4711, .. }))), "{got:?}");
+        assert!(
+            got.iter().any(|(_, m)| matches!(m, Message::DiscoveryReply(Reply::AddressAck { serial: 4711, .. }))),
+            "{got:?}"
+        );
         let (t_boot, _) = *got
             .iter()
             .find(|(_, m)| matches!(m, Message::Heartbeat(a, hb) if *a == address && hb.is_boot_up()))
             .unwrap_or_else(|| panic!("no boot-up message: {got:?}"));
         // No record in flash: the node says so.
-        assert!(got.iter().any(|(_, m)| matches!(m, Message::Emergency(a, e) if *a == address && e.code == ErrorCode::RECORD_INVALID)));
+        assert!(got.iter().any(
+            |(_, m)| matches!(m, Message::Emergency(a, e) if *a == address && e.code == ErrorCode::RECORD_INVALID)
+        ));
         // The node's heartbeat timer runs on the bus's virtual clock: the next heartbeat goes out
         // at the first poll after 100 ms.
         let t = bus.now_us();
@@ -671,7 +691,10 @@ mod firmware_node {
         node.poll();
         bus.run_until_idle();
         let got = parsed(&mut host);
-        assert!(matches!(got[..], [(ts, Message::Heartbeat(a, _))] if a == address && ts > t_boot + 100_000), "{got:?}");
+        assert!(
+            matches!(got[..], [(ts, Message::Heartbeat(a, _))] if a == address && ts > t_boot + 100_000),
+            "{got:?}"
+        );
     }
 
     #[test]
@@ -766,7 +789,8 @@ mod firmware_bus_off {
         let me = node.bus_mut().index();
         let address = NodeId::new(1).unwrap();
         let mut buf = [0u8; 8];
-        let (id, len) = Message::DiscoveryCommand(Command::Assign { serial: 9, address, first_joint: 0 }).emit(&mut buf).unwrap();
+        let (id, len) =
+            Message::DiscoveryCommand(Command::Assign { serial: 9, address, first_joint: 0 }).emit(&mut buf).unwrap();
         send(&mut host, std_frame(id, &buf[..len]));
         bus.run_until_idle();
         board_poll(&mut node);
@@ -783,9 +807,12 @@ mod firmware_bus_off {
         bus.with_medium(|m| m.recover(me));
         board_poll(&mut node);
         bus.run_until_idle();
-        let got: Vec<Message> = host.drain().iter().map(|f| Message::parse(f.standard_id().unwrap(), f.data()).unwrap()).collect();
+        let got: Vec<Message> =
+            host.drain().iter().map(|f| Message::parse(f.standard_id().unwrap(), f.data()).unwrap()).collect();
         assert!(
-            got.iter().any(|m| matches!(m, Message::Emergency(a, e) if *a == address && e.code == ErrorCode::BUS_OFF_RECOVERED)),
+            got.iter().any(
+                |m| matches!(m, Message::Emergency(a, e) if *a == address && e.code == ErrorCode::BUS_OFF_RECOVERED)
+            ),
             "{got:?}"
         );
     }
@@ -796,10 +823,15 @@ mod candump_props {
     use proptest::prelude::*;
 
     fn any_frame() -> impl Strategy<Value = CanFrame> {
-        let id = prop_oneof![(0u32..0x800).prop_map(|r| raw_id(r, false).unwrap()), (0u32..0x2000_0000).prop_map(|r| raw_id(r, true).unwrap())];
-        let classic = (id.clone(), proptest::collection::vec(any::<u8>(), 0..=8)).prop_map(|(id, d)| CanFrame::new(id, &d).unwrap());
+        let id = prop_oneof![
+            (0u32..0x800).prop_map(|r| raw_id(r, false).unwrap()),
+            (0u32..0x2000_0000).prop_map(|r| raw_id(r, true).unwrap())
+        ];
+        let classic = (id.clone(), proptest::collection::vec(any::<u8>(), 0..=8))
+            .prop_map(|(id, d)| CanFrame::new(id, &d).unwrap());
         let remote = (id.clone(), 0usize..=8).prop_map(|(id, dlc)| CanFrame::new_remote(id, dlc).unwrap());
-        let fd = (id, proptest::collection::vec(any::<u8>(), 0..=64), any::<bool>()).prop_map(|(id, d, brs)| CanFrame::new_fd(id, &d, brs).unwrap());
+        let fd = (id, proptest::collection::vec(any::<u8>(), 0..=64), any::<bool>())
+            .prop_map(|(id, d, brs)| CanFrame::new_fd(id, &d, brs).unwrap());
         prop_oneof![classic, remote, fd]
     }
 

@@ -18,7 +18,8 @@ fn scara3() -> Vec<(ModuleData<f64>, usize, u32)> {
     let pk = |a: f64, n: f64| PartKinematics { a, alpha: 0.0, p: 0.0, n, delta: 0.0 };
     (0..3u32)
         .map(|k| {
-            let drive = Drive { gear_ratio: 100.0, torque_constant: 0.05, rotor_inertia: 1.0e-5, viscous: 0.5, coulomb: 0.3 };
+            let drive =
+                Drive { gear_ratio: 100.0, torque_constant: 0.05, rotor_inertia: 1.0e-5, viscous: 0.5, coulomb: 0.3 };
             let m = module(
                 &format!("scara-{k}"),
                 [joint_unit(
@@ -67,13 +68,21 @@ impl<M: Medium + 'static> Host<M> {
     fn recv(&mut self) -> Vec<(u64, Message)> {
         let mut v: Vec<(u64, Message)> = self.pending.drain(..).collect();
         v.extend(
-            self.ep.drain().iter().map(|f| (f.timestamp_us(), Message::parse(f.standard_id().unwrap(), f.data()).expect("parsable frame"))),
+            self.ep.drain().iter().map(|f| {
+                (f.timestamp_us(), Message::parse(f.standard_id().unwrap(), f.data()).expect("parsable frame"))
+            }),
         );
         v
     }
     /// Advances in 100 µs steps until `pick` returns something (at most `timeout_us`); every
     /// message received on the way goes to `log`.
-    fn wait<T>(&mut self, emu: &mut Emulator<M>, timeout_us: u64, log: &mut Vec<(u64, Message)>, mut pick: impl FnMut(&Message) -> Option<T>) -> Option<T> {
+    fn wait<T>(
+        &mut self,
+        emu: &mut Emulator<M>,
+        timeout_us: u64,
+        log: &mut Vec<(u64, Message)>,
+        mut pick: impl FnMut(&Message) -> Option<T>,
+    ) -> Option<T> {
         let end = emu.now_us() + timeout_us;
         loop {
             let mut got = self.recv().into_iter();
@@ -132,7 +141,9 @@ fn discover<M: Medium + 'static>(emu: &mut Emulator<M>, host: &mut Host<M>) -> (
             host.send(Message::DiscoveryCommand(Command::EnableSuccessor { address: n(address), connector: c }));
             let occ = host
                 .wait(emu, 5_000, &mut log, |m| match m {
-                    Message::DiscoveryReply(Reply::Successor { address: a, occupied, .. }) if *a == n(address) => Some(*occupied),
+                    Message::DiscoveryReply(Reply::Successor { address: a, occupied, .. }) if *a == n(address) => {
+                        Some(*occupied)
+                    }
                     _ => None,
                 })
                 .expect("successor reply");
@@ -175,8 +186,11 @@ fn modules_boot_up_only_when_enabled_in_chain_order() {
     // before its successor answered a query.
     let boots = boot_ups(&log);
     assert_eq!(boots.iter().map(|b| b.1).collect::<Vec<_>>(), [1, 2, 3]);
-    let identifies: Vec<u64> =
-        log.iter().filter(|(_, m)| matches!(m, Message::DiscoveryReply(Reply::Identify { .. }))).map(|(t, _)| *t).collect();
+    let identifies: Vec<u64> = log
+        .iter()
+        .filter(|(_, m)| matches!(m, Message::DiscoveryReply(Reply::Identify { .. })))
+        .map(|(t, _)| *t)
+        .collect();
     assert_eq!(identifies.len(), 3);
     assert!(boots[0].0 < identifies[1] && boots[1].0 < identifies[2]);
     assert!(emu.enabled(1) && emu.enabled(2));
@@ -193,7 +207,9 @@ fn upload<M: Medium + 'static>(emu: &mut Emulator<M>, host: &mut Host<M>, addres
     host.send(Message::Request(address, Request::UploadInit { block_size: 16 }));
     let (len, bs) = host
         .wait(emu, 5_000, &mut log, |m| match m {
-            Message::Response(a, Response::UploadInitAck { len, block_size }) if *a == address => Some((*len, *block_size)),
+            Message::Response(a, Response::UploadInitAck { len, block_size }) if *a == address => {
+                Some((*len, *block_size))
+            }
             _ => None,
         })
         .expect("upload init ack");
@@ -267,9 +283,17 @@ fn enabled_arm() -> (Emulator, Host) {
 
 /// One 2 ms cycle: SYNC `c`, then the set-points (Q15 of torque_max); returns the feedback per
 /// address with the plant's q at every sub-step boundary of the cycle.
-fn cycle<M: Medium + 'static>(emu: &mut Emulator<M>, host: &mut Host<M>, c: u8, setpoints: [i16; 3]) -> (Vec<(u8, Feedback)>, Vec<Vec<f64>>) {
+fn cycle<M: Medium + 'static>(
+    emu: &mut Emulator<M>,
+    host: &mut Host<M>,
+    c: u8,
+    setpoints: [i16; 3],
+) -> (Vec<(u8, Feedback)>, Vec<Vec<f64>>) {
     host.send(Message::Sync(Sync { counter: c }));
-    host.send(Message::ClassicCommand(ClassicCommand { frame: 0, setpoints: protocol::heapless::Vec::from_slice(&setpoints).unwrap() }));
+    host.send(Message::ClassicCommand(ClassicCommand {
+        frame: 0,
+        setpoints: protocol::heapless::Vec::from_slice(&setpoints).unwrap(),
+    }));
     let mut fb = Vec::new();
     let mut qs = Vec::new();
     for _ in 0..20 {
@@ -299,7 +323,11 @@ fn a_torque_command_on_joint_1_accelerates_it_and_feedback_equals_the_plant_with
             assert_eq!(f.drive, DriveState::OperationEnabled);
             // The sample was taken at one sub-step boundary of this cycle.
             let err = qs.iter().map(|q| (f.position_rad() - q[j]).abs()).fold(f64::INFINITY, f64::min);
-            assert!(err <= lsb / 2.0 + POSITION_LSB, "joint {j}: feedback {} vs plant, error {err:e} > {lsb:e}", f.position_rad());
+            assert!(
+                err <= lsb / 2.0 + POSITION_LSB,
+                "joint {j}: feedback {} vs plant, error {err:e} > {lsb:e}",
+                f.position_rad()
+            );
             feedbacks += 1;
         }
     }
@@ -340,7 +368,14 @@ fn encoder_noise_is_seeded_and_quantized() {
     let sample = |seed: u64| {
         let asm = scara3();
         let emu = Emulator::new(&asm, EmulatorOptions { encoder_noise: 2.0, seed, ..Default::default() }).unwrap();
-        let mut j = EmuJoints { world: emu.world.clone(), drives: emu.specs[0].drives.clone(), mode: ControlMode::Torque, counts: 65536.0, noise: 2.0, rng: seed };
+        let mut j = EmuJoints {
+            world: emu.world.clone(),
+            drives: emu.specs[0].drives.clone(),
+            mode: ControlMode::Torque,
+            counts: 65536.0,
+            noise: 2.0,
+            rng: seed,
+        };
         (0..50).map(|_| j.sample(0).unwrap().position as f64).collect::<Vec<_>>()
     };
     let (a, b, c) = (sample(3), sample(3), sample(4));
@@ -413,13 +448,20 @@ fn a_node_whose_commands_stop_quick_stops_within_its_watchdog_time_and_outputs_z
             tripped = Some(emu.now_us() - t0);
         }
         if tripped.is_some() {
-            assert!(emu.drive_torque().iter().all(|t| *t == 0.0), "zero torque after the quick stop: {:?}", emu.drive_torque());
+            assert!(
+                emu.drive_torque().iter().all(|t| *t == 0.0),
+                "zero torque after the quick stop: {:?}",
+                emu.drive_torque()
+            );
         }
     }
     let tripped = tripped.expect("quick stop");
     // Last command at the last cycle's start, 2 ms before t0 at most.
     assert!(tripped <= limit_us + emu.options.substep_us, "tripped after {tripped} µs, watchdog {limit_us} µs");
-    let timeouts = log.iter().filter(|(_, m)| matches!(m, Message::Emergency(_, e) if e.code == ErrorCode::COMMAND_TIMEOUT)).count();
+    let timeouts = log
+        .iter()
+        .filter(|(_, m)| matches!(m, Message::Emergency(_, e) if e.code == ErrorCode::COMMAND_TIMEOUT))
+        .count();
     assert_eq!(timeouts, 3, "every module reports the timeout");
     assert!(emu.drive_torque().iter().all(|t| *t == 0.0));
 }
@@ -474,7 +516,8 @@ fn a_capture_around_the_emulator_bus_records_the_boot_ups_in_chain_order() {
     assert_eq!(found.len(), 3);
     let text = String::from_utf8(out.0.lock().unwrap().clone()).unwrap();
     let recs = crate::bus::candump::parse_log(&text).unwrap();
-    let msgs: Vec<Message> = recs.iter().map(|r| Message::parse(r.frame.standard_id().unwrap(), r.frame.data()).unwrap()).collect();
+    let msgs: Vec<Message> =
+        recs.iter().map(|r| Message::parse(r.frame.standard_id().unwrap(), r.frame.data()).unwrap()).collect();
     let boots: Vec<u8> = msgs
         .iter()
         .filter_map(|m| match m {
@@ -489,7 +532,13 @@ fn a_capture_around_the_emulator_bus_records_the_boot_ups_in_chain_order() {
 
 /// Bit patterns of the plant state and drive torques.
 fn plant_bits<M: Medium + 'static>(emu: &Emulator<M>) -> Vec<u64> {
-    emu.q().iter().chain(emu.qd().iter()).chain(emu.drive_torque().iter()).map(|x| x.to_bits()).chain(emu.brakes().iter().map(|b| *b as u64)).collect()
+    emu.q()
+        .iter()
+        .chain(emu.qd().iter())
+        .chain(emu.drive_torque().iter())
+        .map(|x| x.to_bits())
+        .chain(emu.brakes().iter().map(|b| *b as u64))
+        .collect()
 }
 
 /// Everything observable of one scripted run: the wire (candump text with timestamps), what the
@@ -506,7 +555,11 @@ fn scripted_run(poll_every_substep: bool) -> (String, Vec<(u64, Message)>, Vec<V
     let mut host = Host::new(&emu);
     let mut plant = Vec::new();
     let mut log = Vec::new();
-    let run = |emu: &mut Emulator<_>, host: &mut Host<_>, us: u64, plant: &mut Vec<Vec<u64>>, log: &mut Vec<(u64, Message)>| {
+    let run = |emu: &mut Emulator<_>,
+               host: &mut Host<_>,
+               us: u64,
+               plant: &mut Vec<Vec<u64>>,
+               log: &mut Vec<(u64, Message)>| {
         for _ in 0..us / 500 {
             emu.advance(500);
             plant.push(plant_bits(emu));
@@ -521,14 +574,15 @@ fn scripted_run(poll_every_substep: bool) -> (String, Vec<(u64, Message)>, Vec<V
     assert!(!bytes.is_empty());
     host.send(Message::Nmt(NmtCommand { cs: NmtCs::Start, node: None }));
     run(&mut emu, &mut host, 1_000, &mut plant, &mut log);
-    let enable = |emu: &mut Emulator<_>, host: &mut Host<_>, plant: &mut Vec<Vec<u64>>, log: &mut Vec<(u64, Message)>| {
-        for c in [DriveControl::FaultReset, DriveControl::Shutdown, DriveControl::EnableOperation] {
-            host.send(Message::DriveControl(None, c));
-            emu.advance(700);
-            plant.push(plant_bits(emu));
-            log.extend(host.recv());
-        }
-    };
+    let enable =
+        |emu: &mut Emulator<_>, host: &mut Host<_>, plant: &mut Vec<Vec<u64>>, log: &mut Vec<(u64, Message)>| {
+            for c in [DriveControl::FaultReset, DriveControl::Shutdown, DriveControl::EnableOperation] {
+                host.send(Message::DriveControl(None, c));
+                emu.advance(700);
+                plant.push(plant_bits(emu));
+                log.extend(host.recv());
+            }
+        };
     enable(&mut emu, &mut host, &mut plant, &mut log);
     for c in 0..30u8 {
         let (fb, qs) = cycle(&mut emu, &mut host, c, [600, -400, 300]);
@@ -547,7 +601,10 @@ fn scripted_run(poll_every_substep: bool) -> (String, Vec<(u64, Message)>, Vec<V
     // the nodes' queues behind full mailboxes.
     for c in 40..100u8 {
         host.send(Message::Sync(Sync { counter: c }));
-        host.send(Message::ClassicCommand(ClassicCommand { frame: 0, setpoints: protocol::heapless::Vec::from_slice(&[100, -100, 50]).unwrap() }));
+        host.send(Message::ClassicCommand(ClassicCommand {
+            frame: 0,
+            setpoints: protocol::heapless::Vec::from_slice(&[100, -100, 50]).unwrap(),
+        }));
         for _ in 0..4 {
             emu.advance(100);
             plant.push(plant_bits(&emu));
@@ -589,7 +646,13 @@ fn skipping_idle_polls_changes_no_frame_and_no_plant_state() {
 /// A 0.3 m link module (no joint).
 fn link_module(serial: u32) -> (ModuleData<f64>, usize, u32) {
     use crate::plant::arms::link_unit;
-    let m = module("link-300", [link_unit(protocol::LinkKinematics { a: 0.3, alpha: 0.0, p: 0.0, n: 0.0, delta_in: 0.0, delta_out: 0.0 }, box_body(0.5, [0.15, 0.0, 0.0], [0.3, 0.05, 0.05]))]);
+    let m = module(
+        "link-300",
+        [link_unit(
+            protocol::LinkKinematics { a: 0.3, alpha: 0.0, p: 0.0, n: 0.0, delta_in: 0.0, delta_out: 0.0 },
+            box_body(0.5, [0.15, 0.0, 0.0], [0.3, 0.05, 0.05]),
+        )],
+    );
     (m, 0, serial)
 }
 
@@ -656,7 +719,10 @@ fn reassembly_is_deterministic() {
         emu.advance(20_000);
         emu.unplug(2);
         emu.advance(5_000);
-        (emu.q().iter().map(|x| x.to_bits()).collect::<Vec<_>>(), emu.qd().iter().map(|x| x.to_bits()).collect::<Vec<_>>())
+        (
+            emu.q().iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+            emu.qd().iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+        )
     };
     assert_eq!(run(), run());
 }

@@ -289,7 +289,9 @@ fn placed_inertia(b: &RigidBody<f64>, pose: &Isometry3<f64>) -> Matrix6<f64> {
 fn check_body(b: &RigidBody<f64>, module: usize, unit: usize) -> Result<(), PlantError> {
     let finite = b.mass.is_finite()
         && b.com.iter().all(|v| v.is_finite())
-        && [b.inertia.xx, b.inertia.yy, b.inertia.zz, b.inertia.xy, b.inertia.xz, b.inertia.yz].iter().all(|v| v.is_finite());
+        && [b.inertia.xx, b.inertia.yy, b.inertia.zz, b.inertia.xy, b.inertia.xz, b.inertia.yz]
+            .iter()
+            .all(|v| v.is_finite());
     if !finite {
         return Err(PlantError::InvalidParameter { module, unit, what: "non-finite mass property" });
     }
@@ -399,7 +401,8 @@ impl Plant {
                         let b = truth(PartId { module: mi, unit: ui, kind: PartKind::Link }, &unit.body);
                         check_body(&b, mi, ui)?;
                         add_part(&mut parts, body, frame, b);
-                        let k = if ui == last && *connector > 0 { m.alt_outputs[*connector - 1] } else { unit.kinematics };
+                        let k =
+                            if ui == last && *connector > 0 { m.alt_outputs[*connector - 1] } else { unit.kinematics };
                         frame *= link_tf(&k);
                     }
                 }
@@ -692,7 +695,15 @@ fn force_component(f: &Force, s: usize) -> f64 {
 
 /// Articulated-body algorithm (RBDA Table 7.1) with gravity as a fictitious base acceleration
 /// `a_0 = −g` and rotor armature added to `D_i`. Writes `q̈` into `qdd`; allocation-free.
-fn aba(joints: &[Joint], gravity: &Vector3<f64>, q: &[f64], qd: &[f64], tau: &[f64], qdd: &mut [f64], ws: &mut Workspace) {
+fn aba(
+    joints: &[Joint],
+    gravity: &Vector3<f64>,
+    q: &[f64],
+    qd: &[f64],
+    tau: &[f64],
+    qdd: &mut [f64],
+    ws: &mut Workspace,
+) {
     let n = joints.len();
     // Pass 1: velocities, velocity-product accelerations, rigid-body bias forces.
     for i in 0..n {

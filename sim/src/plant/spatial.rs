@@ -196,16 +196,17 @@ mod tests {
     use nalgebra::{Translation3, UnitQuaternion};
 
     fn some_pose() -> Isometry3<f64> {
-        Isometry3::from_parts(
-            Translation3::new(0.3, -0.2, 0.7),
-            UnitQuaternion::from_euler_angles(0.4, -1.1, 2.0),
-        )
+        Isometry3::from_parts(Translation3::new(0.3, -0.2, 0.7), UnitQuaternion::from_euler_angles(0.4, -1.1, 2.0))
     }
 
     #[test]
     fn blockwise_inertia_transform_equals_matrix_product() {
         let x = Xform::from_pose(&some_pose());
-        let i = rigid_inertia(2.5, &Vector3::new(0.1, 0.2, -0.3), &Matrix3::new(1.0, 0.1, 0.2, 0.1, 2.0, 0.3, 0.2, 0.3, 3.0));
+        let i = rigid_inertia(
+            2.5,
+            &Vector3::new(0.1, 0.2, -0.3),
+            &Matrix3::new(1.0, 0.1, 0.2, 0.1, 2.0, 0.3, 0.2, 0.3, 3.0),
+        );
         let xm = x.matrix();
         let expected = xm.transpose() * i * xm;
         assert!((x.inertia_to_parent(&i) - expected).norm() < 1e-12);
@@ -232,7 +233,10 @@ mod tests {
     #[test]
     fn composition_matches_pose_product() {
         let a = some_pose();
-        let b = Isometry3::from_parts(Translation3::new(-0.1, 0.4, 0.05), UnitQuaternion::from_euler_angles(-0.3, 0.2, 0.9));
+        let b = Isometry3::from_parts(
+            Translation3::new(-0.1, 0.4, 0.05),
+            UnitQuaternion::from_euler_angles(-0.3, 0.2, 0.9),
+        );
         // ^C X_A for C at pose a*b in A equals (^C X_B)(^B X_A).
         let direct = Xform::from_pose(&(a * b));
         let composed = Xform::from_pose(&b).compose(&Xform::from_pose(&a));

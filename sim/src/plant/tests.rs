@@ -98,7 +98,10 @@ fn static_torque_of_joint_then_heavy_link_module_equals_m_g_r() {
     let joint = horizontal_joint(0.0, massless(), frictionless(100.0, 1e-5));
     let link = module(
         "heavy",
-        [link_unit(LinkKinematics { a: 0.4, alpha: 0.0, p: 0.0, n: 0.0, delta_in: 0.0, delta_out: 0.0 }, point_mass(m, [r, 0.0, 0.0]))],
+        [link_unit(
+            LinkKinematics { a: 0.4, alpha: 0.0, p: 0.0, n: 0.0, delta_in: 0.0, delta_out: 0.0 },
+            point_mass(m, [r, 0.0, 0.0]),
+        )],
     );
     let chain = [(joint, 0), (link, 0)];
     let mut plant = Plant::from_modules(&chain, no_friction()).unwrap();
@@ -122,11 +125,16 @@ fn payload_adds_its_weight_at_the_output_frame() {
     let joint = horizontal_joint(0.0, massless(), frictionless(1.0, 0.0));
     let link = module(
         "link",
-        [link_unit(LinkKinematics { a: reach, alpha: 0.0, p: 0.0, n: 0.0, delta_in: 0.0, delta_out: 0.0 }, point_mass(m, [r, 0.0, 0.0]))],
+        [link_unit(
+            LinkKinematics { a: reach, alpha: 0.0, p: 0.0, n: 0.0, delta_in: 0.0, delta_out: 0.0 },
+            point_mass(m, [r, 0.0, 0.0]),
+        )],
     );
     let chain = [(joint, 0), (link, 0)];
     let bare = Plant::from_modules(&chain, no_friction()).unwrap();
-    let loaded = Plant::from_modules(&chain, PlantOptions { payload: Some(point_mass(mp, [cp, 0.0, 0.0])), ..no_friction() }).unwrap();
+    let loaded =
+        Plant::from_modules(&chain, PlantOptions { payload: Some(point_mass(mp, [cp, 0.0, 0.0])), ..no_friction() })
+            .unwrap();
     for q in [-1.0, 0.0, 0.8] {
         let t0 = bare.inverse_dynamics(&[q], &[0.0], &[0.0])[0];
         let t1 = loaded.inverse_dynamics(&[q], &[0.0], &[0.0])[0];
@@ -139,8 +147,12 @@ fn payload_adds_its_weight_at_the_output_frame() {
 fn rotor_inertia_adds_gear_ratio_squared_times_rotor_inertia() {
     let (m, l, sigma, im, tau) = (2.0, 0.3, 120.0, 2e-5, 1.7);
     let opts = PlantOptions { gravity: Vector3::zeros(), ..no_friction() };
-    let with = Plant::from_modules(&[(horizontal_joint(l, point_mass(m, [0.0; 3]), frictionless(sigma, im)), 0)], opts.clone());
-    let without = Plant::from_modules(&[(horizontal_joint(l, point_mass(m, [0.0; 3]), frictionless(sigma, 0.0)), 0)], opts);
+    let with = Plant::from_modules(
+        &[(horizontal_joint(l, point_mass(m, [0.0; 3]), frictionless(sigma, im)), 0)],
+        opts.clone(),
+    );
+    let without =
+        Plant::from_modules(&[(horizontal_joint(l, point_mass(m, [0.0; 3]), frictionless(sigma, 0.0)), 0)], opts);
     let (mut with, mut without) = (with.unwrap(), without.unwrap());
     let mut qdd = [0.0];
     with.forward_dynamics(&[0.4], &[0.0], &[tau], &mut qdd);
@@ -170,9 +182,13 @@ fn distal_part_inertia_about_joint_axis_matches_hand_computation() {
         frictionless(1.0, 0.0),
         None,
     );
-    let mut plant = Plant::from_modules(&[(module("v", [unit]), 0)], PlantOptions { gravity: Vector3::zeros(), ..no_friction() }).unwrap();
-    let rot = nalgebra::Rotation3::from_axis_angle(&Vector3::x_axis(), alpha) * nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), delta);
-    let origin = Vector3::new(a, 0.0, 0.0) + nalgebra::Rotation3::from_axis_angle(&Vector3::x_axis(), alpha) * Vector3::new(0.0, 0.0, n);
+    let mut plant =
+        Plant::from_modules(&[(module("v", [unit]), 0)], PlantOptions { gravity: Vector3::zeros(), ..no_friction() })
+            .unwrap();
+    let rot = nalgebra::Rotation3::from_axis_angle(&Vector3::x_axis(), alpha)
+        * nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), delta);
+    let origin = Vector3::new(a, 0.0, 0.0)
+        + nalgebra::Rotation3::from_axis_angle(&Vector3::x_axis(), alpha) * Vector3::new(0.0, 0.0, n);
     let com_j = origin + rot * Vector3::from(com);
     let axis_in_part = rot.inverse() * Vector3::z();
     let [x, y, z] = dims.map(|d| d * d);
@@ -288,10 +304,8 @@ fn viscous_and_coulomb_friction_set_the_terminal_speed() {
 #[test]
 fn mass_scale_errors_scale_the_static_torque() {
     let joint = horizontal_joint(0.0, massless(), frictionless(1.0, 0.0));
-    let link = module(
-        "link",
-        [link_unit(LinkKinematics { a: 0.4, ..Default::default() }, point_mass(4.0, [0.25, 0.0, 0.0]))],
-    );
+    let link =
+        module("link", [link_unit(LinkKinematics { a: 0.4, ..Default::default() }, point_mass(4.0, [0.25, 0.0, 0.0]))]);
     let chain = [(joint, 0), (link, 0)];
     // Parts in order: joint proximal, joint distal, link body.
     assert_eq!(part_ids(&chain).len(), 3);
@@ -306,7 +320,8 @@ fn mass_scale_errors_scale_the_static_torque() {
 fn drive_truth_replaces_the_recorded_rotor_inertia_and_friction() {
     let (m, l, sigma, im) = (2.0, 0.3, 100.0, 1e-5);
     let d = Drive { gear_ratio: sigma, torque_constant: 0.1, rotor_inertia: im, viscous: 0.3, coulomb: 0.2 };
-    let truth: DriveTruth = Arc::new(|_, d: &Drive<f64>| Drive { rotor_inertia: 3.0 * d.rotor_inertia, viscous: 0.9, ..*d });
+    let truth: DriveTruth =
+        Arc::new(|_, d: &Drive<f64>| Drive { rotor_inertia: 3.0 * d.rotor_inertia, viscous: 0.9, ..*d });
     let opts = PlantOptions { gravity: Vector3::zeros(), drive_truth: Some(truth), ..PlantOptions::default() };
     let mut plant = Plant::from_modules(&[(horizontal_joint(l, point_mass(m, [0.0; 3]), d), 0)], opts).unwrap();
     let mut qdd = [0.0];
@@ -319,7 +334,10 @@ fn drive_truth_replaces_the_recorded_rotor_inertia_and_friction() {
 fn parts_before_the_first_joint_are_ground() {
     let base = module(
         "base",
-        [link_unit(LinkKinematics { a: 0.3, n: 0.2, alpha: 0.7, ..Default::default() }, point_mass(50.0, [0.1, 0.0, 0.0]))],
+        [link_unit(
+            LinkKinematics { a: 0.3, n: 0.2, alpha: 0.7, ..Default::default() },
+            point_mass(50.0, [0.1, 0.0, 0.0]),
+        )],
     );
     let j = horizontal_joint(0.4, point_mass(1.0, [0.0; 3]), frictionless(1.0, 0.0));
     let plant = Plant::from_modules(&[(base, 0), (j, 0)], no_friction()).unwrap();
@@ -328,7 +346,8 @@ fn parts_before_the_first_joint_are_ground() {
 
 #[test]
 fn alternative_connector_moves_the_output_frame() {
-    let mut link = module("y", [link_unit(LinkKinematics { a: 0.3, ..Default::default() }, point_mass(1.0, [0.1, 0.0, 0.0]))]);
+    let mut link =
+        module("y", [link_unit(LinkKinematics { a: 0.3, ..Default::default() }, point_mass(1.0, [0.1, 0.0, 0.0]))]);
     link.alt_outputs.push(LinkKinematics { n: 0.5, ..Default::default() }).unwrap();
     let j = horizontal_joint(0.0, massless(), frictionless(1.0, 0.0));
     let a = Plant::from_modules(&[(j.clone(), 0), (link.clone(), 0)], no_friction()).unwrap();
@@ -345,7 +364,10 @@ fn alternative_connector_moves_the_output_frame() {
 
 #[test]
 fn specialised_joint_transform_equals_general_composition() {
-    let tree = Xform::from_pose(&Isometry3::from_parts(Translation3::new(0.1, -0.3, 0.2), UnitQuaternion::from_euler_angles(0.3, -0.8, 1.9)));
+    let tree = Xform::from_pose(&Isometry3::from_parts(
+        Translation3::new(0.1, -0.3, 0.2),
+        UnitQuaternion::from_euler_angles(0.3, -0.8, 1.9),
+    ));
     for kind in [JointType::Revolute, JointType::Prismatic] {
         let fast = joint_after_tree(kind, 0.77, &tree);
         let general = joint_xform(kind, 0.77).0.compose(&tree);
@@ -409,7 +431,11 @@ fn random_link() -> impl Strategy<Value = Unit<f64>> {
 /// 1–6 modules of 1–2 units each, at least one joint; the last unit of a module may be a
 /// multi-connector link unit, and a random connector is chosen.
 fn assembly() -> impl Strategy<Value = Vec<(ModuleData<f64>, usize)>> {
-    let m = (proptest::collection::vec(prop_oneof![random_joint(), random_link()], 1..3), proptest::collection::vec(link_kin(), 0..3), 0..3usize)
+    let m = (
+        proptest::collection::vec(prop_oneof![random_joint(), random_link()], 1..3),
+        proptest::collection::vec(link_kin(), 0..3),
+        0..3usize,
+    )
         .prop_map(|(units, alts, c)| {
             let mut md = module("rand", units);
             if matches!(md.units.last(), Some(Unit::Link { .. })) {

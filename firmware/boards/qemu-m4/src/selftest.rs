@@ -139,7 +139,10 @@ fn service_write(node: &mut BoardNode, rec: &[u8]) -> bool {
         for i in base..end {
             let data = &rec[i * 7..(i * 7 + 7).min(rec.len())];
             let Ok(data) = heapless::Vec::from_slice(data) else { return false };
-            send(node, Message::DownloadSegment(n1(), Segment { seq: (i - base + 1) as u8, last: i + 1 == total, data }));
+            send(
+                node,
+                Message::DownloadSegment(n1(), Segment { seq: (i - base + 1) as u8, last: i + 1 == total, data }),
+            );
             node.poll();
         }
         match response(node) {
@@ -192,7 +195,10 @@ fn cycle(node: &mut BoardNode, c: u8, cmd: Option<i16>) -> Option<DriveState> {
 /// Runs the self-test; returns the number of failed checks.
 pub fn run() -> u32 {
     let mut t = Tally(0);
-    t.check(protocol::decode(OLD).is_ok() && protocol::decode(NEW).is_ok() && protocol::decode(BAD).is_err(), "records decode");
+    t.check(
+        protocol::decode(OLD).is_ok() && protocol::decode(NEW).is_ok() && protocol::decode(BAD).is_err(),
+        "records decode",
+    );
 
     // Factory programming: the record into the RAM flash.
     let mut scratch = Aligned::<BUF>::zeroed();
@@ -204,17 +210,19 @@ pub fn run() -> u32 {
 
     let chain = DaisyChain { enable_in: StubPin(true), enable_out: [StubPin(false)], sense: [StubPin(false)] };
     let joint = StubJoint { position: 0.25, velocity: 0.0, command: f32::NAN, brake: false };
-    let node: &'static mut BoardNode =
-        match cortex_m::singleton!(: BoardNode = Node::new(StubCan::new(), store, chain, StubClock(0), joint, Config::default())) {
-            Some(n) => n,
-            None => return t.0 + 1,
-        };
+    let node: &'static mut BoardNode = match cortex_m::singleton!(: BoardNode = Node::new(StubCan::new(), store, chain, StubClock(0), joint, Config::default()))
+    {
+        Some(n) => n,
+        None => return t.0 + 1,
+    };
     t.check(node.record_state() == RecordState::Valid && node.joint_mut().brake, "boot: record valid, brake on");
 
     // Discovery.
     send(node, Message::DiscoveryCommand(Command::Query));
     let mut identified = false;
-    exchange(node, |m| identified |= matches!(m, Message::DiscoveryReply(Reply::Identify { serial: SERIAL, outputs: 1, .. })));
+    exchange(node, |m| {
+        identified |= matches!(m, Message::DiscoveryReply(Reply::Identify { serial: SERIAL, outputs: 1, .. }))
+    });
     t.check(identified, "discovery: identify");
     send(node, Message::DiscoveryCommand(Command::Assign { serial: SERIAL, address: n1(), first_joint: 0 }));
     let (mut acked, mut boot_up) = (false, false);
@@ -255,7 +263,10 @@ pub fn run() -> u32 {
         }
     }
     let (w, _) = node.config().watchdog();
-    t.check(tripped_after >= 1 && tripped_after <= w + 1 && node.joint_mut().command == 0.0, "watchdog: zero torque within W+1");
+    t.check(
+        tripped_after >= 1 && tripped_after <= w + 1 && node.joint_mut().command == 0.0,
+        "watchdog: zero torque within W+1",
+    );
     drive(node, DriveControl::EnableOperation);
     let latched = (20..25).all(|c| cycle(node, c, Some(20000)) == Some(DriveState::Fault));
     t.check(latched && node.joint_mut().command == 0.0, "watchdog: fault latched");
