@@ -3,14 +3,15 @@
 //! [`CanBus`] whose queues are allocated once and that answers every SYNC with one feedback frame
 //! per joint (and sends the modules' heartbeats), counted by a global allocator.
 
-use modrob::bus::{BusError, CanBus, Frame};
-use modrob::catalog::load_assembly;
+use modrob::control::trajectory::{table_b1, JointTrajectory};
 use modrob::control::{FrictionGuess, JointController, PassivityBased, PbGains};
-use modrob::coordinator::{discover, Discovery, Link, Options};
-use modrob::cyclic::{Cyclic, CyclicOptions};
+use modrob::coordinator::bus::{BusError, CanBus, Frame};
+use modrob::coordinator::cyclic::{Cyclic, CyclicOptions};
+use modrob::coordinator::discovery::{discover, Discovery, Options};
+use modrob::coordinator::link::Link;
+use modrob::coordinator::run::torque_limits;
+use modrob::model::catalog::load_assembly;
 use modrob::model::MAX_DOF;
-use modrob::run::torque_limits;
-use modrob::trajectory::{table_b1, JointTrajectory};
 use protocol::can::cyclic::{AuxKind, DriveState, Feedback, POSITION_LSB};
 use protocol::can::ids::{self, NodeId};
 use protocol::can::nmt::{Heartbeat, NmtState};
@@ -124,7 +125,7 @@ fn the_counter_sees_an_allocation() {
 #[test]
 fn the_cyclic_path_does_not_allocate() {
     let m = load_assembly("lwa4p", None).unwrap().modules;
-    let mut link = Link::new(modrob::bus::emulate(&m, sim::presets::control(1000.0, true)).unwrap(), 100);
+    let mut link = Link::new(modrob::coordinator::bus::emulate(&m, sim::presets::control(1000.0, true)).unwrap(), 100);
     let d = discover(&mut link, &Options { expected: Some(m.len()), ..Options::default() }).unwrap();
     drop(link);
     let model = d.synthesis.model.clone();

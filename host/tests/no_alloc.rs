@@ -59,9 +59,9 @@ fn dynamics_algorithms_do_not_allocate() {
 
 #[test]
 fn kinematics_trajectories_and_clik_steps_do_not_allocate() {
-    use modrob::clik::{Clik, ClikGains, TaskTrajectory, Whiteboard};
-    use modrob::kinematics::{jacobian_and_dot, tool_frame, tool_pose};
-    use modrob::trajectory::{table_b1, JointTrajectory, Sin2};
+    use modrob::control::clik::{Clik, ClikGains, TaskTrajectory, Whiteboard};
+    use modrob::control::trajectory::{table_b1, JointTrajectory, Sin2};
+    use modrob::model::kinematics::{jacobian_and_dot, tool_frame, tool_pose};
     let model = examples::tab34();
     let q0 = [-0.6, -1.2, 1.2, 0.0, -1.2, -1.2];
     let task = Whiteboard::new(&tool_frame(&model, &q0), 1.0);
@@ -85,9 +85,9 @@ fn kinematics_trajectories_and_clik_steps_do_not_allocate() {
 /// (§2.5.2) then the passivity-based controller step (eq. 2.35) on the 6-axis Tab. 3.4 arm.
 #[test]
 fn clik_plus_passivity_based_control_cycle_does_not_allocate() {
-    use modrob::clik::{Clik, ClikGains, TaskTrajectory, Whiteboard};
+    use modrob::control::clik::{Clik, ClikGains, TaskTrajectory, Whiteboard};
     use modrob::control::{FrictionGuess, JointController, PassivityBased, PbGains};
-    use modrob::kinematics::tool_frame;
+    use modrob::model::kinematics::tool_frame;
     let model = examples::tab34();
     let n = model.dof();
     let q0 = [-0.6, -1.2, 1.2, 0.0, -1.2, -1.2];
@@ -96,7 +96,7 @@ fn clik_plus_passivity_based_control_cycle_does_not_allocate() {
     let mut clik = Clik::new(&model, &q0, ClikGains::default());
     let mut pb = PassivityBased::new(&model, PbGains::default_for(n), FrictionGuess::Nominal);
     let count = allocations(|| {
-        let mut r = modrob::trajectory::Sample { derivs: [[0.0; MAX_DOF]; 5] };
+        let mut r = modrob::control::trajectory::Sample { derivs: [[0.0; MAX_DOF]; 5] };
         let mut tau = [0.0; MAX_DOF];
         for reference in &refs {
             std::hint::black_box(clik.step(&model, reference, 1e-3));

@@ -5,11 +5,11 @@
 //! plus the two places where the thesis's public MATLAB code goes wrong.
 //!
 //! The "direct" side of every comparison is written here with plain 4×4 matrices built from the
-//! module-data definitions of §2.3.2 (Tab. 2.1), sharing no code with `modrob::synthesis`.
+//! module-data definitions of §2.3.2 (Tab. 2.1), sharing no code with `modrob::model::synthesis`.
 
-use modrob::kinematics::dh_frames;
+use modrob::model::kinematics::dh_frames;
+use modrob::model::synthesis::{synthesis_angle, synthesize, AxisRelation};
 use modrob::model::ModuleInstance;
-use modrob::synthesis::{synthesis_angle, synthesize, AxisRelation};
 use nalgebra::{Matrix3, Matrix4, Vector3, Vector4};
 use proptest::prelude::*;
 use protocol::strategies::{angle, body, link_kin, part_kin};
@@ -432,8 +432,8 @@ fn skewed_link_geometry_gives_exact_kinematics_where_abs_cross_product_fails() {
     }
     // The synthesis matrix of row 1, and what abs() would make of its cross product.
     let f_prime =
-        modrob::synthesis::distal_transform(&PartKinematics { a: 0.0, alpha: 0.0, p: -0.1, n: 0.0, delta: 0.3 })
-            * modrob::synthesis::link_transform(&LinkKinematics {
+        modrob::model::synthesis::distal_transform(&PartKinematics { a: 0.0, alpha: 0.0, p: -0.1, n: 0.0, delta: 0.3 })
+            * modrob::model::synthesis::link_transform(&LinkKinematics {
                 a: 0.2,
                 alpha: 0.7,
                 p: 0.05,

@@ -2,7 +2,7 @@
 //! URDF tree (origins, axes, joint types as urdf-rs parsed them) equals `kinematics::dh_frames`, and
 //! every link's inertial placed in the world equals the model's arm-link in the world.
 
-use modrob::kinematics::dh_frames;
+use modrob::model::kinematics::dh_frames;
 use modrob::model::{DhJoint, ExtDh, LinkDynamics, Model};
 use nalgebra::{Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3};
 use proptest::prelude::*;
@@ -102,7 +102,7 @@ proptest! {
         qs in proptest::collection::vec(-2.0..2.0f64, 8),
     ) {
         let m = model(&rows, &masses);
-        let text = modrob::urdf::to_urdf(&m, "random");
+        let text = modrob::model::urdf::to_urdf(&m, "random");
         let robot = urdf_rs::read_from_string(&text).expect("urdf-rs reads our URDF");
         let q = &qs[..m.dof()];
         let poses = urdf_fk(&robot, q);

@@ -3,9 +3,9 @@
 //! emulator's plant — which is built straight from the module chain, never from the D-H table —
 //! on the tool pose and on every joint axis at random joint positions.
 
-use host::catalog::{builtin_assemblies, load_assembly};
-use host::kinematics::dh_frames;
-use host::synthesis::synthesize;
+use modrob::model::catalog::{builtin_assemblies, load_assembly};
+use modrob::model::kinematics::dh_frames;
+use modrob::model::synthesis::synthesize;
 use protocol::{decode, encode, MAX_RECORD_LEN};
 use sim::plant::{Plant, PlantOptions};
 

@@ -1,17 +1,17 @@
-//! Joint-space controllers of `host::control` in closed loop with the emulator's physics plant
+//! Joint-space controllers of `modrob::control` in closed loop with the emulator's physics plant
 //! (`sim::plant`, built straight from the module chain, friction `β_v q̇ + β_c tanh(q̇/ε)` and
 //! rotor inertia included), without the CAN bus: control at 1 kHz, torque held (zero-order hold)
 //! over ten plant steps at 10 kHz. Module data = truth unless stated. Thesis §2.6.4, Figs.
 //! 2.14, 2.16, 2.17; issue 6 item 6. Every figure is printed (`--nocapture`).
 
-use host::catalog::load_assembly;
-use host::control::{
+use modrob::control::trajectory::{table_b1, JointTrajectory};
+use modrob::control::{
     CoulombSign, DecentralizedPid, FrictionGuess, IdGains, InverseDynamics, JointController, PassivityBased,
     PassivityBasedAfc, PbGains, PidDesign,
 };
-use host::model::{Model, MAX_DOF};
-use host::synthesis::synthesize;
-use host::trajectory::{table_b1, JointTrajectory};
+use modrob::model::catalog::load_assembly;
+use modrob::model::synthesis::synthesize;
+use modrob::model::{Model, MAX_DOF};
 use sim::plant::{Plant, PlantOptions};
 
 /// Counts heap allocations per thread, to check that controller steps allocate nothing.

@@ -1,15 +1,17 @@
-//! The controllers of `host::control` run by `host::run::run` over the emulated CAN FD bus
+//! The controllers of `modrob::control` run by `modrob::coordinator::run::run` over the emulated CAN FD bus
 //! (discovery → synthesis → enable → approach → cyclic control at 1 kHz → safe stop), against the
 //! emulator's physics plant (`sim::plant`). Module data = truth unless stated. Issue 6 item 6;
 //! thesis §2.6.4, Figs. 2.14, 2.16, 2.17, 2.19–2.21. The same expectations without the bus are in
 //! `control.rs`. Every figure is printed with the wall time of the run (`--nocapture`).
 
-use host::bus::emulate;
-use host::catalog::load_assembly;
-use host::control::FrictionGuess;
-use host::coordinator::Link;
-use host::run::{run, ControllerKind, Gains, Hooks, PbGainsFile, RunReport, RunSpec, TaskSpec, TrajectorySpec};
-use host::trajectory::{table_b1, JointTrajectory};
+use modrob::control::trajectory::{table_b1, JointTrajectory};
+use modrob::control::FrictionGuess;
+use modrob::coordinator::bus::emulate;
+use modrob::coordinator::link::Link;
+use modrob::coordinator::run::{
+    run, ControllerKind, Gains, Hooks, PbGainsFile, RunReport, RunSpec, TaskSpec, TrajectorySpec,
+};
+use modrob::model::catalog::load_assembly;
 use protocol::{Inertia, RigidBody};
 use sim::emulator::EmulatorOptions;
 use sim::plant::PlantOptions;
@@ -20,7 +22,7 @@ use std::time::Instant;
 /// peaks at 1.28 rad/s on joint 2 at t ≈ 13 s, and the catalogs' limit is 1.5 rad/s).
 fn b1_within_limits(assembly: &str) -> TrajectorySpec {
     let modules = load_assembly(assembly, None).unwrap().modules;
-    let model = host::synthesis::synthesize(&modules).unwrap().model;
+    let model = modrob::model::synthesis::synthesize(&modules).unwrap().model;
     let n = model.dof();
     let b1 = table_b1().resized(n);
     let mut ratio = 0.0f64;
@@ -156,7 +158,7 @@ fn thirds_from_telemetry(spec: &RunSpec, label: &str) -> (f64, f64) {
     let modules = load_assembly("lwa4p", None).unwrap().modules;
     let mut link = Link::new(emulate(&modules, options(PlantOptions::default())).unwrap(), 100);
     let mut errs: Vec<f64> = Vec::new();
-    let mut sink = |s: &host::telemetry::Sample| errs.push(s.err_norm());
+    let mut sink = |s: &modrob::telemetry::Sample| errs.push(s.err_norm());
     let wall = Instant::now();
     let r = run(&mut link, spec, &mut Hooks { telemetry: Some(&mut sink), ..Hooks::default() }).unwrap();
     assert!(r.unstable_at_s.is_none(), "{label}: {r:?}");

@@ -2,11 +2,12 @@
 //! chain order and uploads records equal to the catalog's module data (f32 on the wire), and the
 //! synthesized model has the catalog assembly's degrees of freedom and D-H parameters.
 
-use host::bus::{emulate, sim_serial};
-use host::catalog::{builtin_assemblies, load_assembly};
-use host::cli::model_cmd::model_json;
-use host::coordinator::{discover, Link, Options};
-use host::synthesis::synthesize;
+use modrob::cli::model_cmd::model_json;
+use modrob::coordinator::bus::{emulate, sim_serial};
+use modrob::coordinator::discovery::{discover, Options};
+use modrob::coordinator::link::Link;
+use modrob::model::catalog::{builtin_assemblies, load_assembly};
+use modrob::model::synthesis::synthesize;
 use protocol::ModuleRecord;
 use sim::emulator::EmulatorOptions;
 

@@ -1,15 +1,16 @@
-//! Fault injection on the emulated bus, end to end (`host::run` / `host::cyclic` against the
+//! Fault injection on the emulated bus, end to end (`modrob::coordinator::run` / `modrob::coordinator::cyclic` against the
 //! firmware nodes of `sim::emulator`): random frame loss, a coordinator that falls silent, a
 //! corrupt record, a module going bus-off, and a candump capture of a run decoded with the
 //! project's own DBC (`protocol/modrob.dbc`). Every measured figure is printed (`--nocapture`).
 
-use host::bus::{sim_serial, CanBus, EmuBus};
-use host::catalog::load_assembly;
-use host::coordinator::{discover, DiscoverError, Link, Options};
-use host::cyclic::{Cyclic, CyclicError, CyclicOptions, Event};
-use host::dynamics::{gravity, DynModel};
-use host::model::{ModuleInstance, MAX_DOF};
-use host::run::{run, torque_limits, Hooks, RunError, RunSpec};
+use modrob::coordinator::bus::{sim_serial, CanBus, EmuBus};
+use modrob::coordinator::cyclic::{Cyclic, CyclicError, CyclicOptions, Event};
+use modrob::coordinator::discovery::{discover, DiscoverError, Options};
+use modrob::coordinator::link::Link;
+use modrob::coordinator::run::{run, torque_limits, Hooks, RunError, RunSpec};
+use modrob::dynamics::{gravity, DynModel};
+use modrob::model::catalog::load_assembly;
+use modrob::model::{ModuleInstance, MAX_DOF};
 use protocol::can::cyclic::DriveState;
 use protocol::can::ids;
 use protocol::can::nmt::ErrorCode;

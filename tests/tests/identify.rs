@@ -1,22 +1,22 @@
 //! Drive identification (thesis §2.6.2, with the model's rigid-body torque subtracted as in
-//! §4.8.2) and the model check (§2.6.3, Fig. 2.13) of `host::identify` on logs of the emulator's
+//! §4.8.2) and the model check (§2.6.3, Fig. 2.13) of `modrob::identify` on logs of the emulator's
 //! physics plant (`sim::plant`, built straight from the module chain: friction
 //! `β_v q̇ + β_c tanh(q̇/ε)`, rotor inertia σ_r² I_m), without the CAN bus.
 //!
 //! Loop as in the real run: control at 1 kHz, the torque of cycle k computed from that cycle's
 //! feedback and applied from the next SYNC for one cycle (zero-order hold over ten plant steps at
-//! 10 kHz) — what `host::telemetry::Sample::tau` documents and `identify::Options::torque_delay`
+//! 10 kHz) — what `modrob::telemetry::Sample::tau` documents and `identify::Options::torque_delay`
 //! (default 1.5 cycles) assumes. Controller: joint-space PD (ω = 30 rad/s, ζ = 1 on the diagonal
 //! inertia at the start pose) plus the model's inverse dynamics at the reference as feedforward.
 //! Every figure is printed (`--nocapture`).
 
-use host::catalog::load_assembly;
-use host::dynamics::{add_rotor_inertia, joint_matrix, mass_matrix, nea, DynModel};
-use host::identify::{check_model, excitation, identify_joint, Identified};
-use host::model::{Model, MAX_DOF};
-use host::synthesis::synthesize;
-use host::telemetry::Sample;
-use host::trajectory::{table_b1, JointTrajectory};
+use modrob::control::trajectory::{table_b1, JointTrajectory};
+use modrob::dynamics::{add_rotor_inertia, joint_matrix, mass_matrix, nea, DynModel};
+use modrob::identify::{check_model, excitation, identify_joint, Identified};
+use modrob::model::catalog::load_assembly;
+use modrob::model::synthesis::synthesize;
+use modrob::model::{Model, MAX_DOF};
+use modrob::telemetry::Sample;
 use protocol::Drive;
 use sim::plant::{Plant, PlantOptions};
 use std::sync::Arc;

@@ -1,14 +1,15 @@
 //! Drive identification (thesis §2.6.2) through the real cyclic loop over the emulated CAN FD bus
-//! (`host::identify::run_identification`: discovery → excitation of one joint tracked by PB at
+//! (`modrob::identify::run_identification`: discovery → excitation of one joint tracked by PB at
 //! 1 kHz → telemetry → regression), and the write-back of the estimate into the module's record
-//! through service mode (`host::identify::write_identified`, `host::coordinator::write_record`).
+//! through service mode (`modrob::identify::write_identified`, `modrob::coordinator::records::write_record`).
 //! The plant's drives differ from the records (β_v ×1.3, β_c ×0.7, I_m ×1.25 on every joint), so
 //! the estimate must follow the plant. Every figure is printed (`--nocapture`).
 
-use host::bus::emulate;
-use host::catalog::load_assembly;
-use host::coordinator::{discover, reset_chain, Link, Options as DiscoverOptions};
-use host::identify::{run_identification, write_identified, BusOptions};
+use modrob::coordinator::bus::emulate;
+use modrob::coordinator::discovery::{discover, reset_chain, Options as DiscoverOptions};
+use modrob::coordinator::link::Link;
+use modrob::identify::{run_identification, write_identified, BusOptions};
+use modrob::model::catalog::load_assembly;
 use protocol::Drive;
 use sim::plant::PlantOptions;
 use std::sync::Arc;

@@ -1,13 +1,13 @@
-//! Re-assembly during a run (thesis §2.1; `host::run`, `host::reassemble`): the emulated arm is
+//! Re-assembly during a run (thesis §2.1; `modrob::coordinator::run`, `modrob::coordinator::reassemble`): the emulated arm is
 //! changed mid-trajectory by a re-assembly script, the coordinator notices, stops safely,
 //! rediscovers, builds a fresh controller for the new chain and resumes the reference where it
 //! stopped. Every figure is printed (`--nocapture`).
 
-use host::bus::{BusCounters, BusError, CanBus, EmuBus, Frame};
-use host::catalog::load_assembly;
-use host::coordinator::Link;
-use host::reassemble::Script;
-use host::run::{run, Hooks, RunReport, RunSpec};
+use modrob::coordinator::bus::{BusCounters, BusError, CanBus, EmuBus, Frame};
+use modrob::coordinator::link::Link;
+use modrob::coordinator::reassemble::Script;
+use modrob::coordinator::run::{run, Hooks, RunReport, RunSpec};
+use modrob::model::catalog::load_assembly;
 use protocol::can::cyclic::DriveState;
 use protocol::Unit;
 use std::time::Instant;
@@ -15,9 +15,9 @@ use std::time::Instant;
 /// A 6-DOF kit arm: kit/VI (7 DOF) with its first module, the two-axis `kit-joint2-large`, replaced
 /// by the one-axis `kit-joint1`: base, joint1, offset link, two-axis offset, skew link, two-axis
 /// small, straight link, joint1 (module 7, the last joint module), angled tool.
-fn arm6() -> Vec<host::model::ModuleInstance> {
+fn arm6() -> Vec<modrob::model::ModuleInstance> {
     let mut m = load_assembly("kit/VI", None).unwrap().modules;
-    let j1 = host::catalog::builtin_catalog("kit").unwrap().module("kit-joint1").unwrap().data.clone();
+    let j1 = modrob::model::catalog::builtin_catalog("kit").unwrap().module("kit-joint1").unwrap().data.clone();
     m[1].data = protocol::ModuleData { identity: protocol::Identity { serial: 111, ..j1.identity.clone() }, ..j1 };
     m
 }
@@ -40,7 +40,7 @@ fn print(name: &str, r: &RunReport, wall: f64) {
 fn a_joint_module_swapped_for_a_link_mid_trajectory_gives_a_5_dof_arm_that_resumes_tracking() {
     // Module 7 of `arm6` (the last joint1) becomes a straight link: 5 DOF.
     let m = arm6();
-    let mut link = Link::new(host::bus::emulate(&m, sim::presets::control(1000.0, true)).unwrap(), 100);
+    let mut link = Link::new(modrob::coordinator::bus::emulate(&m, sim::presets::control(1000.0, true)).unwrap(), 100);
     let mut script = Script::parse("2.0 swap 7 kit:kit-link-straight   # joint → link").unwrap();
     let mut tick = |bus: &mut EmuBus, t: f64| script.tick(bus, t);
     let mut hooks = Hooks { tick: Some(&mut tick), ..Hooks::default() };
@@ -123,7 +123,7 @@ impl CanBus for Watch {
 #[test]
 fn a_module_unplugged_mid_trajectory_stops_safely_within_5_periods_and_plugged_back_restores_the_arm() {
     let m = arm6();
-    let bus = host::bus::emulate(&m, sim::presets::control(1000.0, true)).unwrap();
+    let bus = modrob::coordinator::bus::emulate(&m, sim::presets::control(1000.0, true)).unwrap();
     let mut link = Link::new(Watch { bus, armed_us: None, all_stopped_us: None, all_braked_us: None }, 100);
     // Module 7 is the last joint module (joint1); the tool behind it goes too.
     let mut script = Script::parse("2.0 unplug 7\n4.0 plug all").unwrap();
@@ -139,7 +139,7 @@ fn a_module_unplugged_mid_trajectory_stops_safely_within_5_periods_and_plugged_b
     };
     // Per cycle: bus time of the previous cycle's tick (s), reference time tracked (ms), ‖e‖.
     let mut samples: Vec<(f64, u64, f64)> = Vec::new();
-    let tele = |s: &host::telemetry::Sample| {
+    let tele = |s: &modrob::telemetry::Sample| {
         let t_ref_ms = progress.load(std::sync::atomic::Ordering::Relaxed);
         samples.push((bus_t.get(), t_ref_ms, s.err_norm()));
     };

@@ -1,12 +1,12 @@
-//! Regression: a re-assembly during `host::run::run` rediscovers the chain. The modules are
+//! Regression: a re-assembly during `modrob::coordinator::run::run` rediscovers the chain. The modules are
 //! operational while tracking and act on discovery commands only when pre-operational, so the
 //! discovery `Reset` before the rediscovery must follow an NMT enter-pre-operational (without it,
 //! unplugging a module ended the run with `Discover(NoModule)`).
 
-use host::bus::{emulate, EmuBus};
-use host::catalog::load_assembly;
-use host::coordinator::Link;
-use host::run::{run, Hooks, RunSpec};
+use modrob::coordinator::bus::{emulate, EmuBus};
+use modrob::coordinator::link::Link;
+use modrob::coordinator::run::{run, Hooks, RunSpec};
+use modrob::model::catalog::load_assembly;
 
 #[test]
 fn unplugging_the_last_module_while_tracking_leads_to_a_reassembly_not_a_discovery_error() {

@@ -1,6 +1,6 @@
 //! `modrob assemblies`: list the built-in assemblies.
 use super::CmdResult;
-use crate::catalog;
+use crate::model::catalog;
 use std::process::ExitCode;
 
 /// List the built-in assemblies with their catalog and number of joints.

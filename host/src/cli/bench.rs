@@ -3,7 +3,7 @@ use super::eval::load_model;
 use super::CmdResult;
 use crate::dynamics::{self, DynModel};
 use crate::interval::Interval;
-use crate::kinematics;
+use crate::model::kinematics;
 use crate::model::MAX_DOF;
 use serde_json::json;
 use std::hint::black_box;
@@ -176,7 +176,7 @@ pub fn run(args: &BenchArgs) -> CmdResult {
         // the pose q0 of Tab. 3.4's tests), then the PB controller tracking the CLIK output from a
         // measured state near it. References precomputed; the cycle itself allocates nothing
         // (host/tests/no_alloc.rs).
-        use crate::clik::{Clik, ClikGains, TaskTrajectory, Whiteboard};
+        use crate::control::clik::{Clik, ClikGains, TaskTrajectory, Whiteboard};
         use crate::control::{FrictionGuess, JointController, PassivityBased, PbGains};
         let model = &rigid_model;
         let mut q0 = [0.0; MAX_DOF];
@@ -187,7 +187,7 @@ pub fn run(args: &BenchArgs) -> CmdResult {
         let refs: Vec<_> = (0..STATES).map(|k| task.sample(k as f64 * 1e-3)).collect();
         let mut clik = Clik::new(model, &q0[..n], ClikGains::default());
         let mut pb = PassivityBased::new(model, PbGains::default_for(n), FrictionGuess::Nominal);
-        let mut r = crate::trajectory::Sample { derivs: [[0.0; MAX_DOF]; 5] };
+        let mut r = crate::control::trajectory::Sample { derivs: [[0.0; MAX_DOF]; 5] };
         let (mut q, mut qd) = ([0.0; MAX_DOF], [0.0; MAX_DOF]);
         res.push((
             "control_cycle_pb_clik",

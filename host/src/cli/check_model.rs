@@ -2,12 +2,13 @@
 //! the RMS difference between the applied torques and those the model predicts from the measured
 //! motion.
 use super::CmdResult;
-use crate::bus::{emulate, BusSpec, SocketBus};
-use crate::catalog;
-use crate::coordinator::{discover, Link, Options};
+use crate::coordinator::bus::{emulate, BusSpec, SocketBus};
+use crate::coordinator::discovery::{discover, Options};
+use crate::coordinator::link::Link;
 use crate::identify::{check_model, ModelCheck};
+use crate::model::catalog;
+use crate::model::synthesis::synthesize;
 use crate::model::Model;
-use crate::synthesis::synthesize;
 use crate::telemetry::read_mcap;
 use serde_json::json;
 use std::path::PathBuf;
@@ -49,7 +50,7 @@ pub fn plot_check(dir: &std::path::Path, c: &ModelCheck) -> Result<Vec<PathBuf>,
             j + 1,
             100.0 * c.joints[j].relative
         );
-        crate::plot::plot_series(&path, &title, "t [s]", "torque [N·m]", &series)?;
+        crate::telemetry::plot::plot_series(&path, &title, "t [s]", "torque [N·m]", &series)?;
         out.push(path);
     }
     Ok(out)
@@ -135,7 +136,7 @@ pub fn run(args: &CheckModelArgs) -> CmdResult {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::run::{run as run_arm, Hooks, RunSpec};
+    use crate::coordinator::run::{run as run_arm, Hooks, RunSpec};
     use crate::telemetry::Recorder;
 
     /// A 3 s PB run of lwa4p on the emulator, logged to MCAP; the check of the right model passes

@@ -2,9 +2,10 @@
 //! record, synthesize the model and print what was found.
 use super::model_cmd::{model_json, model_table};
 use super::CmdResult;
-use crate::bus::{emulate, BusSpec, CanBus, SocketBus};
-use crate::catalog;
-use crate::coordinator::{discover, Discovery, Link, Options};
+use crate::coordinator::bus::{emulate, BusSpec, CanBus, SocketBus};
+use crate::coordinator::discovery::{discover, Discovery, Options};
+use crate::coordinator::link::Link;
+use crate::model::catalog;
 use serde_json::json;
 use sim::emulator::EmulatorOptions;
 use std::process::ExitCode;

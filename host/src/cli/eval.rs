@@ -2,7 +2,7 @@
 use super::CmdResult;
 use crate::dynamics::{self, DynModel};
 use crate::interval::Interval;
-use crate::kinematics;
+use crate::model::kinematics;
 use crate::model::{Model, MAX_DOF};
 use serde::Deserialize;
 use serde_json::{json, Value};
@@ -53,8 +53,8 @@ struct State {
 /// (`catalog::load_assembly` + `synthesis::synthesize`); failing that, one of the hand-written
 /// reference models of [`dynamics::examples`]: `tab34`, `prismatic4`, `ref/planar2`.
 pub(crate) fn load_model(spec: &str) -> Result<Model, Box<dyn std::error::Error>> {
-    match crate::catalog::load_assembly(spec, None) {
-        Ok(loaded) => Ok(crate::synthesis::synthesize(&loaded.modules)?.model),
+    match crate::model::catalog::load_assembly(spec, None) {
+        Ok(loaded) => Ok(crate::model::synthesis::synthesize(&loaded.modules)?.model),
         Err(e) => match spec {
             "tab34" => Ok(dynamics::examples::tab34()),
             "ref/planar2" => Ok(dynamics::examples::planar2()),

@@ -2,13 +2,14 @@
 //! §2.6.2) through the real cyclic loop on a bus, optionally writing them into the module's record
 //! through service mode.
 use super::CmdResult;
-use crate::bus::{emulate, BusSpec, CanBus, SocketBus};
-use crate::catalog;
-use crate::coordinator::{Link, Options};
+use crate::coordinator::bus::{emulate, BusSpec, CanBus, SocketBus};
+use crate::coordinator::discovery::Options;
+use crate::coordinator::link::Link;
+use crate::coordinator::run::ControllerKind;
 use crate::identify::{
     run_identification, write_identified, BusIdentification, BusIdentifyError, BusOptions, IdentifyError,
 };
-use crate::run::ControllerKind;
+use crate::model::catalog;
 use std::process::ExitCode;
 
 /// Identify a joint's rotor inertia and friction over a bus (excitation of that joint, the others

@@ -1,8 +1,8 @@
 //! `modrob model`: synthesize and print the model of an assembly.
 use super::CmdResult;
-use crate::catalog;
 use crate::interval::Interval;
-use crate::synthesis::{synthesize, Synthesis};
+use crate::model::catalog;
+use crate::model::synthesis::{synthesize, Synthesis};
 use nalgebra::Isometry3;
 use protocol::JointType;
 use serde_json::{json, Value};

@@ -1,14 +1,17 @@
 //! `modrob run`: a controlled run of the arm on a bus (the emulator or SocketCAN), with telemetry
-//! logs, plots and a JSON summary ([`crate::run`]).
+//! logs, plots and a JSON summary ([`crate::coordinator::run`]).
 use super::CmdResult;
-use crate::bus::{BusSpec, CanBus, EmuBus, SocketBus};
-use crate::catalog;
+use crate::control::trajectory::{Blend, ViaPoints};
 use crate::control::FrictionGuess;
-use crate::coordinator::{Link, Options as DiscoverOptions};
-use crate::reassemble::Script;
-use crate::run::{run, ControllerKind, Gains, Hooks, RunReport, RunSpec, TaskSpec, TickHook, TrajectorySpec};
+use crate::coordinator::bus::{BusSpec, CanBus, EmuBus, SocketBus};
+use crate::coordinator::discovery::Options as DiscoverOptions;
+use crate::coordinator::link::Link;
+use crate::coordinator::reassemble::Script;
+use crate::coordinator::run::{
+    run, ControllerKind, Gains, Hooks, RunReport, RunSpec, TaskSpec, TickHook, TrajectorySpec,
+};
+use crate::model::catalog;
 use crate::telemetry::{Recorder, Sample};
-use crate::trajectory::{Blend, ViaPoints};
 use sim::bus::candump::Capture;
 use sim::bus::fault::{FaultInjector, Faults};
 use sim::bus::{Ideal, Medium};
@@ -133,7 +136,7 @@ impl RunArgs {
                 let text = std::fs::read_to_string(file)
                     .map_err(|e| format!("--task {file}: {e} (expected `whiteboard` or a CSV file of poses)"))?;
                 Some(TaskSpec::File(
-                    crate::clik::TaskViaPoints::from_csv(&text).map_err(|e| format!("--task {file}: {e}"))?,
+                    crate::control::clik::TaskViaPoints::from_csv(&text).map_err(|e| format!("--task {file}: {e}"))?,
                 ))
             }
         };
@@ -254,7 +257,7 @@ fn drive<B: CanBus>(
     let counter = Arc::new(AtomicU64::new(0));
     let nominal = match &spec.task {
         Some(TaskSpec::Whiteboard) => 12.0,
-        Some(TaskSpec::File(v)) => crate::clik::TaskTrajectory::duration(v),
+        Some(TaskSpec::File(v)) => crate::control::clik::TaskTrajectory::duration(v),
         None => spec.trajectory.build(1).duration() * spec.repeat as f64,
     };
     let total_ms = (spec.duration_s.unwrap_or(nominal) * 1000.0) as u64;
@@ -281,7 +284,7 @@ fn drive<B: CanBus>(
     let plots = match &args.plot {
         Some(dir) => {
             std::fs::create_dir_all(dir).map_err(|e| format!("--plot {}: {e}", dir.display()))?;
-            crate::plot::plot_run(
+            crate::telemetry::plot::plot_run(
                 dir,
                 &recording.samples,
                 &format!("{} on {label}, {} Hz", report.controller, report.rate_hz),
@@ -334,7 +337,7 @@ pub fn execute(args: &RunArgs) -> Result<Finished, Box<dyn std::error::Error>> {
                 .modules
                 .iter()
                 .enumerate()
-                .map(|(k, m)| (m.data.clone(), m.connector, crate::bus::sim_serial(m, k)))
+                .map(|(k, m)| (m.data.clone(), m.connector, crate::coordinator::bus::sim_serial(m, k)))
                 .collect();
             let mut options = sim::presets::control(spec.rate_hz, spec.fd);
             if let Some(kg) = args.payload.filter(|kg| *kg > 0.0) {

@@ -1,7 +1,7 @@
 //! `modrob urdf`: write the URDF of an assembled arm.
 use super::CmdResult;
-use crate::catalog;
-use crate::synthesis::synthesize;
+use crate::model::catalog;
+use crate::model::synthesis::synthesize;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -24,7 +24,7 @@ pub struct UrdfArgs {
 pub fn run(args: &UrdfArgs) -> CmdResult {
     let loaded = catalog::load_assembly(&args.assembly, args.catalog.as_deref())?;
     let syn = synthesize(&loaded.modules)?;
-    let text = crate::urdf::to_urdf(&syn.model, &loaded.name);
+    let text = crate::model::urdf::to_urdf(&syn.model, &loaded.name);
     match &args.output {
         Some(path) => {
             std::fs::write(path, text).map_err(|e| format!("cannot write {}: {e}", path.display()))?;

@@ -1,6 +1,6 @@
 //! `modrob validate`: report every problem of a catalog and, optionally, an assembly file.
 use super::CmdResult;
-use crate::catalog;
+use crate::model::catalog;
 use std::path::PathBuf;
 use std::process::ExitCode;
 

@@ -39,9 +39,9 @@ fn models() -> Vec<(String, Model)> {
         ("tab34".to_string(), tab34()),
         ("prismatic4".to_string(), prismatic4()),
     ];
-    for a in crate::catalog::builtin_assemblies() {
-        let loaded = crate::catalog::load_assembly(&a.name, None).expect("built-in assembly loads");
-        let syn = crate::synthesis::synthesize(&loaded.modules).expect("built-in assembly synthesizes");
+    for a in crate::model::catalog::builtin_assemblies() {
+        let loaded = crate::model::catalog::load_assembly(&a.name, None).expect("built-in assembly loads");
+        let syn = crate::model::synthesis::synthesize(&loaded.modules).expect("built-in assembly synthesizes");
         v.push((a.name, syn.model));
     }
     v

@@ -22,9 +22,12 @@
 // Index loops over several parallel fixed arrays read more clearly than zipped iterators here.
 #![allow(clippy::needless_range_loop)]
 
+pub mod clik;
+pub mod trajectory;
+
+use crate::control::trajectory::Sample;
 use crate::dynamics::{nea, nea_star, DynModel, LinkParams};
 use crate::model::{Model, MAX_DOF};
-use crate::trajectory::Sample;
 
 /// A joint-space tracking controller: one call per control cycle, no allocation.
 pub trait JointController {
@@ -600,8 +603,8 @@ impl JointController for DecentralizedPid {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::control::trajectory::{table_b1, JointTrajectory};
     use crate::dynamics::{examples::planar2, forward_dynamics};
-    use crate::trajectory::{table_b1, JointTrajectory};
 
     fn rest(n: usize, q: &[f64]) -> Sample {
         let mut s = Sample { derivs: [[0.0; MAX_DOF]; 5] };

@@ -13,7 +13,7 @@
 //!
 //! Evaluation allocates nothing; construction may.
 
-use crate::catalog::parse_angle;
+use crate::model::catalog::parse_angle;
 use crate::model::MAX_DOF;
 use std::f64::consts::PI;
 

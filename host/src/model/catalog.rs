@@ -1179,12 +1179,12 @@ pub fn validate_assembly(catalog: &Catalog, assembly: &Assembly) -> Vec<Problem>
 
 /// The built-in catalog files, compiled into the binary.
 const BUILTIN_FILES: [(&str, &str); 6] = [
-    ("lwa4p", include_str!("../catalogs/lwa4p.toml")),
-    ("planar2", include_str!("../catalogs/planar2.toml")),
-    ("planar2-elastic", include_str!("../catalogs/planar2-elastic.toml")),
-    ("planar6-elastic", include_str!("../catalogs/planar6-elastic.toml")),
-    ("tum2r", include_str!("../catalogs/tum2r.toml")),
-    ("kit", include_str!("../catalogs/kit.toml")),
+    ("lwa4p", include_str!("../../catalogs/lwa4p.toml")),
+    ("planar2", include_str!("../../catalogs/planar2.toml")),
+    ("planar2-elastic", include_str!("../../catalogs/planar2-elastic.toml")),
+    ("planar6-elastic", include_str!("../../catalogs/planar6-elastic.toml")),
+    ("tum2r", include_str!("../../catalogs/tum2r.toml")),
+    ("kit", include_str!("../../catalogs/kit.toml")),
 ];
 
 fn builtins() -> &'static [Catalog] {
@@ -1724,7 +1724,7 @@ mod tests {
     #[test]
     fn lwa4p_synthesizes_to_tab_3_4() {
         let a = load_assembly("lwa4p", None).unwrap();
-        let m = crate::synthesis::synthesize(&a.modules).unwrap().model;
+        let m = crate::model::synthesis::synthesize(&a.modules).unwrap().model;
         let tol = 1e-12;
         assert!((m.base.to_homogeneous() - Matrix4::identity()).abs().max() < tol, "base = D-H frame 0 = world");
         assert!((m.tool.to_homogeneous() - Matrix4::identity()).abs().max() < tol, "tool = D-H frame 6");
@@ -1781,7 +1781,7 @@ mod tests {
     #[test]
     fn planar2_synthesizes_to_the_tab_3_2_arm_with_its_uncertainty() {
         let a = load_assembly("planar2", None).unwrap();
-        let m = crate::synthesis::synthesize(&a.modules).unwrap().model;
+        let m = crate::model::synthesis::synthesize(&a.modules).unwrap().model;
         let tol = 1e-12;
         for j in &m.joints {
             assert!((j.a - 1.0).abs() < tol && j.alpha.abs() < tol && j.d.abs() < tol && j.theta.abs() < tol, "{j:?}");
@@ -1811,12 +1811,12 @@ mod tests {
 
     #[test]
     fn builtin_assemblies_synthesize_and_the_kit_covers_every_axis_relation_and_a_prismatic_joint() {
-        use crate::synthesis::AxisRelation as A;
+        use crate::model::synthesis::AxisRelation as A;
         let mut seen = Vec::new();
         let mut prismatic = false;
         for info in builtin_assemblies() {
             let a = load_assembly(&info.name, None).unwrap();
-            let syn = crate::synthesis::synthesize(&a.modules).unwrap_or_else(|e| panic!("{}: {e}", info.name));
+            let syn = crate::model::synthesis::synthesize(&a.modules).unwrap_or_else(|e| panic!("{}: {e}", info.name));
             assert_eq!(syn.model.dof(), info.dof, "{}", info.name);
             // Relations between consecutive joint axes (the last entry relates joint N to the tool).
             let joints = &syn.relations[..info.dof - 1];

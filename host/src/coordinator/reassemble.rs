@@ -1,7 +1,7 @@
 //! Re-assembly scripts for emulated runs (`modrob run --reassemble SCRIPT`): unplug, plug, power
 //! cycle and swap modules of the [`sim::emulator::Emulator`] at given bus times, to exercise the
 //! coordinator's re-assembly (thesis §2.1: the arm is re-configured and runs a controller
-//! synthesized for the new assembly; [`crate::run`]).
+//! synthesized for the new assembly; [`crate::coordinator::run`]).
 //!
 //! # Grammar
 //!
@@ -45,8 +45,8 @@
 //! Parsing ([`Script::parse`]) is total: any text gives a script or a [`ScriptError`] naming the
 //! line, the field and the value.
 
-use crate::bus::EmuBus;
-use crate::catalog::builtin_catalog;
+use crate::coordinator::bus::EmuBus;
+use crate::model::catalog::builtin_catalog;
 use protocol::ModuleData;
 use sim::bus::Medium;
 
@@ -234,7 +234,7 @@ impl Script {
     }
 
     /// Applies the events whose time has come (`t_s` ≥ their time, bus time in s), in order; to
-    /// be called once per control cycle (as [`crate::run::Hooks::tick`]).
+    /// be called once per control cycle (as [`crate::coordinator::run::Hooks::tick`]).
     pub fn tick<M: Medium + 'static>(&mut self, bus: &mut EmuBus<M>, t_s: f64) {
         while let Some(e) = self.events.get(self.next) {
             if e.t_s > t_s {
@@ -348,8 +348,8 @@ mod tests {
 
     #[test]
     fn ticks_apply_events_in_time_order_on_the_emulator() {
-        let m = crate::catalog::load_assembly("kit/V", None).unwrap().modules;
-        let mut bus = crate::bus::emulate(&m, sim::emulator::EmulatorOptions::default()).unwrap();
+        let m = crate::model::catalog::load_assembly("kit/V", None).unwrap().modules;
+        let mut bus = crate::coordinator::bus::emulate(&m, sim::emulator::EmulatorOptions::default()).unwrap();
         let mut s =
             Script::parse("0.001 unplug 6\n0.002 plug all\n0.003 swap 2 kit:kit-link-straight\n0.004 unplug 42")
                 .unwrap();
@@ -362,7 +362,11 @@ mod tests {
         assert_eq!(bus.emulator().plant_dof(), 6);
         s.tick(&mut bus, 0.01);
         assert_eq!((bus.emulator().plant_dof(), bus.emulator().modules()), (5, m.len()));
-        assert_eq!(bus.emulator().serial(3), crate::bus::sim_serial(&m[3], 3), "the tail keeps its serials");
+        assert_eq!(
+            bus.emulator().serial(3),
+            crate::coordinator::bus::sim_serial(&m[3], 3),
+            "the tail keeps its serials"
+        );
         assert!(s.finished());
         assert_eq!(s.log.len(), 4);
         assert!(s.log[3].2.is_err());

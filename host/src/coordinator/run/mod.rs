@@ -5,7 +5,7 @@
 //!
 //! # Phases of one assembly
 //!
-//! 1. [`crate::coordinator::discover`] the chain, synthesize the model, build the controller from
+//! 1. [`crate::coordinator::discovery::discover`] the chain, synthesize the model, build the controller from
 //!    it (gains independent of the assembly, [`crate::control`]).
 //! 2. [`Cyclic::enable`]: drives enabled while holding the measured pose (gravity compensation).
 //! 3. **Approach**: if the measured q is away from the reference start, a quintic joint move to it
@@ -15,7 +15,7 @@
 //! 5. The run ends at the reference's end (× `repeat`) or `duration_s`, with a safe stop
 //!    ([`Cyclic::safe_stop`]).
 //!
-//! A supervision event ([`crate::cyclic::Event`]: a module lost, appeared or rebooted) while
+//! A supervision event ([`crate::coordinator::cyclic::Event`]: a module lost, appeared or rebooted) while
 //! tracking makes the coordinator stop safely, rediscover, re-synthesize and resume: that is a
 //! **re-assembly** ([`Reassembly`]). A tracking error above `unstable_rad` stops the run safely
 //! and marks it unstable.
@@ -26,19 +26,20 @@
 //! reference time (for PBAFC's adaptation, Fig. 2.16), and for task-space runs the largest CLIK
 //! errors and the largest actual tool position error.
 
-use crate::bus::CanBus;
-use crate::clik::{Clik, ClikGains, TaskReference, TaskTrajectory, TaskViaPoints, Whiteboard};
+use crate::control::clik::{Clik, ClikGains, TaskReference, TaskTrajectory, TaskViaPoints, Whiteboard};
+use crate::control::trajectory::{table_b1, table_b2, table_b3, table_b4, JointTrajectory, Sample, Sin2, ViaPoints};
 use crate::control::{
     DecentralizedPid, FrictionGuess, IdGains, InverseDynamics, JointController, PassivityBased, PassivityBasedAfc,
     PbGains, PidDesign,
 };
-use crate::coordinator::{discover, DiscoverError, Discovery, Link, Options as DiscoverOptions};
-use crate::cyclic::{CycleStats, Cyclic, CyclicError, CyclicOptions, Event};
+use crate::coordinator::bus::CanBus;
+use crate::coordinator::cyclic::{CycleStats, Cyclic, CyclicError, CyclicOptions, Event};
+use crate::coordinator::discovery::{discover, DiscoverError, Discovery, Options as DiscoverOptions};
+use crate::coordinator::link::Link;
 use crate::dynamics::{gravity, DynModel};
-use crate::kinematics::tool_frame;
+use crate::model::kinematics::tool_frame;
 use crate::model::{Model, MAX_DOF};
 use crate::telemetry::{Sample as Telemetry, TaskSample};
-use crate::trajectory::{table_b1, table_b2, table_b3, table_b4, JointTrajectory, Sample, Sin2, ViaPoints};
 use nalgebra::Vector3;
 use std::time::Instant;
 
@@ -353,7 +354,7 @@ impl TaskSpec {
                         break;
                     }
                 }
-                let e: crate::clik::ClikError = e;
+                let e: crate::control::clik::ClikError = e;
                 if e.position > 1e-6 || e.orientation > 1e-5 {
                     return Err(format!("the task's first pose is not reached from the start configuration (CLIK error {:.2e} m, {:.2e} rad); give --task-start", e.position, e.orientation));
                 }
@@ -493,7 +494,7 @@ pub enum RunError {
     #[error("{0}")]
     Cyclic(#[from] CyclicError),
     #[error("bus: {0}")]
-    Bus(#[from] crate::bus::BusError),
+    Bus(#[from] crate::coordinator::bus::BusError),
     #[error("{0}")]
     Spec(String),
     #[error("too many re-assemblies ({0})")]
@@ -894,8 +895,8 @@ pub fn torque_limits(d: &Discovery) -> Vec<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::bus::emulate;
-    use crate::catalog::load_assembly;
+    use crate::coordinator::bus::emulate;
+    use crate::model::catalog::load_assembly;
 
     #[test]
     fn pb_tracks_b1_on_lwa4p_over_the_emulated_fd_bus() {
@@ -914,8 +915,8 @@ mod tests {
 #[cfg(test)]
 mod task_tests {
     use super::*;
-    use crate::bus::emulate;
-    use crate::catalog::load_assembly;
+    use crate::coordinator::bus::emulate;
+    use crate::model::catalog::load_assembly;
 
     #[test]
     fn whiteboard_task_on_lwa4p_approaches_the_start_and_tracks() {
@@ -931,7 +932,7 @@ mod task_tests {
     #[test]
     fn task_file_starts_by_clik_at_its_first_pose_and_tracks() {
         let m = load_assembly("lwa4p", None).unwrap().modules;
-        let model = crate::synthesis::synthesize(&m).unwrap().model;
+        let model = crate::model::synthesis::synthesize(&m).unwrap().model;
         // Knots 3 cm and 5 cm away from the tool pose of a nearby configuration.
         let q = [-0.5, -1.1, 1.3, 0.1, -1.1, -1.3];
         let p0 = tool_frame(&model, &q);

@@ -33,10 +33,10 @@
 // it rejects NaN too.
 #![allow(clippy::needless_range_loop, clippy::neg_cmp_op_on_partial_ord)]
 
+use crate::control::trajectory::{self, JointTrajectory};
 use crate::dynamics::{nea, nea_rigid, DynModel, LinkParams};
 use crate::model::{Model, MAX_DOF};
 use crate::telemetry::Sample;
-use crate::trajectory::{self, JointTrajectory};
 
 /// Why an identification, a model check or an excitation could not be produced.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -686,13 +686,13 @@ pub struct BusOptions {
     /// Length of the excitation ([`excitation`]), s. Default 40.
     pub duration_s: f64,
     /// Controller tracking the excitation (built from the records, nominal friction). Default PB.
-    pub controller: crate::run::ControllerKind,
+    pub controller: crate::coordinator::run::ControllerKind,
     /// Control rate, Hz. Default 1000.
     pub rate_hz: f64,
     /// Commands in CAN FD frames. Default true.
     pub fd: bool,
     /// Discovery options.
-    pub discover: crate::coordinator::Options,
+    pub discover: crate::coordinator::discovery::Options,
     /// Signal processing of the identification.
     pub identify: Options,
 }
@@ -701,10 +701,10 @@ impl Default for BusOptions {
     fn default() -> Self {
         BusOptions {
             duration_s: 40.0,
-            controller: crate::run::ControllerKind::Pb,
+            controller: crate::coordinator::run::ControllerKind::Pb,
             rate_hz: 1000.0,
             fd: true,
-            discover: crate::coordinator::Options::default(),
+            discover: crate::coordinator::discovery::Options::default(),
             identify: Options::default(),
         }
     }
@@ -718,9 +718,9 @@ pub struct BusIdentification {
     /// The drive of the joint in the module record the model was built from (before the run).
     pub record_drive: protocol::Drive<f64>,
     /// The discovery made before the run (modules, records, model).
-    pub discovery: crate::coordinator::Discovery,
+    pub discovery: crate::coordinator::discovery::Discovery,
     /// The report of the excitation run.
-    pub report: crate::run::RunReport,
+    pub report: crate::coordinator::run::RunReport,
     /// Control cycles logged (samples given to [`identify_joint_with`]).
     pub samples: usize,
 }
@@ -729,38 +729,38 @@ pub struct BusIdentification {
 #[derive(Debug, thiserror::Error)]
 pub enum BusIdentifyError {
     #[error("discovery: {0}")]
-    Discover(#[from] crate::coordinator::DiscoverError),
+    Discover(#[from] crate::coordinator::discovery::DiscoverError),
     #[error("excitation run: {0}")]
-    Run(#[from] crate::run::RunError),
+    Run(#[from] crate::coordinator::run::RunError),
     #[error("{0}")]
     Identify(#[from] IdentifyError),
     #[error("excitation run stopped: ‖e‖ above the instability threshold at t = {0:.3} s")]
     Unstable(f64),
     #[error("record write: {0}")]
-    Write(#[from] crate::coordinator::WriteError),
+    Write(#[from] crate::coordinator::records::WriteError),
     #[error("bus: {0}")]
-    Bus(#[from] crate::bus::BusError),
+    Bus(#[from] crate::coordinator::bus::BusError),
 }
 
 /// Identifies joint `joint` (0-based) of the arm behind `link` through the real cyclic loop
-/// (§2.6.2): resets the chain's addresses ([`crate::coordinator::reset_chain`]), discovers it and
+/// (§2.6.2): resets the chain's addresses ([`crate::coordinator::discovery::reset_chain`]), discovers it and
 /// synthesizes the model, resets it again and runs the [`excitation`] of that joint
-/// (`options.duration_s`, the others held at 0) with [`crate::run::run`] (approach, enable,
+/// (`options.duration_s`, the others held at 0) with [`crate::coordinator::run::run`] (approach, enable,
 /// cyclic control, safe stop), logs every cycle's [`Sample`] through `Hooks::telemetry` and
 /// fits [`identify_joint_with`] at the control period.
-pub fn run_identification<B: crate::bus::CanBus>(
-    link: &mut crate::coordinator::Link<B>,
+pub fn run_identification<B: crate::coordinator::bus::CanBus>(
+    link: &mut crate::coordinator::link::Link<B>,
     joint: usize,
     options: &BusOptions,
 ) -> Result<BusIdentification, BusIdentifyError> {
-    use crate::run::{run, CustomTrajectory, Hooks, RunSpec, TrajectorySpec};
+    use crate::coordinator::run::{run, CustomTrajectory, Hooks, RunSpec, TrajectorySpec};
     // The chain may have been discovered before (a run, an earlier identification): modules with
     // an address do not answer a discovery query.
-    crate::coordinator::reset_chain(link)?;
-    let discovery = crate::coordinator::discover(link, &options.discover)?;
+    crate::coordinator::discovery::reset_chain(link)?;
+    let discovery = crate::coordinator::discovery::discover(link, &options.discover)?;
     let model = discovery.synthesis.model.clone();
     let exc = excitation(&model, joint, options.duration_s)?;
-    crate::coordinator::reset_chain(link)?;
+    crate::coordinator::discovery::reset_chain(link)?;
     // Built once per assembly; `max_reassemblies: 0` makes a change of the chain end the run with
     // an error, so it is never built for another DOF.
     let build = move |_dof: usize| -> Box<dyn JointTrajectory + Send> { Box::new(exc.clone()) };
@@ -779,7 +779,7 @@ pub fn run_identification<B: crate::bus::CanBus>(
     if let Some(t) = report.unstable_at_s {
         return Err(BusIdentifyError::Unstable(t));
     }
-    let dt = crate::cyclic::CyclicOptions::for_rate(options.rate_hz, options.fd).period_us as f64 * 1e-6;
+    let dt = crate::coordinator::cyclic::CyclicOptions::for_rate(options.rate_hz, options.fd).period_us as f64 * 1e-6;
     let identified = identify_joint_with(&model, &samples, joint, dt, &options.identify)?;
     Ok(BusIdentification {
         identified,
@@ -795,7 +795,7 @@ pub fn run_identification<B: crate::bus::CanBus>(
 /// bounds that do not contain a new value — the bound widened to it. Returns the module index
 /// and the new record.
 pub fn record_with_drive(
-    discovery: &crate::coordinator::Discovery,
+    discovery: &crate::coordinator::discovery::Discovery,
     joint: usize,
     drive: &protocol::Drive<f64>,
 ) -> Result<(usize, protocol::ModuleRecord), IdentifyError> {
@@ -832,15 +832,15 @@ pub fn record_with_drive(
 }
 
 /// Writes the identified I_m (= I_eq / σ_r²), β_v and β_c of `id.joint` into the record of the
-/// module that holds it ([`record_with_drive`], [`crate::coordinator::write_record`]: service
+/// module that holds it ([`record_with_drive`], [`crate::coordinator::records::write_record`]: service
 /// mode, download, commit, read-back). Puts that module into NMT pre-operational first (service
 /// mode is refused while operational; its drive must be disabled, as after a run's safe stop).
 /// Returns the module index and the record read back.
-pub fn write_identified<B: crate::bus::CanBus>(
-    link: &mut crate::coordinator::Link<B>,
-    discovery: &crate::coordinator::Discovery,
+pub fn write_identified<B: crate::coordinator::bus::CanBus>(
+    link: &mut crate::coordinator::link::Link<B>,
+    discovery: &crate::coordinator::discovery::Discovery,
     id: &Identified,
-    options: &crate::coordinator::Options,
+    options: &crate::coordinator::discovery::Options,
 ) -> Result<(usize, protocol::ModuleRecord), BusIdentifyError> {
     use protocol::can::nmt::{NmtCommand, NmtCs};
     use protocol::can::Message;
@@ -858,7 +858,7 @@ pub fn write_identified<B: crate::bus::CanBus>(
     let m = &discovery.modules[k];
     link.send(&Message::Nmt(NmtCommand { cs: NmtCs::EnterPreOperational, node: Some(m.address) }))?;
     link.bus_mut().wait_us(5_000);
-    let back = crate::coordinator::write_record(link, m, &rec, options)?;
+    let back = crate::coordinator::records::write_record(link, m, &rec, options)?;
     Ok((k, back))
 }
 

@@ -7,6 +7,11 @@
 //! joint i), its z axis along the axis of joint i+1; `tool` is the output frame of the last module
 //! in DH frame N coordinates.
 
+pub mod catalog;
+pub mod kinematics;
+pub mod synthesis;
+pub mod urdf;
+
 use crate::interval::Interval;
 use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion, Vector3};
 use protocol::{Drive, Elasticity, JointLimits, JointType};

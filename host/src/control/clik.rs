@@ -11,7 +11,7 @@
 //! while the smallest singular value σ_min of J is above ε, `λ² = λ_max² (1 − (σ_min/ε)²)` below it.
 //! The null-space term damps the self-motion of redundant assemblies. Nothing allocates.
 
-use crate::kinematics::{dh_frames, jacobian_and_dot};
+use crate::model::kinematics::{dh_frames, jacobian_and_dot};
 use crate::model::{Model, MAX_DOF};
 use nalgebra::{Matrix6, SMatrix, SVector, UnitQuaternion, Vector3, Vector6};
 
@@ -353,9 +353,9 @@ impl TaskTrajectory for TaskViaPoints {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::catalog::load_assembly;
-    use crate::kinematics::tool_frame;
-    use crate::synthesis::synthesize;
+    use crate::model::catalog::load_assembly;
+    use crate::model::kinematics::tool_frame;
+    use crate::model::synthesis::synthesize;
 
     #[test]
     fn orientation_error_is_zero_at_the_reference_and_points_along_the_rotation_axis() {

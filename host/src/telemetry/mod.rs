@@ -60,6 +60,8 @@
 //! | `clik_ori_err` | CLIK orientation error | rad |
 //! | `tool_pos_err` | ‖pos_d − pos‖, actual tool position error | m |
 
+pub mod plot;
+
 use crate::model::MAX_DOF;
 use crossbeam_channel::{Receiver, Sender, TrySendError};
 use serde::{Deserialize, Deserializer, Serialize};

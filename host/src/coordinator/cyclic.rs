@@ -34,8 +34,8 @@
 //!
 //! The per-cycle calls allocate nothing (events go to a fixed-capacity queue; `host/tests/no_alloc.rs`).
 
-use crate::bus::{BusError, CanBus, Frame};
-use crate::coordinator::Discovery;
+use crate::coordinator::bus::{BusError, CanBus, Frame};
+use crate::coordinator::discovery::Discovery;
 use crate::model::MAX_DOF;
 use protocol::can::cyclic::{
     setpoint_from_fraction, ClassicCommand, DriveControl, DriveState, FdCommand, Feedback, Sync,
@@ -651,9 +651,10 @@ impl Cyclic {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::bus::emulate;
-    use crate::catalog::load_assembly;
-    use crate::coordinator::{discover, Link, Options};
+    use crate::coordinator::bus::emulate;
+    use crate::coordinator::discovery::{discover, Options};
+    use crate::coordinator::link::Link;
+    use crate::model::catalog::load_assembly;
 
     /// Feedback that always misses a (too short) deadline still shows the modules alive: deadline
     /// misses and late frames are counted, no module is declared lost. With the deadline back at

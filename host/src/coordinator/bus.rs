@@ -516,7 +516,7 @@ mod tests {
 
     #[test]
     fn emulator_bus_lets_virtual_time_pass() {
-        let asm = crate::catalog::load_assembly("kit/II", None).unwrap();
+        let asm = crate::model::catalog::load_assembly("kit/II", None).unwrap();
         let mut bus = emulate(&asm.modules, EmulatorOptions::default()).unwrap();
         assert_eq!(bus.now_us(), 0);
         bus.wait_us(1_000);
