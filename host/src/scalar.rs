@@ -230,3 +230,15 @@ mod jet_tests {
         assert!((q.d1 - (v.cos() * d * v + v.sin() * d)).abs() < 1e-12);
     }
 }
+
+/// `sign(x)` with `sign(0) = 0`.
+#[inline]
+pub fn sign0(x: f64) -> f64 {
+    if x > 0.0 {
+        1.0
+    } else if x < 0.0 {
+        -1.0
+    } else {
+        0.0
+    }
+}

@@ -4,13 +4,14 @@
 //! thesis §2.6.4, Figs. 2.14, 2.16, 2.17, 2.19–2.21. The same expectations without the bus are in
 //! `control.rs`. Every figure is printed with the wall time of the run (`--nocapture`).
 
+use modrob::control::factory::ControllerKind;
+use modrob::control::gains::{Gains, PbGainsFile};
+use modrob::control::trajectory::spec::{TaskSpec, TrajectorySpec};
 use modrob::control::trajectory::{table_b1, JointTrajectory};
 use modrob::control::FrictionGuess;
 use modrob::coordinator::bus::emulate;
 use modrob::coordinator::link::Link;
-use modrob::coordinator::run::{
-    run, ControllerKind, Gains, Hooks, PbGainsFile, RunReport, RunSpec, TaskSpec, TrajectorySpec,
-};
+use modrob::coordinator::run::{run, Hooks, RunReport, RunSpec};
 use modrob::model::catalog::load_assembly;
 use protocol::{Inertia, RigidBody};
 use sim::emulator::EmulatorOptions;

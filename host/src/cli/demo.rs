@@ -1,8 +1,8 @@
 //! `modrob demo`: the main job on the built-in emulator.
 use super::run_cmd::{execute, exit_code, summary, RunArgs};
 use super::CmdResult;
+use crate::control::factory::ControllerKind;
 use crate::coordinator::bus::BusSpec;
-use crate::coordinator::run::ControllerKind;
 use std::path::PathBuf;
 
 /// Start the emulator with the built-in `lwa4p` arm (firmware in every module, CAN FD bus,

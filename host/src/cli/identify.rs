@@ -2,10 +2,10 @@
 //! §2.6.2) through the real cyclic loop on a bus, optionally writing them into the module's record
 //! through service mode.
 use super::CmdResult;
+use crate::control::factory::ControllerKind;
 use crate::coordinator::bus::{emulate, BusSpec, CanBus, SocketBus};
 use crate::coordinator::discovery::Options;
 use crate::coordinator::link::Link;
-use crate::coordinator::run::ControllerKind;
 use crate::identify::{
     run_identification, write_identified, BusIdentification, BusIdentifyError, BusOptions, IdentifyError,
 };

@@ -1,15 +1,16 @@
 //! `modrob run`: a controlled run of the arm on a bus (the emulator or SocketCAN), with telemetry
 //! logs, plots and a JSON summary ([`crate::coordinator::run`]).
 use super::CmdResult;
+use crate::control::factory::ControllerKind;
+use crate::control::gains::Gains;
+use crate::control::trajectory::spec::{TaskSpec, TrajectorySpec};
 use crate::control::trajectory::{Blend, ViaPoints};
 use crate::control::FrictionGuess;
 use crate::coordinator::bus::{BusSpec, CanBus, EmuBus, SocketBus};
 use crate::coordinator::discovery::Options as DiscoverOptions;
 use crate::coordinator::link::Link;
 use crate::coordinator::reassemble::Script;
-use crate::coordinator::run::{
-    run, ControllerKind, Gains, Hooks, RunReport, RunSpec, TaskSpec, TickHook, TrajectorySpec,
-};
+use crate::coordinator::run::{run, Hooks, RunReport, RunSpec, TickHook};
 use crate::model::catalog;
 use crate::telemetry::{Recorder, Sample};
 use sim::bus::candump::Capture;

@@ -18,17 +18,7 @@ pub enum JointTerms {
     LinkDamping,
 }
 
-/// `sign(x)` with `sign(0) = 0`.
-#[inline]
-pub(crate) fn sign0(x: f64) -> f64 {
-    if x > 0.0 {
-        1.0
-    } else if x < 0.0 {
-        -1.0
-    } else {
-        0.0
-    }
-}
+pub(crate) use crate::scalar::sign0;
 
 /// a × b.
 #[inline(always)]

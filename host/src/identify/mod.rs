@@ -686,7 +686,7 @@ pub struct BusOptions {
     /// Length of the excitation ([`excitation`]), s. Default 40.
     pub duration_s: f64,
     /// Controller tracking the excitation (built from the records, nominal friction). Default PB.
-    pub controller: crate::coordinator::run::ControllerKind,
+    pub controller: crate::control::factory::ControllerKind,
     /// Control rate, Hz. Default 1000.
     pub rate_hz: f64,
     /// Commands in CAN FD frames. Default true.
@@ -701,7 +701,7 @@ impl Default for BusOptions {
     fn default() -> Self {
         BusOptions {
             duration_s: 40.0,
-            controller: crate::coordinator::run::ControllerKind::Pb,
+            controller: crate::control::factory::ControllerKind::Pb,
             rate_hz: 1000.0,
             fd: true,
             discover: crate::coordinator::discovery::Options::default(),
@@ -753,7 +753,8 @@ pub fn run_identification<B: crate::coordinator::bus::CanBus>(
     joint: usize,
     options: &BusOptions,
 ) -> Result<BusIdentification, BusIdentifyError> {
-    use crate::coordinator::run::{run, CustomTrajectory, Hooks, RunSpec, TrajectorySpec};
+    use crate::control::trajectory::spec::{CustomTrajectory, TrajectorySpec};
+    use crate::coordinator::run::{run, Hooks, RunSpec};
     // The chain may have been discovered before (a run, an earlier identification): modules with
     // an address do not answer a discovery query.
     crate::coordinator::discovery::reset_chain(link)?;

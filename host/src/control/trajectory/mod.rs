@@ -13,6 +13,8 @@
 //!
 //! Evaluation allocates nothing; construction may.
 
+pub mod spec;
+
 use crate::model::catalog::parse_angle;
 use crate::model::MAX_DOF;
 use std::f64::consts::PI;
