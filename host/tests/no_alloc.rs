@@ -59,8 +59,9 @@ fn dynamics_algorithms_do_not_allocate() {
 
 #[test]
 fn kinematics_trajectories_and_clik_steps_do_not_allocate() {
-    use modrob::control::clik::{Clik, ClikGains, TaskTrajectory, Whiteboard};
+    use modrob::control::clik::{Clik, ClikGains};
     use modrob::control::trajectory::{table_b1, JointTrajectory, Sin2};
+    use modrob::control::trajectory::{TaskTrajectory, Whiteboard};
     use modrob::model::kinematics::{jacobian_and_dot, tool_frame, tool_pose};
     let model = examples::tab34();
     let q0 = [-0.6, -1.2, 1.2, 0.0, -1.2, -1.2];
@@ -85,7 +86,8 @@ fn kinematics_trajectories_and_clik_steps_do_not_allocate() {
 /// (§2.5.2) then the passivity-based controller step (eq. 2.35) on the 6-axis Tab. 3.4 arm.
 #[test]
 fn clik_plus_passivity_based_control_cycle_does_not_allocate() {
-    use modrob::control::clik::{Clik, ClikGains, TaskTrajectory, Whiteboard};
+    use modrob::control::clik::{Clik, ClikGains};
+    use modrob::control::trajectory::{TaskTrajectory, Whiteboard};
     use modrob::control::{FrictionGuess, JointController, PassivityBased, PbGains};
     use modrob::model::kinematics::tool_frame;
     let model = examples::tab34();

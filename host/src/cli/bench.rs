@@ -176,7 +176,8 @@ pub fn run(args: &BenchArgs) -> CmdResult {
         // the pose q0 of Tab. 3.4's tests), then the PB controller tracking the CLIK output from a
         // measured state near it. References precomputed; the cycle itself allocates nothing
         // (host/tests/no_alloc.rs).
-        use crate::control::clik::{Clik, ClikGains, TaskTrajectory, Whiteboard};
+        use crate::control::clik::{Clik, ClikGains};
+        use crate::control::trajectory::{TaskTrajectory, Whiteboard};
         use crate::control::{FrictionGuess, JointController, PassivityBased, PbGains};
         let model = &rigid_model;
         let mut q0 = [0.0; MAX_DOF];

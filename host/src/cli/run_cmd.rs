@@ -137,7 +137,8 @@ impl RunArgs {
                 let text = std::fs::read_to_string(file)
                     .map_err(|e| format!("--task {file}: {e} (expected `whiteboard` or a CSV file of poses)"))?;
                 Some(TaskSpec::File(
-                    crate::control::clik::TaskViaPoints::from_csv(&text).map_err(|e| format!("--task {file}: {e}"))?,
+                    crate::control::trajectory::TaskViaPoints::from_csv(&text)
+                        .map_err(|e| format!("--task {file}: {e}"))?,
                 ))
             }
         };
@@ -258,7 +259,7 @@ fn drive<B: CanBus>(
     let counter = Arc::new(AtomicU64::new(0));
     let nominal = match &spec.task {
         Some(TaskSpec::Whiteboard) => 12.0,
-        Some(TaskSpec::File(v)) => crate::control::clik::TaskTrajectory::duration(v),
+        Some(TaskSpec::File(v)) => crate::control::trajectory::TaskTrajectory::duration(v),
         None => spec.trajectory.build(1).duration() * spec.repeat as f64,
     };
     let total_ms = (spec.duration_s.unwrap_or(nominal) * 1000.0) as u64;

@@ -33,7 +33,7 @@
 // it rejects NaN too.
 #![allow(clippy::needless_range_loop, clippy::neg_cmp_op_on_partial_ord)]
 
-use crate::control::trajectory::{self, JointTrajectory};
+use crate::control::trajectory::{self, Blend, JointTrajectory};
 use crate::dynamics::{nea, nea_rigid, DynModel, LinkParams};
 use crate::model::{Model, MAX_DOF};
 use crate::telemetry::Sample;
@@ -525,10 +525,7 @@ impl Segment {
         let (t2, t3) = (tau * tau, tau * tau * tau);
         let dv = self.v_b - self.v_a;
         let big_s = t3 * tau * (2.5 - 3.0 * tau + t2); // ∫s dτ
-        let s = t3 * (10.0 - 15.0 * tau + 6.0 * t2);
-        let s1 = t2 * (30.0 - 60.0 * tau + 30.0 * t2);
-        let s2 = tau * (60.0 - 180.0 * tau + 120.0 * t2);
-        let s3 = 60.0 - 360.0 * tau + 360.0 * t2;
+        let [s, s1, s2, s3, _] = Blend::Quintic.eval(tau);
         let d = self.dur;
         [
             self.q_a + self.v_a * t + dv * d * big_s,

@@ -2,7 +2,8 @@
 //! task-space [`TaskSpec`], each rebuilt for the DOF (and the start pose) of every assembly.
 
 use super::{table_b1, table_b2, table_b3, table_b4, JointTrajectory, Sample, Sin2, ViaPoints};
-use crate::control::clik::{Clik, ClikGains, TaskReference, TaskTrajectory, TaskViaPoints, Whiteboard};
+use crate::control::clik::{Clik, ClikGains};
+use crate::control::trajectory::{TaskReference, TaskTrajectory, TaskViaPoints, Whiteboard};
 use crate::model::kinematics::tool_frame;
 use crate::model::{Model, MAX_DOF};
 use nalgebra::Vector3;

@@ -26,12 +26,13 @@
 //! reference time (for PBAFC's adaptation, Fig. 2.16), and for task-space runs the largest CLIK
 //! errors and the largest actual tool position error.
 
-use crate::control::clik::{Clik, ClikGains, TaskTrajectory};
+use crate::control::clik::{Clik, ClikGains};
 use crate::control::factory::{make_controller, ControllerKind};
 use crate::control::gains::Gains;
 use crate::control::trajectory::spec::task_start;
 use crate::control::trajectory::spec::{TaskSpec, TrajectorySpec};
-use crate::control::trajectory::{JointTrajectory, Sample};
+use crate::control::trajectory::TaskTrajectory;
+use crate::control::trajectory::{Blend, JointTrajectory, Sample};
 use crate::control::FrictionGuess;
 use crate::coordinator::bus::CanBus;
 use crate::coordinator::cyclic::{CycleStats, Cyclic, CyclicError, CyclicOptions, Event};
@@ -204,9 +205,8 @@ struct Approach {
 impl Approach {
     fn sample(&self, t: f64) -> Sample {
         let tau = (t / self.t_f).clamp(0.0, 1.0);
-        let s = tau * tau * tau * (10.0 - 15.0 * tau + 6.0 * tau * tau);
-        let sd = 30.0 * tau * tau * (1.0 - tau) * (1.0 - tau) / self.t_f;
-        let sdd = 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau) / (self.t_f * self.t_f);
+        let b = Blend::Quintic.eval(tau);
+        let (s, sd, sdd) = (b[0], b[1] / self.t_f, b[2] / (self.t_f * self.t_f));
         let mut out = Sample { derivs: [[0.0; MAX_DOF]; 5] };
         for j in 0..MAX_DOF {
             let d = self.b[j] - self.a[j];
@@ -585,7 +585,7 @@ mod tests {
 #[cfg(test)]
 mod task_tests {
     use super::*;
-    use crate::control::clik::TaskViaPoints;
+    use crate::control::trajectory::TaskViaPoints;
     use crate::coordinator::bus::emulate;
     use crate::model::catalog::load_assembly;
     use nalgebra::Vector3;
