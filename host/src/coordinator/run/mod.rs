@@ -26,23 +26,34 @@
 //! reference time (for PBAFC's adaptation, Fig. 2.16), and for task-space runs the largest CLIK
 //! errors and the largest actual tool position error.
 
-use crate::control::clik::{Clik, ClikGains};
+mod approach;
+mod enable;
+mod metrics;
+mod reference;
+mod stop;
+mod track;
+
 use crate::control::factory::{make_controller, ControllerKind};
 use crate::control::gains::Gains;
-use crate::control::trajectory::spec::task_start;
 use crate::control::trajectory::spec::{TaskSpec, TrajectorySpec};
-use crate::control::trajectory::TaskTrajectory;
-use crate::control::trajectory::{Blend, JointTrajectory, Sample};
 use crate::control::FrictionGuess;
 use crate::coordinator::bus::CanBus;
 use crate::coordinator::cyclic::{CycleStats, Cyclic, CyclicError, CyclicOptions, Event};
 use crate::coordinator::discovery::{discover, DiscoverError, Discovery, Options as DiscoverOptions};
 use crate::coordinator::link::Link;
-use crate::dynamics::{gravity, DynModel};
-use crate::model::kinematics::tool_frame;
-use crate::model::{Model, MAX_DOF};
-use crate::telemetry::{Sample as Telemetry, TaskSample};
-use std::time::Instant;
+use crate::dynamics::DynModel;
+use crate::model::MAX_DOF;
+use crate::telemetry::Sample as Telemetry;
+use approach::Approach;
+use enable::enable;
+use metrics::{Events, Metrics};
+use reference::Reference;
+use stop::reset_addresses;
+use track::{track, Assembly, Progress, TrackEnd};
+
+/// How long the planned safe stop at the end of an assembly waits for the drives to leave
+/// operation, µs of bus time.
+const STOP_TIMEOUT_US: u64 = 2_000_000;
 
 /// What to run.
 #[derive(Clone, Debug)]
@@ -195,59 +206,6 @@ impl<B> Default for Hooks<'_, B> {
     }
 }
 
-/// Quintic rest-to-rest joint move from `a` to `b` over `t_f` s.
-struct Approach {
-    a: [f64; MAX_DOF],
-    b: [f64; MAX_DOF],
-    t_f: f64,
-}
-
-impl Approach {
-    fn sample(&self, t: f64) -> Sample {
-        let tau = (t / self.t_f).clamp(0.0, 1.0);
-        let b = Blend::Quintic.eval(tau);
-        let (s, sd, sdd) = (b[0], b[1] / self.t_f, b[2] / (self.t_f * self.t_f));
-        let mut out = Sample { derivs: [[0.0; MAX_DOF]; 5] };
-        for j in 0..MAX_DOF {
-            let d = self.b[j] - self.a[j];
-            out.derivs[0][j] = self.a[j] + d * s;
-            out.derivs[1][j] = d * sd;
-            out.derivs[2][j] = d * sdd;
-        }
-        out
-    }
-}
-
-#[derive(Default)]
-struct Metrics {
-    max_err: f64,
-    sq: f64,
-    count: u64,
-    thirds: [(f64, u64); 3],
-    ik_pos: f64,
-    ik_ori: f64,
-    task_pos: f64,
-    saturated_cycles: u64,
-    compute_max: f64,
-    compute_sum: f64,
-    compute_n: u64,
-}
-
-/// The reference of the current assembly.
-enum Reference {
-    Joint(Box<dyn JointTrajectory + Send>),
-    Task { task: Box<dyn TaskTrajectory + Send>, clik: Box<Clik> },
-}
-
-impl Reference {
-    fn duration(&self) -> f64 {
-        match self {
-            Reference::Joint(t) => t.duration(),
-            Reference::Task { task, .. } => task.duration(),
-        }
-    }
-}
-
 /// Runs `spec` on the arm behind `link` (see the module doc).
 pub fn run<B: CanBus>(link: &mut Link<B>, spec: &RunSpec, hooks: &mut Hooks<'_, B>) -> Result<RunReport, RunError> {
     if !(spec.rate_hz.is_finite() && spec.rate_hz > 0.0 && spec.rate_hz <= 10_000.0) {
@@ -258,23 +216,15 @@ pub fn run<B: CanBus>(link: &mut Link<B>, spec: &RunSpec, hooks: &mut Hooks<'_, 
     }
     let copt = CyclicOptions::for_rate(spec.rate_hz, spec.fd);
     let dt = copt.period_us as f64 * 1e-6;
-    let mut m = Metrics::default();
+    let mut p =
+        Progress { t_ref: 0.0, cycle: 0, unstable_at: None, metrics: Metrics::default(), events: Events::new() };
     let mut reassemblies: Vec<Reassembly> = Vec::new();
-    // Supervision events with their bus time (µs), kept as `Copy` values in a buffer reserved up
-    // front, so that the control loop never allocates or formats; written out after the run.
-    const MAX_EVENTS: usize = 100;
-    let mut noted: Vec<(u64, Event)> = Vec::with_capacity(MAX_EVENTS);
-    let mut halted_by: Option<(u64, Event)> = None;
-    let mut t_ref = 0.0f64; // reference time tracked so far
-    let mut cycle: u64 = 0;
-    let mut unstable_at = None;
     let mut total_stats = CycleStats::default();
     // Bus time (µs) of the event that started the re-assembly in progress.
     let mut reassembling_since: Option<u64> = None;
-    let (modules, dof);
     let mut end_ref = f64::INFINITY;
-    loop {
-        // 1. Discovery and model.
+    let (modules, dof) = loop {
+        // 1. Discovery, model and controller.
         let d = discover(link, &spec.discover).map_err(|error| match reassemblies.last() {
             Some(r) => RunError::Rediscover { cause: r.cause.clone(), error },
             None => RunError::Discover(error),
@@ -284,220 +234,60 @@ pub fn run<B: CanBus>(link: &mut Link<B>, spec: &RunSpec, hooks: &mut Hooks<'_, 
         if n == 0 || n > MAX_DOF {
             return Err(RunError::Spec(format!("{n} joints: need 1..={MAX_DOF}")));
         }
-        let torque_max: Vec<f64> = model.links.iter().map(|l| l.limits.torque_max).collect();
-        let mut cyc = Cyclic::new(&d, &torque_max, copt)?;
+        let mut cyc = Cyclic::new(&d, &torque_limits(&d), copt)?;
         let mut controller = make_controller(spec.controller, &model, &spec.gains, spec.friction_guess);
         let dm = DynModel::new(&model);
-        let mut g = [0.0; MAX_DOF];
-        // 2. Enable, holding the measured pose.
-        if let Err(e) = cyc.enable(link.bus_mut(), 200_000, |q, _qd, tau| {
-            gravity(&dm, q, &mut g[..q.len()]);
-            tau.copy_from_slice(&g[..q.len()]);
-        }) {
-            // Drives that did enable must not be left to their command watchdogs.
-            let _ = cyc.safe_stop(link.bus_mut(), 200_000);
-            return Err(e.into());
-        }
-        if let (Some(since), Some(r)) = (reassembling_since.take(), reassemblies.last_mut()) {
-            r.modules = d.modules.len();
-            r.dof = n;
-            r.downtime_s = link.bus().now_us().saturating_sub(since) as f64 * 1e-6;
-        }
-        // 3. Reference of this assembly.
-        let q_meas: Vec<f64> = cyc.q().to_vec();
-        let mut reference = match &spec.task {
-            None => Reference::Joint(spec.trajectory.for_model(&model)),
-            Some(task) => {
-                let q0 = spec.task_start.clone().unwrap_or_else(|| task_start(n));
-                if q0.len() != n {
-                    return Err(RunError::Spec(format!("task start has {} values, the arm has {n} joints", q0.len())));
-                }
-                let (t, q0) = task.build(&model, &q0).map_err(RunError::Spec)?;
-                Reference::Task { task: t, clik: Box::new(Clik::new(&model, &q0, ClikGains::default())) }
+        // 2. Enable, holding the measured pose; from here on every exit stops the drives.
+        let mut drives = enable(link, &mut cyc, &dm)?;
+        {
+            let (link, _) = drives.parts();
+            if let (Some(since), Some(r)) = (reassembling_since.take(), reassemblies.last_mut()) {
+                r.modules = d.modules.len();
+                r.dof = n;
+                r.downtime_s = link.bus().now_us().saturating_sub(since) as f64 * 1e-6;
             }
-        };
-        let period = reference.duration();
+            if reassemblies.is_empty() {
+                link.bus_mut().reset_stats();
+            }
+        }
+        // 3. Reference of this assembly and the approach to its start.
+        let mut reference = Reference::build(spec, &model)?;
         if end_ref.is_infinite() {
-            end_ref = spec.duration_s.unwrap_or(period * spec.repeat as f64);
+            end_ref = spec.duration_s.unwrap_or(reference.duration() * spec.repeat as f64);
         }
-        // The joint reference at reference time t and, for task runs, (CLIK position error, CLIK
-        // orientation error, reference position, reference quaternion [w, x, y, z]).
-        type TaskPoint = (f64, f64, [f64; 3], [f64; 4]);
-        let ref_at = |reference: &mut Reference, t: f64, model: &Model, advance: bool| -> (Sample, Option<TaskPoint>) {
-            let tt = if period > 0.0 && spec.repeat > 1 { t % period } else { t };
-            match reference {
-                Reference::Joint(tr) => (tr.sample(tt), None),
-                Reference::Task { task, clik } => {
-                    let r = task.sample(tt);
-                    let mut s = Sample { derivs: [[0.0; MAX_DOF]; 5] };
-                    let e = if advance { clik.step(model, &r, dt) } else { Default::default() };
-                    s.derivs[0] = clik.q;
-                    s.derivs[1] = clik.qd;
-                    s.derivs[2] = clik.qdd;
-                    let p = r.position;
-                    let qv = r.orientation.into_inner().coords; // [x, y, z, w]
-                    (s, Some((e.position, e.orientation, [p.x, p.y, p.z], [qv[3], qv[0], qv[1], qv[2]])))
-                }
-            }
-        };
-        let start = ref_at(&mut reference, t_ref, &model, false).0;
-        let mut a = [0.0; MAX_DOF];
-        a[..n].copy_from_slice(&q_meas);
-        // Quintic peak speed 1.875 Δ/t_f: each joint at most `approach_speed` and half its limit.
-        let dist = (0..n).map(|j| (start.q()[j] - a[j]).abs()).fold(0.0, f64::max);
-        let t_f = (0..n)
-            .map(|j| {
-                1.875 * (start.q()[j] - a[j]).abs() / spec.approach_speed.min(0.5 * model.links[j].limits.velocity_max)
-            })
-            .fold(0.5, f64::max);
-        let approach = if dist > 1e-3 { Some(Approach { a, b: *start.q(), t_f }) } else { None };
-        let t_approach = approach.as_ref().map_or(0.0, |a| a.t_f);
+        let start = reference.at(p.t_ref, &model, spec.repeat, dt, false).0;
+        let approach = Approach::plan(&model, drives.parts().1.q(), start.q(), spec.approach_speed);
         controller.reset();
-
         // 4. Cycles.
-        let mut tau = [0.0; MAX_DOF];
-        let mut t_local = 0.0f64; // time since enabling
-        let t_ref_start = t_ref;
-        let mut stop_cause: Option<Event> = None;
-        if reassemblies.is_empty() {
-            link.bus_mut().reset_stats();
-        }
-        loop {
-            let bus = link.bus_mut();
-            cyc.sync(bus)?;
-            let complete = cyc.collect(bus)?;
-            let t0 = Instant::now();
-            let tracking = t_local >= t_approach;
-            let r = if tracking {
-                ref_at(&mut reference, t_ref, &model, true)
-            } else {
-                (approach.as_ref().map(|a| a.sample(t_local)).unwrap_or(start), None)
-            };
-            let sat = controller.step(cyc.q(), cyc.qd(), &r.0, dt, &mut tau[..n]);
-            cyc.command(bus, &tau[..n])?;
-            let compute = t0.elapsed().as_secs_f64() * 1e6;
-            m.compute_max = m.compute_max.max(compute);
-            m.compute_sum += compute;
-            m.compute_n += 1;
-            // Telemetry and metrics.
-            let mut s = Telemetry::zero(n);
-            s.t = cycle as f64 * dt;
-            s.cycle = cycle;
-            s.q_d[..n].copy_from_slice(&r.0.q()[..n]);
-            s.qd_d[..n].copy_from_slice(&r.0.qd()[..n]);
-            s.qdd_d[..n].copy_from_slice(&r.0.qdd()[..n]);
-            s.q[..n].copy_from_slice(cyc.q());
-            s.qd[..n].copy_from_slice(cyc.qd());
-            s.tau[..n].copy_from_slice(&tau[..n]);
-            for j in 0..n {
-                s.e[j] = s.q_d[j] - s.q[j];
-            }
-            s.deadline_miss = !complete;
-            let err = s.err_norm();
-            let settled = tracking && t_ref - t_ref_start >= 0.5;
-            if let Some((ik_p, ik_o, pos_d, quat_d)) = r.1 {
-                let fk = tool_frame(&model, cyc.q());
-                let pos = fk.translation.vector;
-                let qv = fk.rotation.into_inner().coords;
-                let task_err =
-                    ((pos.x - pos_d[0]).powi(2) + (pos.y - pos_d[1]).powi(2) + (pos.z - pos_d[2]).powi(2)).sqrt();
-                s.task = Some(TaskSample {
-                    pos_d,
-                    quat_d,
-                    pos: [pos.x, pos.y, pos.z],
-                    quat: [qv[3], qv[0], qv[1], qv[2]],
-                    clik_pos_err: ik_p,
-                    clik_ori_err: ik_o,
-                });
-                if settled {
-                    m.ik_pos = m.ik_pos.max(ik_p);
-                    m.ik_ori = m.ik_ori.max(ik_o);
-                    m.task_pos = m.task_pos.max(task_err);
-                }
-            }
-            if settled {
-                m.max_err = m.max_err.max(err);
-                m.sq += err * err;
-                m.count += 1;
-                if sat > 0 {
-                    m.saturated_cycles += 1;
-                }
-            }
-            if tracking && end_ref.is_finite() && end_ref > 0.0 {
-                let k = ((t_ref / end_ref * 3.0).floor() as usize).min(2);
-                m.thirds[k].0 += err * err;
-                m.thirds[k].1 += 1;
-            }
-            if let Some(f) = hooks.telemetry.as_mut() {
-                f(&s);
-            }
-            cycle += 1;
-            t_local += dt;
-            if tracking {
-                t_ref += dt;
-            }
-            if let Some(p) = hooks.progress {
-                p.store((t_ref * 1000.0) as u64, std::sync::atomic::Ordering::Relaxed);
-            }
-            if tracking && err > spec.unstable_rad {
-                unstable_at = Some(t_ref);
-                break;
-            }
-            if t_ref >= end_ref - 0.5 * dt {
-                break;
-            }
-            // Supervision.
-            while let Some(e) = cyc.next_event() {
-                match e {
-                    Event::Lost { .. } | Event::Appeared { .. } | Event::Rebooted { .. } => {
-                        stop_cause = Some(e);
-                        break;
-                    }
-                    Event::DriveDisabled { .. } => {
-                        // One module stopped its drive (limit, watchdog, fault): the arm cannot be
-                        // controlled as modelled, so everything stops safely.
-                        let at = (link.bus().now_us(), e);
-                        if noted.len() < MAX_EVENTS {
-                            noted.push(at);
-                        }
-                        halted_by = Some(at);
-                        break;
-                    }
-                    Event::Emergency { .. } => {
-                        if noted.len() < MAX_EVENTS {
-                            noted.push((link.bus().now_us(), e));
-                        }
-                    }
-                }
-            }
-            if stop_cause.is_some() || halted_by.is_some() {
-                break;
-            }
-            if let Some(f) = hooks.tick.as_mut() {
-                let now = link.bus().now_us() as f64 * 1e-6;
-                f(link.bus_mut(), now);
-            }
-            cyc.wait_next(link.bus_mut())?;
-        }
-        let event_us = link.bus().now_us();
-        let stopped_at = cyc.safe_stop(link.bus_mut(), 2_000_000)?;
+        let assembly = Assembly {
+            model: &model,
+            controller: controller.as_mut(),
+            reference: &mut reference,
+            start,
+            approach,
+            end_ref,
+        };
+        let end = track(&mut drives, assembly, spec, dt, &mut p, hooks)?;
+        // 5. Safe stop.
+        let event_us = drives.parts().0.bus().now_us();
+        let stopped_at = drives.stop(STOP_TIMEOUT_US)?;
         // Emergencies that explain a halt arrive with or just after the drive state.
         while let Some(e) = cyc.next_event() {
-            if matches!(e, Event::Emergency { .. }) && noted.len() < MAX_EVENTS {
-                noted.push((event_us, e));
+            if matches!(e, Event::Emergency { .. }) {
+                p.events.note(event_us, e);
             }
         }
         let st = cyc.stats();
         total_stats.cycles += st.cycles;
         total_stats.deadline_misses += st.deadline_misses;
         total_stats.feedback_lost += st.feedback_lost;
-        match stop_cause {
-            Some(e) if unstable_at.is_none() && halted_by.is_none() => {
+        match end {
+            TrackEnd::Reassemble(e) => {
                 if reassemblies.len() >= spec.max_reassemblies {
                     return Err(RunError::TooManyReassemblies(reassemblies.len()));
                 }
                 reassemblies.push(Reassembly {
-                    t_ref,
+                    t_ref: p.t_ref,
                     t_bus: event_us as f64 * 1e-6,
                     cause: e.to_string(),
                     stop_periods: (stopped_at.saturating_sub(event_us)) as f64 / copt.period_us as f64,
@@ -506,52 +296,36 @@ pub fn run<B: CanBus>(link: &mut Link<B>, spec: &RunSpec, hooks: &mut Hooks<'_, 
                     downtime_s: 0.0,
                 });
                 reassembling_since = Some(event_us);
-                // Let the chain settle (a module being plugged boots), then forget all addresses:
-                // operational modules ignore discovery commands (`nmt::accepts`), so send them
-                // to pre-operational first.
-                link.bus_mut().wait_us(50_000);
-                cyc.nmt(link.bus_mut(), protocol::can::nmt::NmtCs::EnterPreOperational)?;
-                link.bus_mut().wait_us(5_000);
-                for _ in 0..2 {
-                    link.send(&protocol::can::Message::DiscoveryCommand(protocol::can::discovery::Command::Reset))?;
-                    link.bus_mut().wait_us(5_000);
-                }
-                link.flush()?;
-                continue;
+                reset_addresses(link, &mut cyc)?;
             }
-            _ => {
-                modules = d.modules.len();
-                dof = n;
-                break;
-            }
+            TrackEnd::Done | TrackEnd::Unstable | TrackEnd::Halted => break (d.modules.len(), n),
         }
-    }
-    let rms = |(s, c): (f64, u64)| if c > 0 { (s / c as f64).sqrt() } else { 0.0 };
-    let text = |(t_us, e): &(u64, Event)| format!("t = {:.3} s: {e}", *t_us as f64 * 1e-6);
-    let events: Vec<String> = noted.iter().map(text).collect();
-    let halted = halted_by.as_ref().map(text);
+    };
+    let (events, halted) = p.events.texts();
+    let m = &p.metrics;
     let task = spec.task.is_some();
+    let pbafc = spec.controller == ControllerKind::Pbafc;
     Ok(RunReport {
         modules,
         dof,
         controller: spec.controller.name(),
         rate_hz: spec.rate_hz,
-        duration_s: t_ref,
+        duration_s: p.t_ref,
         max_err_rad: m.max_err,
-        rms_err_rad: rms((m.sq, m.count)),
+        rms_err_rad: m.rms(),
         deadline_misses: total_stats.deadline_misses,
         bus_load: link.bus().stats().map(|s| s.load),
         frames_lost: total_stats.feedback_lost,
         ik_pos_err_m: task.then_some(m.ik_pos),
         ik_ori_err_rad: task.then_some(m.ik_ori),
         task_pos_err_m: task.then_some(m.task_pos),
-        err_first_third_rad: (spec.controller == ControllerKind::Pbafc).then(|| rms(m.thirds[0])),
-        err_last_third_rad: (spec.controller == ControllerKind::Pbafc).then(|| rms(m.thirds[2])),
-        unstable_at_s: unstable_at,
+        err_first_third_rad: pbafc.then(|| m.rms_third(0)),
+        err_last_third_rad: pbafc.then(|| m.rms_third(2)),
+        unstable_at_s: p.unstable_at,
         halted,
         saturated_cycles: m.saturated_cycles,
         compute_us_max: m.compute_max,
-        compute_us_mean: if m.compute_n > 0 { m.compute_sum / m.compute_n as f64 } else { 0.0 },
+        compute_us_mean: m.compute_mean(),
         reassemblies,
         events,
     })
@@ -567,6 +341,7 @@ mod tests {
     use super::*;
     use crate::coordinator::bus::emulate;
     use crate::model::catalog::load_assembly;
+    use std::time::Instant;
 
     #[test]
     fn pb_tracks_b1_on_lwa4p_over_the_emulated_fd_bus() {
@@ -588,6 +363,7 @@ mod task_tests {
     use crate::control::trajectory::TaskViaPoints;
     use crate::coordinator::bus::emulate;
     use crate::model::catalog::load_assembly;
+    use crate::model::kinematics::tool_frame;
     use nalgebra::Vector3;
 
     #[test]

@@ -1,0 +1,167 @@
+//! The cycles of one assembly (phase 4 of a run, with the approach move before it): SYNC, collect
+//! the feedback, the controller's step, the commands, telemetry and metrics, supervision, wait for
+//! the next period. Nothing here allocates, formats or blocks on anything but the bus.
+
+use super::approach::Approach;
+use super::metrics::{Events, Metrics};
+use super::reference::Reference;
+use super::stop::Enabled;
+use super::{Hooks, RunError, RunSpec};
+use crate::control::trajectory::Sample;
+use crate::control::JointController;
+use crate::coordinator::bus::CanBus;
+use crate::coordinator::cyclic::Event;
+use crate::model::kinematics::tool_frame;
+use crate::model::{Model, MAX_DOF};
+use crate::telemetry::{Sample as Telemetry, TaskSample};
+use std::time::Instant;
+
+/// Reference time tracked before an assembly's errors count, s.
+const SETTLE_S: f64 = 0.5;
+
+/// Why the cycles of an assembly ended.
+pub(super) enum TrackEnd {
+    /// The reference's end (× repeat) or the run's duration was reached.
+    Done,
+    /// ‖e‖ exceeded `unstable_rad` (the time is in [`Progress::unstable_at`]).
+    Unstable,
+    /// A drive left operation (the event is in [`Events::halted_by`]).
+    Halted,
+    /// A module was lost, appeared or rebooted: stop, rediscover and resume.
+    Reassemble(Event),
+}
+
+/// What carries over from one assembly to the next.
+pub(super) struct Progress {
+    /// Reference time tracked so far, s.
+    pub(super) t_ref: f64,
+    /// Cycles run so far (all assemblies, approach included).
+    pub(super) cycle: u64,
+    /// Reference time at which the run became unstable, s.
+    pub(super) unstable_at: Option<f64>,
+    pub(super) metrics: Metrics,
+    pub(super) events: Events,
+}
+
+/// What one assembly tracks.
+pub(super) struct Assembly<'a> {
+    pub(super) model: &'a Model,
+    pub(super) controller: &'a mut dyn JointController,
+    pub(super) reference: &'a mut Reference,
+    /// The reference at the start of tracking, held after the approach.
+    pub(super) start: Sample,
+    pub(super) approach: Option<Approach>,
+    /// Reference time at which the run ends, s.
+    pub(super) end_ref: f64,
+}
+
+/// Runs the cycles of one assembly until the run ends, becomes unstable, halts or re-assembles.
+pub(super) fn track<B: CanBus>(
+    drives: &mut Enabled<'_, B>,
+    a: Assembly<'_>,
+    spec: &RunSpec,
+    dt: f64,
+    p: &mut Progress,
+    hooks: &mut Hooks<'_, B>,
+) -> Result<TrackEnd, RunError> {
+    let model = a.model;
+    let n = model.dof();
+    let t_approach = a.approach.as_ref().map_or(0.0, |a| a.t_f);
+    let mut tau = [0.0; MAX_DOF];
+    let mut t_local = 0.0f64; // time since enabling
+    let t_ref_start = p.t_ref;
+    loop {
+        let (link, cyc) = drives.parts();
+        let bus = link.bus_mut();
+        cyc.sync(bus)?;
+        let complete = cyc.collect(bus)?;
+        let t0 = Instant::now();
+        let tracking = t_local >= t_approach;
+        let r = if tracking {
+            a.reference.at(p.t_ref, model, spec.repeat, dt, true)
+        } else {
+            (a.approach.as_ref().map(|ap| ap.sample(t_local)).unwrap_or(a.start), None)
+        };
+        let sat = a.controller.step(cyc.q(), cyc.qd(), &r.0, dt, &mut tau[..n]);
+        cyc.command(bus, &tau[..n])?;
+        p.metrics.compute(t0.elapsed().as_secs_f64() * 1e6);
+        // Telemetry and metrics.
+        let mut s = Telemetry::zero(n);
+        s.t = p.cycle as f64 * dt;
+        s.cycle = p.cycle;
+        s.q_d[..n].copy_from_slice(&r.0.q()[..n]);
+        s.qd_d[..n].copy_from_slice(&r.0.qd()[..n]);
+        s.qdd_d[..n].copy_from_slice(&r.0.qdd()[..n]);
+        s.q[..n].copy_from_slice(cyc.q());
+        s.qd[..n].copy_from_slice(cyc.qd());
+        s.tau[..n].copy_from_slice(&tau[..n]);
+        for j in 0..n {
+            s.e[j] = s.q_d[j] - s.q[j];
+        }
+        s.deadline_miss = !complete;
+        let err = s.err_norm();
+        let settled = tracking && p.t_ref - t_ref_start >= SETTLE_S;
+        if let Some((ik_p, ik_o, pos_d, quat_d)) = r.1 {
+            let fk = tool_frame(model, cyc.q());
+            let pos = fk.translation.vector;
+            let qv = fk.rotation.into_inner().coords;
+            let task_err =
+                ((pos.x - pos_d[0]).powi(2) + (pos.y - pos_d[1]).powi(2) + (pos.z - pos_d[2]).powi(2)).sqrt();
+            s.task = Some(TaskSample {
+                pos_d,
+                quat_d,
+                pos: [pos.x, pos.y, pos.z],
+                quat: [qv[3], qv[0], qv[1], qv[2]],
+                clik_pos_err: ik_p,
+                clik_ori_err: ik_o,
+            });
+            if settled {
+                p.metrics.task(ik_p, ik_o, task_err);
+            }
+        }
+        if settled {
+            p.metrics.settled(err, sat);
+        }
+        if tracking {
+            p.metrics.third(p.t_ref, a.end_ref, err);
+        }
+        if let Some(f) = hooks.telemetry.as_mut() {
+            f(&s);
+        }
+        p.cycle += 1;
+        t_local += dt;
+        if tracking {
+            p.t_ref += dt;
+        }
+        if let Some(pr) = hooks.progress {
+            pr.store((p.t_ref * 1000.0) as u64, std::sync::atomic::Ordering::Relaxed);
+        }
+        if tracking && err > spec.unstable_rad {
+            p.unstable_at = Some(p.t_ref);
+            return Ok(TrackEnd::Unstable);
+        }
+        if p.t_ref >= a.end_ref - 0.5 * dt {
+            return Ok(TrackEnd::Done);
+        }
+        // Supervision.
+        while let Some(e) = cyc.next_event() {
+            match e {
+                Event::Lost { .. } | Event::Appeared { .. } | Event::Rebooted { .. } => {
+                    return Ok(TrackEnd::Reassemble(e));
+                }
+                Event::DriveDisabled { .. } => {
+                    // One module stopped its drive (limit, watchdog, fault): the arm cannot be
+                    // controlled as modelled, so everything stops safely.
+                    p.events.halt(link.bus().now_us(), e);
+                    return Ok(TrackEnd::Halted);
+                }
+                Event::Emergency { .. } => p.events.note(link.bus().now_us(), e),
+            }
+        }
+        if let Some(f) = hooks.tick.as_mut() {
+            let now = link.bus().now_us() as f64 * 1e-6;
+            f(link.bus_mut(), now);
+        }
+        cyc.wait_next(link.bus_mut())?;
+    }
+}
