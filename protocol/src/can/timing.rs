@@ -261,51 +261,72 @@ pub fn cycle_budget(joints: usize, bus: Bus, load: f64) -> Result<CycleBudget, T
 mod tests {
     use super::*;
 
-    /// Direct transcription of Davis et al. (2007) eq. (1), kept apart from the implementation.
-    fn davis(g: u32, s: u32) -> u32 {
-        g + 8 * s + 13 + (g + 8 * s - 1) / 4
-    }
+    // Hand counts, ISO 11898-1:2015, worst-case stuffing as the module doc states: in a region of
+    // n dynamically stuffed bits at most ⌊(n − 1)/4⌋ stuff bits (the first after 5 equal bits, then
+    // one per 4 because each stuff bit starts the next run). Trailer, never stuffed: CRC delimiter
+    // 1 + ACK slot 1 + ACK delimiter 1 + EOF 7 + IFS 3 = 13 bits.
 
     #[test]
-    fn classic_frame_lengths_match_davis_2007() {
+    fn classic_frame_lengths_match_a_hand_count() {
+        // CBFF, 8 bytes: SOF 1 + ID 11 + RTR 1 + IDE 1 + r0 1 + DLC 4 + data 64 + CRC 15 = 98
+        // stuffed bits; stuff ⌊97/4⌋ = 24; + trailer 13 → 98 + 24 + 13 = 135.
         assert_eq!(classic_frame_bits(IdFormat::Base11, 8), Ok(135));
+        // CBFF, 0 bytes: 1 + 11 + 1 + 1 + 1 + 4 + 15 = 34 stuffed; stuff ⌊33/4⌋ = 8 → 34 + 8 + 13 = 55.
         assert_eq!(classic_frame_bits(IdFormat::Base11, 0), Ok(55));
+        // CBFF, 3 bytes: 34 + 24 = 58 stuffed; stuff ⌊57/4⌋ = 14 → 58 + 14 + 13 = 85.
+        assert_eq!(classic_frame_bits(IdFormat::Base11, 3), Ok(85));
+        // CEFF, 8 bytes: SOF 1 + base ID 11 + SRR 1 + IDE 1 + ID ext 18 + RTR 1 + r1 1 + r0 1 + DLC 4
+        // + data 64 + CRC 15 = 118 stuffed; stuff ⌊117/4⌋ = 29 → 118 + 29 + 13 = 160.
         assert_eq!(classic_frame_bits(IdFormat::Extended29, 8), Ok(160));
+        // CEFF, 0 bytes: 54 stuffed; stuff ⌊53/4⌋ = 13 → 54 + 13 + 13 = 80.
         assert_eq!(classic_frame_bits(IdFormat::Extended29, 0), Ok(80));
+        // Davis et al. simplify the worst case to 55 + 10 s (11-bit) and 80 + 10 s (29-bit).
         for s in 0..=8u32 {
             assert_eq!(classic_frame_bits(IdFormat::Base11, s as usize), Ok(55 + 10 * s));
             assert_eq!(classic_frame_bits(IdFormat::Extended29, s as usize), Ok(80 + 10 * s));
-            assert_eq!(classic_frame_bits(IdFormat::Base11, s as usize), Ok(davis(34, s)));
-            assert_eq!(classic_frame_bits(IdFormat::Extended29, s as usize), Ok(davis(54, s)));
         }
-        // Unstuffed 8-byte 11-bit frame: 111 bits (44 + 64 + 3 IFS).
+        // No stuff bits at all, CBFF 8 bytes: 98 + 13 = 111.
         assert_eq!(classic_frame_bits_unstuffed(IdFormat::Base11, 8), Ok(111));
+        // CEFF 0 bytes: 54 + 13 = 67.
+        assert_eq!(classic_frame_bits_unstuffed(IdFormat::Extended29, 0), Ok(67));
         assert_eq!(classic_frame_bits(IdFormat::Base11, 9), Err(TimingError::ClassicPayloadTooLong { len: 9 }));
     }
 
     #[test]
-    fn fd_field_counts_follow_iso_11898_1_2015() {
-        // 0-byte FBFF: arbitration 17 + 4 stuff + 13 trailer; data ESI+DLC 5, SC 4, CRC-17, 6 FSB,
-        // dynamic stuff ⌊21/4⌋ − 4 = 1.
-        assert_eq!(fd_frame_bits(IdFormat::Base11, 0, true), Ok(FdFrameBits { nominal: 34, data: 33 }));
-        // 8 bytes: stuffed region 17 + 69 = 86 → 21 stuff bits, 4 in arbitration.
-        assert_eq!(
-            fd_frame_bits(IdFormat::Base11, 8, true),
-            Ok(FdFrameBits { nominal: 34, data: 69 + 17 + 4 + 17 + 6 })
-        );
-        // 16 bytes still CRC-17, 20 bytes CRC-21 with 7 fixed stuff bits.
-        let b16 = fd_frame_bits(IdFormat::Base11, 16, true).unwrap();
-        let b20 = fd_frame_bits(IdFormat::Base11, 20, true).unwrap();
-        assert_eq!(b16.data, 133 + (17 + 133 - 1) / 4 - 4 + 4 + 17 + 6);
-        assert_eq!(b20.data, 165 + (17 + 165 - 1) / 4 - 4 + 4 + 21 + 7);
-        // 64 bytes: 517 stuffed data-phase bits.
-        let b64 = fd_frame_bits(IdFormat::Base11, 64, true).unwrap();
-        assert_eq!(b64, FdFrameBits { nominal: 34, data: 517 + (17 + 517 - 1) / 4 - 4 + 4 + 21 + 7 });
-        // 29-bit: 36 arbitration bits, ⌊35/4⌋ = 8 stuff bits.
-        assert_eq!(fd_frame_bits(IdFormat::Extended29, 0, true).unwrap().nominal, 36 + 8 + 13);
-        // Without BRS everything is at the nominal rate and the total is unchanged.
-        let nb = fd_frame_bits(IdFormat::Base11, 64, false).unwrap();
-        assert_eq!((nb.nominal, nb.data), (b64.total(), 0));
+    fn fd_frame_lengths_match_a_hand_count_per_iso_11898_1_2015() {
+        // FBFF arbitration phase: SOF 1 + ID 11 + RRS 1 + IDE 1 + FDF 1 + res 1 + BRS 1 = 17 stuffed
+        // bits, of which at most ⌊16/4⌋ = 4 stuff bits (after bits 5, 9, 13, 17), all charged at the
+        // nominal rate; with the trailer 13: nominal = 17 + 4 + 13 = 34 for every payload size.
+        // Data phase: ESI 1 + DLC 4 + data 8 s stuffed; stuff bits = ⌊(17 + 5 + 8 s − 1)/4⌋ − 4.
+        // CRC field with fixed stuff bits (FSB) before the stuff count and after every 4th bit:
+        //   s ≤ 16: stuff count 4 + CRC-17 17 + FSB 6 (before bits 1, 5, 9, 13, 17, 21 of 21) = 27,
+        //   s > 16: stuff count 4 + CRC-21 21 + FSB 7 (before bits 1, 5, ..., 25 of 25)     = 32.
+        let fd = |len| fd_frame_bits(IdFormat::Base11, len, true).unwrap();
+        // 0 B: data 5 stuffed; ⌊21/4⌋ − 4 = 1 stuff bit; 5 + 1 + 27 = 33.
+        assert_eq!(fd(0), FdFrameBits { nominal: 34, data: 33 });
+        // 8 B: data 5 + 64 = 69; ⌊85/4⌋ − 4 = 17; 69 + 17 + 27 = 113.
+        assert_eq!(fd(8), FdFrameBits { nominal: 34, data: 113 });
+        // 12 B: data 5 + 96 = 101; ⌊117/4⌋ − 4 = 25; 101 + 25 + 27 = 153.
+        assert_eq!(fd(12), FdFrameBits { nominal: 34, data: 153 });
+        // 16 B (last CRC-17 size): 5 + 128 = 133; ⌊149/4⌋ − 4 = 33; 133 + 33 + 27 = 193.
+        assert_eq!(fd(16), FdFrameBits { nominal: 34, data: 193 });
+        // 20 B (first CRC-21 size): 5 + 160 = 165; ⌊181/4⌋ − 4 = 41; 165 + 41 + 32 = 238.
+        assert_eq!(fd(20), FdFrameBits { nominal: 34, data: 238 });
+        // 64 B: 5 + 512 = 517; ⌊533/4⌋ − 4 = 129; 517 + 129 + 32 = 678.
+        assert_eq!(fd(64), FdFrameBits { nominal: 34, data: 678 });
+        // Without BRS every bit is at the nominal rate: 12 B 34 + 153 = 187, 64 B 34 + 678 = 712.
+        let nb = |len| fd_frame_bits(IdFormat::Base11, len, false).unwrap();
+        assert_eq!(nb(12), FdFrameBits { nominal: 187, data: 0 });
+        assert_eq!(nb(16), FdFrameBits { nominal: 227, data: 0 });
+        assert_eq!(nb(64), FdFrameBits { nominal: 712, data: 0 });
+        // At 1 / 5 Mbit/s: 12 B 34 × 1000 ns + 153 × 200 ns = 64 600 ns; 64 B 34 000 + 135 600 = 169 600 ns.
+        assert_eq!(fd(12).duration_ns(1_000_000, 5_000_000), 64_600.0);
+        assert_eq!(fd(64).duration_ns(1_000_000, 5_000_000), 169_600.0);
+        assert_eq!(nb(64).duration_ns(1_000_000, 5_000_000), 712_000.0);
+        // FEFF: SOF 1 + base ID 11 + SRR 1 + IDE 1 + ID ext 18 + RRS 1 + FDF 1 + res 1 + BRS 1 = 36,
+        // ⌊35/4⌋ = 8 stuff bits → nominal 36 + 8 + 13 = 57. 0 B: region 36 + 5 = 41 → ⌊40/4⌋ − 8 = 2,
+        // data 5 + 2 + 27 = 34.
+        assert_eq!(fd_frame_bits(IdFormat::Extended29, 0, true), Ok(FdFrameBits { nominal: 57, data: 34 }));
         assert_eq!(fd_frame_bits(IdFormat::Base11, 9, true), Err(TimingError::InvalidFdPayload { len: 9 }));
     }
 
@@ -352,6 +373,13 @@ mod tests {
     fn fd_budget_for_six_joints_meets_1500_hz_at_75_percent() {
         let b = cycle_budget(6, Bus::Fd { nominal: 1_000_000, data: 5_000_000 }, 0.75).unwrap();
         assert_eq!(b.frames_per_cycle, 1 + 1 + 6);
+        // Hand count (see `fd_frame_lengths_match_a_hand_count_per_iso_11898_1_2015`), nominal + data:
+        // SYNC 1 B 34 + 43 (5 + 8 stuffed, ⌊29/4⌋ − 4 = 3 stuff, 27 CRC field); command 12 B 34 + 153;
+        // 6 × feedback 8 B 34 + 113 → 8 × 34 = 272 nominal, 43 + 153 + 6 × 113 = 874 data bits;
+        // 272 µs + 874 × 0.2 µs = 446.8 µs, / 0.75 = 595.73 µs → 1678.6 Hz.
+        assert_eq!((b.bits_per_cycle, b.data_phase_bits), (272 + 874, 874));
+        assert!((b.bus_time_us - 446.8).abs() < 1e-9, "{}", b.bus_time_us);
+        assert!((b.max_rate_hz - 0.75e6 / 446.8).abs() < 1e-6, "{}", b.max_rate_hz);
         assert!(b.max_rate_hz >= 1500.0, "{}", b.max_rate_hz);
         // The per-frame nominal-rate overhead (8 frames × 34 bit at 1 Mbit/s) bounds the rate.
         assert!(b.max_rate_hz < 0.75e6 / (8.0 * 34.0));
@@ -378,12 +406,12 @@ mod tests {
         assert_eq!(b.bits_per_cycle, 65 + 2 * 135 + 8 * 135);
         let fd = cycle_budget(8, Bus::Fd { nominal: 1_000_000, data: 5_000_000 }, 1.0).unwrap();
         assert_eq!(fd.frames_per_cycle, 1 + 1 + 8);
-        let (sync, cmd, fb) = (
-            fd_frame_bits(IdFormat::Base11, 1, true).unwrap(),
-            fd_frame_bits(IdFormat::Base11, 16, true).unwrap(),
-            fd_frame_bits(IdFormat::Base11, 8, true).unwrap(),
-        );
-        assert_eq!(fd.bits_per_cycle, sync.total() + cmd.total() + 8 * fb.total());
+        // SYNC 1 B 77 bits + command 16 B (8 × 2 B) 34 + 193 = 227 + 8 × feedback 8 B 147 = 1480.
+        assert_eq!(fd.bits_per_cycle, 77 + 227 + 8 * 147);
+        assert_eq!(fd.data_phase_bits, 43 + 193 + 8 * 113);
+        // 9 joints need 18 B: padded to the 20-byte size, CRC-21: 34 + 238 = 272 bits.
+        let fd9 = cycle_budget(9, Bus::Fd { nominal: 1_000_000, data: 5_000_000 }, 1.0).unwrap();
+        assert_eq!(fd9.bits_per_cycle, 77 + 272 + 9 * 147);
     }
 
     #[test]
