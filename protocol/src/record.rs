@@ -234,23 +234,129 @@ mod tests {
         assert_eq!(encode(&r, &mut [0u8; 20]), Err(EncodeError::BufferTooSmall));
     }
 
+    /// A record that uses every variant and option: a joint unit with elasticity and bounds, a link
+    /// unit with bounds, an additional output connector.
+    fn rich_sample() -> ModuleRecord {
+        let mut r = sample();
+        if let Some(Unit::Joint { elastic, bounds, .. }) = r.units.first_mut() {
+            *elastic = Some(Elasticity { stiffness: 5000.0, link_damping: 2.0 });
+            *bounds = Some(JointBounds::default());
+        }
+        let mut lu = LinkUnit::<f32>::default();
+        lu.kinematics.a = 0.2;
+        lu.body.mass = 0.7;
+        let _ = r.units.push(Unit::Link { unit: lu, bounds: Some(RigidBodyBounds::default()) });
+        let _ = r.alt_outputs.push(LinkKinematics { a: 0.1, ..LinkKinematics::default() });
+        r
+    }
+
+    /// The payload of `r`'s encoding.
+    fn payload_of(r: &ModuleRecord) -> std::vec::Vec<u8> {
+        let mut buf = [0u8; MAX_RECORD_LEN];
+        let n = encode(r, &mut buf).unwrap();
+        buf[HEADER_LEN..n - CRC_LEN].to_vec()
+    }
+
+    /// `payload` in a valid envelope: version, its length, a matching CRC.
+    fn sealed(payload: &[u8]) -> std::vec::Vec<u8> {
+        let mut v = std::vec![RECORD_VERSION];
+        v.extend_from_slice(&(payload.len() as u16).to_le_bytes());
+        v.extend_from_slice(payload);
+        let crc = RECORD_CRC.checksum(&v);
+        v.extend_from_slice(&crc.to_le_bytes());
+        v
+    }
+
+    /// Decodes `payload` in a valid envelope. The envelope checks must not fire, so the result is a
+    /// record or a payload error; a record must re-encode to bytes that decode to the same encoding
+    /// (byte-wise: NaN payloads compare unequal as values). Returns the result and, for a record,
+    /// whether its re-encoding reproduced the input byte for byte.
+    fn decode_sealed(payload: &[u8]) -> (Result<ModuleRecord, DecodeError>, bool) {
+        let bytes = sealed(payload);
+        let got = decode(&bytes);
+        let mut same = false;
+        match &got {
+            Ok(r) => {
+                let mut buf = [0u8; MAX_RECORD_LEN];
+                let n = encode(r, &mut buf).expect("a decoded record re-encodes");
+                let again = decode(&buf[..n]).expect("a re-encoded record decodes");
+                let mut buf2 = [0u8; MAX_RECORD_LEN];
+                let n2 = encode(&again, &mut buf2).unwrap();
+                assert_eq!(buf[..n], buf2[..n2], "decode ∘ encode is not a fixed point");
+                same = buf[..n] == bytes[..];
+                // postcard accepts over-long varints (e.g. `C0 C4 00` for `C0 44`): the only way an
+                // accepted payload differs from its re-encoding, which is then shorter.
+                assert!(same || n < bytes.len(), "accepted bytes re-encode differently at the same length");
+            }
+            Err(DecodeError::Payload | DecodeError::TrailingBytes { .. }) => {}
+            Err(e) => panic!("valid envelope rejected with {e:?}"),
+        }
+        (got, same)
+    }
+
+    #[test]
+    fn every_single_byte_mutation_of_a_sealed_payload_decodes_or_fails_on_the_payload() {
+        // Exhaustive over positions, a few values per position that hit varint continuation bits,
+        // enum/option tags and string lengths.
+        let payload = payload_of(&rich_sample());
+        assert_eq!(decode_sealed(&payload), (Ok(rich_sample()), true));
+        let (mut ok, mut overlong, mut bad) = (0, 0, 0);
+        for p in 0..payload.len() {
+            for v in [0x00, 0x01, 0x02, 0x7F, 0x80, 0xFF, payload[p] ^ 0x01, payload[p] ^ 0x80] {
+                let mut m = payload.clone();
+                m[p] = v;
+                match decode_sealed(&m) {
+                    (Ok(_), true) => ok += 1,
+                    (Ok(_), false) => overlong += 1,
+                    (Err(_), _) => bad += 1,
+                }
+            }
+        }
+        // Both outcomes are reached: float bytes take any value, tags and lengths do not; a
+        // mutated varint end byte that becomes 0x00 is accepted as an over-long varint.
+        assert!(ok > payload.len() && bad >= 50 && overlong > 0, "ok {ok}, over-long {overlong}, rejected {bad}");
+    }
+
+    #[test]
+    fn truncated_or_extended_payloads_in_a_valid_envelope_are_payload_errors() {
+        let payload = payload_of(&rich_sample());
+        for cut in 0..payload.len() {
+            assert_eq!(decode_sealed(&payload[..cut]).0, Err(DecodeError::Payload), "cut at {cut}");
+        }
+        let mut longer = payload.clone();
+        longer.extend_from_slice(&[0xAA; 3]);
+        assert_eq!(decode_sealed(&longer).0, Err(DecodeError::TrailingBytes { unused: 3 }));
+    }
+
     proptest::proptest! {
         #[test]
-        fn decode_is_total_on_arbitrary_bytes(bytes in proptest::collection::vec(proptest::num::u8::ANY, 0..600)) {
-            let _ = decode(&bytes);
+        fn decode_is_total_on_sealed_arbitrary_payloads(
+            payload in proptest::collection::vec(proptest::num::u8::ANY, 0..600),
+        ) {
+            // Arbitrary bytes in a valid envelope reach the postcard decoder (raw random bytes would
+            // almost never pass the CRC and only test the envelope checks).
+            let _ = decode_sealed(&payload);
         }
 
         #[test]
-        fn decode_is_total_on_mutated_valid_records(pos in 0usize..200, val in proptest::num::u8::ANY) {
-            // Re-seal the CRC after mutating the payload so that the postcard decoder itself is fuzzed.
-            let r = sample();
-            let mut buf = [0u8; MAX_RECORD_LEN];
-            let n = encode(&r, &mut buf).unwrap();
-            let p = HEADER_LEN + pos % (n - HEADER_LEN - CRC_LEN);
-            buf[p] = val;
-            let crc = RECORD_CRC.checksum(&buf[..n - CRC_LEN]);
-            buf[n - CRC_LEN..n].copy_from_slice(&crc.to_le_bytes());
-            let _ = decode(&buf[..n]);
+        fn decode_is_total_on_mutated_valid_records(
+            edits in proptest::collection::vec((0usize..1000, 0u8..3, proptest::num::u8::ANY), 1..8),
+            rich in proptest::bool::ANY,
+        ) {
+            // Overwrite, insert or delete payload bytes of a valid record, then re-seal the envelope.
+            let mut payload = payload_of(&if rich { rich_sample() } else { sample() });
+            for (pos, op, val) in edits {
+                let p = pos % (payload.len() + 1);
+                match op {
+                    0 if p < payload.len() => payload[p] = val,
+                    1 => payload.insert(p, val),
+                    _ if p < payload.len() => {
+                        payload.remove(p);
+                    }
+                    _ => payload.push(val),
+                }
+            }
+            let _ = decode_sealed(&payload);
         }
     }
 }
