@@ -597,10 +597,15 @@ mod tests {
     #[test]
     fn lost_segments_are_resent_after_the_block_ack() {
         let rec = record_bytes();
-        // Drop the 3rd segment and the 2nd block's first: the acks stop short and the sender resends.
+        // Drop the 3rd segment and, of the resent block, the 2nd: the acks stop short and the sender
+        // resends from the first gap. Block 1 sends segments 1–8 (global 0–7), 3 is lost: ack 2, 6
+        // sends wasted. Block 2 resends segments 3–10 (global 8–15), 4 is lost: ack 1, 7 wasted.
+        // From segment 4 on everything arrives: N + 6 + 7 sends for the N segments.
+        let n = rec.len().div_ceil(7);
+        assert!(n >= 11, "the record spans the two dropped blocks");
         let (got, sent) = transfer(&rec, 8, &[2, 9]);
         assert_eq!(got, rec);
-        assert!(sent > rec.len().div_ceil(7));
+        assert_eq!(sent, n + 13);
     }
 
     #[test]
