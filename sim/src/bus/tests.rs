@@ -6,7 +6,7 @@ use super::*;
 use embedded_can::nb::Can;
 use protocol::can::cyclic::{self, AuxKind, ClassicCommand, DriveState, Feedback};
 use protocol::can::ids::{self, NodeId};
-use protocol::can::timing::{cycle_budget, fd_frame_bits, FD_PAYLOAD_SIZES};
+use protocol::can::timing::cycle_budget;
 use protocol::can::Message;
 use std::sync::{Arc, Mutex};
 
@@ -75,7 +75,9 @@ fn a_frame_on_the_wire_is_not_preempted_and_a_node_sends_its_own_mailboxes_by_pr
 
 #[test]
 fn measured_bus_time_per_frame_equals_the_timing_model() {
-    // Classic at 1 Mbit/s and 500 kbit/s: 55 + 10 s bit times (80 + 10 s extended).
+    // Classic at 1 Mbit/s and 500 kbit/s: 55 + 10 s bit times (80 + 10 s extended), Davis et al. 2007;
+    // by hand for 8 B, 11-bit: SOF 1 + ID 11 + RTR 1 + IDE 1 + r0 1 + DLC 4 + data 64 + CRC 15 = 98
+    // stuffed bits + ⌊97/4⌋ = 24 stuff + 13 trailer (CRC del, ACK, ACK del, EOF 7, IFS 3) = 135.
     for bitrate in [1_000_000u64, 500_000] {
         let bus = Bus::ideal(BusTiming::Classic { bitrate: bitrate as u32 });
         let mut rx = bus.endpoint();
@@ -92,24 +94,54 @@ fn measured_bus_time_per_frame_equals_the_timing_model() {
             }
         }
     }
-    // FD 1/5 Mbit/s, every payload size, with and without bit-rate switch.
+    // FD 1/5 Mbit/s (1000 ns nominal bit, 200 ns data bit), 11-bit id, worst-case stuffing, counted by
+    // hand from ISO 11898-1:2015 (full working in the FD hand-count test of protocol/src/can/timing.rs):
+    // nominal: SOF 1 + ID 11 + RRS 1 + IDE 1 + FDF 1 + res 1 + BRS 1 = 17, + 4 stuff, + CRC delimiter 1
+    // + ACK slot 1 + ACK delimiter 1 + EOF 7 + IFS 3 = 34 bits; data: ESI 1 + DLC 4 + 8 s, + stuff
+    // ⌊(17 + 5 + 8 s − 1)/4⌋ − 4, + stuff count 4 + CRC-17 17 + 6 fixed stuff bits = 27 (s ≤ 16) or
+    // + stuff count 4 + CRC-21 21 + 7 fixed stuff bits = 32 (s > 16).
+    //   0 B:  5 +   1 + 27 =  33 →  34 µs +  6.6 µs =  40 600 ns;  no BRS  67 bits =  67 000 ns
+    //   8 B:  69 + 17 + 27 = 113 →  34 µs + 22.6 µs =  56 600 ns;  no BRS 147 bits = 147 000 ns
+    //  12 B: 101 + 25 + 27 = 153 →  34 µs + 30.6 µs =  64 600 ns;  no BRS 187 bits = 187 000 ns
+    //  16 B: 133 + 33 + 27 = 193 →  34 µs + 38.6 µs =  72 600 ns;  no BRS 227 bits = 227 000 ns
+    //  20 B: 165 + 41 + 32 = 238 →  34 µs + 47.6 µs =  81 600 ns;  no BRS 272 bits = 272 000 ns
+    //  64 B: 517 + 129 + 32 = 678 → 34 µs + 135.6 µs = 169 600 ns;  no BRS 712 bits = 712 000 ns
+    let hand: [(usize, u64, u64); 6] = [
+        (0, 40_600, 67_000),
+        (8, 56_600, 147_000),
+        (12, 64_600, 187_000),
+        (16, 72_600, 227_000),
+        (20, 81_600, 272_000),
+        (64, 169_600, 712_000),
+    ];
     let bus = Bus::ideal(FD_1M_5M);
     let mut rx = bus.endpoint();
     let mut tx = bus.endpoint();
     let mut busy = 0;
-    for &s in FD_PAYLOAD_SIZES.iter() {
-        for brs in [true, false] {
+    for (s, with_brs, without_brs) in hand {
+        for (brs, ns) in [(true, with_brs), (false, without_brs)] {
             let start = bus.now_ns();
-            tx.transmit_fd(0x108, &vec![0x5A; s as usize], brs).unwrap();
+            tx.transmit_fd(0x108, &vec![0x5A; s], brs).unwrap();
             bus.run_until_idle();
             let f = rx.receive_fd().unwrap();
-            let model = fd_frame_bits(IdFormat::Base11, s as usize, brs).unwrap();
-            let ns = model.nominal as u64 * 1000 + model.data as u64 * 200;
             assert_eq!(f.timestamp_ns() - start, ns, "{s} bytes brs {brs}");
-            assert_eq!(f.data().len(), s as usize);
+            assert_eq!(f.data().len(), s);
             busy += ns;
         }
     }
+    // A 13-byte payload is padded to the 16-byte size and takes as long as a 16-byte frame.
+    let start = bus.now_ns();
+    tx.transmit_fd(0x108, &[0x5A; 13], true).unwrap();
+    bus.run_until_idle();
+    assert_eq!(rx.receive_fd().unwrap().timestamp_ns() - start, 72_600);
+    busy += 72_600;
+    // FEFF (29-bit id), 0 B with BRS: nominal SOF 1 + base ID 11 + SRR 1 + IDE 1 + ID ext 18 + RRS 1 + FDF 1
+    // + res 1 + BRS 1 = 36, + ⌊35/4⌋ = 8 stuff, + 13 = 57; data 5 + (⌊40/4⌋ − 8 = 2) + 27 = 34 → 57 000 + 6 800.
+    let start = bus.now_ns();
+    send(&mut tx, CanFrame::new_fd(raw_id(0x1234567, true).unwrap(), &[], true).unwrap());
+    bus.run_until_idle();
+    assert_eq!(rx.receive_fd().unwrap().timestamp_ns() - start, 63_800);
+    busy += 63_800;
     // Classic frames on an FD bus run at the nominal rate.
     let start = bus.now_ns();
     send(&mut tx, std_frame(0x080, &[1]));
