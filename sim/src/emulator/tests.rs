@@ -434,7 +434,11 @@ fn a_node_whose_commands_stop_quick_stops_within_its_watchdog_time_and_outputs_z
     for c in 0..20u8 {
         cycle(&mut emu, &mut host, c, [655, 328, -164]);
     }
-    assert!(emu.drive_torque().iter().all(|t| t.abs() > 0.9), "{:?}", emu.drive_torque());
+    // Q15 set-points of torque_max = 200 N·m: 655 → 3.998, 328 → 2.002, −164 → −1.001 N·m.
+    let want = [655.0, 328.0, -164.0].map(|sp: f64| sp / 32768.0 * 200.0);
+    for (t, w) in emu.drive_torque().iter().zip(want) {
+        assert!((t - w).abs() < 0.01, "{:?} vs {want:?}", emu.drive_torque());
+    }
     // The coordinator goes silent: no SYNC, no commands.
     let (_, limit_us) = emu.options.node.watchdog();
     let t0 = emu.now_us();
