@@ -225,9 +225,24 @@ proptest! {
     }
 
     #[test]
-    fn emit_never_panics_on_small_buffers(m in message(), cap in 0usize..=MAX_PAYLOAD) {
-        let mut buf = [0u8; MAX_PAYLOAD];
-        let _ = m.emit(&mut buf[..cap]);
+    fn emit_fails_cleanly_on_small_buffers_and_is_unchanged_on_large_ones(
+        m in message(), cap in 0usize..=MAX_PAYLOAD,
+    ) {
+        let mut full = [0u8; MAX_PAYLOAD];
+        let (id, len) = m.emit(&mut full).unwrap();
+        // Stale bytes in the buffer must not leak into the frame.
+        let mut buf = [0xA5u8; MAX_PAYLOAD];
+        match m.emit(&mut buf[..cap]) {
+            Ok((eid, elen)) => {
+                prop_assert!(cap >= len, "emitted {} bytes into {}", len, cap);
+                prop_assert_eq!((eid, elen), (id, len));
+                prop_assert_eq!(&buf[..len], &full[..len]);
+            }
+            Err(e) => {
+                prop_assert!(cap < len, "{:?} with room for {} of {} bytes", e, cap, len);
+                prop_assert_eq!(e, FrameError::BufferTooSmall);
+            }
+        }
     }
 
     #[test]
