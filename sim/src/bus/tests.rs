@@ -37,12 +37,18 @@ fn arbitration_sends_lowest_id_first_when_nodes_send_at_once() {
     let got = listener.drain();
     let order: Vec<String> = got.iter().map(candump::frame_text).collect();
     assert_eq!(order, ["080#80", "100#00", "04000005#", "181#81", "300#00", "700#00", "7E5#E5"]);
-    // Back to back: each frame ends exactly one frame time after the previous one.
+    // Back to back: each frame ends exactly one frame time after the previous one. 1-byte 11-bit
+    // frames 55 + 10 = 65 bit times, the 0-byte 29-bit frame 80 (see the timing test below), 1 µs each.
+    let ends: Vec<u64> = got.iter().map(|f| f.timestamp_ns()).collect();
     let mut t = 0;
-    for f in &got {
-        t += f.duration_ns(CLASSIC_1M).unwrap();
-        assert_eq!(f.timestamp_ns(), t);
-    }
+    let want: Vec<u64> = [65u64, 65, 80, 65, 65, 65, 65]
+        .iter()
+        .map(|d| {
+            t += d * 1000;
+            t
+        })
+        .collect();
+    assert_eq!(ends, want);
 }
 
 #[test]
@@ -189,7 +195,9 @@ fn cyclic_load(timing: BusTiming, joints: usize, period_us: u64, cycles: u64) ->
 
 #[test]
 fn bus_load_of_the_cyclic_pattern_equals_the_timing_model() {
-    // 6 joints at 1 kHz. CAN FD 1/5 Mbit/s: 446.8 µs per cycle → 44.68 % load.
+    // 6 joints at 1 kHz. CAN FD 1/5 Mbit/s: 446.8 µs per cycle → 44.68 % load. By hand (frame times as
+    // in the test above): SYNC 1 B 34 µs + 43 × 0.2 µs = 42.6, command 12 B 64.6, 6 × feedback 8 B 56.6.
+    // 42.6 + 64.6 + 339.6 = 446.8 µs.
     let budget = cycle_budget(6, FD_1M_5M, 1.0).unwrap();
     let (load, blocked) = cyclic_load(FD_1M_5M, 6, 1000, 200);
     assert_eq!(blocked, 0);
@@ -299,7 +307,8 @@ fn a_corrupted_frame_is_lost_for_every_receiver() {
     assert_eq!(seqs[0], seqs[1]);
     assert_eq!(seqs[0], seqs[2]);
     let crc = bus.stats().crc_errors;
-    assert!(crc > 400 && crc < 800, "{crc}");
+    // 2000 × 0.3 = 600 expected, σ = √(2000 · 0.3 · 0.7) ≈ 20.5: within 4σ.
+    assert!(crc.abs_diff(600) < 82, "{crc}");
     assert_eq!(seqs[0].len() as u64, n as u64 - crc);
     assert_eq!(bus.with_medium(|m| m.stats().corrupted), crc);
 }
