@@ -9,16 +9,14 @@ use firmware::QuickStop;
 /// command watchdog is `watchdog_cycles` periods, at most 10 ms), and a quick stop that engages the
 /// brakes (the safe reaction for an arm under gravity).
 pub fn control(rate_hz: f64, fd: bool) -> EmulatorOptions {
-    let mut o = EmulatorOptions::default();
-    o.timing = if fd {
+    let timing = if fd {
         BusTiming::Fd { nominal: 1_000_000, data: 5_000_000 }
     } else {
         BusTiming::Classic { bitrate: 1_000_000 }
     };
-    o.node.cycle_us = (1e6 / rate_hz.clamp(1.0, 10_000.0)).round() as u32;
-    o.node.quick_stop = QuickStop::Brake;
-    o.node.fd = fd;
-    o
+    let d = EmulatorOptions::default();
+    let cycle_us = (1e6 / rate_hz.clamp(1.0, 10_000.0)).round() as u32;
+    EmulatorOptions { timing, node: firmware::Config { cycle_us, quick_stop: QuickStop::Brake, fd, ..d.node }, ..d }
 }
 
 /// The nodes' command watchdog for these options: `(cycles, µs)`.

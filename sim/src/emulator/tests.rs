@@ -545,12 +545,15 @@ fn plant_bits<M: Medium + 'static>(emu: &Emulator<M>) -> Vec<u64> {
         .collect()
 }
 
+/// (wire text, host log, plant states, polls) of [`scripted_run`].
+type ScriptedRun = (String, Vec<(u64, Message)>, Vec<Vec<u64>>, u64);
+
 /// Everything observable of one scripted run: the wire (candump text with timestamps), what the
 /// host received (with timestamps), the plant state and drive torques every 500 µs, the number of
 /// polls handed out. Discovery, record upload, enable, torque cycles, a silent bus (watchdog,
 /// damping fault reaction), fault reset and re-enable, NMT stop (quick stop ending at standstill),
 /// heartbeats, unplugging and plugging; encoder noise on.
-fn scripted_run(poll_every_substep: bool) -> (String, Vec<(u64, Message)>, Vec<Vec<u64>>, u64) {
+fn scripted_run(poll_every_substep: bool) -> ScriptedRun {
     let out = SharedBuf::default();
     let medium = crate::bus::candump::Capture::new(Ideal, out.clone());
     let node = Config { quick_stop: firmware::QuickStop::Damping, damping: 3.0, heartbeat_ms: 40, ..Config::default() };
