@@ -1,0 +1,216 @@
+//! The TOML shapes of catalog and assembly files, as serde reads them (before any checking).
+
+use super::angle::*;
+use super::*;
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct CatalogToml {
+    pub(super) name: String,
+    #[serde(default)]
+    pub(super) description: String,
+    #[serde(default)]
+    pub(super) modules: Vec<ModuleToml>,
+    #[serde(default)]
+    pub(super) assemblies: Vec<AssemblyToml>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct ModuleToml {
+    pub(super) type_id: u16,
+    pub(super) name: String,
+    #[serde(default)]
+    pub(super) revision: u16,
+    #[serde(default)]
+    pub(super) description: String,
+    pub(super) units: Vec<UnitToml>,
+    #[serde(default)]
+    pub(super) alt_outputs: Vec<LinkKinToml>,
+}
+
+#[derive(Deserialize)]
+#[serde(tag = "kind", rename_all = "lowercase")]
+pub(super) enum UnitToml {
+    Joint(JointToml),
+    Link(LinkToml),
+}
+
+#[derive(Clone, Copy, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub(super) enum JointTypeToml {
+    Revolute,
+    Prismatic,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct JointToml {
+    pub(super) joint_type: JointTypeToml,
+    #[serde(default)]
+    pub(super) proximal: PartToml,
+    #[serde(default)]
+    pub(super) delta_j: Angle,
+    #[serde(default)]
+    pub(super) distal: PartToml,
+    #[serde(default)]
+    pub(super) proximal_body: BodyToml,
+    #[serde(default)]
+    pub(super) distal_body: BodyToml,
+    pub(super) drive: DriveToml,
+    pub(super) limits: LimitsToml,
+    pub(super) elastic: Option<ElasticToml>,
+    pub(super) bounds: Option<JointBoundsToml>,
+}
+
+#[derive(Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct PartToml {
+    #[serde(default)]
+    pub(super) a: f64,
+    #[serde(default)]
+    pub(super) alpha: Angle,
+    #[serde(default)]
+    pub(super) p: f64,
+    #[serde(default)]
+    pub(super) n: f64,
+    #[serde(default)]
+    pub(super) delta: Angle,
+}
+
+#[derive(Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct LinkKinToml {
+    #[serde(default)]
+    pub(super) a: f64,
+    #[serde(default)]
+    pub(super) alpha: Angle,
+    #[serde(default)]
+    pub(super) p: f64,
+    #[serde(default)]
+    pub(super) n: f64,
+    #[serde(default)]
+    pub(super) delta_in: Angle,
+    #[serde(default)]
+    pub(super) delta_out: Angle,
+}
+
+#[derive(Clone, Copy, Default, PartialEq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub(super) enum About {
+    #[default]
+    Origin,
+    Com,
+}
+
+#[derive(Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct BodyToml {
+    #[serde(default)]
+    pub(super) mass: f64,
+    #[serde(default)]
+    pub(super) com: [f64; 3],
+    #[serde(default)]
+    pub(super) inertia: [[f64; 3]; 3],
+    #[serde(default)]
+    pub(super) about: About,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct DriveToml {
+    pub(super) gear_ratio: f64,
+    pub(super) torque_constant: f64,
+    #[serde(default)]
+    pub(super) rotor_inertia: f64,
+    #[serde(default)]
+    pub(super) viscous: f64,
+    #[serde(default)]
+    pub(super) coulomb: f64,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct LimitsToml {
+    pub(super) position_min: Angle,
+    pub(super) position_max: Angle,
+    pub(super) velocity_max: f64,
+    pub(super) torque_max: f64,
+    pub(super) current_max: f64,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct ElasticToml {
+    pub(super) stiffness: f64,
+    #[serde(default)]
+    pub(super) link_damping: f64,
+}
+
+#[derive(Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct BodyBoundsToml {
+    pub(super) mass: Option<[f64; 2]>,
+    pub(super) com: Option<[[f64; 2]; 3]>,
+    pub(super) inertia: Option<[[[f64; 2]; 3]; 3]>,
+    #[serde(default)]
+    pub(super) about: About,
+}
+
+#[derive(Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct DriveBoundsToml {
+    pub(super) viscous: Option<[f64; 2]>,
+    pub(super) coulomb: Option<[f64; 2]>,
+    pub(super) rotor_inertia: Option<[f64; 2]>,
+}
+
+#[derive(Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct JointBoundsToml {
+    #[serde(default)]
+    pub(super) proximal_body: BodyBoundsToml,
+    #[serde(default)]
+    pub(super) distal_body: BodyBoundsToml,
+    #[serde(default)]
+    pub(super) drive: DriveBoundsToml,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct LinkToml {
+    #[serde(default)]
+    pub(super) kinematics: LinkKinToml,
+    #[serde(default)]
+    pub(super) body: BodyToml,
+    pub(super) bounds: Option<BodyBoundsToml>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct AssemblyToml {
+    pub(super) name: String,
+    #[serde(default)]
+    pub(super) description: String,
+    pub(super) modules: Vec<EntryToml>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct EntryToml {
+    #[serde(rename = "type")]
+    pub(super) module_type: String,
+    pub(super) serial: u32,
+    #[serde(default)]
+    pub(super) connector: usize,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct AssemblyFileToml {
+    pub(super) name: Option<String>,
+    pub(super) catalog: String,
+    #[serde(default)]
+    pub(super) description: String,
+    pub(super) modules: Vec<EntryToml>,
+}
