@@ -14,29 +14,10 @@ use modrob::model::synthesis::synthesize;
 use modrob::model::{Model, MAX_DOF};
 use sim::plant::{Plant, PlantOptions};
 
-/// Counts heap allocations per thread, to check that controller steps allocate nothing.
-struct CountingAlloc;
-
-thread_local! {
-    static ALLOCATIONS: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
-}
-
-unsafe impl std::alloc::GlobalAlloc for CountingAlloc {
-    unsafe fn alloc(&self, layout: std::alloc::Layout) -> *mut u8 {
-        let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
-        unsafe { std::alloc::System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: std::alloc::Layout) {
-        unsafe { std::alloc::System.dealloc(ptr, layout) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: CountingAlloc = CountingAlloc;
-
-fn allocations() -> usize {
-    ALLOCATIONS.with(|c| c.get())
-}
+// The host's counting allocator, one copy for every no-allocation test.
+#[path = "../../host/tests/support/counting_alloc.rs"]
+mod counting_alloc;
+use counting_alloc::allocations;
 
 const DT_CONTROL: f64 = 1e-3;
 const PLANT_SUBSTEPS: usize = 10;
@@ -98,11 +79,12 @@ fn run(plant: &mut Plant, c: &mut dyn JointController, repeats: usize) -> Run {
             sq_last += e2;
             n_last += 1;
         }
-        let before = allocations();
-        if c.step(q, qd, &s, DT_CONTROL, &mut tau) > 0 {
+        let mut saturated = 0;
+        let allocated = allocations(|| saturated = c.step(q, qd, &s, DT_CONTROL, &mut tau));
+        assert_eq!(allocated, 0, "a controller step allocated");
+        if saturated > 0 {
             saturated_cycles += 1;
         }
-        assert_eq!(allocations(), before, "a controller step allocated");
         for _ in 0..PLANT_SUBSTEPS {
             plant.step(&tau[..n], DT_CONTROL / PLANT_SUBSTEPS as f64);
         }
@@ -113,9 +95,11 @@ fn run(plant: &mut Plant, c: &mut dyn JointController, repeats: usize) -> Run {
 
 #[test]
 fn model_based_controllers_track_b1_within_2e_3_rad() {
-    let before = allocations();
-    let probe = std::hint::black_box(vec![1u8; 8]);
-    assert!(allocations() > before && probe.len() == 8, "the allocation counter counts");
+    let mut probe = Vec::new();
+    assert!(
+        allocations(|| probe = std::hint::black_box(vec![1u8; 8])) > 0 && probe.len() == 8,
+        "the allocation counter counts"
+    );
     for name in ["lwa4p", "kit/VI"] {
         let (model, mut plant) = setup(name);
         let n = model.dof();

@@ -2,7 +2,9 @@
 //! the RMS difference between the applied torques and those the model predicts from the measured
 //! motion.
 use super::CmdResult;
-use crate::coordinator::bus::{emulate, BusSpec, SocketBus};
+#[cfg(feature = "emulator")]
+use crate::coordinator::bus::emulate;
+use crate::coordinator::bus::{BusSpec, SocketBus};
 use crate::coordinator::discovery::{discover, Options};
 use crate::coordinator::link::Link;
 use crate::identify::{check_model, ModelCheck};
@@ -72,6 +74,9 @@ fn model_of(args: &CheckModelArgs) -> Result<Model, Box<dyn std::error::Error>> 
     }
     let opt = Options::default();
     let d = match args.bus.as_ref().ok_or("give --assembly or --bus")? {
+        #[cfg(not(feature = "emulator"))]
+        BusSpec::Sim(_) => return Err(crate::coordinator::bus::no_emulator(args.bus.as_ref().unwrap()).into()),
+        #[cfg(feature = "emulator")]
         BusSpec::Sim(a) => {
             let loaded = catalog::load_assembly(a, None)?;
             let opt = Options { expected: Some(loaded.modules.len()), ..opt };

@@ -2,11 +2,15 @@
 //! record, synthesize the model and print what was found.
 use super::model_cmd::{model_json, model_table};
 use super::CmdResult;
-use crate::coordinator::bus::{emulate, BusSpec, CanBus, SocketBus};
+#[cfg(feature = "emulator")]
+use crate::coordinator::bus::emulate;
+use crate::coordinator::bus::{BusSpec, CanBus, SocketBus};
 use crate::coordinator::discovery::{discover, Discovery, Options};
 use crate::coordinator::link::Link;
+#[cfg(feature = "emulator")]
 use crate::model::catalog;
 use serde_json::json;
+#[cfg(feature = "emulator")]
 use sim::emulator::EmulatorOptions;
 use std::process::ExitCode;
 
@@ -94,8 +98,12 @@ fn run_on<B: CanBus>(bus: B, name: &str, spec: &BusSpec, opt: &Options, as_json:
 }
 
 pub fn run(args: &DiscoverArgs) -> CmdResult {
+    #[cfg_attr(not(feature = "emulator"), allow(unused_mut))]
     let mut opt = Options { expected: args.expect, timeout_us: args.timeout_ms.max(1) * 1000, ..Options::default() };
     match &args.bus {
+        #[cfg(not(feature = "emulator"))]
+        BusSpec::Sim(_) => Err(crate::coordinator::bus::no_emulator(&args.bus).into()),
+        #[cfg(feature = "emulator")]
         BusSpec::Sim(assembly) => {
             let loaded = catalog::load_assembly(assembly, None)?;
             opt.expected = opt.expected.or(Some(loaded.modules.len()));
@@ -108,7 +116,7 @@ pub fn run(args: &DiscoverArgs) -> CmdResult {
     }
 }
 
-#[cfg(test)]
+#[cfg(all(test, feature = "emulator"))]
 mod tests {
     use super::*;
 

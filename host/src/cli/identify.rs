@@ -3,12 +3,15 @@
 //! through service mode.
 use super::CmdResult;
 use crate::control::factory::ControllerKind;
-use crate::coordinator::bus::{emulate, BusSpec, CanBus, SocketBus};
+#[cfg(feature = "emulator")]
+use crate::coordinator::bus::emulate;
+use crate::coordinator::bus::{BusSpec, CanBus, SocketBus};
 use crate::coordinator::discovery::Options;
 use crate::coordinator::link::Link;
 use crate::identify::{
     run_identification, write_identified, BusIdentification, BusIdentifyError, BusOptions, IdentifyError,
 };
+#[cfg(feature = "emulator")]
 use crate::model::catalog;
 use std::process::ExitCode;
 
@@ -124,8 +127,12 @@ pub fn run(args: &IdentifyArgs) -> CmdResult {
     if !(args.duration.is_finite() && args.duration > 0.0) {
         return Err(format!("--duration {}: must be a positive number of seconds", args.duration).into());
     }
+    #[cfg_attr(not(feature = "emulator"), allow(unused_mut))]
     let mut opt = Options { expected: args.expect, ..Options::default() };
     match &args.bus {
+        #[cfg(not(feature = "emulator"))]
+        BusSpec::Sim(_) => Err(crate::coordinator::bus::no_emulator(&args.bus).into()),
+        #[cfg(feature = "emulator")]
         BusSpec::Sim(assembly) => {
             let loaded = catalog::load_assembly(assembly, None)?;
             opt.expected = opt.expected.or(Some(loaded.modules.len()));

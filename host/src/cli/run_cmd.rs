@@ -6,17 +6,26 @@ use crate::control::gains::Gains;
 use crate::control::trajectory::spec::{TaskSpec, TrajectorySpec};
 use crate::control::trajectory::{Blend, ViaPoints};
 use crate::control::FrictionGuess;
-use crate::coordinator::bus::{BusSpec, CanBus, EmuBus, SocketBus};
+#[cfg(feature = "emulator")]
+use crate::coordinator::bus::EmuBus;
+use crate::coordinator::bus::{BusSpec, CanBus, SocketBus};
 use crate::coordinator::discovery::Options as DiscoverOptions;
 use crate::coordinator::link::Link;
+#[cfg(feature = "emulator")]
 use crate::coordinator::reassemble::Script;
 use crate::coordinator::run::{run, Hooks, RunReport, RunSpec, TickHook};
+#[cfg(feature = "emulator")]
 use crate::model::catalog;
 use crate::telemetry::{Recorder, Sample};
+#[cfg(feature = "emulator")]
 use sim::bus::candump::Capture;
+#[cfg(feature = "emulator")]
 use sim::bus::fault::{FaultInjector, Faults};
+#[cfg(feature = "emulator")]
 use sim::bus::{Ideal, Medium};
+#[cfg(feature = "emulator")]
 use sim::emulator::Emulator;
+#[cfg(feature = "emulator")]
 use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -303,6 +312,7 @@ fn drive<B: CanBus>(
     })
 }
 
+#[cfg(feature = "emulator")]
 fn on_emulator<M: Medium + 'static>(
     asm: &[(protocol::ModuleData<f64>, usize, u32)],
     options: sim::emulator::EmulatorOptions,
@@ -333,6 +343,9 @@ fn on_emulator<M: Medium + 'static>(
 pub fn execute(args: &RunArgs) -> Result<Finished, Box<dyn std::error::Error>> {
     let spec = args.spec()?;
     match &args.bus {
+        #[cfg(not(feature = "emulator"))]
+        BusSpec::Sim(_) => Err(crate::coordinator::bus::no_emulator(&args.bus).into()),
+        #[cfg(feature = "emulator")]
         BusSpec::Sim(name) => {
             let loaded = catalog::load_assembly(name, None)?;
             let asm: Vec<_> = loaded

@@ -19,6 +19,7 @@ pub mod bus;
 pub mod cyclic;
 pub mod discovery;
 pub mod link;
+#[cfg(feature = "emulator")]
 pub mod reassemble;
 pub mod records;
 pub mod run;

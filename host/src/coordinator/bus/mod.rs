@@ -1,13 +1,18 @@
-//! Bus back-ends of the coordinator behind one trait, [`CanBus`]: the in-process emulator
-//! ([`EmuBus`], virtual clock) and SocketCAN ([`SocketBus`], wall clock; classic and FD through
-//! the `embedded_can` non-blocking traits, so it is unit-tested with a fake socket).
+//! Bus back-ends of the coordinator behind one trait, [`CanBus`]: SocketCAN ([`SocketBus`], wall
+//! clock; classic and FD through the `embedded_can` non-blocking traits, so it is unit-tested with
+//! a fake socket) and, with the default `emulator` feature, the in-process emulator ([`EmuBus`],
+//! virtual clock). A build without that feature links neither the emulator nor the firmware and
+//! refuses `sim:` buses with [`no_emulator`].
 //!
 //! [`BusSpec`] parses the `--bus` argument: `sim:ASSEMBLY` or `socketcan:IFACE`.
 
-use embedded_can::{Frame as _, Id, StandardId};
-use sim::bus::{Endpoint, Ideal, Medium};
-use sim::emulator::{Emulator, EmulatorOptions};
-use std::time::{Duration, Instant};
+#[cfg(feature = "emulator")]
+mod emulated;
+mod socket;
+
+#[cfg(feature = "emulator")]
+pub use emulated::{emulate, sim_serial, EmuBus, EMU_TX_QUEUE};
+pub use socket::{AnyFrame, SocketBus};
 
 /// A frame as the coordinator sees it: 11-bit identifier, payload (up to 64 bytes, stored inline
 /// so that the cyclic path never allocates), FD or classic, and the receive timestamp (µs of the
@@ -96,273 +101,6 @@ impl<B: CanBus + ?Sized> CanBus for Box<B> {
 }
 
 // ---------------------------------------------------------------------------------------------
-// Frames through embedded_can
-// ---------------------------------------------------------------------------------------------
-
-/// A frame type of an `embedded_can` back-end that can also be FD.
-pub trait AnyFrame: embedded_can::Frame {
-    /// A data frame with an 11-bit identifier: FD (with bit-rate switch) if `fd`, else classic.
-    fn build(id: StandardId, data: &[u8], fd: bool) -> Option<Self>;
-    fn is_fd(&self) -> bool;
-    /// An error frame (skipped on receive).
-    fn is_error(&self) -> bool {
-        false
-    }
-}
-
-impl AnyFrame for socketcan::CanAnyFrame {
-    fn build(id: StandardId, data: &[u8], fd: bool) -> Option<Self> {
-        if fd {
-            socketcan::CanFdFrame::with_flags(id, data, socketcan::frame::FdFlags::BRS).map(socketcan::CanAnyFrame::Fd)
-        } else if data.len() <= 8 {
-            socketcan::CanDataFrame::new(id, data).map(socketcan::CanAnyFrame::Normal)
-        } else {
-            None
-        }
-    }
-    fn is_fd(&self) -> bool {
-        matches!(self, socketcan::CanAnyFrame::Fd(_))
-    }
-    fn is_error(&self) -> bool {
-        matches!(self, socketcan::CanAnyFrame::Error(_))
-    }
-}
-
-impl AnyFrame for socketcan::CanFrame {
-    fn build(id: StandardId, data: &[u8], fd: bool) -> Option<Self> {
-        if fd {
-            None
-        } else {
-            socketcan::CanDataFrame::new(id, data).map(socketcan::CanFrame::Data)
-        }
-    }
-    fn is_fd(&self) -> bool {
-        false
-    }
-    fn is_error(&self) -> bool {
-        matches!(self, socketcan::CanFrame::Error(_))
-    }
-}
-
-fn to_frame<F: AnyFrame>(f: &F, t_us: u64) -> Option<Frame> {
-    match f.id() {
-        Id::Standard(s) if !f.is_remote_frame() && !f.is_error() => {
-            heapless::Vec::from_slice(f.data()).ok().map(|data| Frame { id: s.as_raw(), data, fd: f.is_fd(), t_us })
-        }
-        _ => None,
-    }
-}
-
-fn from_frame<F: AnyFrame>(f: &Frame) -> Result<F, BusError> {
-    let bad = |what| BusError::BadFrame { id: f.id, len: f.data.len(), what };
-    let id = StandardId::new(f.id).ok_or(bad("identifier above 0x7FF"))?;
-    F::build(id, &f.data, f.fd).ok_or(bad(if f.fd {
-        "FD payload above 64 bytes or FD unsupported"
-    } else {
-        "classic payload above 8 bytes"
-    }))
-}
-
-// ---------------------------------------------------------------------------------------------
-// SocketCAN
-// ---------------------------------------------------------------------------------------------
-
-/// SocketCAN (or any `embedded_can::nb::Can` socket with FD-capable frames); wall clock, the
-/// timestamp of a received frame is when [`CanBus::recv`] read it.
-pub struct SocketBus<S> {
-    socket: S,
-    start: Instant,
-}
-
-impl<S> SocketBus<S> {
-    pub fn new(socket: S) -> Self {
-        SocketBus { socket, start: Instant::now() }
-    }
-    pub fn socket_mut(&mut self) -> &mut S {
-        &mut self.socket
-    }
-}
-
-impl SocketBus<socketcan::CanFdSocket> {
-    /// Opens `iface` (classic and FD frames), non-blocking.
-    pub fn open(iface: &str) -> Result<Self, BusError> {
-        use socketcan::Socket;
-        let s = socketcan::CanFdSocket::open(iface).map_err(|e| BusError::Io(format!("socketcan {iface}: {e}")))?;
-        s.set_nonblocking(true).map_err(|e| BusError::Io(format!("socketcan {iface}: {e}")))?;
-        Ok(SocketBus::new(s))
-    }
-}
-
-impl<S> CanBus for SocketBus<S>
-where
-    S: embedded_can::nb::Can,
-    S::Frame: AnyFrame,
-    S::Error: core::fmt::Debug,
-{
-    fn send(&mut self, frame: &Frame) -> Result<(), BusError> {
-        let f: S::Frame = from_frame(frame)?;
-        match self.socket.transmit(&f) {
-            Ok(_) => Ok(()),
-            Err(nb::Error::WouldBlock) => Err(BusError::Full),
-            Err(nb::Error::Other(e)) => Err(BusError::Io(format!("{e:?}"))),
-        }
-    }
-    fn recv(&mut self) -> Result<Option<Frame>, BusError> {
-        loop {
-            match self.socket.receive() {
-                Ok(f) => {
-                    if let Some(f) = to_frame(&f, self.now_us()) {
-                        return Ok(Some(f));
-                    }
-                }
-                Err(nb::Error::WouldBlock) => return Ok(None),
-                Err(nb::Error::Other(e)) => return Err(BusError::Io(format!("{e:?}"))),
-            }
-        }
-    }
-    fn wait_us(&mut self, dt_us: u64) {
-        std::thread::sleep(Duration::from_micros(dt_us));
-    }
-    fn now_us(&self) -> u64 {
-        self.start.elapsed().as_micros() as u64
-    }
-}
-
-// ---------------------------------------------------------------------------------------------
-// Emulator
-// ---------------------------------------------------------------------------------------------
-
-impl AnyFrame for sim::bus::CanFrame {
-    fn build(id: StandardId, data: &[u8], fd: bool) -> Option<Self> {
-        sim::bus::CanFrame::standard(id.as_raw(), data, fd)
-    }
-    fn is_fd(&self) -> bool {
-        sim::bus::CanFrame::is_fd(self)
-    }
-}
-
-/// The in-process emulator with a host endpoint on its bus; virtual clock (frame timestamps are
-/// the end of frame on the virtual bus).
-///
-/// Like a SocketCAN interface's transmit queue in front of the controller's mailboxes, frames
-/// sent while the host endpoint's [`sim::bus::TX_MAILBOXES`] mailboxes are busy wait in a software
-/// queue of [`EMU_TX_QUEUE`] frames (allocated once), moved on to the mailboxes in order as they free
-/// up; a full queue is [`BusError::Full`].
-pub struct EmuBus<M: Medium + 'static = Ideal> {
-    emu: Emulator<M>,
-    ep: Endpoint<M>,
-    queue: std::collections::VecDeque<sim::bus::CanFrame>,
-}
-
-/// Length of [`EmuBus`]'s software transmit queue, frames.
-pub const EMU_TX_QUEUE: usize = 64;
-
-impl<M: Medium + 'static> EmuBus<M> {
-    pub fn new(emu: Emulator<M>) -> Self {
-        let ep = emu.bus().endpoint();
-        EmuBus { emu, ep, queue: std::collections::VecDeque::with_capacity(EMU_TX_QUEUE) }
-    }
-
-    /// Moves queued frames into free mailboxes, oldest first.
-    fn pump(&mut self) -> Result<(), BusError> {
-        use embedded_can::nb::Can;
-        while let Some(f) = self.queue.front() {
-            match self.ep.transmit(f) {
-                Ok(displaced) => {
-                    self.queue.pop_front();
-                    if let Some(d) = displaced {
-                        // A lower-priority frame gave its mailbox up: it goes out next.
-                        self.queue.push_front(d);
-                        return Ok(());
-                    }
-                }
-                Err(nb::Error::WouldBlock) => return Ok(()),
-                Err(nb::Error::Other(e)) => {
-                    self.queue.pop_front();
-                    return Err(BusError::Io(format!("{e:?}")));
-                }
-            }
-        }
-        Ok(())
-    }
-    pub fn emulator(&self) -> &Emulator<M> {
-        &self.emu
-    }
-    pub fn emulator_mut(&mut self) -> &mut Emulator<M> {
-        &mut self.emu
-    }
-}
-
-impl<M: Medium + 'static> CanBus for EmuBus<M> {
-    fn send(&mut self, frame: &Frame) -> Result<(), BusError> {
-        let f: sim::bus::CanFrame = from_frame(frame)?;
-        if self.queue.len() >= EMU_TX_QUEUE {
-            return Err(BusError::Full);
-        }
-        self.queue.push_back(f);
-        self.pump()
-    }
-    fn recv(&mut self) -> Result<Option<Frame>, BusError> {
-        use embedded_can::nb::Can;
-        loop {
-            match self.ep.receive() {
-                Ok(f) => {
-                    if let Some(g) = to_frame(&f, f.timestamp_us()) {
-                        return Ok(Some(g));
-                    }
-                }
-                Err(nb::Error::WouldBlock) => return Ok(None),
-                Err(nb::Error::Other(e)) => return Err(BusError::Io(format!("{e:?}"))),
-            }
-        }
-    }
-    fn wait_us(&mut self, dt_us: u64) {
-        if self.queue.is_empty() {
-            self.emu.advance(dt_us);
-            return;
-        }
-        // Step finely while frames wait, so they reach the mailboxes as soon as one frees up.
-        let end = self.emu.now_us() + dt_us;
-        while self.emu.now_us() < end {
-            self.emu.advance((end - self.emu.now_us()).min(100));
-            let _ = self.pump();
-            if self.queue.is_empty() {
-                self.emu.advance(end.saturating_sub(self.emu.now_us()));
-            }
-        }
-    }
-    fn now_us(&self) -> u64 {
-        self.emu.now_us()
-    }
-    fn stats(&self) -> Option<BusCounters> {
-        let s = self.emu.bus().stats();
-        Some(BusCounters { load: s.load(), frames: s.frames, lost: s.dropped + s.crc_errors })
-    }
-    fn reset_stats(&mut self) {
-        self.emu.bus().reset_stats();
-    }
-}
-
-/// Serial number the emulator gives module `k` of an assembly (`sim:` buses): the serial in its
-/// data if set, else `0x4D52_0000 + k + 1`.
-pub fn sim_serial(m: &crate::model::ModuleInstance, k: usize) -> u32 {
-    match m.data.identity.serial {
-        0 => 0x4D52_0000 + k as u32 + 1,
-        s => s,
-    }
-}
-
-/// Builds the emulator of `modules` on an ideal bus, serials from [`sim_serial`].
-pub fn emulate(
-    modules: &[crate::model::ModuleInstance],
-    options: EmulatorOptions,
-) -> Result<EmuBus, sim::emulator::EmulatorError> {
-    let asm: Vec<_> =
-        modules.iter().enumerate().map(|(k, m)| (m.data.clone(), m.connector, sim_serial(m, k))).collect();
-    Ok(EmuBus::new(Emulator::new(&asm, options)?))
-}
-
-// ---------------------------------------------------------------------------------------------
 // --bus
 // ---------------------------------------------------------------------------------------------
 
@@ -418,9 +156,19 @@ impl std::fmt::Display for BusSpec {
     }
 }
 
-#[cfg(test)]
+/// The error of a `sim:` bus in a coordinator built without the `emulator` feature.
+pub fn no_emulator(spec: &BusSpec) -> String {
+    format!(
+        "bus `{spec}`: this modrob was built without the emulator (cargo feature `emulator`); \
+         use `--bus socketcan:IFACE`, or build with default features for `sim:` buses"
+    )
+}
+
+#[cfg(all(test, feature = "emulator"))]
 mod tests {
     use super::*;
+    use embedded_can::Frame as _;
+    use sim::emulator::EmulatorOptions;
     use std::collections::VecDeque;
 
     /// A fake socket: what the coordinator sends goes to `tx`, `rx` is what it receives.

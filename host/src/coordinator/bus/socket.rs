@@ -1,0 +1,135 @@
+//! SocketCAN through the `embedded_can` traits: [`SocketBus`] over any `embedded_can::nb::Can`
+//! whose frames can be FD ([`AnyFrame`]), with the wall clock.
+
+use super::{BusError, CanBus, Frame};
+use embedded_can::{Frame as _, Id, StandardId};
+use std::time::{Duration, Instant};
+
+/// A frame type of an `embedded_can` back-end that can also be FD.
+pub trait AnyFrame: embedded_can::Frame {
+    /// A data frame with an 11-bit identifier: FD (with bit-rate switch) if `fd`, else classic.
+    fn build(id: StandardId, data: &[u8], fd: bool) -> Option<Self>;
+    fn is_fd(&self) -> bool;
+    /// An error frame (skipped on receive).
+    fn is_error(&self) -> bool {
+        false
+    }
+}
+
+impl AnyFrame for socketcan::CanAnyFrame {
+    fn build(id: StandardId, data: &[u8], fd: bool) -> Option<Self> {
+        if fd {
+            socketcan::CanFdFrame::with_flags(id, data, socketcan::frame::FdFlags::BRS).map(socketcan::CanAnyFrame::Fd)
+        } else if data.len() <= 8 {
+            socketcan::CanDataFrame::new(id, data).map(socketcan::CanAnyFrame::Normal)
+        } else {
+            None
+        }
+    }
+    fn is_fd(&self) -> bool {
+        matches!(self, socketcan::CanAnyFrame::Fd(_))
+    }
+    fn is_error(&self) -> bool {
+        matches!(self, socketcan::CanAnyFrame::Error(_))
+    }
+}
+
+impl AnyFrame for socketcan::CanFrame {
+    fn build(id: StandardId, data: &[u8], fd: bool) -> Option<Self> {
+        if fd {
+            None
+        } else {
+            socketcan::CanDataFrame::new(id, data).map(socketcan::CanFrame::Data)
+        }
+    }
+    fn is_fd(&self) -> bool {
+        false
+    }
+    fn is_error(&self) -> bool {
+        matches!(self, socketcan::CanFrame::Error(_))
+    }
+}
+
+pub(super) fn to_frame<F: AnyFrame>(f: &F, t_us: u64) -> Option<Frame> {
+    match f.id() {
+        Id::Standard(s) if !f.is_remote_frame() && !f.is_error() => {
+            heapless::Vec::from_slice(f.data()).ok().map(|data| Frame { id: s.as_raw(), data, fd: f.is_fd(), t_us })
+        }
+        _ => None,
+    }
+}
+
+pub(super) fn from_frame<F: AnyFrame>(f: &Frame) -> Result<F, BusError> {
+    let bad = |what| BusError::BadFrame { id: f.id, len: f.data.len(), what };
+    let id = StandardId::new(f.id).ok_or(bad("identifier above 0x7FF"))?;
+    F::build(id, &f.data, f.fd).ok_or(bad(if f.fd {
+        "FD payload above 64 bytes or FD unsupported"
+    } else {
+        "classic payload above 8 bytes"
+    }))
+}
+
+// ---------------------------------------------------------------------------------------------
+// SocketCAN
+// ---------------------------------------------------------------------------------------------
+
+/// SocketCAN (or any `embedded_can::nb::Can` socket with FD-capable frames); wall clock, the
+/// timestamp of a received frame is when [`CanBus::recv`] read it.
+pub struct SocketBus<S> {
+    socket: S,
+    start: Instant,
+}
+
+impl<S> SocketBus<S> {
+    pub fn new(socket: S) -> Self {
+        SocketBus { socket, start: Instant::now() }
+    }
+    pub fn socket_mut(&mut self) -> &mut S {
+        &mut self.socket
+    }
+}
+
+impl SocketBus<socketcan::CanFdSocket> {
+    /// Opens `iface` (classic and FD frames), non-blocking.
+    pub fn open(iface: &str) -> Result<Self, BusError> {
+        use socketcan::Socket;
+        let s = socketcan::CanFdSocket::open(iface).map_err(|e| BusError::Io(format!("socketcan {iface}: {e}")))?;
+        s.set_nonblocking(true).map_err(|e| BusError::Io(format!("socketcan {iface}: {e}")))?;
+        Ok(SocketBus::new(s))
+    }
+}
+
+impl<S> CanBus for SocketBus<S>
+where
+    S: embedded_can::nb::Can,
+    S::Frame: AnyFrame,
+    S::Error: core::fmt::Debug,
+{
+    fn send(&mut self, frame: &Frame) -> Result<(), BusError> {
+        let f: S::Frame = from_frame(frame)?;
+        match self.socket.transmit(&f) {
+            Ok(_) => Ok(()),
+            Err(nb::Error::WouldBlock) => Err(BusError::Full),
+            Err(nb::Error::Other(e)) => Err(BusError::Io(format!("{e:?}"))),
+        }
+    }
+    fn recv(&mut self) -> Result<Option<Frame>, BusError> {
+        loop {
+            match self.socket.receive() {
+                Ok(f) => {
+                    if let Some(f) = to_frame(&f, self.now_us()) {
+                        return Ok(Some(f));
+                    }
+                }
+                Err(nb::Error::WouldBlock) => return Ok(None),
+                Err(nb::Error::Other(e)) => return Err(BusError::Io(format!("{e:?}"))),
+            }
+        }
+    }
+    fn wait_us(&mut self, dt_us: u64) {
+        std::thread::sleep(Duration::from_micros(dt_us));
+    }
+    fn now_us(&self) -> u64 {
+        self.start.elapsed().as_micros() as u64
+    }
+}
