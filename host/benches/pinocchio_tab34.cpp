@@ -1,4 +1,4 @@
-// Baseline for `modrob bench`: Pinocchio 4.1 rnea / crba / aba on the 6-DOF arm of Giusti Tab. 3.4
+// Baseline for `modrob bench`: Pinocchio 4.1 rnea / crba / aba / computeCoriolisMatrix on the 6-DOF arm of Giusti Tab. 3.4
 // (= our `lwa4p`, and `tab34` of host/src/dynamics/examples.rs), built by hand: joint i frame = DH
 // frame i-1 rotated by q_i; body i placed at B_i = Tz(d) Rz(theta0) Tx(a) Rx(alpha); armature
 // sigma_r^2 I_m. Same timing method as `modrob bench`: 64 varied states, median over batches of 1000
@@ -10,7 +10,8 @@
 //     -DBOOST_MPL_LIMIT_LIST_SIZE=30 -DBOOST_MPL_LIMIT_VECTOR_SIZE=30 -DBOOST_FUSION_INVOKE_MAX_ARITY=12 \
 //     pinocchio_tab34.cpp -I$P/include -I$P/include/eigen3 -L$P/lib -lpinocchio_default \
 //     -Wl,-rpath,$P/lib -o pinocchio_tab34 && ./pinocchio_tab34
-// It also prints tau at one state; `dynamics::tests::nea_matches_pinocchio_rnea_on_tab34` holds it.
+// host/benches/pinocchio_compare.sh does all this and runs `modrob bench` right after, printing the
+// ratios. It also prints tau at one state; `dynamics::tests::nea_matches_pinocchio_rnea_on_tab34` holds it.
 #include <pinocchio/multibody.hpp>
 
 #include <pinocchio/algorithm/rnea.hpp>
@@ -86,5 +87,8 @@ int main() {
   timeit("crba", [&](int k) { crba(model, data, qs[k], Convention::WORLD); });
   timeit("crba_local", [&](int k) { crba(model, data, qs[k], Convention::LOCAL); });
   timeit("aba", [&](int k) { aba(model, data, qs[k], vs[k], as[k], Convention::LOCAL); });
+  // C(q, v) with Mdot - 2C skew-symmetric (rnea.hpp). Pinocchio factors C its own way; modrob's
+  // coriolis_matrix is the C of Alg. 3 (same C v, Mdot - 2C skew too). Same states.
+  timeit("coriolis_matrix", [&](int k) { computeCoriolisMatrix(model, data, qs[k], vs[k]); });
   printf("\"_\": 0}}\n");
 }
