@@ -7,28 +7,7 @@ use modrob::interval::Interval;
 use modrob::model::MAX_DOF;
 use std::hint::black_box;
 
-const STATES: usize = 64;
-
-fn states(n: usize) -> Vec<[[f64; MAX_DOF]; 6]> {
-    let mut seed = 0x9E37_79B9_7F4A_7C15u64;
-    let mut next = move || {
-        seed ^= seed << 13;
-        seed ^= seed >> 7;
-        seed ^= seed << 17;
-        (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-    };
-    (0..STATES)
-        .map(|_| {
-            let mut s = [[0.0; MAX_DOF]; 6];
-            for (k, scale) in [3.0, 2.0, 2.0, 5.0, 10.0, 20.0].iter().enumerate() {
-                for x in s[k].iter_mut().take(n) {
-                    *x = scale * next();
-                }
-            }
-            s
-        })
-        .collect()
-}
+const STATES: usize = examples::BENCH_STATES;
 
 fn bench(c: &mut Criterion) {
     let mut model = examples::tab34();
@@ -37,7 +16,7 @@ fn bench(c: &mut Criterion) {
     }
     let dm = DynModel::new(&model);
     let n = dm.dof();
-    let st = states(n);
+    let st = examples::bench_states(n);
     let mut k = 0usize;
     let mut next = || {
         k = (k + 1) % STATES;

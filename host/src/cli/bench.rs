@@ -28,7 +28,7 @@ pub struct BenchArgs {
     pub json: bool,
 }
 
-const STATES: usize = 64;
+const STATES: usize = dynamics::examples::BENCH_STATES;
 
 /// Calls per timed batch. Batches are short (≈ 0.1–1 ms) so that on a shared machine most of them
 /// run without being preempted; the median over batches is then the undisturbed cost.
@@ -85,21 +85,7 @@ pub fn run(args: &BenchArgs) -> CmdResult {
         dm.set_bounds(Some(&b));
     }
     let n = dm.dof();
-    let mut seed = 0x9E37_79B9_7F4A_7C15u64;
-    let mut rnd = move || {
-        seed ^= seed << 13;
-        seed ^= seed >> 7;
-        seed ^= seed << 17;
-        (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-    };
-    let mut st = vec![[[0.0; MAX_DOF]; 6]; STATES];
-    for s in st.iter_mut() {
-        for (k, scale) in [3.0, 2.0, 2.0, 5.0, 10.0, 20.0].iter().enumerate() {
-            for x in s[k].iter_mut().take(n) {
-                *x = scale * rnd();
-            }
-        }
-    }
+    let st = dynamics::examples::bench_states(n);
     let calls = args.calls.max(1);
     let mut t = [0.0; MAX_DOF];
     let mut ti = [Interval::point(0.0); MAX_DOF];

@@ -150,3 +150,32 @@ pub fn prismatic4() -> Model {
     mdl.bounds = Some(mdl.links.iter().map(point_bounds).collect());
     mdl
 }
+
+/// Number of states in [`bench_states`].
+pub const BENCH_STATES: usize = 64;
+
+/// The ring of [`BENCH_STATES`] varied states the benches cycle through (`modrob bench` and
+/// host/benches/dynamics.rs), deterministic (xorshift64 from a fixed seed), for an `n`-joint arm:
+/// entry `[k][i]` of a state holds, for k = 0..6, q (±3 rad), q̇ (±2 rad/s), q̇_a (±2 rad/s), q̈
+/// (±5 rad/s²), q⁽³⁾ (±10 rad/s³) and q⁽⁴⁾ (±20 rad/s⁴) of joint i (m for prismatic ones),
+/// uniform in those ranges; entries i ≥ n are 0.
+pub fn bench_states(n: usize) -> Vec<[[f64; crate::model::MAX_DOF]; 6]> {
+    let mut seed = 0x9E37_79B9_7F4A_7C15u64;
+    let mut next = move || {
+        seed ^= seed << 13;
+        seed ^= seed >> 7;
+        seed ^= seed << 17;
+        (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+    };
+    (0..BENCH_STATES)
+        .map(|_| {
+            let mut s = [[0.0; crate::model::MAX_DOF]; 6];
+            for (k, scale) in [3.0, 2.0, 2.0, 5.0, 10.0, 20.0].iter().enumerate() {
+                for x in s[k].iter_mut().take(n) {
+                    *x = scale * next();
+                }
+            }
+            s
+        })
+        .collect()
+}
