@@ -8,7 +8,7 @@
 //! | [`nea_star`] | Alg. 3 | M q̈ + C(q, q̇) q̇_a + f(q̇) + g + J q̈ |
 //! | [`gravity`] | | g(q) |
 //! | [`mass_matrix`] | composite rigid body, O(N²) | M(q) (links only) |
-//! | [`coriolis_matrix`] | Alg. 3 column by column | C(q, q̇) with Ṁ − 2C skew (eq. 2.2) |
+//! | [`coriolis_matrix`] | Alg. 3 by columns, shared forward pass, O(N²) | C(q, q̇) with Ṁ − 2C skew (eq. 2.2) |
 //! | [`forward_dynamics`] | Cholesky of M + J | q̈ |
 //! | [`ianea_star`] | Alg. 4 | \[u\] ⊇ {NEA*(Δ) : Δ ∈ \[Δ\]} |
 //! | [`phi_id`], [`phi_pb`], [`rho`] | eqs. 3.39, 3.40, 3.7, 3.28 | perturbation bounds |
@@ -42,7 +42,7 @@ pub use crba::{mass_matrix, mass_matrix_generic};
 pub use elastic::{ejnea, nea_d1, nea_d2};
 pub use fd::{add_rotor_inertia, cholesky_solve, forward_dynamics, NotPositiveDefinite};
 pub use interval::{ianea_star, phi_id, phi_pb, rho, MidRad, NoBounds};
-pub use rnea::{coriolis_matrix, gravity, nea, nea_rigid, nea_star, newton_euler, JointTerms};
+pub use rnea::{coriolis_matrix, coriolis_matrix_generic, gravity, nea, nea_rigid, nea_star, newton_euler, JointTerms};
 
 use crate::interval::Interval;
 use crate::model::{Model, MAX_DOF};

@@ -255,19 +255,138 @@ pub fn gravity(dm: &DynModel, q: &[f64], g: &mut [f64]) {
     newton_euler::<false, _, _, _>(dm, &dm.links, q, &zero, &zero, &zero, dm.gravity, JointTerms::Rigid, g);
 }
 
-/// The Coriolis/centrifugal matrix C(q, q̇) of Alg. 3, column j = NEA*₀(q, q̇, e_j, 0) without
-/// drive terms (N·m·s/rad), so that C q̇ = c(q, q̇) and Ṁ − 2C is skew-symmetric (eq. 2.2).
+/// The Coriolis/centrifugal matrix C(q, q̇) of Alg. 3: column j = NEA*₀(q, q̇, e_j, 0) without
+/// drive terms and with gravity off (N·m·s/rad), so that C q̇ = c(q, q̇), NEA*(q, q̇, q̇_a, q̈) =
+/// NEA*(q, q̇, 0, q̈) + C q̇_a and Ṁ − 2C is skew-symmetric (eq. 2.2). O(N²); see
+/// [`coriolis_matrix_generic`].
 pub fn coriolis_matrix(dm: &DynModel, q: &[f64], qd: &[f64], c: &mut JointMatrix) {
+    coriolis_matrix_generic(dm, q, qd, c);
+}
+
+/// [`coriolis_matrix`] over any kinematic type `K` (f64, or [`Jet2`](crate::scalar::Jet2) for its
+/// time derivatives); fills `c[i][j]` for `i, j < N`.
+///
+/// Alg. 3 is linear in q̇_a, and with q̈ = 0, g = 0 and q̇_a = e_j everything it computes for links
+/// before j is zero. So one forward pass computes what all columns share (R_i, r_i, ω_i and two
+/// products of link i's parameters with ω_i); then per column j the forward recursion of Alg. 3
+/// (ω_a, ω̇, linear acceleration a of the DH origin) runs over links j..N only, with each link's own
+/// force and moment taken about its DH origin o_i (h_i = m_i r_C,i, I_o,i = inertia about o_i):
+///
+/// * F_i = m a + ω̇ × h + (ω·h) ω_a − (ω·ω_a) h  (= m_i a_C,i of Alg. 3 line 22),
+/// * N_i = h × a + I_o ω̇ + ω_a × (I_C ω − (ω·h) r_C)  (= r_C × F_i + I_C ω̇ + ω_a × I_C ω),
+///
+/// and the backward recursion (f_i = R f_{i+1} + F_i, n_i = R n_{i+1} + N_i + r_i × f_i, u_i =
+/// z·n_i or z·f_i) runs over all links, carrying only the wrench below link j. ≈ N²/2 link steps
+/// instead of the N² of N calls of Alg. 3, and no trigonometry per column.
+pub fn coriolis_matrix_generic<K: Real>(dm: &DynModel, q: &[K], qd: &[K], c: &mut [[K; MAX_DOF]; MAX_DOF]) {
     let n = dm.n;
-    let zero = [0.0; MAX_DOF];
-    let mut e = [0.0; MAX_DOF];
-    let mut col = [0.0; MAX_DOF];
-    for j in 0..n {
-        e[j] = 1.0;
-        newton_euler::<true, _, _, _>(dm, &dm.links, q, qd, &e, &zero, [0.0; 3], JointTerms::Rigid, &mut col);
-        e[j] = 0.0;
-        for i in 0..n {
-            c[i][j] = col[i];
+    let joints = &dm.joints[..n];
+    let links = &dm.links[..n];
+    let (q, qd) = (&q[..n], &qd[..n]);
+    let z = K::zero();
+    let z3 = [z; 3];
+    let mut rot = [Rot { st: z, ct: z, sa: 0.0, ca: 1.0 }; MAX_DOF];
+    let mut r = [z3; MAX_DOF];
+    let mut w = [z3; MAX_DOF];
+    // ω·h and I_C ω − (ω·h) r_C of link i (shared by all columns).
+    let mut wh = [z; MAX_DOF];
+    let mut kw = [z3; MAX_DOF];
+    let mut w_p = z3;
+    for i in 0..n {
+        let j = &joints[i];
+        let (rt, ri) = joint_frame(j, q[i]);
+        let w_i = if j.prismatic { rt.tr(w_p) } else { rt.tr([w_p[0], w_p[1], w_p[2] + qd[i]]) };
+        let p = &links[i];
+        let h = dm.first_moment[i];
+        let d = w_i[0] * h[0] + w_i[1] * h[1] + w_i[2] * h[2];
+        let ic = &p.inertia;
+        for a in 0..3 {
+            kw[i][a] = w_i[0] * ic[a][0] + w_i[1] * ic[a][1] + w_i[2] * ic[a][2] - d * p.com[a];
+        }
+        wh[i] = d;
+        rot[i] = rt;
+        r[i] = ri;
+        w[i] = w_i;
+        w_p = w_i;
+    }
+
+    let (rot, r, w, wh, kw) = (&rot[..n], &r[..n], &w[..n], &wh[..n], &kw[..n]);
+    // Own force and moment (about o_i) of link i ≥ col in the current column col.
+    let mut fo = [z3; MAX_DOF];
+    let mut no = [z3; MAX_DOF];
+    let (fo, no) = (&mut fo[..n], &mut no[..n]);
+    for col in 0..n {
+        // Forward recursion of Alg. 3 over links col..N with q̇_a = e_col, q̈ = 0, g = 0. At link
+        // col nothing moves below: ω_a = z (revolute) or 0, ω̇ = 0, and a is the product of ω with
+        // ω_a (or with z q̇_a for a prismatic joint).
+        let jc = &joints[col];
+        let zc = [z, K::from_f64(jc.sa), K::from_f64(jc.ca)];
+        let (mut wa_p, mut dw_p, mut a_p) =
+            if jc.prismatic { (z3, z3, cross(w[col], zc)) } else { (zc, z3, cross(w[col], cross(zc, r[col]))) };
+        (fo[col], no[col]) = own_wrench(dm, col, w[col], wh[col], kw[col], wa_p, dw_p, a_p);
+        for i in col + 1..n {
+            let j = &joints[i];
+            let rt = &rot[i];
+            let (wi, ri) = (w[i], r[i]);
+            let wa = rt.tr(wa_p);
+            let (dw, a);
+            if !j.prismatic {
+                dw = rt.tr([dw_p[0] + wa_p[1] * qd[i], dw_p[1] - wa_p[0] * qd[i], dw_p[2]]);
+                a = add3(add3(rt.tr(a_p), cross(dw, ri)), cross(wi, cross(wa, ri)));
+            } else {
+                dw = rt.tr(dw_p);
+                let zq = [z, qd[i] * j.sa, qd[i] * j.ca];
+                a = add3(add3(add3(rt.tr(a_p), cross(dw, ri)), cross(wi, cross(wa, ri))), cross(wa, zq));
+            }
+            (fo[i], no[i]) = own_wrench(dm, i, wi, wh[i], kw[i], wa, dw, a);
+            wa_p = wa;
+            dw_p = dw;
+            a_p = a;
+        }
+        // Backward recursion (Alg. 3 lines 25–34) without drive terms: links N..col carry their own
+        // wrench, links below col only pass it on.
+        let (mut f_n, mut n_n) = (z3, z3);
+        for i in (0..n).rev() {
+            let (mut f_i, mut n_i) = if i + 1 < n { (rot[i + 1].mul(f_n), rot[i + 1].mul(n_n)) } else { (z3, z3) };
+            if i >= col {
+                f_i = add3(f_i, fo[i]);
+                n_i = add3(n_i, no[i]);
+            }
+            n_i = add3(n_i, cross(r[i], f_i));
+            let j = &joints[i];
+            c[i][col] = if j.prismatic { f_i[1] * j.sa + f_i[2] * j.ca } else { n_i[1] * j.sa + n_i[2] * j.ca };
+            f_n = f_i;
+            n_n = n_i;
         }
     }
+}
+
+/// Own force F_i and moment N_i (about o_i, frame i) of link i in one column of
+/// [`coriolis_matrix_generic`]: F = m a + ω̇ × h + (ω·h) ω_a − (ω·ω_a) h and
+/// N = h × a + I_o ω̇ + ω_a × k, with `wh` = ω·h and `k` = I_C ω − (ω·h) r_C.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn own_wrench<K: Real>(
+    dm: &DynModel,
+    i: usize,
+    w: [K; 3],
+    wh: K,
+    k: [K; 3],
+    wa: [K; 3],
+    dw: [K; 3],
+    a: [K; 3],
+) -> ([K; 3], [K; 3]) {
+    let h = dm.first_moment[i];
+    let hk = [K::from_f64(h[0]), K::from_f64(h[1]), K::from_f64(h[2])];
+    let m = dm.links[i].mass;
+    let dwa = w[0] * wa[0] + w[1] * wa[1] + w[2] * wa[2];
+    let (dh, ha, wk) = (cross(dw, hk), cross(hk, a), cross(wa, k));
+    let io = &dm.inertia_origin[i];
+    let mut f = [K::zero(); 3];
+    let mut nn = [K::zero(); 3];
+    for r in 0..3 {
+        f[r] = a[r] * m + dh[r] + wh * wa[r] - dwa * h[r];
+        nn[r] = ha[r] + dw[0] * io[r][0] + dw[1] * io[r][1] + dw[2] * io[r][2] + wk[r];
+    }
+    (f, nn)
 }

@@ -712,3 +712,89 @@ fn synthesized_lwa4p_has_the_dynamics_of_the_hand_written_tab34_arm() {
         }
     }
 }
+
+/// The N-pass formulation of C (the one `coriolis_matrix` replaced), kept as the reference: column
+/// j = NEA*(q, q̇, e_j, 0) with gravity off and no drive terms, by the full recursion.
+fn coriolis_matrix_n_passes(dm: &DynModel, q: &[f64], qd: &[f64], c: &mut JointMatrix) {
+    let n = dm.dof();
+    let zero = [0.0; MAX_DOF];
+    let mut e = [0.0; MAX_DOF];
+    let mut col = [0.0; MAX_DOF];
+    for j in 0..n {
+        e[j] = 1.0;
+        newton_euler::<true, _, _, _>(dm, dm.links(), q, qd, &e, &zero, [0.0; 3], JointTerms::Rigid, &mut col);
+        e[j] = 0.0;
+        for i in 0..n {
+            c[i][j] = col[i];
+        }
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(200))]
+    #[test]
+    fn coriolis_matrix_equals_the_n_pass_nea_star_formulation(seed in any::<u64>()) {
+        let mut rng = Rng(seed | 1);
+        for (name, model) in models() {
+            let dm = DynModel::new(&model);
+            let n = dm.dof();
+            let (q, qd) = (rng.vec(n, 3.0), rng.vec(n, 2.0));
+            let (mut c, mut r) = (joint_matrix(), joint_matrix());
+            coriolis_matrix(&dm, &q, &qd, &mut c);
+            coriolis_matrix_n_passes(&dm, &q, &qd, &mut r);
+            for i in 0..n {
+                for j in 0..n {
+                    prop_assert!(close(c[i][j], r[i][j], 1e-12), "{name}: C[{i}][{j}] = {} vs {}", c[i][j], r[i][j]);
+                }
+            }
+            // Generic over the kinematic type: on jets the value part is the f64 result.
+            let (mut jq, mut jqd) = ([Jet2::constant(0.0); MAX_DOF], [Jet2::constant(0.0); MAX_DOF]);
+            for i in 0..n {
+                jq[i] = Jet2::new(q[i], qd[i], 0.0);
+                jqd[i] = Jet2::new(qd[i], 0.0, 0.0);
+            }
+            let mut cj = [[Jet2::constant(0.0); MAX_DOF]; MAX_DOF];
+            coriolis_matrix_generic(&dm, &jq, &jqd, &mut cj);
+            for i in 0..n {
+                for j in 0..n {
+                    prop_assert!(close(cj[i][j].v, c[i][j], 1e-14), "{name}: jet C[{i}][{j}]");
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn mdot_from_finite_differences_minus_2c_is_skew_symmetric() {
+    let mut rng = Rng(17);
+    for (name, model) in models() {
+        let dm = DynModel::new(&model);
+        let n = dm.dof();
+        for _ in 0..20 {
+            let (q, qd) = (rng.vec(n, 3.0), rng.vec(n, 2.0));
+            let h = 1e-5;
+            let at = |s: f64| {
+                let mut qs = q;
+                for i in 0..n {
+                    qs[i] += s * qd[i];
+                }
+                let mut m = joint_matrix();
+                mass_matrix(&dm, &qs, &mut m);
+                m
+            };
+            let (mp, mm) = (at(h), at(-h));
+            let mut c = joint_matrix();
+            coriolis_matrix(&dm, &q, &qd, &mut c);
+            for i in 0..n {
+                for j in 0..n {
+                    let nij = (mp[i][j] - mm[i][j]) / (2.0 * h) - 2.0 * c[i][j];
+                    let nji = (mp[j][i] - mm[j][i]) / (2.0 * h) - 2.0 * c[j][i];
+                    assert!(
+                        (nij + nji).abs() < 1e-6 * (1.0 + nij.abs()),
+                        "{name}: N[{i}][{j}] = {nij}, N[{j}][{i}] = {nji}"
+                    );
+                }
+            }
+        }
+    }
+}
