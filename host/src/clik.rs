@@ -11,7 +11,7 @@
 //! while the smallest singular value σ_min of J is above ε, `λ² = λ_max² (1 − (σ_min/ε)²)` below it.
 //! The null-space term damps the self-motion of redundant assemblies. Nothing allocates.
 
-use crate::kinematics::{dh_frames, jacobian_and_dot};
+use crate::kinematics::jacobian_dot_and_tool;
 use crate::model::{Model, MAX_DOF};
 use nalgebra::{Matrix6, SMatrix, SVector, UnitQuaternion, Vector3, Vector6};
 
@@ -103,8 +103,7 @@ impl Clik {
     pub fn step(&mut self, model: &Model, r: &TaskReference, dt: f64) -> ClikError {
         let n = self.dof;
         let g = self.gains;
-        let (j, jd) = jacobian_and_dot(model, &self.q[..n], &self.qd[..n]);
-        let tool = dh_frames(model, &self.q[..n]).tool(model);
+        let (j, jd, tool) = jacobian_dot_and_tool(model, &self.q[..n], &self.qd[..n]);
         let qd = SVector::<f64, MAX_DOF>::from_column_slice(&self.qd);
         let v = j * qd; // [ṗ; ω] of the solution
         let ep = r.position - tool.translation.vector;
@@ -141,6 +140,11 @@ impl Clik {
 
 /// λ² from the smallest eigenvalue σ_min² of JJᵀ (Chiaverini's damped least squares).
 fn damping(jjt: &Matrix6<f64>, eps: f64, lambda_max: f64) -> f64 {
+    // σ_min > ε ⇔ JJᵀ − ε²I is positive definite: when its Cholesky factorization succeeds, λ = 0
+    // without the eigenvalue iteration (the common, well-conditioned case).
+    if (jjt - Matrix6::identity() * (eps * eps)).cholesky().is_some() {
+        return 0.0;
+    }
     let sigma2_min = jjt.symmetric_eigenvalues().min().max(0.0);
     let s = sigma2_min.sqrt();
     if s >= eps {

@@ -86,9 +86,17 @@ pub fn jacobian(model: &Model, q: &[f64]) -> Jacobian {
 /// revolute: `J̇_v = ż_k × (p_e − o_k) + z_k × (ṗ_e − ȯ_k)`, `J̇_ω = ż_k`;
 /// prismatic: `J̇_v = ż_k`, `J̇_ω = 0`.
 pub fn jacobian_and_dot(model: &Model, q: &[f64], qd: &[f64]) -> (Jacobian, Jacobian) {
+    let (j, jd, _) = jacobian_dot_and_tool(model, q, qd);
+    (j, jd)
+}
+
+/// [`jacobian_and_dot`] together with the tool frame at `q` ([`tool_frame`]), from one forward
+/// kinematics pass (a second-order CLIK step needs all three).
+pub fn jacobian_dot_and_tool(model: &Model, q: &[f64], qd: &[f64]) -> (Jacobian, Jacobian, Isometry3<f64>) {
     let n = model.dof();
     let f = dh_frames(model, q);
-    let pe = f.tool(model).translation.vector;
+    let tool = f.tool(model);
+    let pe = tool.translation.vector;
     // Velocities of the DH frames, base at rest.
     let mut omega = [Vector3::zeros(); MAX_DOF + 1];
     let mut odot = [Vector3::zeros(); MAX_DOF + 1];
@@ -124,7 +132,7 @@ pub fn jacobian_and_dot(model: &Model, q: &[f64], qd: &[f64]) -> (Jacobian, Jaco
             jd[(r, k)] = dcol[r];
         }
     }
-    (j, jd)
+    (j, jd, tool)
 }
 
 #[cfg(test)]
