@@ -58,6 +58,26 @@ fn eval_output_is_consistent_on_lwa4p_with_bounds() {
         let v: f64 = (0..n).map(|k| j[r][k] * qd[k]).sum();
         assert!((v - (p1[r] - p0[r]) / h).abs() < 1e-5, "row {r}");
     }
+    // Angular rows: J_ω q̇ = ω with S(ω) ≈ (R(q + h q̇) R(q)ᵀ − I) / h.
+    let (r0, r1) = (mat(&s["ee_rotation"]), mat(&out[1]["ee_rotation"]));
+    let a = |i: usize, k: usize| (0..3).map(|l| r1[i][l] * r0[k][l]).sum::<f64>();
+    let omega = [(a(2, 1) - a(1, 2)) / (2.0 * h), (a(0, 2) - a(2, 0)) / (2.0 * h), (a(1, 0) - a(0, 1)) / (2.0 * h)];
+    for r in 0..3 {
+        let w: f64 = (0..n).map(|k| j[3 + r][k] * qd[k]).sum();
+        assert!((w - omega[r]).abs() < 1e-5, "angular row {r}: J q̇ = {w}, finite difference {}", omega[r]);
+    }
+    // J̇ = dJ/dt along q̇: (J(q + h q̇) − J(q)) / h, every entry.
+    let j1 = mat(&out[1]["jacobian"]);
+    for r in 0..6 {
+        for k in 0..n {
+            let fd = (j1[r][k] - j[r][k]) / h;
+            assert!(
+                (jd[r][k] - fd).abs() < 1e-5 * (1.0 + fd.abs()),
+                "J̇[{r}][{k}] = {}, finite difference {fd}",
+                jd[r][k]
+            );
+        }
+    }
     let quat = vec(&s["ee_quaternion"]);
     assert!((quat.iter().map(|x| x * x).sum::<f64>() - 1.0).abs() < 1e-12);
     assert_eq!(mat(&s["ee_rotation"]).len(), 3);

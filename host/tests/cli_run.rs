@@ -103,6 +103,14 @@ fn bad_arguments_fail_with_exit_code_2_naming_the_argument() {
     }
 }
 
+/// Largest factor between a measured figure and the threshold that guards it: a 3× regression fails.
+const MARGIN: f64 = 3.0;
+
+/// The demo's max ‖e‖ (PB, Tab. B.1, 1 kHz, emulated lwa4p over CAN FD, ideal emulator: plant =
+/// records, no encoder noise), measured 2026-12-17 with `cargo run --release --bin modrob -- demo
+/// --json` (rad). The README quotes it; the thesis's claim is 2e-3 rad.
+const MEASURED_DEMO_MAX_ERR_RAD: f64 = 1.955e-4;
+
 /// The README's first command with `--json`: the figure (max ‖e‖ ≤ 2e-3 rad after 0.5 s on
 /// Tab. B.1 with PB at 1 kHz over the emulated lwa4p) and its keys; the plots are written.
 #[test]
@@ -115,7 +123,7 @@ fn demo_tracks_tab_b1_within_2e_3_rad_and_prints_the_json_line_last() {
     assert_eq!(j["rate_hz"], 1000.0);
     assert!((j["duration_s"].as_f64().unwrap() - 18.0).abs() < 2e-3, "{j}");
     let max = j["max_err_rad"].as_f64().unwrap();
-    assert!(max > 0.0 && max <= 2e-3, "{j}");
+    assert!(max > 0.0 && max <= MARGIN * MEASURED_DEMO_MAX_ERR_RAD, "{j}");
     assert!(j["rms_err_rad"].as_f64().unwrap() <= max);
     assert_eq!(j["deadline_misses"], 0);
     assert_eq!(j["frames_lost"], 0);

@@ -93,6 +93,25 @@ fn run(plant: &mut Plant, c: &mut dyn JointController, repeats: usize) -> Run {
     Run { max_err, rms_first: rms(sq_first, n_first), rms_last: rms(sq_last, n_last), unstable_at, saturated_cycles }
 }
 
+/// Largest factor between a measured figure and the threshold that guards it: a 3× regression fails.
+const MARGIN: f64 = 3.0;
+
+/// max ‖e‖ after 0.5 s on Tab. B.1, plant driven directly (no bus), ideal emulator (plant = records,
+/// no encoder noise), measured 2026-12-17 with `cargo test -p modrob-tests --test control -- --nocapture`
+/// (rad). The thesis's claim is 2e-3 rad; each threshold is `MARGIN ×` its figure.
+const MEASURED_B1_MAX_ERR_RAD: [(&str, &str, f64); 6] = [
+    ("lwa4p", "ID", 2.519e-4),
+    ("lwa4p", "PB", 9.675e-5),
+    ("lwa4p", "PBAFC", 9.374e-5),
+    ("kit/VI", "ID", 2.895e-4),
+    ("kit/VI", "PB", 8.168e-5),
+    ("kit/VI", "PBAFC", 7.888e-5),
+];
+
+fn measured(name: &str, controller: &str) -> f64 {
+    MEASURED_B1_MAX_ERR_RAD.iter().find(|(a, c, _)| *a == name && *c == controller).map(|f| f.2).unwrap()
+}
+
 #[test]
 fn model_based_controllers_track_b1_within_2e_3_rad() {
     let mut probe = Vec::new();
@@ -111,7 +130,7 @@ fn model_based_controllers_track_b1_within_2e_3_rad() {
             let r = run(&mut plant, c, 1);
             eprintln!("{name} {cname}: max_err_rad {:.3e} (saturated cycles {})", r.max_err, r.saturated_cycles);
             assert!(r.unstable_at.is_none(), "{name} {cname}: {r:?}");
-            assert!(r.max_err <= 2e-3, "{name} {cname}: {r:?}");
+            assert!(r.max_err <= 2e-3 && r.max_err <= MARGIN * measured(name, cname), "{name} {cname}: {r:?}");
         }
     }
 }

@@ -74,6 +74,24 @@ fn joint_spec(assembly: &str, controller: ControllerKind) -> RunSpec {
     RunSpec { controller, trajectory: b1_within_limits(assembly), ..RunSpec::default() }
 }
 
+/// Largest factor between a measured figure and the threshold that guards it: a 3× regression fails.
+const MARGIN: f64 = 3.0;
+
+/// max ‖e‖ after 0.5 s on the whole of Tab. B.1 over the emulated FD bus at 1 kHz, ideal emulator
+/// (plant = records, no encoder noise), measured 2026-12-17 with
+/// `cargo test -p modrob-tests --test control_bus -- --nocapture` (rad).
+const MEASURED_B1_BUS_MAX_ERR_RAD: [(&str, &str, f64); 6] = [
+    ("lwa4p", "id", 2.992e-4),
+    ("lwa4p", "pb", 1.955e-4),
+    ("lwa4p", "pbafc", 1.861e-4),
+    ("kit/VI", "id", 3.323e-4),
+    ("kit/VI", "pb", 1.858e-4),
+    ("kit/VI", "pbafc", 1.737e-4),
+];
+
+/// The whiteboard task's largest tool position error, same conditions (m): lwa4p, kit/VI.
+const MEASURED_WHITEBOARD_TASK_POS_ERR_M: [(&str, f64); 2] = [("lwa4p", 2.085e-4), ("kit/VI", 2.142e-4)];
+
 /// ID, PB and PBAFC (default gains, nominal friction) track the whole of Tab. B.1 (18 s,
 /// [`b1_within_limits`]) within 2e-3 rad on lwa4p (6 DOF) and kit/VI (7 DOF), over the bus.
 #[test]
@@ -82,7 +100,8 @@ fn model_based_controllers_track_b1_within_2e_3_rad_over_the_bus() {
         for c in [ControllerKind::Id, ControllerKind::Pb, ControllerKind::Pbafc] {
             let r = run_on(name, &joint_spec(name, c), PlantOptions::default(), c.name());
             assert!(r.unstable_at_s.is_none(), "{name} {}: {r:?}", c.name());
-            assert!(r.max_err_rad <= 2e-3, "{name} {}: {r:?}", c.name());
+            let figure = MEASURED_B1_BUS_MAX_ERR_RAD.iter().find(|f| f.0 == name && f.1 == c.name()).unwrap().2;
+            assert!(r.max_err_rad <= 2e-3 && r.max_err_rad <= MARGIN * figure, "{name} {}: {r:?}", c.name());
             // kit/VI: one feedback frame late in every run, outside the tracked cycles (the
             // telemetry of the tracked cycles flags none; enable or safe stop).
             assert!(r.deadline_misses <= 1, "{name} {}: {r:?}", c.name());
@@ -187,7 +206,8 @@ fn whiteboard_task_over_the_bus_on_lwa4p_and_the_redundant_kit_vi() {
         let r = run_on(name, &spec, PlantOptions::default(), "pb whiteboard");
         assert!(r.unstable_at_s.is_none(), "{name}: {r:?}");
         assert!(r.ik_pos_err_m.unwrap() <= 1e-5 && r.ik_ori_err_rad.unwrap() <= 1e-4, "{name}: {r:?}");
-        assert!(r.task_pos_err_m.unwrap() <= 2e-3, "{name}: {r:?}");
+        let figure = MEASURED_WHITEBOARD_TASK_POS_ERR_M.iter().find(|f| f.0 == name).unwrap().1;
+        assert!(r.task_pos_err_m.unwrap() <= MARGIN * figure, "{name}: {r:?}");
     }
 }
 

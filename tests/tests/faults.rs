@@ -79,7 +79,7 @@ fn one_percent_random_frame_loss_keeps_tracking() {
     assert!(r.reassemblies.is_empty(), "{:?}", r.reassemblies);
     assert!(r.unstable_at_s.is_none());
     assert!((r.duration_s - 6.0).abs() < 2e-3, "{}", r.duration_s);
-    assert!(r.max_err_rad <= 2e-3, "max_err {}", r.max_err_rad);
+    assert!(r.max_err_rad <= MARGIN * MEASURED_LOSS_1PCT_MAX_ERR_RAD, "max_err {}", r.max_err_rad);
     assert!(r.frames_lost > 0, "no feedback frame lost at 1 % loss");
     assert!(fs.dropped > 0);
 }
@@ -627,6 +627,14 @@ fn transient_bus_off_rediscovers_but_the_latched_watchdog_fault_stops_the_run_sa
     assert!(emu.brakes().iter().all(|b| *b), "{:?}", emu.brakes());
 }
 
+/// max ‖e‖ of lwa4p PB over 6 s of Tab. B.1 at 1 % frame loss (seed of `one_percent_loss…`), and
+/// of the 1 s runs that lost an enable broadcast (seeds 2, 21), ideal emulator otherwise, measured
+/// 2026-12-17 with `cargo test -p modrob-tests --test faults -- --nocapture` (rad).
+const MEASURED_LOSS_1PCT_MAX_ERR_RAD: f64 = 1.696e-4;
+const MEASURED_LOST_ENABLE_MAX_ERR_RAD: f64 = 1.034e-4;
+/// Largest factor between a measured figure and the threshold that guards it.
+const MARGIN: f64 = 3.0;
+
 /// Seeds under which, at 1 % loss, a broadcast of the enable sequence was lost (seed 2: an NMT
 /// start, the module never answered; seed 21: a shutdown, the drive stayed switch-on disabled)
 /// and the run failed to enable before `Cyclic::enable` repeated the missing steps.
@@ -646,6 +654,9 @@ fn enabling_survives_lost_enable_broadcasts() {
             "lost enable broadcasts, seed {seed}: max_err {:.3e} rad, frames_lost {}",
             r.max_err_rad, r.frames_lost
         );
-        assert!(r.max_err_rad <= 2e-3 && r.reassemblies.is_empty(), "seed {seed}: {r:?}");
+        assert!(
+            r.max_err_rad <= MARGIN * MEASURED_LOST_ENABLE_MAX_ERR_RAD && r.reassemblies.is_empty(),
+            "seed {seed}: {r:?}"
+        );
     }
 }

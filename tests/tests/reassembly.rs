@@ -22,6 +22,22 @@ fn arm6() -> Vec<modrob::model::ModuleInstance> {
     m
 }
 
+/// Largest factor between a measured figure and the threshold that guards it: a 3× regression fails.
+const MARGIN: f64 = 3.0;
+
+/// Figures of the two re-assembly runs, ideal emulator, measured 2026-12-17 with
+/// `cargo test -p modrob-tests --test reassembly -- --nocapture`: the latency from the change on the
+/// bus (t = 2.0 s) to the event (s; a module is lost after 3 periods without feedback), the downtime
+/// from the event to resumed tracking (s), and max ‖e‖ (rad).
+const MEASURED_DETECT_S: f64 = 0.004;
+const MEASURED_DOWNTIME_S: f64 = 0.098;
+const MEASURED_SWAP_MAX_ERR_RAD: f64 = 1.359e-4;
+/// max ‖e‖ of the unplug/plug run before the plug, after the restart, and including the window in
+/// which the old controller carries the newly plugged, unknown module (rad).
+const MEASURED_PLUG_BEFORE_RAD: f64 = 1.103e-4;
+const MEASURED_PLUG_AFTER_RAD: f64 = 1.093e-4;
+const MEASURED_PLUG_MAX_ERR_RAD: f64 = 9.276e-4;
+
 fn spec(duration_s: f64) -> RunSpec {
     RunSpec { duration_s: Some(duration_s), ..RunSpec::default() }
 }
@@ -53,10 +69,11 @@ fn a_joint_module_swapped_for_a_link_mid_trajectory_gives_a_5_dof_arm_that_resum
     assert!(a.cause.contains("lost"), "{}", a.cause);
     assert_eq!((a.modules, a.dof), (m.len(), 5));
     assert_eq!((r.modules, r.dof), (m.len(), 5));
-    assert!((2.0..2.01).contains(&a.t_bus) || a.t_bus > 2.0, "{}", a.t_bus);
+    let detect = a.t_bus - 2.0;
+    assert!(detect > 0.0 && detect <= MARGIN * MEASURED_DETECT_S, "detected {detect} s after the swap");
     assert!(a.stop_periods <= 5.0, "{}", a.stop_periods);
-    assert!(a.downtime_s > 0.0 && a.downtime_s < 5.0, "{}", a.downtime_s);
-    assert!(r.max_err_rad <= 2e-3, "{}", r.max_err_rad);
+    assert!(a.downtime_s > 0.0 && a.downtime_s <= MARGIN * MEASURED_DOWNTIME_S, "{}", a.downtime_s);
+    assert!(r.max_err_rad <= MARGIN * MEASURED_SWAP_MAX_ERR_RAD, "{}", r.max_err_rad);
     assert!((r.duration_s - 4.0).abs() < 2e-3, "{}", r.duration_s);
     assert!(r.unstable_at_s.is_none());
 }
@@ -189,9 +206,12 @@ fn a_module_unplugged_mid_trajectory_stops_safely_within_5_periods_and_plugged_b
         *x = x.max(e);
     }
     eprintln!("  max ‖e‖ after 0.5 s of tracking: {before:.3e} rad before the plug, {blind:.3e} rad between plugging (4.0 s) and noticing it ({:.3} s), {after:.3e} rad after the restart; report max_err {:.3e} rad", b.t_bus, r.max_err_rad);
-    assert!(before <= 2e-3 && after <= 2e-3, "{before} {after}");
+    assert!(
+        before <= MARGIN * MEASURED_PLUG_BEFORE_RAD && after <= MARGIN * MEASURED_PLUG_AFTER_RAD,
+        "{before} {after}"
+    );
     // Including the window in which the old controller carries the new, unknown module (at most
     // one probe period, `CyclicOptions::probe_us` = 20 ms).
-    assert!(r.max_err_rad <= 2e-3, "{}", r.max_err_rad);
+    assert!(r.max_err_rad <= MARGIN * MEASURED_PLUG_MAX_ERR_RAD, "{}", r.max_err_rad);
     assert!(r.unstable_at_s.is_none());
 }

@@ -1,3 +1,7 @@
+//! The controllers and their references: everything between the model and the torque commands.
+//! Uses [`crate::model`] and [`crate::dynamics`]; knows nothing of buses or the run loop, which
+//! gets a boxed [`JointController`] from [`factory`] and never learns which one it runs.
+//!
 //! Joint-space tracking controllers of thesis §2.5.1 and the decentralized baseline of §2.6.4.
 //!
 //! Every controller is built once from a synthesized [`Model`] (construction may allocate) and then

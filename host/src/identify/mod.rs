@@ -1,3 +1,7 @@
+//! Identification and model validation from logged runs. Uses [`crate::model`],
+//! [`crate::dynamics`], [`crate::telemetry`]'s samples and, for the runs over the bus, the
+//! [`crate::coordinator`].
+//!
 //! Offline identification of a joint's drive parameters and the offline model check, from a
 //! logged run (thesis §2.6.2, §2.6.3 / Fig. 2.13, §4.8.2).
 //!

@@ -1,3 +1,8 @@
+//! The arm's model and where it comes from: module catalogs and assemblies ([`catalog`]), the
+//! synthesis of the model from the module chain ([`synthesis`]), kinematics ([`kinematics`]) and
+//! URDF export ([`urdf`]). Uses only [`crate::interval`] and `modrob-protocol`'s module data; the
+//! dynamics, the controllers and the coordinator build on it, never the other way round.
+//!
 //! The kinematic and dynamic model of an assembled arm, as synthesized from module data
 //! (thesis §2.3.3 and §2.4.2: the tables **DH** and **DynPar**), plus the interval bounds \[Δ\] of
 //! §3.4.3.

@@ -1,3 +1,6 @@
+//! Telemetry off the control path: the per-cycle sample, the recorder thread, MCAP and CSV files,
+//! SVG plots. Uses only [`crate::model`]'s constants; the run loop pushes samples into it.
+//!
 //! Telemetry of a run: one [`Sample`] per control cycle (fixed size, `Copy`, so the cyclic path
 //! hands it to the logger without allocating), and the logger itself, [`Recorder`], which writes
 //! the samples off the real-time path to an MCAP file, a CSV file and/or keeps them in memory.

@@ -1,3 +1,6 @@
+//! Reference trajectories: joint-space (via points, the App. B tables, sin²), task-space for CLIK,
+//! and the specs the CLI builds them from. Uses [`crate::model`], and [`crate::control::clik`] for task specs.
+//!
 //! Joint-space reference trajectories with analytic derivatives up to the fourth (snap), as the
 //! elastic-joint controllers of ch. 4 need q_d … q_d⁽⁴⁾.
 //!
