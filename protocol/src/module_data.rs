@@ -1,5 +1,6 @@
 //! Module data: what every module stores about itself (thesis Tab. 2.1, Tab. 2.2, Tab. 3.1, plus the
-//! joint stiffness of ch. 4, joint limits and identity).
+//! joint stiffness of ch. 4, joint limits, the joint's stop reaction — brake or servo hold — and
+//! identity).
 //!
 //! # Conventions (these make the plain sums of eqs. 2.17 and 2.21 valid)
 //! * Every number is SI: metres, radians, kilograms, kg·m², N·m (N for prismatic joints), amperes.
@@ -213,6 +214,63 @@ pub struct JointBounds<S> {
     pub drive: DriveBounds<S>,
 }
 
+/// Longest decelerate-to-stop window a record may ask for, ms ([`StopReaction::decelerate_ms`]).
+pub const MAX_DECELERATE_MS: u16 = 2000;
+/// Longest servo hold a record may ask for, ms ([`Hold::Servo`] `time_ms`).
+pub const MAX_HOLD_MS: u16 = 60_000;
+
+/// How a joint is held once its module has stopped it.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub enum Hold<S> {
+    /// The joint has a holding brake: at the end of the deceleration the brake is engaged and the
+    /// power stage outputs zero.
+    Brake,
+    /// The joint has no brake: the drive holds it with
+    /// `τ = τ_ff + kp · (q_stop − q) − kd · q̇` (saturated at the joint's limits) for at most
+    /// `time_ms`, then outputs zero torque and reports an emergency. `τ_ff` is the joint's last
+    /// commanded torque before the stop, `q_stop` its position at the end of the deceleration.
+    Servo {
+        /// Position gain kp, N·m/rad (N/m), > 0.
+        kp: S,
+        /// Velocity gain kd, N·m·s/rad (N·s/m), ≥ 0.
+        kd: S,
+        /// Time limit T of the hold, ms, 1..=[`MAX_HOLD_MS`].
+        time_ms: u16,
+    },
+}
+
+/// What a joint does when its module stops it (quick stop, command watchdog, bus-off, fault,
+/// reset, any exit from operation enabled): first decelerate, then hold per [`Hold`].
+///
+/// Deceleration: `τ = τ_ff − damping · q̇` (saturated) until `|q̇|` is below the node's standstill
+/// speed or `decelerate_ms` have passed, whichever comes first; skipped (hold at once) when
+/// `decelerate_ms` is 0 or the joint's sensor has failed.
+///
+/// [`Default`] (what a version-1 record decodes as, see [`crate::record`]): a braked joint with
+/// no deceleration — brake engaged at once.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct StopReaction<S> {
+    /// Longest decelerate-to-stop, ms, 0..=[`MAX_DECELERATE_MS`]; 0 = hold at once.
+    pub decelerate_ms: u16,
+    /// Damping of the deceleration, N·m·s/rad (N·s/m), ≥ 0, and > 0 when `decelerate_ms > 0`.
+    pub damping: S,
+    /// Brake or servo hold after the deceleration.
+    pub hold: Hold<S>,
+}
+
+impl<S> Default for Hold<S> {
+    fn default() -> Self {
+        Hold::Brake
+    }
+}
+
+impl<S> StopReaction<S> {
+    /// Whether the joint has a holding brake.
+    pub fn has_brake(&self) -> bool {
+        matches!(self.hold, Hold::Brake)
+    }
+}
+
 /// One unit of a module with the data that go beyond Tab. 2.1/2.2.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub enum Unit<S> {
@@ -223,6 +281,8 @@ pub enum Unit<S> {
         elastic: Option<Elasticity<S>>,
         /// `None` = parameters known exactly (zero-width intervals).
         bounds: Option<JointBounds<S>>,
+        /// Stop reaction (brake or servo hold); record version 2 on.
+        stop: StopReaction<S>,
     },
     Link {
         unit: LinkUnit<S>,
@@ -384,6 +444,23 @@ impl<S: Copy> JointUnit<S> {
     }
 }
 
+impl<S: Copy> Hold<S> {
+    /// Converts every number with `f`.
+    pub fn map<T>(&self, f: &impl Fn(S) -> T) -> Hold<T> {
+        match *self {
+            Hold::Brake => Hold::Brake,
+            Hold::Servo { kp, kd, time_ms } => Hold::Servo { kp: f(kp), kd: f(kd), time_ms },
+        }
+    }
+}
+
+impl<S: Copy> StopReaction<S> {
+    /// Converts every number with `f`.
+    pub fn map<T>(&self, f: &impl Fn(S) -> T) -> StopReaction<T> {
+        StopReaction { decelerate_ms: self.decelerate_ms, damping: f(self.damping), hold: self.hold.map(f) }
+    }
+}
+
 impl<S: Copy> LinkUnit<S> {
     /// Converts every number with `f`.
     pub fn map<T>(&self, f: &impl Fn(S) -> T) -> LinkUnit<T> {
@@ -395,11 +472,12 @@ impl<S: Copy> Unit<S> {
     /// Converts every number with `f`.
     pub fn map<T>(&self, f: &impl Fn(S) -> T) -> Unit<T> {
         match self {
-            Unit::Joint { unit, limits, elastic, bounds } => Unit::Joint {
+            Unit::Joint { unit, limits, elastic, bounds, stop } => Unit::Joint {
                 unit: unit.map(f),
                 limits: limits.map(f),
                 elastic: elastic.as_ref().map(|e| e.map(f)),
                 bounds: bounds.as_ref().map(|b| b.map(f)),
+                stop: stop.map(f),
             },
             Unit::Link { unit, bounds } => Unit::Link { unit: unit.map(f), bounds: bounds.as_ref().map(|b| b.map(f)) },
         }

@@ -4,7 +4,7 @@
 //!
 //! | offset | size | content                                             |
 //! |--------|------|-----------------------------------------------------|
-//! | 0      | 1    | record format version, [`RECORD_VERSION`]           |
+//! | 0      | 1    | record format version, [`RECORD_VERSION`] (or 1)    |
 //! | 1      | 2    | payload length L                                    |
 //! | 3      | L    | postcard encoding of the [`ModuleRecord`] (f32)      |
 //! | 3 + L  | 4    | CRC-32 (ISO-HDLC, as zlib) over bytes `0 .. 3 + L`   |
@@ -12,12 +12,26 @@
 //! postcard writes every `f32` as 4 fixed bytes, enums as a one-byte variant index (varint), and
 //! sequences with a one-byte length prefix at the sizes used here, so sizes are predictable; see
 //! [`sizes`].
+//!
+//! # Versions
+//!
+//! * **2** (written by this crate): every joint unit ends with its [`StopReaction`]
+//!   (`Unit::Joint::stop`): decelerate window (u16 ms, varint), damping (f32), then the hold —
+//!   variant 0 `Brake`, or variant 1 `Servo` with kp, kd (f32) and time limit (u16 ms, varint).
+//! * **1** (still decoded, never written): the same without the stop reaction. A version-1 joint
+//!   unit decodes as a **braked joint with no deceleration** ([`StopReaction::default`]): on
+//!   any stop the module engages that joint's brake at once — what version-1 firmware did with the
+//!   brake-on reaction, and the safe choice when nothing is known about the joint. Re-write such a
+//!   record in service mode to give a brake-less joint its servo hold.
 
-use crate::module_data::ModuleRecord;
+use crate::module_data::{ModuleRecord, StopReaction};
 use crc::{Crc, CRC_32_ISO_HDLC};
 
-/// Record format version written and accepted by this crate.
-pub const RECORD_VERSION: u8 = 1;
+/// Record format version written by this crate (versions [`OLDEST_RECORD_VERSION`] ..= this one
+/// are decoded).
+pub const RECORD_VERSION: u8 = 2;
+/// Oldest record format version [`decode`] still reads (see "Versions" above).
+pub const OLDEST_RECORD_VERSION: u8 = 1;
 /// Header bytes before the payload (version + length).
 pub const HEADER_LEN: usize = 3;
 /// Trailer bytes after the payload (CRC-32).
@@ -65,7 +79,7 @@ impl core::fmt::Display for DecodeError {
         match self {
             DecodeError::TooShort { len } => write!(f, "record too short: {len} bytes"),
             DecodeError::UnknownVersion { version } => {
-                write!(f, "unknown record version {version} (this build reads version {RECORD_VERSION})")
+                write!(f, "unknown record version {version} (this build reads versions {OLDEST_RECORD_VERSION}..={RECORD_VERSION})")
             }
             DecodeError::LengthMismatch { declared, available } => {
                 write!(f, "record length field says {declared} payload bytes, {available} present")
@@ -96,15 +110,17 @@ pub fn encode(record: &ModuleRecord, buf: &mut [u8]) -> Result<usize, EncodeErro
     Ok(end + CRC_LEN)
 }
 
-/// Decodes a record previously written by [`encode`]. Total: any byte string gives `Ok` or `Err`.
+/// Decodes a record previously written by [`encode`], or a version-1 record (its joints decode as
+/// braked joints, see "Versions"). Total: any byte string gives `Ok` or `Err`.
 ///
 /// The record is only *decoded*; call [`crate::validate`] to check its physical consistency.
 pub fn decode(bytes: &[u8]) -> Result<ModuleRecord, DecodeError> {
     if bytes.len() < HEADER_LEN + CRC_LEN {
         return Err(DecodeError::TooShort { len: bytes.len() });
     }
-    if bytes[0] != RECORD_VERSION {
-        return Err(DecodeError::UnknownVersion { version: bytes[0] });
+    let version = bytes[0];
+    if !(OLDEST_RECORD_VERSION..=RECORD_VERSION).contains(&version) {
+        return Err(DecodeError::UnknownVersion { version });
     }
     let declared = u16::from_le_bytes([bytes[1], bytes[2]]) as usize;
     let available = bytes.len() - HEADER_LEN - CRC_LEN;
@@ -117,12 +133,62 @@ pub fn decode(bytes: &[u8]) -> Result<ModuleRecord, DecodeError> {
     if stored != computed {
         return Err(DecodeError::Crc { stored, computed });
     }
-    let (record, rest) =
-        postcard::take_from_bytes::<ModuleRecord>(&bytes[HEADER_LEN..end]).map_err(|_| DecodeError::Payload)?;
+    let payload = &bytes[HEADER_LEN..end];
+    let (record, rest) = if version == 1 {
+        let (old, rest) = postcard::take_from_bytes::<v1::Record>(payload).map_err(|_| DecodeError::Payload)?;
+        (old.upgrade(), rest)
+    } else {
+        postcard::take_from_bytes::<ModuleRecord>(payload).map_err(|_| DecodeError::Payload)?
+    };
     if !rest.is_empty() {
         return Err(DecodeError::TrailingBytes { unused: rest.len() });
     }
     Ok(record)
+}
+
+/// The version-1 payload layout: [`ModuleRecord`] without [`StopReaction`] (decoding only).
+mod v1 {
+    use crate::module_data::*;
+    use serde::Deserialize;
+
+    #[derive(Deserialize)]
+    pub(super) enum Unit1 {
+        Joint {
+            unit: JointUnit<f32>,
+            limits: JointLimits<f32>,
+            elastic: Option<Elasticity<f32>>,
+            bounds: Option<JointBounds<f32>>,
+        },
+        Link {
+            unit: LinkUnit<f32>,
+            bounds: Option<RigidBodyBounds<f32>>,
+        },
+    }
+
+    #[derive(Deserialize)]
+    pub(super) struct Record {
+        identity: Identity,
+        units: heapless::Vec<Unit1, MAX_UNITS>,
+        alt_outputs: heapless::Vec<LinkKinematics<f32>, { MAX_CONNECTORS - 1 }>,
+    }
+
+    impl Record {
+        /// The version-2 record: every joint unit braked, no deceleration.
+        pub(super) fn upgrade(self) -> ModuleRecord {
+            let mut units = heapless::Vec::new();
+            for u in self.units {
+                let u = match u {
+                    Unit1::Joint { unit, limits, elastic, bounds } => {
+                        Unit::Joint { unit, limits, elastic, bounds, stop: super::StopReaction::default() }
+                    }
+                    Unit1::Link { unit, bounds } => Unit::Link { unit, bounds },
+                };
+                // Same capacity on both sides: cannot overflow.
+                let _ = units.push(u);
+            }
+            ModuleRecord { identity: self.identity, units, alt_outputs: self.alt_outputs }
+        }
+    }
 }
 
 /// Encoded sizes of the parts of a record, bytes; the budget of §2.4.1 is 148 B for the Tab. 2.1 +
@@ -159,6 +225,15 @@ pub mod sizes {
     pub fn link_bounds() -> usize {
         len(&Some(RigidBodyBounds::<f32>::default()))
     }
+    /// Stop reaction of a braked joint (record version 2).
+    pub fn stop_brake() -> usize {
+        len(&StopReaction::<f32>::default())
+    }
+    /// Stop reaction of a brake-less joint with a servo hold of `time_ms` (record version 2; the
+    /// time is a varint: 1 byte below 128 ms, 2 below 16 384 ms, else 3).
+    pub fn stop_servo(time_ms: u16) -> usize {
+        len(&StopReaction::<f32> { decelerate_ms: 0, damping: 0.0, hold: Hold::Servo { kp: 0.0, kd: 0.0, time_ms } })
+    }
     /// Kinematics of one additional output connector.
     pub fn alt_output() -> usize {
         len(&LinkKinematics::<f32>::default())
@@ -193,7 +268,9 @@ mod tests {
         ju.distal.a = 0.35;
         ju.distal_body.mass = 1.5;
         ju.drive.gear_ratio = 160.0;
-        let _ = r.units.push(Unit::Joint { unit: ju, limits: JointLimits::default(), elastic: None, bounds: None });
+        let stop = StopReaction::default();
+        let _ =
+            r.units.push(Unit::Joint { unit: ju, limits: JointLimits::default(), elastic: None, bounds: None, stop });
         r
     }
 
@@ -251,6 +328,88 @@ mod tests {
             let crc = RECORD_CRC.checksum(&buf[..n - CRC_LEN]);
             buf[n - CRC_LEN..n].copy_from_slice(&crc.to_le_bytes());
             let _ = decode(&buf[..n]);
+        }
+    }
+}
+
+/// Record versions: a version-1 record (as version-1 firmware wrote it) still decodes.
+#[cfg(test)]
+mod version_tests {
+    use super::*;
+    use crate::module_data::*;
+
+    /// Bytes written by version-1 code (before the stop reaction): a joint unit (proximal n =
+    /// 0.08 m, distal a = 0.35 m, distal mass 1.5 kg, σ_r = 160, elastic) and a link unit.
+    const V1_RECORD: &str = "01020107c0c407020876312d6a6f696e740200000000000000000000000000000ad7a33d00000000000000003333b33e00000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000c03f0000000000000000000000000ad7a33c0ad7a33c0ad7233c00000000000000000000000000002043cdcc4c3dacc527370000003f0000803e9a9939c09a9939400000004000002042000000410100409c460000a04000019a99993e00000000000000000000000000000000000000000000003f9a99193e00000000000000006f12833a0ad7a33c0ad7a33c000000000000000000000000000004cde6ef";
+
+    fn v1_bytes() -> std::vec::Vec<u8> {
+        (0..V1_RECORD.len()).step_by(2).map(|i| u8::from_str_radix(&V1_RECORD[i..i + 2], 16).unwrap()).collect()
+    }
+
+    #[test]
+    fn version_1_record_still_decodes_as_braked_joints_and_validates() {
+        let bytes = v1_bytes();
+        assert_eq!(bytes[0], 1);
+        let r = decode(&bytes).unwrap();
+        assert_eq!((r.identity.serial, r.identity.revision, r.identity.name.as_str()), (123456, 2, "v1-joint"));
+        assert_eq!(r.units.len(), 2);
+        let Unit::Joint { unit, limits, elastic, bounds, stop } = &r.units[0] else { panic!("unit 0 is a joint") };
+        assert_eq!((unit.proximal.n, unit.distal.a, unit.distal_body.mass), (0.08, 0.35, 1.5));
+        assert_eq!((unit.drive.gear_ratio, limits.torque_max), (160.0, 40.0));
+        assert_eq!(elastic.map(|e| e.stiffness), Some(2.0e4));
+        assert!(bounds.is_none());
+        assert_eq!(*stop, StopReaction { decelerate_ms: 0, damping: 0.0, hold: Hold::Brake });
+        assert!(stop.has_brake());
+        assert!(matches!(&r.units[1], Unit::Link { unit, .. } if unit.kinematics.a == 0.3));
+        assert!(crate::validate::is_valid(&r));
+        // Re-encoding writes version 2, which decodes to the same record.
+        let mut buf = [0u8; MAX_RECORD_LEN];
+        let n = encode(&r, &mut buf).unwrap();
+        assert_eq!(buf[0], RECORD_VERSION);
+        assert_eq!(RECORD_VERSION, 2);
+        assert_eq!(n, bytes.len() + sizes::stop_brake());
+        assert_eq!(decode(&buf[..n]).unwrap(), r);
+        // A version-1 payload sealed as version 2 is not a version-2 record (no silent misread).
+        let mut as_v2 = bytes.clone();
+        as_v2[0] = 2;
+        let end = as_v2.len() - CRC_LEN;
+        let crc = RECORD_CRC.checksum(&as_v2[..end]);
+        as_v2[end..].copy_from_slice(&crc.to_le_bytes());
+        assert!(decode(&as_v2).is_err());
+        // Versions 0 and 3 are unknown.
+        for v in [0u8, 3] {
+            let mut b = bytes.clone();
+            b[0] = v;
+            assert_eq!(decode(&b), Err(DecodeError::UnknownVersion { version: v }));
+        }
+    }
+
+    #[test]
+    fn version_2_servo_hold_round_trips_with_its_sizes() {
+        let mut r = decode(&v1_bytes()).unwrap();
+        let hold = Hold::Servo { kp: 150.0, kd: 4.0, time_ms: 3000 };
+        if let Unit::Joint { stop, .. } = &mut r.units[0] {
+            *stop = StopReaction { decelerate_ms: 50, damping: 2.5, hold };
+        }
+        let mut buf = [0u8; MAX_RECORD_LEN];
+        let n = encode(&r, &mut buf).unwrap();
+        assert_eq!(decode(&buf[..n]).unwrap(), r);
+        assert_eq!(n, v1_bytes().len() + sizes::stop_servo(3000));
+        assert_eq!((sizes::stop_brake(), sizes::stop_servo(100), sizes::stop_servo(3000)), (6, 15, 16));
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn mutated_version_1_records_decode_or_fail_without_panic(
+            pos in 0usize..258, val in proptest::num::u8::ANY
+        ) {
+            let mut buf = v1_bytes();
+            let n = buf.len();
+            let p = HEADER_LEN + pos % (n - HEADER_LEN - CRC_LEN);
+            buf[p] = val;
+            let crc = RECORD_CRC.checksum(&buf[..n - CRC_LEN]);
+            buf[n - CRC_LEN..n].copy_from_slice(&crc.to_le_bytes());
+            let _ = decode(&buf);
         }
     }
 }

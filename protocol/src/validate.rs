@@ -16,6 +16,10 @@
 //! * **Joint limits**: `position_min < position_max` (rad or m); velocity (rad/s), torque (N·m)
 //!   and current (A) maxima > 0.
 //! * **Elasticity** (ch. 4): stiffness K > 0 (N·m/rad), link damping D ≥ 0 (N·m·s/rad).
+//! * **Stop reaction** ([`StopReaction`]): decelerate window ≤ [`MAX_DECELERATE_MS`] ms, its
+//!   damping finite, ≥ 0 and > 0 when the window is not 0 (N·m·s/rad); a servo hold has kp > 0
+//!   (N·m/rad), kd ≥ 0 (N·m·s/rad) and a time limit of 1..=[`MAX_HOLD_MS`] ms (a brake-less
+//!   joint is never let go at once).
 //! * **Bounds** (Tab. 3.1): both ends finite, `lo ≤ hi`, the nominal value inside `[lo, hi]`
 //!   (with the tolerance below), and `lo ≥ 0` for quantities that cannot be negative (mass:
 //!   [`ProblemKind::NegativeMass`]; β_v, β_c, I_m: [`ProblemKind::Negative`]).
@@ -45,7 +49,8 @@
 //!   likewise `distal_body.*`, `drive.gear_ratio`, `drive.torque_constant`,
 //!   `drive.rotor_inertia`, `drive.viscous`, `drive.coulomb`, `limits.position_min`,
 //!   `limits.position_max`, `limits.velocity_max`, `limits.torque_max`, `limits.current_max`,
-//!   `elastic.stiffness`, `elastic.link_damping`;
+//!   `elastic.stiffness`, `elastic.link_damping`, `stop.decelerate_ms`, `stop.damping`,
+//!   `stop.hold.kp`, `stop.hold.kd`, `stop.hold.time_ms`;
 //! * link unit: `kinematics.a` … `kinematics.delta_out`, `body.mass`, `body.com`,
 //!   `body.inertia.xx` …;
 //! * bounds (Tab. 3.1): `bounds.` + the nominal field, e.g. `bounds.distal_body.mass`,
@@ -62,10 +67,10 @@
 //!   `record.payload`.
 
 use crate::module_data::{
-    Bound, Drive, DriveBounds, Elasticity, JointBounds, JointLimits, JointUnit, LinkKinematics, LinkUnit, ModuleData,
-    PartKinematics, RigidBody, RigidBodyBounds, Unit,
+    Bound, Drive, DriveBounds, Elasticity, Hold, JointBounds, JointLimits, JointUnit, LinkKinematics, LinkUnit,
+    ModuleData, PartKinematics, RigidBody, RigidBodyBounds, StopReaction, Unit, MAX_DECELERATE_MS, MAX_HOLD_MS,
 };
-use crate::record::{DecodeError, RECORD_VERSION};
+use crate::record::{DecodeError, OLDEST_RECORD_VERSION, RECORD_VERSION};
 
 /// What is wrong with a value. The offending value itself is [`Problem::value`].
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -109,6 +114,9 @@ pub enum ProblemKind {
     AltOutputsNeedLinkUnit,
     /// The module has no units.
     NoUnits,
+    /// Larger than the largest allowed value `max` (a stop reaction's decelerate window or hold
+    /// time, ms).
+    AboveMaximum { max: f64 },
 }
 
 /// One problem found in module data.
@@ -148,7 +156,7 @@ impl core::fmt::Display for ProblemKind {
                 write!(f, "position_min {min} is not below position_max {max}")
             }
             ProblemKind::UnknownRecordVersion { version } => {
-                write!(f, "unknown record version {version} (this build reads version {RECORD_VERSION})")
+                write!(f, "unknown record version {version} (this build reads versions {OLDEST_RECORD_VERSION}..={RECORD_VERSION})")
             }
             ProblemKind::CorruptRecord => write!(f, "record is corrupt"),
             ProblemKind::MissingConnector { requested, available } => {
@@ -158,6 +166,7 @@ impl core::fmt::Display for ProblemKind {
                 write!(f, "extra output connectors need the module's last unit to be a link unit")
             }
             ProblemKind::NoUnits => write!(f, "module has no units"),
+            ProblemKind::AboveMaximum { max } => write!(f, "must be at most {max}"),
         }
     }
 }
@@ -504,12 +513,34 @@ impl<F: FnMut(Problem)> Checker<'_, F> {
         self.non_negative("elastic.link_damping", e.link_damping);
     }
 
+    fn stop(&mut self, s: &StopReaction<f64>) {
+        let window = s.decelerate_ms as f64;
+        if s.decelerate_ms > MAX_DECELERATE_MS {
+            self.report("stop.decelerate_ms", window, ProblemKind::AboveMaximum { max: MAX_DECELERATE_MS as f64 });
+        }
+        if s.decelerate_ms > 0 {
+            self.positive("stop.damping", s.damping);
+        } else {
+            self.non_negative("stop.damping", s.damping);
+        }
+        if let Hold::Servo { kp, kd, time_ms } = s.hold {
+            self.positive("stop.hold.kp", kp);
+            self.non_negative("stop.hold.kd", kd);
+            if time_ms == 0 {
+                self.report("stop.hold.time_ms", 0.0, ProblemKind::NotPositive);
+            } else if time_ms > MAX_HOLD_MS {
+                self.report("stop.hold.time_ms", time_ms as f64, ProblemKind::AboveMaximum { max: MAX_HOLD_MS as f64 });
+            }
+        }
+    }
+
     fn joint<S: Copy + Into<f64>>(
         &mut self,
         unit: &JointUnit<S>,
         limits: &JointLimits<S>,
         elastic: &Option<Elasticity<S>>,
         bounds: &Option<JointBounds<S>>,
+        stop: &StopReaction<S>,
     ) {
         let f = &|v: S| -> f64 { v.into() };
         self.part_kinematics(&PROXIMAL, &unit.proximal);
@@ -531,6 +562,7 @@ impl<F: FnMut(Problem)> Checker<'_, F> {
             self.body_bounds(&BOUNDS_DISTAL_BODY, &b.distal_body, &distal, distal_scale);
             self.drive_bounds(&b.drive, &drive);
         }
+        self.stop(&stop.map(f));
     }
 
     fn link<S: Copy + Into<f64>>(&mut self, unit: &LinkUnit<S>, bounds: &Option<RigidBodyBounds<S>>) {
@@ -556,7 +588,7 @@ pub fn validate_module<S: Copy + Into<f64>>(
     for (i, u) in data.units.iter().enumerate() {
         ck.unit = Some(i);
         match u {
-            Unit::Joint { unit, limits, elastic, bounds } => ck.joint(unit, limits, elastic, bounds),
+            Unit::Joint { unit, limits, elastic, bounds, stop } => ck.joint(unit, limits, elastic, bounds, stop),
             Unit::Link { unit, bounds } => ck.link(unit, bounds),
         }
     }
@@ -763,6 +795,7 @@ mod tests {
                 current_max: 8.0,
             },
             elastic: Some(Elasticity { stiffness: 2.0e4, link_damping: 5.0 }),
+            stop: StopReaction::default(),
             bounds: Some(JointBounds {
                 proximal_body: body_bounds(&proximal_body, f),
                 distal_body: body_bounds(&distal_body, f),
@@ -838,7 +871,7 @@ mod tests {
         m: &mut ModuleData<f64>,
     ) -> (&mut JointUnit<f64>, &mut JointLimits<f64>, &mut Elasticity<f64>, &mut JointBounds<f64>) {
         match &mut m.units[0] {
-            Unit::Joint { unit, limits, elastic: Some(e), bounds: Some(b) } => (unit, limits, e, b),
+            Unit::Joint { unit, limits, elastic: Some(e), bounds: Some(b), .. } => (unit, limits, e, b),
             _ => unreachable!(),
         }
     }
@@ -903,7 +936,12 @@ mod tests {
         for (i, u) in m.units.iter_mut().enumerate() {
             let u_ = Some(i);
             match u {
-                Unit::Joint { unit, limits, elastic, bounds } => {
+                Unit::Joint { unit, limits, elastic, bounds, stop } => {
+                    f(u_, "stop.damping", &mut stop.damping);
+                    if let Hold::Servo { kp, kd, .. } = &mut stop.hold {
+                        f(u_, "stop.hold.kp", kp);
+                        f(u_, "stop.hold.kd", kd);
+                    }
                     for (name, v) in ["proximal.a", "proximal.alpha", "proximal.p", "proximal.n", "proximal.delta"]
                         .into_iter()
                         .zip([
@@ -1536,5 +1574,86 @@ mod tests {
             let _ = is_valid(&m.to_f32());
             validate_connector(&m, connector, None, &mut |_| {});
         }
+    }
+}
+
+/// The stop reaction's fields (record version 2).
+#[cfg(test)]
+mod stop_tests {
+    use super::*;
+    use crate::module_data::*;
+    use std::vec::Vec;
+
+    fn joint_module(stop: StopReaction<f32>) -> ModuleData<f32> {
+        let mut unit = JointUnit::<f32>::default();
+        unit.drive.gear_ratio = 100.0;
+        unit.drive.torque_constant = 0.05;
+        let limits = JointLimits {
+            position_min: -1.0,
+            position_max: 1.0,
+            velocity_max: 1.0,
+            torque_max: 10.0,
+            current_max: 2.0,
+        };
+        let mut m = ModuleData {
+            identity: Identity::default(),
+            units: heapless::Vec::new(),
+            alt_outputs: heapless::Vec::new(),
+        };
+        m.units.push(Unit::Joint { unit, limits, elastic: None, bounds: None, stop }).unwrap();
+        m
+    }
+
+    fn problems(stop: StopReaction<f32>) -> Vec<(&'static str, f64, ProblemKind)> {
+        let mut v = Vec::new();
+        validate_module(&joint_module(stop), Some(2), &mut |p| {
+            assert_eq!((p.module, p.unit), (Some(2), Some(0)));
+            v.push((p.field, p.value, p.kind))
+        });
+        v
+    }
+
+    fn servo(kp: f32, kd: f32, time_ms: u16) -> Hold<f32> {
+        Hold::Servo { kp, kd, time_ms }
+    }
+
+    #[test]
+    fn valid_stop_reactions_pass() {
+        for stop in [
+            StopReaction::default(),
+            StopReaction { decelerate_ms: 100, damping: 2.0, hold: Hold::Brake },
+            StopReaction { decelerate_ms: 0, damping: 0.0, hold: servo(200.0, 0.0, 1) },
+            StopReaction { decelerate_ms: MAX_DECELERATE_MS, damping: 0.5, hold: servo(1.0, 3.0, MAX_HOLD_MS) },
+        ] {
+            assert_eq!(problems(stop), [], "{stop:?}");
+        }
+    }
+
+    #[test]
+    fn bad_stop_reaction_fields_are_reported_with_field_and_value() {
+        let p = |decelerate_ms, damping, hold| problems(StopReaction { decelerate_ms, damping, hold });
+        let max_d = ProblemKind::AboveMaximum { max: MAX_DECELERATE_MS as f64 };
+        assert_eq!(p(2001, 1.0, Hold::Brake), [("stop.decelerate_ms", 2001.0, max_d)]);
+        assert_eq!(p(10, 0.0, Hold::Brake), [("stop.damping", 0.0, ProblemKind::NotPositive)]);
+        assert_eq!(p(0, -1.0, Hold::Brake), [("stop.damping", -1.0, ProblemKind::Negative)]);
+        assert_eq!(p(0, f32::INFINITY, Hold::Brake), [("stop.damping", f64::INFINITY, ProblemKind::NonFinite)]);
+        assert_eq!(p(0, 0.0, servo(0.0, 1.0, 10)), [("stop.hold.kp", 0.0, ProblemKind::NotPositive)]);
+        assert_eq!(p(0, 0.0, servo(1.0, -2.0, 10)), [("stop.hold.kd", -2.0, ProblemKind::Negative)]);
+        assert_eq!(p(0, 0.0, servo(1.0, 1.0, 0)), [("stop.hold.time_ms", 0.0, ProblemKind::NotPositive)]);
+        let max_t = ProblemKind::AboveMaximum { max: MAX_HOLD_MS as f64 };
+        assert_eq!(p(0, 0.0, servo(1.0, 1.0, 60_001)), [("stop.hold.time_ms", 60_001.0, max_t)]);
+        let nan = p(0, 0.0, servo(f32::NAN, f32::NAN, 5));
+        assert_eq!(
+            nan.iter().map(|x| (x.0, x.2)).collect::<Vec<_>>(),
+            [("stop.hold.kp", ProblemKind::NonFinite), ("stop.hold.kd", ProblemKind::NonFinite)]
+        );
+        // The message names field and value.
+        let mut shown = std::string::String::new();
+        validate_module(
+            &joint_module(StopReaction { decelerate_ms: 0, damping: 0.0, hold: servo(1.0, 1.0, 0) }),
+            None,
+            &mut |p| shown = std::format!("{p}"),
+        );
+        assert_eq!(shown, "unit 0, stop.hold.time_ms = 0: must be positive");
     }
 }

@@ -231,6 +231,10 @@ impl ErrorCode {
     pub const COMMAND_TIMEOUT: ErrorCode = ErrorCode(0x8250);
     /// Position or velocity limit reached → quick stop (CiA 402 "reference limit").
     pub const LIMIT: ErrorCode = ErrorCode(0x8612);
+    /// A brake-less joint's servo hold after a stop ran out its time limit (record
+    /// `stop.hold.time_ms`): the joint's drive now outputs zero torque. Info: joint index of the
+    /// module in bits 24–31, its position count (2⁻²⁰ rad) in bits 0–23. Device-specific range.
+    pub const HOLD_EXPIRED: ErrorCode = ErrorCode(0xFF10);
 }
 
 const EM_CODE: Signal = Signal::uint("ErrorCode", 0, 16);

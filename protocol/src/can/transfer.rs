@@ -542,6 +542,7 @@ mod tests {
             limits: Default::default(),
             elastic: None,
             bounds: None,
+            stop: Default::default(),
         });
         let mut buf = [0u8; crate::MAX_RECORD_LEN];
         let n = crate::encode(&r, &mut buf).unwrap();
