@@ -28,9 +28,10 @@ pub const MAX_CONNECTORS: usize = 4;
 pub const MAX_NAME_LEN: usize = 24;
 
 /// Joint type of a joint unit (Tab. 2.1, "Joint type").
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub enum JointType {
     /// Rotation about the joint axis; q in rad.
+    #[default]
     Revolute,
     /// Translation along the joint axis; q in m.
     Prismatic,
@@ -143,12 +144,6 @@ pub struct JointUnit<S> {
     pub drive: Drive<S>,
 }
 
-impl Default for JointType {
-    fn default() -> Self {
-        JointType::Revolute
-    }
-}
-
 /// One link unit: Tab. 2.1 and Tab. 2.2 content (16 numbers). Its kinematics are those of output
 /// connector 0; a module's other output connectors are in [`ModuleData::alt_outputs`].
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -220,10 +215,11 @@ pub const MAX_DECELERATE_MS: u16 = 2000;
 pub const MAX_HOLD_MS: u16 = 60_000;
 
 /// How a joint is held once its module has stopped it.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub enum Hold<S> {
     /// The joint has a holding brake: at the end of the deceleration the brake is engaged and the
     /// power stage outputs zero.
+    #[default]
     Brake,
     /// The joint has no brake: the drive holds it with
     /// `τ = τ_ff + kp · (q_stop − q) − kd · q̇` (saturated at the joint's limits) for at most
@@ -256,12 +252,6 @@ pub struct StopReaction<S> {
     pub damping: S,
     /// Brake or servo hold after the deceleration.
     pub hold: Hold<S>,
-}
-
-impl<S> Default for Hold<S> {
-    fn default() -> Self {
-        Hold::Brake
-    }
 }
 
 impl<S> StopReaction<S> {

@@ -151,6 +151,8 @@ mod v1 {
     use crate::module_data::*;
     use serde::Deserialize;
 
+    // As large as `Unit`, and only ever on the stack while one record is upgraded.
+    #[allow(clippy::large_enum_variant)]
     #[derive(Deserialize)]
     pub(super) enum Unit1 {
         Joint {
