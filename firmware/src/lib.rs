@@ -31,7 +31,7 @@ pub mod ram_flash;
 pub mod store;
 
 pub use hal::{Aux, ChainPort, Clock, ControlMode, DaisyChain, FdFrame, JointIo, JointSample, SensorFault};
-pub use node::{Config, Node, QuickStop, RecordState};
+pub use node::{Config, Node, RecordState};
 pub use ram_flash::RamFlash;
 pub use store::{Calibration, Key, Store, StoreError};
 

@@ -49,16 +49,37 @@
 //!    enabled → quick stop of the whole module + emergency [`ErrorCode::LIMIT`] (info: joint in
 //!    bits 24–31, position count in bits 0–23);
 //! 3. command watchdog: `W` missed cycles while enabled ([`Config::watchdog_cycles`], default 5,
-//!    capped so that `W · cycle_us ≤ 10 ms`) → fault reaction (the [`QuickStop`] of the config) and
-//!    latched [`DriveState::Fault`] + emergency [`ErrorCode::COMMAND_TIMEOUT`] (info = missed
-//!    cycles). The same trips in [`Node::poll`] when no valid command arrived for
+//!    capped so that `W · cycle_us ≤ 10 ms`) → stop reaction (below) and latched
+//!    [`DriveState::Fault`] + emergency [`ErrorCode::COMMAND_TIMEOUT`] (info = missed cycles). The same trips in [`Node::poll`] when no valid command arrived for
 //!    `W · cycle_us + cycle_us / 2` (at most 10 ms) of clock time, so a silent bus (no SYNC either)
 //!    also stops the joints;
 //! 4. the output for the drive state goes to each joint, saturated with its own unit's data at
 //!    `min(torque_max, σ_r σ_m · current_max)` (torque mode) or `min(current_max, torque_max /
 //!    (σ_r σ_m))` (current mode), σ_m the motor torque constant, σ_r the gear ratio;
 //! 5. one feedback frame per joint with the drive state, tagged `c mod 4`; a quick stop ends
-//!    when every joint is at standstill.
+//!    when every joint's deceleration is over (standstill or window).
+//!
+//! # Stop reaction: joints hold, never fall
+//!
+//! Whenever the drive leaves operation enabled — quick stop (host command, limit, NMT stop),
+//! command watchdog, bus-off, a fault ([`Node::report_fault`], encoder), a reset (NMT reset node
+//! or communication, discovery reset), or a host command that disables torque — each joint runs
+//! the [`StopReaction`] of its record, whatever drive state follows:
+//!
+//! 1. *decelerate* (if `stop.decelerate_ms > 0` and the joint's sensor works): output
+//!    `τ_ff − damping · q̇`, brake released, until `|q̇| ≤` [`Config::standstill_velocity`] or the
+//!    window has passed; `τ_ff` is the joint's last output under operation enabled;
+//! 2. *hold*: a braked joint ([`Hold::Brake`]) engages its brake with zero output — for good;
+//!    a brake-less joint ([`Hold::Servo`]) outputs `τ_ff + kp · (q_stop − q) − kd · q̇` around the
+//!    position `q_stop` where the deceleration ended (feedforward only if its sensor has failed),
+//!    saturated, for at most `time_ms`;
+//! 3. a brake-less joint's hold then ends: zero output (brake line asserted, no effect without a
+//!    brake) and emergency [`ErrorCode::HOLD_EXPIRED`] (info: joint in bits 24–31, position count
+//!    in bits 0–23; sent only while the node has an address).
+//!
+//! Only `EnableOperation` ends a running reaction early (the host takes over). Service mode,
+//! calibration and serial writes are refused while a reaction runs. A version-1 record's joints
+//! are braked joints without deceleration: brake at once ([`protocol::record`]).
 
 use crate::hal::{Aux, ChainPort, Clock, ControlMode, FdFrame, JointIo, JointSample};
 use crate::store::{Aligned, Calibration, Key, Store, StoreError, BUFFER_SLACK};
@@ -75,7 +96,7 @@ use protocol::can::transfer::{
 };
 use protocol::can::Message;
 use protocol::heapless::{self, Deque};
-use protocol::{Unit, MAX_RECORD_LEN, MAX_UNITS};
+use protocol::{Hold, StopReaction, Unit, MAX_RECORD_LEN, MAX_UNITS};
 
 /// Frames taken from the bus per [`Node::poll`].
 pub const RX_PER_POLL: usize = 32;
@@ -86,17 +107,6 @@ pub const DEFAULT_BUF: usize = MAX_RECORD_LEN + BUFFER_SLACK;
 /// Hard upper bound of the command watchdog, µs (issue 4: "at most 10 ms").
 pub const WATCHDOG_MAX_US: u64 = 10_000;
 
-/// The reaction of a quick stop and of a fault detected while the joint was under torque.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum QuickStop {
-    /// Output zero torque (current), brake released: the joint coasts.
-    ZeroTorque,
-    /// Output `−damping · q̇` (saturated), brake released.
-    Damping,
-    /// Zero torque and brake engaged.
-    Brake,
-}
-
 /// Node configuration (not in the record: it is the board's and the integrator's choice).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Config {
@@ -105,11 +115,8 @@ pub struct Config {
     /// Command watchdog W, cycles without a valid command (default 5); capped at
     /// `WATCHDOG_MAX_US / cycle_us` and at least 1 (see [`Config::watchdog`]).
     pub watchdog_cycles: u8,
-    /// Reaction of a quick stop / fault under torque.
-    pub quick_stop: QuickStop,
-    /// Damping of [`QuickStop::Damping`], N·m·s/rad (N·s/m).
-    pub damping: f32,
-    /// A quick stop ends (→ switch-on disabled) below this speed, rad/s (m/s).
+    /// A joint's deceleration after a stop ends at or below this speed, rad/s (m/s) (default 0.01);
+    /// the reaction itself is the record's ([`StopReaction`], module docs "Stop reaction").
     pub standstill_velocity: f32,
     /// Heartbeat period, ms (default [`HEARTBEAT_PERIOD_MS`]).
     pub heartbeat_ms: u32,
@@ -128,8 +135,6 @@ impl Default for Config {
         Config {
             cycle_us: 2000,
             watchdog_cycles: 5,
-            quick_stop: QuickStop::ZeroTorque,
-            damping: 1.0,
             standstill_velocity: 0.01,
             heartbeat_ms: HEARTBEAT_PERIOD_MS,
             control: ControlMode::Torque,
@@ -176,6 +181,31 @@ struct JointData {
     torque_constant: f32,
     /// σ_r.
     gear_ratio: f32,
+    /// What the joint does when the module stops it.
+    stop: StopReaction<f32>,
+}
+
+/// Where one joint is in its stop reaction.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Phase {
+    /// `τ_ff − damping · q̇` until standstill or the end of the window.
+    Decelerate,
+    /// Brake engaged, zero output: the end state of a braked joint.
+    Braked,
+    /// Servo hold around `q` (rad, m) since `since_us`.
+    Holding { q: f32, since_us: u64 },
+    /// The hold time ran out: zero output.
+    Released,
+}
+
+/// A running stop reaction (module docs, "Stop reaction").
+#[derive(Clone, Copy, Debug)]
+struct StopRun {
+    /// When the stop began, µs.
+    t0_us: u64,
+    /// Feedforward of each joint: its last output under operation enabled, N·m (N).
+    ff: [f32; MAX_UNITS],
+    phase: [Phase; MAX_UNITS],
 }
 
 #[derive(Clone, Copy, Debug)]
@@ -222,8 +252,12 @@ pub struct Node<B: Can, F: NorFlash, P: ChainPort, K: Clock, J: JointIo, const N
     first_joint: u8,
     nmt: NmtState,
     drive: DriveState,
-    /// The fault was detected while the joint was under torque: the fault reaction runs.
-    fault_reaction: bool,
+    /// The stop reaction, from leaving operation enabled until every joint is braked or released.
+    stop: Option<StopRun>,
+    /// Each joint's last output under operation enabled, N·m (N) or A per [`Config::control`].
+    last_output: [f32; MAX_UNITS],
+    /// Bit j: joint j's last sample succeeded.
+    sensor_ok: u8,
     service: bool,
 
     record: Aligned<N>,
@@ -330,7 +364,9 @@ where
             first_joint: NO_JOINT,
             nmt: NmtState::PreOperational,
             drive: DriveState::SwitchOnDisabled,
-            fault_reaction: false,
+            stop: None,
+            last_output: [0.0; MAX_UNITS],
+            sensor_ok: 0,
             service: false,
             record: Aligned::zeroed(),
             record_len: 0,
@@ -356,13 +392,13 @@ where
         n
     }
 
-    /// Everything a power-up does (also NMT reset node).
+    /// Everything a power-up does (also NMT reset node, which keeps a running stop reaction: the
+    /// joints are held through the reset).
     fn power_on(&mut self) {
         self.address = None;
         self.first_joint = NO_JOINT;
         self.nmt = NmtState::PreOperational;
         self.drive = DriveState::SwitchOnDisabled;
-        self.fault_reaction = false;
         self.service = false;
         self.upload = None;
         self.download = None;
@@ -377,7 +413,7 @@ where
         self.calibration = self.store.calibration(&mut self.stage.0);
         self.load_record_from_flash();
         self.serial = self.store.serial(&mut self.stage.0).unwrap_or(self.serial);
-        self.write_outputs(&[0.0; MAX_UNITS]);
+        self.write_outputs();
     }
 
     /// Reads and checks the record in flash; sets record state, identity and joint data.
@@ -407,7 +443,7 @@ where
                     .units
                     .iter()
                     .filter_map(|u| match u {
-                        Unit::Joint { unit, limits, .. } => Some(JointData {
+                        Unit::Joint { unit, limits, stop, .. } => Some(JointData {
                             position_min: limits.position_min,
                             position_max: limits.position_max,
                             velocity_max: limits.velocity_max,
@@ -415,6 +451,7 @@ where
                             current_max: limits.current_max,
                             torque_constant: unit.drive.torque_constant * unit.drive.gear_ratio,
                             gear_ratio: unit.drive.gear_ratio,
+                            stop: *stop,
                         }),
                         Unit::Link { .. } => None,
                     })
@@ -468,6 +505,15 @@ where
     pub fn config(&self) -> &Config {
         &self.cfg
     }
+    /// Whether a stop reaction runs (some joint decelerates or is servo-held; module docs "Stop
+    /// reaction").
+    pub fn stop_reaction_running(&self) -> bool {
+        self.stop.is_some()
+    }
+    /// Operation enabled, or a stop reaction still drives a joint.
+    fn under_torque(&self) -> bool {
+        self.drive.torque_enabled() || self.stop.is_some()
+    }
     /// The joints (tests and boards inspect fakes).
     pub fn joint_mut(&mut self) -> &mut J {
         &mut self.joint
@@ -491,7 +537,7 @@ where
     /// Writes a new calibration to flash and uses it (factory or service tooling; refused under
     /// torque).
     pub fn set_calibration(&mut self, c: Calibration) -> Result<(), StoreError> {
-        if self.drive.torque_enabled() {
+        if self.under_torque() {
             return Err(StoreError::Flash);
         }
         self.download = None;
@@ -503,7 +549,7 @@ where
 
     /// Writes the factory serial number to flash and uses it (refused under torque).
     pub fn set_serial(&mut self, serial: u32) -> Result<(), StoreError> {
-        if self.drive.torque_enabled() {
+        if self.under_torque() {
             return Err(StoreError::Flash);
         }
         self.download = None;
@@ -559,8 +605,8 @@ where
     /// the transmit queue holds frames or an upload block has segments left to queue. The
     /// deadlines are those of [`Node::poll`]'s timers: the next heartbeat (addressed node), the
     /// time-based command watchdog (operation enabled: trips when more than the watchdog limit has
-    /// passed since the last complete command set) and the tick of a running stop reaction (quick
-    /// stop, fault reaction: once per cycle period, it may end the quick stop at standstill).
+    /// passed since the last complete command set) and the tick of a running stop reaction (once
+    /// per cycle period, and at the end of each joint's deceleration window or hold time).
     /// The value changes only in `poll`, `handle_frame`, `bus_off` and the setters: read it again
     /// after calling any of them.
     pub fn next_deadline_us(&self) -> Option<u64> {
@@ -597,16 +643,47 @@ where
             // `now − last_valid > limit` ⇔ `now ≥ last_valid + limit + 1`.
             at(self.last_valid_us.saturating_add(limit_us).saturating_add(1));
         }
-        if self.drive == DriveState::QuickStopActive || (self.drive == DriveState::Fault && self.fault_reaction) {
-            at(self.last_tick_us.saturating_add(self.cfg.cycle_us as u64));
+        if let Some(t) = self.stop_deadline_us() {
+            at(t);
         }
         next
+    }
+
+    /// Next tick of a running stop reaction: a cycle period after the last sample, or earlier the
+    /// end of a deceleration window or of a hold.
+    fn stop_deadline_us(&self) -> Option<u64> {
+        if self.stop.is_none() && self.drive != DriveState::QuickStopActive {
+            return None;
+        }
+        let mut t = self.last_tick_us.saturating_add(self.cfg.cycle_us as u64);
+        if let Some(run) = &self.stop {
+            for (j, d) in self.joints.iter().enumerate() {
+                let end = match run.phase[j] {
+                    Phase::Decelerate => run.t0_us.saturating_add(d.stop.decelerate_ms as u64 * 1000),
+                    Phase::Holding { since_us, .. } => match d.stop.hold {
+                        Hold::Servo { time_ms, .. } => since_us.saturating_add(time_ms as u64 * 1000),
+                        Hold::Brake => continue,
+                    },
+                    _ => continue,
+                };
+                t = t.min(end);
+            }
+        }
+        Some(t)
     }
 
     /// Whether a [`Node::poll`] at clock time `now_us` with nothing received would do nothing
     /// (see [`Node::next_deadline_us`]).
     pub fn is_idle(&self, now_us: u64) -> bool {
         self.next_deadline_us().is_none_or(|t| now_us < t)
+    }
+
+    /// The board reports a fault it detected with the drives still able to act (over-temperature,
+    /// over-voltage, a supervisor, …): latched [`DriveState::Fault`] and emergency `code` with
+    /// `info`; under torque the stop reaction runs (module docs). A power stage that can no longer
+    /// act must be switched off by the board itself; its brakes then hold.
+    pub fn report_fault(&mut self, code: ErrorCode, info: u32) {
+        self.fault(code, info);
     }
 
     /// The board's CAN driver reports bus-off. Under torque this is a fault (reaction, latched);
@@ -633,35 +710,104 @@ where
             self.fault(ErrorCode::COMMAND_TIMEOUT, missed);
         }
         // Without SYNCs (silent bus, NMT not operational) a running stop reaction keeps itself
-        // going: sample and update the output once per cycle period, so a damping torque follows
-        // the joint's speed and a quick stop ends at standstill.
-        let reacting =
-            self.drive == DriveState::QuickStopActive || (self.drive == DriveState::Fault && self.fault_reaction);
-        if reacting && now.saturating_sub(self.last_tick_us) >= self.cfg.cycle_us as u64 {
+        // going: sample and update the output once per cycle period and at each phase end, so the
+        // damping and hold torques follow the joint and phases end on time.
+        if self.stop_deadline_us().is_some_and(|t| now >= t) {
             self.last_tick_us = now;
-            let mut v = [0.0; MAX_UNITS];
-            for (j, v) in v.iter_mut().enumerate().take(self.joints.len()) {
-                if let Ok(mut s) = self.joint.sample(j as u8) {
-                    s.position += self.calibration.position_offset;
-                    self.last_sample[j] = s;
-                    *v = s.velocity;
-                }
-            }
-            self.end_quick_stop_at_standstill(&v);
-            self.write_outputs(&v);
+            self.sample_joints();
+            self.advance_stop(now);
+            self.write_outputs();
         }
     }
 
-    /// A quick stop ends when every joint is at standstill.
-    fn end_quick_stop_at_standstill(&mut self, velocity: &[f32; MAX_UNITS]) {
-        let still = velocity[..self.joints.len()].iter().all(|v| libm::fabsf(*v) <= self.cfg.standstill_velocity);
-        if self.drive == DriveState::QuickStopActive && still {
+    /// Samples every joint (calibration offset added); a failed sample keeps the last one and
+    /// clears the joint's bit in `sensor_ok`.
+    fn sample_joints(&mut self) {
+        self.sensor_ok = 0;
+        for j in 0..self.joints.len() {
+            if let Ok(mut s) = self.joint.sample(j as u8) {
+                s.position += self.calibration.position_offset;
+                self.last_sample[j] = s;
+                self.sensor_ok |= 1 << j;
+            }
+        }
+    }
+
+    fn sensor_works(&self, j: usize) -> bool {
+        self.sensor_ok & (1 << j) != 0
+    }
+
+    /// The drive is leaving operation enabled (call before changing `drive`): start the stop
+    /// reaction of every joint. A reaction already running goes on unchanged.
+    fn begin_stop(&mut self) {
+        if self.drive != DriveState::OperationEnabled || self.stop.is_some() || self.joints.is_empty() {
+            return;
+        }
+        let now = self.clock.now_us();
+        let mut run = StopRun { t0_us: now, ff: [0.0; MAX_UNITS], phase: [Phase::Braked; MAX_UNITS] };
+        for (j, d) in self.joints.iter().enumerate() {
+            run.ff[j] = match self.cfg.control {
+                ControlMode::Torque => self.last_output[j],
+                ControlMode::Current => self.last_output[j] * d.torque_constant,
+            };
+            run.phase[j] = if d.stop.decelerate_ms > 0 && self.sensor_works(j) {
+                Phase::Decelerate
+            } else {
+                self.hold_phase(j, now)
+            };
+        }
+        self.stop = Some(run);
+    }
+
+    /// The phase after joint `j`'s deceleration, entered at `now`.
+    fn hold_phase(&self, j: usize, now: u64) -> Phase {
+        match self.joints.get(j).map(|d| d.stop.hold) {
+            Some(Hold::Servo { .. }) => Phase::Holding { q: self.last_sample[j].position, since_us: now },
+            _ => Phase::Braked,
+        }
+    }
+
+    /// Moves every joint's stop reaction on to `now` (after a sample); ends the reaction when every
+    /// joint is braked or released, and a quick stop when no joint decelerates any more.
+    fn advance_stop(&mut self, now: u64) {
+        let Some(mut run) = self.stop else {
+            if self.drive == DriveState::QuickStopActive {
+                self.drive = DriveState::SwitchOnDisabled;
+            }
+            return;
+        };
+        for j in 0..self.joints.len() {
+            let d = self.joints[j];
+            let s = self.last_sample[j];
+            match run.phase[j] {
+                Phase::Decelerate => {
+                    let window_over = now.saturating_sub(run.t0_us) >= d.stop.decelerate_ms as u64 * 1000;
+                    // Written so that a NaN speed ends the deceleration.
+                    let moving = libm::fabsf(s.velocity) > self.cfg.standstill_velocity;
+                    if window_over || !moving || !self.sensor_works(j) {
+                        run.phase[j] = self.hold_phase(j, now);
+                    }
+                }
+                Phase::Holding { since_us, .. } => {
+                    let limit_us = match d.stop.hold {
+                        Hold::Servo { time_ms, .. } => time_ms as u64 * 1000,
+                        Hold::Brake => 0,
+                    };
+                    if now.saturating_sub(since_us) >= limit_us {
+                        run.phase[j] = Phase::Released;
+                        let info = (j as u32) << 24 | (position_counts(s.position) as u32 & 0x00FF_FFFF);
+                        self.emergency(ErrorCode::HOLD_EXPIRED, info);
+                    }
+                }
+                Phase::Braked | Phase::Released => {}
+            }
+        }
+        let phases = &run.phase[..self.joints.len()];
+        if self.drive == DriveState::QuickStopActive && !phases.contains(&Phase::Decelerate) {
             self.drive = DriveState::SwitchOnDisabled;
         }
-    }
-
-    fn velocities(&self) -> [f32; MAX_UNITS] {
-        self.last_sample.map(|s| s.velocity)
+        let done = phases.iter().all(|p| matches!(p, Phase::Braked | Phase::Released));
+        self.stop = if done { None } else { Some(run) };
     }
 
     /// Handles one received frame with 11-bit identifier `id` (classic or FD payload). Frames that
@@ -709,7 +855,9 @@ where
     fn on_nmt(&mut self, cs: NmtCs) {
         match cs {
             NmtCs::ResetNode => {
-                // As a power cycle: forget the address, reload the record; torque stays off.
+                // As a power cycle: forget the address, reload the record; torque stays off (a
+                // running stop reaction goes on: the joints are held through the reset).
+                self.begin_stop();
                 self.power_on();
             }
             NmtCs::ResetCommunication => {
@@ -735,18 +883,20 @@ where
     }
 
     /// Torque off without a fault: enabled or stopping drives go to switch-on disabled (a latched
-    /// fault stays).
+    /// fault stays); the joints run their stop reaction.
     fn stop_motion(&mut self) {
+        self.begin_stop();
         if self.drive != DriveState::Fault {
             self.drive = DriveState::SwitchOnDisabled;
         }
-        self.write_outputs(&[0.0; MAX_UNITS]);
+        self.write_outputs();
     }
 
     fn quick_stop_if_moving(&mut self) {
         if self.drive == DriveState::OperationEnabled {
+            self.begin_stop();
             self.drive = DriveState::QuickStopActive;
-            self.write_outputs(&self.velocities());
+            self.write_outputs();
         }
     }
 
@@ -766,14 +916,17 @@ where
             self.last_valid_us = self.clock.now_us();
         }
         let was_fault = self.drive == DriveState::Fault;
-        self.drive = next;
-        if next != DriveState::Fault {
-            self.fault_reaction = false;
+        if next == DriveState::OperationEnabled {
+            // The host takes over from a running stop reaction.
+            self.stop = None;
+        } else {
+            self.begin_stop();
         }
+        self.drive = next;
         if was_fault {
             self.emergency(ErrorCode::NO_ERROR, 0);
         }
-        self.write_outputs(&self.velocities());
+        self.write_outputs();
     }
 
     fn on_discovery(&mut self, c: discovery::Command) {
@@ -877,16 +1030,12 @@ where
             self.missed = self.missed.saturating_add(1);
         }
         // 2. Sample every joint.
-        self.last_tick_us = self.clock.now_us();
-        let mut sensor_ok = 0u8;
-        for j in 0..nj {
-            if let Ok(mut s) = self.joint.sample(j as u8) {
-                s.position += self.calibration.position_offset;
-                self.last_sample[j] = s;
-                sensor_ok |= 1 << j;
-            }
-        }
-        if sensor_ok != (1u8 << nj) - 1 && (self.drive.torque_enabled() || self.drive == DriveState::QuickStopActive) {
+        let now = self.clock.now_us();
+        self.last_tick_us = now;
+        self.sample_joints();
+        let sensor_ok = self.sensor_ok;
+        let driving = self.under_torque() || self.drive == DriveState::QuickStopActive;
+        if sensor_ok != (1u8 << nj) - 1 && driving && self.drive != DriveState::Fault {
             self.fault(ErrorCode::ENCODER, 0);
         }
         // Limits of any joint → quick stop of the module. Written so that NaN counts as outside.
@@ -897,6 +1046,7 @@ where
                     && libm::fabsf(s.velocity) <= d.velocity_max;
                 if !inside {
                     let info = (j as u32) << 24 | (position_counts(s.position) as u32 & 0x00FF_FFFF);
+                    self.begin_stop();
                     self.drive = DriveState::QuickStopActive;
                     self.emergency(ErrorCode::LIMIT, info);
                     break;
@@ -908,10 +1058,9 @@ where
         if self.drive == DriveState::OperationEnabled && self.missed >= w {
             self.fault(ErrorCode::COMMAND_TIMEOUT, self.missed as u32);
         }
-        let v = self.velocities();
-        self.end_quick_stop_at_standstill(&v);
+        self.advance_stop(now);
         // 4. Output.
-        self.write_outputs(&v);
+        self.write_outputs();
         // 5. One feedback frame per joint, joint 0 first (urgent frames go to the queue's head).
         let Some(address) = self.address else { return };
         for j in (0..nj).rev() {
@@ -944,14 +1093,12 @@ where
         }
     }
 
-    /// Latches a fault (reaction if the joints were under torque) and reports it.
+    /// Latches a fault (stop reaction if the joints were under torque) and reports it.
     fn fault(&mut self, code: ErrorCode, info: u32) {
-        if self.drive != DriveState::Fault {
-            self.fault_reaction = matches!(self.drive, DriveState::OperationEnabled | DriveState::QuickStopActive);
-        }
+        self.begin_stop();
         self.drive = self.drive.on_fault();
         self.emergency(code, info);
-        self.write_outputs(&self.velocities());
+        self.write_outputs();
     }
 
     /// Largest output magnitude of a joint: torque N·m or current A.
@@ -962,47 +1109,59 @@ where
         }
     }
 
-    /// The output of joint `k` for the present drive state, saturated with that joint's data:
-    /// `(value, brake, saturated)`; `velocity` feeds the damping reaction.
-    fn output(&self, k: usize, velocity: f32) -> (f32, bool, bool) {
+    /// The output of joint `k` for the present drive state and stop reaction, saturated with that
+    /// joint's data: `(value, brake, saturated)`.
+    fn output(&self, k: usize) -> (f32, bool, bool) {
         let Some(j) = self.joints.get(k) else { return (0.0, true, false) };
         let limit = self.saturation(j);
-        let reaction = || match self.cfg.quick_stop {
-            QuickStop::ZeroTorque => (0.0, false, false),
-            QuickStop::Brake => (0.0, true, false),
-            QuickStop::Damping => {
-                let tau = -self.cfg.damping * velocity;
-                let v = match self.cfg.control {
-                    ControlMode::Torque => tau,
-                    ControlMode::Current => tau / j.torque_constant,
-                };
-                (if v.is_finite() { v.clamp(-limit, limit) } else { 0.0 }, false, false)
+        // A joint torque, N·m (N), as a saturated output in the control unit.
+        let torque_out = |tau: f32| {
+            let v = match self.cfg.control {
+                ControlMode::Torque => tau,
+                ControlMode::Current => tau / j.torque_constant,
+            };
+            if v.is_finite() {
+                v.clamp(-limit, limit)
+            } else {
+                0.0
             }
         };
-        match self.drive {
-            DriveState::OperationEnabled => {
-                let full = match self.cfg.control {
-                    ControlMode::Torque => j.torque_max,
-                    ControlMode::Current => j.current_max,
+        if self.drive == DriveState::OperationEnabled {
+            let full = match self.cfg.control {
+                ControlMode::Torque => j.torque_max,
+                ControlMode::Current => j.current_max,
+            };
+            let want = self.active[k].map_or(0.0, |v| q15(v) * full);
+            let out = want.clamp(-limit, limit);
+            return (out, false, out != want);
+        }
+        let Some(run) = &self.stop else { return (0.0, true, false) };
+        let s = self.last_sample[k];
+        let ff = run.ff[k];
+        match run.phase[k] {
+            Phase::Decelerate => (torque_out(ff - j.stop.damping * s.velocity), false, false),
+            Phase::Holding { q, .. } => {
+                let pd = match j.stop.hold {
+                    Hold::Servo { kp, kd, .. } if self.sensor_works(k) => kp * (q - s.position) - kd * s.velocity,
+                    _ => 0.0,
                 };
-                let want = self.active[k].map_or(0.0, |v| q15(v) * full);
-                let out = want.clamp(-limit, limit);
-                (out, false, out != want)
+                (torque_out(ff + pd), false, false)
             }
-            DriveState::QuickStopActive => reaction(),
-            DriveState::Fault if self.fault_reaction => reaction(),
-            _ => (0.0, true, false),
+            Phase::Braked | Phase::Released => (0.0, true, false),
         }
     }
 
-    /// Writes every joint's output (brake, then power stage); `velocity[j]` feeds joint j's damping.
+    /// Writes every joint's output (brake, then power stage).
     /// Without a valid record the joint count is unknown: joint 0 is still held safe (zero output,
     /// brake engaged); the power stages of further joints must be off at reset by hardware.
-    fn write_outputs(&mut self, velocity: &[f32; MAX_UNITS]) {
+    fn write_outputs(&mut self) {
         self.saturated = 0;
         for k in 0..self.joints.len().max(1) {
-            let (cmd, brake, sat) = self.output(k, velocity[k]);
+            let (cmd, brake, sat) = self.output(k);
             self.saturated |= (sat as u8) << k;
+            if self.drive == DriveState::OperationEnabled {
+                self.last_output[k] = cmd;
+            }
             self.joint.set_brake(k as u8, brake);
             self.joint.command(k as u8, cmd);
         }
@@ -1109,7 +1268,7 @@ where
                 self.respond(Response::DownloadEndAck { crc });
             }
             Request::ServiceUnlock { key } => {
-                if !service_unlock_allowed(self.nmt, self.drive) {
+                if !service_unlock_allowed(self.nmt, self.drive) || self.stop.is_some() {
                     return self.abort(AbortCode::STATE);
                 }
                 if key != service_key(self.serial) {
@@ -1123,7 +1282,7 @@ where
                 if !self.service {
                     return self.abort(AbortCode::READ_ONLY);
                 }
-                if self.nmt != NmtState::PreOperational || self.drive.torque_enabled() {
+                if self.nmt != NmtState::PreOperational || self.under_torque() {
                     return self.abort(AbortCode::STATE);
                 }
                 let Some((len, staged_crc)) = self.staged else { return self.abort(AbortCode::STATE) };

@@ -2,7 +2,7 @@
 //! The host side is written from the protocol documentation ([`protocol::can`]), frame by frame.
 
 use crate::hal::{Aux, ChainPort, Clock, ControlMode, DaisyChain, JointIo, JointSample, SensorFault};
-use crate::node::{Config, Node, QuickStop, RecordState};
+use crate::node::{Config, Node, RecordState};
 use crate::ram_flash::RamFlash;
 use crate::store::{Aligned, Key, Store, BUFFER_SLACK};
 use crate::RecordFault;
@@ -310,9 +310,29 @@ fn joint_record(serial: u32, revision: u16, mass: f32) -> ModuleRecord {
             },
             elastic: None,
             bounds: None,
+            stop: StopReaction::default(),
         })
         .unwrap();
     r
+}
+
+/// [`joint_record`] (serial 42, 2 kg) with the joint's stop reaction `stop`.
+fn joint_record_stop(stop: StopReaction<f32>) -> ModuleRecord {
+    let mut r = joint_record(42, 1, 2.0);
+    if let Unit::Joint { stop: s, .. } = &mut r.units[0] {
+        *s = stop;
+    }
+    r
+}
+
+/// A rig whose joint has the stop reaction `stop`.
+fn rig_stop(stop: StopReaction<f32>, cfg: Config) -> Rig {
+    rig_with(store_with(Some(&bytes(&joint_record_stop(stop)))), cfg)
+}
+
+/// Set-point `raw` (Q15 of `TORQUE_MAX`) as the torque the node outputs, N·m.
+fn torque_of(raw: i16) -> f32 {
+    raw as f32 / 32768.0 * TORQUE_MAX
 }
 
 fn bytes(r: &ModuleRecord) -> Vec<u8> {
@@ -894,13 +914,13 @@ fn watchdog_reports_command_timeout_and_runs_the_configured_reaction() {
         r.clock.advance(2000);
     }
     assert_eq!(codes, [ErrorCode::COMMAND_TIMEOUT]);
-    // Damping: −d · q̇, brake released; brake: zero torque, brake engaged.
-    let mut r = rig(Config { quick_stop: QuickStop::Damping, damping: 2.0, ..Config::default() });
+    // Deceleration window: τ_ff − d · q̇, brake released; without one: zero torque, brake engaged.
+    let mut r = rig_stop(StopReaction { decelerate_ms: 100, damping: 2.0, hold: Hold::Brake }, Config::default());
     r.enable();
     r.joint.set(0.0, 1.5);
     cycles_to_watchdog(&mut r);
-    assert_eq!((r.joint.command(), r.joint.brake()), (-3.0, false));
-    let mut r = rig(Config { quick_stop: QuickStop::Brake, ..Config::default() });
+    assert_eq!((r.joint.command(), r.joint.brake()), (torque_of(1000) - 3.0, false));
+    let mut r = rig(Config::default());
     r.enable();
     cycles_to_watchdog(&mut r);
     assert_eq!((r.joint.command(), r.joint.brake()), (0.0, true));
@@ -930,7 +950,8 @@ fn silent_bus_trips_the_watchdog_by_clock_within_10_ms() {
 #[test]
 fn stop_reaction_keeps_following_the_joint_without_syncs() {
     // Damping after a silent-bus watchdog trip: the torque follows q̇ sampled by the node itself.
-    let mut r = rig(Config { quick_stop: QuickStop::Damping, damping: 2.0, ..Config::default() });
+    let decelerate = StopReaction { decelerate_ms: 100, damping: 2.0, hold: Hold::Brake };
+    let mut r = rig_stop(decelerate, Config::default());
     r.enable();
     r.joint.set(0.0, 1.0);
     r.cycle(0, Some(1000));
@@ -941,9 +962,9 @@ fn stop_reaction_keeps_following_the_joint_without_syncs() {
     r.joint.set(0.0, 0.25);
     r.clock.advance(2000);
     r.node.poll();
-    assert_eq!(r.joint.command(), -0.5);
+    assert_eq!(r.joint.command(), torque_of(1000) - 0.5);
     // NMT stop while enabled: quick stop, which ends by itself at standstill without SYNCs.
-    let mut r = rig(Config { quick_stop: QuickStop::Damping, damping: 2.0, ..Config::default() });
+    let mut r = rig_stop(decelerate, Config::default());
     r.enable();
     r.joint.set(0.0, 1.0);
     r.cycle(0, Some(1000));
@@ -951,7 +972,7 @@ fn stop_reaction_keeps_following_the_joint_without_syncs() {
     assert_eq!(r.node.drive_state(), DriveState::QuickStopActive);
     r.clock.advance(2000);
     r.node.poll();
-    assert_eq!(r.joint.command(), -2.0);
+    assert_eq!(r.joint.command(), -2.0, "no set-point was active yet: τ_ff = 0");
     r.joint.set(0.0, 0.0);
     r.clock.advance(2000);
     r.node.poll();
@@ -1018,13 +1039,15 @@ fn bus_off_latches_a_fault_and_torque_never_comes_back_by_itself() {
 
 #[test]
 fn position_or_velocity_limit_triggers_a_quick_stop() {
-    let mut r = rig(Config { quick_stop: QuickStop::Damping, damping: 1.0, ..Config::default() });
+    let decelerate = StopReaction { decelerate_ms: 100, damping: 1.0, hold: Hold::Brake };
+    let mut r = rig_stop(decelerate, Config::default());
     r.enable();
     r.cycle(0, Some(3000));
     r.joint.set(2.95, 0.5);
     let fb = r.cycle(1, Some(3000));
     assert_eq!(fb.drive, DriveState::QuickStopActive);
-    assert_eq!(r.joint.command(), -0.5, "damping reaction");
+    // The set-point of cycle 0 was not applied yet (the limit trips before the output of SYNC 1).
+    assert_eq!(r.joint.command(), -0.5, "deceleration: τ_ff − d · q̇ with τ_ff = 0");
     // Standstill ends the quick stop.
     r.joint.set(2.95, 0.0);
     assert_eq!(r.cycle(2, Some(3000)).drive, DriveState::SwitchOnDisabled);
@@ -1286,7 +1309,7 @@ const J1_SATURATION: f32 = 6.0;
 /// limits.
 fn two_joint_record(serial: u32) -> ModuleRecord {
     let mut r = joint_record(serial, 1, 2.0);
-    let Unit::Joint { unit, .. } = r.units[0].clone() else { unreachable!() };
+    let Unit::Joint { unit, .. } = r.units[0] else { unreachable!() };
     let limits = JointLimits {
         position_min: -1.0,
         position_max: 1.0,
@@ -1294,7 +1317,7 @@ fn two_joint_record(serial: u32) -> ModuleRecord {
         torque_max: J1_TORQUE_MAX,
         current_max: 2.0,
     };
-    r.units.push(Unit::Joint { unit, limits, elastic: None, bounds: None }).unwrap();
+    r.units.push(Unit::Joint { unit, limits, elastic: None, bounds: None, stop: StopReaction::default() }).unwrap();
     r
 }
 
@@ -1581,13 +1604,15 @@ fn idle_polls_change_nothing_and_rejected_identifiers_are_ignored() {
     };
     let (mut idle_checked, mut acted) = (0, 0);
     for run in 0..40 {
-        let quick_stop = [QuickStop::ZeroTorque, QuickStop::Damping, QuickStop::Brake][run % 3];
-        let mut r = rig(Config {
-            quick_stop,
-            heartbeat_ms: 50 + run as u32,
-            cycle_us: 1000 + 500 * (run as u32 % 3),
-            ..Config::default()
-        });
+        let stop = [
+            StopReaction::default(),
+            StopReaction { decelerate_ms: 20, damping: 2.0, hold: Hold::Brake },
+            StopReaction { decelerate_ms: 7, damping: 1.0, hold: Hold::Servo { kp: 50.0, kd: 2.0, time_ms: 30 } },
+            StopReaction { decelerate_ms: 0, damping: 0.0, hold: Hold::Servo { kp: 50.0, kd: 2.0, time_ms: 3 } },
+        ][run % 4];
+        let cfg =
+            Config { heartbeat_ms: 50 + run as u32, cycle_us: 1000 + 500 * (run as u32 % 3), ..Config::default() };
+        let mut r = rig_stop(stop, cfg);
         for step in 0..600u32 {
             // Random host traffic.
             let a = Some(n(1));
@@ -1690,4 +1715,242 @@ fn deadlines_of_heartbeat_watchdog_and_stop_reaction() {
     r.host.send(Message::Sync(Sync { counter: 0 }));
     r.node.handle_frame(protocol::can::ids::SYNC, &[0]);
     assert_eq!(r.node.next_deadline_us(), Some(0));
+}
+
+// ---------------------------------------------------------------------------------------------
+// Stop reaction: braked joints brake within the decelerate window, brake-less joints hold.
+// ---------------------------------------------------------------------------------------------
+
+/// The events that stop a joint under torque.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum StopEvent {
+    QuickStop,
+    Watchdog,
+    BusOff,
+    Fault,
+    ResetCommunication,
+    ResetNode,
+}
+
+const STOP_EVENTS: [StopEvent; 6] = [
+    StopEvent::QuickStop,
+    StopEvent::Watchdog,
+    StopEvent::BusOff,
+    StopEvent::Fault,
+    StopEvent::ResetCommunication,
+    StopEvent::ResetNode,
+];
+
+/// Set-point before the stop: 6000 / 32768 of 40 N·m ≈ 7.32 N·m.
+const STOP_CMD: i16 = 6000;
+
+/// Enables the rig, applies [`STOP_CMD`] with the joint moving at 0.3 rad, 0.5 rad/s, then
+/// triggers `e`; returns the clock time of the event, µs.
+fn run_to_stop(r: &mut Rig, e: StopEvent) -> u64 {
+    r.enable();
+    r.joint.set(0.3, 0.5);
+    r.cycle(0, Some(STOP_CMD));
+    r.sync(1);
+    r.command(STOP_CMD);
+    assert!(r.joint.command() > 0.0 && !r.joint.brake());
+    match e {
+        StopEvent::QuickStop => r.drive(DriveControl::QuickStop),
+        StopEvent::Watchdog => {
+            // Silent bus: neither SYNC nor command.
+            let (_, limit) = r.node.config().watchdog();
+            r.clock.advance(limit + 1);
+            r.node.poll();
+        }
+        StopEvent::BusOff => {
+            r.bus.borrow_mut().offline = true;
+            r.node.bus_off();
+            r.node.poll();
+            r.bus.borrow_mut().offline = false;
+        }
+        StopEvent::Fault => r.node.report_fault(ErrorCode::TEMPERATURE, 7),
+        StopEvent::ResetCommunication => r.nmt(NmtCs::ResetCommunication),
+        StopEvent::ResetNode => r.nmt(NmtCs::ResetNode),
+    }
+    let expected = match e {
+        StopEvent::QuickStop => DriveState::QuickStopActive,
+        StopEvent::Watchdog | StopEvent::BusOff | StopEvent::Fault => DriveState::Fault,
+        StopEvent::ResetCommunication | StopEvent::ResetNode => DriveState::SwitchOnDisabled,
+    };
+    assert_eq!(r.node.drive_state(), expected, "{e:?}");
+    assert!(r.node.stop_reaction_running() || r.joint.brake(), "{e:?}: reacting or braked");
+    r.clock.0.get()
+}
+
+/// Advances the clock to `t` µs in 1 ms steps (polling each), no SYNC.
+fn poll_until(r: &mut Rig, t: u64) {
+    while r.clock.0.get() < t {
+        r.clock.advance(1000.min(t - r.clock.0.get()));
+        r.node.poll();
+    }
+}
+
+fn hold_expired(codes: &[(ErrorCode, u32)]) -> Vec<u32> {
+    codes.iter().filter(|(c, _)| *c == ErrorCode::HOLD_EXPIRED).map(|(_, i)| *i).collect()
+}
+
+impl Rig {
+    fn emergencies_with_info(&self) -> Vec<(ErrorCode, u32)> {
+        self.host
+            .recv()
+            .into_iter()
+            .filter_map(|m| match m {
+                Message::Emergency(_, e) => Some((e.code, e.info)),
+                _ => None,
+            })
+            .collect()
+    }
+}
+
+#[test]
+fn braked_joint_decelerates_then_brakes_within_the_window_for_every_stop_event() {
+    let stop = StopReaction { decelerate_ms: 40, damping: 2.0, hold: Hold::Brake };
+    for e in STOP_EVENTS {
+        let mut r = rig_stop(stop, Config::default());
+        let t0 = run_to_stop(&mut r, e);
+        // Decelerating: τ_ff − d · q̇ = 7.32 − 2 · 0.5, brake released (the joint still moves).
+        let decel = torque_of(STOP_CMD) - 1.0;
+        assert_eq!((r.joint.command(), r.joint.brake()), (decel, false), "{e:?} at the event");
+        for k in 1..40u64 {
+            poll_until(&mut r, t0 + k * 1000);
+            assert_eq!((r.joint.command(), r.joint.brake()), (decel, false), "{e:?} at {k} ms");
+        }
+        // The window ends: brake engaged, zero torque — exactly at t0 + 40 ms.
+        poll_until(&mut r, t0 + 40_000);
+        assert_eq!((r.joint.command(), r.joint.brake()), (0.0, true), "{e:?} at the end of the window");
+        assert!(!r.node.stop_reaction_running(), "{e:?}");
+        if e == StopEvent::QuickStop {
+            assert_eq!(r.node.drive_state(), DriveState::SwitchOnDisabled, "the quick stop is over");
+        }
+        // And stays so, without any hold emergency.
+        poll_until(&mut r, t0 + 1_000_000);
+        assert_eq!((r.joint.command(), r.joint.brake()), (0.0, true), "{e:?} 1 s later");
+        assert!(hold_expired(&r.emergencies_with_info()).is_empty(), "{e:?}");
+    }
+}
+
+#[test]
+fn braked_joint_brakes_at_standstill_before_the_window_ends_and_at_once_without_a_window() {
+    let stop = StopReaction { decelerate_ms: 500, damping: 2.0, hold: Hold::Brake };
+    let mut r = rig_stop(stop, Config::default());
+    let t0 = run_to_stop(&mut r, StopEvent::QuickStop);
+    poll_until(&mut r, t0 + 10_000);
+    assert!(!r.joint.brake());
+    r.joint.set(0.3, 0.0);
+    // The next tick (one cycle period at most) sees the standstill.
+    poll_until(&mut r, t0 + 12_000);
+    assert_eq!((r.joint.command(), r.joint.brake()), (0.0, true));
+    assert_eq!(r.node.drive_state(), DriveState::SwitchOnDisabled);
+    // A version-1 record's default: no window, brake at once.
+    for e in STOP_EVENTS {
+        let mut r = rig(Config::default());
+        run_to_stop(&mut r, e);
+        assert_eq!((r.joint.command(), r.joint.brake()), (0.0, true), "{e:?}");
+    }
+    // An encoder fault: the drive cannot decelerate that joint, the brake goes on at once.
+    let mut r = rig_stop(stop, Config::default());
+    r.enable();
+    r.cycle(0, Some(STOP_CMD));
+    r.joint.0.borrow_mut()[0].fail = true;
+    r.sync(1);
+    assert_eq!(r.node.drive_state(), DriveState::Fault);
+    assert_eq!((r.joint.command(), r.joint.brake()), (0.0, true));
+}
+
+#[test]
+fn brake_less_joint_holds_pd_plus_feedforward_then_releases_after_t_with_an_emergency_for_every_stop_event() {
+    let (kp, kd) = (100.0f32, 3.0f32);
+    let hold = Hold::Servo { kp, kd, time_ms: 200 };
+    let stop = StopReaction { decelerate_ms: 10, damping: 2.0, hold };
+    let ff = torque_of(STOP_CMD);
+    for e in STOP_EVENTS {
+        let mut r = rig_stop(stop, Config::default());
+        let t0 = run_to_stop(&mut r, e);
+        // Deceleration (the joint still moves at 0.5 rad/s), then the hold around q = 0.3 rad
+        // where the window ended.
+        assert_eq!((r.joint.command(), r.joint.brake()), (ff - 1.0, false), "{e:?} decelerating");
+        poll_until(&mut r, t0 + 10_000);
+        assert_eq!((r.joint.command(), r.joint.brake()), (ff - kd * 0.5, false), "{e:?} hold starts at q_stop");
+        // Pushed away, it is pulled back: τ_ff + kp (q_stop − q) − kd q̇ (from the next tick on).
+        r.joint.set(0.28, -0.1);
+        for k in 12..210u64 {
+            poll_until(&mut r, t0 + k * 1000);
+            let want = ff + kp * (0.3 - 0.28) - kd * -0.1;
+            assert!((r.joint.command() - want).abs() < 1e-4, "{e:?} at {k} ms: {} ≠ {want}", r.joint.command());
+            assert!(!r.joint.brake(), "{e:?}: brake-less joint held by its drive");
+        }
+        assert!(hold_expired(&r.emergencies_with_info()).is_empty(), "{e:?}: no emergency during the hold");
+        // T = 200 ms after the hold began: zero torque and an emergency naming the joint.
+        poll_until(&mut r, t0 + 210_000);
+        assert_eq!(r.joint.command(), 0.0, "{e:?} after T");
+        assert!(!r.node.stop_reaction_running());
+        let expired = hold_expired(&r.emergencies_with_info());
+        if e == StopEvent::ResetNode {
+            assert!(expired.is_empty(), "an unaddressed node sends nothing");
+        } else {
+            let counts = crate::node::position_counts(0.28) as u32 & 0x00FF_FFFF;
+            assert_eq!(expired, [counts], "{e:?}: one HOLD_EXPIRED, joint 0, position count");
+        }
+        poll_until(&mut r, t0 + 500_000);
+        assert_eq!(r.joint.command(), 0.0);
+        assert!(hold_expired(&r.emergencies_with_info()).is_empty(), "{e:?}: the emergency is sent once");
+    }
+}
+
+#[test]
+fn brake_less_hold_in_current_mode_without_window_with_a_failed_sensor_and_until_the_host_takes_over() {
+    // Current mode, no window: the hold starts at once; output = τ / (σ_r σ_m).
+    let hold = Hold::Servo { kp: 50.0, kd: 0.0, time_ms: 100 };
+    let stop = StopReaction { decelerate_ms: 0, damping: 0.0, hold };
+    let cfg = Config { control: ControlMode::Current, ..Config::default() };
+    let mut r = rig_stop(stop, cfg);
+    let t0 = run_to_stop(&mut r, StopEvent::Fault);
+    let ff_current = STOP_CMD as f32 / 32768.0 * CURRENT_MAX;
+    let kt = GEAR_RATIO * TORQUE_CONSTANT;
+    assert!((r.joint.command() - ff_current).abs() < 1e-5, "at q_stop only the feedforward");
+    r.joint.set(0.31, 0.0);
+    poll_until(&mut r, t0 + 2000);
+    assert!((r.joint.command() - (ff_current * kt - 0.5) / kt).abs() < 1e-5, "{}", r.joint.command());
+    // The host re-enables: the set-points take over, the hold ends without an emergency.
+    r.drive(DriveControl::FaultReset);
+    assert!(r.node.stop_reaction_running(), "a fault reset does not end the hold");
+    r.drive(DriveControl::Shutdown);
+    r.drive(DriveControl::EnableOperation);
+    assert_eq!(r.node.drive_state(), DriveState::OperationEnabled);
+    assert!(!r.node.stop_reaction_running());
+    assert!(hold_expired(&r.emergencies_with_info()).is_empty());
+
+    // A failed sensor: feedforward only (no PD on a position it cannot see), still for T only.
+    let mut r = rig_stop(StopReaction { decelerate_ms: 20, damping: 1.0, hold }, Config::default());
+    r.enable();
+    r.cycle(0, Some(STOP_CMD));
+    r.sync(1);
+    r.joint.0.borrow_mut()[0].fail = true;
+    r.joint.set(0.0, 1.0);
+    let fb = r.cycle(2, Some(STOP_CMD));
+    assert_eq!(fb.drive, DriveState::Fault);
+    let t0 = r.clock.0.get() - 2000;
+    assert_eq!((r.joint.command(), r.joint.brake()), (torque_of(STOP_CMD), false), "feedforward only");
+    poll_until(&mut r, t0 + 99_000);
+    assert_eq!(r.joint.command(), torque_of(STOP_CMD));
+    poll_until(&mut r, t0 + 100_000);
+    assert_eq!(r.joint.command(), 0.0);
+    assert_eq!(hold_expired(&r.emergencies_with_info()).len(), 1);
+}
+
+#[test]
+fn service_mode_and_calibration_are_refused_while_a_joint_is_held() {
+    let hold = Hold::Servo { kp: 50.0, kd: 1.0, time_ms: 100 };
+    let mut r = rig_stop(StopReaction { decelerate_ms: 0, damping: 0.0, hold }, Config::default());
+    let t0 = run_to_stop(&mut r, StopEvent::ResetCommunication);
+    assert_eq!(r.node.nmt_state(), protocol::can::nmt::NmtState::PreOperational);
+    assert_eq!(unlock(&mut r), Response::Abort { code: AbortCode::STATE });
+    assert!(r.node.set_calibration(crate::store::Calibration { position_offset: 0.1 }).is_err());
+    poll_until(&mut r, t0 + 100_000);
+    assert!(!r.node.stop_reaction_running());
+    assert!(matches!(unlock(&mut r), Response::ServiceAck { .. }));
 }
