@@ -14,7 +14,7 @@ TARGET=thumbv7em-none-eabihf
 FLASH_BUDGET=$((64 * 1024))
 RAM_BUDGET=$((16 * 1024))
 TIMEOUT_S=${QEMU_TIMEOUT_S:-60}
-ELF=target/$TARGET/release/modrob-board-qemu-m4
+ELF=${CARGO_TARGET_DIR:-target}/$TARGET/release/modrob-board-qemu-m4
 
 flash=null
 ram=null

@@ -6,8 +6,16 @@ use std::{env, fs, path::PathBuf};
 /// Serial number of the self-test module (`SERIAL` in src/selftest.rs).
 const SERIAL: u32 = 4711;
 
+/// Stop reaction of the revision-1 record: a braked joint, decelerating for at most 20 ms with
+/// 2 N·m·s/rad (`BRAKED` in src/selftest.rs).
+const BRAKED: StopReaction<f32> = StopReaction { decelerate_ms: 20, damping: 2.0, hold: Hold::Brake };
+/// Stop reaction of the revision-2 record: a brake-less joint, 10 ms deceleration, then a servo
+/// hold kp = 100 N·m/rad, kd = 3 N·m·s/rad for T = 50 ms (`HOLD` in src/selftest.rs).
+const HOLD: StopReaction<f32> =
+    StopReaction { decelerate_ms: 10, damping: 2.0, hold: Hold::Servo { kp: 100.0, kd: 3.0, time_ms: 50 } };
+
 /// A valid revolute joint module: limits 40 N·m / 8 A, σ_m = 3 N·m/A (saturation at 24 N·m).
-fn record(revision: u16, mass: f32) -> ModuleRecord {
+fn record(revision: u16, mass: f32, stop: StopReaction<f32>) -> ModuleRecord {
     let body = |m: f32| RigidBody {
         mass: m,
         com: [0.0, 0.0, 0.05],
@@ -50,6 +58,7 @@ fn record(revision: u16, mass: f32) -> ModuleRecord {
             },
             elastic: None,
             bounds: None,
+            stop,
         })
         .unwrap();
     r
@@ -69,9 +78,9 @@ fn main() {
     // no named device handlers.
     fs::write(out.join("device.x"), "/* no device interrupt handlers */\n").unwrap();
     println!("cargo:rustc-link-search={}", out.display());
-    fs::write(out.join("record_rev1.bin"), encoded(&record(1, 2.0))).unwrap();
-    fs::write(out.join("record_rev2.bin"), encoded(&record(2, 2.5))).unwrap();
-    let mut bad = encoded(&record(3, 2.0));
+    fs::write(out.join("record_rev1.bin"), encoded(&record(1, 2.0, BRAKED))).unwrap();
+    fs::write(out.join("record_rev2.bin"), encoded(&record(2, 2.5, HOLD))).unwrap();
+    let mut bad = encoded(&record(3, 2.0, BRAKED));
     bad[9] ^= 0x10;
     fs::write(out.join("record_rev3_bad_crc.bin"), bad).unwrap();
     println!("cargo:rerun-if-changed=memory.x");

@@ -24,8 +24,9 @@ type BoardNode = Node<StubCan, BoardFlash, Chain, StubClock, StubJoint, BUF>;
 const SERIAL: u32 = 4711;
 
 /// Records encoded at build time by build.rs (the firmware only decodes records; encoding them on
-/// the target would cost flash for the postcard serialiser): revision 1, revision 2 (heavier
-/// distal part), and revision 3 with a flipped bit (record CRC fails).
+/// the target would cost flash for the postcard serialiser): revision 1 (a braked joint), revision
+/// 2 (heavier distal part, a brake-less joint with a servo hold), and revision 3 with a flipped bit
+/// (record CRC fails).
 static OLD: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/record_rev1.bin"));
 static NEW: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/record_rev2.bin"));
 static BAD: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/record_rev3_bad_crc.bin"));
@@ -236,6 +237,33 @@ pub fn run() -> u32 {
     // Upload.
     t.check(upload(node).is_some_and(|b| b.get() == OLD), "upload equals flashed record");
 
+    // Braked joint (revision 1: 20 ms deceleration, d = 2 N·m·s/rad): a quick stop under 10 N·m
+    // at 0.5 rad/s decelerates with τ_ff − d q̇ = 9 N·m, the brake is on after 20 ms at the latest.
+    nmt(node, NmtCs::Start);
+    drive(node, DriveControl::Shutdown);
+    drive(node, DriveControl::EnableOperation);
+    cycle(node, 0, Some(8192));
+    cycle(node, 1, Some(8192));
+    node.joint_mut().velocity = 0.5;
+    drive(node, DriveControl::QuickStop);
+    let j = node.joint_mut();
+    let decelerating = j.command == 9.0 && !j.brake;
+    let mut braked_at = None;
+    for ms in 1..=30u32 {
+        node.clock_mut().0 += 1000;
+        exchange(node, |_| {});
+        if braked_at.is_none() && node.joint_mut().brake {
+            braked_at = Some(ms);
+        }
+    }
+    t.check(
+        decelerating && braked_at == Some(20) && node.joint_mut().command == 0.0,
+        "braked joint: decelerate, brake on within the window",
+    );
+    t.check(node.drive_state() == DriveState::SwitchOnDisabled, "braked joint: quick stop over");
+    node.joint_mut().velocity = 0.0;
+    nmt(node, NmtCs::EnterPreOperational);
+
     // Service-mode write.
     t.check(service_write(node, NEW), "service write: commit");
     t.check(upload(node).is_some_and(|b| b.get() == NEW), "service write: read-back");
@@ -249,7 +277,7 @@ pub fn run() -> u32 {
     let before = node.joint_mut().command;
     cycle(node, 1, Some(32767));
     let applied = node.joint_mut().command;
-    cycle(node, 2, Some(0));
+    cycle(node, 2, Some(8192));
     let saturated = node.joint_mut().command;
     // Saturation min(torque_max 40, σ_r σ_m · current_max = 64 · 3/64 · 8) = 24 N·m (build.rs).
     t.check(before == 0.0 && applied == 10.0 && saturated == 24.0, "cyclic: apply at next SYNC, saturate");
@@ -263,9 +291,30 @@ pub fn run() -> u32 {
         }
     }
     let (w, _) = node.config().watchdog();
+    // Revision 2 is a brake-less joint: at standstill the deceleration is over at once and the
+    // drive holds τ_ff = 10 N·m (the last set-point, 8192) plus the PD around q = 0.25 rad.
+    let j = node.joint_mut();
+    let held = j.command == 10.0 && !j.brake;
+    t.check(tripped_after >= 1 && tripped_after <= w + 1 && held, "watchdog: within W+1, brake-less joint held");
+    node.joint_mut().position = 0.24;
+    let mut pulled_back = false;
+    let mut expired_at = None;
+    for ms in 1..=60u32 {
+        node.clock_mut().0 += 1000;
+        let mut expired = false;
+        exchange(node, |m| expired |= matches!(m, Message::Emergency(_, e) if e.code == ErrorCode::HOLD_EXPIRED));
+        let c = node.joint_mut().command;
+        // τ_ff + kp (0.25 − 0.24) = 11 N·m once sampled (f32 rounding of the difference).
+        pulled_back |= ms < 40 && (c - 11.0).abs() < 1e-3;
+        if expired && expired_at.is_none() {
+            expired_at = Some(ms);
+        }
+    }
+    // The hold began when the watchdog tripped, one cycle (2 ms) before the loop: T = 50 ms.
+    t.check(pulled_back, "brake-less joint: PD + feedforward hold");
     t.check(
-        tripped_after >= 1 && tripped_after <= w + 1 && node.joint_mut().command == 0.0,
-        "watchdog: zero torque within W+1",
+        expired_at == Some(48) && node.joint_mut().command == 0.0,
+        "brake-less joint: zero torque + emergency after T",
     );
     drive(node, DriveControl::EnableOperation);
     let latched = (20..25).all(|c| cycle(node, c, Some(20000)) == Some(DriveState::Fault));
