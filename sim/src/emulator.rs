@@ -20,7 +20,9 @@
 //!   (σ_m is the motor's torque constant, motor side, Tab. 2.2).
 //!   An engaged brake holds its joint: after every sub-step its velocity is set to zero and
 //!   its position kept (an ideal brake without a slip model; a stiff viscous brake torque would
-//!   make the explicit 10 kHz integration unstable for light links).
+//!   make the explicit 10 kHz integration unstable for light links). A joint whose record says it
+//!   has no brake ([`protocol::Hold::Servo`]) has none here either: its brake line does nothing, so
+//!   only the node's servo hold keeps it from falling after a stop.
 //!
 //! # Time
 //!
@@ -207,6 +209,8 @@ struct DriveSpec {
     torque_constant: f64,
     current_max: f64,
     prismatic: bool,
+    /// The record gives the joint a holding brake (else `set_brake` does nothing).
+    has_brake: bool,
 }
 
 /// The joints of one module bound to the plant (see the module doc).
@@ -270,7 +274,7 @@ impl JointIo for EmuJoints {
     }
     fn set_brake(&mut self, joint: u8, engaged: bool) {
         if let Some(d) = self.drives.get(joint as usize) {
-            lock(&self.world).brake[d.joint] = engaged;
+            lock(&self.world).brake[d.joint] = engaged && d.has_brake;
         }
     }
 }
@@ -361,13 +365,14 @@ fn prepare(
     store.set_serial(serial, &mut scratch.0).map_err(|e| EmulatorError::Store(k, e))?;
     let mut drives = Vec::new();
     for u in &m.units {
-        if let Unit::Joint { unit, limits, .. } = u {
+        if let Unit::Joint { unit, limits, stop, .. } = u {
             drives.push(DriveSpec {
                 joint: first_joint + drives.len(),
                 gear_ratio: unit.drive.gear_ratio,
                 torque_constant: unit.drive.torque_constant,
                 current_max: limits.current_max,
                 prismatic: unit.joint_type == JointType::Prismatic,
+                has_brake: stop.has_brake(),
             });
         }
     }

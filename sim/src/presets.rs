@@ -2,12 +2,12 @@
 
 use crate::bus::BusTiming;
 use crate::emulator::EmulatorOptions;
-use firmware::QuickStop;
 
 /// Emulator options for a control run at `rate_hz`: CAN FD 1 Mbit/s arbitration, 5 Mbit/s data
 /// (or classic CAN at 1 Mbit/s when `fd` is false), every node told the SYNC period (so its
-/// command watchdog is `watchdog_cycles` periods, at most 10 ms), and a quick stop that engages the
-/// brakes (the safe reaction for an arm under gravity).
+/// command watchdog is `watchdog_cycles` periods, at most 10 ms). What a joint does on a quick stop
+/// or fault — brake, or servo hold without a brake — is its record's stop reaction, the firmware's
+/// default.
 pub fn control(rate_hz: f64, fd: bool) -> EmulatorOptions {
     let mut o = EmulatorOptions::default();
     o.timing = if fd {
@@ -16,7 +16,6 @@ pub fn control(rate_hz: f64, fd: bool) -> EmulatorOptions {
         BusTiming::Classic { bitrate: 1_000_000 }
     };
     o.node.cycle_us = (1e6 / rate_hz.clamp(1.0, 10_000.0)).round() as u32;
-    o.node.quick_stop = QuickStop::Brake;
     o.node.fd = fd;
     o
 }

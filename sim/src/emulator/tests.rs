@@ -10,7 +10,7 @@ use protocol::can::discovery::{Command, Reply};
 use protocol::can::nmt::{ErrorCode, NmtCommand, NmtCs};
 use protocol::can::transfer::{transfer_crc, Request, Response};
 use protocol::can::Message;
-use protocol::{Drive, PartKinematics};
+use protocol::{Drive, Hold, PartKinematics, StopReaction};
 
 /// Three revolute modules with parallel vertical axes (no gravity torque about them), 0.3 m
 /// apart; drives with σ_m = 5 N·m/A, 15 A: 75 N·m.
@@ -36,6 +36,19 @@ fn scara3() -> Vec<(ModuleData<f64>, usize, u32)> {
             (m, 0, 1000 + 7 * k)
         })
         .collect()
+}
+
+/// `asm` with module k's (single) joint given the stop reaction `stops[k]`.
+fn with_stops(
+    mut asm: Vec<(ModuleData<f64>, usize, u32)>,
+    stops: &[StopReaction<f64>],
+) -> Vec<(ModuleData<f64>, usize, u32)> {
+    for ((m, _, _), s) in asm.iter_mut().zip(stops) {
+        if let Some(Unit::Joint { stop, .. }) = m.units.get_mut(0) {
+            *stop = *s;
+        }
+    }
+    asm
 }
 
 fn emulator() -> (Emulator, Vec<(ModuleData<f64>, usize, u32)>) {
@@ -543,15 +556,22 @@ fn plant_bits<M: Medium + 'static>(emu: &Emulator<M>) -> Vec<u64> {
 
 /// Everything observable of one scripted run: the wire (candump text with timestamps), what the
 /// host received (with timestamps), the plant state and drive torques every 500 µs, the number of
-/// polls handed out. Discovery, record upload, enable, torque cycles, a silent bus (watchdog,
-/// damping fault reaction), fault reset and re-enable, NMT stop (quick stop ending at standstill),
-/// heartbeats, unplugging and plugging; encoder noise on.
+/// polls handed out. Discovery, record upload, enable, torque cycles, a silent bus (watchdog; stop
+/// reactions driven by the nodes' own ticks: a braked joint decelerating, a brake-less joint
+/// decelerating then servo-held until its time limit, a braked joint braking at once), fault reset
+/// and re-enable, NMT stop (quick stop ending at standstill), heartbeats, unplugging and plugging;
+/// encoder noise on.
 fn scripted_run(poll_every_substep: bool) -> (String, Vec<(u64, Message)>, Vec<Vec<u64>>, u64) {
     let out = SharedBuf::default();
     let medium = crate::bus::candump::Capture::new(Ideal, out.clone());
-    let node = Config { quick_stop: firmware::QuickStop::Damping, damping: 3.0, heartbeat_ms: 40, ..Config::default() };
+    let node = Config { heartbeat_ms: 40, ..Config::default() };
     let options = EmulatorOptions { node, encoder_noise: 1.5, seed: 7, poll_every_substep, ..Default::default() };
-    let mut emu = Emulator::with_medium(&scara3(), options, medium).unwrap();
+    let stops = [
+        StopReaction { decelerate_ms: 20, damping: 3.0, hold: Hold::Brake },
+        StopReaction { decelerate_ms: 10, damping: 3.0, hold: Hold::Servo { kp: 30.0, kd: 3.0, time_ms: 15 } },
+        StopReaction::default(),
+    ];
+    let mut emu = Emulator::with_medium(&with_stops(scara3(), &stops), options, medium).unwrap();
     let mut host = Host::new(&emu);
     let mut plant = Vec::new();
     let mut log = Vec::new();
@@ -589,7 +609,7 @@ fn scripted_run(poll_every_substep: bool) -> (String, Vec<(u64, Message)>, Vec<V
         assert_eq!(fb.len(), 3);
         plant.extend(qs.iter().map(|q| q.iter().map(|x| x.to_bits()).collect()));
     }
-    // Silent bus: watchdog, damping fault reaction driven by the node's own ticks.
+    // Silent bus: watchdog, stop reactions driven by the nodes' own ticks.
     run(&mut emu, &mut host, 30_000, &mut plant, &mut log);
     let states: Vec<DriveState> = (0..3).map(|k| emu.node_state(k).unwrap().2).collect();
     assert_eq!(states, [DriveState::Fault; 3], "the watchdog tripped");
@@ -725,4 +745,83 @@ fn reassembly_is_deterministic() {
         )
     };
     assert_eq!(run(), run());
+}
+
+/// One revolute module whose axis is horizontal: a 2 kg link 0.15 m out, ≈ 2.9 N·m of gravity
+/// torque at q = 0; no brake, servo hold kp = 200 N·m/rad, kd = 5 N·m·s/rad for 300 ms after a
+/// 20 ms deceleration.
+fn brake_less_pendulum() -> Vec<(ModuleData<f64>, usize, u32)> {
+    let drive = Drive { gear_ratio: 100.0, torque_constant: 0.05, rotor_inertia: 1.0e-5, viscous: 0.5, coulomb: 0.3 };
+    let m = module(
+        "pendulum",
+        [joint_unit(
+            JointType::Revolute,
+            PartKinematics { a: 0.0, alpha: std::f64::consts::FRAC_PI_2, p: 0.0, n: 0.05, delta: 0.0 },
+            0.0,
+            PartKinematics { a: 0.3, alpha: 0.0, p: 0.0, n: 0.0, delta: 0.0 },
+            box_body(0.5, [0.0, 0.0, 0.02], [0.08, 0.08, 0.05]),
+            box_body(2.0, [-0.15, 0.0, 0.0], [0.3, 0.06, 0.06]),
+            drive,
+            None,
+        )],
+    );
+    let stop = StopReaction { decelerate_ms: 20, damping: 2.0, hold: Hold::Servo { kp: 200.0, kd: 5.0, time_ms: 300 } };
+    with_stops(vec![(m, 0, 2024)], &[stop])
+}
+
+#[test]
+fn a_brake_less_joint_is_held_by_its_drive_after_the_coordinator_goes_silent_then_released_after_t() {
+    let mut emu = Emulator::new(&brake_less_pendulum(), EmulatorOptions::default()).unwrap();
+    let mut host = Host::new(&emu);
+    let (found, _) = discover(&mut emu, &mut host);
+    assert_eq!(found.len(), 1);
+    for m in [
+        Message::Nmt(NmtCommand { cs: NmtCs::Start, node: None }),
+        Message::DriveControl(None, DriveControl::Shutdown),
+        Message::DriveControl(None, DriveControl::EnableOperation),
+    ] {
+        host.send(m);
+        emu.advance(1_000);
+    }
+    assert_eq!(emu.node_state(0).unwrap().2, DriveState::OperationEnabled);
+    assert_eq!(emu.brakes(), [false], "enabled: brake released");
+    // The coordinator holds the joint at q = 0 with a PD (torque_max 200 N·m ↔ Q15).
+    for c in 0..250u32 {
+        let (q, qd) = (emu.q()[0], emu.qd()[0]);
+        let tau = 60.0 * (0.0 - q) - 4.0 * qd;
+        host.send(Message::Sync(Sync { counter: c as u8 }));
+        host.send(Message::ClassicCommand(ClassicCommand {
+            frame: 0,
+            setpoints: protocol::heapless::Vec::from_slice(&[(tau / 200.0 * 32768.0).round() as i16]).unwrap(),
+        }));
+        emu.advance(2_000);
+    }
+    let q_run = emu.q()[0];
+    let tau_run = emu.drive_torque()[0];
+    assert!(q_run.abs() < 0.1 && tau_run.abs() > 2.0, "held under gravity by the coordinator: q {q_run}, τ {tau_run}");
+    host.recv();
+    // Silent coordinator: watchdog, deceleration, then the servo hold; the plant has no brake for
+    // this joint, only the drive keeps it up.
+    let t0 = emu.now_us();
+    let mut worst = 0.0f64;
+    while emu.now_us() < t0 + 250_000 {
+        emu.advance(500);
+        worst = worst.max((emu.q()[0] - q_run).abs());
+        assert_eq!(emu.brakes(), [false]);
+    }
+    assert_eq!(emu.node_state(0).unwrap().2, DriveState::Fault);
+    assert!(worst < 0.03, "the joint sagged {worst} rad during the hold");
+    assert!(emu.drive_torque()[0].abs() > 2.0, "the drive holds against gravity: {:?}", emu.drive_torque());
+    let log = host.recv();
+    assert!(log.iter().any(|(_, m)| matches!(m, Message::Emergency(_, e) if e.code == ErrorCode::COMMAND_TIMEOUT)));
+    assert!(!log.iter().any(|(_, m)| matches!(m, Message::Emergency(_, e) if e.code == ErrorCode::HOLD_EXPIRED)));
+    // After T (300 ms from the end of the deceleration) zero torque and an emergency — and the
+    // joint, without a brake, falls.
+    emu.advance(150_000);
+    let log = host.recv();
+    assert!(log.iter().any(|(_, m)| matches!(m, Message::Emergency(_, e) if e.code == ErrorCode::HOLD_EXPIRED)));
+    assert_eq!(emu.drive_torque(), [0.0]);
+    assert_eq!(emu.brakes(), [false], "the brake line does nothing on a joint without a brake");
+    emu.advance(300_000);
+    assert!((emu.q()[0] - q_run).abs() > 0.3, "released, the joint falls: q {}", emu.q()[0]);
 }

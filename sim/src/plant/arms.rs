@@ -5,7 +5,7 @@
 
 use protocol::{
     Drive, Elasticity, Identity, Inertia, JointLimits, JointType, JointUnit, LinkKinematics, LinkUnit, ModuleData,
-    PartKinematics, RigidBody, Unit,
+    PartKinematics, RigidBody, StopReaction, Unit,
 };
 use std::f64::consts::FRAC_PI_2;
 
@@ -67,6 +67,7 @@ pub fn joint_unit(
         limits: limits(),
         elastic,
         bounds: None,
+        stop: StopReaction::default(),
     }
 }
 
