@@ -936,7 +936,7 @@ impl Cx<'_> {
                 },
             }
         });
-        Unit::Joint { unit, limits, elastic, bounds }
+        Unit::Joint { unit, limits, elastic, bounds, stop: Default::default() }
     }
 
     fn link(&mut self, u: usize, l: &LinkToml) -> Unit<f64> {

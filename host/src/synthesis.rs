@@ -203,7 +203,7 @@ fn flatten(modules: &[ModuleInstance]) -> Result<Vec<Elem<'_>>, SynthesisError> 
         let last = m.data.units.len().saturating_sub(1);
         for (ui, u) in m.data.units.iter().enumerate() {
             match u {
-                Unit::Joint { unit, limits, elastic, bounds } => {
+                Unit::Joint { unit, limits, elastic, bounds, .. } => {
                     if ui == last && !m.data.alt_outputs.is_empty() {
                         return Err(SynthesisError::ConnectorOnJoint { module: mi });
                     }

@@ -146,6 +146,7 @@ fn joint_unit() -> impl Strategy<Value = Unit<f64>> {
             },
             elastic: None,
             bounds: None,
+            stop: Default::default(),
         },
     )
 }
@@ -349,6 +350,7 @@ fn interval_synthesis_collapses_to_nominal_for_zero_width_bounds() {
                 distal_body: RigidBodyBounds::exact(&b),
                 drive: DriveBounds::exact(&drive()),
             }),
+            stop: Default::default(),
         }
     };
     let mods = vec![module(vec![j(2.0, 0.3), j(1.0, 0.2)]), module(vec![j(0.5, 0.0)])];
@@ -381,6 +383,7 @@ fn plain_joint(distal: PartKinematics<f64>, body: RigidBody<f64>) -> Unit<f64> {
         limits: JointLimits::default(),
         elastic: None,
         bounds: None,
+        stop: Default::default(),
     }
 }
 fn point_mass(mass: f64, com: [f64; 3]) -> RigidBody<f64> {
