@@ -258,7 +258,7 @@ impl Cx<'_> {
                 },
             }
         });
-        Unit::Joint { unit, limits, elastic, bounds }
+        Unit::Joint { unit, limits, elastic, bounds, stop: Default::default() }
     }
 
     pub(super) fn link(&mut self, u: usize, l: &LinkToml) -> Unit<f64> {
