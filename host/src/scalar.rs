@@ -209,6 +209,18 @@ impl Real for Jet2 {
     }
 }
 
+/// `sign(x)` with `sign(0) = 0`.
+#[inline]
+pub fn sign0(x: f64) -> f64 {
+    if x > 0.0 {
+        1.0
+    } else if x < 0.0 {
+        -1.0
+    } else {
+        0.0
+    }
+}
+
 #[cfg(test)]
 mod jet_tests {
     use super::*;
@@ -228,17 +240,5 @@ mod jet_tests {
         assert!((f.d2 - f2).abs() < 1e-12, "{} {}", f.d2, f2);
         let q = f / x;
         assert!((q.d1 - (v.cos() * d * v + v.sin() * d)).abs() < 1e-12);
-    }
-}
-
-/// `sign(x)` with `sign(0) = 0`.
-#[inline]
-pub fn sign0(x: f64) -> f64 {
-    if x > 0.0 {
-        1.0
-    } else if x < 0.0 {
-        -1.0
-    } else {
-        0.0
     }
 }

@@ -44,7 +44,11 @@ fn urdf_fk(robot: &urdf_rs::Robot, q: &[f64]) -> HashMap<String, Isometry3<f64>>
     }
 }
 
-fn model(rows: &[(bool, f64, f64, f64, f64)], masses: &[(f64, [f64; 3], [f64; 3], [f64; 3])]) -> Model {
+/// One arm-link's mass (kg), centre of mass (m), principal moments (kg·m²) and the roll-pitch-yaw
+/// of its principal axes (rad).
+type MassRow = (f64, [f64; 3], [f64; 3], [f64; 3]);
+
+fn model(rows: &[(bool, f64, f64, f64, f64)], masses: &[MassRow]) -> Model {
     let joints: Vec<DhJoint> = rows
         .iter()
         .map(|&(p, a, alpha, d, theta)| DhJoint {

@@ -161,12 +161,9 @@ fn a_module_unplugged_mid_trajectory_stops_safely_within_5_periods_and_plugged_b
         samples.push((bus_t.get(), t_ref_ms, s.err_norm()));
     };
     let mut tele = tele;
-    let mut hooks =
-        Hooks { tick: Some(&mut tick), telemetry: Some(&mut tele), progress: Some(&progress), ..Hooks::default() };
+    let mut hooks = Hooks { tick: Some(&mut tick), telemetry: Some(&mut tele), progress: Some(&progress) };
     let wall = Instant::now();
     let r = run(&mut link, &spec(5.0), &mut hooks).unwrap();
-    drop(hooks);
-    drop(tele);
     let wall = wall.elapsed().as_secs_f64();
     print("unplug / plug", &r, wall);
     let w = link.bus();

@@ -279,6 +279,7 @@ fn drive<B: CanBus>(
         };
         let mut tick = tick;
         // Shorten the callback's trait-object lifetime to the hooks' one.
+        #[allow(clippy::type_complexity)]
         let tick: Option<&mut dyn FnMut(&mut B, f64)> = match tick.as_mut() {
             Some(f) => Some(&mut **f),
             None => None,

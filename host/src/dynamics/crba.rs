@@ -44,9 +44,9 @@ pub fn mass_matrix_generic<K: Real>(dm: &DynModel, q: &[K], m: &mut [[K; MAX_DOF
         let io = &dm.inertia_origin[i];
         cm += dm.links[i].mass;
         for a in 0..3 {
-            ch[a] = ch[a] + K::from_f64(h_own[a]);
+            ch[a] += K::from_f64(h_own[a]);
             for b in 0..3 {
-                ci[a][b] = ci[a][b] + K::from_f64(io[a][b]);
+                ci[a][b] += K::from_f64(io[a][b]);
             }
         }
         // Carry it to frame i−1 about o_{i−1}: rotate, then shift by p = o_i − o_{i−1}.
@@ -64,7 +64,7 @@ pub fn mass_matrix_generic<K: Real>(dm: &DynModel, q: &[K], m: &mut [[K; MAX_DOF
             for b in 0..3 {
                 let mut v = ir[a][b] - (p[a] * hr[b] + hr[a] * p[b]) - p[a] * p[b] * cm;
                 if a == b {
-                    v = v + diag;
+                    v += diag;
                 }
                 ci[a][b] = v;
             }

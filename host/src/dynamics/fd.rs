@@ -31,6 +31,8 @@ pub fn cholesky_solve(n: usize, a: &mut JointMatrix, b: &mut [f64]) -> Result<()
         for k in 0..j {
             d -= a[j][k] * a[j][k];
         }
+        // `!(d > 0)` is meant: a NaN pivot is not positive definite either.
+        #[allow(clippy::neg_cmp_op_on_partial_ord)]
         if !(d > 0.0) {
             return Err(NotPositiveDefinite { pivot: j, value: d });
         }

@@ -28,6 +28,10 @@
 //! built once from a [`Model`] (it precomputes sin/cos of the twists α_i and the link inertias about
 //! the DH origins) and is then only read.
 
+// The recursions index several parallel per-link arrays at once; index loops read more clearly
+// there than zipped iterators.
+#![allow(clippy::needless_range_loop)]
+
 pub mod crba;
 pub mod elastic;
 pub mod examples;

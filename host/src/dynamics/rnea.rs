@@ -214,7 +214,7 @@ pub fn newton_euler<const STAR: bool, K, P, S>(
                 let sg = K::from_f64(sign0(qd[i].value()));
                 u = u + qd[i] * p.viscous + sg * p.coulomb + qdd[i] * p.rotor;
             }
-            JointTerms::LinkDamping => u = u + qd[i] * p.link_damping,
+            JointTerms::LinkDamping => u += qd[i] * p.link_damping,
         }
         tau[i] = u;
         f_n = f_i;

@@ -3,6 +3,9 @@
 //! with the recursions; the identity checks (τ = M q̈ + C q̇ + g, Ṁ − 2C skew) tie the recursions
 //! to each other.
 
+// Golden values are printed by Pinocchio at full double precision; they stay as printed.
+#![allow(clippy::excessive_precision)]
+
 use super::examples::{planar2, prismatic4, tab34};
 use super::*;
 use crate::interval::Interval;

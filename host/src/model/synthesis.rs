@@ -178,7 +178,9 @@ pub fn ext_dh_from_synthesis_matrix(f: &Isometry3<f64>, parallel: bool) -> (f64,
     (a, alpha, phi_p, p, n)
 }
 
-/// One element of the flattened chain of units.
+/// One element of the flattened chain of units (built once per synthesis; boxing the joint
+/// variant would buy nothing).
+#[allow(clippy::large_enum_variant)]
 enum Elem<'a> {
     Joint {
         unit: &'a JointUnit<f64>,

@@ -20,6 +20,8 @@ impl ViaPoints {
             return Err(TrajectoryError::Dof { dof });
         }
         for (r, w) in times.windows(2).enumerate() {
+            // `!(a > b)` is meant: it rejects NaN too.
+            #[allow(clippy::neg_cmp_op_on_partial_ord)]
             if !(w[1] > w[0]) {
                 return Err(TrajectoryError::TimesNotIncreasing { row: r + 1, t: w[1], prev: w[0] });
             }

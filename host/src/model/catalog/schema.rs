@@ -29,6 +29,8 @@ pub(super) struct ModuleToml {
     pub(super) alt_outputs: Vec<LinkKinToml>,
 }
 
+// Deserialized once per file: the size difference of the variants costs nothing.
+#[allow(clippy::large_enum_variant)]
 #[derive(Deserialize)]
 #[serde(tag = "kind", rename_all = "lowercase")]
 pub(super) enum UnitToml {
