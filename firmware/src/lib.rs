@@ -62,9 +62,6 @@ pub fn load_record(bytes: &[u8]) -> Result<ModuleRecord, RecordFault> {
 }
 
 #[cfg(test)]
-mod node_tests;
-
-#[cfg(test)]
 mod tests {
     use super::*;
     use protocol::validate::ProblemKind;

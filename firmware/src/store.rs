@@ -9,7 +9,7 @@
 //!
 //! Power-loss safety comes from `sequential-storage`: an item is written with its header CRC and
 //! data CRC, and an interrupted write leaves the previous value of the key readable
-//! (`node_tests::flash_power_loss_sweep_leaves_old_or_new_record_never_corrupt` checks this at every
+//! (`node::tests::flash_power_loss_sweep_leaves_old_or_new_record_never_corrupt` checks this at every
 //! byte of a rewrite).
 
 use core::ops::Range;

@@ -1446,3 +1446,6 @@ fn to_tx<Fr: Frame>(f: &Fr) -> Option<TxFrame> {
     data[..len].copy_from_slice(&f.data()[..len]);
     Some(TxFrame { id: id.as_raw(), len: len as u8, data })
 }
+
+#[cfg(test)]
+mod tests;
