@@ -2,13 +2,9 @@
 //! record, synthesize the model and print what was found.
 use super::model_cmd::{model_json, model_table};
 use super::CmdResult;
-#[cfg(feature = "emulator")]
-use crate::coordinator::bus::emulate;
 use crate::coordinator::bus::{BusSpec, CanBus, SocketBus};
 use crate::coordinator::discovery::{discover, Discovery, Options};
 use crate::coordinator::link::Link;
-#[cfg(feature = "emulator")]
-use crate::model::catalog;
 use serde_json::json;
 #[cfg(feature = "emulator")]
 use sim::emulator::EmulatorOptions;
@@ -105,10 +101,8 @@ pub fn run(args: &DiscoverArgs) -> CmdResult {
         BusSpec::Sim(_) => Err(crate::coordinator::bus::no_emulator(&args.bus).into()),
         #[cfg(feature = "emulator")]
         BusSpec::Sim(assembly) => {
-            let loaded = catalog::load_assembly(assembly, None)?;
-            opt.expected = opt.expected.or(Some(loaded.modules.len()));
-            let bus = emulate(&loaded.modules, EmulatorOptions::default())?;
-            run_on(bus, &format!("discovered:{}", loaded.name), &args.bus, &opt, args.json)
+            let (bus, name) = super::emulated(assembly, EmulatorOptions::default(), &mut opt.expected)?;
+            run_on(bus, &format!("discovered:{name}"), &args.bus, &opt, args.json)
         }
         BusSpec::SocketCan(iface) => {
             run_on(SocketBus::open(iface)?, &format!("discovered:{iface}"), &args.bus, &opt, args.json)
@@ -119,6 +113,8 @@ pub fn run(args: &DiscoverArgs) -> CmdResult {
 #[cfg(all(test, feature = "emulator"))]
 mod tests {
     use super::*;
+    use crate::coordinator::bus::emulate;
+    use crate::model::catalog;
 
     #[test]
     fn json_lists_modules_in_chain_order_and_errors_name_the_module() {

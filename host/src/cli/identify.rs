@@ -3,16 +3,12 @@
 //! through service mode.
 use super::CmdResult;
 use crate::control::factory::ControllerKind;
-#[cfg(feature = "emulator")]
-use crate::coordinator::bus::emulate;
 use crate::coordinator::bus::{BusSpec, CanBus, SocketBus};
 use crate::coordinator::discovery::Options;
 use crate::coordinator::link::Link;
 use crate::identify::{
     run_identification, write_identified, BusIdentification, BusIdentifyError, BusOptions, IdentifyError,
 };
-#[cfg(feature = "emulator")]
-use crate::model::catalog;
 use std::process::ExitCode;
 
 /// Identify a joint's rotor inertia and friction over a bus (excitation of that joint, the others
@@ -134,9 +130,7 @@ pub fn run(args: &IdentifyArgs) -> CmdResult {
         BusSpec::Sim(_) => Err(crate::coordinator::bus::no_emulator(&args.bus).into()),
         #[cfg(feature = "emulator")]
         BusSpec::Sim(assembly) => {
-            let loaded = catalog::load_assembly(assembly, None)?;
-            opt.expected = opt.expected.or(Some(loaded.modules.len()));
-            let bus = emulate(&loaded.modules, sim::presets::control(1000.0, true))?;
+            let (bus, _) = super::emulated(assembly, sim::presets::control(1000.0, true), &mut opt.expected)?;
             run_on(bus, args, &opt)
         }
         BusSpec::SocketCan(iface) => run_on(SocketBus::open(iface)?, args, &opt),

@@ -87,3 +87,16 @@ pub fn main(cli: Cli) -> ExitCode {
         }
     }
 }
+
+/// The emulator running `assembly` (a built-in name or an assembly file) for a `sim:` bus; sets
+/// `expected` to its module count unless given. Returns the bus and the assembly's name.
+#[cfg(feature = "emulator")]
+pub(crate) fn emulated(
+    assembly: &str,
+    options: sim::emulator::EmulatorOptions,
+    expected: &mut Option<usize>,
+) -> Result<(crate::coordinator::bus::EmuBus, String), Box<dyn std::error::Error>> {
+    let loaded = crate::model::catalog::load_assembly(assembly, None)?;
+    expected.get_or_insert(loaded.modules.len());
+    Ok((crate::coordinator::bus::emulate(&loaded.modules, options)?, loaded.name))
+}

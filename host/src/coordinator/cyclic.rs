@@ -130,6 +130,7 @@ pub fn error_name(code: u16) -> &'static str {
         ErrorCode::HEARTBEAT_LOST => "host heartbeat lost",
         ErrorCode::BUS_OFF_RECOVERED => "recovered from bus-off",
         ErrorCode::COMMAND_TIMEOUT => "command watchdog",
+        ErrorCode::HOLD_EXPIRED => "hold time of a brake-less joint expired (zero torque)",
         ErrorCode::LIMIT => "position/velocity limit",
         _ => "unknown",
     }

@@ -307,18 +307,20 @@ pub fn discover<B: CanBus>(link: &mut Link<B>, opt: &Options) -> Result<Discover
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::coordinator::bus::{emulate, sim_serial, EmuBus};
     use crate::model::catalog::load_assembly;
     use sim::bus::fault::{FaultInjector, Faults};
     use sim::emulator::{Emulator, EmulatorOptions};
 
-    fn asm(name: &str) -> Vec<ModuleInstance> {
+    /// The modules of a built-in assembly (tests of the coordinator share it).
+    pub(crate) fn asm(name: &str) -> Vec<ModuleInstance> {
         load_assembly(name, None).unwrap().modules
     }
 
-    fn opts(expected: Option<usize>) -> Options {
+    /// Discovery options with a 10 ms answer timeout.
+    pub(crate) fn opts(expected: Option<usize>) -> Options {
         Options { expected, timeout_us: 10_000, ..Options::default() }
     }
 

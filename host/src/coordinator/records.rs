@@ -320,18 +320,9 @@ fn write_locked<B: CanBus>(link: &mut Link<B>, m: &Discovered, bytes: &[u8], opt
 mod tests {
     use super::*;
     use crate::coordinator::bus::emulate;
-    use crate::coordinator::discovery::{discover, reset_chain};
-    use crate::model::catalog::load_assembly;
-    use crate::model::ModuleInstance;
+    use crate::coordinator::discovery::tests::{asm, opts};
     use sim::emulator::EmulatorOptions;
-
-    fn asm(name: &str) -> Vec<ModuleInstance> {
-        load_assembly(name, None).unwrap().modules
-    }
-
-    fn opts(expected: Option<usize>) -> Options {
-        Options { expected, timeout_us: 10_000, ..Options::default() }
-    }
+    use crate::coordinator::discovery::{discover, reset_chain};
     #[test]
     fn record_checks_catch_crc_decode_and_joint_count() {
         let m = asm("kit/I");

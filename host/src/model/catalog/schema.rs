@@ -67,33 +67,24 @@ pub(super) struct JointToml {
 
 #[derive(Default, Deserialize)]
 #[serde(deny_unknown_fields)]
+#[serde(default)]
 pub(super) struct PartToml {
-    #[serde(default)]
     pub(super) a: f64,
-    #[serde(default)]
     pub(super) alpha: Angle,
-    #[serde(default)]
     pub(super) p: f64,
-    #[serde(default)]
     pub(super) n: f64,
-    #[serde(default)]
     pub(super) delta: Angle,
 }
 
 #[derive(Default, Deserialize)]
 #[serde(deny_unknown_fields)]
+#[serde(default)]
 pub(super) struct LinkKinToml {
-    #[serde(default)]
     pub(super) a: f64,
-    #[serde(default)]
     pub(super) alpha: Angle,
-    #[serde(default)]
     pub(super) p: f64,
-    #[serde(default)]
     pub(super) n: f64,
-    #[serde(default)]
     pub(super) delta_in: Angle,
-    #[serde(default)]
     pub(super) delta_out: Angle,
 }
 
@@ -107,14 +98,11 @@ pub(super) enum About {
 
 #[derive(Default, Deserialize)]
 #[serde(deny_unknown_fields)]
+#[serde(default)]
 pub(super) struct BodyToml {
-    #[serde(default)]
     pub(super) mass: f64,
-    #[serde(default)]
     pub(super) com: [f64; 3],
-    #[serde(default)]
     pub(super) inertia: [[f64; 3]; 3],
-    #[serde(default)]
     pub(super) about: About,
 }
 
@@ -169,12 +157,10 @@ pub(super) struct DriveBoundsToml {
 
 #[derive(Default, Deserialize)]
 #[serde(deny_unknown_fields)]
+#[serde(default)]
 pub(super) struct JointBoundsToml {
-    #[serde(default)]
     pub(super) proximal_body: BodyBoundsToml,
-    #[serde(default)]
     pub(super) distal_body: BodyBoundsToml,
-    #[serde(default)]
     pub(super) drive: DriveBoundsToml,
 }
 
