@@ -18,6 +18,11 @@ use std::rc::Rc;
 
 /// Control period of the runs, µs.
 const PERIOD_US: u64 = 1000;
+/// Largest time from the failed call to every joint braked and no drive enabled, measured
+/// 2026-12-17 with `cargo test --workspace --test safe_stop -- --nocapture` (200 µs after a failed
+/// SYNC, command or wait, 1000 µs after a failed collect), µs. The specification is the joints'
+/// decelerate window (0 for the built-in joints) plus 5 periods; the test holds 3× the figure.
+const MEASURED_HELD_US: u64 = 1000;
 
 /// Which call of a cycle fails.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -165,7 +170,7 @@ fn every_failing_call_of_the_first_middle_and_last_cycle_ends_in_the_safe_stop()
             // The last cycle ends the run before its wait: its "wait" is the one of the cycle before.
             let at = if call == Call::Wait && at == last { at - 1 } else { at };
             let mut link = bus(call, at, Rc::new(Cell::new(0)));
-            let e = run(&mut link, &spec(), &mut Hooks::default());
+            let e = run(&mut link, &spec(), &mut Hooks::default()).map(|_| ()).map_err(|e| e.to_string());
             let b = link.bus();
             let failed = b.failed_at_us.unwrap_or_else(|| panic!("{call:?} at SYNC {at}: the fault never struck"));
             assert!(e.is_err(), "{call:?} at SYNC {at}: the run did not report the failed call");
@@ -177,9 +182,14 @@ fn every_failing_call_of_the_first_middle_and_last_cycle_ends_in_the_safe_stop()
                 b.stops_after
             );
             let held = b.held_at_us.unwrap_or_else(|| panic!("{call:?} at SYNC {at}: joints never all braked"));
+            eprintln!(
+                "{call:?} failing at SYNC {at} (control cycles {first}..={last}): {e:?}; stop frames {:?}; all braked, none enabled {} µs later",
+                b.stops_after,
+                held - failed
+            );
             assert!(
-                held - failed <= 5 * PERIOD_US,
-                "{call:?} at SYNC {at}: braked {} µs after the failure (bound 5 periods)",
+                held - failed <= (3 * MEASURED_HELD_US).min(5 * PERIOD_US),
+                "{call:?} at SYNC {at}: braked {} µs after the failure (bound 3× the measured figure)",
                 held - failed
             );
         }

@@ -321,8 +321,8 @@ mod tests {
     use super::*;
     use crate::coordinator::bus::emulate;
     use crate::coordinator::discovery::tests::{asm, opts};
-    use sim::emulator::EmulatorOptions;
     use crate::coordinator::discovery::{discover, reset_chain};
+    use sim::emulator::EmulatorOptions;
     #[test]
     fn record_checks_catch_crc_decode_and_joint_count() {
         let m = asm("kit/I");
