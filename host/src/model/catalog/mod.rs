@@ -46,6 +46,8 @@
 //! limits = { position_min = "-170deg", position_max = "170deg", velocity_max = 1.2, torque_max = 20, current_max = 3 }
 //! elastic = { stiffness = 4650, link_damping = 0 }        # optional; absent = rigid joint
 //! bounds = { distal_body = { mass = [0.5, 1.0] }, drive = { viscous = [4, 5] } }   # optional, Tab. 3.1
+//! stop = { decelerate_ms = 100, damping = 2.0, hold = "brake" }   # optional; absent = brake at once
+//! # a joint without brake: stop = { hold = "servo", kp = 200, kd = 5, time_ms = 3000 }
 //!
 //! [[modules.units]]
 //! kind = "link"

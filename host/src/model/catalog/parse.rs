@@ -258,7 +258,8 @@ impl Cx<'_> {
                 },
             }
         });
-        Unit::Joint { unit, limits, elastic, bounds, stop: Default::default() }
+        let stop = j.stop.map(|s| s.0).unwrap_or_default();
+        Unit::Joint { unit, limits, elastic, bounds, stop }
     }
 
     pub(super) fn link(&mut self, u: usize, l: &LinkToml) -> Unit<f64> {

@@ -63,6 +63,63 @@ pub(super) struct JointToml {
     pub(super) limits: LimitsToml,
     pub(super) elastic: Option<ElasticToml>,
     pub(super) bounds: Option<JointBoundsToml>,
+    /// Stop reaction (record version 2); absent = brake at once.
+    pub(super) stop: Option<StopToml>,
+}
+
+/// `stop = { decelerate_ms, damping, hold = "brake" | "servo", kp, kd, time_ms }` of a joint
+/// unit: [`protocol::StopReaction`]. `kp` and `time_ms` are required with `hold = "servo"` and
+/// refused with `hold = "brake"`; `kd` defaults to 0. The values' ranges are checked by the
+/// record validation.
+#[derive(Clone, Copy, Deserialize)]
+#[serde(try_from = "StopFields")]
+pub(super) struct StopToml(pub(super) protocol::StopReaction<f64>);
+
+#[derive(Clone, Copy, Default, Deserialize)]
+#[serde(rename_all = "lowercase")]
+enum HoldKind {
+    #[default]
+    Brake,
+    Servo,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct StopFields {
+    #[serde(default)]
+    decelerate_ms: u16,
+    #[serde(default)]
+    damping: f64,
+    #[serde(default)]
+    hold: HoldKind,
+    kp: Option<f64>,
+    kd: Option<f64>,
+    time_ms: Option<u16>,
+}
+
+impl TryFrom<StopFields> for StopToml {
+    type Error = String;
+    fn try_from(f: StopFields) -> Result<Self, String> {
+        use protocol::Hold;
+        let hold = match (f.hold, f.kp, f.kd, f.time_ms) {
+            (HoldKind::Brake, None, None, None) => Hold::Brake,
+            (HoldKind::Brake, ..) => {
+                return Err("kp, kd and time_ms belong to hold = \"servo\" (a joint without brake)".into())
+            }
+            (HoldKind::Servo, Some(kp), kd, Some(time_ms)) => Hold::Servo { kp, kd: kd.unwrap_or(0.0), time_ms },
+            (HoldKind::Servo, kp, _, time_ms) => {
+                let missing = if kp.is_none() && time_ms.is_none() {
+                    "kp and time_ms"
+                } else if kp.is_none() {
+                    "kp"
+                } else {
+                    "time_ms"
+                };
+                return Err(format!("hold = \"servo\" needs {missing}"));
+            }
+        };
+        Ok(StopToml(protocol::StopReaction { decelerate_ms: f.decelerate_ms, damping: f.damping, hold }))
+    }
 }
 
 #[derive(Default, Deserialize)]

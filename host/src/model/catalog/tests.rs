@@ -825,3 +825,45 @@ fn assembly_files_load_with_a_builtin_a_relative_or_an_explicit_catalog() {
     assert!(matches!(e, CatalogError::Io { .. }), "{e}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn a_joints_stop_reaction_is_read_from_its_stop_table() {
+    use protocol::{Hold, StopReaction};
+    let limits = "limits = { position_min";
+    let stop_of = |c: &Catalog| match c.modules[1].data.units[0] {
+        Unit::Joint { stop, .. } => stop,
+        _ => panic!("unit 0 of t-joint is a joint"),
+    };
+    // Absent: brake at once (what a version-1 record means).
+    assert_eq!(stop_of(&parse_catalog(GOOD, "t.toml").unwrap()), StopReaction::default());
+    let text = with(GOOD, limits, &format!("stop = {{ decelerate_ms = 150, damping = 2.5 }}\n{limits}"));
+    assert_eq!(
+        stop_of(&parse_catalog(&text, "t.toml").unwrap()),
+        StopReaction { decelerate_ms: 150, damping: 2.5, hold: Hold::Brake }
+    );
+    let text =
+        with(GOOD, limits, &format!("stop = {{ hold = \"servo\", kp = 200, kd = 4, time_ms = 3000 }}\n{limits}"));
+    assert_eq!(
+        stop_of(&parse_catalog(&text, "t.toml").unwrap()).hold,
+        Hold::Servo { kp: 200.0, kd: 4.0, time_ms: 3000 }
+    );
+    // Inconsistent tables are TOML errors naming the joint and what is wrong.
+    for (table, needle) in [
+        ("{ hold = \"servo\", kp = 200 }", "needs time_ms"),
+        ("{ hold = \"servo\", time_ms = 10 }", "needs kp"),
+        ("{ kp = 200 }", "belong to hold = \"servo\""),
+        ("{ hold = \"clamp\" }", "clamp"),
+        ("{ decelrate_ms = 5 }", "decelrate_ms"),
+    ] {
+        let text = with(GOOD, limits, &format!("stop = {table}\n{limits}"));
+        let e = parse_catalog(&text, "t.toml").unwrap_err();
+        assert!(matches!(&e, CatalogError::Toml { location, .. } if location.contains("t-joint")), "{table}: {e}");
+        assert!(e.to_string().contains(needle), "{table}: {e}");
+    }
+    // Out-of-range values are validation problems naming the field and value.
+    let text = with(GOOD, limits, &format!("stop = {{ hold = \"servo\", kp = 0, time_ms = 65000 }}\n{limits}"));
+    let p = invalid(&text);
+    let found: Vec<_> = p.iter().map(|p| (p.module, p.unit, p.field.as_str(), p.value.parse::<f64>().ok())).collect();
+    assert!(found.contains(&(Some(1), Some(0), "stop.hold.kp", Some(0.0))), "{found:?}");
+    assert!(found.contains(&(Some(1), Some(0), "stop.hold.time_ms", Some(65000.0))), "{found:?}");
+}
