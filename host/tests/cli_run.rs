@@ -58,7 +58,8 @@ fn run_writes_logs_and_a_json_summary_that_agree() {
     assert_eq!(j["rate_hz"], 1000.0);
     let dof = j["dof"].as_u64().unwrap() as usize;
     assert!((j["duration_s"].as_f64().unwrap() - 2.0).abs() < 2e-3);
-    assert!(j["max_err_rad"].as_f64().unwrap() < 2e-3);
+    let max = j["max_err_rad"].as_f64().unwrap();
+    assert!(max > 0.0 && max <= MARGIN * MEASURED_KIT_I_ID_MAX_ERR_RAD, "{j}");
     let load = j["bus_load"].as_f64().unwrap();
     assert!(load > 0.0 && load < 1.0, "{load}");
     // The MCAP holds one sample per cycle and its errors give the reported maximum (kit/I starts
@@ -106,16 +107,26 @@ fn bad_arguments_fail_with_exit_code_2_naming_the_argument() {
 /// Largest factor between a measured figure and the threshold that guards it: a 3× regression fails.
 const MARGIN: f64 = 3.0;
 
-/// The demo's max ‖e‖ (PB, Tab. B.1, 1 kHz, emulated lwa4p over CAN FD, ideal emulator: plant =
-/// records, no encoder noise), measured 2026-12-17 with `cargo run --release --bin modrob -- demo
-/// --json` (rad). The README quotes it; the thesis's claim is 2e-3 rad.
-const MEASURED_DEMO_MAX_ERR_RAD: f64 = 1.955e-4;
+/// The demo's max ‖e‖ (PB, Tab. B.1, 1 kHz, emulated lwa4p over CAN FD) on the realistic arm
+/// (the default: reality gap seed 1, encoder noise 0.5 counts of 2¹⁹, differenced velocities)
+/// and on the ideal one (`--ideal`: plant = records, true velocity), measured 2026-12-17 with
+/// `cargo run --release --bin modrob -- demo --json [--ideal]` (rad). The README quotes both; the
+/// thesis's claim, 2e-3 rad, holds on the ideal arm only (the realistic arm's ±5 % masses and ±20 %
+/// friction are model errors PB's fixed gains do not remove).
+const MEASURED_DEMO_MAX_ERR_RAD: f64 = 3.292e-3;
+const MEASURED_DEMO_IDEAL_MAX_ERR_RAD: f64 = 1.955e-4;
+/// `modrob run --bus sim:kit/I --controller id --duration 2`, realistic arm, same date and way (rad).
+const MEASURED_KIT_I_ID_MAX_ERR_RAD: f64 = 2.200e-3;
 
-/// The README's first command with `--json`: the figure (max ‖e‖ ≤ 2e-3 rad after 0.5 s on
-/// Tab. B.1 with PB at 1 kHz over the emulated lwa4p) and its keys; the plots are written.
+/// The README's first command with `--json`, on the realistic and on the ideal arm: max ‖e‖ after
+/// 0.5 s on Tab. B.1 with PB at 1 kHz over the emulated lwa4p within 3× of the measured figures
+/// (and within the thesis's 2e-3 rad on the ideal arm), the keys, the plots.
 #[test]
-fn demo_tracks_tab_b1_within_2e_3_rad_and_prints_the_json_line_last() {
+fn demo_tracks_tab_b1_on_the_realistic_and_the_ideal_arm_and_prints_the_json_line_last() {
     let dir = std::env::temp_dir().join(format!("modrob-cli-demo-{}", std::process::id()));
+    let ideal = last_json(&modrob(&["demo", "--ideal", "--json", "--plot", dir.to_str().unwrap()]));
+    let ideal_max = ideal["max_err_rad"].as_f64().unwrap();
+    assert!(ideal_max > 0.0 && ideal_max <= (MARGIN * MEASURED_DEMO_IDEAL_MAX_ERR_RAD).min(2e-3), "{ideal}");
     let out = modrob(&["demo", "--json", "--plot", dir.to_str().unwrap()]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let j = last_json(&out);

@@ -12,9 +12,13 @@
 //!   on the connector the assembly names for it drives module `k + 1`'s enable-in and senses
 //!   module `k + 1` there while it is plugged; module 0's enable-in is driven high by the host.
 //! * **Joints** ([`JointIo`]): per joint unit, the plant joint of the same index in assembly
-//!   order. Encoders quantize the plant's `q` and `q̇` to [`EmulatorOptions::encoder_counts`] per
-//!   revolution (metre for prismatic joints) and add optional Gaussian noise in counts from a
-//!   PRNG seeded with [`EmulatorOptions::seed`] and the module index. The motor driver turns the
+//!   order. Encoders quantize the plant's `q` to [`EmulatorOptions::encoder_counts`] per
+//!   revolution (metre for prismatic joints) with optional Gaussian noise in counts from a
+//!   PRNG seeded with [`EmulatorOptions::seed`] and the module index; the velocity is, per
+//!   [`EmulatorOptions::velocity`], differenced from those samples at every sub-step and
+//!   low-pass filtered as a drive does (`encoder.rs`), or — the idealization — the plant's true
+//!   `q̇` rounded to the encoder step; [`EmulatorOptions::velocity_noise`] adds Gaussian noise
+//!   (rad/s) to what is reported. The motor driver turns the
 //!   node's command into a motor current (current mode: the command itself; torque mode: `τ /
 //!   (σ_r σ_m)`), clamps it at the record's `current_max` and applies `σ_r σ_m i` to the joint
 //!   (σ_m is the motor's torque constant, motor side, Tab. 2.2).
@@ -83,6 +87,8 @@
 use crate::bus::{Bus, BusClock, BusTiming, CanFrame, Endpoint, Ideal, Medium, NodeIndex, PortState};
 use crate::plant::{Plant, PlantError, PlantOptions};
 use embedded_can::Frame as _;
+pub use encoder::VelocitySensing;
+use encoder::{Encoders, Rng};
 use firmware::store::{Aligned, Key, BUFFER_SLACK};
 use firmware::{Aux, ChainPort, Config, ControlMode, JointIo, JointSample, Node, RamFlash, SensorFault, Store};
 use protocol::can::cyclic::DriveState;
@@ -115,6 +121,11 @@ pub struct EmulatorOptions {
     pub encoder_counts: f64,
     /// Standard deviation of the encoder noise, counts (0 = none).
     pub encoder_noise: f64,
+    /// How the drives obtain the velocity they report ([`VelocitySensing`]; default
+    /// [`VelocitySensing::Plant`], the idealization; [`crate::presets::control`] differences).
+    pub velocity: VelocitySensing,
+    /// Standard deviation of Gaussian noise on the reported velocity, rad/s (m/s) (0 = none).
+    pub velocity_noise: f64,
     /// Seed of the encoder noise.
     pub seed: u64,
     /// Reference mode: poll every powered node at every sub-step and install no acceptance
@@ -131,6 +142,8 @@ impl Default for EmulatorOptions {
             substep_us: 100,
             encoder_counts: 65_536.0,
             encoder_noise: 0.0,
+            velocity: VelocitySensing::Plant,
+            velocity_noise: 0.0,
             seed: 1,
             poll_every_substep: false,
         }
@@ -169,6 +182,8 @@ struct World {
     /// Module k drives its enable-out on output `connector[k]`.
     enable_out: Vec<bool>,
     connector: Vec<usize>,
+    /// Every chain joint's encoder and velocity estimate (indexed like `tau`).
+    encoders: Encoders,
 }
 
 fn lock(w: &Mutex<World>) -> MutexGuard<'_, World> {
@@ -220,23 +235,11 @@ pub struct EmuJoints {
     mode: ControlMode,
     counts: f64,
     noise: f64,
-    rng: u64,
+    velocity_noise: f64,
+    rng: Rng,
 }
 
 impl EmuJoints {
-    fn next_u64(&mut self) -> u64 {
-        // splitmix64
-        self.rng = self.rng.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.rng;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    fn gauss(&mut self) -> f64 {
-        let u1 = ((self.next_u64() >> 11) as f64 + 1.0) / (1u64 << 53) as f64;
-        let u2 = (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
-        (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
-    }
     /// Encoder resolution of drive `d`, rad (m).
     fn lsb(&self, d: &DriveSpec) -> f64 {
         if d.prismatic {
@@ -250,16 +253,25 @@ impl EmuJoints {
 impl JointIo for EmuJoints {
     fn sample(&mut self, joint: u8) -> Result<JointSample, SensorFault> {
         let d = *self.drives.get(joint as usize).ok_or(SensorFault)?;
-        let (q, qd) = {
+        let (q, qd, measured) = {
             let w = lock(&self.world);
             let p = w.plant.as_ref().filter(|p| d.joint < p.dof()).ok_or(SensorFault)?;
-            (p.q()[d.joint], p.qd()[d.joint])
+            (p.q()[d.joint], p.qd()[d.joint], w.encoders.read(d.joint))
         };
-        let lsb = self.lsb(&d);
-        let (nq, nv) =
-            if self.noise > 0.0 { (self.noise * self.gauss(), self.noise * self.gauss()) } else { (0.0, 0.0) };
-        let position = ((q / lsb).round() + nq.round()) * lsb;
-        let velocity = ((qd / lsb).round() + nv.round()) * lsb;
+        let (position, velocity) = match measured {
+            // The drive's own measurement (differenced velocity; noise added per sub-step).
+            Some(m) => m,
+            None => {
+                let lsb = self.lsb(&d);
+                let (nq, nv) = if self.noise > 0.0 {
+                    (self.noise * self.rng.gauss(), self.noise * self.rng.gauss())
+                } else {
+                    (0.0, 0.0)
+                };
+                (((q / lsb).round() + nq.round()) * lsb, ((qd / lsb).round() + nv.round()) * lsb)
+            }
+        };
+        let velocity = velocity + if self.velocity_noise > 0.0 { self.velocity_noise * self.rng.gauss() } else { 0.0 };
         Ok(JointSample { position: position as f32, velocity: velocity as f32, aux: Aux::None })
     }
     fn command(&mut self, joint: u8, value: f32) {
@@ -494,6 +506,7 @@ impl<M: Medium + 'static> Emulator<M> {
             plugged: vec![true; assembly.len()],
             enable_out: vec![false; assembly.len()],
             connector: assembly.iter().map(|(_, c, _)| *c).collect(),
+            encoders: Encoders::new(Vec::new(), 0.0, VelocitySensing::Plant, 0),
         }));
         let mut specs = Vec::new();
         let mut threads = Vec::new();
@@ -504,6 +517,7 @@ impl<M: Medium + 'static> Emulator<M> {
             specs.push(spec);
             threads.push(spawn_module::<M>(k, flash));
         }
+        lock(&world).encoders = encoders(&specs, &options);
         let mut emu = Emulator {
             bus,
             world,
@@ -553,7 +567,8 @@ impl<M: Medium + 'static> Emulator<M> {
             mode: self.options.node.control,
             counts: self.options.encoder_counts,
             noise: self.options.encoder_noise,
-            rng: self.options.seed ^ (k as u64).wrapping_mul(0xA24B_AED4_963E_E407) ^ spec.serial as u64,
+            velocity_noise: self.options.velocity_noise,
+            rng: Rng(self.options.seed ^ (k as u64).wrapping_mul(0xA24B_AED4_963E_E407) ^ spec.serial as u64),
         };
         let cfg = self.options.node;
         self.run_on(k, move |s| {
@@ -605,6 +620,7 @@ impl<M: Medium + 'static> Emulator<M> {
             plant.set_motor_state(&th, &thd);
         }
         w.plant = Some(plant);
+        w.encoders.reset();
     }
 
     /// Replaces modules `k..` by `new_tail` (per module its data, the output connector its
@@ -650,6 +666,7 @@ impl<M: Medium + 'static> Emulator<M> {
             w.connector = self.specs.iter().map(|s| s.connector).collect();
             w.tau.resize(next_joint, 0.0);
             w.brake.resize(next_joint, false);
+            w.encoders = encoders(&self.specs, &self.options);
         }
         self.tau.resize(next_joint, 0.0);
         Ok(())
@@ -705,7 +722,7 @@ impl<M: Medium + 'static> Emulator<M> {
     fn step_plant(&mut self, dt: f64) {
         let mut w = lock(&self.world);
         self.tau.copy_from_slice(&w.tau);
-        let World { plant, brake, .. } = &mut *w;
+        let World { plant, brake, encoders, .. } = &mut *w;
         let Some(plant) = plant.as_mut() else { return };
         let n = plant.dof();
         let brake = &brake[..n];
@@ -736,6 +753,7 @@ impl<M: Medium + 'static> Emulator<M> {
             plant.set_state(q, qd);
             plant.set_motor_state(theta, theta_d);
         }
+        encoders.update(plant.q(), plant.qd(), dt);
     }
 
     /// Polls the powered nodes that have something to do at this instant (the wake-up rule of
@@ -861,8 +879,10 @@ impl<M: Medium + 'static> Emulator<M> {
     /// # Panics
     /// If a slice length differs from [`Emulator::plant_dof`].
     pub fn set_state(&mut self, q: &[f64], qd: &[f64]) {
-        if let Some(p) = lock(&self.world).plant.as_mut() {
+        let mut w = lock(&self.world);
+        if let Some(p) = w.plant.as_mut() {
             p.set_state(q, qd);
+            w.encoders.reset();
         }
     }
 
@@ -919,3 +939,17 @@ impl<M: Medium + 'static> Drop for Emulator<M> {
 
 #[cfg(test)]
 mod tests;
+
+mod encoder;
+
+/// The encoders of the chain `specs` (one per drive, at its chain joint index).
+fn encoders(specs: &[ModuleSpec], o: &EmulatorOptions) -> Encoders {
+    let n = specs.iter().map(|s| s.drives.len()).sum();
+    let mut lsb = vec![2.0 * std::f64::consts::PI / o.encoder_counts; n];
+    for d in specs.iter().flat_map(|s| s.drives.iter()) {
+        if d.prismatic {
+            lsb[d.joint] = 1.0 / o.encoder_counts;
+        }
+    }
+    Encoders::new(lsb, o.encoder_noise, o.velocity, o.seed)
+}

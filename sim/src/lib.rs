@@ -25,3 +25,4 @@ pub mod bus;
 pub mod emulator;
 pub mod plant;
 pub mod presets;
+pub mod reality;

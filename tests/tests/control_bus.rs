@@ -15,7 +15,6 @@ use modrob::coordinator::run::{run, Hooks, RunReport, RunSpec};
 use modrob::model::catalog::load_assembly;
 use protocol::{Inertia, RigidBody};
 use sim::emulator::EmulatorOptions;
-use sim::plant::PlantOptions;
 use std::time::Instant;
 
 /// Tab. B.1 on `assembly` (the built-in `b1`), after checking that its peak joint speed stays
@@ -38,16 +37,18 @@ fn b1_within_limits(assembly: &str) -> TrajectorySpec {
     TrajectorySpec::Table(1)
 }
 
-fn options(plant: PlantOptions) -> EmulatorOptions {
+/// The realistic emulator ([`sim::presets::control`]: reality gap, encoder noise, differenced
+/// velocities) with `payload` at the tool, unknown to the controller.
+fn options(payload: Option<RigidBody<f64>>) -> EmulatorOptions {
     let mut o = sim::presets::control(1000.0, true);
-    o.plant = plant;
+    o.plant.payload = payload;
     o
 }
 
 /// Runs `spec` on the emulated `assembly` and prints the report's figures.
-fn run_on(assembly: &str, spec: &RunSpec, plant: PlantOptions, label: &str) -> RunReport {
+fn run_on(assembly: &str, spec: &RunSpec, payload: Option<RigidBody<f64>>, label: &str) -> RunReport {
     let modules = load_assembly(assembly, None).unwrap().modules;
-    let mut link = Link::new(emulate(&modules, options(plant)).unwrap(), 100);
+    let mut link = Link::new(emulate(&modules, options(payload)).unwrap(), 100);
     let wall = Instant::now();
     let r = run(&mut link, spec, &mut Hooks::default()).unwrap_or_else(|e| panic!("{assembly} {label}: {e}"));
     eprintln!(
@@ -77,35 +78,45 @@ fn joint_spec(assembly: &str, controller: ControllerKind) -> RunSpec {
 /// Largest factor between a measured figure and the threshold that guards it: a 3× regression fails.
 const MARGIN: f64 = 3.0;
 
-/// max ‖e‖ after 0.5 s on the whole of Tab. B.1 over the emulated FD bus at 1 kHz, ideal emulator
-/// (plant = records, no encoder noise), measured 2026-12-17 with
-/// `cargo test -p modrob-tests --test control_bus -- --nocapture` (rad).
+/// max ‖e‖ after 0.5 s on the whole of Tab. B.1 over the emulated FD bus at 1 kHz, realistic
+/// emulator (reality gap seed 1, encoder noise 0.5 counts, differenced velocities), measured
+/// 2026-12-17 with `cargo test -p modrob-tests --test control_bus -- --nocapture` (rad). On the
+/// ideal emulator (plant = records) the same runs gave 2.992e-4, 1.955e-4, 1.861e-4, 3.323e-4,
+/// 1.858e-4, 1.737e-4: the thesis's 2e-3 rad holds there; on the realistic arm none meets it
+/// (PBAFC comes closest, 2.5e-3 on kit/VI), and ID, which cancels the model exactly, suffers most
+/// from the model's errors.
 const MEASURED_B1_BUS_MAX_ERR_RAD: [(&str, &str, f64); 6] = [
-    ("lwa4p", "id", 2.992e-4),
-    ("lwa4p", "pb", 1.955e-4),
-    ("lwa4p", "pbafc", 1.861e-4),
-    ("kit/VI", "id", 3.323e-4),
-    ("kit/VI", "pb", 1.858e-4),
-    ("kit/VI", "pbafc", 1.737e-4),
+    ("lwa4p", "id", 6.043e-3),
+    ("lwa4p", "pb", 3.292e-3),
+    ("lwa4p", "pbafc", 2.822e-3),
+    ("kit/VI", "id", 5.259e-3),
+    ("kit/VI", "pb", 2.690e-3),
+    ("kit/VI", "pbafc", 2.486e-3),
 ];
 
 /// The whiteboard task's largest tool position error, same conditions (m): lwa4p, kit/VI.
-const MEASURED_WHITEBOARD_TASK_POS_ERR_M: [(&str, f64); 2] = [("lwa4p", 2.085e-4), ("kit/VI", 2.142e-4)];
+/// (Ideal emulator: 2.085e-4, 2.142e-4.)
+const MEASURED_WHITEBOARD_TASK_POS_ERR_M: [(&str, f64); 2] = [("lwa4p", 7.128e-4), ("kit/VI", 1.044e-3)];
 
 /// ID, PB and PBAFC (default gains, nominal friction) track the whole of Tab. B.1 (18 s,
-/// [`b1_within_limits`]) within 2e-3 rad on lwa4p (6 DOF) and kit/VI (7 DOF), over the bus.
+/// [`b1_within_limits`]) on the realistic lwa4p (6 DOF) and kit/VI (7 DOF), over the bus, within
+/// 3× of the measured figures ([`MEASURED_B1_BUS_MAX_ERR_RAD`], which says where the thesis's
+/// 2e-3 rad holds).
 #[test]
-fn model_based_controllers_track_b1_within_2e_3_rad_over_the_bus() {
+fn model_based_controllers_track_b1_on_the_realistic_arm_over_the_bus() {
+    let mut runs = Vec::new();
     for name in ["lwa4p", "kit/VI"] {
         for c in [ControllerKind::Id, ControllerKind::Pb, ControllerKind::Pbafc] {
-            let r = run_on(name, &joint_spec(name, c), PlantOptions::default(), c.name());
-            assert!(r.unstable_at_s.is_none(), "{name} {}: {r:?}", c.name());
-            let figure = MEASURED_B1_BUS_MAX_ERR_RAD.iter().find(|f| f.0 == name && f.1 == c.name()).unwrap().2;
-            assert!(r.max_err_rad <= 2e-3 && r.max_err_rad <= MARGIN * figure, "{name} {}: {r:?}", c.name());
-            // kit/VI: one feedback frame late in every run, outside the tracked cycles (the
-            // telemetry of the tracked cycles flags none; enable or safe stop).
-            assert!(r.deadline_misses <= 1, "{name} {}: {r:?}", c.name());
+            runs.push((name, c, run_on(name, &joint_spec(name, c), None, c.name())));
         }
+    }
+    for (name, c, r) in runs {
+        assert!(r.unstable_at_s.is_none(), "{name} {}: {r:?}", c.name());
+        let figure = MEASURED_B1_BUS_MAX_ERR_RAD.iter().find(|f| f.0 == name && f.1 == c.name()).unwrap().2;
+        assert!(r.max_err_rad <= MARGIN * figure, "{name} {}: {r:?}", c.name());
+        // kit/VI: one feedback frame late in every run, outside the tracked cycles (the
+        // telemetry of the tracked cycles flags none; enable or safe stop).
+        assert!(r.deadline_misses <= 1, "{name} {}: {r:?}", c.name());
     }
 }
 
@@ -119,16 +130,12 @@ fn decentralized_pid_degrades_with_the_assembly_over_the_bus_while_inverse_dynam
     gains.pid.omega_n = Some(50.0);
     let mut results = Vec::new();
     for name in ["kit/I", "kit/VI"] {
-        let ri = run_on(
-            name,
-            &RunSpec { gains: gains.clone(), ..joint_spec(name, ControllerKind::Id) },
-            PlantOptions::default(),
-            "id ω_n 50",
-        );
+        let ri =
+            run_on(name, &RunSpec { gains: gains.clone(), ..joint_spec(name, ControllerKind::Id) }, None, "id ω_n 50");
         let rp = run_on(
             name,
             &RunSpec { gains: gains.clone(), ..joint_spec(name, ControllerKind::Pid) },
-            PlantOptions::default(),
+            None,
             "pid ω_n 50",
         );
         assert!(ri.unstable_at_s.is_none(), "{name} ID: {ri:?}");
@@ -157,7 +164,7 @@ fn adaptive_friction_compensation_reduces_the_error_over_repetitions_over_the_bu
     let gains = Gains { pb: PbGainsFile { k: Some(30.0), weighted: Some(false) }, ..Gains::default() };
     let spec =
         |c| RunSpec { gains: gains.clone(), friction_guess: FrictionGuess::Zero, repeat: 3, ..joint_spec("lwa4p", c) };
-    let a = run_on("lwa4p", &spec(ControllerKind::Pbafc), PlantOptions::default(), "pbafc β̂(0) = 0, k 30, b1 ×3");
+    let a = run_on("lwa4p", &spec(ControllerKind::Pbafc), None, "pbafc β̂(0) = 0, k 30, b1 ×3");
     assert!(a.unstable_at_s.is_none(), "{a:?}");
     let (a1, a3) = (a.err_first_third_rad.unwrap(), a.err_last_third_rad.unwrap());
     // The report gives the thirds for PBAFC only; the same split of plain PB's run is not in the
@@ -176,7 +183,7 @@ fn adaptive_friction_compensation_reduces_the_error_over_repetitions_over_the_bu
 /// (tracking samples only: those whose reference has started, i.e. after the approach).
 fn thirds_from_telemetry(spec: &RunSpec, label: &str) -> (f64, f64) {
     let modules = load_assembly("lwa4p", None).unwrap().modules;
-    let mut link = Link::new(emulate(&modules, options(PlantOptions::default())).unwrap(), 100);
+    let mut link = Link::new(emulate(&modules, options(None)).unwrap(), 100);
     let mut errs: Vec<f64> = Vec::new();
     let mut sink = |s: &modrob::telemetry::Sample| errs.push(s.err_norm());
     let wall = Instant::now();
@@ -201,9 +208,9 @@ fn thirds_from_telemetry(spec: &RunSpec, label: &str) -> (f64, f64) {
 /// The whiteboard task through CLIK on lwa4p (6 DOF) and on the redundant kit/VI (7 DOF).
 #[test]
 fn whiteboard_task_over_the_bus_on_lwa4p_and_the_redundant_kit_vi() {
-    for name in ["lwa4p", "kit/VI"] {
-        let spec = RunSpec { task: Some(TaskSpec::Whiteboard), ..RunSpec::default() };
-        let r = run_on(name, &spec, PlantOptions::default(), "pb whiteboard");
+    let spec = RunSpec { task: Some(TaskSpec::Whiteboard), ..RunSpec::default() };
+    let runs: Vec<_> = ["lwa4p", "kit/VI"].map(|name| (name, run_on(name, &spec, None, "pb whiteboard"))).into();
+    for (name, r) in runs {
         assert!(r.unstable_at_s.is_none(), "{name}: {r:?}");
         assert!(r.ik_pos_err_m.unwrap() <= 1e-5 && r.ik_ori_err_rad.unwrap() <= 1e-4, "{name}: {r:?}");
         let figure = MEASURED_WHITEBOARD_TASK_POS_ERR_M.iter().find(|f| f.0 == name).unwrap().1;
@@ -222,8 +229,8 @@ fn pb_stays_bounded_with_an_unknown_1_kg_payload() {
         com: [0.0, 0.0, d],
         inertia: Inertia { xx: own + m * d * d, yy: own + m * d * d, zz: own, xy: 0.0, xz: 0.0, yz: 0.0 },
     };
-    let plant = PlantOptions { payload: Some(payload), ..PlantOptions::default() };
-    let nominal = run_on("lwa4p", &joint_spec("lwa4p", ControllerKind::Pb), PlantOptions::default(), "pb no payload");
+    let plant = Some(payload);
+    let nominal = run_on("lwa4p", &joint_spec("lwa4p", ControllerKind::Pb), None, "pb no payload");
     let r =
         run_on("lwa4p", &joint_spec("lwa4p", ControllerKind::Pb), plant, "pb 1 kg payload unknown to the controller");
     eprintln!(

@@ -25,18 +25,19 @@ fn arm6() -> Vec<modrob::model::ModuleInstance> {
 /// Largest factor between a measured figure and the threshold that guards it: a 3× regression fails.
 const MARGIN: f64 = 3.0;
 
-/// Figures of the two re-assembly runs, ideal emulator, measured 2026-12-17 with
+/// Figures of the two re-assembly runs, realistic emulator (`sim::presets::control`: reality gap
+/// seed 1, encoder noise, differenced velocities), measured 2026-12-17 with
 /// `cargo test -p modrob-tests --test reassembly -- --nocapture`: the latency from the change on the
 /// bus (t = 2.0 s) to the event (s; a module is lost after 3 periods without feedback), the downtime
 /// from the event to resumed tracking (s), and max ‖e‖ (rad).
 const MEASURED_DETECT_S: f64 = 0.004;
 const MEASURED_DOWNTIME_S: f64 = 0.098;
-const MEASURED_SWAP_MAX_ERR_RAD: f64 = 1.359e-4;
+const MEASURED_SWAP_MAX_ERR_RAD: f64 = 2.882e-3;
 /// max ‖e‖ of the unplug/plug run before the plug, after the restart, and including the window in
 /// which the old controller carries the newly plugged, unknown module (rad).
-const MEASURED_PLUG_BEFORE_RAD: f64 = 1.103e-4;
-const MEASURED_PLUG_AFTER_RAD: f64 = 1.093e-4;
-const MEASURED_PLUG_MAX_ERR_RAD: f64 = 9.276e-4;
+const MEASURED_PLUG_BEFORE_RAD: f64 = 2.950e-3;
+const MEASURED_PLUG_AFTER_RAD: f64 = 2.489e-3;
+const MEASURED_PLUG_MAX_ERR_RAD: f64 = 2.950e-3;
 
 fn spec(duration_s: f64) -> RunSpec {
     RunSpec { duration_s: Some(duration_s), ..RunSpec::default() }
@@ -161,7 +162,8 @@ fn a_module_unplugged_mid_trajectory_stops_safely_within_5_periods_and_plugged_b
         samples.push((bus_t.get(), t_ref_ms, s.err_norm()));
     };
     let mut tele = tele;
-    let mut hooks = Hooks { tick: Some(&mut tick), telemetry: Some(&mut tele), progress: Some(&progress) };
+    let mut hooks =
+        Hooks { tick: Some(&mut tick), telemetry: Some(&mut tele), progress: Some(&progress), ..Hooks::default() };
     let wall = Instant::now();
     let r = run(&mut link, &spec(5.0), &mut hooks).unwrap();
     let wall = wall.elapsed().as_secs_f64();

@@ -4,7 +4,8 @@
 //! of tracking makes `run` return the error, and on the way out the guard of
 //! `modrob::coordinator::run` sends the quick stop and the disable-voltage broadcasts; in the
 //! emulator every joint's brake is on and no drive is operation enabled within 5 periods of the
-//! quick stop (the emulated drives brake on quick stop).
+//! quick stop (the emulated drives brake on quick stop). A panic inside a control cycle unwinds
+//! through the same stop. (Ctrl-C and SIGTERM: `host/tests/cli_signal.rs`, through the binary.)
 
 use modrob::coordinator::bus::{BusCounters, BusError, CanBus, EmuBus, Frame};
 use modrob::coordinator::link::Link;
@@ -35,6 +36,9 @@ enum Call {
     Command,
     /// Receiving while waiting for the next period (after the command).
     Wait,
+    /// No bus call fails: the cycle panics (the test's telemetry hook, called inside the cycle
+    /// like the controller's step); the failure time is that cycle's SYNC.
+    Panic,
 }
 
 /// Where the bus is in a cycle.
@@ -104,6 +108,8 @@ impl CanBus for Failing {
             if self.fail_now(Call::Sync) {
                 return Err(BusError::Full);
             }
+            // The SYNC goes out; the cycle it starts panics.
+            self.fail_now(Call::Panic);
         }
         if frame.id == COMMAND_FD {
             if self.fail_now(Call::Command) {
@@ -150,10 +156,9 @@ fn spec() -> RunSpec {
     RunSpec { duration_s: Some(0.3), ..RunSpec::default() }
 }
 
-#[test]
-fn every_failing_call_of_the_first_middle_and_last_cycle_ends_in_the_safe_stop() {
-    // A clean run: the SYNC numbers of the first and the last control cycle (telemetry is pushed
-    // once per control cycle, after that cycle's SYNC).
+/// SYNC numbers of the first and the last control cycle of a clean run (telemetry is pushed
+/// once per control cycle, after that cycle's SYNC).
+fn control_cycles() -> (u64, u64) {
     let syncs = Rc::new(Cell::new(0));
     let mut link = bus(Call::Sync, u64::MAX, syncs.clone());
     let (mut first, mut last) = (None, 0);
@@ -165,33 +170,61 @@ fn every_failing_call_of_the_first_middle_and_last_cycle_ends_in_the_safe_stop()
     assert!(r.halted.is_none() && r.unstable_at_s.is_none(), "{r:?}");
     let first = first.unwrap();
     assert!(last > first + 100, "control cycles from SYNC {first} to {last}");
+    (first, last)
+}
+
+/// After the failure: quick stop, then disable voltage went out, and every joint was braked with
+/// no drive enabled within the bound. Returns how long that took, µs.
+fn check_stopped(b: &Failing, what: &str) -> u64 {
+    let failed = b.failed_at_us.unwrap_or_else(|| panic!("{what}: the fault never struck"));
+    let qs = b.stops_after.iter().position(|c| *c == DriveControl::QuickStop);
+    let dv = b.stops_after.iter().rposition(|c| *c == DriveControl::DisableVoltage);
+    assert!(
+        matches!((qs, dv), (Some(q), Some(d)) if q < d),
+        "{what}: stop frames after the failure {:?}",
+        b.stops_after
+    );
+    let held = b.held_at_us.unwrap_or_else(|| panic!("{what}: joints never all braked"));
+    eprintln!("{what}: stop frames {:?}; all braked, none enabled {} µs later", b.stops_after, held - failed);
+    assert!(
+        held - failed <= (3 * MEASURED_HELD_US).min(5 * PERIOD_US),
+        "{what}: braked {} µs after the failure (bound 3× the measured figure)",
+        held - failed
+    );
+    held - failed
+}
+
+#[test]
+fn every_failing_call_of_the_first_middle_and_last_cycle_ends_in_the_safe_stop() {
+    let (first, last) = control_cycles();
     for at in [first, (first + last) / 2, last] {
         for call in [Call::Sync, Call::Collect, Call::Command, Call::Wait] {
             // The last cycle ends the run before its wait: its "wait" is the one of the cycle before.
             let at = if call == Call::Wait && at == last { at - 1 } else { at };
             let mut link = bus(call, at, Rc::new(Cell::new(0)));
             let e = run(&mut link, &spec(), &mut Hooks::default()).map(|_| ()).map_err(|e| e.to_string());
-            let b = link.bus();
-            let failed = b.failed_at_us.unwrap_or_else(|| panic!("{call:?} at SYNC {at}: the fault never struck"));
-            assert!(e.is_err(), "{call:?} at SYNC {at}: the run did not report the failed call");
-            let qs = b.stops_after.iter().position(|c| *c == DriveControl::QuickStop);
-            let dv = b.stops_after.iter().rposition(|c| *c == DriveControl::DisableVoltage);
-            assert!(
-                matches!((qs, dv), (Some(q), Some(d)) if q < d),
-                "{call:?} at SYNC {at}: stop frames after the failure {:?}",
-                b.stops_after
-            );
-            let held = b.held_at_us.unwrap_or_else(|| panic!("{call:?} at SYNC {at}: joints never all braked"));
-            eprintln!(
-                "{call:?} failing at SYNC {at} (control cycles {first}..={last}): {e:?}; stop frames {:?}; all braked, none enabled {} µs later",
-                b.stops_after,
-                held - failed
-            );
-            assert!(
-                held - failed <= (3 * MEASURED_HELD_US).min(5 * PERIOD_US),
-                "{call:?} at SYNC {at}: braked {} µs after the failure (bound 3× the measured figure)",
-                held - failed
-            );
+            let what = format!("{call:?} failing at SYNC {at} (control cycles {first}..={last}): {e:?}");
+            assert!(e.is_err(), "{what}: the run did not report the failed call");
+            check_stopped(link.bus(), &what);
         }
+    }
+}
+
+#[test]
+fn a_panic_inside_a_control_cycle_unwinds_through_the_safe_stop() {
+    let (first, last) = control_cycles();
+    for at in [first, (first + last) / 2, last] {
+        let syncs = Rc::new(Cell::new(0));
+        let mut link = bus(Call::Panic, at, syncs.clone());
+        let mut hook = |_: &modrob::telemetry::Sample| {
+            if syncs.get() == at {
+                panic!("injected panic in control cycle {at}");
+            }
+        };
+        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            run(&mut link, &spec(), &mut Hooks { telemetry: Some(&mut hook), ..Hooks::default() }).is_ok()
+        }));
+        assert!(r.is_err(), "cycle {at}: the panic did not propagate");
+        check_stopped(link.bus(), &format!("panic in the cycle of SYNC {at} (control cycles {first}..={last})"));
     }
 }

@@ -26,6 +26,17 @@ pub struct BenchArgs {
     /// Print a single JSON document on stdout.
     #[arg(long)]
     pub json: bool,
+    /// Instead of the algorithms: time the control loop's grid on the wall clock for this many
+    /// cycles (e.g. 100000), with the old sleep-per-period loop as baseline
+    /// (`period_jitter_us` p50/p99/max, overruns, drift).
+    #[arg(long, value_name = "CYCLES")]
+    pub jitter: Option<u64>,
+    /// With `--jitter`: loop rate, Hz.
+    #[arg(long, default_value_t = 1000.0)]
+    pub rate: f64,
+    /// With `--jitter`: run the loop under SCHED_FIFO with locked memory (as `modrob run --rt`).
+    #[arg(long)]
+    pub rt: bool,
 }
 
 const STATES: usize = dynamics::examples::BENCH_STATES;
@@ -54,6 +65,9 @@ fn median_ns(calls: usize, mut f: impl FnMut(usize)) -> f64 {
 }
 
 pub fn run(args: &BenchArgs) -> CmdResult {
+    if let Some(cycles) = args.jitter {
+        return super::jitter::run(cycles, args.rate, args.rt, args.json);
+    }
     let mut model = load_model(&args.assembly)?;
     // The control cycle runs on the model as synthesized (no stiffness added).
     let rigid_model = model.clone();

@@ -153,7 +153,9 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("run.mcap");
         let loaded = catalog::load_assembly("lwa4p", None).unwrap();
-        let mut link = Link::new(emulate(&loaded.modules, sim::presets::control(1000.0, true)).unwrap(), 100);
+        // The ideal arm: the check must find the synthesized model right where the plant is the
+        // records (the realistic arm's reality gap is what the check exists to reveal).
+        let mut link = Link::new(emulate(&loaded.modules, sim::presets::ideal(1000.0, true)).unwrap(), 100);
         let rec = Recorder::new(Some(&path), None, false).unwrap();
         let mut sink = |s: &crate::telemetry::Sample| {
             rec.push(s);

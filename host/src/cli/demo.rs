@@ -8,7 +8,8 @@ use std::path::PathBuf;
 /// Start the emulator with the built-in `lwa4p` arm (firmware in every module, CAN FD bus,
 /// physics plant from the module chain), discover it over the emulated bus, synthesize its model,
 /// track Tab. B.1 (quintic via points, App. B) with passivity-based control (eq. 2.35) at 1 kHz,
-/// write SVG plots of the joint errors and torques and print a summary. Equivalent to `modrob run
+/// write SVG plots of the joint errors and torques and print a summary. The emulated arm is as
+/// imperfect as a real one unless `--ideal` (see `modrob run --help`). Equivalent to `modrob run
 /// --bus sim:lwa4p --controller pb --trajectory b1 --rate 1000 --plot DIR`.
 #[derive(Debug, clap::Args)]
 pub struct DemoArgs {
@@ -23,6 +24,8 @@ pub struct DemoArgs {
     /// "bus_load", "frames_lost", …}` (`max_err_rad`: largest ‖e(t)‖ after the first 0.5 s).
     #[arg(long)]
     pub json: bool,
+    #[command(flatten)]
+    pub emu: super::emu_args::EmuArgs,
 }
 
 pub fn run(args: &DemoArgs) -> CmdResult {
@@ -39,6 +42,7 @@ pub fn run(args: &DemoArgs) -> CmdResult {
         rate: 1000.0,
         duration: None,
         classic: false,
+        emu: args.emu.clone(),
         loss: 0.0,
         unstable_rad: 0.5,
         log: args.log.clone(),
@@ -47,11 +51,12 @@ pub fn run(args: &DemoArgs) -> CmdResult {
         plot: Some(args.plot.clone()),
         reassemble: None,
         json: args.json,
+        rt: false,
     };
     let f = execute(&run_args)?;
     print!("{}", summary(&f));
     if args.json {
         println!("{}", serde_json::to_string(&f.report)?);
     }
-    Ok(exit_code(&f.report))
+    Ok(exit_code(&f))
 }

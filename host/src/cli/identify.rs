@@ -38,6 +38,8 @@ pub struct IdentifyArgs {
     /// Print only the JSON line on stdout (the summary goes to stderr).
     #[arg(long)]
     pub json: bool,
+    #[command(flatten)]
+    pub emu: super::emu_args::EmuArgs,
 }
 
 /// The result line: `{"joint": J, "rotor_inertia_eq": …, "viscous": …, "coulomb": …, "rms_residual": …}` (J from 1).
@@ -130,8 +132,12 @@ pub fn run(args: &IdentifyArgs) -> CmdResult {
         BusSpec::Sim(_) => Err(crate::coordinator::bus::no_emulator(&args.bus).into()),
         #[cfg(feature = "emulator")]
         BusSpec::Sim(assembly) => {
-            let (bus, _) = super::emulated(assembly, sim::presets::control(1000.0, true), &mut opt.expected)?;
+            let (bus, _) = super::emulated(assembly, args.emu.options(1000.0, true)?, &mut opt.expected)?;
             run_on(bus, args, &opt)
+        }
+        BusSpec::SocketCan(_) if args.emu.given() => {
+            Err("--ideal, --reality-seed, --encoder-noise and --velocity-noise act on the emulator; use a sim: bus"
+                .into())
         }
         BusSpec::SocketCan(iface) => run_on(SocketBus::open(iface)?, args, &opt),
     }
@@ -150,6 +156,7 @@ mod tests {
             expect: None,
             write,
             json: true,
+            emu: Default::default(),
         }
     }
 
@@ -161,6 +168,16 @@ mod tests {
         assert!(e(args("sim:lwa4p", 7, 40.0, false)).contains("--joint 7: the arm on the bus has 6 joint(s)"));
         assert!(e(args("sim:lwa4p", 1, 5.0, false)).contains("joint 1: the excitation does not fit (--duration 5 s)"));
         assert!(e(args("sim:nope", 1, 40.0, false)).contains("nope"));
+        let noisy = IdentifyArgs {
+            emu: crate::cli::emu_args::EmuArgs { velocity_noise: Some(-1.0), ..Default::default() },
+            ..args("sim:lwa4p", 1, 40.0, false)
+        };
+        assert!(e(noisy).contains("--velocity-noise -1"));
+        let both = IdentifyArgs {
+            emu: crate::cli::emu_args::EmuArgs { ideal: true, reality_seed: Some(3), ..Default::default() },
+            ..args("sim:lwa4p", 1, 40.0, false)
+        };
+        assert!(e(both).contains("--reality-seed"));
     }
 
     /// The whole command on the emulator, with the write-back (service mode, commit, read-back).

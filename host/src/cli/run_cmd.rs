@@ -1,5 +1,6 @@
 //! `modrob run`: a controlled run of the arm on a bus (the emulator or SocketCAN), with telemetry
 //! logs, plots and a JSON summary ([`crate::coordinator::run`]).
+use super::emu_args::EmuArgs;
 use super::CmdResult;
 use crate::control::factory::ControllerKind;
 use crate::control::gains::Gains;
@@ -13,7 +14,7 @@ use crate::coordinator::discovery::Options as DiscoverOptions;
 use crate::coordinator::link::Link;
 #[cfg(feature = "emulator")]
 use crate::coordinator::reassemble::Script;
-use crate::coordinator::run::{run, Hooks, RunReport, RunSpec, TickHook};
+use crate::coordinator::run::{run, Hooks, RunError, RunReport, RunSpec, TickHook};
 #[cfg(feature = "emulator")]
 use crate::model::catalog;
 use crate::telemetry::{Recorder, Sample};
@@ -44,7 +45,9 @@ pub enum GuessArg {
 /// Run a controller on the arm: discover, synthesize, enable, track a joint-space trajectory
 /// (or a task-space one through CLIK), stop safely. Exit code 0 when the run completed, 1 when it
 /// was stopped early — the tracking error exceeded `--unstable-rad`, or a module stopped a drive
-/// (limit, watchdog, fault) and the whole arm was stopped safely —, 2 on errors.
+/// (limit, watchdog, fault) and the whole arm was stopped safely —, 2 on errors, 130 / 143 when
+/// Ctrl-C / SIGTERM stopped it (safely: quick stop, brakes, disable voltage; a second signal
+/// ends the process at once and leaves the joints to the modules' command watchdog).
 #[derive(Debug, Clone, clap::Args)]
 pub struct RunArgs {
     /// `sim:ASSEMBLY` (the emulator running a built-in assembly or an assembly file) or
@@ -93,6 +96,8 @@ pub struct RunArgs {
     /// classic CAN (`modrob bus-budget`).
     #[arg(long)]
     pub classic: bool,
+    #[command(flatten)]
+    pub emu: EmuArgs,
     /// Emulator only: probability that a frame is lost on the wire.
     #[arg(long, default_value_t = 0.0)]
     pub loss: f64,
@@ -120,6 +125,10 @@ pub struct RunArgs {
     /// Print one JSON document (the summary) as the last stdout line.
     #[arg(long)]
     pub json: bool,
+    /// Run the control loop under SCHED_FIFO (priority 49) with locked memory; fails with a
+    /// message if the system refuses (needs CAP_SYS_NICE and CAP_IPC_LOCK or matching limits).
+    #[arg(long)]
+    pub rt: bool,
 }
 
 impl RunArgs {
@@ -209,6 +218,11 @@ pub struct Finished {
     pub wall_s: f64,
     /// Bus label.
     pub bus: String,
+    /// The signal (SIGINT 2, SIGTERM 15) that interrupted the run.
+    pub signal: Option<i32>,
+    /// Under which conditions the figures were measured (the emulator's realism; empty on a real
+    /// bus).
+    pub conditions: String,
 }
 
 /// A progress bar on stderr fed from an atomic counter by its own thread, so that the control
@@ -273,6 +287,10 @@ fn drive<B: CanBus>(
     };
     let total_ms = (spec.duration_s.unwrap_or(nominal) * 1000.0) as u64;
     let progress = Progress::start(total_ms, counter.clone(), args.json);
+    let signals = Signals::install()?;
+    if args.rt {
+        crate::coordinator::realtime::enter()?;
+    }
     let result = {
         let mut sink = |s: &Sample| {
             recorder.push(s);
@@ -284,9 +302,14 @@ fn drive<B: CanBus>(
             Some(f) => Some(&mut **f),
             None => None,
         };
-        let mut hooks: Hooks<'_, B> = Hooks { telemetry: Some(&mut sink), tick, progress: Some(&counter) };
+        let mut hooks: Hooks<'_, B> =
+            Hooks { telemetry: Some(&mut sink), tick, progress: Some(&counter), interrupt: Some(&signals.stop) };
         run(&mut link, &spec, &mut hooks)
     };
+    if args.rt {
+        crate::coordinator::realtime::leave();
+    }
+    let signal = signals.finish();
     drop(progress);
     let recording = recorder.finish()?;
     let report = result?;
@@ -310,7 +333,39 @@ fn drive<B: CanBus>(
         plots,
         wall_s: start.elapsed().as_secs_f64(),
         bus: label.to_string(),
+        signal,
+        conditions: String::new(),
     })
+}
+
+/// SIGINT and SIGTERM during a run: the first sets `stop` (the run loop stops the drives safely
+/// and ends); once `stop` is set, a further signal takes its default action at once.
+struct Signals {
+    stop: Arc<AtomicBool>,
+    number: Arc<std::sync::atomic::AtomicUsize>,
+}
+
+impl Signals {
+    fn install() -> Result<Self, Box<dyn std::error::Error>> {
+        use signal_hook::consts::{SIGINT, SIGTERM};
+        let stop = Arc::new(AtomicBool::new(false));
+        let number = Arc::new(std::sync::atomic::AtomicUsize::new(0));
+        for sig in [SIGINT, SIGTERM] {
+            let e = |e: std::io::Error| format!("cannot handle signal {sig}: {e}");
+            // Order matters: the conditional default sees `stop` before this signal sets it.
+            signal_hook::flag::register_conditional_default(sig, stop.clone()).map_err(e)?;
+            signal_hook::flag::register_usize(sig, number.clone(), sig as usize).map_err(e)?;
+            signal_hook::flag::register(sig, stop.clone()).map_err(e)?;
+        }
+        Ok(Signals { stop, number })
+    }
+
+    /// The signal that interrupted the run, if any; from now on the next signal ends the process.
+    fn finish(&self) -> Option<i32> {
+        let n = self.number.load(Ordering::SeqCst);
+        self.stop.store(true, Ordering::SeqCst);
+        (n != 0).then_some(n as i32)
+    }
 }
 
 #[cfg(feature = "emulator")]
@@ -355,25 +410,26 @@ pub fn execute(args: &RunArgs) -> Result<Finished, Box<dyn std::error::Error>> {
                 .enumerate()
                 .map(|(k, m)| (m.data.clone(), m.connector, crate::coordinator::bus::sim_serial(m, k)))
                 .collect();
-            let mut options = sim::presets::control(spec.rate_hz, spec.fd);
+            let mut options = args.emu.options(spec.rate_hz, spec.fd)?;
             if let Some(kg) = args.payload.filter(|kg| *kg > 0.0) {
                 options.plant.payload = Some(sim::plant::arms::point_mass(kg, [0.0; 3]));
             }
             let faults = Faults { drop_prob: args.loss, ..Faults::default() };
             let injector = FaultInjector::new(Ideal, faults, 1);
             let label = format!("sim:{}", loaded.name);
-            match &args.capture {
+            let finished = match &args.capture {
                 Some(path) => {
                     let file = std::fs::File::create(path).map_err(|e| format!("--capture {}: {e}", path.display()))?;
                     let out: Box<dyn Write + Send> = Box::new(std::io::BufWriter::new(file));
                     on_emulator(&asm, options, Capture::new(injector, out), &spec, args, &label)
                 }
                 None => on_emulator(&asm, options, injector, &spec, args, &label),
-            }
+            };
+            finished.map(|f| Finished { conditions: args.emu.conditions(), ..f })
         }
         BusSpec::SocketCan(iface) => {
-            if args.payload.is_some() || args.loss > 0.0 || args.capture.is_some() {
-                return Err("--payload, --loss and --capture act on the emulator; use a sim: bus (for a capture of a real bus use candump)".into());
+            if args.payload.is_some() || args.loss > 0.0 || args.capture.is_some() || args.emu.given() {
+                return Err("--payload, --loss, --capture, --ideal, --reality-seed, --encoder-noise and --velocity-noise act on the emulator; use a sim: bus (for a capture of a real bus use candump)".into());
             }
             if args.reassemble.is_some() {
                 return Err("--reassemble acts on the emulator; on a real bus, re-assemble by hand (the coordinator notices it)".into());
@@ -390,6 +446,9 @@ pub fn summary(f: &Finished) -> String {
         "{} module(s), {} joint(s) on {}: {} at {} Hz for {:.2} s of reference\n",
         r.modules, r.dof, f.bus, r.controller, r.rate_hz, r.duration_s
     );
+    if !f.conditions.is_empty() {
+        s += &format!("  emulated: {}\n", f.conditions);
+    }
     s += &format!(
         "  tracking (after 0.5 s): max ‖e‖ = {:.3e} rad, RMS ‖e‖ = {:.3e} rad\n",
         r.max_err_rad, r.rms_err_rad
@@ -411,6 +470,15 @@ pub fn summary(f: &Finished) -> String {
         r.compute_us_mean,
         r.compute_us_max
     );
+    let j = &r.period_jitter_us;
+    s += &format!(
+        "  loop: period jitter p50 {} µs, p99 {} µs, max {} µs; {} overrun(s){}\n",
+        j.p50,
+        j.p99,
+        j.max,
+        r.overruns,
+        if r.bus_load.is_some() { " (virtual clock)" } else { "" }
+    );
     if r.saturated_cycles > 0 {
         s += &format!("  {} cycle(s) with a joint at its torque limit\n", r.saturated_cycles);
     }
@@ -426,6 +494,9 @@ pub fn summary(f: &Finished) -> String {
     if let Some(h) = &r.halted {
         s += &format!("  HALTED: {h}; the arm was stopped safely\n");
     }
+    if let Some(t) = r.interrupted_at_s {
+        s += &format!("  INTERRUPTED at t_ref = {t:.3} s; the arm was stopped safely\n");
+    }
     if let Some(t) = r.unstable_at_s {
         s += &format!("  UNSTABLE: ‖e‖ exceeded the threshold at t_ref = {t:.3} s; the arm was stopped safely\n");
     }
@@ -436,9 +507,13 @@ pub fn summary(f: &Finished) -> String {
     s
 }
 
-/// The exit code of a finished run: 1 if it was stopped as unstable or halted.
-pub fn exit_code(r: &RunReport) -> ExitCode {
-    if r.unstable_at_s.is_some() || r.halted.is_some() {
+/// The exit code of a finished run: 128 + the signal if one interrupted it, 1 if it was stopped
+/// as unstable or halted.
+pub fn exit_code(f: &Finished) -> ExitCode {
+    let r = &f.report;
+    if let Some(sig) = f.signal {
+        ExitCode::from((128 + sig.clamp(1, 127)) as u8)
+    } else if r.unstable_at_s.is_some() || r.halted.is_some() {
         ExitCode::from(1)
     } else {
         ExitCode::SUCCESS
@@ -446,10 +521,17 @@ pub fn exit_code(r: &RunReport) -> ExitCode {
 }
 
 pub fn run_cmd(args: &RunArgs) -> CmdResult {
-    let f = execute(args)?;
+    let f = match execute(args) {
+        Ok(f) => f,
+        Err(e) if matches!(e.downcast_ref::<RunError>(), Some(RunError::Interrupted)) => {
+            eprintln!("error: {e}");
+            return Ok(ExitCode::from(130));
+        }
+        Err(e) => return Err(e),
+    };
     print!("{}", summary(&f));
     if args.json {
         println!("{}", serde_json::to_string(&f.report)?);
     }
-    Ok(exit_code(&f.report))
+    Ok(exit_code(&f))
 }

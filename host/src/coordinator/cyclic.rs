@@ -10,6 +10,8 @@
 //! 2. [`Cyclic::collect`] receives until every joint's feedback of cycle `c` is in or the
 //!    deadline `t_k + deadline_us` passes (a **deadline miss**). A joint without fresh feedback keeps
 //!    its last velocity and its position is extrapolated by `q̇·T` (a **lost feedback frame**).
+//!    The SYNC of cycle k is due at t₀ + k·T on a fixed grid ([`crate::coordinator::grid`]):
+//!    lateness never accumulates, an overrun is counted and skips to the next grid point.
 //! 3. The controller computes τ from that feedback; [`Cyclic::command`] sends the set-points of
 //!    cycle `c` (Q15 of each joint's `torque_max`: four joints per classic frame, or all in one FD
 //!    frame); the drives apply them from SYNC `c + 1`, so actuation lags sampling by one period.
@@ -36,6 +38,7 @@
 
 use crate::coordinator::bus::{BusError, CanBus, Frame};
 use crate::coordinator::discovery::Discovery;
+use crate::coordinator::grid::Grid;
 use crate::model::MAX_DOF;
 use protocol::can::cyclic::{
     setpoint_from_fraction, ClassicCommand, DriveControl, DriveState, FdCommand, Feedback, Sync,
@@ -198,6 +201,10 @@ pub struct Cyclic {
     modules: heapless::Vec<ModuleSlot, MAX_MODULES>,
     counter: u8,
     cycle_start_us: u64,
+    /// The cycles' time grid: absolute deadlines, overruns, jitter.
+    grid: Grid,
+    /// Measured time since the previous SYNC, s.
+    dt: f64,
     next_probe_us: u64,
     q: [f64; MAX_DOF],
     qd: [f64; MAX_DOF],
@@ -247,6 +254,8 @@ impl Cyclic {
             modules,
             counter: 0,
             cycle_start_us: 0,
+            grid: Grid::new(opt.period_us),
+            dt: opt.period_us as f64 * 1e-6,
             next_probe_us: 0,
             q: [0.0; MAX_DOF],
             qd: [0.0; MAX_DOF],
@@ -287,9 +296,18 @@ impl Cyclic {
     pub fn next_event(&mut self) -> Option<Event> {
         self.events.pop_front()
     }
-    /// Start of the current cycle (the SYNC), µs of the bus clock.
+    /// Start of the current cycle (when its SYNC was sent), µs of the bus clock.
     pub fn cycle_start_us(&self) -> u64 {
         self.cycle_start_us
+    }
+    /// Measured time from the previous cycle's SYNC to this one's, s (the nominal period on the
+    /// first cycle): the `dt` of the controller, the reference and the telemetry.
+    pub fn dt(&self) -> f64 {
+        self.dt
+    }
+    /// The time grid of the cycles: overruns and period jitter ([`crate::coordinator::grid`]).
+    pub fn grid(&self) -> &Grid {
+        &self.grid
     }
 
     fn event(&mut self, e: Event) {
@@ -315,12 +333,14 @@ impl Cyclic {
         self.send(bus, &Message::Nmt(NmtCommand { cs, node: None }))
     }
 
-    /// Sends the SYNC that starts the next cycle.
+    /// Sends the SYNC that starts the next cycle; its send time is the cycle's measured time (the
+    /// deadline, [`Cyclic::dt`] and the jitter against the grid are taken from it).
     pub fn sync<B: CanBus>(&mut self, bus: &mut B) -> Result<(), BusError> {
-        self.cycle_start_us = bus.now_us();
         self.fresh = [false; MAX_DOF];
         let counter = self.counter;
         self.send(bus, &Message::Sync(Sync { counter }))?;
+        self.cycle_start_us = bus.now_us();
+        self.dt = self.grid.synced(self.cycle_start_us);
         self.stats.cycles += 1;
         if self.opt.probe_us > 0 && self.cycle_start_us >= self.next_probe_us {
             self.next_probe_us = self.cycle_start_us + self.opt.probe_us;
@@ -426,7 +446,7 @@ impl Cyclic {
 
     fn finish_cycle(&mut self, complete: bool, now_us: u64) {
         let n = self.joints.len();
-        let dt = self.opt.period_us as f64 * 1e-6;
+        let dt = self.dt;
         if !complete {
             self.stats.deadline_misses += 1;
         }
@@ -487,15 +507,18 @@ impl Cyclic {
         }
     }
 
-    /// Waits until the start of the next cycle (`cycle_start + period`).
+    /// Waits until the next cycle is due on the grid (t₀ + k·T; after an overrun the first grid
+    /// point not yet passed, [`Grid::advance`]), receiving meanwhile.
     pub fn wait_next<B: CanBus>(&mut self, bus: &mut B) -> Result<(), BusError> {
-        let next = self.cycle_start_us + self.opt.period_us;
-        while bus.now_us() < next {
-            let step = (next - bus.now_us()).min(self.opt.poll_us.max(1) * 10);
-            bus.wait_us(step);
+        let due = self.grid.advance(bus.now_us());
+        loop {
+            let now = bus.now_us();
+            if now >= due {
+                return Ok(());
+            }
+            bus.wait_until_us(due.min(now + self.opt.poll_us.max(1) * 10));
             self.drain(bus)?;
         }
-        Ok(())
     }
 
     /// Whether every joint reported operation enabled in the last cycle.
@@ -619,29 +642,55 @@ impl Cyclic {
     }
 
     /// Safe stop: broadcast quick stop, keep cycling with zero set-points until every joint
-    /// reports a state without torque (or `timeout_us`), then disable voltage. Returns the bus
-    /// time at which the quick stop was sent.
+    /// reports a state without torque (or `timeout_us`), then disable voltage. Best effort on a
+    /// failing bus: a call that fails does not end the stop — the quick stop is sent again each
+    /// cycle until it goes out, the disable-voltage broadcast is tried up to three times, and the
+    /// first error is returned at the end. Returns the bus time at which the quick stop was
+    /// first tried.
     pub fn safe_stop<B: CanBus>(&mut self, bus: &mut B, timeout_us: u64) -> Result<u64, BusError> {
+        fn keep<T>(first: &mut Option<BusError>, r: Result<T, BusError>) -> Option<T> {
+            r.map_err(|e| {
+                first.get_or_insert(e);
+            })
+            .ok()
+        }
         let t0 = bus.now_us();
         self.supervise_drives = false;
-        self.drive_control(bus, DriveControl::QuickStop)?;
+        let mut first = None;
+        let mut quick_stop_sent = false;
         let zero = [0.0; MAX_DOF];
         while bus.now_us() - t0 < timeout_us {
-            self.sync(bus)?;
-            self.collect(bus)?;
+            if !quick_stop_sent {
+                quick_stop_sent = keep(&mut first, self.drive_control(bus, DriveControl::QuickStop)).is_some();
+            }
+            // The stop's cycles stay on the grid: the first waits for the grid point after the
+            // cycle the exit interrupted.
+            keep(&mut first, self.wait_next(bus));
+            keep(&mut first, self.sync(bus));
+            keep(&mut first, self.collect(bus));
             let n = self.dof();
-            self.command(bus, &zero[..n])?;
+            keep(&mut first, self.command(bus, &zero[..n]));
             let settled = (0..n).all(|i| {
                 self.joints_module_lost(i)
                     || !matches!(self.drive[i], Some(DriveState::OperationEnabled) | Some(DriveState::QuickStopActive))
             });
-            self.wait_next(bus)?;
-            if settled {
+            if settled && quick_stop_sent {
                 break;
             }
         }
-        self.drive_control(bus, DriveControl::DisableVoltage)?;
-        Ok(t0)
+        for _ in 0..3 {
+            if keep(&mut first, self.drive_control(bus, DriveControl::DisableVoltage)).is_some() {
+                break;
+            }
+            bus.wait_us(self.opt.period_us);
+        }
+        // One more period, receiving: the broadcast leaves the transmit queue (the emulator
+        // transmits only while time passes) before the caller may drop the bus.
+        keep(&mut first, self.wait_next(bus));
+        match first {
+            None => Ok(t0),
+            Some(e) => Err(e),
+        }
     }
 
     fn joints_module_lost(&self, i: usize) -> bool {

@@ -9,6 +9,8 @@
 //!   download that rewrites a module's record;
 //! - [`cyclic`] — the cyclic exchange (SYNC, feedback, commands), enabling the drives, supervision
 //!   of heartbeats, emergencies and lost modules;
+//! - [`grid`] — the fixed time grid of the cycles: absolute deadlines, overruns, period jitter;
+//! - [`realtime`] — `--rt`: SCHED_FIFO and locked memory for the control loop;
 //! - [`run`] — the run loop: enable → approach → track → safe stop, and its metrics;
 //! - [`reassemble`] — re-assembly scripts that act on the emulator during a run.
 //!
@@ -18,7 +20,9 @@
 pub mod bus;
 pub mod cyclic;
 pub mod discovery;
+pub mod grid;
 pub mod link;
+pub mod realtime;
 #[cfg(feature = "emulator")]
 pub mod reassemble;
 pub mod records;

@@ -367,7 +367,8 @@ fn current_limit_of_the_motor_driver_saturates_the_joint_torque() {
         mode: ControlMode::Torque,
         counts: 65536.0,
         noise: 0.0,
-        rng: 1,
+        velocity_noise: 0.0,
+        rng: Rng(1),
     };
     j.command(0, 200.0);
     assert!((emu.drive_torque()[0] - 75.0).abs() < 1e-9);
@@ -387,7 +388,8 @@ fn encoder_noise_is_seeded_and_quantized() {
             mode: ControlMode::Torque,
             counts: 65536.0,
             noise: 2.0,
-            rng: seed,
+            velocity_noise: 0.0,
+            rng: Rng(seed),
         };
         (0..50).map(|_| j.sample(0).unwrap().position as f64).collect::<Vec<_>>()
     };
@@ -397,6 +399,49 @@ fn encoder_noise_is_seeded_and_quantized() {
     let lsb = 2.0 * std::f64::consts::PI / 65536.0;
     assert!(a.iter().all(|p| ((p / lsb) - (p / lsb).round()).abs() < 1e-3), "whole counts");
     assert!(a.iter().any(|p| *p != 0.0), "noise present");
+}
+
+/// With differenced velocities the drives report what an encoder can tell: a joint set moving
+/// reads its speed after the filter has settled (within the filtered quantization), not the
+/// plant's exact velocity, and velocity noise adds scatter of the given size.
+#[test]
+fn differenced_velocity_is_what_the_encoder_tells() {
+    let asm = scara3();
+    let velocity = VelocitySensing::Differenced { cutoff_hz: 200.0 };
+    let read = |velocity_noise: f64| {
+        let o = EmulatorOptions {
+            velocity,
+            velocity_noise,
+            plant: PlantOptions { friction: false, ..Default::default() },
+            ..Default::default()
+        };
+        let mut emu = Emulator::new(&asm, o).unwrap();
+        let n = emu.plant_dof();
+        let mut qd = vec![0.0; n];
+        qd[0] = 0.5;
+        emu.set_state(&vec![0.0; n], &qd);
+        emu.advance(20_000);
+        let mut j = EmuJoints {
+            world: emu.world.clone(),
+            drives: emu.specs[0].drives.clone(),
+            mode: ControlMode::Torque,
+            counts: 65536.0,
+            noise: 0.0,
+            velocity_noise,
+            rng: Rng(5),
+        };
+        let truth = emu.qd()[0];
+        let v: Vec<f64> = (0..200).map(|_| j.sample(0).unwrap().velocity as f64).collect();
+        (truth, v)
+    };
+    let (truth, v) = read(0.0);
+    let lsb = 2.0 * std::f64::consts::PI / 65536.0;
+    assert!((v[0] - truth).abs() < lsb / 1e-4 / 2.0, "{} vs {truth}", v[0]);
+    assert!(v.iter().all(|x| *x == v[0]), "no noise: one reading until the plant moves on");
+    let (_, noisy) = read(0.05);
+    let mean = noisy.iter().sum::<f64>() / noisy.len() as f64;
+    let sd = (noisy.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / noisy.len() as f64).sqrt();
+    assert!((sd - 0.05).abs() < 0.015, "velocity noise sd {sd}");
 }
 
 fn heartbeats(log: &[(u64, Message)]) -> Vec<u8> {

@@ -12,7 +12,7 @@ mod socket;
 
 #[cfg(feature = "emulator")]
 pub use emulated::{emulate, sim_serial, EmuBus, EMU_TX_QUEUE};
-pub use socket::{AnyFrame, SocketBus};
+pub use socket::{AnyFrame, SocketBus, TxError, SPIN_US, TX_RETRY_US};
 
 /// A frame as the coordinator sees it: 11-bit identifier, payload (up to 64 bytes, stored inline
 /// so that the cyclic path never allocates), FD or classic, and the receive timestamp (µs of the
@@ -57,6 +57,14 @@ pub trait CanBus {
     fn recv(&mut self) -> Result<Option<Frame>, BusError>;
     /// Lets `dt_us` pass: the emulator advances its virtual clock, SocketCAN sleeps.
     fn wait_us(&mut self, dt_us: u64);
+    /// Lets time pass until the clock reads `t_us` (an absolute deadline; returns at once if it
+    /// has passed). SocketCAN sleeps to shortly before it and spins the rest.
+    fn wait_until_us(&mut self, t_us: u64) {
+        let now = self.now_us();
+        if t_us > now {
+            self.wait_us(t_us - now);
+        }
+    }
     /// The back-end's clock, µs.
     fn now_us(&self) -> u64;
     /// Bus statistics since the last [`CanBus::reset_stats`], where the back-end can measure them
@@ -88,6 +96,9 @@ impl<B: CanBus + ?Sized> CanBus for Box<B> {
     }
     fn wait_us(&mut self, dt_us: u64) {
         (**self).wait_us(dt_us)
+    }
+    fn wait_until_us(&mut self, t_us: u64) {
+        (**self).wait_until_us(t_us)
     }
     fn now_us(&self) -> u64 {
         (**self).now_us()

@@ -73,19 +73,50 @@ pub(super) fn from_frame<F: AnyFrame>(f: &Frame) -> Result<F, BusError> {
 // SocketCAN
 // ---------------------------------------------------------------------------------------------
 
+/// How long [`SocketBus::send`](CanBus::send) keeps retrying a frame that the kernel's transmit
+/// queue refuses (EAGAIN, ENOBUFS) before it reports [`BusError::Full`], µs: a transient full
+/// queue costs part of one cycle, not the run.
+pub const TX_RETRY_US: u64 = 200;
+
+/// [`CanBus::wait_until_us`] sleeps until this long before the deadline and spins the rest, µs
+/// (the scheduler's wake-up latency on an unloaded Linux host is tens of µs).
+pub const SPIN_US: u64 = 80;
+
+/// Whether a transmit error of a socket means "queue full, try again" (ENOBUFS on SocketCAN:
+/// the interface's queue is full, which the kernel does not report as EAGAIN).
+pub trait TxError: core::fmt::Debug {
+    fn queue_full(&self) -> bool {
+        false
+    }
+}
+
+impl TxError for socketcan::Error {
+    fn queue_full(&self) -> bool {
+        matches!(self, socketcan::Error::Io(e) if e.raw_os_error() == Some(libc::ENOBUFS))
+    }
+}
+
+impl TxError for embedded_can::ErrorKind {}
+
 /// SocketCAN (or any `embedded_can::nb::Can` socket with FD-capable frames); wall clock, the
 /// timestamp of a received frame is when [`CanBus::recv`] read it.
 pub struct SocketBus<S> {
     socket: S,
     start: Instant,
+    /// Frames that needed more than one transmit attempt.
+    tx_retries: u64,
 }
 
 impl<S> SocketBus<S> {
     pub fn new(socket: S) -> Self {
-        SocketBus { socket, start: Instant::now() }
+        SocketBus { socket, start: Instant::now(), tx_retries: 0 }
     }
     pub fn socket_mut(&mut self) -> &mut S {
         &mut self.socket
+    }
+    /// Frames that the transmit queue refused at first and took again within [`TX_RETRY_US`].
+    pub fn tx_retries(&self) -> u64 {
+        self.tx_retries
     }
 }
 
@@ -103,14 +134,28 @@ impl<S> CanBus for SocketBus<S>
 where
     S: embedded_can::nb::Can,
     S::Frame: AnyFrame,
-    S::Error: core::fmt::Debug,
+    S::Error: TxError,
 {
     fn send(&mut self, frame: &Frame) -> Result<(), BusError> {
         let f: S::Frame = from_frame(frame)?;
-        match self.socket.transmit(&f) {
-            Ok(_) => Ok(()),
-            Err(nb::Error::WouldBlock) => Err(BusError::Full),
-            Err(nb::Error::Other(e)) => Err(BusError::Io(format!("{e:?}"))),
+        let mut first_refusal: Option<u64> = None;
+        loop {
+            match self.socket.transmit(&f) {
+                Ok(_) => {
+                    if first_refusal.is_some() {
+                        self.tx_retries += 1;
+                    }
+                    return Ok(());
+                }
+                Err(nb::Error::WouldBlock) => {}
+                Err(nb::Error::Other(e)) if e.queue_full() => {}
+                Err(nb::Error::Other(e)) => return Err(BusError::Io(format!("{e:?}"))),
+            }
+            let now = self.now_us();
+            if now - *first_refusal.get_or_insert(now) >= TX_RETRY_US {
+                return Err(BusError::Full);
+            }
+            std::hint::spin_loop();
         }
     }
     fn recv(&mut self) -> Result<Option<Frame>, BusError> {
@@ -128,6 +173,15 @@ where
     }
     fn wait_us(&mut self, dt_us: u64) {
         std::thread::sleep(Duration::from_micros(dt_us));
+    }
+    fn wait_until_us(&mut self, t_us: u64) {
+        let now = self.now_us();
+        if t_us > now + SPIN_US {
+            std::thread::sleep(Duration::from_micros(t_us - now - SPIN_US));
+        }
+        while self.now_us() < t_us {
+            std::hint::spin_loop();
+        }
     }
     fn now_us(&self) -> u64 {
         self.start.elapsed().as_micros() as u64

@@ -14,6 +14,7 @@ use crate::coordinator::cyclic::Event;
 use crate::model::kinematics::tool_frame;
 use crate::model::{Model, MAX_DOF};
 use crate::telemetry::{Sample as Telemetry, TaskSample};
+use std::sync::atomic::Ordering;
 use std::time::Instant;
 
 /// Reference time tracked before an assembly's errors count, s.
@@ -29,6 +30,8 @@ pub(super) enum TrackEnd {
     Halted,
     /// A module was lost, appeared or rebooted: stop, rediscover and resume.
     Reassemble(Event),
+    /// [`Hooks::interrupt`] was set (Ctrl-C, SIGTERM): stop safely and end the run.
+    Interrupted,
 }
 
 /// What carries over from one assembly to the next.
@@ -39,6 +42,8 @@ pub(super) struct Progress {
     pub(super) cycle: u64,
     /// Reference time at which the run became unstable, s.
     pub(super) unstable_at: Option<f64>,
+    /// Bus time of the run's first SYNC, µs: the origin of the telemetry's time.
+    pub(super) t0_us: Option<u64>,
     pub(super) metrics: Metrics,
     pub(super) events: Events,
 }
@@ -55,12 +60,15 @@ pub(super) struct Assembly<'a> {
     pub(super) end_ref: f64,
 }
 
-/// Runs the cycles of one assembly until the run ends, becomes unstable, halts or re-assembles.
+/// Runs the cycles of one assembly until the run ends, becomes unstable, halts, re-assembles or
+/// is interrupted. Each cycle's controller, reference and telemetry get its measured time (the
+/// SYNC's send time, [`crate::coordinator::cyclic::Cyclic::dt`]); `period` (s) is the nominal
+/// one.
 pub(super) fn track<B: CanBus>(
     drives: &mut Enabled<'_, B>,
     a: Assembly<'_>,
     spec: &RunSpec,
-    dt: f64,
+    period: f64,
     p: &mut Progress,
     hooks: &mut Hooks<'_, B>,
 ) -> Result<TrackEnd, RunError> {
@@ -70,13 +78,29 @@ pub(super) fn track<B: CanBus>(
     let mut tau = [0.0; MAX_DOF];
     let mut t_local = 0.0f64; // time since enabling
     let t_ref_start = p.t_ref;
+    // The times advance by the nominal period at the end of a cycle and are corrected by the
+    // measured one (`dt − period`) at the start of the next: reference and approach are
+    // sampled at the SYNC's measured time.
+    let (mut first, mut prev_tracking) = (true, false);
     loop {
+        if hooks.interrupt.is_some_and(|f| f.load(Ordering::Relaxed)) {
+            return Ok(TrackEnd::Interrupted);
+        }
         let (link, cyc) = drives.parts();
         let bus = link.bus_mut();
         cyc.sync(bus)?;
         let complete = cyc.collect(bus)?;
         let t0 = Instant::now();
+        let dt = cyc.dt();
+        let t_us = cyc.cycle_start_us();
+        if !first {
+            t_local += dt - period;
+        }
         let tracking = t_local >= t_approach;
+        if tracking && prev_tracking {
+            p.t_ref += dt - period;
+        }
+        (first, prev_tracking) = (false, tracking);
         let r = if tracking {
             a.reference.at(p.t_ref, model, spec.repeat, dt, true)
         } else {
@@ -87,7 +111,7 @@ pub(super) fn track<B: CanBus>(
         p.metrics.compute(t0.elapsed().as_secs_f64() * 1e6);
         // Telemetry and metrics.
         let mut s = Telemetry::zero(n);
-        s.t = p.cycle as f64 * dt;
+        s.t = t_us.saturating_sub(*p.t0_us.get_or_insert(t_us)) as f64 * 1e-6;
         s.cycle = p.cycle;
         s.q_d[..n].copy_from_slice(&r.0.q()[..n]);
         s.qd_d[..n].copy_from_slice(&r.0.qd()[..n]);
@@ -129,18 +153,18 @@ pub(super) fn track<B: CanBus>(
             f(&s);
         }
         p.cycle += 1;
-        t_local += dt;
+        t_local += period;
         if tracking {
-            p.t_ref += dt;
+            p.t_ref += period;
         }
         if let Some(pr) = hooks.progress {
-            pr.store((p.t_ref * 1000.0) as u64, std::sync::atomic::Ordering::Relaxed);
+            pr.store((p.t_ref * 1000.0) as u64, Ordering::Relaxed);
         }
         if tracking && err > spec.unstable_rad {
             p.unstable_at = Some(p.t_ref);
             return Ok(TrackEnd::Unstable);
         }
-        if p.t_ref >= a.end_ref - 0.5 * dt {
+        if p.t_ref >= a.end_ref - 0.5 * period {
             return Ok(TrackEnd::Done);
         }
         // Supervision.

@@ -1,0 +1,172 @@
+//! The drives' position encoders and velocity estimates (issue 11, item 4: an emulator as
+//! imperfect as hardware).
+//!
+//! A real drive measures no velocity: it differences its encoder at its own sample rate and
+//! filters the result. [`VelocitySensing::Differenced`] does that here: after every plant
+//! sub-step (the drive's sample rate, 10 kHz by default) each joint's position is quantized to the
+//! encoder step (plus Gaussian noise in counts, [`super::EmulatorOptions::encoder_noise`]), the
+//! difference quotient of two consecutive samples goes through a first-order low-pass of
+//! cut-off f_c, and the node reads the last quantized position and the filtered velocity at its
+//! SYNC. [`VelocitySensing::Plant`] is the idealization the emulator had before: the plant's true
+//! velocity rounded to one encoder step per second.
+
+use std::f64::consts::PI;
+
+/// How the emulated drives obtain the joint velocity they report.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum VelocitySensing {
+    /// The plant's true q̇ rounded to the encoder step (no real drive can do this: `--ideal`).
+    Plant,
+    /// Differenced from the quantized position at every sub-step and low-pass filtered with
+    /// cut-off `cutoff_hz` (first order): what a drive does.
+    Differenced { cutoff_hz: f64 },
+}
+
+/// A seeded splitmix64 generator with Gaussian samples (Box–Muller): the emulator must be
+/// deterministic for a seed, and needs no more than this.
+#[derive(Clone, Debug)]
+pub(super) struct Rng(pub(super) u64);
+
+impl Rng {
+    pub(super) fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+    /// A standard normal sample.
+    pub(super) fn gauss(&mut self) -> f64 {
+        let u1 = ((self.next_u64() >> 11) as f64 + 1.0) / (1u64 << 53) as f64;
+        let u2 = (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
+        (-2.0 * u1.ln()).sqrt() * (2.0 * PI * u2).cos()
+    }
+}
+
+#[derive(Clone, Copy, Debug, Default)]
+struct Estimate {
+    /// Last quantized position, rad (m).
+    q: f64,
+    /// Filtered velocity, rad/s (m/s).
+    v: f64,
+    /// `false` until the first sample after a reset.
+    init: bool,
+}
+
+/// The encoders of every joint of the chain (indexed like the plant's joints).
+#[derive(Clone, Debug)]
+pub(super) struct Encoders {
+    /// Encoder step per joint, rad (m).
+    lsb: Vec<f64>,
+    /// Noise, counts (standard deviation).
+    noise: f64,
+    sensing: VelocitySensing,
+    rng: Rng,
+    est: Vec<Estimate>,
+}
+
+impl Encoders {
+    pub(super) fn new(lsb: Vec<f64>, noise: f64, sensing: VelocitySensing, seed: u64) -> Self {
+        let est = vec![Estimate::default(); lsb.len()];
+        Encoders { lsb, noise, sensing, rng: Rng(seed ^ 0x5EED_E4C0_DE12_3457), est }
+    }
+
+    /// Forgets the estimates (the plant was rebuilt or its state set): the next sample starts
+    /// each joint's estimate at the plant's state.
+    pub(super) fn reset(&mut self) {
+        for e in &mut self.est {
+            e.init = false;
+        }
+    }
+
+    /// Samples every joint after a plant sub-step of `dt` s, positions `q` and true velocities `qd`
+    /// of the plant's joints (no-op for [`VelocitySensing::Plant`]).
+    pub(super) fn update(&mut self, q: &[f64], qd: &[f64], dt: f64) {
+        let VelocitySensing::Differenced { cutoff_hz } = self.sensing else { return };
+        let alpha = dt / (dt + 1.0 / (2.0 * PI * cutoff_hz));
+        for j in 0..q.len().min(self.est.len()) {
+            let lsb = self.lsb[j];
+            let noise = if self.noise > 0.0 { self.noise * self.rng.gauss() } else { 0.0 };
+            let qm = (q[j] / lsb + noise).round() * lsb;
+            let e = &mut self.est[j];
+            if e.init && dt > 0.0 {
+                e.v += alpha * ((qm - e.q) / dt - e.v);
+            } else {
+                e.v = (qd[j] / lsb).round() * lsb;
+                e.init = true;
+            }
+            e.q = qm;
+        }
+    }
+
+    /// The drive's measurement of joint `j`, `(q, q̇)`, for [`VelocitySensing::Differenced`] once it
+    /// has sampled since the last reset; `None` otherwise.
+    pub(super) fn read(&self, j: usize) -> Option<(f64, f64)> {
+        match self.sensing {
+            VelocitySensing::Differenced { .. } => self.est.get(j).filter(|e| e.init).map(|e| (e.q, e.v)),
+            VelocitySensing::Plant => None,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A joint moving at constant speed: the estimate settles to the speed within the encoder
+    /// step per sample period (the quantization of a difference quotient), with the filter's lag;
+    /// a joint at rest reads 0.
+    #[test]
+    fn differenced_velocity_follows_a_ramp_and_rests_at_zero() {
+        let lsb = 2.0 * PI / 65_536.0;
+        let mut enc = Encoders::new(vec![lsb, lsb], 0.0, VelocitySensing::Differenced { cutoff_hz: 200.0 }, 1);
+        let (dt, speed) = (1e-4, 0.7);
+        for k in 0..2000 {
+            let t = k as f64 * dt;
+            enc.update(&[speed * t, 0.3], &[speed, 0.0], dt);
+        }
+        let (q, v) = enc.read(0).unwrap();
+        assert!((q - speed * 1999.0 * dt).abs() <= lsb / 2.0 + 1e-12, "{q}");
+        // Filtered quantization error of the difference quotient: below one step per 2 samples.
+        assert!((v - speed).abs() < lsb / dt / 2.0, "{v}");
+        assert_eq!(enc.read(1).unwrap().1, 0.0);
+        enc.reset();
+        assert!(enc.read(0).is_none());
+    }
+
+    /// The first-order filter's step response: 63 % after one time constant 1/(2π f_c).
+    #[test]
+    fn the_filter_has_its_time_constant() {
+        let lsb = 1e-9;
+        let fc = 100.0;
+        let mut enc = Encoders::new(vec![lsb], 0.0, VelocitySensing::Differenced { cutoff_hz: fc }, 1);
+        let dt = 1e-5;
+        enc.update(&[0.0], &[0.0], dt);
+        let tau = 1.0 / (2.0 * PI * fc);
+        let steps = (tau / dt).round() as usize;
+        for k in 1..=steps {
+            enc.update(&[k as f64 * dt], &[1.0], dt);
+        }
+        let v = enc.read(0).unwrap().1;
+        assert!((v - (1.0 - (-1.0f64).exp())).abs() < 0.01, "{v}");
+    }
+
+    /// Encoder noise makes the estimate noisy but unbiased at rest, and the plant mode reads
+    /// nothing here (the node samples the plant directly then).
+    #[test]
+    fn noise_is_unbiased_and_plant_mode_has_no_estimate() {
+        let lsb = 2.0 * PI / 524_288.0;
+        let mut enc = Encoders::new(vec![lsb], 1.0, VelocitySensing::Differenced { cutoff_hz: 200.0 }, 3);
+        let (mut sum, mut sq, n) = (0.0, 0.0, 20_000);
+        for _ in 0..n {
+            enc.update(&[0.1], &[0.0], 1e-4);
+            let v = enc.read(0).unwrap().1;
+            sum += v;
+            sq += v * v;
+        }
+        let (mean, sd) = (sum / n as f64, (sq / n as f64).sqrt());
+        assert!(sd > 0.0 && mean.abs() < 0.1 * sd, "mean {mean}, sd {sd}");
+        let plant = Encoders::new(vec![lsb], 1.0, VelocitySensing::Plant, 3);
+        assert!(plant.read(0).is_none());
+    }
+}
