@@ -86,6 +86,7 @@ fn model_of(args: &CheckModelArgs) -> Result<Model, Box<dyn std::error::Error>> 
             )?
         }
         BusSpec::SocketCan(iface) => discover(&mut Link::new(SocketBus::open(iface)?, opt.poll_us), &opt)?,
+        BusSpec::Unix(path) => discover(&mut Link::new(SocketBus::open_unix(path)?, opt.poll_us), &opt)?,
     };
     Ok(d.synthesis.model)
 }

@@ -107,6 +107,9 @@ pub fn run(args: &DiscoverArgs) -> CmdResult {
         BusSpec::SocketCan(iface) => {
             run_on(SocketBus::open(iface)?, &format!("discovered:{iface}"), &args.bus, &opt, args.json)
         }
+        BusSpec::Unix(path) => {
+            run_on(SocketBus::open_unix(path)?, &format!("discovered:{}", args.bus), &args.bus, &opt, args.json)
+        }
     }
 }
 

@@ -135,11 +135,12 @@ pub fn run(args: &IdentifyArgs) -> CmdResult {
             let (bus, _) = super::emulated(assembly, args.emu.options(1000.0, true)?, &mut opt.expected)?;
             run_on(bus, args, &opt)
         }
-        BusSpec::SocketCan(_) if args.emu.given() => {
+        BusSpec::SocketCan(_) | BusSpec::Unix(_) if args.emu.given() => {
             Err("--ideal, --reality-seed, --encoder-noise and --velocity-noise act on the emulator; use a sim: bus"
                 .into())
         }
         BusSpec::SocketCan(iface) => run_on(SocketBus::open(iface)?, args, &opt),
+        BusSpec::Unix(path) => run_on(SocketBus::open_unix(path)?, args, &opt),
     }
 }
 

@@ -12,6 +12,8 @@ mod check_model;
 mod demo;
 mod discover;
 pub mod emu_args;
+#[cfg(feature = "emulator")]
+mod emulate;
 mod eval;
 mod identify;
 mod jitter;
@@ -63,6 +65,10 @@ pub enum Command {
     Identify(identify::IdentifyArgs),
     /// Check a model against a logged run (MCAP): per-joint RMS torque difference (§2.6.3).
     CheckModel(check_model::CheckModelArgs),
+    /// Run the emulator as its own process on the wall clock behind a Unix socket, for
+    /// `modrob run --bus unix:PATH`; report its lateness and the joints after the coordinator left.
+    #[cfg(feature = "emulator")]
+    Emulate(emulate::EmulateArgs),
 }
 
 /// Runs a parsed command line and returns the process exit code.
@@ -80,6 +86,8 @@ pub fn main(cli: Cli) -> ExitCode {
         Command::Bench(a) => bench::run(a),
         Command::Identify(a) => identify::run(a),
         Command::CheckModel(a) => check_model::run(a),
+        #[cfg(feature = "emulator")]
+        Command::Emulate(a) => emulate::run(a),
     };
     match result {
         Ok(code) => code,

@@ -50,8 +50,9 @@ pub enum GuessArg {
 /// ends the process at once and leaves the joints to the modules' command watchdog).
 #[derive(Debug, Clone, clap::Args)]
 pub struct RunArgs {
-    /// `sim:ASSEMBLY` (the emulator running a built-in assembly or an assembly file) or
-    /// `socketcan:IFACE`.
+    /// `sim:ASSEMBLY` (the emulator running a built-in assembly or an assembly file, in virtual
+    /// time), `socketcan:IFACE`, or `unix:PATH` (a `modrob emulate --socket PATH` process: the
+    /// emulator on the wall clock, driven through the SocketCAN code path).
     #[arg(long, default_value = "sim:lwa4p")]
     pub bus: BusSpec,
     /// Joint-space controller: inverse dynamics (eq. 2.31), passivity-based (eq. 2.35), PB with
@@ -427,14 +428,22 @@ pub fn execute(args: &RunArgs) -> Result<Finished, Box<dyn std::error::Error>> {
             };
             finished.map(|f| Finished { conditions: args.emu.conditions(), ..f })
         }
-        BusSpec::SocketCan(iface) => {
+        BusSpec::SocketCan(_) | BusSpec::Unix(_) => {
             if args.payload.is_some() || args.loss > 0.0 || args.capture.is_some() || args.emu.given() {
-                return Err("--payload, --loss, --capture, --ideal, --reality-seed, --encoder-noise and --velocity-noise act on the emulator; use a sim: bus (for a capture of a real bus use candump)".into());
+                return Err("--payload, --loss, --capture, --ideal, --reality-seed, --encoder-noise and --velocity-noise act on the in-process emulator; use a sim: bus (for a capture of a real bus use candump; the options of a unix: bus are `modrob emulate`'s)".into());
             }
             if args.reassemble.is_some() {
-                return Err("--reassemble acts on the emulator; on a real bus, re-assemble by hand (the coordinator notices it)".into());
+                return Err("--reassemble acts on the in-process emulator; on a real bus, re-assemble by hand (the coordinator notices it)".into());
             }
-            drive(SocketBus::open(iface)?, &spec, args, None, &format!("socketcan:{iface}"), None)
+            match &args.bus {
+                BusSpec::Unix(path) => {
+                    drive(SocketBus::open_unix(path)?, &spec, args, None, &args.bus.to_string(), None)
+                }
+                BusSpec::SocketCan(iface) => {
+                    drive(SocketBus::open(iface)?, &spec, args, None, &args.bus.to_string(), None)
+                }
+                BusSpec::Sim(_) => unreachable!("matched above"),
+            }
         }
     }
 }

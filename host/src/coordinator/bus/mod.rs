@@ -4,11 +4,13 @@
 //! virtual clock). A build without that feature links neither the emulator nor the firmware and
 //! refuses `sim:` buses with [`no_emulator`].
 //!
-//! [`BusSpec`] parses the `--bus` argument: `sim:ASSEMBLY` or `socketcan:IFACE`.
+//! [`BusSpec`] parses the `--bus` argument: `sim:ASSEMBLY`, `socketcan:IFACE` or `unix:PATH`
+//! ([`unix`]: the wall-clock emulator of `modrob emulate`, through the same [`SocketBus`]).
 
 #[cfg(feature = "emulator")]
 mod emulated;
 mod socket;
+pub mod unix;
 
 #[cfg(feature = "emulator")]
 pub use emulated::{emulate, sim_serial, EmuBus, EMU_TX_QUEUE};
@@ -122,14 +124,41 @@ pub enum BusSpec {
     Sim(String),
     /// `socketcan:IFACE`.
     SocketCan(String),
+    /// `unix:PATH`: the socket of a `modrob emulate` process.
+    Unix(std::path::PathBuf),
+}
+
+/// A SocketCAN frame as the coordinator's [`Frame`] (`None` for extended, remote and error
+/// frames, which the coordinator does not use).
+pub fn socket_frame(f: &socketcan::CanAnyFrame) -> Option<Frame> {
+    socket::to_frame(f, 0)
+}
+
+/// The SocketCAN frame of `f` (`None` if it cannot be one).
+pub fn any_frame(f: &Frame) -> Option<socketcan::CanAnyFrame> {
+    socket::from_frame(f).ok()
+}
+
+impl SocketBus<unix::UnixCanSocket> {
+    /// Connects to the `modrob emulate` process listening at `path`.
+    pub fn open_unix(path: &std::path::Path) -> Result<Self, BusError> {
+        let s = unix::UnixCanSocket::connect(path).map_err(|e| {
+            BusError::Io(format!(
+                "unix:{}: {e} (is `modrob emulate --socket {}` running?)",
+                path.display(),
+                path.display()
+            ))
+        })?;
+        Ok(SocketBus::new(s))
+    }
 }
 
 /// Why a `--bus` argument does not parse.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
 pub enum BusSpecError {
-    #[error("bus `{0}`: expected `sim:ASSEMBLY` or `socketcan:IFACE`")]
+    #[error("bus `{0}`: expected `sim:ASSEMBLY`, `socketcan:IFACE` or `unix:PATH`")]
     NoScheme(String),
-    #[error("bus `{0}`: unknown kind `{1}` (expected `sim` or `socketcan`)")]
+    #[error("bus `{0}`: unknown kind `{1}` (expected `sim`, `socketcan` or `unix`)")]
     UnknownScheme(String, String),
     #[error("bus `{0}`: empty {1}")]
     Empty(String, &'static str),
@@ -145,6 +174,8 @@ impl std::str::FromStr for BusSpec {
             "sim" if rest.trim().is_empty() => Err(BusSpecError::Empty(s.to_string(), "assembly")),
             "sim" => Ok(BusSpec::Sim(rest.to_string())),
             "socketcan" if rest.is_empty() => Err(BusSpecError::Empty(s.to_string(), "interface")),
+            "unix" if rest.is_empty() => Err(BusSpecError::Empty(s.to_string(), "socket path")),
+            "unix" => Ok(BusSpec::Unix(rest.into())),
             "socketcan" => {
                 if rest.len() > 15 || rest.chars().any(|c| c == '/' || c == ':' || c.is_whitespace() || c.is_control())
                 {
@@ -163,6 +194,7 @@ impl std::fmt::Display for BusSpec {
         match self {
             BusSpec::Sim(a) => write!(f, "sim:{a}"),
             BusSpec::SocketCan(i) => write!(f, "socketcan:{i}"),
+            BusSpec::Unix(p) => write!(f, "unix:{}", p.display()),
         }
     }
 }
