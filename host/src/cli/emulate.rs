@@ -5,9 +5,10 @@
 //! ([`crate::coordinator::bus::unix`]). The bus timing is still the emulator's model.
 //!
 //! The emulator cannot sleep its 100 µs sub-steps exactly on a loaded 2-core machine, so it
-//! catches up in batches: each turn it forwards what the coordinator sent, advances its virtual
-//! clock to the wall clock (at most [`BATCH_US`] per batch), forwards what the modules sent, and
-//! records its **lateness** (wall time − virtual time after the batch). After the coordinator
+//! catches up in batches: each turn it takes what the coordinator sent — each frame at the
+//! virtual time of its kernel receive timestamp, catching up to it first —, advances its virtual
+//! clock to the wall clock (at most [`BATCH_US`] per batch, forwarding what the modules sent after
+//! each), and records its **lateness** (wall time − virtual time after a batch). After the coordinator
 //! disconnects (or is killed) it runs on for `--linger-ms`, and reports the time from the last
 //! frame it received to every joint braked (held since without interruption) — what the modules'
 //! command watchdog does for a real arm — and how many drives are still enabled at the end.
@@ -15,14 +16,14 @@
 use super::emu_args::EmuArgs;
 use super::CmdResult;
 use crate::coordinator::bus::unix::UnixCanSocket;
-use crate::coordinator::bus::{emulate, CanBus, Frame};
+use crate::coordinator::bus::{emulate, CanBus, EmuBus, Frame, RxTimestamp};
 use crate::coordinator::grid::{Jitter, JitterSummary};
 use crate::model::catalog;
 use embedded_can::nb::Can;
 use protocol::can::cyclic::DriveState;
 use serde_json::json;
 use std::path::PathBuf;
-use std::time::{Duration, Instant};
+use std::time::{Duration, Instant, SystemTime};
 
 /// Largest virtual-time step of one catch-up batch, µs.
 pub const BATCH_US: u64 = 1000;
@@ -50,6 +51,10 @@ pub struct EmulateArgs {
     /// Give up when no coordinator has connected after this long, s.
     #[arg(long, default_value_t = 60.0)]
     pub accept_timeout: f64,
+    /// Run the emulator (its main and module threads) under SCHED_FIFO with locked memory, as
+    /// `modrob run --rt` does for the coordinator.
+    #[arg(long)]
+    pub rt: bool,
     #[command(flatten)]
     pub emu: EmuArgs,
     /// Print the report as one JSON line on stdout: `{"assembly", "wall_s", "virtual_s",
@@ -69,6 +74,10 @@ pub fn run(args: &EmulateArgs) -> CmdResult {
     let loaded = catalog::load_assembly(&args.assembly, None)?;
     let options = args.emu.options(args.rate, !args.classic)?;
     let (_, watchdog_us) = sim::presets::watchdog(&options);
+    if args.rt {
+        // Before the module threads are spawned: they inherit the policy.
+        crate::coordinator::realtime::enter()?;
+    }
     let mut bus = emulate(&loaded.modules, options)?;
     let listener =
         UnixCanSocket::listen(&args.socket).map_err(|e| format!("--socket {}: {e}", args.socket.display()))?;
@@ -98,49 +107,45 @@ pub fn run(args: &EmulateArgs) -> CmdResult {
         }
     };
     let mut peer = UnixCanSocket::from_socket(conn)?;
-    let (wall0, v0) = (Instant::now(), bus.now_us());
-    let mut lateness = Jitter::new();
-    let (mut frames_in, mut frames_out, mut dropped) = (0u64, 0u64, 0u64);
+    let (wall0, sys0, v0) = (Instant::now(), SystemTime::now(), bus.now_us());
+    let mut s = Session { lateness: Jitter::new(), frames_out: 0, dropped: 0, gone: false };
+    let mut frames_in = 0u64;
     let mut last_rx = Instant::now();
-    let mut gone: Option<Instant> = None;
+    let mut gone_at: Option<Instant> = None;
     // Since when every joint's brake has been engaged without interruption.
     let mut braked_since: Option<Instant> = None;
     loop {
-        // What the coordinator sent, into the bus at the current virtual time.
-        while gone.is_none() {
+        // What the coordinator sent, each frame into the bus at the virtual time it arrived (the
+        // kernel's receive timestamp; after a stall of this process the virtual clock first
+        // catches up to it, so commands are never delivered early).
+        while !s.gone {
             match peer.receive() {
                 Ok(f) => {
                     last_rx = Instant::now();
                     frames_in += 1;
+                    if let Some(ts) = peer.last_rx_time() {
+                        let at = v0 + ts.duration_since(sys0).map_or(0, |d| d.as_micros() as u64);
+                        s.advance_to(&mut bus, &mut peer, at, v0, wall0)?;
+                    }
                     if let Some(fr) = crate::coordinator::bus::socket_frame(&f) {
                         if bus.send(&fr).is_err() {
-                            dropped += 1;
+                            s.dropped += 1;
                         }
                     }
                 }
                 Err(nb::Error::WouldBlock) => break,
-                Err(nb::Error::Other(_)) => gone = Some(Instant::now()),
+                Err(nb::Error::Other(_)) => {
+                    s.gone = true;
+                    gone_at = Some(Instant::now());
+                }
             }
         }
         // Catch up with the wall clock.
         let target = v0 + wall0.elapsed().as_micros() as u64;
-        let now = bus.now_us();
-        if now < target {
-            bus.wait_us((target - now).min(BATCH_US));
-            let behind = (v0 + wall0.elapsed().as_micros() as u64).saturating_sub(bus.now_us());
-            lateness.record(behind);
+        if bus.now_us() < target {
+            s.advance_to(&mut bus, &mut peer, target, v0, wall0)?;
         } else {
             std::thread::sleep(Duration::from_micros(50));
-        }
-        // What the modules sent, to the coordinator.
-        while let Some(f) = bus.recv()? {
-            if gone.is_some() {
-                continue;
-            }
-            frames_out += 1;
-            if !send_to(&mut peer, &f) {
-                dropped += 1;
-            }
         }
         let emu = bus.emulator();
         let n = emu.plant_dof();
@@ -149,10 +154,11 @@ pub fn run(args: &EmulateArgs) -> CmdResult {
         } else {
             braked_since = None;
         }
-        if gone.is_some_and(|t| t.elapsed() >= Duration::from_millis(args.linger_ms)) {
+        if gone_at.is_some_and(|t| t.elapsed() >= Duration::from_millis(args.linger_ms)) {
             break;
         }
     }
+    let (frames_out, dropped, lateness) = (s.frames_out, s.dropped, s.lateness);
     let emu = bus.emulator();
     let n = emu.plant_dof();
     let brakes = emu.brakes()[..n].to_vec();
@@ -195,6 +201,44 @@ pub fn run(args: &EmulateArgs) -> CmdResult {
     }
     let _ = std::fs::remove_file(&args.socket);
     Ok(std::process::ExitCode::SUCCESS)
+}
+
+/// The counters of one coordinator session.
+struct Session {
+    /// Wall time − virtual time after each catch-up batch, µs.
+    lateness: Jitter,
+    frames_out: u64,
+    dropped: u64,
+    /// The coordinator closed its socket (or died).
+    gone: bool,
+}
+
+impl Session {
+    /// Advances the emulator to virtual time `target` in batches of at most [`BATCH_US`],
+    /// forwarding what the modules send after each batch and recording the lateness.
+    fn advance_to(
+        &mut self,
+        bus: &mut EmuBus,
+        peer: &mut UnixCanSocket,
+        target: u64,
+        v0: u64,
+        wall0: Instant,
+    ) -> Result<(), Box<dyn std::error::Error>> {
+        while bus.now_us() < target {
+            bus.wait_us((target - bus.now_us()).min(BATCH_US));
+            self.lateness.record((v0 + wall0.elapsed().as_micros() as u64).saturating_sub(bus.now_us()));
+            while let Some(f) = bus.recv()? {
+                if self.gone {
+                    continue;
+                }
+                self.frames_out += 1;
+                if !send_to(peer, &f) {
+                    self.dropped += 1;
+                }
+            }
+        }
+        Ok(())
+    }
 }
 
 /// Sends `f` to the coordinator; `false` if its socket would not take it.

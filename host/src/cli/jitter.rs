@@ -15,6 +15,8 @@ use serde_json::json;
 /// A socket that takes every frame and has nothing to receive.
 struct NullSocket;
 
+impl crate::coordinator::bus::RxTimestamp for NullSocket {}
+
 impl embedded_can::nb::Can for NullSocket {
     type Frame = socketcan::CanFrame;
     type Error = embedded_can::ErrorKind;

@@ -14,7 +14,7 @@ pub mod unix;
 
 #[cfg(feature = "emulator")]
 pub use emulated::{emulate, sim_serial, EmuBus, EMU_TX_QUEUE};
-pub use socket::{AnyFrame, SocketBus, TxError, SPIN_US, TX_RETRY_US};
+pub use socket::{AnyFrame, RxTimestamp, SocketBus, StampedFdSocket, TxError, SPIN_US, TX_RETRY_US};
 
 /// A frame as the coordinator sees it: 11-bit identifier, payload (up to 64 bytes, stored inline
 /// so that the cyclic path never allocates), FD or classic, and the receive timestamp (µs of the
@@ -226,6 +226,8 @@ mod tests {
             FakeSocket { tx: Vec::new(), rx: VecDeque::new(), full: false }
         }
     }
+
+    impl<F> RxTimestamp for FakeSocket<F> {}
 
     impl<F: AnyFrame + Clone> embedded_can::nb::Can for FakeSocket<F> {
         type Frame = F;

@@ -3,7 +3,7 @@
 
 use super::{BusError, CanBus, Frame};
 use embedded_can::{Frame as _, Id, StandardId};
-use std::time::{Duration, Instant};
+use std::time::{Duration, Instant, SystemTime};
 
 /// A frame type of an `embedded_can` back-end that can also be FD.
 pub trait AnyFrame: embedded_can::Frame {
@@ -98,18 +98,71 @@ impl TxError for socketcan::Error {
 
 impl TxError for embedded_can::ErrorKind {}
 
-/// SocketCAN (or any `embedded_can::nb::Can` socket with FD-capable frames); wall clock, the
-/// timestamp of a received frame is when [`CanBus::recv`] read it.
+/// A socket that can say when the kernel received the frame its last `receive` returned.
+pub trait RxTimestamp {
+    /// The kernel's arrival time of the last received frame (`None`: the socket offers none).
+    fn last_rx_time(&self) -> Option<SystemTime> {
+        None
+    }
+}
+
+impl RxTimestamp for socketcan::CanFdSocket {}
+impl RxTimestamp for socketcan::CanSocket {}
+
+/// A SocketCAN socket (classic and FD frames) that reads each frame with its kernel arrival time
+/// (`SO_TIMESTAMPNS`) where the kernel offers it, so that a frame's time is when it arrived, not
+/// when the coordinator got round to reading it. (No transmit time: `socketcan` exposes no
+/// transmit timestamps, so a SYNC's time is when its write returned.)
+pub struct StampedFdSocket {
+    socket: socketcan::CanFdSocket,
+    stamped: bool,
+    last: Option<SystemTime>,
+}
+
+impl embedded_can::nb::Can for StampedFdSocket {
+    type Frame = socketcan::CanAnyFrame;
+    type Error = socketcan::Error;
+    fn transmit(&mut self, frame: &Self::Frame) -> nb::Result<Option<Self::Frame>, Self::Error> {
+        embedded_can::nb::Can::transmit(&mut self.socket, frame)
+    }
+    fn receive(&mut self) -> nb::Result<Self::Frame, Self::Error> {
+        use socketcan::Socket;
+        if !self.stamped {
+            return embedded_can::nb::Can::receive(&mut self.socket);
+        }
+        // A frame without the control message keeps its read time (`last` = None).
+        match self.socket.read_frame_with_timestamps() {
+            Ok((f, t)) => {
+                self.last = t.socket;
+                Ok(f)
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => Err(nb::Error::WouldBlock),
+            Err(e) => Err(nb::Error::Other(e.into())),
+        }
+    }
+}
+
+impl RxTimestamp for StampedFdSocket {
+    fn last_rx_time(&self) -> Option<SystemTime> {
+        self.last
+    }
+}
+
+/// SocketCAN (or any `embedded_can::nb::Can` socket with FD-capable frames); wall clock. The
+/// timestamp of a received frame is the kernel's arrival time where the socket offers it
+/// ([`RxTimestamp`]), else when [`CanBus::recv`] read it.
 pub struct SocketBus<S> {
     socket: S,
     start: Instant,
+    /// The wall-clock time at `start`, to place kernel timestamps on the bus clock.
+    start_sys: SystemTime,
     /// Frames that needed more than one transmit attempt.
     tx_retries: u64,
 }
 
 impl<S> SocketBus<S> {
     pub fn new(socket: S) -> Self {
-        SocketBus { socket, start: Instant::now(), tx_retries: 0 }
+        SocketBus { socket, start: Instant::now(), start_sys: SystemTime::now(), tx_retries: 0 }
     }
     pub fn socket_mut(&mut self) -> &mut S {
         &mut self.socket
@@ -120,19 +173,21 @@ impl<S> SocketBus<S> {
     }
 }
 
-impl SocketBus<socketcan::CanFdSocket> {
-    /// Opens `iface` (classic and FD frames), non-blocking.
+impl SocketBus<StampedFdSocket> {
+    /// Opens `iface` (classic and FD frames), non-blocking, with kernel receive timestamps if
+    /// the kernel grants `SO_TIMESTAMPNS`.
     pub fn open(iface: &str) -> Result<Self, BusError> {
-        use socketcan::Socket;
+        use socketcan::{Socket, SocketOptions};
         let s = socketcan::CanFdSocket::open(iface).map_err(|e| BusError::Io(format!("socketcan {iface}: {e}")))?;
         s.set_nonblocking(true).map_err(|e| BusError::Io(format!("socketcan {iface}: {e}")))?;
-        Ok(SocketBus::new(s))
+        let stamped = s.set_recv_timestamp(true).is_ok();
+        Ok(SocketBus::new(StampedFdSocket { socket: s, stamped, last: None }))
     }
 }
 
 impl<S> CanBus for SocketBus<S>
 where
-    S: embedded_can::nb::Can,
+    S: embedded_can::nb::Can + RxTimestamp,
     S::Frame: AnyFrame,
     S::Error: TxError,
 {
@@ -162,7 +217,12 @@ where
         loop {
             match self.socket.receive() {
                 Ok(f) => {
-                    if let Some(f) = to_frame(&f, self.now_us()) {
+                    let now = self.now_us();
+                    let t = match self.socket.last_rx_time() {
+                        Some(ts) => ts.duration_since(self.start_sys).map_or(0, |d| (d.as_micros() as u64).min(now)),
+                        None => now,
+                    };
+                    if let Some(f) = to_frame(&f, t) {
                         return Ok(Some(f));
                     }
                 }
@@ -185,5 +245,50 @@ where
     }
     fn now_us(&self) -> u64 {
         self.start.elapsed().as_micros() as u64
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use embedded_can::nb::Can;
+
+    /// A socket whose one frame arrived 1.5 ms after the bus was opened (kernel time).
+    struct Stamping {
+        at: Option<SystemTime>,
+        frame: Option<socketcan::CanFrame>,
+    }
+
+    impl Can for Stamping {
+        type Frame = socketcan::CanFrame;
+        type Error = embedded_can::ErrorKind;
+        fn transmit(&mut self, _: &Self::Frame) -> nb::Result<Option<Self::Frame>, Self::Error> {
+            Ok(None)
+        }
+        fn receive(&mut self) -> nb::Result<Self::Frame, Self::Error> {
+            self.frame.take().ok_or(nb::Error::WouldBlock)
+        }
+    }
+
+    impl RxTimestamp for Stamping {
+        fn last_rx_time(&self) -> Option<SystemTime> {
+            self.at
+        }
+    }
+
+    /// A kernel timestamp places the frame on the bus clock (when it arrived, not when it was
+    /// read), never later than now; without one the frame gets the time it was read.
+    #[test]
+    fn received_frames_carry_the_kernel_arrival_time() {
+        let f = <socketcan::CanFrame as AnyFrame>::build(StandardId::new(0x181).unwrap(), &[1; 8], false).unwrap();
+        let mut bus = SocketBus::new(Stamping { at: None, frame: Some(f) });
+        bus.socket.at = Some(bus.start_sys + Duration::from_micros(1500));
+        std::thread::sleep(Duration::from_millis(5));
+        let got = bus.recv().unwrap().unwrap();
+        assert!((1499..=1501).contains(&got.t_us), "{}", got.t_us);
+        let mut plain = SocketBus::new(Stamping { at: None, frame: Some(f) });
+        std::thread::sleep(Duration::from_millis(2));
+        let t = plain.recv().unwrap().unwrap().t_us;
+        assert!(t >= 2000 && t <= plain.now_us(), "{t}");
     }
 }

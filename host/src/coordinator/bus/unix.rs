@@ -16,8 +16,9 @@
 
 use embedded_can::{ExtendedId, Frame as _, Id, StandardId};
 use socketcan::{CanAnyFrame, CanDataFrame, CanFdFrame, CanRemoteFrame};
-use std::io::{Read, Write};
+use std::io::Write;
 use std::path::Path;
+use std::time::SystemTime;
 
 /// Size of a classic packet (`struct can_frame`).
 pub const CAN_MTU: usize = 16;
@@ -132,9 +133,13 @@ pub fn decode(p: &[u8]) -> Result<CanAnyFrame, PacketError> {
     CanFdFrame::with_flags(id, &p[8..8 + len], flags).map(CanAnyFrame::Fd).ok_or(PacketError::FdLength(len))
 }
 
-/// A connected `SOCK_SEQPACKET` socket carrying CAN frames (see the module doc), non-blocking.
+/// A connected `SOCK_SEQPACKET` socket carrying CAN frames (see the module doc), non-blocking;
+/// each received frame carries the kernel's arrival time (`SO_TIMESTAMPNS`, [`super::RxTimestamp`]).
 pub struct UnixCanSocket {
     socket: socket2::Socket,
+    /// Control-message buffer of `recvmsg`, allocated once.
+    cmsg: Vec<u8>,
+    last: Option<SystemTime>,
 }
 
 /// Why a Unix CAN socket operation failed.
@@ -169,14 +174,15 @@ impl UnixCanSocket {
     pub fn connect(path: &Path) -> std::io::Result<Self> {
         let s = seqpacket()?;
         s.connect(&socket2::SockAddr::unix(path)?)?;
-        s.set_nonblocking(true)?;
-        Ok(UnixCanSocket { socket: s })
+        Self::from_socket(s)
     }
 
-    /// Wraps an accepted connection (made non-blocking).
+    /// Wraps a connected socket (made non-blocking, with receive timestamps).
     pub fn from_socket(socket: socket2::Socket) -> std::io::Result<Self> {
         socket.set_nonblocking(true)?;
-        Ok(UnixCanSocket { socket })
+        nix::sys::socket::setsockopt(&socket, nix::sys::socket::sockopt::ReceiveTimestampns, &true)
+            .map_err(std::io::Error::from)?;
+        Ok(UnixCanSocket { socket, cmsg: nix::cmsg_space!(nix::sys::time::TimeSpec), last: None })
     }
 
     /// A listening socket at `path` (an existing socket file there is replaced).
@@ -191,6 +197,12 @@ impl UnixCanSocket {
         s.bind(&socket2::SockAddr::unix(path)?)?;
         s.listen(1)?;
         Ok(s)
+    }
+}
+
+impl super::RxTimestamp for UnixCanSocket {
+    fn last_rx_time(&self) -> Option<SystemTime> {
+        self.last
     }
 }
 
@@ -209,13 +221,33 @@ impl embedded_can::nb::Can for UnixCanSocket {
     }
 
     fn receive(&mut self) -> nb::Result<CanAnyFrame, UnixCanError> {
+        use nix::sys::socket::{recvmsg, ControlMessageOwned, MsgFlags, UnixAddr};
+        use std::os::fd::AsRawFd;
         let mut p = [0u8; CANFD_MTU + 1];
-        match (&self.socket).read(&mut p) {
-            Ok(0) => Err(nb::Error::Other(UnixCanError::Closed)),
-            Ok(n) => decode(&p[..n]).map_err(|e| nb::Error::Other(e.into())),
-            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => Err(nb::Error::WouldBlock),
-            Err(e) => Err(nb::Error::Other(e.into())),
+        let (n, stamp) = {
+            let mut iov = [std::io::IoSliceMut::new(&mut p)];
+            match recvmsg::<UnixAddr>(self.socket.as_raw_fd(), &mut iov, Some(&mut self.cmsg), MsgFlags::MSG_DONTWAIT) {
+                Ok(m) => {
+                    let stamp = m.cmsgs().ok().and_then(|mut c| {
+                        c.find_map(|c| match c {
+                            ControlMessageOwned::ScmTimestampns(t) => Some(t),
+                            _ => None,
+                        })
+                    });
+                    (m.bytes, stamp)
+                }
+                Err(nix::errno::Errno::EAGAIN) => return Err(nb::Error::WouldBlock),
+                Err(e) => return Err(nb::Error::Other(UnixCanError::Io(e.into()))),
+            }
+        };
+        if n == 0 {
+            return Err(nb::Error::Other(UnixCanError::Closed));
         }
+        self.last = stamp.and_then(|t| {
+            let (s, ns) = (u64::try_from(t.tv_sec()).ok()?, u32::try_from(t.tv_nsec()).ok()?);
+            Some(SystemTime::UNIX_EPOCH + std::time::Duration::new(s, ns))
+        });
+        decode(&p[..n]).map_err(|e| nb::Error::Other(e.into()))
     }
 }
 
@@ -276,8 +308,14 @@ mod tests {
             CanFdFrame::with_flags(StandardId::new(0x108).unwrap(), &[1; 12], socketcan::frame::FdFlags::BRS).unwrap(),
         );
         a.transmit(&f).unwrap();
+        let sent = SystemTime::now();
         let g = b.receive().unwrap();
         assert_eq!((g.id(), g.data().len()), (f.id(), 12));
+        // The kernel stamped its arrival (between the send and now, within clock granularity).
+        let t = super::super::RxTimestamp::last_rx_time(&b).expect("a receive timestamp");
+        assert!(
+            t <= SystemTime::now() && sent.duration_since(t).unwrap_or_default() < std::time::Duration::from_millis(50)
+        );
         drop(a);
         assert!(matches!(b.receive(), Err(nb::Error::Other(UnixCanError::Closed))));
     }
