@@ -51,6 +51,10 @@ pub struct EmulateArgs {
     /// Give up when no coordinator has connected after this long, s.
     #[arg(long, default_value_t = 60.0)]
     pub accept_timeout: f64,
+    /// The nodes' command watchdog, control periods without a valid command before a drive
+    /// faults (the firmware's default 5; at most 10 ms in all).
+    #[arg(long, default_value_t = 5)]
+    pub watchdog_cycles: u8,
     /// Run the emulator (its main and module threads) under SCHED_FIFO with locked memory, as
     /// `modrob run --rt` does for the coordinator.
     #[arg(long)]
@@ -72,7 +76,11 @@ pub fn run(args: &EmulateArgs) -> CmdResult {
         return Err(format!("--accept-timeout {}: must be a positive number of seconds", args.accept_timeout).into());
     }
     let loaded = catalog::load_assembly(&args.assembly, None)?;
-    let options = args.emu.options(args.rate, !args.classic)?;
+    let mut options = args.emu.options(args.rate, !args.classic)?;
+    if args.watchdog_cycles == 0 {
+        return Err("--watchdog-cycles 0: must be at least 1".into());
+    }
+    options.node.watchdog_cycles = args.watchdog_cycles;
     let (_, watchdog_us) = sim::presets::watchdog(&options);
     if args.rt {
         // Before the module threads are spawned: they inherit the policy.

@@ -355,21 +355,27 @@ fn a_torque_command_on_joint_1_accelerates_it_and_feedback_equals_the_plant_with
     assert!(emu.qd()[0] < qd[0]);
 }
 
+/// Module 0's joints bound to `emu`'s plant: torque mode, 65 536-count encoders with `noise`
+/// counts and `velocity_noise` rad/s of noise, PRNG seed `seed`.
+fn joints_of<M: Medium + 'static>(emu: &Emulator<M>, noise: f64, velocity_noise: f64, seed: u64) -> EmuJoints {
+    EmuJoints {
+        world: emu.world.clone(),
+        drives: emu.specs[0].drives.clone(),
+        mode: ControlMode::Torque,
+        counts: 65536.0,
+        noise,
+        velocity_noise,
+        rng: Rng(seed),
+    }
+}
+
 #[test]
 fn current_limit_of_the_motor_driver_saturates_the_joint_torque() {
     let (emu, _) = emulator();
     // 100 % of torque_max = 200 N·m asked, 15 A · σ_r σ_m = 15 A · 100 · 0.05 N·m/A = 75 N·m
     // possible: the node saturates
     // at the same limit the driver has.
-    let mut j = EmuJoints {
-        world: emu.world.clone(),
-        drives: emu.specs[0].drives.clone(),
-        mode: ControlMode::Torque,
-        counts: 65536.0,
-        noise: 0.0,
-        velocity_noise: 0.0,
-        rng: Rng(1),
-    };
+    let mut j = joints_of(&emu, 0.0, 0.0, 1);
     j.command(0, 200.0);
     assert!((emu.drive_torque()[0] - 75.0).abs() < 1e-9);
     j.mode = ControlMode::Current;
@@ -382,15 +388,7 @@ fn encoder_noise_is_seeded_and_quantized() {
     let sample = |seed: u64| {
         let asm = scara3();
         let emu = Emulator::new(&asm, EmulatorOptions { encoder_noise: 2.0, seed, ..Default::default() }).unwrap();
-        let mut j = EmuJoints {
-            world: emu.world.clone(),
-            drives: emu.specs[0].drives.clone(),
-            mode: ControlMode::Torque,
-            counts: 65536.0,
-            noise: 2.0,
-            velocity_noise: 0.0,
-            rng: Rng(seed),
-        };
+        let mut j = joints_of(&emu, 2.0, 0.0, seed);
         (0..50).map(|_| j.sample(0).unwrap().position as f64).collect::<Vec<_>>()
     };
     let (a, b, c) = (sample(3), sample(3), sample(4));
@@ -421,15 +419,7 @@ fn differenced_velocity_is_what_the_encoder_tells() {
         qd[0] = 0.5;
         emu.set_state(&vec![0.0; n], &qd);
         emu.advance(20_000);
-        let mut j = EmuJoints {
-            world: emu.world.clone(),
-            drives: emu.specs[0].drives.clone(),
-            mode: ControlMode::Torque,
-            counts: 65536.0,
-            noise: 0.0,
-            velocity_noise,
-            rng: Rng(5),
-        };
+        let mut j = joints_of(&emu, 0.0, velocity_noise, 5);
         let truth = emu.qd()[0];
         let v: Vec<f64> = (0..200).map(|_| j.sample(0).unwrap().velocity as f64).collect();
         (truth, v)
