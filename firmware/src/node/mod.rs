@@ -1,6 +1,12 @@
 //! The module node: the state machine of [`protocol::can`] ("Writing a node on top") over the
 //! hardware traits of [`crate::hal`], a CAN port and the flash [`Store`].
 //!
+//! One `Node` type, its methods grouped by responsibility: this file holds the state, boot,
+//! polling, frame dispatch, NMT and drive control, and the frames it sends; `chain.rs` the
+//! discovery (daisy chain, address); `cyclic.rs` SYNC, feedback and set-points; `stop.rs` the stop
+//! reaction and the outputs; `service.rs` the record transfer and service mode; `tests.rs` the
+//! tests.
+//!
 //! # Bus
 //!
 //! The bus is an [`embedded_can::nb::Can`]: the node never blocks on it. [`Node::poll`] drains the
@@ -720,96 +726,6 @@ where
         }
     }
 
-    /// Samples every joint (calibration offset added); a failed sample keeps the last one and
-    /// clears the joint's bit in `sensor_ok`.
-    fn sample_joints(&mut self) {
-        self.sensor_ok = 0;
-        for j in 0..self.joints.len() {
-            if let Ok(mut s) = self.joint.sample(j as u8) {
-                s.position += self.calibration.position_offset;
-                self.last_sample[j] = s;
-                self.sensor_ok |= 1 << j;
-            }
-        }
-    }
-
-    fn sensor_works(&self, j: usize) -> bool {
-        self.sensor_ok & (1 << j) != 0
-    }
-
-    /// The drive is leaving operation enabled (call before changing `drive`): start the stop
-    /// reaction of every joint. A reaction already running goes on unchanged.
-    fn begin_stop(&mut self) {
-        if self.drive != DriveState::OperationEnabled || self.stop.is_some() || self.joints.is_empty() {
-            return;
-        }
-        let now = self.clock.now_us();
-        let mut run = StopRun { t0_us: now, ff: [0.0; MAX_UNITS], phase: [Phase::Braked; MAX_UNITS] };
-        for (j, d) in self.joints.iter().enumerate() {
-            run.ff[j] = match self.cfg.control {
-                ControlMode::Torque => self.last_output[j],
-                ControlMode::Current => self.last_output[j] * d.torque_constant,
-            };
-            run.phase[j] = if d.stop.decelerate_ms > 0 && self.sensor_works(j) {
-                Phase::Decelerate
-            } else {
-                self.hold_phase(j, now)
-            };
-        }
-        self.stop = Some(run);
-    }
-
-    /// The phase after joint `j`'s deceleration, entered at `now`.
-    fn hold_phase(&self, j: usize, now: u64) -> Phase {
-        match self.joints.get(j).map(|d| d.stop.hold) {
-            Some(Hold::Servo { .. }) => Phase::Holding { q: self.last_sample[j].position, since_us: now },
-            _ => Phase::Braked,
-        }
-    }
-
-    /// Moves every joint's stop reaction on to `now` (after a sample); ends the reaction when every
-    /// joint is braked or released, and a quick stop when no joint decelerates any more.
-    fn advance_stop(&mut self, now: u64) {
-        let Some(mut run) = self.stop else {
-            if self.drive == DriveState::QuickStopActive {
-                self.drive = DriveState::SwitchOnDisabled;
-            }
-            return;
-        };
-        for j in 0..self.joints.len() {
-            let d = self.joints[j];
-            let s = self.last_sample[j];
-            match run.phase[j] {
-                Phase::Decelerate => {
-                    let window_over = now.saturating_sub(run.t0_us) >= d.stop.decelerate_ms as u64 * 1000;
-                    // Written so that a NaN speed ends the deceleration.
-                    let moving = libm::fabsf(s.velocity) > self.cfg.standstill_velocity;
-                    if window_over || !moving || !self.sensor_works(j) {
-                        run.phase[j] = self.hold_phase(j, now);
-                    }
-                }
-                Phase::Holding { since_us, .. } => {
-                    let limit_us = match d.stop.hold {
-                        Hold::Servo { time_ms, .. } => time_ms as u64 * 1000,
-                        Hold::Brake => 0,
-                    };
-                    if now.saturating_sub(since_us) >= limit_us {
-                        run.phase[j] = Phase::Released;
-                        let info = (j as u32) << 24 | (position_counts(s.position) as u32 & 0x00FF_FFFF);
-                        self.emergency(ErrorCode::HOLD_EXPIRED, info);
-                    }
-                }
-                Phase::Braked | Phase::Released => {}
-            }
-        }
-        let phases = &run.phase[..self.joints.len()];
-        if self.drive == DriveState::QuickStopActive && !phases.contains(&Phase::Decelerate) {
-            self.drive = DriveState::SwitchOnDisabled;
-        }
-        let done = phases.iter().all(|p| matches!(p, Phase::Braked | Phase::Released));
-        self.stop = if done { None } else { Some(run) };
-    }
-
     /// Handles one received frame with 11-bit identifier `id` (classic or FD payload). Frames that
     /// do not parse, are not for this node, or are not accepted in the NMT state are dropped.
     pub fn handle_frame(&mut self, id: u16, data: &[u8]) {
@@ -882,24 +798,6 @@ where
         }
     }
 
-    /// Torque off without a fault: enabled or stopping drives go to switch-on disabled (a latched
-    /// fault stays); the joints run their stop reaction.
-    fn stop_motion(&mut self) {
-        self.begin_stop();
-        if self.drive != DriveState::Fault {
-            self.drive = DriveState::SwitchOnDisabled;
-        }
-        self.write_outputs();
-    }
-
-    fn quick_stop_if_moving(&mut self) {
-        if self.drive == DriveState::OperationEnabled {
-            self.begin_stop();
-            self.drive = DriveState::QuickStopActive;
-            self.write_outputs();
-        }
-    }
-
     fn on_drive_control(&mut self, ctl: DriveControl) {
         let Some(next) = self.drive.apply(ctl) else { return };
         if next == DriveState::OperationEnabled && self.drive != DriveState::OperationEnabled {
@@ -929,169 +827,9 @@ where
         self.write_outputs();
     }
 
-    fn on_discovery(&mut self, c: discovery::Command) {
-        use discovery::{Command, Reply};
-        match c {
-            Command::Query => {
-                if self.address.is_none() && self.chain.enable_in() {
-                    let outputs = self.chain.outputs();
-                    self.send(
-                        &Message::DiscoveryReply(Reply::Identify {
-                            serial: self.serial,
-                            type_id: self.type_id,
-                            outputs,
-                        }),
-                        false,
-                    );
-                }
-            }
-            Command::Assign { serial, address, first_joint } => {
-                if self.address.is_none() && serial == self.serial && self.chain.enable_in() {
-                    self.address = Some(address);
-                    self.first_joint = first_joint;
-                    let joints = self.joints.len() as u8;
-                    self.send(&Message::DiscoveryReply(Reply::AddressAck { serial, address, joints }), false);
-                    // Boot-up message now that the node has an identifier, then heartbeats.
-                    self.heartbeat(NmtState::BootUp);
-                    self.next_heartbeat_us = self.clock.now_us() + self.cfg.heartbeat_ms as u64 * 1000;
-                    if self.record_state != RecordState::Valid {
-                        self.emergency(ErrorCode::RECORD_INVALID, self.record_info());
-                    }
-                }
-            }
-            Command::EnableSuccessor { address, connector } => {
-                if Some(address) == self.address && connector < self.chain.outputs() {
-                    for c in 0..self.chain.outputs() {
-                        self.chain.set_enable_out(c, c == connector);
-                    }
-                    let mut occupied = 0u8;
-                    for c in 0..self.chain.outputs().min(8) {
-                        if self.chain.sensed(c) {
-                            occupied |= 1 << c;
-                        }
-                    }
-                    self.send(
-                        &Message::DiscoveryReply(Reply::Successor { address, enabled: connector, occupied }),
-                        false,
-                    );
-                }
-            }
-            Command::Reset => {
-                self.stop_motion();
-                self.lock_service();
-                self.upload = None;
-                self.address = None;
-                self.first_joint = NO_JOINT;
-                for c in 0..self.chain.outputs() {
-                    self.chain.set_enable_out(c, false);
-                }
-            }
-        }
-    }
-
-    fn record_info(&self) -> u32 {
-        match self.record_state {
-            RecordState::Valid => 0,
-            RecordState::Missing => 1,
-            RecordState::Unreadable => 2,
-            RecordState::Bad(RecordFault::Decode(_)) => 3,
-            RecordState::Bad(RecordFault::Invalid(p)) => 0x100 | p.unit.map_or(0xFF, |u| u.min(0xFE) as u32),
-        }
-    }
-
     // ------------------------------------------------------------------------------------------
     // Cyclic path
     // ------------------------------------------------------------------------------------------
-
-    /// A set-point for the node's joint `j`; once every joint has one, the command set of the cycle
-    /// is complete (this restarts the time-based watchdog).
-    fn on_setpoint(&mut self, j: usize, v: i16) {
-        if v != SETPOINT_NONE {
-            self.pending[j] = Some(v);
-            if self.pending[..self.joints.len()].iter().all(Option::is_some) {
-                self.last_valid_us = self.clock.now_us();
-            }
-        }
-    }
-
-    fn on_sync(&mut self, counter: u8) {
-        let nj = self.joints.len();
-        // 1. The set-points of the previous cycle become active; a missing one is a missed cycle.
-        let mut complete = nj > 0;
-        for j in 0..nj {
-            match self.pending[j].take() {
-                Some(v) => self.active[j] = Some(v),
-                None => complete = false,
-            }
-        }
-        if complete {
-            self.missed = 0;
-        } else if self.drive == DriveState::OperationEnabled {
-            self.missed = self.missed.saturating_add(1);
-        }
-        // 2. Sample every joint.
-        let now = self.clock.now_us();
-        self.last_tick_us = now;
-        self.sample_joints();
-        let sensor_ok = self.sensor_ok;
-        let driving = self.under_torque() || self.drive == DriveState::QuickStopActive;
-        if sensor_ok != (1u8 << nj) - 1 && driving && self.drive != DriveState::Fault {
-            self.fault(ErrorCode::ENCODER, 0);
-        }
-        // Limits of any joint → quick stop of the module. Written so that NaN counts as outside.
-        if self.drive == DriveState::OperationEnabled {
-            for (j, (d, s)) in self.joints.iter().zip(self.last_sample.iter()).enumerate() {
-                let inside = s.position >= d.position_min
-                    && s.position <= d.position_max
-                    && libm::fabsf(s.velocity) <= d.velocity_max;
-                if !inside {
-                    let info = (j as u32) << 24 | (position_counts(s.position) as u32 & 0x00FF_FFFF);
-                    self.begin_stop();
-                    self.drive = DriveState::QuickStopActive;
-                    self.emergency(ErrorCode::LIMIT, info);
-                    break;
-                }
-            }
-        }
-        // 3. Command watchdog.
-        let (w, _) = self.cfg.watchdog();
-        if self.drive == DriveState::OperationEnabled && self.missed >= w {
-            self.fault(ErrorCode::COMMAND_TIMEOUT, self.missed as u32);
-        }
-        self.advance_stop(now);
-        // 4. Output.
-        self.write_outputs();
-        // 5. One feedback frame per joint, joint 0 first (urgent frames go to the queue's head).
-        let Some(address) = self.address else { return };
-        for j in (0..nj).rev() {
-            let Some(id) = NodeId::new(address.get().saturating_add(j as u8)) else { continue };
-            let (d, s) = (self.joints[j], self.last_sample[j]);
-            let (aux_kind, aux) = match s.aux {
-                Aux::None => (AuxKind::None, 0),
-                Aux::Torque(t) => (AuxKind::Torque, to_q15(t / d.torque_max)),
-                Aux::Current(i) => (AuxKind::Current, to_q15(i / d.current_max)),
-                Aux::MotorPosition(theta) => {
-                    let x = (theta / d.gear_ratio - s.position) / DEFLECTION_LSB as f32;
-                    (
-                        AuxKind::Deflection,
-                        if x.is_finite() { libm::roundf(x).clamp(-32768.0, 32767.0) as i16 } else { 0 },
-                    )
-                }
-            };
-            let fb = Feedback {
-                drive: self.drive,
-                warning: self.saturated & (1 << j) != 0
-                    || sensor_ok & (1 << j) == 0
-                    || self.record_state != RecordState::Valid,
-                aux_kind,
-                cycle_mod4: counter % 4,
-                position: position_counts(s.position),
-                velocity: velocity_counts(s.velocity),
-                aux,
-            };
-            self.send(&Message::Feedback(id, fb), true);
-        }
-    }
 
     /// Latches a fault (stop reaction if the joints were under torque) and reports it.
     fn fault(&mut self, code: ErrorCode, info: u32) {
@@ -1101,270 +839,13 @@ where
         self.write_outputs();
     }
 
-    /// Largest output magnitude of a joint: torque N·m or current A.
-    fn saturation(&self, j: &JointData) -> f32 {
-        match self.cfg.control {
-            ControlMode::Torque => j.torque_max.min(j.current_max * j.torque_constant),
-            ControlMode::Current => j.current_max.min(j.torque_max / j.torque_constant),
-        }
-    }
-
-    /// The output of joint `k` for the present drive state and stop reaction, saturated with that
-    /// joint's data: `(value, brake, saturated)`.
-    fn output(&self, k: usize) -> (f32, bool, bool) {
-        let Some(j) = self.joints.get(k) else { return (0.0, true, false) };
-        let limit = self.saturation(j);
-        // A joint torque, N·m (N), as a saturated output in the control unit.
-        let torque_out = |tau: f32| {
-            let v = match self.cfg.control {
-                ControlMode::Torque => tau,
-                ControlMode::Current => tau / j.torque_constant,
-            };
-            if v.is_finite() {
-                v.clamp(-limit, limit)
-            } else {
-                0.0
-            }
-        };
-        if self.drive == DriveState::OperationEnabled {
-            let full = match self.cfg.control {
-                ControlMode::Torque => j.torque_max,
-                ControlMode::Current => j.current_max,
-            };
-            let want = self.active[k].map_or(0.0, |v| q15(v) * full);
-            let out = want.clamp(-limit, limit);
-            return (out, false, out != want);
-        }
-        let Some(run) = &self.stop else { return (0.0, true, false) };
-        let s = self.last_sample[k];
-        let ff = run.ff[k];
-        match run.phase[k] {
-            Phase::Decelerate => (torque_out(ff - j.stop.damping * s.velocity), false, false),
-            Phase::Holding { q, .. } => {
-                let pd = match j.stop.hold {
-                    Hold::Servo { kp, kd, .. } if self.sensor_works(k) => kp * (q - s.position) - kd * s.velocity,
-                    _ => 0.0,
-                };
-                (torque_out(ff + pd), false, false)
-            }
-            Phase::Braked | Phase::Released => (0.0, true, false),
-        }
-    }
-
-    /// Writes every joint's output (brake, then power stage).
-    /// Without a valid record the joint count is unknown: joint 0 is still held safe (zero output,
-    /// brake engaged); the power stages of further joints must be off at reset by hardware.
-    fn write_outputs(&mut self) {
-        self.saturated = 0;
-        for k in 0..self.joints.len().max(1) {
-            let (cmd, brake, sat) = self.output(k);
-            self.saturated |= (sat as u8) << k;
-            if self.drive == DriveState::OperationEnabled {
-                self.last_output[k] = cmd;
-            }
-            self.joint.set_brake(k as u8, brake);
-            self.joint.command(k as u8, cmd);
-        }
-    }
-
     // ------------------------------------------------------------------------------------------
     // Record transfer and service mode
     // ------------------------------------------------------------------------------------------
 
-    fn respond(&mut self, r: Response) {
-        if let Some(a) = self.address {
-            self.send(&Message::Response(a, r), false);
-        }
-    }
-
-    fn abort(&mut self, code: AbortCode) {
-        self.upload = None;
-        self.download = None;
-        self.respond(Response::Abort { code });
-    }
-
-    fn lock_service(&mut self) {
-        self.service = false;
-        self.download = None;
-        self.staged = None;
-    }
-
-    fn record_crc(&self) -> u32 {
-        if self.record_len == 0 {
-            0
-        } else {
-            transfer_crc(self.record_bytes())
-        }
-    }
-
     /// Records up to this many bytes fit the buffers.
     pub const fn record_capacity() -> usize {
         N.saturating_sub(BUFFER_SLACK)
-    }
-
-    fn on_request(&mut self, r: Request) {
-        let bs_max = self.cfg.block_size.clamp(1, transfer::MAX_BLOCK_SIZE);
-        match r {
-            Request::UploadInit { block_size } => {
-                if self.record_len == 0 {
-                    return self.abort(AbortCode::LENGTH);
-                }
-                let bs = block_size.min(bs_max);
-                self.upload = Some(Upload { base: 0, block_size: bs, sent: 0, next: 1 });
-                self.respond(Response::UploadInitAck { len: self.record_len as u16, block_size: bs });
-            }
-            Request::BlockAck { ack_seq, block_size } => {
-                let Some(mut u) = self.upload else { return self.abort(AbortCode::UNKNOWN_COMMAND) };
-                if ack_seq > u.sent {
-                    return self.abort(AbortCode::SEQUENCE);
-                }
-                u.base += ack_seq as usize;
-                u.block_size = block_size.min(bs_max);
-                let total = self.record_len.div_ceil(SEGMENT_DATA);
-                if u.base >= total {
-                    self.upload = None;
-                    let crc = self.record_crc();
-                    self.respond(Response::UploadEnd { crc });
-                } else {
-                    u.sent = (total - u.base).min(u.block_size as usize) as u8;
-                    u.next = 1;
-                    self.upload = Some(u);
-                }
-            }
-            Request::DownloadInit { len, block_size } => {
-                if !self.service {
-                    return self.abort(AbortCode::READ_ONLY);
-                }
-                if self.nmt != NmtState::PreOperational {
-                    return self.abort(AbortCode::STATE);
-                }
-                if len as usize > Self::record_capacity() {
-                    return self.abort(AbortCode::OUT_OF_MEMORY);
-                }
-                if len == 0 {
-                    return self.abort(AbortCode::LENGTH);
-                }
-                let bs = block_size.min(bs_max);
-                self.staged = None;
-                self.download =
-                    Some(Download { len: len as usize, received: 0, block_size: bs, last_good: 0, done: false });
-                self.respond(Response::DownloadInitAck { block_size: bs });
-            }
-            Request::DownloadEnd { crc } => {
-                let Some(d) = self.download else { return self.abort(AbortCode::UNKNOWN_COMMAND) };
-                if !d.done {
-                    return self.abort(AbortCode::LENGTH);
-                }
-                let bytes = &self.stage.0[..d.len];
-                if transfer_crc(bytes) != crc {
-                    return self.abort(AbortCode::CRC);
-                }
-                match load_record(bytes) {
-                    Ok(rec) if rec.identity.serial == self.serial => {}
-                    _ => return self.abort(AbortCode::INVALID_RECORD),
-                }
-                self.download = None;
-                self.staged = Some((d.len, crc));
-                self.respond(Response::DownloadEndAck { crc });
-            }
-            Request::ServiceUnlock { key } => {
-                if !service_unlock_allowed(self.nmt, self.drive) || self.stop.is_some() {
-                    return self.abort(AbortCode::STATE);
-                }
-                if key != service_key(self.serial) {
-                    return self.abort(AbortCode::ACCESS);
-                }
-                self.service = true;
-                let crc = self.record_crc();
-                self.respond(Response::ServiceAck { op: ServiceOp::Unlock, revision: self.revision, crc });
-            }
-            Request::ServiceCommit { crc } => {
-                if !self.service {
-                    return self.abort(AbortCode::READ_ONLY);
-                }
-                if self.nmt != NmtState::PreOperational || self.under_torque() {
-                    return self.abort(AbortCode::STATE);
-                }
-                let Some((len, staged_crc)) = self.staged else { return self.abort(AbortCode::STATE) };
-                if crc != staged_crc {
-                    return self.abort(AbortCode::CRC);
-                }
-                match self.commit(len) {
-                    Ok(()) => {
-                        self.staged = None;
-                        let crc = self.record_crc();
-                        self.respond(Response::ServiceAck { op: ServiceOp::Commit, revision: self.revision, crc });
-                    }
-                    Err(_) => self.abort(AbortCode::STORE),
-                }
-            }
-            Request::ServiceLock => {
-                self.lock_service();
-                let crc = self.record_crc();
-                self.respond(Response::ServiceAck { op: ServiceOp::Lock, revision: self.revision, crc });
-            }
-            Request::Abort { .. } => {
-                self.upload = None;
-                self.download = None;
-            }
-        }
-    }
-
-    /// Writes the staged record to flash and reads it back into the record buffer; `Ok` only if
-    /// the bytes read back equal the staged ones and pass [`load_record`].
-    fn commit(&mut self, len: usize) -> Result<(), StoreError> {
-        self.upload = None;
-        let written = self.store.write(Key::Record, &self.stage.0[..len], &mut self.record.0);
-        // Whatever happened, the RAM copy is what the flash now holds.
-        self.load_record_from_flash();
-        written?;
-        if self.record_bytes() != &self.stage.0[..len] || self.record_state != RecordState::Valid {
-            return Err(StoreError::Flash);
-        }
-        Ok(())
-    }
-
-    fn on_download_segment(&mut self, seg: &Segment) {
-        let Some(mut d) = self.download else { return };
-        if seg.seq == 0 || seg.seq > d.block_size {
-            return self.abort(AbortCode::SEQUENCE);
-        }
-        if !d.done && seg.seq == d.last_good + 1 {
-            let end = d.received + seg.data.len();
-            if (seg.last && end != d.len) || (!seg.last && (end >= d.len || seg.data.len() != SEGMENT_DATA)) {
-                return self.abort(AbortCode::LENGTH);
-            }
-            self.stage.0[d.received..end].copy_from_slice(&seg.data);
-            d.received = end;
-            d.last_good = seg.seq;
-            d.done = seg.last;
-        }
-        let ack = (seg.seq == d.block_size || seg.last).then_some(d.last_good);
-        if ack.is_some() {
-            d.last_good = 0;
-        }
-        self.download = Some(d);
-        if let Some(ack_seq) = ack {
-            self.respond(Response::BlockAck { ack_seq, block_size: d.block_size });
-        }
-    }
-
-    /// Queues the segments of the current upload block while the transmit queue has room.
-    fn pump_upload(&mut self) {
-        let Some(address) = self.address else { return };
-        while let Some(mut u) = self.upload {
-            if u.next > u.sent || self.tx.is_full() {
-                return;
-            }
-            let i = u.base + u.next as usize - 1;
-            let start = i * SEGMENT_DATA;
-            let end = (start + SEGMENT_DATA).min(self.record_len);
-            let Ok(data) = heapless::Vec::from_slice(&self.record.0[start..end]) else { return };
-            let seg = Segment { seq: u.next, last: end == self.record_len, data };
-            u.next += 1;
-            self.upload = Some(u);
-            self.send(&Message::UploadSegment(address, seg), false);
-        }
     }
 
     // ------------------------------------------------------------------------------------------
@@ -1447,5 +928,9 @@ fn to_tx<Fr: Frame>(f: &Fr) -> Option<TxFrame> {
     Some(TxFrame { id: id.as_raw(), len: len as u8, data })
 }
 
+mod chain;
+mod cyclic;
+mod service;
+mod stop;
 #[cfg(test)]
 mod tests;
