@@ -80,22 +80,7 @@ pub fn run(args: &BenchArgs) -> CmdResult {
     let mut dm = DynModel::new(&model);
     if dm.bounds().is_none() {
         // IANEA* timing with degenerate bounds at the nominal values (same cost as wide ones).
-        let b: Vec<_> = dm
-            .links()
-            .iter()
-            .map(|l| {
-                let p = Interval::point;
-                dynamics::LinkParams {
-                    mass: p(l.mass),
-                    com: l.com.map(p),
-                    inertia: l.inertia.map(|r| r.map(p)),
-                    viscous: p(l.viscous),
-                    coulomb: p(l.coulomb),
-                    rotor: p(l.rotor),
-                    link_damping: p(l.link_damping),
-                }
-            })
-            .collect();
+        let b: Vec<_> = dm.links().iter().map(|l| l.map(Interval::point)).collect();
         dm.set_bounds(Some(&b));
     }
     let n = dm.dof();

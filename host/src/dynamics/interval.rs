@@ -169,16 +169,7 @@ impl Scalar for MidRad {
 }
 
 pub(crate) fn to_midrad(p: &LinkParams<Interval>) -> LinkParams<MidRad> {
-    let c = MidRad::from_interval;
-    LinkParams {
-        mass: c(p.mass),
-        com: p.com.map(c),
-        inertia: p.inertia.map(|r| r.map(c)),
-        viscous: c(p.viscous),
-        coulomb: c(p.coulomb),
-        rotor: c(p.rotor),
-        link_damping: c(p.link_damping),
-    }
+    p.map(MidRad::from_interval)
 }
 
 /// The model carries no interval bounds \[Δ\].

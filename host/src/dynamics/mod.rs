@@ -101,6 +101,21 @@ pub struct LinkParams<P> {
     pub link_damping: P,
 }
 
+impl<P: Copy> LinkParams<P> {
+    /// Every parameter through `f` (e.g. `Interval::point` for degenerate bounds).
+    pub fn map<Q>(&self, f: impl Fn(P) -> Q) -> LinkParams<Q> {
+        LinkParams {
+            mass: f(self.mass),
+            com: self.com.map(&f),
+            inertia: self.inertia.map(|r| r.map(&f)),
+            viscous: f(self.viscous),
+            coulomb: f(self.coulomb),
+            rotor: f(self.rotor),
+            link_damping: f(self.link_damping),
+        }
+    }
+}
+
 impl<P: crate::scalar::Scalar> LinkParams<P> {
     /// All parameters zero.
     pub fn zero() -> Self {

@@ -456,22 +456,7 @@ fn ianea_star_collapses_to_nea_star_for_zero_width_bounds() {
     let mut rng = Rng(19);
     for (name, model) in models() {
         let mut dm = DynModel::new(&model);
-        let b = widened(&dm, 0.0)
-            .iter()
-            .zip(dm.links())
-            .map(|(_, l)| {
-                let p = Interval::point;
-                LinkParams {
-                    mass: p(l.mass),
-                    com: l.com.map(p),
-                    inertia: l.inertia.map(|r| r.map(p)),
-                    viscous: p(l.viscous),
-                    coulomb: p(l.coulomb),
-                    rotor: p(l.rotor),
-                    link_damping: p(l.link_damping),
-                }
-            })
-            .collect::<Vec<_>>();
+        let b = widened(&dm, 0.0).iter().zip(dm.links()).map(|(_, l)| l.map(Interval::point)).collect::<Vec<_>>();
         dm.set_bounds(Some(&b));
         let n = dm.dof();
         for _ in 0..100 {

@@ -97,6 +97,16 @@ fn relations(name: &str) -> Vec<Relation> {
 }
 
 /// Thesis Tab. 3.4, rows α, a, d, θ − q.
+/// Tab. 3.4 drives, per joint: β_v, β_c, I_m, σ_r, σ_m.
+const TAB_3_4_DRIVES: [(f64, f64, f64, f64, f64); 6] = [
+    (15.68, 7.14, 5.23e-5, 160.0, 0.0429),
+    (13.91, 5.1, 5.23e-5, 160.0, 0.0429),
+    (17.89, 6.84, 5.23e-5, 160.0, 0.0429),
+    (13.63, 6.91, 5.23e-5, 160.0, 0.0429),
+    (4.45, 2.12, 1.7e-5, 100.0, 0.1),
+    (4.67, 2.33, 1.7e-5, 100.0, 0.1),
+];
+
 fn tab_3_4_dh() -> Vec<crate::model::DhJoint> {
     use std::f64::consts::{FRAC_PI_2, PI};
     let rows = [
@@ -306,14 +316,7 @@ fn lwa4p_link_bodies_equal_tab_3_4_about_the_com() {
             _ => None,
         })
         .collect();
-    let tab = [
-        (15.68, 7.14, 5.23e-5, 160.0, 0.0429),
-        (13.91, 5.1, 5.23e-5, 160.0, 0.0429),
-        (17.89, 6.84, 5.23e-5, 160.0, 0.0429),
-        (13.63, 6.91, 5.23e-5, 160.0, 0.0429),
-        (4.45, 2.12, 1.7e-5, 100.0, 0.1),
-        (4.67, 2.33, 1.7e-5, 100.0, 0.1),
-    ];
+    let tab = TAB_3_4_DRIVES;
     for (d, t) in drives.iter().zip(tab) {
         assert_eq!((d.viscous, d.coulomb, d.rotor_inertia, d.gear_ratio, d.torque_constant), t);
     }
@@ -440,14 +443,7 @@ fn lwa4p_synthesizes_to_tab_3_4() {
         .iter()
         .map(|l| (l.drive.viscous, l.drive.coulomb, l.drive.rotor_inertia, l.drive.gear_ratio, l.drive.torque_constant))
         .collect();
-    let tab = [
-        (15.68, 7.14, 5.23e-5, 160.0, 0.0429),
-        (13.91, 5.1, 5.23e-5, 160.0, 0.0429),
-        (17.89, 6.84, 5.23e-5, 160.0, 0.0429),
-        (13.63, 6.91, 5.23e-5, 160.0, 0.0429),
-        (4.45, 2.12, 1.7e-5, 100.0, 0.1),
-        (4.67, 2.33, 1.7e-5, 100.0, 0.1),
-    ];
+    let tab = TAB_3_4_DRIVES;
     assert_eq!(d, tab, "β_v, β_c, I_m, σ_r, σ_m of Tab. 3.4");
     // [Δ]: only the end effector (link 6) is uncertain, and its interval link parameters
     // enclose the Tab. 3.4 ranges.
