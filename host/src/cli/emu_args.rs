@@ -7,8 +7,8 @@
 #[derive(Debug, Clone, Default, PartialEq, clap::Args)]
 pub struct EmuArgs {
     /// Emulator only: a perfect arm — the plant exactly as the records say, noise-free 65 536-count
-    /// encoders, the plant's true velocity (today's idealization; figures measured so are not
-    /// results for a real arm).
+    /// encoders, the plant's true velocity (an idealization: figures measured so are not results
+    /// for a real arm).
     #[arg(long)]
     pub ideal: bool,
     /// Emulator only: seed of the reality gap between records and plant (masses ±5 %, centres of

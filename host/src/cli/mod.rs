@@ -58,7 +58,8 @@ pub enum Command {
     BusBudget(bus_budget::BusBudgetArgs),
     /// Evaluate kinematics and dynamics (M, C, g, NEA, NEA*, IANEA*) of an assembly at given states.
     Eval(eval::EvalArgs),
-    /// Median ns per call of the kinematics and dynamics algorithms on an assembly.
+    /// Median ns per call of the kinematics and dynamics algorithms on an assembly; `--jitter`:
+    /// the control loop's timing on the wall clock.
     Bench(bench::BenchArgs),
     /// Identify a joint's rotor inertia and friction over a bus (§2.6.2); `--write` stores them
     /// into the module's record through service mode.
