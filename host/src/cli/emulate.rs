@@ -15,7 +15,7 @@
 
 use super::emu_args::EmuArgs;
 use super::CmdResult;
-use crate::coordinator::bus::unix::UnixCanSocket;
+use crate::coordinator::bus::unix::{UnixCanError, UnixCanSocket};
 use crate::coordinator::bus::{emulate, CanBus, EmuBus, Frame, RxTimestamp};
 use crate::coordinator::grid::{Jitter, JitterSummary};
 use crate::model::catalog;
@@ -129,11 +129,12 @@ pub fn run(args: &EmulateArgs) -> CmdResult {
         while !s.gone {
             match peer.receive() {
                 Ok(f) => {
-                    last_rx = Instant::now();
                     frames_in += 1;
-                    if let Some(ts) = peer.last_rx_time() {
-                        let at = v0 + ts.duration_since(sys0).map_or(0, |d| d.as_micros() as u64);
-                        s.advance_to(&mut bus, &mut peer, at, v0, wall0)?;
+                    // When it arrived (the kernel's timestamp), else when it was read.
+                    let since = peer.last_rx_time().and_then(|ts| ts.duration_since(sys0).ok());
+                    last_rx = since.map_or_else(Instant::now, |d| wall0 + d);
+                    if let Some(d) = since {
+                        s.advance_to(&mut bus, &mut peer, v0 + d.as_micros() as u64, v0, wall0)?;
                     }
                     if let Some(fr) = crate::coordinator::bus::socket_frame(&f) {
                         if bus.send(&fr).is_err() {
@@ -142,6 +143,8 @@ pub fn run(args: &EmulateArgs) -> CmdResult {
                     }
                 }
                 Err(nb::Error::WouldBlock) => break,
+                // A packet that is no CAN frame is dropped; the session goes on.
+                Err(nb::Error::Other(UnixCanError::Packet(_))) => s.dropped += 1,
                 Err(nb::Error::Other(_)) => {
                     s.gone = true;
                     gone_at = Some(Instant::now());
