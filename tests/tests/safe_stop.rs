@@ -20,8 +20,9 @@ use std::rc::Rc;
 /// Control period of the runs, µs.
 const PERIOD_US: u64 = 1000;
 /// Largest time from the failed call to every joint braked and no drive enabled, measured
-/// 2026-12-17 with `cargo test --workspace --test safe_stop -- --nocapture` (200 µs after a failed
-/// SYNC, command or wait, 1000 µs after a failed collect), µs. The specification is the joints'
+/// 2026-12-17 with `cargo test --workspace --test safe_stop -- --nocapture` on the realistic
+/// emulator (500 µs after a failed command, 1000 µs after the other failures and after a panic:
+/// the stop's first cycle waits for the next grid point), µs. The specification is the joints'
 /// decelerate window (0 for the built-in joints) plus 5 periods; the test holds 3× the figure.
 const MEASURED_HELD_US: u64 = 1000;
 

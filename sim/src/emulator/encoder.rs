@@ -127,8 +127,9 @@ mod tests {
         }
         let (q, v) = enc.read(0).unwrap();
         assert!((q - speed * 1999.0 * dt).abs() <= lsb / 2.0 + 1e-12, "{q}");
-        // Filtered quantization error of the difference quotient: below one step per 2 samples.
-        assert!((v - speed).abs() < lsb / dt / 2.0, "{v}");
+        // Filtered quantization error of the difference quotient (steps of lsb / dt = 0.96 rad/s):
+        // measured 5.16e-2 rad/s (2026-12-17, `cargo test -p modrob-sim --lib encoder`); 3× bound.
+        assert!((v - speed).abs() <= 3.0 * 5.16e-2, "{v}");
         assert_eq!(enc.read(1).unwrap().1, 0.0);
         enc.reset();
         assert!(enc.read(0).is_none());

@@ -418,15 +418,23 @@ fn differenced_velocity_is_what_the_encoder_tells() {
         let mut qd = vec![0.0; n];
         qd[0] = 0.5;
         emu.set_state(&vec![0.0; n], &qd);
+        // The nodes boot with the brakes engaged, which would hold the joint at rest; release them
+        // (the nodes stay silent without a coordinator, so nothing engages them again).
+        lock(&emu.world).brake.iter_mut().for_each(|b| *b = false);
         emu.advance(20_000);
+        assert!(emu.qd()[0] > 0.1, "joint 0 is moving: {:?}", emu.qd());
         let mut j = joints_of(&emu, 0.0, velocity_noise, 5);
         let truth = emu.qd()[0];
         let v: Vec<f64> = (0..200).map(|_| j.sample(0).unwrap().velocity as f64).collect();
         (truth, v)
     };
     let (truth, v) = read(0.0);
-    let lsb = 2.0 * std::f64::consts::PI / 65536.0;
-    assert!((v[0] - truth).abs() < lsb / 1e-4 / 2.0, "{} vs {truth}", v[0]);
+    let err = (v[0] - truth).abs();
+    eprintln!("differenced velocity error {err:.3e} rad/s ({} vs {truth})", v[0]);
+    // Measured 2026-12-17 (`cargo test -p modrob-sim --lib differenced_velocity_is -- --nocapture`):
+    // 3.74e-2 rad/s after the 200 Hz filter (the difference quotient moves in steps of
+    // lsb / 100 µs = 0.96 rad/s); the bound is 3× that. Not the plant's velocity: some error remains.
+    assert!(err <= 3.0 * 3.74e-2 && err > 1e-4, "{} vs {truth}", v[0]);
     assert!(v.iter().all(|x| *x == v[0]), "no noise: one reading until the plant moves on");
     let (_, noisy) = read(0.05);
     let mean = noisy.iter().sum::<f64>() / noisy.len() as f64;
