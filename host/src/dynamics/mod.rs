@@ -11,7 +11,8 @@
 //! | [`coriolis_matrix`] | Alg. 3 by columns, shared forward pass, O(N²) | C(q, q̇) with Ṁ − 2C skew (eq. 2.2) |
 //! | [`forward_dynamics`] | Cholesky of M + J | q̈ |
 //! | [`ianea_star`] | Alg. 4 | \[u\] ⊇ {NEA*(Δ) : Δ ∈ \[Δ\]} |
-//! | [`phi_id`], [`phi_pb`], [`rho`] | eqs. 3.39, 3.40, 3.7, 3.28 | perturbation bounds |
+//! | [`phi_id`], [`phi_pb`], [`rho`] | eqs. 3.39, 3.40, 3.7, 3.28 | perturbation bounds (IANEA*, Alg. 4 as printed) |
+//! | [`phi_id_tight`], [`phi_pb_tight`] | eqs. 3.39, 3.40 | the same, each uncertain parameter once: the exact range |
 //! | [`nea_d1`], [`nea_d2`], [`ejnea`] | §4.5 | NEA', NEA'', EJNEA |
 //!
 //! Notation: M is the inertia matrix of the rigid links; J = diag(σ_r,i² I_m,i) the rotor
@@ -34,6 +35,7 @@
 
 pub mod crba;
 pub mod elastic;
+pub mod enclosure;
 pub mod examples;
 pub mod fd;
 pub mod interval;
@@ -44,6 +46,7 @@ mod tests;
 
 pub use crba::{mass_matrix, mass_matrix_generic};
 pub use elastic::{ejnea, nea_d1, nea_d2};
+pub use enclosure::{phi_id_tight, phi_pb_tight};
 pub use fd::{add_rotor_inertia, cholesky_solve, forward_dynamics, NotPositiveDefinite};
 pub use interval::{ianea_star, phi_id, phi_pb, rho, MidRad, NoBounds};
 pub use rnea::{coriolis_matrix, coriolis_matrix_generic, gravity, nea, nea_rigid, nea_star, newton_euler, JointTerms};
@@ -139,6 +142,8 @@ pub struct DynModel {
     bounds: Option<[LinkParams<Interval>; MAX_DOF]>,
     /// \[Δ\] in midpoint-radius form, the parameter type of IANEA*.
     bounds_mr: [LinkParams<interval::MidRad>; MAX_DOF],
+    /// Links with at least one non-degenerate bound.
+    uncertain: [bool; MAX_DOF],
     /// Gravity in DH frame 0, m/s².
     gravity: [f64; 3],
 }
@@ -168,6 +173,7 @@ impl DynModel {
             compliance: [0.0; MAX_DOF],
             bounds: None,
             bounds_mr: [LinkParams::zero(); MAX_DOF],
+            uncertain: [false; MAX_DOF],
             gravity: [0.0; 3],
         };
         for (i, j) in model.joints.iter().enumerate() {
@@ -206,7 +212,13 @@ impl DynModel {
                     inertia: lb.inertia,
                     viscous: lb.viscous,
                     coulomb: lb.coulomb,
-                    rotor: lb.rotor_inertia * sigma2,
+                    // A degenerate bound stays degenerate (an outward-rounded product would widen it
+                    // by an ulp and make the link count as uncertain).
+                    rotor: if lb.rotor_inertia.lo == lb.rotor_inertia.hi {
+                        Interval::point(sigma2 * lb.rotor_inertia.lo)
+                    } else {
+                        lb.rotor_inertia * sigma2
+                    },
                     link_damping: Interval::point(dm.links[i].link_damping),
                 };
             }
@@ -272,11 +284,23 @@ impl DynModel {
             a[..self.n].copy_from_slice(b);
             a
         });
+        self.uncertain = [false; MAX_DOF];
         if let Some(b) = &self.bounds {
             for i in 0..self.n {
                 self.bounds_mr[i] = interval::to_midrad(&b[i]);
+                self.uncertain[i] = enclosure::is_uncertain(&b[i]);
             }
         }
+    }
+
+    /// Whether link `i` has a non-degenerate bound (false without bounds).
+    pub fn uncertain(&self, i: usize) -> bool {
+        self.uncertain[i]
+    }
+
+    /// Whether any link has a non-degenerate bound.
+    pub fn any_uncertain(&self) -> bool {
+        self.uncertain[..self.n].iter().any(|&u| u)
     }
 
     /// 1/K_i (0 for a rigid joint), rad/(N·m) or m/N.

@@ -93,6 +93,86 @@ pub(crate) fn joint_frame<K: Real>(j: &JointGeom, q: K) -> (Rot<K>, [K; 3]) {
     }
 }
 
+/// What the forward recursion of Alg. 3 (lines 10–23) computes for every link i, in DH frame i:
+/// the joint rotation and offset, ω_i, ω_a,i, ω̇_i and the linear acceleration a_i of the DH origin
+/// o_i (gravity included as a₀ = −g). It depends on the kinematics only, never on \[Δ\], so the
+/// interval algorithms run it once in f64 (as Alg. 4 does).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Kinematics<K> {
+    pub rot: [Rot<K>; MAX_DOF],
+    /// r_{D_{i−1},D_i}^i, m.
+    pub r: [[K; 3]; MAX_DOF],
+    /// ω_i, rad/s.
+    pub w: [[K; 3]; MAX_DOF],
+    /// ω_a,i (= ω_i for Alg. 2), rad/s.
+    pub wa: [[K; 3]; MAX_DOF],
+    /// ω̇_i, rad/s².
+    pub dw: [[K; 3]; MAX_DOF],
+    /// a_i, m/s².
+    pub a: [[K; 3]; MAX_DOF],
+}
+
+/// The forward recursion of Alg. 3 (Alg. 2 when `STAR = false`, then `qd_a` is ignored).
+#[inline(always)]
+pub(crate) fn forward_kinematics<const STAR: bool, K: Real>(
+    dm: &DynModel,
+    q: &[K],
+    qd: &[K],
+    qd_a: &[K],
+    qdd: &[K],
+    gravity: [f64; 3],
+) -> Kinematics<K> {
+    let n = dm.n;
+    let joints = &dm.joints[..n];
+    let (q, qd, qdd) = (&q[..n], &qd[..n], &qdd[..n]);
+    let qd_a = if STAR { &qd_a[..n] } else { qd };
+    let z = K::zero();
+    let z3 = [z; 3];
+    let mut k = Kinematics {
+        rot: [Rot { st: z, ct: z, sa: 0.0, ca: 1.0 }; MAX_DOF],
+        r: [z3; MAX_DOF],
+        w: [z3; MAX_DOF],
+        wa: [z3; MAX_DOF],
+        dw: [z3; MAX_DOF],
+        a: [z3; MAX_DOF],
+    };
+    let (mut w_p, mut wa_p, mut dw_p) = (z3, z3, z3);
+    let mut a_p = [K::from_f64(-gravity[0]), K::from_f64(-gravity[1]), K::from_f64(-gravity[2])];
+    for i in 0..n {
+        let j = &joints[i];
+        let (rt, ri) = joint_frame(j, q[i]);
+        let (w_i, wa_i, dw_i, a_i);
+        if !j.prismatic {
+            w_i = rt.tr([w_p[0], w_p[1], w_p[2] + qd[i]]);
+            wa_i = if STAR { rt.tr([wa_p[0], wa_p[1], wa_p[2] + qd_a[i]]) } else { w_i };
+            // ω̇_{i−1} + q̈ᵢ z₀ + ω_{a,i−1} × q̇ᵢ z₀
+            dw_i = rt.tr([dw_p[0] + wa_p[1] * qd[i], dw_p[1] - wa_p[0] * qd[i], dw_p[2] + qdd[i]]);
+            a_i = add3(add3(rt.tr(a_p), cross(dw_i, ri)), cross(w_i, cross(wa_i, ri)));
+        } else {
+            w_i = rt.tr(w_p);
+            wa_i = if STAR { rt.tr(wa_p) } else { w_i };
+            dw_i = rt.tr(dw_p);
+            let zi = [z, K::from_f64(j.sa), K::from_f64(j.ca)];
+            let zq = [z, qd[i] * j.sa, qd[i] * j.ca];
+            let zqa = if STAR { [z, qd_a[i] * j.sa, qd_a[i] * j.ca] } else { zq };
+            let lin = add3(cross(wa_i, zq), cross(w_i, zqa));
+            let acc = [zi[0] * qdd[i], zi[1] * qdd[i], zi[2] * qdd[i]];
+            a_i = add3(add3(add3(rt.tr(a_p), cross(dw_i, ri)), cross(w_i, cross(wa_i, ri))), add3(lin, acc));
+        }
+        k.rot[i] = rt;
+        k.r[i] = ri;
+        k.w[i] = w_i;
+        k.wa[i] = wa_i;
+        k.dw[i] = dw_i;
+        k.a[i] = a_i;
+        w_p = w_i;
+        wa_p = wa_i;
+        dw_p = dw_i;
+        a_p = a_i;
+    }
+    k
+}
+
 /// The recursive Newton-Euler algorithm of Alg. 3 (Alg. 2 when `STAR = false`, then `qd_a` is
 /// ignored and ω_a ≡ ω), generic over the kinematic type `K`, the parameter type `P` and the
 /// force type `S`:
@@ -127,55 +207,16 @@ pub fn newton_euler<const STAR: bool, K, P, S>(
     let n = dm.n;
     let joints = &dm.joints[..n];
     let params = &params[..n];
-    let (q, qd, qdd, tau) = (&q[..n], &qd[..n], &qdd[..n], &mut tau[..n]);
-    let qd_a = if STAR { &qd_a[..n] } else { qd };
-    let z = K::zero();
-    let z3 = [z; 3];
-    let mut rot = [Rot { st: z, ct: z, sa: 0.0, ca: 1.0 }; MAX_DOF];
-    let mut r = [z3; MAX_DOF];
-    let mut w = [z3; MAX_DOF];
-    let mut wa = [z3; MAX_DOF];
-    let mut dw = [z3; MAX_DOF];
+    let (qd, qdd, tau) = (&qd[..n], &qdd[..n], &mut tau[..n]);
+    let kin = forward_kinematics::<STAR, K>(dm, q, qd, qd_a, qdd, gravity);
+    let Kinematics { rot, r, w, wa, dw, a } = &kin;
+    // a_c,i = a_i + ω̇ᵢ × r_C + ωᵢ × (ω_a,i × r_C)   (Alg. 4 line 22 for interval r_C)
     let mut ac = [[S::zero(); 3]; MAX_DOF];
-
-    // Forward recursion (Alg. 3 lines 10–23).
-    let (mut w_p, mut wa_p, mut dw_p) = (z3, z3, z3);
-    let mut a_p = [K::from_f64(-gravity[0]), K::from_f64(-gravity[1]), K::from_f64(-gravity[2])];
     for i in 0..n {
-        let j = &joints[i];
-        let (rt, ri) = joint_frame(j, q[i]);
-        let (w_i, wa_i, dw_i, a_i);
-        if !j.prismatic {
-            w_i = rt.tr([w_p[0], w_p[1], w_p[2] + qd[i]]);
-            wa_i = if STAR { rt.tr([wa_p[0], wa_p[1], wa_p[2] + qd_a[i]]) } else { w_i };
-            // ω̇_{i−1} + q̈ᵢ z₀ + ω_{a,i−1} × q̇ᵢ z₀
-            dw_i = rt.tr([dw_p[0] + wa_p[1] * qd[i], dw_p[1] - wa_p[0] * qd[i], dw_p[2] + qdd[i]]);
-            a_i = add3(add3(rt.tr(a_p), cross(dw_i, ri)), cross(w_i, cross(wa_i, ri)));
-        } else {
-            w_i = rt.tr(w_p);
-            wa_i = if STAR { rt.tr(wa_p) } else { w_i };
-            dw_i = rt.tr(dw_p);
-            let zi = [z, K::from_f64(j.sa), K::from_f64(j.ca)];
-            let zq = [z, qd[i] * j.sa, qd[i] * j.ca];
-            let zqa = if STAR { [z, qd_a[i] * j.sa, qd_a[i] * j.ca] } else { zq };
-            let lin = add3(cross(wa_i, zq), cross(w_i, zqa));
-            let acc = [zi[0] * qdd[i], zi[1] * qdd[i], zi[2] * qdd[i]];
-            a_i = add3(add3(add3(rt.tr(a_p), cross(dw_i, ri)), cross(w_i, cross(wa_i, ri))), add3(lin, acc));
-        }
-        // a_c,i = a_i + ω̇ᵢ × r_C + ωᵢ × (ω_a,i × r_C)   (Alg. 4 line 22 for interval r_C)
         let rc = params[i].com;
-        let t: [S; 3] = cross(wa_i, rc);
-        let ac_i = add3(add3([S::from(a_i[0]), S::from(a_i[1]), S::from(a_i[2])], cross(dw_i, rc)), cross_r(w_i, t));
-        rot[i] = rt;
-        r[i] = ri;
-        w[i] = w_i;
-        wa[i] = wa_i;
-        dw[i] = dw_i;
-        ac[i] = ac_i;
-        w_p = w_i;
-        wa_p = wa_i;
-        dw_p = dw_i;
-        a_p = a_i;
+        let t: [S; 3] = cross(wa[i], rc);
+        let a_i = a[i];
+        ac[i] = add3(add3([S::from(a_i[0]), S::from(a_i[1]), S::from(a_i[2])], cross(dw[i], rc)), cross_r(w[i], t));
     }
 
     // Backward recursion (Alg. 3 lines 25–34).

@@ -786,3 +786,214 @@ fn mdot_from_finite_differences_minus_2c_is_skew_symmetric() {
         }
     }
 }
+
+/// Samples of \[Δ\] for the exact-range reference: every uncertain scalar of the uncertain links at
+/// `k` evenly spaced values including both ends (so all vertices), all combinations; the
+/// symmetric inertia entries (r, s) and (s, r) share one value.
+fn dense_samples(dm: &DynModel, k: usize) -> Vec<Vec<(usize, LinkParams<f64>)>> {
+    let bounds = dm.bounds().unwrap();
+    // (link, slot) of every uncertain scalar; slots 0 mass, 1–3 com, 4–9 inertia (r ≤ s), 10–12 drive.
+    let mut axes = vec![];
+    for (i, b) in bounds.iter().enumerate() {
+        let mut slots: Vec<Interval> = vec![b.mass, b.com[0], b.com[1], b.com[2]];
+        for r in 0..3 {
+            for s in r..3 {
+                slots.push(b.inertia[r][s]);
+            }
+        }
+        slots.extend([b.viscous, b.coulomb, b.rotor]);
+        for (s, iv) in slots.iter().enumerate() {
+            if iv.lo != iv.hi {
+                axes.push((i, s, *iv));
+            }
+        }
+    }
+    let total = k.pow(axes.len() as u32);
+    assert!(total <= 100_000, "{} uncertain scalars: {total} samples", axes.len());
+    let mut out = Vec::with_capacity(total);
+    for idx in 0..total {
+        let mut links: Vec<(usize, LinkParams<f64>)> = vec![];
+        let mut rest = idx;
+        for &(i, s, iv) in &axes {
+            let t = (rest % k) as f64 / (k - 1) as f64;
+            rest /= k;
+            let v = if t == 1.0 { iv.hi } else { iv.lo + (iv.hi - iv.lo) * t };
+            let pos = match links.iter().position(|(l, _)| *l == i) {
+                Some(p) => p,
+                None => {
+                    links.push((i, dm.links()[i]));
+                    links.len() - 1
+                }
+            };
+            let p = &mut links[pos].1;
+            match s {
+                0 => p.mass = v,
+                1..=3 => p.com[s - 1] = v,
+                4..=9 => {
+                    let (r, c) = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)][s - 4];
+                    p.inertia[r][c] = v;
+                    p.inertia[c][r] = v;
+                }
+                10 => p.viscous = v,
+                11 => p.coulomb = v,
+                _ => p.rotor = v,
+            }
+        }
+        out.push(links);
+    }
+    out
+}
+
+/// NEA*(Δ) − NEA*(Δ₀) at one state for every sample: the true perturbation w of eq. 3.40 (d = 0).
+fn sampled_w(dm: &DynModel, samples: &[Vec<(usize, LinkParams<f64>)>], s: &[[f64; MAX_DOF]; 4]) -> Vec<[f64; MAX_DOF]> {
+    let n = dm.dof();
+    let mut nominal = [0.0; MAX_DOF];
+    nea_star(dm, &s[0][..n], &s[1][..n], &s[2][..n], &s[3][..n], &mut nominal);
+    samples
+        .iter()
+        .map(|links| {
+            let mut d = dm.clone();
+            for (i, p) in links {
+                d.set_link_params(*i, *p);
+            }
+            let mut tau = [0.0; MAX_DOF];
+            nea_star(&d, &s[0][..n], &s[1][..n], &s[2][..n], &s[3][..n], &mut tau);
+            let mut w = [0.0; MAX_DOF];
+            for i in 0..n {
+                w[i] = tau[i] - nominal[i];
+            }
+            w
+        })
+        .collect()
+}
+
+/// Rounding slack of the f64 reference w itself (two NEA* evaluations), N·m: the enclosure is
+/// guaranteed for the exact-arithmetic w; the sampled w carries its own rounding.
+fn w_slack(w: f64) -> f64 {
+    1e-10 * (1.0 + w.abs())
+}
+
+/// (mean, max) of width(enclosure) / (sampled range) over components whose sampled range exceeds
+/// 1e-9, for the tight form and for IANEA* (Alg. 4); asserts soundness of both on the way.
+fn width_ratios(dm: &DynModel, states: usize, k: usize, seed: u64) -> ((f64, f64), (f64, f64)) {
+    let n = dm.dof();
+    let mut rng = Rng(seed);
+    let samples = dense_samples(dm, k);
+    let zero = [Interval::point(0.0); MAX_DOF];
+    let (mut tight, mut direct) = (vec![], vec![]);
+    for _ in 0..states {
+        let s = [rng.vec(n, 3.0), rng.vec(n, 2.0), rng.vec(n, 2.0), rng.vec(n, 5.0)];
+        let (mut pt, mut pd) = ([Interval::point(0.0); MAX_DOF], [Interval::point(0.0); MAX_DOF]);
+        phi_pb_tight(dm, &s[0][..n], &s[1][..n], &s[2][..n], &s[3][..n], &zero[..n], &mut pt).unwrap();
+        phi_pb(dm, &s[0][..n], &s[1][..n], &s[2][..n], &s[3][..n], &zero[..n], &mut pd).unwrap();
+        let ws = sampled_w(dm, &samples, &s);
+        for i in 0..n {
+            let (lo, hi) = ws.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), w| (l.min(w[i]), h.max(w[i])));
+            for w in &ws {
+                assert!(
+                    pt[i].lo - w_slack(w[i]) <= w[i] && w[i] <= pt[i].hi + w_slack(w[i]),
+                    "tight: w[{i}] = {} ∉ {:?}",
+                    w[i],
+                    pt[i]
+                );
+                assert!(pd[i].contains(w[i]), "direct: w[{i}] = {} ∉ {:?}", w[i], pd[i]);
+            }
+            if hi - lo > 1e-9 {
+                tight.push(pt[i].width() / (hi - lo));
+                direct.push(pd[i].width() / (hi - lo));
+            }
+        }
+    }
+    let stats = |v: &[f64]| (v.iter().sum::<f64>() / v.len() as f64, v.iter().cloned().fold(0.0, f64::max));
+    (stats(&tight), stats(&direct))
+}
+
+/// Measured by `cargo test -p modrob --lib tight_enclosure -- --nocapture` (2026-12-17, random
+/// states |q| ≤ 3, |q̇|, |q̇_a| ≤ 2, |q̈_a| ≤ 5, exact range from a 5-point grid of every uncertain
+/// scalar, all vertices included): planar2 tight mean 1.0000 / max 1.0000, IANEA* mean 2.60 /
+/// max 18.4; tab34 (Tab. 3.4 bounds) tight mean 1.0001 / max 1.0024, IANEA* mean 10.5 / max 93.
+/// With one uncertain COM component per link the tight form is the exact range (the 0.24 % is the
+/// grid missing an interior extremum of h(c)). Asserted: the goals (mean ≤ 1.5, max ≤ 2.5)
+/// and that IANEA* is at least 1.3× wider on average (measured 2.6× and 10×: 2× margin on the smaller).
+#[test]
+fn tight_enclosure_is_the_exact_range_on_planar2_and_tab34() {
+    for (name, model, states) in [("planar2", planar2(), 40), ("tab34", tab34(), 12)] {
+        let dm = DynModel::new(&model);
+        let ((tm, tx), (dmn, dmx)) = width_ratios(&dm, states, 5, 41);
+        println!("{name}: tight mean {tm:.4} max {tx:.4}; IANEA* mean {dmn:.3} max {dmx:.3}");
+        assert!(tm >= 1.0 - 1e-9, "{name}: tight narrower than the sampled range: {tm}");
+        assert!(tm <= 1.5 && tx <= 2.5, "{name}: tight mean {tm}, max {tx}");
+        assert!(dmn / tm >= 1.3, "{name}: tight {tm} not clearly tighter than IANEA* {dmn}");
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(24))]
+    /// Soundness on arms whose every link is uncertain (several COM components each, where the
+    /// cross products of two COM components are only enclosed, not exact): every sampled w lies in
+    /// the tight \[Φ_PB\]. (It can then be a little wider than IANEA*'s at some joint: 0.5605 vs
+    /// 0.5601 N·m in one case found here, so no ordering is asserted.)
+    #[test]
+    fn tight_enclosure_is_sound_with_every_link_uncertain(seed in 1u64..u64::MAX, rel in 0.05f64..0.4) {
+        let mut dm = DynModel::new(&tab34());
+        let b = widened(&dm, rel);
+        dm.set_bounds(Some(&b));
+        let n = dm.dof();
+        let mut rng = Rng(seed);
+        let zero = [Interval::point(0.0); MAX_DOF];
+        let s = [rng.vec(n, 3.0), rng.vec(n, 2.0), rng.vec(n, 2.0), rng.vec(n, 5.0)];
+        let mut pt = [Interval::point(0.0); MAX_DOF];
+        phi_pb_tight(&dm, &s[0][..n], &s[1][..n], &s[2][..n], &s[3][..n], &zero[..n], &mut pt).unwrap();
+        let bounds: Vec<_> = dm.bounds().unwrap().to_vec();
+        let samples: Vec<Vec<(usize, LinkParams<f64>)>> = (0..200)
+            .map(|_| {
+                bounds
+                    .iter()
+                    .enumerate()
+                    .map(|(i, bi)| {
+                        let mut inertia = [[0.0; 3]; 3];
+                        for r in 0..3 {
+                            for c in r..3 {
+                                inertia[r][c] = sample(bi.inertia[r][c], &mut rng);
+                                inertia[c][r] = inertia[r][c];
+                            }
+                        }
+                        let lp = LinkParams {
+                            mass: sample(bi.mass, &mut rng),
+                            com: bi.com.map(|c| sample(c, &mut rng)),
+                            inertia,
+                            viscous: sample(bi.viscous, &mut rng),
+                            coulomb: sample(bi.coulomb, &mut rng),
+                            rotor: sample(bi.rotor, &mut rng),
+                            link_damping: bi.link_damping.lo,
+                        };
+                        (i, lp)
+                    })
+                    .collect()
+            })
+            .collect();
+        for w in sampled_w(&dm, &samples, &s) {
+            for i in 0..n {
+                prop_assert!(pt[i].lo - w_slack(w[i]) <= w[i] && w[i] <= pt[i].hi + w_slack(w[i]),
+                    "w[{}] = {} ∉ {:?}", i, w[i], pt[i]);
+            }
+        }
+    }
+}
+
+#[test]
+fn tight_enclosure_of_degenerate_bounds_is_the_disturbance() {
+    let mut dm = DynModel::new(&tab34());
+    let b: Vec<_> = dm.links().iter().map(|l| l.map(Interval::point)).collect();
+    dm.set_bounds(Some(&b));
+    assert!(!dm.any_uncertain());
+    let d = [Interval::new(-0.5, 0.25); MAX_DOF];
+    let mut phi = [Interval::point(9.0); MAX_DOF];
+    phi_pb_tight(&dm, &[0.1; 6], &[0.2; 6], &[0.3; 6], &[0.4; 6], &d[..6], &mut phi).unwrap();
+    for p in &phi[..6] {
+        assert_eq!(*p, Interval::new(-0.25, 0.5));
+    }
+    let mut nb = DynModel::new(&planar2());
+    nb.set_bounds(None);
+    assert_eq!(phi_id_tight(&nb, &[0.0; 2], &[0.0; 2], &[0.0; 2], &d[..2], &mut phi[..2]), Err(NoBounds));
+}
