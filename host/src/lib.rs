@@ -32,4 +32,6 @@ pub mod identify;
 pub mod interval;
 pub mod model;
 pub mod scalar;
+#[cfg(feature = "emulator")]
+pub mod scenario;
 pub mod telemetry;

@@ -23,6 +23,7 @@
 
 pub mod bus;
 pub mod emulator;
+pub mod noise;
 pub mod plant;
 pub mod presets;
 pub mod reality;

@@ -19,6 +19,8 @@ mod identify;
 mod jitter;
 pub mod model_cmd;
 pub mod run_cmd;
+#[cfg(feature = "emulator")]
+mod scenario;
 mod urdf_cmd;
 mod validate_cmd;
 
@@ -70,6 +72,10 @@ pub enum Command {
     /// `modrob run --bus unix:PATH`; report its lateness and the joints after the coordinator left.
     #[cfg(feature = "emulator")]
     Emulate(emulate::EmulateArgs),
+    /// The simulation test bed of thesis §3.5: one scenario (S1–S4 of Tab. 3.3) on the two-link
+    /// arm with a robust controller (id, cr, ia-id, ia-pb, ra), no bus; metrics and plots.
+    #[cfg(feature = "emulator")]
+    Scenario(scenario::ScenarioArgs),
 }
 
 /// Runs a parsed command line and returns the process exit code.
@@ -89,6 +95,8 @@ pub fn main(cli: Cli) -> ExitCode {
         Command::CheckModel(a) => check_model::run(a),
         #[cfg(feature = "emulator")]
         Command::Emulate(a) => emulate::run(a),
+        #[cfg(feature = "emulator")]
+        Command::Scenario(a) => scenario::run_cmd(a),
     };
     match result {
         Ok(code) => code,

@@ -27,22 +27,29 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod clik;
+mod cr;
 pub mod factory;
 pub mod gains;
+mod ia;
 mod id;
 mod pb;
 mod pbafc;
 mod pid;
+mod ralpha;
 mod saturation;
 pub mod trajectory;
+pub mod uncertainty;
 
 #[cfg(test)]
 mod tests;
 
+pub use cr::{ClassicalRobust, CrGains};
+pub use ia::{lyapunov_2x2, Enclosure, IaId, IaIdGains, IaPb, IaPbGains, IntegralMode, PhiRecord};
 pub use id::{IdGains, InverseDynamics};
 pub use pb::{PassivityBased, PbGains};
 pub use pbafc::PassivityBasedAfc;
 pub use pid::{DecentralizedPid, PidDesign};
+pub use ralpha::{RAlphaForm, RAlphaGains, RAlphaTracker};
 pub use saturation::Saturation;
 
 use crate::control::trajectory::Sample;

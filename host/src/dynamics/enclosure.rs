@@ -35,6 +35,7 @@
 //! bounds are all degenerate contribute nothing and cost nothing.
 
 use super::interval::{MidRad, NoBounds, ROUNDINGS_PER_JOINT};
+use super::nea_star;
 use super::rnea::{forward_kinematics, sign0};
 use super::{DynModel, LinkParams};
 use crate::interval::Interval;
@@ -197,7 +198,7 @@ pub fn phi_pb_tight(
             ];
             let rk = kin.r[k];
             for r in 0..3 {
-                dd[r] = dd[r] + (t[r][0] * rk[0] + t[r][1] * rk[1] + t[r][2] * rk[2]);
+                dd[r] += t[r][0] * rk[0] + t[r][1] * rk[1] + t[r][2] * rk[2];
             }
             let (a, b) = if jk.prismatic { ([mr(0.0); 3], axis) } else { (axis, cross(&axis, &dd)) };
 
@@ -263,4 +264,115 @@ pub fn phi_id_tight(
     phi: &mut [Interval],
 ) -> Result<(), NoBounds> {
     phi_pb_tight(dm, q, qd, qd, y, d, phi)
+}
+
+/// Every combination of `k` evenly spaced values (both ends included, so every vertex) of each
+/// uncertain scalar of \[Δ\] (the symmetric inertia entries (r, s), (s, r) share one value): per
+/// sample the links that differ from Δ₀ and their parameters. For the exact-range references of
+/// tests and reports; allocates. Panics if the grid would exceed 10⁵ samples.
+pub fn grid_samples(dm: &DynModel, k: usize) -> Vec<Vec<(usize, LinkParams<f64>)>> {
+    let Some(bounds) = dm.bounds() else { return vec![vec![]] };
+    let k = k.max(2);
+    // (link, slot) of every uncertain scalar; slots 0 mass, 1–3 com, 4–9 inertia (r ≤ s), 10–12 drive.
+    let mut axes = vec![];
+    for (i, b) in bounds.iter().enumerate() {
+        let mut slots: Vec<Interval> = vec![b.mass, b.com[0], b.com[1], b.com[2]];
+        for r in 0..3 {
+            for s in r..3 {
+                slots.push(b.inertia[r][s]);
+            }
+        }
+        slots.extend([b.viscous, b.coulomb, b.rotor]);
+        for (s, iv) in slots.iter().enumerate() {
+            if iv.lo != iv.hi {
+                axes.push((i, s, *iv));
+            }
+        }
+    }
+    let total = k.pow(axes.len() as u32);
+    assert!(total <= 100_000, "{} uncertain scalars: {total} samples", axes.len());
+    let mut out = Vec::with_capacity(total);
+    for idx in 0..total {
+        let mut links: Vec<(usize, LinkParams<f64>)> = vec![];
+        let mut rest = idx;
+        for &(i, s, iv) in &axes {
+            let t = (rest % k) as f64 / (k - 1) as f64;
+            rest /= k;
+            let v = if t == 1.0 { iv.hi } else { iv.lo + (iv.hi - iv.lo) * t };
+            let pos = match links.iter().position(|(l, _)| *l == i) {
+                Some(p) => p,
+                None => {
+                    links.push((i, dm.links()[i]));
+                    links.len() - 1
+                }
+            };
+            let p = &mut links[pos].1;
+            match s {
+                0 => p.mass = v,
+                1..=3 => p.com[s - 1] = v,
+                4..=9 => {
+                    let (r, c) = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)][s - 4];
+                    p.inertia[r][c] = v;
+                    p.inertia[c][r] = v;
+                }
+                10 => p.viscous = v,
+                11 => p.coulomb = v,
+                _ => p.rotor = v,
+            }
+        }
+        out.push(links);
+    }
+    out
+}
+
+/// NEA*(q, q̇, q̇_a, q̈_a, Δ) − NEA*(…, Δ₀) at every sample of [`grid_samples`]`(dm, k)`.
+pub fn sampled_w(
+    dm: &DynModel,
+    samples: &[Vec<(usize, LinkParams<f64>)>],
+    q: &[f64],
+    qd: &[f64],
+    qd_a: &[f64],
+    qdd_a: &[f64],
+) -> Vec<[f64; crate::model::MAX_DOF]> {
+    let n = dm.dof();
+    let mut nominal = [0.0; crate::model::MAX_DOF];
+    nea_star(dm, q, qd, qd_a, qdd_a, &mut nominal);
+    let mut d = dm.clone();
+    samples
+        .iter()
+        .map(|links| {
+            for (i, p) in links {
+                d.set_link_params(*i, *p);
+            }
+            let mut tau = [0.0; crate::model::MAX_DOF];
+            nea_star(&d, q, qd, qd_a, qdd_a, &mut tau);
+            for (i, _) in links {
+                d.set_link_params(*i, dm.links()[*i]);
+            }
+            let mut w = [0.0; crate::model::MAX_DOF];
+            for i in 0..n {
+                w[i] = tau[i] - nominal[i];
+            }
+            w
+        })
+        .collect()
+}
+
+/// The hull of [`sampled_w`] over the `k`-point grid of \[Δ\]: the exact range of w up to the
+/// grid's resolution (vertices included), per joint.
+pub fn sampled_range(
+    dm: &DynModel,
+    k: usize,
+    q: &[f64],
+    qd: &[f64],
+    qd_a: &[f64],
+    qdd_a: &[f64],
+) -> [Interval; crate::model::MAX_DOF] {
+    let ws = sampled_w(dm, &grid_samples(dm, k), q, qd, qd_a, qdd_a);
+    let mut out = [Interval::point(0.0); crate::model::MAX_DOF];
+    for i in 0..dm.dof() {
+        let (lo, hi) = ws.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), w| (l.min(w[i]), h.max(w[i])));
+        out[i] = Interval::new(lo, hi);
+    }
+    out
 }

@@ -787,86 +787,6 @@ fn mdot_from_finite_differences_minus_2c_is_skew_symmetric() {
     }
 }
 
-/// Samples of \[Δ\] for the exact-range reference: every uncertain scalar of the uncertain links at
-/// `k` evenly spaced values including both ends (so all vertices), all combinations; the
-/// symmetric inertia entries (r, s) and (s, r) share one value.
-fn dense_samples(dm: &DynModel, k: usize) -> Vec<Vec<(usize, LinkParams<f64>)>> {
-    let bounds = dm.bounds().unwrap();
-    // (link, slot) of every uncertain scalar; slots 0 mass, 1–3 com, 4–9 inertia (r ≤ s), 10–12 drive.
-    let mut axes = vec![];
-    for (i, b) in bounds.iter().enumerate() {
-        let mut slots: Vec<Interval> = vec![b.mass, b.com[0], b.com[1], b.com[2]];
-        for r in 0..3 {
-            for s in r..3 {
-                slots.push(b.inertia[r][s]);
-            }
-        }
-        slots.extend([b.viscous, b.coulomb, b.rotor]);
-        for (s, iv) in slots.iter().enumerate() {
-            if iv.lo != iv.hi {
-                axes.push((i, s, *iv));
-            }
-        }
-    }
-    let total = k.pow(axes.len() as u32);
-    assert!(total <= 100_000, "{} uncertain scalars: {total} samples", axes.len());
-    let mut out = Vec::with_capacity(total);
-    for idx in 0..total {
-        let mut links: Vec<(usize, LinkParams<f64>)> = vec![];
-        let mut rest = idx;
-        for &(i, s, iv) in &axes {
-            let t = (rest % k) as f64 / (k - 1) as f64;
-            rest /= k;
-            let v = if t == 1.0 { iv.hi } else { iv.lo + (iv.hi - iv.lo) * t };
-            let pos = match links.iter().position(|(l, _)| *l == i) {
-                Some(p) => p,
-                None => {
-                    links.push((i, dm.links()[i]));
-                    links.len() - 1
-                }
-            };
-            let p = &mut links[pos].1;
-            match s {
-                0 => p.mass = v,
-                1..=3 => p.com[s - 1] = v,
-                4..=9 => {
-                    let (r, c) = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)][s - 4];
-                    p.inertia[r][c] = v;
-                    p.inertia[c][r] = v;
-                }
-                10 => p.viscous = v,
-                11 => p.coulomb = v,
-                _ => p.rotor = v,
-            }
-        }
-        out.push(links);
-    }
-    out
-}
-
-/// NEA*(Δ) − NEA*(Δ₀) at one state for every sample: the true perturbation w of eq. 3.40 (d = 0).
-fn sampled_w(dm: &DynModel, samples: &[Vec<(usize, LinkParams<f64>)>], s: &[[f64; MAX_DOF]; 4]) -> Vec<[f64; MAX_DOF]> {
-    let n = dm.dof();
-    let mut nominal = [0.0; MAX_DOF];
-    nea_star(dm, &s[0][..n], &s[1][..n], &s[2][..n], &s[3][..n], &mut nominal);
-    samples
-        .iter()
-        .map(|links| {
-            let mut d = dm.clone();
-            for (i, p) in links {
-                d.set_link_params(*i, *p);
-            }
-            let mut tau = [0.0; MAX_DOF];
-            nea_star(&d, &s[0][..n], &s[1][..n], &s[2][..n], &s[3][..n], &mut tau);
-            let mut w = [0.0; MAX_DOF];
-            for i in 0..n {
-                w[i] = tau[i] - nominal[i];
-            }
-            w
-        })
-        .collect()
-}
-
 /// Rounding slack of the f64 reference w itself (two NEA* evaluations), N·m: the enclosure is
 /// guaranteed for the exact-arithmetic w; the sampled w carries its own rounding.
 fn w_slack(w: f64) -> f64 {
@@ -878,7 +798,7 @@ fn w_slack(w: f64) -> f64 {
 fn width_ratios(dm: &DynModel, states: usize, k: usize, seed: u64) -> ((f64, f64), (f64, f64)) {
     let n = dm.dof();
     let mut rng = Rng(seed);
-    let samples = dense_samples(dm, k);
+    let samples = enclosure::grid_samples(dm, k);
     let zero = [Interval::point(0.0); MAX_DOF];
     let (mut tight, mut direct) = (vec![], vec![]);
     for _ in 0..states {
@@ -886,7 +806,7 @@ fn width_ratios(dm: &DynModel, states: usize, k: usize, seed: u64) -> ((f64, f64
         let (mut pt, mut pd) = ([Interval::point(0.0); MAX_DOF], [Interval::point(0.0); MAX_DOF]);
         phi_pb_tight(dm, &s[0][..n], &s[1][..n], &s[2][..n], &s[3][..n], &zero[..n], &mut pt).unwrap();
         phi_pb(dm, &s[0][..n], &s[1][..n], &s[2][..n], &s[3][..n], &zero[..n], &mut pd).unwrap();
-        let ws = sampled_w(dm, &samples, &s);
+        let ws = enclosure::sampled_w(dm, &samples, &s[0][..n], &s[1][..n], &s[2][..n], &s[3][..n]);
         for i in 0..n {
             let (lo, hi) = ws.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), w| (l.min(w[i]), h.max(w[i])));
             for w in &ws {
@@ -972,7 +892,7 @@ proptest! {
                     .collect()
             })
             .collect();
-        for w in sampled_w(&dm, &samples, &s) {
+        for w in enclosure::sampled_w(&dm, &samples, &s[0][..n], &s[1][..n], &s[2][..n], &s[3][..n]) {
             for i in 0..n {
                 prop_assert!(pt[i].lo - w_slack(w[i]) <= w[i] && w[i] <= pt[i].hi + w_slack(w[i]),
                     "w[{}] = {} ∉ {:?}", i, w[i], pt[i]);

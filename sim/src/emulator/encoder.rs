@@ -22,26 +22,7 @@ pub enum VelocitySensing {
     Differenced { cutoff_hz: f64 },
 }
 
-/// A seeded splitmix64 generator with Gaussian samples (Box–Muller): the emulator must be
-/// deterministic for a seed, and needs no more than this.
-#[derive(Clone, Debug)]
-pub(super) struct Rng(pub(super) u64);
-
-impl Rng {
-    pub(super) fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    /// A standard normal sample.
-    pub(super) fn gauss(&mut self) -> f64 {
-        let u1 = ((self.next_u64() >> 11) as f64 + 1.0) / (1u64 << 53) as f64;
-        let u2 = (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
-        (-2.0 * u1.ln()).sqrt() * (2.0 * PI * u2).cos()
-    }
-}
+pub(super) use crate::noise::SplitMix64 as Rng;
 
 #[derive(Clone, Copy, Debug, Default)]
 struct Estimate {

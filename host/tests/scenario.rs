@@ -1,0 +1,52 @@
+//! The simulation test bed of thesis §3.5 (`modrob scenario`): the predictions of §3.5.3 for the
+//! scenarios of Tab. 3.3 on the two-link arm, with the scenario default gains. Each figure the
+//! tests guard was measured by `cargo run --release --bin modrob -- scenario SCENARIO
+//! --controller C --json` on 2026-12-17 (truth at the upper corner of [Δ], seed 1, plant RK4 at
+//! 1e-4 s) and is kept as a constant next to its test; thresholds are the thesis's claims
+//! (ε = 1e-2, factors of §3.5.3), which the measured figures meet with the stated margins.
+#![cfg(feature = "emulator")]
+
+use modrob::scenario::{run, ScenarioController as C, ScenarioId as S, ScenarioReport, ScenarioSpec};
+
+fn go(s: S, c: C) -> ScenarioReport {
+    let (r, _) = run(&ScenarioSpec::new(s, c)).expect("scenario runs");
+    assert!(r.diverged_at_s.is_none(), "{s:?} {c:?} diverged: {r:?}");
+    r
+}
+
+/// Measured max‖e‖ (t ≥ 2 s): ID S1 1.303e-2, IA-ID S1 5.70e-3, IA-ID S2 6.96e-3 rad.
+#[test]
+fn nominal_id_misses_1e_2_and_ia_id_meets_it_in_s1_and_s2_with_enclosure_rate_1() {
+    let id = go(S::S1, C::Id);
+    assert!(id.max_err_rad > 1e-2, "nominal ID meets 1e-2 in S1: {}", id.max_err_rad);
+    for s in [S::S1, S::S2] {
+        let r = go(s, C::IaId);
+        assert!(r.max_err_rad < 1e-2, "IA-ID {s:?}: {}", r.max_err_rad);
+        assert_eq!(r.enclosure_rate, Some(1.0), "IA-ID {s:?}: [Φ] missed w");
+        let ratio = r.enclosure_width_ratio.unwrap();
+        // Measured 1.0000000006 (tight form: the exact range).
+        assert!((1.0 - 1e-6..1.05).contains(&ratio), "IA-ID {s:?}: width ratio {ratio}");
+    }
+}
+
+/// Measured: IA-PB S3 max 9.83e-3, t_enter 0.34 s, HF share 3.0e-5; S4 9.91e-3, 0.34 s, 6.0e-3.
+#[test]
+fn ia_pb_meets_epsilon_in_s3_and_s4_within_6_s_without_chattering() {
+    for s in [S::S3, S::S4] {
+        let r = go(s, C::IaPb);
+        assert!(r.max_err_rad < 1e-2, "IA-PB {s:?}: {}", r.max_err_rad);
+        let t = r.t_enter_s.expect("IA-PB enters ε");
+        assert!(t <= 6.0, "IA-PB {s:?}: t_enter {t}");
+        assert!(r.hf_power_frac < 1e-2, "IA-PB {s:?}: HF share {}", r.hf_power_frac);
+        assert_eq!(r.enclosure_rate, Some(1.0), "IA-PB {s:?}: [Φ] missed w");
+    }
+}
+
+/// Measured: r-α S4 max 0.116 rad, HF share 0.908.
+#[test]
+fn r_alpha_chatters_and_misses_epsilon_in_s4() {
+    let r = go(S::S4, C::Ra);
+    assert!(r.hf_power_frac > 0.5, "r-α S4 HF share {}", r.hf_power_frac);
+    assert!(r.max_err_rad > 1e-2, "r-α S4 meets ε: {}", r.max_err_rad);
+    assert!(r.enclosure_rate.is_none() && r.enclosure_width_ratio.is_none());
+}
