@@ -46,6 +46,8 @@ fn dynamics_algorithms_do_not_allocate() {
             let d = [Interval::new(-1.0, 1.0); MAX_DOF];
             dynamics::phi_id(&dm, &q[..n], &qd[..n], &qdd[..n], &d[..n], &mut ti[..n]).unwrap();
             dynamics::phi_pb(&dm, &q[..n], &qd[..n], &qa[..n], &qdd[..n], &d[..n], &mut ti[..n]).unwrap();
+            dynamics::phi_id_tight(&dm, &q[..n], &qd[..n], &qdd[..n], &d[..n], &mut ti[..n]).unwrap();
+            dynamics::phi_pb_tight(&dm, &q[..n], &qd[..n], &qa[..n], &qdd[..n], &d[..n], &mut ti[..n]).unwrap();
             let mut r = [0.0; MAX_DOF];
             dynamics::rho(&ti[..n], &mut r[..n]);
             dynamics::nea_d1(&dm, &q[..n], &qd[..n], &qdd[..n], &q3[..n], &mut t[..n]);
@@ -111,4 +113,40 @@ fn clik_plus_passivity_based_control_cycle_does_not_allocate() {
         std::hint::black_box(&tau);
     });
     assert_eq!(count, 0, "{count} allocations");
+}
+
+/// The robust controllers of ch. 3 (IA-ID, IA-PB, CR, r-α): a step allocates nothing (their
+/// construction, and the sampled bounds of CR and r-α, may).
+#[test]
+fn robust_controller_steps_do_not_allocate() {
+    use modrob::control::trajectory::Sample;
+    use modrob::control::uncertainty::{CrBounds, RaBounds};
+    use modrob::control::{
+        ClassicalRobust, CrGains, IaId, IaIdGains, IaPb, IaPbGains, JointController, RAlphaGains, RAlphaTracker,
+    };
+    for model in [examples::planar2(), examples::tab34()] {
+        let n = model.dof();
+        let mut ctrls: Vec<Box<dyn JointController>> = vec![
+            Box::new(IaId::new(&model, IaIdGains::default()).unwrap()),
+            Box::new(IaPb::new(&model, IaPbGains::default()).unwrap()),
+            Box::new(ClassicalRobust::new(&model, CrGains::default(), CrBounds::THESIS_PLANAR2)),
+            Box::new(RAlphaTracker::new(&model, RAlphaGains::default(), RaBounds::THESIS_PLANAR2)),
+        ];
+        let mut s = Sample { derivs: [[0.0; MAX_DOF]; 5] };
+        for (i, x) in s.derivs[0].iter_mut().take(n).enumerate() {
+            *x = 0.1 * i as f64;
+        }
+        for c in ctrls.iter_mut() {
+            let count = allocations(|| {
+                let mut t = [0.0; MAX_DOF];
+                for k in 0..200 {
+                    let q = [0.01 * k as f64; MAX_DOF];
+                    let qd = [0.02; MAX_DOF];
+                    std::hint::black_box(c.step(&q[..n], &qd[..n], &s, 1e-3, &mut t[..n]));
+                }
+                std::hint::black_box(&t);
+            });
+            assert_eq!(count, 0, "{count} allocations in 200 steps");
+        }
+    }
 }

@@ -191,6 +191,36 @@ pub fn run(args: &BenchArgs) -> CmdResult {
             }),
         ));
     }
+    if dm.bounds().is_some() {
+        // One full step of each interval-arithmetic controller (§3.6: about 2·10⁻⁵ s for the whole
+        // IA controller): nominal NEA/NEA*, the tight [Φ] over the uncertain links only (degenerate
+        // bounds cost nothing), the robust term.
+        use crate::control::{IaId, IaIdGains, IaPb, IaPbGains, JointController};
+        let mut r = crate::control::trajectory::Sample { derivs: [[0.0; MAX_DOF]; 5] };
+        let model = &rigid_model;
+        if let (Ok(mut ia_id), Ok(mut ia_pb)) =
+            (IaId::new(model, IaIdGains::default()), IaPb::new(model, IaPbGains::default()))
+        {
+            res.push((
+                "control_cycle_ia_id",
+                median_ns(calls, |k| {
+                    let s = &st[k];
+                    r.derivs[0][..n].copy_from_slice(&s[2][..n]);
+                    black_box(ia_id.step(&s[0][..n], &s[1][..n], &r, 1e-3, &mut t));
+                    black_box(&t);
+                }),
+            ));
+            res.push((
+                "control_cycle_ia_pb",
+                median_ns(calls, |k| {
+                    let s = &st[k];
+                    r.derivs[0][..n].copy_from_slice(&s[2][..n]);
+                    black_box(ia_pb.step(&s[0][..n], &s[1][..n], &r, 1e-3, &mut t));
+                    black_box(&t);
+                }),
+            ));
+        }
+    }
     if args.json {
         let mut ns = serde_json::Map::new();
         for (k, v) in &res {

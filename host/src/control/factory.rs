@@ -3,10 +3,13 @@
 //! it once per assembly and never knows which controller it runs.
 
 use super::gains::Gains;
+use super::uncertainty::{estimate_cr_bounds, estimate_ra_bounds, SampleSpace};
 use super::{
-    DecentralizedPid, FrictionGuess, IdGains, InverseDynamics, JointController, PassivityBased, PassivityBasedAfc,
-    PbGains, PidDesign,
+    ClassicalRobust, CrGains, DecentralizedPid, FrictionGuess, IaId, IaIdGains, IaPb, IaPbGains, IdGains,
+    InverseDynamics, JointController, PassivityBased, PassivityBasedAfc, PbGains, PidDesign, RAlphaGains,
+    RAlphaTracker,
 };
+use crate::dynamics::DynModel;
 use crate::model::Model;
 
 /// Which joint-space controller (the CLI's `--controller`).
@@ -21,6 +24,18 @@ pub enum ControllerKind {
     Pbafc,
     /// Decentralized PID with feedforward (§2.6.4 baseline).
     Pid,
+    /// Interval-arithmetic inverse dynamics, eqs. 3.3–3.21 (needs the records' bounds).
+    #[value(name = "ia-id")]
+    #[serde(rename = "ia-id")]
+    IaId,
+    /// Interval-arithmetic passivity-based, eqs. 3.22–3.40 (needs the records' bounds).
+    #[value(name = "ia-pb")]
+    #[serde(rename = "ia-pb")]
+    IaPb,
+    /// Classical robust control, eq. 3.45 (bounds estimated by sampling [Δ]).
+    Cr,
+    /// r-α tracker of Zenieh and Corless, §3.5.2 (bounds estimated by sampling [Δ]).
+    Ra,
 }
 
 impl ControllerKind {
@@ -31,17 +46,33 @@ impl ControllerKind {
             ControllerKind::Pb => "pb",
             ControllerKind::Pbafc => "pbafc",
             ControllerKind::Pid => "pid",
+            ControllerKind::IaId => "ia-id",
+            ControllerKind::IaPb => "ia-pb",
+            ControllerKind::Cr => "cr",
+            ControllerKind::Ra => "ra",
         }
     }
 }
 
-/// Builds the controller `kind` for `model` (gains from `gains`, else the defaults).
+/// Samples of [Δ] × joint space for the offline bounds of `cr` and `ra` (§3.5.1: 10⁵).
+pub const BOUND_SAMPLES: usize = 100_000;
+/// Seed of those samples.
+pub const BOUND_SEED: u64 = 1;
+
+/// Builds the controller `kind` for `model` (gains from `gains`, else the defaults). Errors when
+/// an interval-arithmetic controller is asked for on a model without bounds \[Δ\], or the
+/// sampled bounds admit no classical robust law.
 pub fn make_controller(
     kind: ControllerKind,
     model: &Model,
     gains: &Gains,
     guess: FrictionGuess,
-) -> Box<dyn JointController + Send> {
+) -> Result<Box<dyn JointController + Send>, String> {
+    let no_bounds = |name: &str| {
+        format!(
+            "--controller {name} needs parameter bounds [Δ] in the module records (Tab. 3.1); this assembly has none"
+        )
+    };
     let n = model.dof();
     let pb = || {
         let d = PbGains::default_for(n);
@@ -50,7 +81,7 @@ pub fn make_controller(
             (k, w) => PbGains::scaled(n, k.unwrap_or(42.0), w.unwrap_or(true)),
         }
     };
-    match kind {
+    Ok(match kind {
         ControllerKind::Id => {
             let d = IdGains::default();
             let g = IdGains {
@@ -74,7 +105,88 @@ pub fn make_controller(
             };
             Box::new(DecentralizedPid::new(&with_friction(model, guess), g))
         }
-    }
+        ControllerKind::IaId => {
+            let d = IaIdGains::default();
+            let f = &gains.ia_id;
+            let g = IaIdGains {
+                omega_n: f.omega_n.unwrap_or(d.omega_n),
+                zeta: f.zeta.unwrap_or(d.zeta),
+                kappa_p: f.kappa_p.unwrap_or(d.kappa_p),
+                q: f.q.unwrap_or(d.q),
+                disturbance: f.disturbance.unwrap_or(d.disturbance),
+            };
+            Box::new(IaId::new(&with_friction(model, guess), g).map_err(|_| no_bounds("ia-id"))?)
+        }
+        ControllerKind::IaPb => {
+            let d = IaPbGains::default();
+            let f = &gains.ia_pb;
+            let g = IaPbGains {
+                epsilon: f.epsilon.unwrap_or(d.epsilon),
+                kappa_p: f.kappa_p.unwrap_or(d.kappa_p),
+                kappa_i: f.kappa_i.unwrap_or(d.kappa_i),
+                phi_p: f.phi_p.unwrap_or(d.phi_p),
+                phi_i: f.phi_i.unwrap_or(d.phi_i),
+                kr: f.kr.unwrap_or(d.kr),
+                mode: f.integral.unwrap_or(d.mode),
+                ..d
+            };
+            Box::new(IaPb::new(&with_friction(model, guess), g).map_err(|_| no_bounds("ia-pb"))?)
+        }
+        ControllerKind::Cr => {
+            let m = with_friction(model, guess);
+            if m.bounds.is_none() {
+                return Err(no_bounds("cr"));
+            }
+            let d = CrGains::default();
+            let f = &gains.cr;
+            let g = CrGains {
+                omega_n: f.omega_n.unwrap_or(d.omega_n),
+                zeta: f.zeta.unwrap_or(d.zeta),
+                q_diag: f.q.unwrap_or(d.q_diag),
+                delta: f.delta.unwrap_or(d.delta),
+                beta_d: f.disturbance.unwrap_or(d.beta_d),
+            };
+            let n = m.dof();
+            let b = estimate_cr_bounds(
+                &DynModel::new(&m),
+                &SampleSpace::thesis(n),
+                f.q_m.unwrap_or(10.0),
+                BOUND_SAMPLES,
+                BOUND_SEED,
+            );
+            if !(0.0..1.0).contains(&b.alpha) {
+                return Err(format!(
+                    "--controller cr: the bounds [Δ] give α_cr = max ‖I − M⁻¹M₀‖ = {} ≥ 1: no classical robust law exists",
+                    b.alpha
+                ));
+            }
+            Box::new(ClassicalRobust::new(&m, g, b))
+        }
+        ControllerKind::Ra => {
+            let m = with_friction(model, guess);
+            if m.bounds.is_none() {
+                return Err(no_bounds("ra"));
+            }
+            let d = RAlphaGains::default();
+            let f = &gains.ra;
+            let g = RAlphaGains {
+                r: f.r.unwrap_or(d.r),
+                alpha: f.alpha.unwrap_or(d.alpha),
+                lambda: f.lambda.unwrap_or(d.lambda),
+                q: f.q.unwrap_or(d.q),
+                delta: f.delta.unwrap_or(d.delta),
+                ..d
+            };
+            let b = estimate_ra_bounds(
+                &DynModel::new(&m),
+                &SampleSpace::thesis(m.dof()),
+                f.disturbance.unwrap_or(0.0),
+                BOUND_SAMPLES,
+                BOUND_SEED,
+            );
+            Box::new(RAlphaTracker::new(&m, g, b))
+        }
+    })
 }
 
 /// `model` with its drive friction per `guess` (zeroed for [`FrictionGuess::Zero`]).

@@ -30,6 +30,72 @@ pub struct Gains {
     pub pbafc: PbafcGainsFile,
     #[serde(default)]
     pub pid: PidGainsFile,
+    #[serde(default)]
+    pub ia_id: IaIdGainsFile,
+    #[serde(default)]
+    pub ia_pb: IaPbGainsFile,
+    #[serde(default)]
+    pub cr: CrGainsFile,
+    #[serde(default)]
+    pub ra: RaGainsFile,
+}
+
+/// `[ia_id]` of a gains file (IA-ID, eq. 3.17; defaults of §3.6.1).
+#[derive(Clone, Debug, Default, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct IaIdGainsFile {
+    /// ω_n, rad/s (default 15).
+    pub omega_n: Option<f64>,
+    /// ζ (default 0.65).
+    pub zeta: Option<f64>,
+    /// κ_P, (N·m)⁻² (default 2).
+    pub kappa_p: Option<f64>,
+    /// Q = q·I of eq. 3.13 (default 1).
+    pub q: Option<f64>,
+    /// Bound of each input-disturbance component, N·m (default 0; §3.6 uses ‖d‖ ≤ 10).
+    pub disturbance: Option<f64>,
+}
+/// `[ia_pb]` of a gains file (IA-PB, eq. 3.32; defaults of §3.5.3).
+#[derive(Clone, Debug, Default, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct IaPbGainsFile {
+    /// ε, rad (default 1e-2).
+    pub epsilon: Option<f64>,
+    pub kappa_p: Option<f64>,
+    pub kappa_i: Option<f64>,
+    pub phi_p: Option<f64>,
+    pub phi_i: Option<f64>,
+    /// K_r, s⁻¹ (default 30).
+    pub kr: Option<f64>,
+    /// "safe-stop" (default), "naive" or "off".
+    pub integral: Option<crate::control::IntegralMode>,
+}
+/// `[cr]` of a gains file (classical robust control, eq. 3.45; defaults of §3.5.3).
+#[derive(Clone, Debug, Default, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CrGainsFile {
+    pub omega_n: Option<f64>,
+    pub zeta: Option<f64>,
+    /// Q = q·I (default 1).
+    pub q: Option<f64>,
+    /// Smoothing width δ (default 0.04).
+    pub delta: Option<f64>,
+    /// β_d, the disturbance bound in ρ_cr, N·m (default 0).
+    pub disturbance: Option<f64>,
+    /// Q_M ≥ max‖q̈_d‖ of the reference, rad/s² (default 10).
+    pub q_m: Option<f64>,
+}
+/// `[ra]` of a gains file (r-α tracker, §3.5.2; defaults of §3.5.3).
+#[derive(Clone, Debug, Default, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RaGainsFile {
+    pub r: Option<f64>,
+    pub alpha: Option<f64>,
+    pub lambda: Option<f64>,
+    pub q: Option<f64>,
+    pub delta: Option<f64>,
+    /// Bound of each disturbance component in β₃, N·m (default 0).
+    pub disturbance: Option<f64>,
 }
 
 /// `[id]` of a gains file.
@@ -84,6 +150,34 @@ impl Gains {
         check("pid.omega_n", g.pid.omega_n, false)?;
         check("pid.zeta", g.pid.zeta, false)?;
         check("pid.integral_ratio", g.pid.integral_ratio, true)?;
+        let (a, b, c, r) = (&g.ia_id, &g.ia_pb, &g.cr, &g.ra);
+        for (name, v, zero_ok) in [
+            ("ia_id.omega_n", a.omega_n, false),
+            ("ia_id.zeta", a.zeta, false),
+            ("ia_id.kappa_p", a.kappa_p, true),
+            ("ia_id.q", a.q, false),
+            ("ia_id.disturbance", a.disturbance, true),
+            ("ia_pb.epsilon", b.epsilon, false),
+            ("ia_pb.kappa_p", b.kappa_p, true),
+            ("ia_pb.kappa_i", b.kappa_i, true),
+            ("ia_pb.phi_p", b.phi_p, true),
+            ("ia_pb.phi_i", b.phi_i, true),
+            ("ia_pb.kr", b.kr, false),
+            ("cr.omega_n", c.omega_n, false),
+            ("cr.zeta", c.zeta, false),
+            ("cr.q", c.q, false),
+            ("cr.delta", c.delta, false),
+            ("cr.disturbance", c.disturbance, true),
+            ("cr.q_m", c.q_m, true),
+            ("ra.r", r.r, false),
+            ("ra.alpha", r.alpha, false),
+            ("ra.lambda", r.lambda, false),
+            ("ra.q", r.q, false),
+            ("ra.delta", r.delta, false),
+            ("ra.disturbance", r.disturbance, true),
+        ] {
+            check(name, v, zero_ok)?;
+        }
         Ok(g)
     }
 }

@@ -261,7 +261,7 @@ impl JointController for IaId {
 }
 
 /// How IA-PB's κ(t), φ(t) integrate f(‖e‖).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, clap::ValueEnum, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, clap::ValueEnum, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum IntegralMode {
     /// Grow only outside ε, while the error is not already decaying and the command's

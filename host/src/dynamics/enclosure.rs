@@ -57,15 +57,22 @@ fn cross(a: &V3, b: &V3) -> V3 {
     [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
 }
 
-/// Which parameters of a link are uncertain (non-degenerate bounds).
+/// Whether a bound is wider than the rounding of the synthesis that produced it: an interval no
+/// wider than 16 ulp of its magnitude (plus 10⁻³⁰⁰) is the outward rounding of exact data, not an
+/// uncertainty, and its link costs nothing in [`phi_pb_tight`]. (Dropping it changes \[Φ\] by far
+/// less than the 10⁻¹³ relative slack of the f64 evaluations around it.)
+pub(crate) fn is_wide(i: &Interval) -> bool {
+    i.hi - i.lo > 16.0 * f64::EPSILON * i.lo.abs().max(i.hi.abs()) + 1e-300
+}
+
+/// Which links are uncertain: any bound wider than rounding ([`is_wide`]).
 pub(crate) fn is_uncertain(p: &LinkParams<Interval>) -> bool {
-    let nd = |i: &Interval| i.lo != i.hi;
-    nd(&p.mass)
-        || p.com.iter().any(nd)
-        || p.inertia.iter().flatten().any(nd)
-        || nd(&p.viscous)
-        || nd(&p.coulomb)
-        || nd(&p.rotor)
+    is_wide(&p.mass)
+        || p.com.iter().any(is_wide)
+        || p.inertia.iter().flatten().any(is_wide)
+        || is_wide(&p.viscous)
+        || is_wide(&p.coulomb)
+        || is_wide(&p.rotor)
 }
 
 /// Exact range of G x² + g x over \[x\] for (nearly) point coefficients: the hull of the values at
@@ -95,16 +102,16 @@ fn quadratic_range(g2: Interval, g1: Interval, x: Interval) -> Interval {
 /// folded into the constant and the linear terms, each uncertain component's own quadratic is
 /// ranged exactly, the products of two uncertain components naturally.
 fn h_range(k0: Interval, g: [Interval; 3], gm: [[Interval; 3]; 3], c: &[Interval; 3]) -> Interval {
-    let point = |k: usize| c[k].lo == c[k].hi;
+    let point = |k: usize| !is_wide(&c[k]);
     let mut konst = k0;
     let mut lin = g;
     for k in 0..3 {
         if point(k) {
-            let p = c[k].lo;
+            let p = c[k].mid();
             konst += g[k] * p;
             for l in 0..3 {
                 if point(l) {
-                    konst += gm[k][l] * p * c[l].lo;
+                    konst += gm[k][l] * p * c[l].mid();
                 } else {
                     // G_lk p_k, twice (G_kl c_k c_l + G_lk c_l c_k).
                     lin[l] += gm[l][k] * (2.0 * p);
@@ -284,7 +291,7 @@ pub fn grid_samples(dm: &DynModel, k: usize) -> Vec<Vec<(usize, LinkParams<f64>)
         }
         slots.extend([b.viscous, b.coulomb, b.rotor]);
         for (s, iv) in slots.iter().enumerate() {
-            if iv.lo != iv.hi {
+            if is_wide(iv) {
                 axes.push((i, s, *iv));
             }
         }

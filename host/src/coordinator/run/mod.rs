@@ -266,7 +266,8 @@ pub fn run<B: CanBus>(link: &mut Link<B>, spec: &RunSpec, hooks: &mut Hooks<'_, 
             return Err(RunError::Spec(format!("{n} joints: need 1..={MAX_DOF}")));
         }
         let mut cyc = Cyclic::new(&d, &torque_limits(&d), copt)?;
-        let mut controller = make_controller(spec.controller, &model, &spec.gains, spec.friction_guess);
+        let mut controller =
+            make_controller(spec.controller, &model, &spec.gains, spec.friction_guess).map_err(RunError::Spec)?;
         let dm = DynModel::new(&model);
         if hooks.interrupt.is_some_and(|f| f.load(std::sync::atomic::Ordering::Relaxed)) {
             return Err(RunError::Interrupted);
