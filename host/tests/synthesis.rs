@@ -1,7 +1,8 @@
 //! Model synthesis against independent formulations:
 //! (a) the FK of the synthesized D-H table equals the direct product of the module transforms;
 //! (b) the synthesized link dynamics equal the module parts' rigid bodies composed in the world;
-//! (c) the interval synthesis encloses the nominal and every sampled parameter set in the bounds;
+//! (c) the interval synthesis encloses the nominal and every sampled parameter set in the bounds
+//!     (links of one and of several massive parts; part bounds about the COM, record version 3);
 //! plus the two places where the thesis's public MATLAB code goes wrong.
 //!
 //! The "direct" side of every comparison is written here with plain 4×4 matrices built from the
@@ -231,12 +232,17 @@ proptest! {
 
 // ---- (c) interval synthesis -------------------------------------------------------------------
 
+/// Tab. 3.1 bounds around `b` as a version-3 record stores them: mass ±rel, COM ±(rel·|c| + 1 mm),
+/// inertia **about the COM** ±(rel·|I| + 1e-3 kg m²); a zero body (a fictitious part) stays zero.
 fn widen(b: &RigidBody<f64>, rel: f64) -> RigidBodyBounds<f64> {
+    if *b == RigidBody::default() {
+        return RigidBodyBounds::exact(b);
+    }
     let w = |v: f64| Bound { lo: v - rel * v.abs() - 1e-3, hi: v + rel * v.abs() + 1e-3 };
     RigidBodyBounds {
         mass: Bound { lo: b.mass * (1.0 - rel), hi: b.mass * (1.0 + rel) },
         com: b.com.map(w),
-        inertia: b.inertia.map(&w),
+        inertia: b.inertia_about_com().map(&w),
     }
 }
 
@@ -263,64 +269,158 @@ fn with_bounds(mods: &[ModuleInstance]) -> Vec<ModuleInstance> {
     out
 }
 
+/// The assembly with every body zero except the joints' distal parts: each arm-link then has
+/// exactly one massive part.
+fn one_massive_part_per_link(mods: &[ModuleInstance]) -> Vec<ModuleInstance> {
+    let mut out = mods.to_vec();
+    for m in &mut out {
+        for u in m.data.units.iter_mut() {
+            match u {
+                Unit::Joint { unit, .. } => unit.proximal_body = RigidBody::default(),
+                Unit::Link { unit, .. } => unit.body = RigidBody::default(),
+            }
+        }
+    }
+    out
+}
+
+/// A body inside the bounds `b`: mass, COM and inertia about the COM each at `lo + (hi − lo)·t`
+/// for the next `t` (0 and 1 are the vertices), returned with its inertia about the frame origin
+/// (`I_o = I_c + m(|c|²1 − ccᵀ)`), as the nominal module data hold it.
 fn sample_body(b: &RigidBodyBounds<f64>, t: &mut impl FnMut() -> f64) -> RigidBody<f64> {
-    let mut s = |x: &Bound<f64>| x.lo + (x.hi - x.lo) * t();
+    let mut s = |x: &Bound<f64>| match t() {
+        1.0 => x.hi,
+        t => x.lo + (x.hi - x.lo) * t,
+    };
+    let (mass, com) = (s(&b.mass), [s(&b.com[0]), s(&b.com[1]), s(&b.com[2])]);
+    let ic = Inertia {
+        xx: s(&b.inertia.xx),
+        yy: s(&b.inertia.yy),
+        zz: s(&b.inertia.zz),
+        xy: s(&b.inertia.xy),
+        xz: s(&b.inertia.xz),
+        yz: s(&b.inertia.yz),
+    };
+    let c = Vector3::from(com);
+    let io = Matrix3::from_row_slice(&ic.matrix().concat())
+        + (Matrix3::identity() * c.norm_squared() - c * c.transpose()) * mass;
     RigidBody {
-        mass: s(&b.mass),
-        com: [s(&b.com[0]), s(&b.com[1]), s(&b.com[2])],
+        mass,
+        com,
         inertia: Inertia {
-            xx: s(&b.inertia.xx),
-            yy: s(&b.inertia.yy),
-            zz: s(&b.inertia.zz),
-            xy: s(&b.inertia.xy),
-            xz: s(&b.inertia.xz),
-            yz: s(&b.inertia.yz),
+            xx: io[(0, 0)],
+            yy: io[(1, 1)],
+            zz: io[(2, 2)],
+            xy: io[(0, 1)],
+            xz: io[(0, 2)],
+            yz: io[(1, 2)],
         },
     }
+}
+
+/// `v` in `b` up to the f64 rounding of the nominal synthesis that computed it (1e-12, relative
+/// to the magnitudes involved; the interval bounds themselves are outward rounded).
+fn inside(b: &modrob::interval::Interval, v: f64) -> bool {
+    let t = 1e-12 * (1.0 + b.mag());
+    b.lo - t <= v && v <= b.hi + t
+}
+
+/// (c) Soundness of the interval synthesis of §3.4.3: the nominal synthesis of `bounded` and of
+/// 5 parameter sets sampled inside its parts' bounds (`t` gives the sample positions, vertices
+/// included) lie inside the synthesized interval link parameters. Returns the interval bounds.
+fn check_encloses_samples(
+    bounded: &[ModuleInstance],
+    t: &[f64],
+) -> Result<Vec<modrob::model::LinkBounds>, TestCaseError> {
+    let syn = synthesize(bounded).unwrap();
+    let bounds = syn.model.bounds.clone().expect("bounds present");
+    let check = |links: &[modrob::model::LinkDynamics], what: &str| -> Result<(), TestCaseError> {
+        for (k, (l, b)) in links.iter().zip(&bounds).enumerate() {
+            prop_assert!(inside(&b.mass, l.mass), "{what}: link {} mass {} ∉ {:?}", k + 1, l.mass, b.mass);
+            // At zero mass the COM is undefined (the nominal synthesis puts it at 0).
+            if l.mass > 0.0 {
+                for i in 0..3 {
+                    prop_assert!(
+                        inside(&b.com[i], l.com[i]),
+                        "{what}: link {} com[{i}] {} ∉ {:?}",
+                        k + 1,
+                        l.com[i],
+                        b.com[i]
+                    );
+                    for j in 0..3 {
+                        let (v, bij) = (l.inertia[(i, j)], &b.inertia[i][j]);
+                        prop_assert!(inside(bij, v), "{what}: link {} I[{i}][{j}] {} ∉ {:?}", k + 1, v, bij);
+                    }
+                }
+            }
+        }
+        Ok(())
+    };
+    check(&syn.model.links, "nominal")?;
+    let mut it = t.iter().cycle().copied();
+    let mut t = move || it.next().unwrap();
+    for n in 0..5 {
+        let mut sampled = bounded.to_vec();
+        for m in &mut sampled {
+            for u in m.data.units.iter_mut() {
+                match u {
+                    Unit::Joint { unit, bounds: Some(b), .. } => {
+                        unit.proximal_body = sample_body(&b.proximal_body, &mut t);
+                        unit.distal_body = sample_body(&b.distal_body, &mut t);
+                    }
+                    Unit::Link { unit, bounds: Some(b) } => unit.body = sample_body(b, &mut t),
+                    _ => {}
+                }
+            }
+        }
+        check(&synthesize(&sampled).unwrap().model.links, &format!("sample {n}"))?;
+    }
+    Ok(bounds)
+}
+
+/// Sample positions in [0, 1]: vertices (0, 1) a third of the time each.
+fn positions() -> impl Strategy<Value = Vec<f64>> {
+    proptest::collection::vec(prop_oneof![Just(0.0), Just(1.0), 0.0..1.0f64], 400)
 }
 
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(300))]
 
-    /// (c) The interval synthesis of §3.4.3 encloses the nominal link parameters and those of every
-    /// parameter set sampled inside the module bounds (nominal synthesis run on the sample).
+    /// (c) Links of several massive parts at random geometry: the interval synthesis encloses
+    /// the nominal link parameters and those of every parameter set sampled inside the part bounds.
     #[test]
-    fn interval_synthesis_encloses_nominal_and_sampled_parameters(mods in assembly(), samples in proptest::collection::vec(0.0..=1.0f64, 400)) {
-        let bounded = with_bounds(&mods);
-        let syn = synthesize(&bounded).unwrap();
-        let bounds = syn.model.bounds.clone().expect("bounds present");
-        let check = |links: &[modrob::model::LinkDynamics]| -> Result<(), TestCaseError> {
-            for (k, (l, b)) in links.iter().zip(&bounds).enumerate() {
-                prop_assert!(b.mass.contains(l.mass), "link {} mass {} ∉ {:?}", k + 1, l.mass, b.mass);
-                if l.mass > 0.0 && b.mass.lo > 0.0 {
-                    for i in 0..3 {
-                        prop_assert!(b.com[i].contains(l.com[i]), "link {} com[{i}] {} ∉ {:?}", k + 1, l.com[i], b.com[i]);
-                        for j in 0..3 {
-                            prop_assert!(b.inertia[i][j].contains(l.inertia[(i, j)]), "link {} I[{i}][{j}]", k + 1);
-                        }
-                    }
+    fn interval_synthesis_encloses_nominal_and_sampled_parameters(mods in assembly(), t in positions()) {
+        check_encloses_samples(&with_bounds(&mods), &t)?;
+    }
+
+    /// (c) Links with one massive part at random geometry: sound as above, and tight — the link's
+    /// mass bound is the part's, its COM and inertia bounds are the part's moved by a rotation
+    /// (each entry at most as wide as the rotated widths allow, no Steiner term).
+    #[test]
+    fn interval_synthesis_of_one_massive_part_links_is_the_moved_part_bounds(mods in assembly(), t in positions()) {
+        let bounded = with_bounds(&one_massive_part_per_link(&mods));
+        let bounds = check_encloses_samples(&bounded, &t)?;
+        let distal: Vec<RigidBodyBounds<f64>> = bounded
+            .iter()
+            .flat_map(|m| m.data.units.iter())
+            .filter_map(|u| match u {
+                Unit::Joint { bounds: Some(b), .. } => Some(b.distal_body),
+                _ => None,
+            })
+            .collect();
+        for (k, (b, p)) in bounds.iter().zip(&distal).enumerate() {
+            prop_assert_eq!((b.mass.lo, b.mass.hi), (p.mass.lo, p.mass.hi), "link {}", k + 1);
+            let w = |x: &Bound<f64>| x.hi - x.lo;
+            let com_width: f64 = p.com.iter().map(w).sum();
+            let i = &p.inertia;
+            let inertia_width = w(&i.xx) + w(&i.yy) + w(&i.zz) + 2.0 * (w(&i.xy) + w(&i.xz) + w(&i.yz));
+            for r in 0..3 {
+                prop_assert!(b.com[r].width() <= com_width * (1.0 + 1e-12) + 1e-15, "link {} c[{r}] {:?}", k + 1, b.com[r]);
+                for c in 0..3 {
+                    let got = b.inertia[r][c].width();
+                    prop_assert!(got <= inertia_width * (1.0 + 1e-12) + 1e-15, "link {} I[{r}][{c}] width {} > {}", k + 1, got, inertia_width);
                 }
             }
-            Ok(())
-        };
-        check(&syn.model.links)?;
-        let mut it = samples.iter().cycle().copied();
-        let mut t = move || it.next().unwrap();
-        for _ in 0..5 {
-            let mut sampled = bounded.clone();
-            for m in &mut sampled {
-                for u in m.data.units.iter_mut() {
-                    match u {
-                        Unit::Joint { unit, bounds: Some(b), .. } => {
-                            unit.proximal_body = sample_body(&b.proximal_body, &mut t);
-                            unit.distal_body = sample_body(&b.distal_body, &mut t);
-                        }
-                        Unit::Link { unit, bounds: Some(b) } => unit.body = sample_body(b, &mut t),
-                        _ => {}
-                    }
-                }
-            }
-            check(&synthesize(&sampled).unwrap().model.links)?;
         }
     }
 }

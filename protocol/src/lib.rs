@@ -1,8 +1,10 @@
 //! # modrob-protocol
 //!
 //! What travels between a modrob module and the coordinator, and what a module keeps in flash:
-//! the module data of Giusti (2018) Tab. 2.1, 2.2 and 3.1 ([`module_data`]), their record encoding
-//! with version and CRC ([`record`]), their validation ([`validate`]), and the CAN protocol —
+//! the module data of Giusti (2018) Tab. 2.1, 2.2 and 3.1 ([`module_data`]; the Steiner shift of
+//! Tab. 3.1 inertia bounds between frame origin and centre of mass with directed rounding in
+//! `steiner.rs`), their record encoding with version and CRC ([`record`]), their validation
+//! ([`validate`]), and the CAN protocol —
 //! identifiers, NMT, discovery, record transfer, cyclic frames, drive states and the bus-timing
 //! model ([`can`]).
 //!
@@ -17,6 +19,7 @@ extern crate std;
 pub mod can;
 pub mod module_data;
 pub mod record;
+mod steiner;
 #[cfg(feature = "proptest")]
 pub mod strategies;
 pub mod validate;

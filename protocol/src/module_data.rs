@@ -16,6 +16,9 @@
 //!   (not about the centre of mass) and expressed in its axes.
 //! * Inertia tensors are stored as tensor entries: the off-diagonal entries are the *negated*
 //!   products of inertia, `xy = −I_xy`, `xz = −I_xz`, `yz = −I_yz` (§3.2).
+//! * The Tab. 3.1 bounds of a rigid part ([`RigidBodyBounds`]) are in the same frame as its
+//!   [`RigidBody`], but their inertia bounds are taken **about the centre of mass** (axes of that
+//!   frame), not about the origin (record version 3 on, see [`crate::record`]).
 //! * The scalar type `S` is `f32` in flash and on the wire ([`ModuleRecord`]) and `f64` on the host.
 
 use serde::{Deserialize, Serialize};
@@ -184,12 +187,29 @@ pub struct Bound<S> {
     pub hi: S,
 }
 
-/// Bounds of the mass properties of a rigid part (Tab. 3.1), in the same frame and about the same
-/// origin as the nominal [`RigidBody`].
+/// Bounds of the mass properties of a rigid part (thesis Tab. 3.1, §3.4.3), in the same frame as
+/// the nominal [`RigidBody`]: mass (kg) and centre of mass (m, a position in that frame) as there,
+/// and the inertia tensor (kg·m², tensor entries) **about the part's centre of mass**, axes of the
+/// part frame — unlike the nominal body, whose inertia is about the frame origin.
+///
+/// Why about the COM: Tab. 3.1 writes `[I^in]` about the frame origin, but the bounds that are
+/// known (a payload's inertia, a CAD tolerance, Tab. 3.4's `I_xx ∈ [1.9, 3.8]·10⁻³ kg·m²`) are
+/// about the COM, and the arm-link parameters the controller needs (`[I_i]` of §3.4.3) are about
+/// the link's COM again. Storing about-origin bounds means enclosing `I_c + m(|c|²·1 − ccᵀ)` over
+/// independent `[m]`, `[c]` and, in the synthesis, subtracting that Steiner term again: the
+/// dependency problem of interval arithmetic makes the result far too wide (for the LWA 4P's
+/// link 6, `I_xx ∈ [−0.0034, 0.0144]` instead of Tab. 3.4's `[0.0019, 0.0038]`). About the COM, a
+/// part's bounds move into a link frame by a rotation alone.
+///
+/// Record versions 1 and 2 stored about-origin inertia bounds; [`crate::record::decode`] converts
+/// them ([`RigidBodyBounds::about_com_from_origin`]).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct RigidBodyBounds<S> {
+    /// Mass, kg.
     pub mass: Bound<S>,
+    /// Centre of mass in the part frame, m.
     pub com: [Bound<S>; 3],
+    /// Inertia tensor about the centre of mass, axes of the part frame, kg·m² (tensor entries).
     pub inertia: Inertia<Bound<S>>,
 }
 
@@ -377,11 +397,6 @@ impl<S: Copy> RigidBodyBounds<S> {
             },
         }
     }
-    /// Zero-width bounds around a nominal body.
-    pub fn exact(body: &RigidBody<S>) -> Self {
-        let b = |v: S| Bound { lo: v, hi: v };
-        RigidBodyBounds { mass: b(body.mass), com: body.com.map(b), inertia: body.inertia.map(&b) }
-    }
 }
 
 impl<S: Copy> DriveBounds<S> {
@@ -424,8 +439,12 @@ impl<S: Copy> JointUnit<S> {
             drive: self.drive.map(f),
         }
     }
-    /// Bounds of this unit: the given ones, or zero-width ones around the nominal values.
-    pub fn bounds_or_exact(&self, bounds: &Option<JointBounds<S>>) -> JointBounds<S> {
+}
+
+impl JointUnit<f64> {
+    /// Bounds of this unit: the given ones, or the bounds of exactly the nominal values
+    /// ([`RigidBodyBounds::exact`], [`DriveBounds::exact`]).
+    pub fn bounds_or_exact(&self, bounds: &Option<JointBounds<f64>>) -> JointBounds<f64> {
         bounds.unwrap_or(JointBounds {
             proximal_body: RigidBodyBounds::exact(&self.proximal_body),
             distal_body: RigidBodyBounds::exact(&self.distal_body),

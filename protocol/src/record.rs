@@ -4,7 +4,7 @@
 //!
 //! | offset | size | content                                             |
 //! |--------|------|-----------------------------------------------------|
-//! | 0      | 1    | record format version, [`RECORD_VERSION`] (or 1)    |
+//! | 0      | 1    | record format version, [`RECORD_VERSION`] (or 1, 2) |
 //! | 1      | 2    | payload length L                                    |
 //! | 3      | L    | postcard encoding of the [`ModuleRecord`] (f32)      |
 //! | 3 + L  | 4    | CRC-32 (ISO-HDLC, as zlib) over bytes `0 .. 3 + L`   |
@@ -15,21 +15,38 @@
 //!
 //! # Versions
 //!
-//! * **2** (written by this crate): every joint unit ends with its [`StopReaction`]
+//! * **3** (written by this crate): the byte layout of version 2; the inertia bounds of every
+//!   [`RigidBodyBounds`] (Tab. 3.1, thesis §3.4.3) are about the **part's centre of mass**, axes of
+//!   the part frame. Mass and centre-of-mass bounds, and the nominal [`RigidBody`](crate::RigidBody)
+//!   (inertia about the frame origin), mean what they meant in version 2. See [`RigidBodyBounds`]
+//!   for why.
+//! * **2** (still decoded, never written): every joint unit ends with its [`StopReaction`]
 //!   (`Unit::Joint::stop`): decelerate window (u16 ms, varint), damping (f32), then the hold —
 //!   variant 0 `Brake`, or variant 1 `Servo` with kp, kd (f32) and time limit (u16 ms, varint).
-//! * **1** (still decoded, never written): the same without the stop reaction. A version-1 joint
+//!   Inertia bounds are about the **frame origin**. Decoding converts them to the version-3 meaning
+//!   with [`RigidBodyBounds::about_com_from_origin`]: `[I_c] = [I_o] − [m]([|c|²]·1 − [c][c]ᵀ)`
+//!   entry by entry over the record's mass and COM bounds, computed in `f64` with directed
+//!   rounding and rounded outward to `f32`, so the decoded bounds contain the about-COM inertia of
+//!   every body the old bounds allowed (they are wider than the bounds a version-3 writer would
+//!   store for the same part: re-write the record in service mode to tighten them). Bounds that are
+//!   not intervals (non-finite, `lo > hi`) are kept as they are, for [`crate::validate`] to report.
+//! * **1** (still decoded, never written): version 2 without the stop reaction. A version-1 joint
 //!   unit decodes as a **braked joint with no deceleration** ([`StopReaction::default`]): on
 //!   any stop the module engages that joint's brake at once — what version-1 firmware did with the
 //!   brake-on reaction, and the safe choice when nothing is known about the joint. Re-write such a
-//!   record in service mode to give a brake-less joint its servo hold.
+//!   record in service mode to give a brake-less joint its servo hold. Its inertia bounds are
+//!   converted as those of version 2.
+//!
+//! A decoded record re-encodes as version 3; decoding that gives the same record.
 
-use crate::module_data::{ModuleRecord, StopReaction};
+use crate::module_data::{ModuleRecord, RigidBodyBounds, StopReaction, Unit};
 use crc::{Crc, CRC_32_ISO_HDLC};
 
 /// Record format version written by this crate (versions [`OLDEST_RECORD_VERSION`] ..= this one
 /// are decoded).
-pub const RECORD_VERSION: u8 = 2;
+pub const RECORD_VERSION: u8 = 3;
+/// The first version whose inertia bounds are about the centre of mass (see "Versions" above).
+pub const COM_BOUNDS_VERSION: u8 = 3;
 /// Oldest record format version [`decode`] still reads (see "Versions" above).
 pub const OLDEST_RECORD_VERSION: u8 = 1;
 /// Header bytes before the payload (version + length).
@@ -110,8 +127,9 @@ pub fn encode(record: &ModuleRecord, buf: &mut [u8]) -> Result<usize, EncodeErro
     Ok(end + CRC_LEN)
 }
 
-/// Decodes a record previously written by [`encode`], or a version-1 record (its joints decode as
-/// braked joints, see "Versions"). Total: any byte string gives `Ok` or `Err`.
+/// Decodes a record previously written by [`encode`], or a version-1 or version-2 record (their
+/// inertia bounds converted to about the centre of mass, a version-1 record's joints as braked
+/// joints, see "Versions"). Total: any byte string gives `Ok` or `Err`.
 ///
 /// The record is only *decoded*; call [`crate::validate`] to check its physical consistency.
 pub fn decode(bytes: &[u8]) -> Result<ModuleRecord, DecodeError> {
@@ -134,7 +152,7 @@ pub fn decode(bytes: &[u8]) -> Result<ModuleRecord, DecodeError> {
         return Err(DecodeError::Crc { stored, computed });
     }
     let payload = &bytes[HEADER_LEN..end];
-    let (record, rest) = if version == 1 {
+    let (mut record, rest) = if version == 1 {
         let (old, rest) = postcard::take_from_bytes::<v1::Record>(payload).map_err(|_| DecodeError::Payload)?;
         (old.upgrade(), rest)
     } else {
@@ -143,7 +161,26 @@ pub fn decode(bytes: &[u8]) -> Result<ModuleRecord, DecodeError> {
     if !rest.is_empty() {
         return Err(DecodeError::TrailingBytes { unused: rest.len() });
     }
+    if version < COM_BOUNDS_VERSION {
+        inertia_bounds_about_com(&mut record);
+    }
     Ok(record)
+}
+
+/// Versions 1 and 2 → 3: every rigid-body bound's inertia from about the frame origin to about the
+/// centre of mass (enclosing, see "Versions").
+fn inertia_bounds_about_com(record: &mut ModuleRecord) {
+    let convert = |b: &mut RigidBodyBounds<f32>| *b = b.about_com_from_origin();
+    for u in record.units.iter_mut() {
+        match u {
+            Unit::Joint { bounds: Some(b), .. } => {
+                convert(&mut b.proximal_body);
+                convert(&mut b.distal_body);
+            }
+            Unit::Link { bounds: Some(b), .. } => convert(b),
+            _ => {}
+        }
+    }
 }
 
 /// The version-1 payload layout: [`ModuleRecord`] without [`StopReaction`] (decoding only).
@@ -175,7 +212,8 @@ mod v1 {
     }
 
     impl Record {
-        /// The version-2 record: every joint unit braked, no deceleration.
+        /// The version-2 record: every joint unit braked, no deceleration (bounds still about the
+        /// frame origin).
         pub(super) fn upgrade(self) -> ModuleRecord {
             let mut units = heapless::Vec::new();
             for u in self.units {
@@ -470,26 +508,103 @@ mod version_tests {
         assert!(stop.has_brake());
         assert!(matches!(&r.units[1], Unit::Link { unit, .. } if unit.kinematics.a == 0.3));
         assert!(crate::validate::is_valid(&r));
-        // Re-encoding writes version 2, which decodes to the same record.
+        // Re-encoding writes version 3, which decodes to the same record.
         let mut buf = [0u8; MAX_RECORD_LEN];
         let n = encode(&r, &mut buf).unwrap();
         assert_eq!(buf[0], RECORD_VERSION);
-        assert_eq!(RECORD_VERSION, 2);
+        assert_eq!(RECORD_VERSION, 3);
         assert_eq!(n, bytes.len() + sizes::stop_brake());
         assert_eq!(decode(&buf[..n]).unwrap(), r);
-        // A version-1 payload sealed as version 2 is not a version-2 record (no silent misread).
-        let mut as_v2 = bytes.clone();
-        as_v2[0] = 2;
-        let end = as_v2.len() - CRC_LEN;
-        let crc = RECORD_CRC.checksum(&as_v2[..end]);
-        as_v2[end..].copy_from_slice(&crc.to_le_bytes());
-        assert!(decode(&as_v2).is_err());
-        // Versions 0 and 3 are unknown.
-        for v in [0u8, 3] {
+        // A version-1 payload sealed as version 2 or 3 is not such a record (no silent misread).
+        for v in [2, 3] {
+            assert!(decode(&resealed(&bytes, v)).is_err(), "version {v}");
+        }
+        // Versions 0 and 4 are unknown.
+        for v in [0u8, 4] {
             let mut b = bytes.clone();
             b[0] = v;
             assert_eq!(decode(&b), Err(DecodeError::UnknownVersion { version: v }));
         }
+    }
+
+    /// `bytes` with version byte `version` and the CRC recomputed.
+    fn resealed(bytes: &[u8], version: u8) -> std::vec::Vec<u8> {
+        let mut b = bytes.to_vec();
+        b[0] = version;
+        let end = b.len() - CRC_LEN;
+        let crc = RECORD_CRC.checksum(&b[..end]);
+        b[end..].copy_from_slice(&crc.to_le_bytes());
+        b
+    }
+
+    fn hex(s: &str) -> std::vec::Vec<u8> {
+        (0..s.len()).step_by(2).map(|i| u8::from_str_radix(&s[i..i + 2], 16).unwrap()).collect()
+    }
+
+    /// Bytes written by version-2 code (inertia bounds about the frame origin): a joint unit whose
+    /// distal part (1.5 kg, c = (0, −0.015, 0.12) m) has bounds m ∈ [1.2, 2] kg,
+    /// c ∈ [−0.01, 0.01] × [−0.02, −0.01] × [0.1, 0.14] m and about-origin inertia bounds around
+    /// its I_o; a link unit (0.7 kg, c = (0.15, 0, 0.02) m) with m ∈ [0.7, 1.7] kg,
+    /// c ∈ [0.1, 0.2] × [0, 0] × [0, 0.05] m, I_o,xy = I_o,yz = [0, 0].
+    const V2_RECORD: &str = "02090209f1f727050976322d626f756e64730200000000000000000000000000000ad7a33d00000000000000003333b33e00000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000c03f000000008fc275bc8fc2f53de27ad43cabcfd53c0f4faf3a00000000000000807bf2303b00002043cdcc4c3dacc52737000000400000803f000040c000004040000000400000204200000041000100000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000009a99993f000000400ad723bc0ad7233c0ad7a3bc0ad723bccdcccc3d295c0f3e5d8f823c3433133d26e4833c98dd133d9eab2dbaf6b95a3b6f1283ba6f12833a6f1203bb6f12033bc664aabaac8bdb3b0000803f000040400000003f0000c03facc52737acc52737000000000000019a99993e00000000000000000000000000000000000000003333333f9a99193e000000000ad7a33c82a8fb3941bcae3c0d71ac3c0000000027a009bb00000000013333333f9a99d93fcdcccc3dcdcc4c3e000000000000000000000000cdcc4c3d60be3c39ea784c3a9c0c0ebc683f523d04a312bcce19513d0000000000000000143f46bc006f013c000000000000000000f2d33be8";
+
+    #[test]
+    fn version_2_record_decodes_with_enclosing_about_com_inertia_bounds() {
+        let bytes = hex(V2_RECORD);
+        assert_eq!(bytes[0], 2);
+        let r = decode(&bytes).unwrap();
+        assert_eq!((r.identity.serial, r.identity.name.as_str()), (654321, "v2-bounds"));
+        // The same payload read as version 3: the bounds as the version-2 writer stored them.
+        let raw = decode(&resealed(&bytes, 3)).unwrap();
+        let (Unit::Joint { bounds: Some(jb), .. }, Unit::Joint { bounds: Some(jb_raw), .. }) =
+            (&r.units[0], &raw.units[0])
+        else {
+            panic!("unit 0 is a joint with bounds")
+        };
+        let (Unit::Link { bounds: Some(lb), unit }, Unit::Link { bounds: Some(lb_raw), .. }) =
+            (&r.units[1], &raw.units[1])
+        else {
+            panic!("unit 1 is a link with bounds")
+        };
+        // Mass, COM and drive bounds are unchanged; a zero part stays zero.
+        assert_eq!((lb.mass, lb.com), (lb_raw.mass, lb_raw.com));
+        assert_eq!(
+            (jb.distal_body.mass, jb.distal_body.com, jb.drive),
+            (jb_raw.distal_body.mass, jb_raw.distal_body.com, jb_raw.drive)
+        );
+        assert_eq!(jb.proximal_body, RigidBodyBounds::default());
+        // Link: c_y = 0, so the xy and yz entries have no Steiner term and are kept exactly; xx
+        // loses m c_z² ∈ [0, 1.7 · 0.05²] (upper end exact, lower end rounded down to f32).
+        assert_eq!((lb.inertia.xy, lb.inertia.yz), (lb_raw.inertia.xy, lb_raw.inertia.yz));
+        assert_eq!(lb.inertia.xx.hi, lb_raw.inertia.xx.hi);
+        let want = lb_raw.inertia.xx.lo as f64 - 1.7f32 as f64 * (0.05f32 as f64).powi(2);
+        assert!(
+            (lb.inertia.xx.lo as f64) <= want
+                && want - (lb.inertia.xx.lo as f64) <= 2.0 * f32::EPSILON as f64 * want.abs()
+        );
+        // The nominal bodies, moved to their COM, lie in the converted bounds; the record validates.
+        let ic = unit.body.map(&|v| v as f64).inertia_about_com();
+        let inside = |b: crate::Bound<f32>, v: f64| (b.lo as f64) <= v && v <= (b.hi as f64);
+        assert!(inside(lb.inertia.xx, ic.xx) && inside(lb.inertia.yy, ic.yy) && inside(lb.inertia.xz, ic.xz));
+        assert!(crate::validate::is_valid(&r));
+        // Re-encoded as version 3 (same length): decodes to the same record.
+        let mut buf = [0u8; MAX_RECORD_LEN];
+        let n = encode(&r, &mut buf).unwrap();
+        assert_eq!((buf[0], n), (3, bytes.len()));
+        assert_eq!(decode(&buf[..n]).unwrap(), r);
+    }
+
+    /// A link-unit record with about-origin bounds `b`, as a version-2 writer would seal it.
+    fn v2_link_record(b: RigidBodyBounds<f32>) -> std::vec::Vec<u8> {
+        let mut r = ModuleRecord {
+            identity: Identity::default(),
+            units: heapless::Vec::new(),
+            alt_outputs: heapless::Vec::new(),
+        };
+        let _ = r.units.push(Unit::Link { unit: LinkUnit::default(), bounds: Some(b) });
+        let mut buf = [0u8; MAX_RECORD_LEN];
+        let n = encode(&r, &mut buf).unwrap();
+        resealed(&buf[..n], 2)
     }
 
     #[test]
@@ -518,6 +633,58 @@ mod version_tests {
             let crc = RECORD_CRC.checksum(&buf[..n - CRC_LEN]);
             buf[n - CRC_LEN..n].copy_from_slice(&crc.to_le_bytes());
             let _ = decode(&buf);
+        }
+
+        #[test]
+        fn mutated_version_2_records_decode_or_fail_without_panic(
+            pos in 0usize..600, val in proptest::num::u8::ANY
+        ) {
+            let mut buf = hex(V2_RECORD);
+            let n = buf.len();
+            buf[HEADER_LEN + pos % (n - HEADER_LEN - CRC_LEN)] = val;
+            let _ = decode(&resealed(&buf, 2));
+        }
+
+        /// (d) A version-2 record's about-origin bounds decode to about-COM bounds that contain
+        /// `I_o − m(|c|²·1 − ccᵀ)` of every body inside the old bounds (vertices included), up to
+        /// the rounding of that f64 sample computation itself.
+        #[test]
+        fn version_2_about_origin_bounds_decode_to_com_bounds_containing_every_sampled_body(
+            m in (0.0..10.0f32, 0.0..5.0f32),
+            c in proptest::array::uniform3((-0.5..0.5f32, 0.0..0.3f32)),
+            io in proptest::array::uniform6((-0.5..0.5f32, 0.0..0.2f32)),
+            t in proptest::collection::vec(proptest::prop_oneof![proptest::strategy::Just(0.0), proptest::strategy::Just(1.0), 0.0..1.0f64], 10),
+        ) {
+            let b = |(lo, w): (f32, f32)| Bound { lo, hi: lo + w };
+            let old = RigidBodyBounds {
+                mass: b(m),
+                com: c.map(b),
+                inertia: Inertia { xx: b(io[0]), yy: b(io[1]), zz: b(io[2]), xy: b(io[3]), xz: b(io[4]), yz: b(io[5]) },
+            };
+            let r = decode(&v2_link_record(old)).unwrap();
+            let Unit::Link { bounds: Some(new), .. } = r.units[0] else { panic!("a link unit with bounds") };
+            proptest::prop_assert_eq!((new.mass, new.com), (old.mass, old.com));
+            let at = |b: Bound<f32>, t: f64| if t == 1.0 { b.hi as f64 } else { b.lo as f64 + (b.hi as f64 - b.lo as f64) * t };
+            let o = &old.inertia;
+            let body = RigidBody {
+                mass: at(old.mass, t[0]),
+                com: [at(old.com[0], t[1]), at(old.com[1], t[2]), at(old.com[2], t[3])],
+                inertia: Inertia {
+                    xx: at(o.xx, t[4]),
+                    yy: at(o.yy, t[5]),
+                    zz: at(o.zz, t[6]),
+                    xy: at(o.xy, t[7]),
+                    xz: at(o.xz, t[8]),
+                    yz: at(o.yz, t[9]),
+                },
+            };
+            let ic = body.inertia_about_com();
+            let c2: f64 = body.com.iter().map(|v| v * v).sum();
+            let slack = 8.0 * f64::EPSILON * (1.0 + body.mass * c2);
+            let n = &new.inertia;
+            for (bnd, v) in [(n.xx, ic.xx), (n.yy, ic.yy), (n.zz, ic.zz), (n.xy, ic.xy), (n.xz, ic.xz), (n.yz, ic.yz)] {
+                proptest::prop_assert!(bnd.lo as f64 - slack <= v && v <= bnd.hi as f64 + slack, "{} ∉ {:?}", v, bnd);
+            }
         }
     }
 }

@@ -22,7 +22,10 @@
 //!   joint is never let go at once).
 //! * **Bounds** (Tab. 3.1): both ends finite, `lo ≤ hi`, the nominal value inside `[lo, hi]`
 //!   (with the tolerance below), and `lo ≥ 0` for quantities that cannot be negative (mass:
-//!   [`ProblemKind::NegativeMass`]; β_v, β_c, I_m: [`ProblemKind::Negative`]).
+//!   [`ProblemKind::NegativeMass`]; β_v, β_c, I_m: [`ProblemKind::Negative`]). Inertia bounds are
+//!   about the centre of mass ([`RigidBodyBounds`], record version 3), so the nominal value they
+//!   must contain is the nominal tensor moved to its centre of mass, `I_c` above; that check is
+//!   skipped when the nominal body is already reported (non-finite, negative mass).
 //!
 //! Per module: at least one unit; extra output connectors ([`ModuleData::alt_outputs`]) only
 //! after a link unit, and their kinematics finite. [`validate_connector`] checks a connector
@@ -38,7 +41,8 @@
 //! `|I_xx| + |I_yy| + |I_zz| + 2·|m|·|c|²` (the trace of the stored tensor plus that of the
 //! Steiner term, which bounds the rounding error of `I_c`); for the nominal-in-bounds check it is
 //! the largest magnitude of nominal, `lo` and `hi` (plus, for inertia entries, the tensor's
-//! scale). Signs (`mass ≥ 0`, `> 0`, `≥ 0`) and `lo ≤ hi` are exact: rounding to the nearest
+//! scale, which bounds the rounding error of the nominal `I_c` they are compared with). Signs
+//! (`mass ≥ 0`, `> 0`, `≥ 0`) and `lo ≤ hi` are exact: rounding to the nearest
 //! `f32` is monotone and cannot break them.
 //!
 //! # Field paths
@@ -382,8 +386,10 @@ impl<F: FnMut(Problem)> Checker<'_, F> {
         }
     }
 
-    /// Checks a rigid body; returns the scale of its inertia tensor for the bounds tolerance.
-    fn body(&mut self, names: &BodyFields, b: &RigidBody<f64>) -> f64 {
+    /// Checks a rigid body; returns the scale of its inertia tensor for the bounds tolerance and,
+    /// unless an input is already reported, its inertia about the centre of mass (the nominal
+    /// value of the inertia bounds).
+    fn body(&mut self, names: &BodyFields, b: &RigidBody<f64>) -> (f64, Option<[[f64; 3]; 3]>) {
         let m = b.mass;
         let mut ok = self.finite(names.mass, m);
         if ok && m < 0.0 {
@@ -398,25 +404,18 @@ impl<F: FnMut(Problem)> Checker<'_, F> {
             ok &= self.finite(name, v);
         }
         if !ok {
-            return 0.0;
+            return (0.0, None);
         }
         let c = b.com;
         let c2 = c[0] * c[0] + c[1] * c[1] + c[2] * c[2];
         let scale = i.xx.abs() + i.yy.abs() + i.zz.abs() + 2.0 * m.abs() * c2;
         // Parallel-axis theorem: I_c = I_o − m (|c|² 1 − c cᵀ).
-        let io = i.matrix();
-        let mut ic = [[0.0; 3]; 3];
-        for r in 0..3 {
-            for k in 0..3 {
-                let delta = if r == k { c2 } else { 0.0 };
-                ic[r][k] = io[r][k] - m * (delta - c[r] * c[k]);
-            }
-        }
+        let ic = b.inertia_about_com().matrix();
         let Some(l) = symmetric_eigenvalues(&ic) else {
             // Finite inputs whose shifted tensor overflows: not representable.
             let v = ic.iter().flatten().copied().find(|v| !v.is_finite()).unwrap_or(f64::INFINITY);
             self.report(names.tensor, v, ProblemKind::NonFinite);
-            return scale;
+            return (scale, None);
         };
         let t = tol(scale);
         if l[2] < -t {
@@ -429,7 +428,7 @@ impl<F: FnMut(Problem)> Checker<'_, F> {
                 self.report(names.tensor, deficit, ProblemKind::TriangleInequality);
             }
         }
-        scale
+        (scale, Some(ic))
     }
 
     /// Checks one Tab. 3.1 bound against its nominal value. `non_negative`: the kind to report if
@@ -465,14 +464,31 @@ impl<F: FnMut(Problem)> Checker<'_, F> {
         }
     }
 
-    fn body_bounds(&mut self, names: &BodyFields, b: &RigidBodyBounds<f64>, nominal: &RigidBody<f64>, scale: f64) {
+    /// Checks the bounds of a body. `scale` and `ic` are what [`Self::body`] returned for the
+    /// nominal body: the inertia bounds (about the COM) are checked against `ic`, and only their
+    /// own ends (finite, `lo ≤ hi`) when `ic` is `None`.
+    fn body_bounds(
+        &mut self,
+        names: &BodyFields,
+        b: &RigidBodyBounds<f64>,
+        nominal: &RigidBody<f64>,
+        (scale, ic): (f64, Option<[[f64; 3]; 3]>),
+    ) {
         self.bound(names.mass, b.mass, nominal.mass, 0.0, Some(ProblemKind::NegativeMass));
         let com_scale = nominal.com.iter().fold(0.0f64, |s, c| if c.is_finite() { s.max(c.abs()) } else { s });
         for (bc, c) in b.com.iter().zip(nominal.com) {
             self.bound(names.com, *bc, c, com_scale, None);
         }
-        let (bi, ni) = (&b.inertia, &nominal.inertia);
-        let pairs = [(bi.xx, ni.xx), (bi.yy, ni.yy), (bi.zz, ni.zz), (bi.xy, ni.xy), (bi.xz, ni.xz), (bi.yz, ni.yz)];
+        let bi = &b.inertia;
+        let n = ic.unwrap_or([[f64::NAN; 3]; 3]);
+        let pairs = [
+            (bi.xx, n[0][0]),
+            (bi.yy, n[1][1]),
+            (bi.zz, n[2][2]),
+            (bi.xy, n[0][1]),
+            (bi.xz, n[0][2]),
+            (bi.yz, n[1][2]),
+        ];
         for (name, (bb, n)) in names.inertia.iter().zip(pairs) {
             self.bound(name, bb, n, scale, None);
         }
@@ -549,8 +565,8 @@ impl<F: FnMut(Problem)> Checker<'_, F> {
         let proximal = unit.proximal_body.map(f);
         let distal = unit.distal_body.map(f);
         let drive = unit.drive.map(f);
-        let proximal_scale = self.body(&PROXIMAL_BODY, &proximal);
-        let distal_scale = self.body(&DISTAL_BODY, &distal);
+        let proximal_com = self.body(&PROXIMAL_BODY, &proximal);
+        let distal_com = self.body(&DISTAL_BODY, &distal);
         self.drive(&drive);
         self.limits(&limits.map(f));
         if let Some(e) = elastic {
@@ -558,8 +574,8 @@ impl<F: FnMut(Problem)> Checker<'_, F> {
         }
         if let Some(b) = bounds {
             let b = b.map(f);
-            self.body_bounds(&BOUNDS_PROXIMAL_BODY, &b.proximal_body, &proximal, proximal_scale);
-            self.body_bounds(&BOUNDS_DISTAL_BODY, &b.distal_body, &distal, distal_scale);
+            self.body_bounds(&BOUNDS_PROXIMAL_BODY, &b.proximal_body, &proximal, proximal_com);
+            self.body_bounds(&BOUNDS_DISTAL_BODY, &b.distal_body, &distal, distal_com);
             self.drive_bounds(&b.drive, &drive);
         }
         self.stop(&stop.map(f));
@@ -569,9 +585,9 @@ impl<F: FnMut(Problem)> Checker<'_, F> {
         let f = &|v: S| -> f64 { v.into() };
         self.link_kinematics(&LINK_KINEMATICS, &unit.kinematics);
         let body = unit.body.map(f);
-        let scale = self.body(&LINK_BODY, &body);
+        let com = self.body(&LINK_BODY, &body);
         if let Some(b) = bounds {
-            self.body_bounds(&BOUNDS_LINK_BODY, &b.map(f), &body, scale);
+            self.body_bounds(&BOUNDS_LINK_BODY, &b.map(f), &body, com);
         }
     }
 }
@@ -760,11 +776,12 @@ mod tests {
         Bound { lo: v - f * v.abs(), hi: v + f * (v.abs() + 1e-3) }
     }
 
+    /// Bounds `around` the body's mass, COM and inertia about the COM (record version 3).
     fn body_bounds(b: &RigidBody<f64>, f: f64) -> RigidBodyBounds<f64> {
         RigidBodyBounds {
             mass: around(b.mass, f),
             com: b.com.map(|c| around(c, f)),
-            inertia: b.inertia.map(&|v| around(v, f)),
+            inertia: b.inertia_about_com().map(&|v| around(v, f)),
         }
     }
 
@@ -1282,7 +1299,8 @@ mod tests {
     #[test]
     fn nominal_outside_bound_is_reported_but_rounding_at_the_edge_is_not() {
         let mut m = realistic();
-        let xx = joint_mut(&mut m).0.distal_body.inertia.xx;
+        // The inertia bounds are about the COM: the nominal they are checked against is I_c.
+        let xx = joint_mut(&mut m).0.distal_body.inertia_about_com().xx;
         joint_mut(&mut m).3.distal_body.inertia.xx = Bound { lo: 1.2 * xx, hi: 1.5 * xx };
         let p = only(problems(&m, Some(0)));
         assert_problem(

@@ -25,14 +25,30 @@
 //! # Dynamics
 //! Bodies are accumulated as (mass m, first moment h = m·c, inertia about the current frame
 //! origin I_o), which makes the plain sums of eqs. 2.17/2.21 valid and lets the change of frame of
-//! eqs. 2.19–2.20 and 2.22–2.24 be written without dividing by a (possibly zero, or interval) mass:
+//! eqs. 2.19–2.20 and 2.22–2.24 be written without dividing by a (possibly zero) mass:
 //! moving to a frame with rotation R and origin U, `h' = Rᵀ(h − mU)` and
 //! `I' = Rᵀ(I_o + (m|U|² − 2h·U)·1 − mUUᵀ + hUᵀ + Uhᵀ)R` (Steiner between two arbitrary points).
-//! Only the final centre of mass `c = h/m` and `I_c = I_o − ((h·c)·1 − h cᵀ)` divide. The same
-//! generic code runs on `f64` (nominal, [`synthesize`]) and on [`Interval`] (bounds, §3.4.3).
+//! Only the final centre of mass `c = h/m` and `I_c = I_o − ((h·c)·1 − h cᵀ)` divide.
 //! Link modules after the last joint belong to the last arm-link (the MATLAB code drops them).
 //! Link modules before the first joint, and the proximal part of the first joint, are fixed to the
 //! world and do not enter the dynamics.
+//!
+//! # Interval bounds (§3.4.3)
+//! The parts' Tab. 3.1 bounds carry their inertia about the part's centre of mass
+//! ([`RigidBodyBounds`], record version 3). Each part is moved on its own into DH frame i — the
+//! rigid transform is known exactly, only the mass properties are uncertain — as
+//! `[c'] = R[c] + U` and `[I'_c] = R[I_c]Rᵀ`, every interval entering each entry once (exact for
+//! the axis permutations with signs of axis-aligned modules, an enclosure for any rotation). Then:
+//! * a link with **one massive part** (mass upper bound > 0) has exactly that part's `[m]`, `[c']`
+//!   and `[I'_c]` (plus the rotated inertias of its massless parts): no Steiner term at all, so
+//!   Tab. 3.4's link-6 bounds come out as Tab. 3.4 states them;
+//! * a link with **several massive parts** sums `I_o = Σ R I_c,k Rᵀ + m_k Sᵀ(c'_k)S(c'_k)` about
+//!   the DH origin and moves the sum to the COM (`finish_interval`: COM intersected with the
+//!   hull of the parts' COMs), and intersects that with the direct about-COM sum
+//!   `Σ R I_c,k Rᵀ + m_k Sᵀ(c'_k − c)S(c'_k − c)` (both enclose the link's inertia; which one is
+//!   tighter depends on how far the parts lie from the DH origin and from each other).
+//!
+//! The nominal path (`f64`) is the composition above; the interval path never feeds back into it.
 
 use crate::interval::Interval;
 use crate::model::{DhJoint, ExtDh, LinkBounds, LinkDynamics, Model, ModuleInstance, MAX_DOF};
@@ -249,16 +265,60 @@ impl Body<f64> {
     }
 }
 
-impl Body<Interval> {
-    fn bounds(b: &RigidBodyBounds<f64>) -> Self {
+/// Tab. 3.1 bounds of one part as intervals (§3.4.3): mass, centre of mass and inertia **about
+/// the centre of mass** ([`RigidBodyBounds`], record version 3), in some frame.
+#[derive(Clone, Copy, Debug)]
+struct PartBounds {
+    m: Interval,
+    c: Vector3<Interval>,
+    ic: Matrix3<Interval>,
+}
+
+impl PartBounds {
+    fn new(b: &RigidBodyBounds<f64>) -> Self {
         let iv = |x: &protocol::Bound<f64>| Interval::new(x.lo, x.hi);
         let t = b.inertia.matrix();
-        Body {
+        PartBounds {
             m: iv(&b.mass),
             c: Vector3::new(iv(&b.com[0]), iv(&b.com[1]), iv(&b.com[2])),
-            i: Matrix3::from_fn(|r, c| iv(&t[r][c])),
+            ic: Matrix3::from_fn(|r, c| iv(&t[r][c])),
         }
     }
+
+    /// The part seen from a frame in which its own frame has rotation `r` and origin `u`:
+    /// `[c'] = r[c] + u`, `[I'_c] = r[I_c]rᵀ`. Entry `(a, b)` of the inertia is
+    /// `Σ_j r_aj r_bj I_jj + Σ_{j<l} (r_aj r_bl + r_al r_bj) I_jl`: each interval (the symmetric
+    /// pair `I_jl = I_lj` as one) enters once, so every entry is the exact range up to outward
+    /// rounding — for an axis permutation with signs the entries are just permuted (and negated).
+    fn moved(&self, r: &Matrix3<f64>, u: &Vector3<f64>) -> Self {
+        let p = Interval::point;
+        let c = Vector3::from_fn(|a, _| (0..3).fold(p(u[a]), |s, j| s + self.c[j].scale(r[(a, j)])));
+        let mut ic = Matrix3::repeat(p(0.0));
+        for a in 0..3 {
+            for b in a..3 {
+                let mut e = p(0.0);
+                for j in 0..3 {
+                    e += (p(r[(a, j)]) * p(r[(b, j)])) * self.ic[(j, j)];
+                    for l in j + 1..3 {
+                        let coef = p(r[(a, j)]) * p(r[(b, l)]) + p(r[(a, l)]) * p(r[(b, j)]);
+                        e += coef * self.ic[(j, l)];
+                    }
+                }
+                ic[(a, b)] = e;
+                ic[(b, a)] = e;
+            }
+        }
+        PartBounds { m: self.m, c, ic }
+    }
+}
+
+/// `[m] Sᵀ([v]) S([v]) = [m]([|v|²]·1 − [v][v]ᵀ)` entry by entry, `[m]` and each `[v_k]` used
+/// once per entry (squares as squares).
+fn steiner(m: Interval, v: &Vector3<Interval>) -> Matrix3<Interval> {
+    let sq = v.map(|x| x.sqr());
+    let d = |a: usize, b: usize| m * (sq[a] + sq[b]);
+    let o = |a: usize, b: usize| -(m * (v[a] * v[b]));
+    Matrix3::new(d(1, 2), o(0, 1), o(0, 2), o(0, 1), d(0, 2), o(1, 2), o(0, 2), o(1, 2), d(0, 1))
 }
 
 /// Aggregate (m, h = m·c, I_o) expressed in the current frame.
@@ -332,10 +392,9 @@ struct Segment {
     dh_in_end: Isometry3<f64>,
 }
 
-/// Composes arm-link k from its parts with scalar `S` (eqs. 2.17–2.24, or §3.4.3 for intervals):
-/// every part is moved on its own, frame by frame, into DH frame k and only there summed. For
-/// intervals this avoids the dependency `[m][c] − [m]U` that moving an already summed aggregate
-/// would create. Returns the sum and each part's (mass, centre of mass) in DH frame k.
+/// Composes arm-link k from its parts (eqs. 2.17–2.24): every part is moved on its own, frame by
+/// frame, into DH frame k and only there summed. Returns the sum and each part's (mass, centre of
+/// mass) in DH frame k. (Generic over the scalar; the interval bounds use [`compose_bounds`].)
 fn compose<S: Scalar>(seg: &Segment, body: &impl Fn(usize, Part) -> Body<S>) -> (Aggregate<S>, Vec<(S, Vector3<S>)>) {
     let single = |b: &Body<S>| {
         let mut a = Aggregate::empty();
@@ -368,9 +427,67 @@ fn compose<S: Scalar>(seg: &Segment, body: &impl Fn(usize, Part) -> Body<S>) -> 
     (sum, parts.into_iter().map(|(a, c)| (a.m, c)).collect())
 }
 
+/// The interval link parameters of arm-link k (§3.4.3): the parts in the order of [`compose`],
+/// each moved by its pose in DH frame k (tracked frame by frame as `compose` moves its COMs), then
+/// combined by [`link_from_parts`].
+fn compose_bounds(
+    seg: &Segment,
+    part: &impl Fn(usize, Part) -> PartBounds,
+) -> (Interval, Vector3<Interval>, Matrix3<Interval>) {
+    // (bounds in the part's own frame, rotation and origin of that frame in the current frame)
+    let mut parts = vec![(part(seg.joint, Part::Distal), Matrix3::identity(), Vector3::zeros())];
+    let move_all = |parts: &mut Vec<(PartBounds, Matrix3<f64>, Vector3<f64>)>, t: &Isometry3<f64>| {
+        let rt = t.rotation.to_rotation_matrix().into_inner().transpose();
+        let u = t.translation.vector;
+        for (_, r, o) in parts.iter_mut() {
+            *r = rt * *r;
+            *o = rt * (*o - u);
+        }
+    };
+    for (idx, t) in &seg.links {
+        parts.push((part(*idx, Part::Link), Matrix3::identity(), Vector3::zeros()));
+        move_all(&mut parts, t);
+    }
+    if let Some(next) = seg.next {
+        parts.push((part(next, Part::Proximal), Matrix3::identity(), Vector3::zeros()));
+    }
+    move_all(&mut parts, &seg.dh_in_end);
+    let moved: Vec<PartBounds> = parts.iter().map(|(b, r, o)| b.moved(r, o)).collect();
+    link_from_parts(&moved)
+}
+
+/// Mass, centre of mass and inertia about the centre of mass of a link from its parts' bounds,
+/// all in DH frame k (see the module documentation, "Interval bounds").
+fn link_from_parts(parts: &[PartBounds]) -> (Interval, Vector3<Interval>, Matrix3<Interval>) {
+    let zero = Interval::point(0.0);
+    let mass = parts.iter().fold(zero, |s, p| s + p.m);
+    // Σ R I_c,k Rᵀ: every part's inertia about its own COM (a massless part's about any point).
+    let own = parts.iter().fold(Matrix3::repeat(zero), |s, p| s + p.ic);
+    let massive: Vec<&PartBounds> = parts.iter().filter(|p| p.m.hi > 0.0).collect();
+    match massive[..] {
+        // No mass: c = 0 and I_c = I_o, as the nominal `Aggregate::finish`.
+        [] => (mass, Vector3::repeat(zero), own),
+        // The link's COM is the part's: its inertia moves without a Steiner term.
+        [one] => (mass, one.c, own),
+        _ => {
+            let mut sum = Aggregate::<Interval>::empty();
+            sum.io = own;
+            for p in parts {
+                sum.m += p.m;
+                sum.h += p.c * p.m;
+                sum.io += steiner(p.m, &p.c);
+            }
+            let hull_of: Vec<(Interval, Vector3<Interval>)> = parts.iter().map(|p| (p.m, p.c)).collect();
+            let (m, c, ic) = finish_interval(&sum, &hull_of);
+            let direct = massive.iter().fold(own, |s, p| s + steiner(p.m, &(p.c - c)));
+            (m, c, ic.zip_map(&direct, |a, b| a.intersect(&b).unwrap_or(a)))
+        }
+    }
+}
+
 /// Interval version of [`Aggregate::finish`]: the centre of mass h/[m] is intersected with the
 /// hull of the parts' centres of mass — a mass-weighted mean with weights ≥ 0 lies in their convex
-/// hull — which removes the dependency of `[m][c]/[m]` (exact for a single massive part).
+/// hull — which removes much of the dependency of `[m][c]/[m]`.
 fn finish_interval(
     sum: &Aggregate<Interval>,
     parts: &[(Interval, Vector3<Interval>)],
@@ -490,7 +607,8 @@ pub fn synthesize(modules: &[ModuleInstance]) -> Result<Synthesis, SynthesisErro
         links.push(LinkDynamics { mass, com, inertia, drive: unit.drive, elastic: *elastic, limits: *limits });
     }
 
-    // §3.4.3: the same composition with intervals, when any module carries bounds.
+    // §3.4.3: the interval link parameters from the parts' about-COM bounds, when any module
+    // carries bounds.
     let any_bounds = modules.iter().any(|m| {
         m.data.units.iter().any(|u| match u {
             Unit::Joint { bounds, .. } => bounds.is_some(),
@@ -499,15 +617,14 @@ pub fn synthesize(modules: &[ModuleInstance]) -> Result<Synthesis, SynthesisErro
     });
     let bounds = any_bounds.then(|| {
         let interval = |idx: usize, part: Part| match (&elems[idx], part) {
-            (Elem::Joint { bounds, .. }, Part::Distal) => Body::bounds(&bounds.distal_body),
-            (Elem::Joint { bounds, .. }, _) => Body::bounds(&bounds.proximal_body),
-            (Elem::Link { bounds, .. }, _) => Body::bounds(bounds),
+            (Elem::Joint { bounds, .. }, Part::Distal) => PartBounds::new(&bounds.distal_body),
+            (Elem::Joint { bounds, .. }, _) => PartBounds::new(&bounds.proximal_body),
+            (Elem::Link { bounds, .. }, _) => PartBounds::new(bounds),
         };
         segments
             .iter()
             .map(|seg| {
-                let (sum, parts) = compose::<Interval>(seg, &interval);
-                let (mass, com, inertia) = finish_interval(&sum, &parts);
+                let (mass, com, inertia) = compose_bounds(seg, &interval);
                 let Elem::Joint { bounds, .. } = &elems[seg.joint] else { unreachable!() };
                 let iv = |b: &protocol::Bound<f64>| Interval::new(b.lo, b.hi);
                 LinkBounds {

@@ -76,13 +76,18 @@
 //! mass (axes parallel to the frame) and converted with Steiner's theorem,
 //! `I_o = I_c + m (|c|² 1 − c cᵀ)`.
 //!
-//! Bounds of a body: `mass = [lo, hi]`, `com = [[lo, hi]; 3]`, `inertia = [[[lo, hi]; 3]; 3]` (a
-//! symmetric tensor of intervals); each omitted entry is the exact nominal value. With
-//! `about = "com"` the inertia bounds are about the centre of mass and are converted to the origin
-//! as the interval enclosure `[I_c] + [m] ([|c|²] 1 − [c][c]ᵀ)` over the given mass and com ranges,
-//! evaluated in outward-rounded interval arithmetic ([`Interval`]) — this encloses every
-//! `I_c + m Sᵀ(c) S(c)` with `I_c`, `m`, `c` in their ranges. Joint bounds have `proximal_body`,
-//! `distal_body` (body bounds as above) and `drive = { viscous, coulomb, rotor_inertia }`.
+//! Bounds of a body (thesis Tab. 3.1, §3.4.3): `mass = [lo, hi]`, `com = [[lo, hi]; 3]`,
+//! `inertia = [[[lo, hi]; 3]; 3]` (a symmetric tensor of intervals); each omitted entry is the
+//! exact nominal value. The module data store inertia *bounds* about the part's centre of mass
+//! (axes of the part frame; record version 3, see [`protocol::RigidBodyBounds`]), so
+//! `about = "com"` — what Tab. 3.4 and CAD tolerances give — is the natural form: the bounds go
+//! into the record as written. With `about = "origin"` (the default) the inertia bounds are taken
+//! about the frame origin and converted to the about-COM bounds that enclose every
+//! `I_o − m (|c|² 1 − c cᵀ)` with `I_o`, `m`, `c` in their ranges (entry-wise, outward rounded:
+//! [`protocol::RigidBodyBounds::about_com_from_origin`]); they come out wider than bounds written
+//! about the COM, because the box of about-origin values couples `I_o`, `m` and `c`. Joint bounds
+//! have `proximal_body`, `distal_body` (body bounds as above) and
+//! `drive = { viscous, coulomb, rotor_inertia }`.
 //!
 //! # Assembly file
 //!
@@ -118,7 +123,6 @@ pub use load::{builtin_assemblies, builtin_catalog, builtin_catalogs, load_assem
 pub use parse::{parse_assembly, parse_catalog};
 pub use validate::{validate_assembly, validate_catalog};
 
-use crate::interval::Interval;
 use crate::model::ModuleInstance;
 use protocol::validate as pv;
 use protocol::{

@@ -1,5 +1,6 @@
 //! From TOML text to a [`Catalog`] or an [`AssemblyFile`]: deserialization with located errors,
-//! unit conversion, the about-origin/about-COM inertia transforms, collecting every problem.
+//! unit conversion, the about-COM → about-origin transform of nominal inertias and the about-origin
+//! → about-COM one of inertia bounds, collecting every problem.
 
 use super::schema::*;
 use super::*;
@@ -277,6 +278,11 @@ impl Cx<'_> {
         body
     }
 
+    /// Tab. 3.1 bounds of a body as the record stores them (inertia about the centre of mass):
+    /// `about = "com"` inertia bounds as written, `about = "origin"` ones converted to the
+    /// enclosing about-COM bounds over the given mass and COM ranges
+    /// ([`RigidBodyBounds::about_com_from_origin`]). An omitted entry is the nominal value in the
+    /// same form (about the COM, or about the origin and then converted).
     pub(super) fn body_bounds(
         &mut self,
         u: usize,
@@ -287,8 +293,8 @@ impl Cx<'_> {
         let exact = RigidBodyBounds::exact(nominal);
         let mass = b.mass.map(bound).unwrap_or(exact.mass);
         let com = b.com.map(|c| c.map(bound)).unwrap_or(exact.com);
-        let inertia = match &b.inertia {
-            Some(t) => {
+        let inertia = match (&b.inertia, b.about) {
+            (Some(t), _) => {
                 for end in 0..2 {
                     let m = t.map(|row| row.map(|e| e[end]));
                     pv::check_symmetric(&m, Some(self.module), Some(u), field, &mut |p| self.data(p));
@@ -296,16 +302,16 @@ impl Cx<'_> {
                 let e = |i: usize, j: usize| bound(t[i][j]);
                 Inertia { xx: e(0, 0), yy: e(1, 1), zz: e(2, 2), xy: e(0, 1), xz: e(0, 2), yz: e(1, 2) }
             }
-            None if b.about == About::Com => {
-                let ic = steiner_to_com(&nominal.inertia, nominal.mass, &nominal.com);
-                ic.map(&|v| Bound { lo: v, hi: v })
-            }
-            None => exact.inertia,
+            (None, About::Com) => exact.inertia,
+            (None, About::Origin) => nominal.inertia.map(&|v| Bound { lo: v, hi: v }),
         };
-        // Inverted or non-finite bounds are kept as written (protocol::validate reports them); the
-        // enclosure below reads them as the interval between their ends.
-        let inertia = if b.about == About::Com { enclose_origin(&inertia, mass, &com) } else { inertia };
-        RigidBodyBounds { mass, com, inertia }
+        // Inverted or non-finite bounds are kept as written (protocol::validate reports them;
+        // `about_com_from_origin` leaves such bounds unchanged).
+        let bounds = RigidBodyBounds { mass, com, inertia };
+        match b.about {
+            About::Com => bounds,
+            About::Origin => bounds.about_com_from_origin(),
+        }
     }
 }
 
@@ -349,48 +355,5 @@ pub(super) fn steiner_to_origin(ic: &Inertia<f64>, m: f64, c: &[f64; 3]) -> Iner
         xy: ic.xy + s.xy,
         xz: ic.xz + s.xz,
         yz: ic.yz + s.yz,
-    }
-}
-
-/// Tensor about the origin → about the centre of mass.
-pub(super) fn steiner_to_com(io: &Inertia<f64>, m: f64, c: &[f64; 3]) -> Inertia<f64> {
-    let s = steiner_term(m, c);
-    Inertia {
-        xx: io.xx - s.xx,
-        yy: io.yy - s.yy,
-        zz: io.zz - s.zz,
-        xy: io.xy - s.xy,
-        xz: io.xz - s.xz,
-        yz: io.yz - s.yz,
-    }
-}
-
-/// Interval enclosure of `I_c + m (|c|² 1 − c cᵀ)` over `I_c ∈ [ic]`, `m ∈ [m]`, `c ∈ [c]`.
-/// Outward rounded ([`Interval`]), except that terms with an exact zero factor stay exactly zero
-/// (so a zero product of inertia stays `[0, 0]` rather than growing by a subnormal).
-pub(super) fn enclose_origin(ic: &Inertia<Bound<f64>>, m: Bound<f64>, c: &[Bound<f64>; 3]) -> Inertia<Bound<f64>> {
-    let zero = Interval::new(0.0, 0.0);
-    let iv = |b: Bound<f64>| Interval::new(b.lo, b.hi);
-    let out = |i: Interval| Bound { lo: i.lo, hi: i.hi };
-    let mul = |a: Interval, b: Interval| if a == zero || b == zero { zero } else { a * b };
-    let add = |a: Interval, b: Interval| {
-        if b == zero {
-            a
-        } else if a == zero {
-            b
-        } else {
-            a + b
-        }
-    };
-    let sqr = |a: Interval| if a == zero { zero } else { a.sqr() };
-    let m = iv(m);
-    let [x, y, z] = c.map(iv);
-    Inertia {
-        xx: out(add(iv(ic.xx), mul(m, add(sqr(y), sqr(z))))),
-        yy: out(add(iv(ic.yy), mul(m, add(sqr(x), sqr(z))))),
-        zz: out(add(iv(ic.zz), mul(m, add(sqr(x), sqr(y))))),
-        xy: out(add(iv(ic.xy), -mul(m, mul(x, y)))),
-        xz: out(add(iv(ic.xz), -mul(m, mul(x, z)))),
-        yz: out(add(iv(ic.yz), -mul(m, mul(y, z)))),
     }
 }

@@ -3,6 +3,7 @@
 use super::load::*;
 use super::parse::*;
 use super::*;
+use crate::interval::Interval;
 use crate::model::MAX_DOF;
 use nalgebra::{Isometry3, Matrix3, Matrix4, Point3, Translation3, UnitQuaternion, Vector3};
 
@@ -200,17 +201,20 @@ fn builtin_bodies_are_physical_and_inside_their_bounds() {
                     for i in 0..3 {
                         assert!(inside(&b.com[i], body.com[i]), "{at} com {i}");
                     }
-                    let bi = &b.inertia;
+                    // Inertia bounds are about the COM (record version 3): the nominal about the
+                    // origin moved back to its COM, within the rounding of that round trip.
+                    let (bi, ic) = (&b.inertia, body.inertia_about_com());
+                    let slack = 1e-15 * (1.0 + body.mass * c_.norm_squared());
                     let pairs = [
-                        (bi.xx, body.inertia.xx),
-                        (bi.yy, body.inertia.yy),
-                        (bi.zz, body.inertia.zz),
-                        (bi.xy, body.inertia.xy),
-                        (bi.xz, body.inertia.xz),
-                        (bi.yz, body.inertia.yz),
+                        (bi.xx, ic.xx),
+                        (bi.yy, ic.yy),
+                        (bi.zz, ic.zz),
+                        (bi.xy, ic.xy),
+                        (bi.xz, ic.xz),
+                        (bi.yz, ic.yz),
                     ];
                     for (k, (b, v)) in pairs.iter().enumerate() {
-                        assert!(inside(b, *v), "{at} inertia entry {k}: {v} not in {b:?}");
+                        assert!(b.lo - slack <= *v && *v <= b.hi + slack, "{at} inertia entry {k}: {v} not in {b:?}");
                     }
                 }
             }
@@ -323,29 +327,43 @@ fn lwa4p_link_bodies_equal_tab_3_4_about_the_com() {
 }
 
 #[test]
-fn lwa4p_end_effector_bounds_enclose_the_tab_3_4_ranges_about_the_origin() {
+fn lwa4p_end_effector_bounds_are_the_tab_3_4_ranges_about_the_com() {
+    // `about = "com"` bounds go into the module data as written (record version 3).
     let c = builtin_catalog("lwa4p").unwrap();
     let Unit::Link { bounds: Some(b), .. } = c.module("lwa4p-gripper").unwrap().data.units[0] else { panic!() };
-    assert_eq!((b.mass.lo, b.mass.hi), (1.5, 3.0));
-    assert_eq!((b.com[2].lo, b.com[2].hi), (-0.042, 0.042));
-    let mut seed = 3;
-    for _ in 0..1000 {
-        let mut r = |lo: f64, hi: f64| lo + (hi - lo) * pseudo_random(&mut seed);
-        let m = r(1.5, 3.0);
-        let cz = r(-0.042, 0.042);
-        let ic = Matrix3::from_diagonal(&Vector3::new(r(1.9e-3, 3.8e-3), r(1.8e-3, 3.6e-3), r(0.63e-3, 1.26e-3)));
-        let cv = Vector3::new(0.0, 0.0, cz);
-        let io = ic + m * (cv.norm_squared() * Matrix3::identity() - cv * cv.transpose());
-        let bm = b.inertia.matrix();
-        for i in 0..3 {
-            for j in 0..3 {
-                assert!(bm[i][j].lo <= io[(i, j)] && io[(i, j)] <= bm[i][j].hi);
-            }
-        }
-    }
-    // The enclosure is tight for this diagonal case: [1.9e-3, 3.8e-3 + 3 · 0.042²].
-    assert!((b.inertia.xx.hi - (3.8e-3 + 3.0 * 0.042 * 0.042)).abs() < 1e-15);
-    assert!((b.inertia.xx.lo - 1.9e-3).abs() < 1e-15);
+    let pair = |b: Bound<f64>| (b.lo, b.hi);
+    assert_eq!(pair(b.mass), (1.5, 3.0));
+    assert_eq!(b.com.map(pair), [(0.0, 0.0), (0.0, 0.0), (-0.042, 0.042)]);
+    let i = &b.inertia;
+    assert_eq!([i.xx, i.yy, i.zz].map(pair), [(1.9e-3, 3.8e-3), (1.8e-3, 3.6e-3), (0.63e-3, 1.26e-3)]);
+    assert_eq!([i.xy, i.xz, i.yz].map(pair), [(0.0, 0.0); 3]);
+}
+
+/// A catalog body with `about = "origin"` bounds: the loader stores the about-COM bounds that
+/// enclose every `I_o − m(|c|²1 − ccᵀ)` over the written ranges.
+#[test]
+fn about_origin_bounds_are_converted_to_enclosing_about_com_bounds() {
+    let bounds = "bounds = { mass = [1, 2], com = [[0, 0], [0, 0.1], [0, 0]], \
+                  inertia = [[[0.05, 0.06], [0, 0], [0, 0]], [[0, 0], [0.04, 0.05], [0, 0]], [[0, 0], [0, 0], [0.03, 0.04]]] }";
+    let body = "body = { mass = 1.5, com = [0, 0.05, 0], inertia = [[0.055, 0, 0], [0, 0.045, 0], [0, 0, 0.035]] }";
+    let text = with(
+        GOOD,
+        "kind = \"link\"\nkinematics = { p = -0.1 }",
+        &format!("kind = \"link\"\nkinematics = {{ p = -0.1 }}\n{body}\n{bounds}"),
+    );
+    let c = parse_catalog(&text, "t.toml").unwrap();
+    let Unit::Link { bounds: Some(b), .. } = c.modules[2].data.units[0] else { panic!() };
+    // c_x = c_z = 0: I_c,xx = I_o,xx − m c_y² ∈ [0.05 − 2 · 0.01, 0.06], yy unchanged, zz like xx.
+    let (i, eps) = (&b.inertia, 1e-16);
+    assert!(i.xx.lo <= 0.03 && 0.03 - i.xx.lo < eps && i.xx.hi == 0.06, "{:?}", i.xx);
+    assert_eq!((i.yy.lo, i.yy.hi), (0.04, 0.05));
+    assert!(i.zz.lo <= 0.01 && 0.01 - i.zz.lo < eps && i.zz.hi == 0.04, "{:?}", i.zz);
+    assert_eq!([i.xy, i.xz, i.yz].map(|b| (b.lo, b.hi)), [(0.0, 0.0); 3]);
+    // Written about the COM instead, the same numbers are stored as they are.
+    let text = text.replace("[0, 0], [0, 0], [0.03, 0.04]]] }", "[0, 0], [0, 0], [0.03, 0.04]]], about = \"com\" }");
+    let c = parse_catalog(&text, "t.toml").unwrap();
+    let Unit::Link { bounds: Some(b), .. } = c.modules[2].data.units[0] else { panic!() };
+    assert_eq!((b.inertia.xx.lo, b.inertia.xx.hi, b.inertia.zz.lo), (0.05, 0.06, 0.03));
 }
 
 #[test]
@@ -445,22 +463,28 @@ fn lwa4p_synthesizes_to_tab_3_4() {
         .collect();
     let tab = TAB_3_4_DRIVES;
     assert_eq!(d, tab, "β_v, β_c, I_m, σ_r, σ_m of Tab. 3.4");
-    // [Δ]: only the end effector (link 6) is uncertain, and its interval link parameters
-    // enclose the Tab. 3.4 ranges.
+    // [Δ]: only the end effector (link 6) is uncertain. It is link 6's only massive part, so its
+    // interval link parameters are the Tab. 3.4 ranges themselves (up to outward rounding).
     let b = m.bounds.expect("the gripper carries bounds");
     for l in &b[..5] {
         assert!(l.mass.width() < 1e-12);
+        assert!(l.inertia.iter().flatten().all(|i| i.width() < 1e-15), "{:?}", l.inertia);
     }
     let b6 = &b[5];
-    assert!(b6.mass.contains(1.5) && b6.mass.contains(3.0));
-    assert!(b6.com[2].contains(-0.042) && b6.com[2].contains(0.042));
-    assert!(b6.com[2].width() < 0.084 + 1e-12, "the gripper is the only massive part: exact range {:?}", b6.com[2]);
-    for (i, (lo, hi)) in [(1.9e-3, 3.8e-3), (1.8e-3, 3.6e-3), (0.63e-3, 1.26e-3)].into_iter().enumerate() {
-        assert!(
-            b6.inertia[i][i].contains(lo) && b6.inertia[i][i].contains(hi),
-            "I6[{i}][{i}] = {:?}",
-            b6.inertia[i][i]
-        );
+    let is = |got: Interval, lo: f64, hi: f64, what: &str| {
+        let tol = 1e-12 * lo.abs().max(hi.abs()).max(1e-3);
+        assert!(got.encloses(&Interval::new(lo, hi)), "{what} = {got:?} does not enclose [{lo}, {hi}]");
+        assert!(lo - got.lo <= tol && got.hi - hi <= tol, "{what} = {got:?}, Tab. 3.4: [{lo}, {hi}]");
+    };
+    is(b6.mass, 1.5, 3.0, "m6");
+    is(b6.com[0], 0.0, 0.0, "c_x6");
+    is(b6.com[1], 0.0, 0.0, "c_y6");
+    is(b6.com[2], -0.042, 0.042, "c_z6");
+    is(b6.inertia[0][0], 1.9e-3, 3.8e-3, "I_xx6");
+    is(b6.inertia[1][1], 1.8e-3, 3.6e-3, "I_yy6");
+    is(b6.inertia[2][2], 0.63e-3, 1.26e-3, "I_zz6");
+    for (r, c) in [(0, 1), (0, 2), (1, 2), (1, 0), (2, 0), (2, 1)] {
+        is(b6.inertia[r][c], 0.0, 0.0, "off-diagonal of I6");
     }
 }
 
@@ -483,12 +507,32 @@ fn planar2_synthesizes_to_the_tab_3_2_arm_with_its_uncertainty() {
     }
     let b = m.bounds.expect("link 2 carries bounds");
     assert!(b[0].mass.width() < tol && b[0].inertia[2][2].width() < tol, "link 1 is exact");
+    // Link 2 has one massive part (the link module): Tab. 3.2's ranges moved into D-H frame 2,
+    // the same as the hand-written reference model's bounds — m₂ ∈ [5, 10] kg, lc₂ ∈ [0.5, 0.525]
+    // m from joint 2, i.e. c_x ∈ [0.5 − 1, 0.525 − 1] m from D-H frame 2 at the link tip,
+    // I₂,zz ∈ [10/12, 25/12] kg m².
     let b2 = &b[1];
-    assert!(b2.mass.contains(5.0) && b2.mass.contains(10.0), "{:?}", b2.mass);
-    // lc₂ ∈ [0.5, 0.525] from joint 2, i.e. 0.5 … 0.475 m behind D-H frame 2 at the link tip.
-    assert!(b2.com[0].contains(-0.5) && b2.com[0].contains(-0.475), "{:?}", b2.com[0]);
-    assert!(b2.com[0].width() < 0.025 + 1e-12, "a single massive part gives the exact range: {:?}", b2.com[0]);
-    assert!(b2.inertia[2][2].contains(10.0 / 12.0) && b2.inertia[2][2].contains(25.0 / 12.0), "{:?}", b2.inertia[2][2]);
+    let reference = crate::dynamics::examples::planar2().bounds.unwrap();
+    let r2 = &reference[1];
+    let same = |got: Interval, want: Interval, what: &str| {
+        let t = 1e-12 * want.mag();
+        assert!(got.encloses(&want) && want.lo - got.lo <= t && got.hi - want.hi <= t, "{what}: {got:?} vs {want:?}");
+    };
+    same(b2.mass, r2.mass, "m2");
+    same(b2.com[0], r2.com[0], "c_x2");
+    same(b2.inertia[2][2], r2.inertia[2][2], "I_zz2");
+    assert_eq!((r2.com[0].lo, r2.com[0].hi), (0.5 - 1.0, 0.525 - 1.0));
+    assert_eq!((r2.inertia[2][2].lo, r2.inertia[2][2].hi), (10.0 / 12.0, 25.0 / 12.0));
+    // The other entries: c_y = c_z = 0, I_xx = 0.01 exact, I_yy ∈ [10/12, 25/12] (catalog), no
+    // products of inertia.
+    for k in [1, 2] {
+        same(b2.com[k], Interval::point(0.0), "c_y2, c_z2");
+    }
+    same(b2.inertia[0][0], Interval::point(0.01), "I_xx2");
+    same(b2.inertia[1][1], Interval::new(10.0 / 12.0, 25.0 / 12.0), "I_yy2");
+    for (r, c) in [(0, 1), (0, 2), (1, 2)] {
+        same(b2.inertia[r][c], Interval::point(0.0), "products of inertia");
+    }
 }
 
 #[test]
