@@ -160,10 +160,10 @@ impl ScenarioGains {
     /// claim at its rate (measured with `modrob scenario SCENARIO --controller C --gains printed`):
     /// * IA-ID at 1 kHz (S2, S4): κ_P = 1 instead of 3.5 — the printed κ_P drives the 1 kHz loop
     ///   with σ = 3e-3 rad/s velocity noise into saturation (max‖e‖ 0.90 rad, 97 % of u's power
-    ///   above 100 Hz); κ_P = 1 gives 7.0e-3 rad.
+    ///   above 100 Hz); κ_P = 1 gives 8.6e-3 rad.
     /// * IA-PB: κ_I = 200, φ_I = 10⁴ instead of 2 and 100 — with the printed integral gains ‖e‖
     ///   hovers just above ε and the gains grow too slowly to matter in 10 s (t_enter 9.72 s in S3,
-    ///   9.75 s in S4); with these, t_enter = 0.34 s in both, and the safe stop keeps them from
+    ///   9.75 s in S4); with these, t_enter = 1.39 s in both, and the safe stop keeps them from
     ///   chattering after a large initial error.
     pub fn for_scenario(s: ScenarioId) -> Self {
         let mut g = Self::printed();

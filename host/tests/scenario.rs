@@ -14,7 +14,7 @@ fn go(s: S, c: C) -> ScenarioReport {
     r
 }
 
-/// Measured max‖e‖ (t ≥ 2 s): ID S1 1.303e-2, IA-ID S1 5.70e-3, IA-ID S2 6.96e-3 rad.
+/// Measured max‖e‖ (t ≥ 2 s): ID S1 1.303e-2, IA-ID S1 6.47e-3, IA-ID S2 8.62e-3 rad.
 #[test]
 fn nominal_id_misses_1e_2_and_ia_id_meets_it_in_s1_and_s2_with_enclosure_rate_1() {
     let id = go(S::S1, C::Id);
@@ -29,7 +29,7 @@ fn nominal_id_misses_1e_2_and_ia_id_meets_it_in_s1_and_s2_with_enclosure_rate_1(
     }
 }
 
-/// Measured: IA-PB S3 max 9.83e-3, t_enter 0.34 s, HF share 3.0e-5; S4 9.91e-3, 0.34 s, 6.0e-3.
+/// Measured: IA-PB S3 max 9.42e-3, t_enter 1.39 s, HF share 2.9e-5; S4 9.43e-3, 1.39 s, 5.4e-3.
 #[test]
 fn ia_pb_meets_epsilon_in_s3_and_s4_within_6_s_without_chattering() {
     for s in [S::S3, S::S4] {
@@ -42,7 +42,19 @@ fn ia_pb_meets_epsilon_in_s3_and_s4_within_6_s_without_chattering() {
     }
 }
 
-/// Measured: r-α S4 max 0.116 rad, HF share 0.908.
+/// Measured: CR S1 7.82e-3, S2 8.29e-3 rad with total variation 2.36e5 N·m/s in S2, where IA-ID
+/// has 5.95e3 (40× lower; the thesis's claim is ≥ 5×).
+#[test]
+fn cr_meets_1e_2_in_s1_and_s2_and_ia_id_commands_at_least_5x_smoother_in_s2() {
+    for s in [S::S1, S::S2] {
+        let r = go(s, C::Cr);
+        assert!(r.max_err_rad < 1e-2, "CR {s:?}: {}", r.max_err_rad);
+    }
+    let (cr, ia) = (go(S::S2, C::Cr), go(S::S2, C::IaId));
+    assert!(cr.tv_u_per_s >= 5.0 * ia.tv_u_per_s, "CR tv {} vs IA-ID {}", cr.tv_u_per_s, ia.tv_u_per_s);
+}
+
+/// Measured: r-α S4 max 0.107 rad, HF share 0.858.
 #[test]
 fn r_alpha_chatters_and_misses_epsilon_in_s4() {
     let r = go(S::S4, C::Ra);
