@@ -173,3 +173,38 @@ fn a_drive_stopped_by_its_module_halts_the_run_with_exit_code_1() {
     assert!(j["duration_s"].as_f64().unwrap() < 1.5, "{j}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// IA-PB over the emulated bus on the realistic LWA 4P with a 1 kg payload the records do not
+/// know (the gripper's Tab. 3.4 bounds cover it), Tab. B.1 twice at 1 kHz: measured 2.712e-3 rad
+/// (`modrob run --bus sim:lwa4p --controller ia-pb --trajectory b1 --repeat 2 --payload 1
+/// --json`, 2026-12-17), where PB measures 7.51e-3. Guarded at 3×, which is also inside ε = 1e-2.
+const MEASURED_LWA4P_IA_PB_1KG_MAX_ERR_RAD: f64 = 2.712e-3;
+
+#[test]
+fn ia_pb_over_the_bus_stays_within_epsilon_with_an_unknown_1_kg_payload() {
+    let out = modrob(&[
+        "run",
+        "--bus",
+        "sim:lwa4p",
+        "--controller",
+        "ia-pb",
+        "--trajectory",
+        "b1",
+        "--repeat",
+        "2",
+        "--payload",
+        "1",
+        "--json",
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let max = last_json(&out)["max_err_rad"].as_f64().unwrap();
+    assert!(max <= MARGIN * MEASURED_LWA4P_IA_PB_1KG_MAX_ERR_RAD, "max ‖e‖ {max}");
+    // An assembly without bounds is refused with a clear error.
+    let out = modrob(&["run", "--bus", "sim:tum2r/A", "--controller", "ia-id", "--json"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("needs parameter bounds"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}

@@ -23,6 +23,10 @@ pub struct EmuArgs {
     /// deviation; default 0).
     #[arg(long, value_name = "SIGMA")]
     pub velocity_noise: Option<f64>,
+    /// Emulator only: bounded input disturbance on every joint, N·m (N): uniform in ±NM, drawn
+    /// anew every 1 ms from the reality seed (thesis §3.6; default 0).
+    #[arg(long, value_name = "NM")]
+    pub disturbance: Option<f64>,
 }
 
 impl EmuArgs {
@@ -54,6 +58,12 @@ impl EmuArgs {
             }
             o.velocity_noise = s;
         }
+        if let Some(d) = self.disturbance {
+            if !(d.is_finite() && d >= 0.0) {
+                return Err(format!("--disturbance {d}: must be ≥ 0 N·m"));
+            }
+            o.plant.disturbance = Some((d, self.reality_seed.unwrap_or(1)));
+        }
         Ok(o)
     }
 
@@ -67,15 +77,21 @@ impl EmuArgs {
             if let Some(v) = self.velocity_noise.filter(|v| *v > 0.0) {
                 s += &format!(", velocity noise {v} rad/s");
             }
+            if let Some(d) = self.disturbance.filter(|d| *d > 0.0) {
+                s += &format!(", input disturbance ±{d} N·m");
+            }
             s + ")"
         } else {
             format!(
-                "realistic arm (reality gap seed {}, encoder noise {} counts, differenced velocity{})",
+                "realistic arm (reality gap seed {}, encoder noise {} counts, differenced velocity{}{})",
                 self.reality_seed.unwrap_or(1),
                 self.encoder_noise.unwrap_or(0.5),
                 self.velocity_noise
                     .filter(|v| *v > 0.0)
-                    .map_or(String::new(), |v| format!(", velocity noise {v} rad/s"))
+                    .map_or(String::new(), |v| format!(", velocity noise {v} rad/s")),
+                self.disturbance
+                    .filter(|d| *d > 0.0)
+                    .map_or(String::new(), |d| format!(", input disturbance ±{d} N·m"))
             )
         }
     }

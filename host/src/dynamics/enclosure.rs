@@ -98,20 +98,28 @@ fn quadratic_range(g2: Interval, g1: Interval, x: Interval) -> Interval {
     r.intersect(&natural).unwrap_or(r)
 }
 
-/// Range of h(c) = k₀ + g·c + cᵀ G c over the box \[c\] (G symmetric): degenerate components are
-/// folded into the constant and the linear terms, each uncertain component's own quadratic is
-/// ranged exactly, the products of two uncertain components naturally.
-fn h_range(k0: Interval, g: [Interval; 3], gm: [[Interval; 3]; 3], c: &[Interval; 3]) -> Interval {
-    let point = |k: usize| !is_wide(&c[k]);
+/// Range of h(c) = k₀ + g·c + cᵀ G c over the box \[c\] (G symmetric, coefficients in
+/// midpoint-radius form with `roundings` as in [`MidRad::to_interval`]): degenerate components
+/// (`!wide[k]`, value `c[k].mid()`) are folded into the constant and the linear terms in cheap
+/// midpoint-radius arithmetic, each uncertain component's own quadratic is ranged exactly, the
+/// products of two uncertain components naturally.
+fn h_range(
+    k0: MidRad,
+    g: &V3,
+    gm: &[[MidRad; 3]; 3],
+    c: &[Interval; 3],
+    wide: [bool; 3],
+    roundings: usize,
+) -> Interval {
     let mut konst = k0;
-    let mut lin = g;
+    let mut lin = *g;
     for k in 0..3 {
-        if point(k) {
+        if !wide[k] {
             let p = c[k].mid();
             konst += g[k] * p;
             for l in 0..3 {
-                if point(l) {
-                    konst += gm[k][l] * p * c[l].mid();
+                if !wide[l] {
+                    konst += gm[k][l] * (p * c[l].mid());
                 } else {
                     // G_lk p_k, twice (G_kl c_k c_l + G_lk c_l c_k).
                     lin[l] += gm[l][k] * (2.0 * p);
@@ -119,16 +127,29 @@ fn h_range(k0: Interval, g: [Interval; 3], gm: [[Interval; 3]; 3], c: &[Interval
             }
         }
     }
-    let mut h = konst;
+    let iv = |x: MidRad| x.to_interval(roundings);
+    let mut h = iv(konst);
     for k in 0..3 {
-        if point(k) {
+        if !wide[k] {
             continue;
         }
-        h += quadratic_range(gm[k][k], lin[k], c[k]);
+        h += quadratic_range(iv(gm[k][k]), iv(lin[k]), c[k]);
         for l in k + 1..3 {
-            if !point(l) {
-                h += gm[k][l] * 2.0 * c[k] * c[l];
+            if wide[l] {
+                h += iv(gm[k][l]) * 2.0 * c[k] * c[l];
             }
+        }
+    }
+    h
+}
+
+/// h(c₀) at a point, in midpoint-radius form.
+fn h_at(k0: MidRad, g: &V3, gm: &[[MidRad; 3]; 3], c: &[f64; 3]) -> MidRad {
+    let mut h = k0;
+    for k in 0..3 {
+        h += g[k] * c[k];
+        for l in 0..3 {
+            h += gm[k][l] * (c[k] * c[l]);
         }
     }
     h
@@ -186,11 +207,20 @@ pub fn phi_pb_tight(
         bm[1][2] -= dw[0];
         bm[2][0] -= dw[1];
         bm[2][1] += dw[0];
-        // Interval parameters of link j and the nominal as points.
-        let ib = pb.inertia;
+        // Interval parameters of link j: the COM box (which components are uncertain), the mass,
+        // and the inertia's deviation from Δ₀ in midpoint-radius form (it enters linearly, so a
+        // midpoint-radius sum is its exact range up to rounding).
         let c_b = pb.com;
-        let c0 = p0.com.map(Interval::point);
-        let m0 = Interval::point(p0.mass);
+        let wide = [is_wide(&c_b[0]), is_wide(&c_b[1]), is_wide(&c_b[2])];
+        let c0 = p0.com;
+        let mut d_inertia = [[mr(0.0); 3]; 3];
+        for r in 0..3 {
+            for s in r..3 {
+                // The two stored entries enclose the same value: use their intersection.
+                let ival = pb.inertia[r][s].intersect(&pb.inertia[s][r]).unwrap_or(pb.inertia[r][s]);
+                d_inertia[r][s] = MidRad::from_interval(ival - Interval::point(p0.inertia[r][s]));
+            }
+        }
 
         // Rows of joints k = j, j−1, …, 0 in frame j: T maps frame-k coordinates to frame j,
         // dd = o_j − o_{k−1}.
@@ -224,32 +254,27 @@ pub fn phi_pb_tight(
                     mm[r][s] = bm[0][r] * sa[0][s] + bm[1][r] * sa[1][s] + bm[2][r] * sa[2][s];
                 }
             }
-            let mut gm = [[Interval::point(0.0); 3]; 3];
+            let mut gm = [[mr(0.0); 3]; 3];
             for r in 0..3 {
                 for s in 0..3 {
-                    gm[r][s] = iv((mm[r][s] + mm[s][r]) * 0.5);
+                    gm[r][s] = (mm[r][s] + mm[s][r]) * 0.5;
                 }
             }
-            let (k0, g) = (iv(k0), g.map(iv));
-            let h = h_range(k0, g, gm, &c_b);
-            let h0 = h_range(k0, g, gm, &c0);
+            let h = h_range(k0, &g, &gm, &c_b, wide, roundings);
+            let mh0 = h_at(k0, &g, &gm, &c0) * p0.mass;
 
             // Inertia: Y_rs = a_r ω̇_s + e_r ω_s, e = a × ω_a; symmetric I_C: (r, s) and (s, r) are one
             // parameter.
             let e = cross(&a, &wa);
             let y = |r: usize, s: usize| a[r] * dw[s] + e[r] * w[s];
-            let mut inert = Interval::point(0.0);
-            let mut inert0 = Interval::point(0.0);
+            let mut inert = mr(0.0);
             for r in 0..3 {
                 for s in r..3 {
-                    let coef = if r == s { iv(y(r, r)) } else { iv(y(r, s) + y(s, r)) };
-                    // The two stored entries enclose the same value: use their intersection.
-                    let ival = ib[r][s].intersect(&ib[s][r]).unwrap_or(ib[r][s]);
-                    inert += coef * ival;
-                    inert0 += coef * p0.inertia[r][s];
+                    let coef = if r == s { y(r, r) } else { y(r, s) + y(s, r) };
+                    inert += coef * d_inertia[r][s];
                 }
             }
-            phi[k] += (pb.mass * h + inert) - (m0 * h0 + inert0);
+            phi[k] += pb.mass * h - iv(mh0) + iv(inert);
 
             // T ← T R_{k−1}^kᵀ for the next joint down: each row through R_k^{k−1}.
             let rot = &kin.rot[k];

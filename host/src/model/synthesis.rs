@@ -203,11 +203,15 @@ enum Elem<'a> {
         limits: protocol::JointLimits<f64>,
         elastic: Option<protocol::Elasticity<f64>>,
         bounds: JointBounds<f64>,
+        /// The record carries no bounds: the unit's parameters are known exactly.
+        exact: bool,
     },
     Link {
         kin: LinkKinematics<f64>,
         body: &'a RigidBody<f64>,
         bounds: RigidBodyBounds<f64>,
+        /// The record carries no bounds.
+        exact: bool,
     },
 }
 
@@ -230,6 +234,7 @@ fn flatten(modules: &[ModuleInstance]) -> Result<Vec<Elem<'_>>, SynthesisError> 
                         limits: *limits,
                         elastic: *elastic,
                         bounds: unit.bounds_or_exact(bounds),
+                        exact: bounds.is_none(),
                     })
                 }
                 Unit::Link { unit, bounds } => {
@@ -242,6 +247,7 @@ fn flatten(modules: &[ModuleInstance]) -> Result<Vec<Elem<'_>>, SynthesisError> 
                         kin,
                         body: &unit.body,
                         bounds: bounds.unwrap_or_else(|| RigidBodyBounds::exact(&unit.body)),
+                        exact: bounds.is_none(),
                     })
                 }
             }
@@ -621,9 +627,27 @@ pub fn synthesize(modules: &[ModuleInstance]) -> Result<Synthesis, SynthesisErro
             (Elem::Joint { bounds, .. }, _) => PartBounds::new(&bounds.proximal_body),
             (Elem::Link { bounds, .. }, _) => PartBounds::new(bounds),
         };
+        let exact = |idx: usize| match &elems[idx] {
+            Elem::Joint { exact, .. } | Elem::Link { exact, .. } => *exact,
+        };
         segments
             .iter()
-            .map(|seg| {
+            .zip(&links)
+            .map(|(seg, nominal)| {
+                // A link all of whose parts are known exactly is known exactly: its bounds are the
+                // nominal values, not the rounding-wide result of interval arithmetic on points
+                // (which would make every link "uncertain" to the robust controllers).
+                if exact(seg.joint) && seg.links.iter().all(|(i, _)| exact(*i)) && seg.next.is_none_or(exact) {
+                    let p = Interval::point;
+                    return LinkBounds {
+                        mass: p(nominal.mass),
+                        com: [p(nominal.com.x), p(nominal.com.y), p(nominal.com.z)],
+                        inertia: [0, 1, 2].map(|r| [0, 1, 2].map(|c| p(nominal.inertia[(r, c)]))),
+                        viscous: p(nominal.drive.viscous),
+                        coulomb: p(nominal.drive.coulomb),
+                        rotor_inertia: p(nominal.drive.rotor_inertia),
+                    };
+                }
                 let (mass, com, inertia) = compose_bounds(seg, &interval);
                 let Elem::Joint { bounds, .. } = &elems[seg.joint] else { unreachable!() };
                 let iv = |b: &protocol::Bound<f64>| Interval::new(b.lo, b.hi);

@@ -95,7 +95,14 @@ pub struct PlantOptions {
     pub friction_epsilon: f64,
     /// `false` switches all joint friction (and elastic link damping) off. Default `true`.
     pub friction: bool,
+    /// Bounded input disturbance (thesis §3.6): every joint's torque gets d_k, uniform in
+    /// [−bound, bound] N·m (N), drawn anew every [`DISTURBANCE_PERIOD`] of plant time from the
+    /// seeded generator: `(bound, seed)`. `None` (default) = no disturbance.
+    pub disturbance: Option<(f64, u64)>,
 }
+
+/// How long one draw of [`PlantOptions::disturbance`] acts, s.
+pub const DISTURBANCE_PERIOD: f64 = 1e-3;
 
 impl Default for PlantOptions {
     fn default() -> Self {
@@ -106,6 +113,7 @@ impl Default for PlantOptions {
             drive_truth: None,
             friction_epsilon: 1e-3,
             friction: true,
+            disturbance: None,
         }
     }
 }
@@ -119,6 +127,7 @@ impl std::fmt::Debug for PlantOptions {
             .field("drive_truth", &self.drive_truth.as_ref().map(|_| "fn"))
             .field("friction_epsilon", &self.friction_epsilon)
             .field("friction", &self.friction)
+            .field("disturbance", &self.disturbance)
             .finish()
     }
 }
@@ -201,7 +210,17 @@ pub struct Plant {
     theta: Vec<f64>,
     theta_d: Vec<f64>,
     time: f64,
+    /// The disturbance's bound, generator, current draw and when it was drawn.
+    disturbance: Option<Disturbance>,
     ws: Workspace,
+}
+
+#[derive(Clone, Debug)]
+struct Disturbance {
+    bound: f64,
+    rng: crate::noise::SplitMix64,
+    d: Vec<f64>,
+    slot: Option<u64>,
 }
 
 /// Preallocated buffers of the recursions.
@@ -434,6 +453,12 @@ impl Plant {
             theta: vec![0.0; n],
             theta_d: vec![0.0; n],
             time: 0.0,
+            disturbance: options.disturbance.filter(|(b, _)| *b > 0.0).map(|(bound, seed)| Disturbance {
+                bound,
+                rng: crate::noise::SplitMix64(seed ^ 0xD157_0A8B_5EED_0002),
+                d: vec![0.0; n],
+                slot: None,
+            }),
             ws: Workspace::new(n),
         })
     }
@@ -513,14 +538,24 @@ impl Plant {
         let n = self.dof();
         assert_eq!(tau.len(), n, "one torque per joint");
         let mut ws_tau = std::mem::take(&mut self.ws.tau);
+        if let Some(dist) = &mut self.disturbance {
+            let slot = (self.time / DISTURBANCE_PERIOD + 1e-9).floor() as u64;
+            if dist.slot != Some(slot) {
+                dist.slot = Some(slot);
+                for d in dist.d.iter_mut() {
+                    *d = dist.rng.range(-dist.bound, dist.bound);
+                }
+            }
+        }
         for k in 0..n {
+            let tau_k = tau[k] + self.disturbance.as_ref().map_or(0.0, |d| d.d[k]);
             ws_tau[k] = match self.joints[k].elastic {
-                None => tau[k] - self.friction_torque(k, self.qd[k]),
+                None => tau_k - self.friction_torque(k, self.qd[k]),
                 Some((stiff, damp)) => {
                     let tau_e = stiff * (self.theta[k] - self.q[k]);
                     let d = if self.friction { damp } else { 0.0 };
                     // Motor side, eq. 4.1b: J θ̈ = u − f(θ̇) − τ_e.
-                    let thdd = (tau[k] - self.friction_torque(k, self.theta_d[k]) - tau_e) / self.joints[k].armature;
+                    let thdd = (tau_k - self.friction_torque(k, self.theta_d[k]) - tau_e) / self.joints[k].armature;
                     self.theta_d[k] += dt * thdd;
                     self.theta[k] += dt * self.theta_d[k];
                     tau_e - d * self.qd[k]

@@ -517,3 +517,38 @@ proptest! {
         prop_assert!((plant.energy() - ke).abs() < 1e-9 * (1.0 + ke));
     }
 }
+
+/// The input disturbance (thesis §3.6): bounded by its bound, one draw per millisecond of plant
+/// time, the same draws for the same seed, and it moves the arm (a torque-free arm at rest in a
+/// pose where gravity is balanced by nothing still differs from the undisturbed one).
+#[test]
+fn input_disturbance_is_bounded_redrawn_every_millisecond_and_seeded() {
+    let chain = lwa4p_like();
+    let opts = |d: Option<(f64, u64)>| PlantOptions { disturbance: d, friction: false, ..PlantOptions::default() };
+    let draws = |seed: u64| {
+        let mut p = Plant::from_modules(&chain, opts(Some((2.0, seed)))).unwrap();
+        let n = p.dof();
+        let mut seen: Vec<Vec<f64>> = vec![];
+        for _ in 0..50 {
+            p.step(&vec![0.0; n], 1e-4);
+            let d = p.disturbance.as_ref().unwrap().d.clone();
+            if seen.last() != Some(&d) {
+                seen.push(d);
+            }
+        }
+        (seen, p.q().to_vec())
+    };
+    let (a, qa) = draws(7);
+    let (b, _) = draws(7);
+    let (c, _) = draws(8);
+    assert_eq!(a.len(), 5, "50 steps of 0.1 ms: one draw per ms");
+    assert!(a.iter().flatten().all(|d| d.abs() <= 2.0) && a.iter().flatten().any(|d| d.abs() > 0.5));
+    assert_eq!(a, b);
+    assert_ne!(a, c);
+    let mut quiet = Plant::from_modules(&chain, opts(None)).unwrap();
+    let n = quiet.dof();
+    for _ in 0..50 {
+        quiet.step(&vec![0.0; n], 1e-4);
+    }
+    assert!(quiet.q().iter().zip(&qa).any(|(x, y)| (x - y).abs() > 1e-9), "the disturbance did not act");
+}
