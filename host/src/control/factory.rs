@@ -32,9 +32,9 @@ pub enum ControllerKind {
     #[value(name = "ia-pb")]
     #[serde(rename = "ia-pb")]
     IaPb,
-    /// Classical robust control, eq. 3.45 (bounds estimated by sampling [Δ]).
+    /// Classical robust control, eq. 3.45 (its bounds estimated by sampling the parameter bounds).
     Cr,
-    /// r-α tracker of Zenieh and Corless, §3.5.2 (bounds estimated by sampling [Δ]).
+    /// r-α tracker of Zenieh and Corless, §3.5.2 (its bounds estimated by sampling the parameter bounds).
     Ra,
 }
 
@@ -54,7 +54,7 @@ impl ControllerKind {
     }
 }
 
-/// Samples of [Δ] × joint space for the offline bounds of `cr` and `ra` (§3.5.1: 10⁵).
+/// Samples of \[Δ\] × joint space for the offline bounds of `cr` and `ra` (§3.5.1: 10⁵).
 pub const BOUND_SAMPLES: usize = 100_000;
 /// Seed of those samples.
 pub const BOUND_SEED: u64 = 1;

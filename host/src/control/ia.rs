@@ -158,104 +158,136 @@ impl Default for IaIdGains {
     }
 }
 
-/// Interval-arithmetic inverse-dynamics control (IA-ID, eqs. 3.3–3.21; see the module docs):
-/// u = NEA(q, q̇, y) + κ_P ‖ρ(\[Φ_ID\])‖² BᵀPξ.
+/// What both IA laws share: the controller model with its bounds, the Coulomb handling, how \[Φ\]
+/// is computed, the saturation, and the last \[Φ\] with its arguments.
 #[derive(Clone, Debug)]
-pub struct IaId {
+struct IaCore {
     dm: DynModel,
     bc: [f64; MAX_DOF],
     sign: CoulombSign,
     how: Enclosure,
     sat: Saturation,
-    kp: f64,
-    kd: f64,
-    p12: f64,
-    p22: f64,
-    kappa: f64,
+    /// \[d\] of eqs. 3.39/3.40 (zero for IA-PB, whose d is not assumed bounded).
     d: [Interval; MAX_DOF],
     rec: PhiRecord,
     rho_norm: f64,
     hit: [bool; MAX_DOF],
 }
 
-impl IaId {
-    /// From a synthesized model that carries bounds \[Δ\] (else [`NoBounds`]).
-    pub fn new(model: &Model, g: IaIdGains) -> Result<Self, NoBounds> {
+impl IaCore {
+    fn new(model: &Model, disturbance: f64) -> Result<Self, NoBounds> {
         let (dm, bc) = ia_model(model)?;
-        let kp = g.omega_n * g.omega_n;
-        let kd = 2.0 * g.zeta * g.omega_n;
-        let (_, p12, p22) = lyapunov_2x2(kp, kd, g.q);
-        Ok(IaId {
+        Ok(IaCore {
             dm,
             bc,
             sign: CoulombSign::default(),
             how: Enclosure::default(),
             sat: Saturation::from_model(model),
-            kp,
-            kd,
-            p12,
-            p22,
-            kappa: g.kappa_p,
-            d: [Interval::new(-g.disturbance, g.disturbance); MAX_DOF],
+            d: [Interval::new(-disturbance, disturbance); MAX_DOF],
             rec: PhiRecord::new(),
             rho_norm: 0.0,
             hit: [false; MAX_DOF],
         })
     }
-    /// How \[Φ\] is computed (default [`Enclosure::Tight`]).
-    pub fn with_enclosure(mut self, how: Enclosure) -> Self {
-        self.how = how;
-        self
+    /// Stores joint i's arguments of NEA* and the Coulomb shift for the reference velocity `v_ref`.
+    #[inline]
+    fn set(&mut self, i: usize, q: f64, qd: f64, qd_a: f64, qdd_a: f64, v_ref: f64) {
+        self.rec.q[i] = q;
+        self.rec.qd[i] = qd;
+        self.rec.qd_a[i] = qd_a;
+        self.rec.qdd_a[i] = qdd_a;
+        let v = match self.sign {
+            CoulombSign::Reference => v_ref,
+            CoulombSign::Measured => qd,
+        };
+        self.rec.shift[i] = self.bc[i] * (sign0(v) - sign0(qd));
     }
-    /// Where the Coulomb sign of the nominal command is evaluated (default q̇_d).
-    pub fn with_coulomb_sign(mut self, sign: CoulombSign) -> Self {
-        self.sign = sign;
-        self
-    }
-    /// Saturation (default: the model's limits).
-    pub fn with_saturation(mut self, sat: Saturation) -> Self {
-        self.sat = sat;
-        self
-    }
-    /// The last \[Φ_ID\] and its arguments.
-    pub fn last_phi(&self) -> &PhiRecord {
-        &self.rec
-    }
-    /// ‖ρ(\[Φ_ID\])‖ of the last step, N·m.
-    pub fn rho_norm(&self) -> f64 {
-        self.rho_norm
+    /// u = NEA*(stored arguments) + s + gain·`dir`, saturated; \[Φ\] and ‖ρ‖ updated. Returns the
+    /// number of saturated joints.
+    fn command(&mut self, gain: impl FnOnce(f64) -> f64, dir: &[f64], tau: &mut [f64]) -> usize {
+        let n = self.dm.dof();
+        let r = &self.rec;
+        nea_star(&self.dm, &r.q[..n], &r.qd[..n], &r.qd_a[..n], &r.qdd_a[..n], &mut tau[..n]);
+        self.rho_norm = enclose(&self.dm, self.how, &self.d, &mut self.rec);
+        let g = gain(self.rho_norm);
+        for i in 0..n {
+            tau[i] += self.rec.shift[i] + g * dir[i];
+        }
+        self.sat.apply(tau, &mut self.hit)
     }
 }
 
+/// The builder and inspection methods both IA controllers share.
+macro_rules! ia_common {
+    ($t:ty, $phi:literal) => {
+        impl $t {
+            /// How \[Φ\] is computed (default [`Enclosure::Tight`]).
+            pub fn with_enclosure(mut self, how: Enclosure) -> Self {
+                self.core.how = how;
+                self
+            }
+            /// Where the Coulomb sign of the nominal command is evaluated (default: the reference
+            /// velocity, q̇_d for IA-ID, q̇_a for IA-PB).
+            pub fn with_coulomb_sign(mut self, sign: CoulombSign) -> Self {
+                self.core.sign = sign;
+                self
+            }
+            /// Saturation (default: the model's limits).
+            pub fn with_saturation(mut self, sat: Saturation) -> Self {
+                self.core.sat = sat;
+                self
+            }
+            #[doc = concat!("The last \\[", $phi, "\\] and its arguments.")]
+            pub fn last_phi(&self) -> &PhiRecord {
+                &self.core.rec
+            }
+            #[doc = concat!("‖ρ(\\[", $phi, "\\])‖ of the last step, N·m.")]
+            pub fn rho_norm(&self) -> f64 {
+                self.core.rho_norm
+            }
+        }
+    };
+}
+
+/// Interval-arithmetic inverse-dynamics control (IA-ID, eqs. 3.3–3.21; see the module docs):
+/// u = NEA(q, q̇, y) + κ_P ‖ρ(\[Φ_ID\])‖² BᵀPξ.
+#[derive(Clone, Debug)]
+pub struct IaId {
+    core: IaCore,
+    kp: f64,
+    kd: f64,
+    p12: f64,
+    p22: f64,
+    kappa: f64,
+}
+
+impl IaId {
+    /// From a synthesized model that carries bounds \[Δ\] (else [`NoBounds`]).
+    pub fn new(model: &Model, g: IaIdGains) -> Result<Self, NoBounds> {
+        let kp = g.omega_n * g.omega_n;
+        let kd = 2.0 * g.zeta * g.omega_n;
+        let (_, p12, p22) = lyapunov_2x2(kp, kd, g.q);
+        Ok(IaId { core: IaCore::new(model, g.disturbance)?, kp, kd, p12, p22, kappa: g.kappa_p })
+    }
+}
+ia_common!(IaId, "Φ_ID");
+
 impl JointController for IaId {
     fn dof(&self) -> usize {
-        self.dm.dof()
+        self.core.dm.dof()
     }
     fn step(&mut self, q: &[f64], qd: &[f64], r: &Sample, _dt: f64, tau: &mut [f64]) -> usize {
-        let n = self.dm.dof();
+        let n = self.core.dm.dof();
         let mut z = [0.0; MAX_DOF];
         for i in 0..n {
             let e = r.derivs[0][i] - q[i];
             let ed = r.derivs[1][i] - qd[i];
-            self.rec.q[i] = q[i];
-            self.rec.qd[i] = qd[i];
-            self.rec.qd_a[i] = qd[i];
-            self.rec.qdd_a[i] = r.derivs[2][i] + self.kd * ed + self.kp * e;
-            let v = match self.sign {
-                CoulombSign::Reference => r.derivs[1][i],
-                CoulombSign::Measured => qd[i],
-            };
-            self.rec.shift[i] = self.bc[i] * (sign0(v) - sign0(qd[i]));
+            // NEA(q, q̇, y) = NEA*(q, q̇, q̇, y).
+            self.core.set(i, q[i], qd[i], qd[i], r.derivs[2][i] + self.kd * ed + self.kp * e, r.derivs[1][i]);
             z[i] = self.p12 * e + self.p22 * ed;
         }
-        // NEA(q, q̇, y) = NEA*(q, q̇, q̇, y), Coulomb at sign(q̇); then moved to sign(v_ref).
-        nea_star(&self.dm, &q[..n], &qd[..n], &qd[..n], &self.rec.qdd_a[..n], &mut tau[..n]);
-        self.rho_norm = enclose(&self.dm, self.how, &self.d, &mut self.rec);
-        let gain = self.kappa * self.rho_norm * self.rho_norm;
-        for i in 0..n {
-            tau[i] += self.rec.shift[i] + gain * z[i];
-        }
-        self.sat.apply(tau, &mut self.hit)
+        let kappa = self.kappa;
+        self.core.command(|rho| kappa * rho * rho, &z[..n], tau)
     }
     fn reset(&mut self) {}
 }
@@ -401,100 +433,43 @@ impl SafeStop {
 /// u = NEA*(q, q̇, q̇_a, q̈_a) + (κ(t)‖ρ(\[Φ_PB\])‖ + φ(t)) r.
 #[derive(Clone, Debug)]
 pub struct IaPb {
-    dm: DynModel,
-    bc: [f64; MAX_DOF],
-    sign: CoulombSign,
-    how: Enclosure,
-    sat: Saturation,
+    core: IaCore,
     g: IaPbGains,
     integral: f64,
     stop: SafeStop,
-    rec: PhiRecord,
-    rho_norm: f64,
-    zero: [Interval; MAX_DOF],
-    hit: [bool; MAX_DOF],
 }
 
 impl IaPb {
     /// From a synthesized model that carries bounds \[Δ\] (else [`NoBounds`]).
     pub fn new(model: &Model, g: IaPbGains) -> Result<Self, NoBounds> {
-        let (dm, bc) = ia_model(model)?;
-        Ok(IaPb {
-            dm,
-            bc,
-            sign: CoulombSign::default(),
-            how: Enclosure::default(),
-            sat: Saturation::from_model(model),
-            g,
-            integral: 0.0,
-            stop: SafeStop::new(),
-            rec: PhiRecord::new(),
-            rho_norm: 0.0,
-            zero: [Interval::point(0.0); MAX_DOF],
-            hit: [false; MAX_DOF],
-        })
-    }
-    /// How \[Φ\] is computed (default [`Enclosure::Tight`]).
-    pub fn with_enclosure(mut self, how: Enclosure) -> Self {
-        self.how = how;
-        self
-    }
-    /// Where the Coulomb sign of the nominal command is evaluated (default q̇_a).
-    pub fn with_coulomb_sign(mut self, sign: CoulombSign) -> Self {
-        self.sign = sign;
-        self
-    }
-    /// Saturation (default: the model's limits).
-    pub fn with_saturation(mut self, sat: Saturation) -> Self {
-        self.sat = sat;
-        self
-    }
-    /// The last \[Φ_PB\] and its arguments.
-    pub fn last_phi(&self) -> &PhiRecord {
-        &self.rec
-    }
-    /// ‖ρ(\[Φ_PB\])‖ of the last step, N·m.
-    pub fn rho_norm(&self) -> f64 {
-        self.rho_norm
+        Ok(IaPb { core: IaCore::new(model, 0.0)?, g, integral: 0.0, stop: SafeStop::new() })
     }
     /// (κ(t), φ(t)) now.
     pub fn kappa_phi(&self) -> (f64, f64) {
         (self.g.kappa_p + self.g.kappa_i * self.integral, self.g.phi_p + self.g.phi_i * self.integral)
     }
 }
+ia_common!(IaPb, "Φ_PB");
 
 impl JointController for IaPb {
     fn dof(&self) -> usize {
-        self.dm.dof()
+        self.core.dm.dof()
     }
     fn step(&mut self, q: &[f64], qd: &[f64], s: &Sample, dt: f64, tau: &mut [f64]) -> usize {
-        let n = self.dm.dof();
+        let n = self.core.dm.dof();
         let mut r = [0.0; MAX_DOF];
         let mut e2 = 0.0;
         for i in 0..n {
             let e = s.derivs[0][i] - q[i];
             let ed = s.derivs[1][i] - qd[i];
             e2 += e * e;
-            self.rec.q[i] = q[i];
-            self.rec.qd[i] = qd[i];
-            self.rec.qd_a[i] = s.derivs[1][i] + self.g.kr * e;
-            self.rec.qdd_a[i] = s.derivs[2][i] + self.g.kr * ed;
+            let qd_a = s.derivs[1][i] + self.g.kr * e;
+            self.core.set(i, q[i], qd[i], qd_a, s.derivs[2][i] + self.g.kr * ed, qd_a);
             r[i] = ed + self.g.kr * e;
-            let v = match self.sign {
-                CoulombSign::Reference => self.rec.qd_a[i],
-                CoulombSign::Measured => qd[i],
-            };
-            self.rec.shift[i] = self.bc[i] * (sign0(v) - sign0(qd[i]));
         }
         let e_norm = e2.sqrt();
-        nea_star(&self.dm, &q[..n], &qd[..n], &self.rec.qd_a[..n], &self.rec.qdd_a[..n], &mut tau[..n]);
-        self.rho_norm = enclose(&self.dm, self.how, &self.zero, &mut self.rec);
         let (kappa, phi) = self.kappa_phi();
-        let gain = kappa * self.rho_norm + phi;
-        for i in 0..n {
-            tau[i] += self.rec.shift[i] + gain * r[i];
-        }
-        let k = self.sat.apply(tau, &mut self.hit);
+        let k = self.core.command(|rho| kappa * rho + phi, &r[..n], tau);
         let f = if e_norm < self.g.epsilon { 0.0 } else { e_norm };
         match self.g.mode {
             IntegralMode::Off => {}

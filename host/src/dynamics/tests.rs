@@ -393,6 +393,27 @@ fn sample(i: Interval, rng: &mut Rng) -> f64 {
     }
 }
 
+/// A parameter set inside the bounds `bi`, vertices often ([`sample`]); the symmetric inertia
+/// entries share one value.
+fn sample_link(bi: &LinkParams<Interval>, rng: &mut Rng) -> LinkParams<f64> {
+    let mut inertia = [[0.0; 3]; 3];
+    for r in 0..3 {
+        for c in r..3 {
+            inertia[r][c] = sample(bi.inertia[r][c], rng);
+            inertia[c][r] = inertia[r][c];
+        }
+    }
+    LinkParams {
+        mass: sample(bi.mass, rng),
+        com: bi.com.map(|c| sample(c, rng)),
+        inertia,
+        viscous: sample(bi.viscous, rng),
+        coulomb: sample(bi.coulomb, rng),
+        rotor: sample(bi.rotor, rng),
+        link_damping: bi.link_damping.lo,
+    }
+}
+
 #[test]
 fn ianea_star_encloses_nea_star_for_10k_parameter_sets() {
     let mut rng = Rng(17);
@@ -423,23 +444,7 @@ fn ianea_star_encloses_nea_star_for_10k_parameter_sets() {
             let mut s = dm.clone();
             for _ in 0..sets {
                 for (i, bi) in bounds.iter().enumerate() {
-                    let mut inertia = [[0.0; 3]; 3];
-                    for r in 0..3 {
-                        for c in r..3 {
-                            inertia[r][c] = sample(bi.inertia[r][c], &mut rng);
-                            inertia[c][r] = inertia[r][c];
-                        }
-                    }
-                    let lp = LinkParams {
-                        mass: sample(bi.mass, &mut rng),
-                        com: bi.com.map(|c| sample(c, &mut rng)),
-                        inertia,
-                        viscous: sample(bi.viscous, &mut rng),
-                        coulomb: sample(bi.coulomb, &mut rng),
-                        rotor: sample(bi.rotor, &mut rng),
-                        link_damping: bi.link_damping.lo,
-                    };
-                    s.set_link_params(i, lp);
+                    s.set_link_params(i, sample_link(bi, &mut rng));
                 }
                 let mut tau = [0.0; MAX_DOF];
                 nea_star(&s, &q, &qd, &qa, &qdd, &mut tau);
@@ -870,25 +875,7 @@ proptest! {
                 bounds
                     .iter()
                     .enumerate()
-                    .map(|(i, bi)| {
-                        let mut inertia = [[0.0; 3]; 3];
-                        for r in 0..3 {
-                            for c in r..3 {
-                                inertia[r][c] = sample(bi.inertia[r][c], &mut rng);
-                                inertia[c][r] = inertia[r][c];
-                            }
-                        }
-                        let lp = LinkParams {
-                            mass: sample(bi.mass, &mut rng),
-                            com: bi.com.map(|c| sample(c, &mut rng)),
-                            inertia,
-                            viscous: sample(bi.viscous, &mut rng),
-                            coulomb: sample(bi.coulomb, &mut rng),
-                            rotor: sample(bi.rotor, &mut rng),
-                            link_damping: bi.link_damping.lo,
-                        };
-                        (i, lp)
-                    })
+                    .map(|(i, bi)| (i, sample_link(bi, &mut rng)))
                     .collect()
             })
             .collect();

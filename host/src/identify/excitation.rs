@@ -42,7 +42,7 @@ impl Segment {
     }
 }
 
-/// Excitation of one joint for [`identify_joint`] (§2.6.2's "test motion"): the joint moves, the
+/// Excitation of one joint for `identify_joint` (§2.6.2's "test motion"): the joint moves, the
 /// others hold `q0`. Built by [`excitation`] / [`excitation_at`]; evaluation allocates nothing.
 ///
 /// Profile of the excited joint, from rest at its `q0` to rest at its `q0`: for each speed level

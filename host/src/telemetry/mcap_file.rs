@@ -301,7 +301,7 @@ impl McapSink {
     }
 }
 
-/// Reads a telemetry MCAP file written by [`Recorder`] back into samples, ordered by cycle.
+/// Reads a telemetry MCAP file written by [`Recorder`](crate::telemetry::Recorder) back into samples, ordered by cycle.
 ///
 /// Every cycle must have a message on each of the five joint/cycle channels; `/task` is
 /// optional. Errors name the file and what was wrong: unreadable file, malformed or truncated

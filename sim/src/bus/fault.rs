@@ -19,26 +19,7 @@
 use super::{CanFrame, Fate, Medium, NodeIndex, Transfer};
 use embedded_can::Id;
 
-/// A small seeded PRNG (SplitMix64, Steele/Lea/Flood 2014): enough for fault draws, no dependency.
-#[derive(Clone, Debug)]
-pub struct SplitMix64(u64);
-
-impl SplitMix64 {
-    pub fn new(seed: u64) -> Self {
-        SplitMix64(seed)
-    }
-    pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    /// Uniform in [0, 1).
-    pub fn next_f64(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
+pub use crate::noise::SplitMix64;
 
 /// Random fault settings (all off by default).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -87,7 +68,7 @@ impl<M: Medium> FaultInjector<M> {
         FaultInjector {
             inner,
             faults,
-            rng: SplitMix64::new(seed),
+            rng: SplitMix64(seed),
             stats: FaultStats::default(),
             bus_off: Vec::new(),
             babbler: None,
@@ -137,7 +118,7 @@ impl<M: Medium> Medium for FaultInjector<M> {
             self.stats.babbled += 1;
         }
         // Draw both every frame so that one setting does not shift the other's sequence.
-        let (d, c) = (self.rng.next_f64(), self.rng.next_f64());
+        let (d, c) = (self.rng.uniform(), self.rng.uniform());
         match self.inner.on_wire(t) {
             Fate::Deliver { at_ns } => {
                 if c < self.faults.corrupt_prob {

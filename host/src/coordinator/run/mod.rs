@@ -14,7 +14,7 @@
 //!    the time at which the previous assembly stopped).
 //! 5. The run ends at the reference's end (× `repeat`) or `duration_s`, or when
 //!    [`Hooks::interrupt`] is set, with a safe stop ([`Cyclic::safe_stop`]). Any other way out
-//!    after enabling — an error, a panic — goes through the same stop ([`stop::Enabled`]).
+//!    after enabling — an error, a panic — goes through the same stop (`stop::Enabled`).
 //!
 //! Cycles run on a fixed grid ([`crate::coordinator::grid`]); every cycle's controller,
 //! reference and telemetry get its measured time.
@@ -69,7 +69,7 @@ pub struct RunSpec {
     pub trajectory: TrajectorySpec,
     /// Task-space reference through CLIK instead of `trajectory`.
     pub task: Option<TaskSpec>,
-    /// Start configuration of task runs (default [`task_start`]).
+    /// Start configuration of task runs (default `task_start`).
     pub task_start: Option<Vec<f64>>,
     /// Control rate, Hz.
     pub rate_hz: f64,

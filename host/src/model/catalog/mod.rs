@@ -102,7 +102,7 @@
 //! ```
 //! (`[[modules]]` tables work as well: it is the same TOML.) An assembly is valid when every module
 //! type exists, every connector exists on its module, serials are unique, and it has between 1 and
-//! [`MAX_DOF`] joints.
+//! [`MAX_DOF`](crate::model::MAX_DOF) joints.
 //!
 //! # Built-in catalogs (`host/catalogs/*.toml`, compiled in)
 //! `lwa4p` (Tab. 3.4), `planar2` (§3.5, Tab. 3.2), `planar2-elastic` and `planar6-elastic`
@@ -261,7 +261,7 @@ pub enum ProblemKind {
     EmptyAssembly,
     /// The assembly has no joint.
     NoJoints,
-    /// The assembly has more joints than [`MAX_DOF`].
+    /// The assembly has more joints than [`MAX_DOF`](crate::model::MAX_DOF).
     TooManyJoints { count: usize, max: usize },
 }
 
