@@ -39,7 +39,9 @@
 //!
 //! A decoded record re-encodes as version 3; decoding that gives the same record.
 
-use crate::module_data::{ModuleRecord, RigidBodyBounds, StopReaction, Unit};
+#[cfg(feature = "old-bounds")]
+use crate::module_data::RigidBodyBounds;
+use crate::module_data::{ModuleRecord, StopReaction, Unit};
 use crc::{Crc, CRC_32_ISO_HDLC};
 
 /// Record format version written by this crate (versions [`OLDEST_RECORD_VERSION`] ..= this one
@@ -81,6 +83,9 @@ pub enum DecodeError {
     Payload,
     /// The payload decodes but leaves unused bytes.
     TrailingBytes { unused: usize },
+    /// A version-1/2 record carries bounds about the frame origin, and this build (without the
+    /// `old-bounds` feature: the firmware) cannot convert them to about the COM.
+    OldBounds { version: u8 },
 }
 
 impl core::fmt::Display for EncodeError {
@@ -105,6 +110,10 @@ impl core::fmt::Display for DecodeError {
                 write!(f, "record CRC mismatch: stored {stored:#010x}, computed {computed:#010x}")
             }
             DecodeError::Payload => write!(f, "record payload is not a valid module record"),
+            DecodeError::OldBounds { version } => write!(
+                f,
+                "version-{version} record with bounds about the frame origin: this build cannot convert them (re-provision the module, or decode on the coordinator)"
+            ),
             DecodeError::TrailingBytes { unused } => write!(f, "record payload has {unused} unused bytes"),
         }
     }
@@ -152,6 +161,7 @@ pub fn decode(bytes: &[u8]) -> Result<ModuleRecord, DecodeError> {
         return Err(DecodeError::Crc { stored, computed });
     }
     let payload = &bytes[HEADER_LEN..end];
+    #[cfg_attr(not(feature = "old-bounds"), allow(unused_mut))]
     let (mut record, rest) = if version == 1 {
         let (old, rest) = postcard::take_from_bytes::<v1::Record>(payload).map_err(|_| DecodeError::Payload)?;
         (old.upgrade(), rest)
@@ -162,11 +172,20 @@ pub fn decode(bytes: &[u8]) -> Result<ModuleRecord, DecodeError> {
         return Err(DecodeError::TrailingBytes { unused: rest.len() });
     }
     if version < COM_BOUNDS_VERSION {
+        #[cfg(feature = "old-bounds")]
         inertia_bounds_about_com(&mut record);
+        #[cfg(not(feature = "old-bounds"))]
+        if record.units.iter().any(|u| match u {
+            Unit::Joint { bounds, .. } => bounds.is_some(),
+            Unit::Link { bounds, .. } => bounds.is_some(),
+        }) {
+            return Err(DecodeError::OldBounds { version });
+        }
     }
     Ok(record)
 }
 
+#[cfg(feature = "old-bounds")]
 /// Versions 1 and 2 → 3: every rigid-body bound's inertia from about the frame origin to about the
 /// centre of mass (enclosing, see "Versions").
 fn inertia_bounds_about_com(record: &mut ModuleRecord) {

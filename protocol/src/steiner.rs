@@ -168,6 +168,7 @@ impl RigidBodyBounds<f64> {
 }
 
 /// `v` rounded to an `f32` towards −∞ (`as` rounds to nearest; step down if it went up).
+#[cfg(feature = "old-bounds")]
 pub(crate) fn f32_dn(v: f64) -> f32 {
     let f = v as f32;
     if (f as f64) > v {
@@ -178,6 +179,7 @@ pub(crate) fn f32_dn(v: f64) -> f32 {
 }
 
 /// `v` rounded to an `f32` towards +∞.
+#[cfg(feature = "old-bounds")]
 pub(crate) fn f32_up(v: f64) -> f32 {
     let f = v as f32;
     if (f as f64) < v {
@@ -187,6 +189,7 @@ pub(crate) fn f32_up(v: f64) -> f32 {
     }
 }
 
+#[cfg(feature = "old-bounds")]
 impl RigidBodyBounds<f32> {
     /// [`RigidBodyBounds::about_com_from_origin`] for wire data: computed in `f64` (the `f32`
     /// inputs are exact there) and rounded outward to `f32`.
