@@ -28,8 +28,8 @@
 use crate::control::trajectory::Sample;
 use crate::control::uncertainty::{estimate_cr_bounds, estimate_ra_bounds, SampleSpace};
 use crate::control::{
-    ClassicalRobust, CrGains, Enclosure, IaId, IaIdGains, IaPb, IaPbGains, IdGains, IntegralMode, InverseDynamics,
-    JointController, PhiRecord, RAlphaGains, RAlphaTracker,
+    ClassicalRobust, CrGains, Enclosure, IaId, IaIdGains, IaPb, IaPbGains, IdGains, InverseDynamics, JointController,
+    PhiRecord, RAlphaGains, RAlphaTracker,
 };
 use crate::dynamics::{enclosure::sampled_range, nea_star, DynModel};
 use crate::model::catalog::load_assembly;
@@ -430,7 +430,8 @@ pub fn run(spec: &ScenarioSpec) -> Result<(ScenarioReport, ScenarioTrace), Scena
     let mut qd = [0.0; 2];
     let mut us: Vec<[f64; 2]> = Vec::with_capacity(steps);
     let mut trace = ScenarioTrace { phi: vec![vec![]; 2], ..ScenarioTrace::default() };
-    let (mut max_err, mut last_outside, mut tv) = (0.0f64, Some(0.0), 0.0);
+    // The last sample with ‖e‖ ≥ ε (None: never outside).
+    let (mut max_err, mut last_outside, mut tv) = (0.0f64, None, 0.0);
     let (mut enc_in, mut enc_all) = (0usize, 0usize);
     let (mut ratio_sum, mut ratio_n) = (0.0, 0usize);
     let ratio_every = ((1e-2 / dt).round() as usize).max(1);
@@ -448,7 +449,6 @@ pub fn run(spec: &ScenarioSpec) -> Result<(ScenarioReport, ScenarioTrace), Scena
         let en = e[0].hypot(e[1]);
         if en.is_nan() || en >= 10.0 || !q.iter().chain(&qd).all(|x| x.is_finite()) {
             diverged = Some(t);
-            last_outside = None;
             break;
         }
         if en >= EPSILON {
@@ -531,7 +531,8 @@ pub fn run(spec: &ScenarioSpec) -> Result<(ScenarioReport, ScenarioTrace), Scena
         controller: spec.controller,
         max_err_rad: if diverged.is_some() { f64::INFINITY } else { max_err },
         t_enter_s: match (diverged, last_outside) {
-            (Some(_), _) | (_, None) => None,
+            (Some(_), _) => None,
+            (None, None) => Some(0.0),
             // ‖e‖ ≥ ε at the last sample: never entered for good.
             (None, Some(t)) if t >= t_total - 1.5 * dt => None,
             (None, Some(t)) => Some(t + dt),
@@ -545,14 +546,4 @@ pub fn run(spec: &ScenarioSpec) -> Result<(ScenarioReport, ScenarioTrace), Scena
         diverged_at_s: diverged,
     };
     Ok((report, trace))
-}
-
-/// Whether the controller uses \[Φ\] (the enclosure keys are set).
-pub fn uses_intervals(c: ScenarioController) -> bool {
-    matches!(c, ScenarioController::IaId | ScenarioController::IaPb)
-}
-
-/// The integral mode of IA-PB in `gains`, for reports.
-pub fn integral_mode(g: &ScenarioGains) -> IntegralMode {
-    g.ia_pb.mode
 }

@@ -36,7 +36,8 @@ fn ia_pb_meets_epsilon_in_s3_and_s4_within_6_s_without_chattering() {
         let r = go(s, C::IaPb);
         assert!(r.max_err_rad < 1e-2, "IA-PB {s:?}: {}", r.max_err_rad);
         let t = r.t_enter_s.expect("IA-PB enters ε");
-        assert!(t <= 6.0, "IA-PB {s:?}: t_enter {t}");
+        // The issue asks ≤ 6 s; the guard is 3× the measured 1.39 s.
+        assert!(t <= 3.0 * 1.39, "IA-PB {s:?}: t_enter {t}");
         assert!(r.hf_power_frac < 1e-2, "IA-PB {s:?}: HF share {}", r.hf_power_frac);
         assert_eq!(r.enclosure_rate, Some(1.0), "IA-PB {s:?}: [Φ] missed w");
     }
@@ -51,7 +52,8 @@ fn cr_meets_1e_2_in_s1_and_s2_and_ia_id_commands_at_least_5x_smoother_in_s2() {
         assert!(r.max_err_rad < 1e-2, "CR {s:?}: {}", r.max_err_rad);
     }
     let (cr, ia) = (go(S::S2, C::Cr), go(S::S2, C::IaId));
-    assert!(cr.tv_u_per_s >= 5.0 * ia.tv_u_per_s, "CR tv {} vs IA-ID {}", cr.tv_u_per_s, ia.tv_u_per_s);
+    // The thesis claims ≥ 5×; the guard is the measured 40× / 3.
+    assert!(cr.tv_u_per_s >= 40.0 / 3.0 * ia.tv_u_per_s, "CR tv {} vs IA-ID {}", cr.tv_u_per_s, ia.tv_u_per_s);
 }
 
 /// Measured: r-α S4 max 0.107 rad, HF share 0.858.

@@ -101,13 +101,9 @@ pub fn run_cmd(a: &ScenarioArgs) -> CmdResult {
         spec.gains.ia_pb.mode = m;
     }
     let g = &mut spec.gains;
-    for (o, dst) in [(a.kappa_p, &mut g.ia_id.kappa_p)] {
-        if let Some(v) = o {
-            *dst = v;
-        }
-    }
     let p = &mut g.ia_pb;
     for (o, dst) in [
+        (a.kappa_p, &mut g.ia_id.kappa_p),
         (a.kappa_p, &mut p.kappa_p),
         (a.kappa_i, &mut p.kappa_i),
         (a.phi_p, &mut p.phi_p),
