@@ -28,6 +28,7 @@
 
 pub mod clik;
 mod cr;
+pub mod elastic;
 pub mod factory;
 pub mod gains;
 mod ia;
@@ -56,6 +57,27 @@ use crate::control::trajectory::Sample;
 use crate::dynamics::{DynModel, LinkParams};
 use crate::model::{Model, MAX_DOF};
 
+/// What one control cycle measured, link-referred (thesis eq. 4.1's q and θ): the link side of
+/// every joint, and the motor side of the elastic ones.
+#[derive(Clone, Copy, Debug)]
+pub struct Measurement<'a> {
+    /// Link-side positions q, rad (m); ≥ N entries.
+    pub q: &'a [f64],
+    /// Link-side velocities q̇, rad/s (m/s).
+    pub qd: &'a [f64],
+    /// Motor positions θ (motor angle / gear ratio), rad (m); = q for rigid joints.
+    pub theta: &'a [f64],
+    /// Motor velocities θ̇, link-referred, rad/s (m/s); = q̇ for rigid joints.
+    pub theta_d: &'a [f64],
+}
+
+impl<'a> Measurement<'a> {
+    /// A rigid arm's measurement: θ = q, θ̇ = q̇.
+    pub fn rigid(q: &'a [f64], qd: &'a [f64]) -> Self {
+        Measurement { q, qd, theta: q, theta_d: qd }
+    }
+}
+
 /// A joint-space tracking controller: one call per control cycle, no allocation.
 pub trait JointController {
     /// Number of joints N.
@@ -66,6 +88,16 @@ pub trait JointController {
     fn step(&mut self, q: &[f64], qd: &[f64], reference: &Sample, dt: f64, tau: &mut [f64]) -> usize;
     /// Clears the integrators and any adapted estimate back to its initial value.
     fn reset(&mut self);
+    /// One control cycle with the motor side as well: what the run loop calls. The default (every
+    /// rigid-joint law) ignores θ, θ̇ and calls [`JointController::step`]; the elastic-joint laws of
+    /// ch. 4 ([`elastic`]) use them.
+    fn step_measured(&mut self, m: &Measurement, reference: &Sample, dt: f64, tau: &mut [f64]) -> usize {
+        self.step(m.q, m.qd, reference, dt, tau)
+    }
+    /// Whether the law needs the motor side θ, θ̇ of the elastic joints (ch. 4 laws).
+    fn uses_motor_side(&self) -> bool {
+        false
+    }
 }
 
 /// What the controller's friction model starts from (the CLI's `--friction-guess`).

@@ -25,7 +25,15 @@ pub fn add_rotor_inertia(dm: &DynModel, m: &mut JointMatrix) {
 /// Solves `A x = b` for the symmetric positive definite leading n×n block of `a`, in place:
 /// `a`'s lower triangle is overwritten by the Cholesky factor L (A = L Lᵀ), `b` by x.
 pub fn cholesky_solve(n: usize, a: &mut JointMatrix, b: &mut [f64]) -> Result<(), NotPositiveDefinite> {
-    assert!(n <= MAX_DOF && b.len() >= n);
+    cholesky_factor(n, a)?;
+    cholesky_solve_factored(n, a, b);
+    Ok(())
+}
+
+/// Overwrites the lower triangle of the symmetric positive definite leading n×n block of `a` by
+/// its Cholesky factor L (A = L Lᵀ).
+pub fn cholesky_factor(n: usize, a: &mut JointMatrix) -> Result<(), NotPositiveDefinite> {
+    assert!(n <= MAX_DOF);
     for j in 0..n {
         let mut d = a[j][j];
         for k in 0..j {
@@ -47,21 +55,26 @@ pub fn cholesky_solve(n: usize, a: &mut JointMatrix, b: &mut [f64]) -> Result<()
             a[i][j] = s * inv;
         }
     }
+    Ok(())
+}
+
+/// Solves `L Lᵀ x = b` in place, with L in the lower triangle of `l` (from [`cholesky_factor`]).
+pub fn cholesky_solve_factored(n: usize, l: &JointMatrix, b: &mut [f64]) {
+    assert!(n <= MAX_DOF && b.len() >= n);
     for i in 0..n {
         let mut s = b[i];
         for k in 0..i {
-            s -= a[i][k] * b[k];
+            s -= l[i][k] * b[k];
         }
-        b[i] = s / a[i][i];
+        b[i] = s / l[i][i];
     }
     for i in (0..n).rev() {
         let mut s = b[i];
         for k in i + 1..n {
-            s -= a[k][i] * b[k];
+            s -= l[k][i] * b[k];
         }
-        b[i] = s / a[i][i];
+        b[i] = s / l[i][i];
     }
-    Ok(())
 }
 
 /// Forward dynamics: q̈ = (M + J)⁻¹ (u − NEA(q, q̇, 0)), rad/s² (m/s²), for joint forces `u`

@@ -47,7 +47,9 @@ mod tests;
 pub use crba::{mass_matrix, mass_matrix_generic};
 pub use elastic::{ejnea, nea_d1, nea_d2};
 pub use enclosure::{phi_id_tight, phi_pb_tight};
-pub use fd::{add_rotor_inertia, cholesky_solve, forward_dynamics, NotPositiveDefinite};
+pub use fd::{
+    add_rotor_inertia, cholesky_factor, cholesky_solve, cholesky_solve_factored, forward_dynamics, NotPositiveDefinite,
+};
 pub use interval::{ianea_star, phi_id, phi_pb, rho, MidRad, NoBounds};
 pub use rnea::{coriolis_matrix, coriolis_matrix_generic, gravity, nea, nea_rigid, nea_star, newton_euler, JointTerms};
 

@@ -1,0 +1,259 @@
+//! The kinematic Kalman filter of thesis §4.7.2: per joint, state x = [q, q̇, q̈, q⁽³⁾], model
+//! ẋ = A x + Γ w (a chain of four integrators driven by the snap surrogate w), measurements
+//! y = C x + e with C's rows chosen from {q, q̇, q̈} (the thesis uses all three, q̈ from eq. 4.38,
+//! or only q and q̇ "if significant systematic errors in the estimate of the accelerations" exist).
+//!
+//! # How c is discretized (the thesis does not say)
+//! w is taken as **continuous** white noise of power spectral density c ((rad/s⁴)²/Hz), and the
+//! filter uses the exact discrete equivalent over one sample T (Van Loan):
+//! A_d = e^{AT} and Q_d = ∫₀ᵀ e^{Aτ} Γ c Γᵀ e^{Aᵀτ} dτ, Q_d,ij = c·T^{a+b+1}/(a! b! (a+b+1)) with
+//! a = 3 − i, b = 3 − j. The measurement covariance R is per sample (the thesis's
+//! R = diag{10⁻⁹, 10⁻⁷, 20} are the variances of the sampled signals). Why this choice: c is then a
+//! property of the motion (how rough the snap is), not of the sample rate, so the same c gives the
+//! same filter at 1 kHz and at 10 kHz; the cheaper "jerk held over a sample" form Q_d = c Γ_d Γ_dᵀ
+//! would make c's meaning change with T. With position-only measurements the continuous filter's
+//! poles lie on a circle of radius ω₀ = (c/(r T))^{1/8} in the Butterworth pattern (r T is the
+//! position noise's spectral density), which the test `position_only_poles_are_butterworth`
+//! checks; with the thesis's values (c = 20, r = 10⁻⁹, T = 1 ms) ω₀ ≈ 46 rad/s, and c enters only
+//! through its 8th root (c = 16 instead of 20: −3 %).
+//!
+//! The filter runs with its steady-state gain (the Riccati recursion is iterated to convergence at
+//! construction): one 4×3 multiply-add per joint and sample, no allocation.
+
+use nalgebra::{SMatrix, SVector};
+
+/// Which measurements enter the filter (rows of C).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct KkfRows {
+    pub position: bool,
+    pub velocity: bool,
+    /// The model-based acceleration of eq. 4.38.
+    pub acceleration: bool,
+}
+
+/// Design of a [`Kkf`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct KkfDesign {
+    /// PSD c of the snap surrogate w, (rad/s⁴)²/Hz. §4.7.3 uses 20 and 16.
+    pub c: f64,
+    /// Per-sample variances of the measured q, q̇, q̈: rad², (rad/s)², (rad/s²)². §4.7.3:
+    /// {10⁻⁹, 10⁻⁷, 20}.
+    pub r: [f64; 3],
+    pub rows: KkfRows,
+    /// Sample period T, s.
+    pub dt: f64,
+}
+
+impl KkfDesign {
+    /// §4.7.3's filter: c, R = diag{10⁻⁹, 10⁻⁷, 20}, measured q, q̇ and (if `acceleration`) q̈.
+    pub fn thesis(c: f64, acceleration: bool, dt: f64) -> Self {
+        KkfDesign { c, r: [1e-9, 1e-7, 20.0], rows: KkfRows { position: true, velocity: true, acceleration }, dt }
+    }
+}
+
+/// Why a filter could not be designed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum KkfError {
+    #[error("kinematic Kalman filter: {what} = {value} must be finite and > 0")]
+    Parameter { what: &'static str, value: f64 },
+    #[error("kinematic Kalman filter: at least the position must be measured")]
+    NoPosition,
+    #[error("kinematic Kalman filter: the Riccati recursion did not converge")]
+    NoConvergence,
+}
+
+/// One joint's steady-state kinematic Kalman filter.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Kkf {
+    ad: [[f64; 4]; 4],
+    /// Steady-state gain, 4 × (measured rows); unused columns are 0.
+    gain: [[f64; 3]; 4],
+    rows: [bool; 3],
+    x: [f64; 4],
+    started: bool,
+}
+
+type M4 = SMatrix<f64, 4, 4>;
+
+fn factorial(k: usize) -> f64 {
+    (1..=k).map(|x| x as f64).product()
+}
+
+impl Kkf {
+    /// Designs the filter (iterates the Riccati recursion to its steady state).
+    pub fn new(d: &KkfDesign) -> Result<Self, KkfError> {
+        for (what, value) in [("c", d.c), ("dt", d.dt)] {
+            if !(value.is_finite() && value > 0.0) {
+                return Err(KkfError::Parameter { what, value });
+            }
+        }
+        let rows = [d.rows.position, d.rows.velocity, d.rows.acceleration];
+        if !rows[0] {
+            return Err(KkfError::NoPosition);
+        }
+        for (k, what) in ["r_position", "r_velocity", "r_acceleration"].into_iter().enumerate() {
+            if rows[k] && !(d.r[k].is_finite() && d.r[k] > 0.0) {
+                return Err(KkfError::Parameter { what, value: d.r[k] });
+            }
+        }
+        let t = d.dt;
+        let mut ad = [[0.0; 4]; 4];
+        let mut q = M4::zeros();
+        for i in 0..4 {
+            for j in 0..4 {
+                if j >= i {
+                    ad[i][j] = t.powi((j - i) as i32) / factorial(j - i);
+                }
+                let (a, b) = (3 - i, 3 - j);
+                q[(i, j)] = d.c * t.powi((a + b + 1) as i32) / (factorial(a) * factorial(b) * (a + b + 1) as f64);
+            }
+        }
+        let a = M4::from_fn(|i, j| ad[i][j]);
+        // C (3×4) with the unmeasured rows zero and their R huge: the same gain as dropping them,
+        // with fixed sizes.
+        let mut c = SMatrix::<f64, 3, 4>::zeros();
+        let mut r = SMatrix::<f64, 3, 3>::zeros();
+        for k in 0..3 {
+            if rows[k] {
+                c[(k, k)] = 1.0;
+                r[(k, k)] = d.r[k];
+            } else {
+                r[(k, k)] = 1.0;
+            }
+        }
+        let mut p = q;
+        let mut gain = SMatrix::<f64, 4, 3>::zeros();
+        let mut converged = false;
+        for _ in 0..200_000 {
+            let pp = a * p * a.transpose() + q;
+            let s = c * pp * c.transpose() + r;
+            let Some(si) = s.try_inverse() else { return Err(KkfError::NoConvergence) };
+            let l = pp * c.transpose() * si;
+            let pn = (M4::identity() - l * c) * pp;
+            let change = (l - gain).abs().max();
+            gain = l;
+            p = pn;
+            if change <= 1e-13 * gain.abs().max().max(1e-300) {
+                converged = true;
+                break;
+            }
+        }
+        if !converged || !gain.iter().all(|x| x.is_finite()) {
+            return Err(KkfError::NoConvergence);
+        }
+        let mut g = [[0.0; 3]; 4];
+        for i in 0..4 {
+            for k in 0..3 {
+                g[i][k] = if rows[k] { gain[(i, k)] } else { 0.0 };
+            }
+        }
+        Ok(Kkf { ad, gain: g, rows, x: [0.0; 4], started: false })
+    }
+
+    /// One sample: `y` = measured [q, q̇, q̈] (unused entries ignored). Returns the estimate
+    /// [q, q̇, q̈, q⁽³⁾]. The first call starts the state at the measurement (jerk 0).
+    pub fn update(&mut self, y: [f64; 3]) -> [f64; 4] {
+        if !self.started {
+            self.started = true;
+            self.x = [y[0], if self.rows[1] { y[1] } else { 0.0 }, if self.rows[2] { y[2] } else { 0.0 }, 0.0];
+            return self.x;
+        }
+        let mut xp = [0.0; 4];
+        for i in 0..4 {
+            xp[i] = (0..4).map(|j| self.ad[i][j] * self.x[j]).sum();
+        }
+        let mut innov = [0.0; 3];
+        for k in 0..3 {
+            if self.rows[k] {
+                innov[k] = y[k] - xp[k];
+            }
+        }
+        for i in 0..4 {
+            self.x[i] = xp[i] + (0..3).map(|k| self.gain[i][k] * innov[k]).sum::<f64>();
+        }
+        self.x
+    }
+
+    /// Forgets the state (the next update restarts at the measurement).
+    pub fn reset(&mut self) {
+        self.started = false;
+    }
+
+    /// The steady-state poles: eigenvalues of (I − L C) A_d, as z-plane (re, im).
+    pub fn poles(&self) -> [(f64, f64); 4] {
+        let a = M4::from_fn(|i, j| self.ad[i][j]);
+        let mut lc = M4::zeros();
+        for i in 0..4 {
+            for k in 0..3 {
+                if self.rows[k] {
+                    lc[(i, k)] = self.gain[i][k];
+                }
+            }
+        }
+        let f = (M4::identity() - lc) * a;
+        let ev: SVector<nalgebra::Complex<f64>, 4> = f.complex_eigenvalues();
+        [(ev[0].re, ev[0].im), (ev[1].re, ev[1].im), (ev[2].re, ev[2].im), (ev[3].re, ev[3].im)]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn s_plane(z: (f64, f64), dt: f64) -> (f64, f64) {
+        // s = ln z / T.
+        let (r, phi) = (z.0.hypot(z.1), z.1.atan2(z.0));
+        (r.ln() / dt, phi / dt)
+    }
+
+    #[test]
+    fn position_only_poles_are_butterworth() {
+        // Only q measured: the continuous filter's poles are the left-half-plane roots of
+        // s⁸ = −c/(r T) (symmetric root locus of 1/s⁴): radius ω₀, angles 112.5°, 157.5°, ….
+        for (c, r, dt) in [(20.0, 1e-9, 1e-3), (16.0, 1e-9, 1e-3), (1e3, 1e-8, 1e-4)] {
+            let rows = KkfRows { position: true, velocity: false, acceleration: false };
+            let f = Kkf::new(&KkfDesign { c, r: [r, 1.0, 1.0], rows, dt }).unwrap();
+            let w0 = (c / (r * dt)).powf(0.125);
+            let mut angles: Vec<f64> = Vec::new();
+            for z in f.poles() {
+                assert!(z.0.hypot(z.1) < 1.0, "pole {z:?} outside the unit circle");
+                let s = s_plane(z, dt);
+                let rad = s.0.hypot(s.1);
+                assert!((rad / w0 - 1.0).abs() < 0.05, "c {c}: |s| = {rad}, ω₀ = {w0}");
+                angles.push(s.1.atan2(s.0).abs().to_degrees());
+            }
+            angles.sort_by(|a, b| a.partial_cmp(b).unwrap());
+            for (got, want) in angles.iter().zip([112.5, 112.5, 157.5, 157.5]) {
+                assert!((got - want).abs() < 3.0, "c {c}: pole angles {angles:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn thesis_filter_is_stable_and_reconstructs_a_polynomial_motion() {
+        let dt = 1e-3;
+        for acc in [false, true] {
+            let mut f = Kkf::new(&KkfDesign::thesis(20.0, acc, dt)).unwrap();
+            for z in f.poles() {
+                assert!(z.0.hypot(z.1) < 1.0);
+            }
+            // q = t³ (jerk 6): after the transient the jerk estimate converges to 6.
+            let mut x = [0.0; 4];
+            for k in 0..3000 {
+                let t = k as f64 * dt;
+                x = f.update([t * t * t, 3.0 * t * t, 6.0 * t]);
+            }
+            let t = 2999.0 * dt;
+            assert!((x[2] - 6.0 * t).abs() < 1e-3 * 6.0 * t, "q̈ {x:?}");
+            assert!((x[3] - 6.0).abs() < 0.05, "q⁽³⁾ {x:?} (with q̈ measured: {acc})");
+        }
+    }
+
+    #[test]
+    fn bad_designs_are_refused() {
+        assert!(matches!(Kkf::new(&KkfDesign::thesis(0.0, true, 1e-3)), Err(KkfError::Parameter { what: "c", .. })));
+        assert!(matches!(Kkf::new(&KkfDesign::thesis(20.0, true, f64::NAN)), Err(KkfError::Parameter { .. })));
+        let rows = KkfRows { position: false, velocity: true, acceleration: false };
+        assert_eq!(Kkf::new(&KkfDesign { c: 1.0, r: [1.0; 3], rows, dt: 1e-3 }), Err(KkfError::NoPosition));
+    }
+}

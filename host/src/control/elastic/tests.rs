@@ -1,0 +1,207 @@
+//! Tests of the ch. 4 model and laws: eqs. 4.38–4.39 against the emulator's plant (an independent
+//! articulated-body computation from the module chain), and the closed-loop identities the laws
+//! are derived from (q⁽⁴⁾ = y for EID, M ṙ + C r + Λ r = 0 for combined ID/PB, eq. 4.35),
+//! checked by differentiating the model's own flow numerically.
+
+use super::*;
+use crate::control::trajectory::Sample;
+use crate::control::{JointController, Measurement};
+use crate::model::catalog::load_assembly;
+use crate::model::synthesis::synthesize;
+use crate::model::{Model, MAX_DOF};
+use proptest::prelude::*;
+
+fn model(name: &str) -> (Model, Vec<(protocol::ModuleData<f64>, usize)>) {
+    let a = load_assembly(name, None).unwrap();
+    let m = synthesize(&a.modules).unwrap().model;
+    (m, a.modules.iter().map(|m| (m.data.clone(), m.connector)).collect())
+}
+
+/// q̈ of the elastic arm at state (q, q̇, θ) from `em` (eq. 4.38).
+fn qdd_of(em: &ElasticModel, q: &[f64], qd: &[f64], th: &[f64]) -> [f64; MAX_DOF] {
+    let (mut a, mut j) = ([0.0; MAX_DOF], [0.0; MAX_DOF]);
+    em.accel_jerk(q, qd, th, qd, &mut a, &mut j).unwrap();
+    a
+}
+
+#[cfg(feature = "emulator")]
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+    /// Eq. 4.38 equals the plant's forward dynamics under τ_e = K(θ − q); eq. 4.39 equals the
+    /// central difference of that q̈ along the flow (q̇, q̈, θ̇).
+    #[test]
+    fn accel_and_jerk_match_the_plant(
+        name in prop::sample::select(vec!["planar2-elastic", "planar6-elastic", "tum2r/B"]),
+        x in prop::collection::vec(-1.0f64..1.0, 4 * 6),
+    ) {
+        let (m, chain) = model(name);
+        let em = ElasticModel::new(&m, 100.0).unwrap();
+        let n = em.dof();
+        let mut plant = sim::plant::Plant::from_modules(&chain, sim::plant::PlantOptions { friction: false, ..Default::default() }).unwrap();
+        let q: Vec<f64> = x[..n].to_vec();
+        let qd: Vec<f64> = x[6..6 + n].to_vec();
+        let th: Vec<f64> = (0..n).map(|i| q[i] + 0.01 * x[12 + i]).collect();
+        let thd: Vec<f64> = (0..n).map(|i| qd[i] + 0.5 * x[18 + i]).collect();
+        let (mut a, mut j) = ([0.0; MAX_DOF], [0.0; MAX_DOF]);
+        em.accel_jerk(&q, &qd, &th, &thd, &mut a, &mut j).unwrap();
+        let tau: Vec<f64> = (0..n).map(|i| em.stiffness(i) * (th[i] - q[i])).collect();
+        let mut a_plant = vec![0.0; n];
+        plant.forward_dynamics(&q, &qd, &tau, &mut a_plant);
+        for i in 0..n {
+            prop_assert!((a[i] - a_plant[i]).abs() <= 1e-8 * (1.0 + a_plant[i].abs()), "q̈ {i}: {} vs plant {}", a[i], a_plant[i]);
+        }
+        let h = 1e-6;
+        let shift = |s: f64| -> [f64; MAX_DOF] {
+            let qs: Vec<f64> = (0..n).map(|i| q[i] + s * qd[i]).collect();
+            let qds: Vec<f64> = (0..n).map(|i| qd[i] + s * a[i]).collect();
+            let ths: Vec<f64> = (0..n).map(|i| th[i] + s * thd[i]).collect();
+            qdd_of(&em, &qs, &qds, &ths)
+        };
+        let (ap, am) = (shift(h), shift(-h));
+        for i in 0..n {
+            let fd = (ap[i] - am[i]) / (2.0 * h);
+            prop_assert!((j[i] - fd).abs() <= 1e-4 * (1.0 + fd.abs()), "q⁽³⁾ {i}: {} vs difference {fd}", j[i]);
+        }
+    }
+}
+
+/// The model's q⁽⁴⁾ under command u at state (q, q̇, θ, θ̇): central difference of q⁽³⁾ (eq. 4.39)
+/// along the flow, with θ̈ from eq. 4.1b. Also returns q̈, q⁽³⁾.
+fn q4_under(em: &ElasticModel, q: &[f64], qd: &[f64], th: &[f64], thd: &[f64], u: &[f64]) -> [[f64; MAX_DOF]; 3] {
+    let n = em.dof();
+    let (mut a, mut j) = ([0.0; MAX_DOF], [0.0; MAX_DOF]);
+    em.accel_jerk(q, qd, th, thd, &mut a, &mut j).unwrap();
+    let thdd: Vec<f64> = (0..n)
+        .map(|i| (u[i] - em.motor_friction(i, thd[i], thd[i]) - em.stiffness(i) * (th[i] - q[i])) / em.motor_inertia(i))
+        .collect();
+    let h = 1e-5;
+    let at = |s: f64| {
+        let v = |x: &[f64], dx: &[f64]| -> Vec<f64> { (0..n).map(|i| x[i] + s * dx[i]).collect() };
+        let (mut a2, mut j2) = ([0.0; MAX_DOF], [0.0; MAX_DOF]);
+        em.accel_jerk(&v(q, qd), &v(qd, &a[..n]), &v(th, thd), &v(thd, &thdd), &mut a2, &mut j2).unwrap();
+        j2
+    };
+    let (jp, jm) = (at(h), at(-h));
+    let mut q4 = [0.0; MAX_DOF];
+    for i in 0..n {
+        q4[i] = (jp[i] - jm[i]) / (2.0 * h);
+    }
+    [a, j, q4]
+}
+
+fn reference(n: usize, x: &[f64]) -> Sample {
+    let mut s = Sample { derivs: [[0.0; MAX_DOF]; 5] };
+    for k in 0..5 {
+        for i in 0..n {
+            s.derivs[k][i] = x[k * 6 + i] * [1.0, 1.0, 3.0, 10.0, 30.0][k];
+        }
+    }
+    s
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(32))]
+    /// EID linearizes the arm: under its command the model's q⁽⁴⁾ equals y of eq. 4.15 (the
+    /// derivation of eqs. 4.13–4.14). Combined ID/PB leaves M ṙ + C r + Λ r = 0 (eq. 4.35) with
+    /// ṙ = q_a⁽⁴⁾ − q⁽⁴⁾. Exact derivatives (model-based estimation), no saturation.
+    #[test]
+    fn eid_linearizes_and_idpb_closes_eq_4_35(
+        x in prop::collection::vec(-1.0f64..1.0, 5 * 6 + 4 * 6),
+    ) {
+        let (mut m, _) = model("planar2-elastic");
+        for l in &mut m.links {
+            l.limits.torque_max = 0.0;
+        }
+        let n = m.dof();
+        let q: Vec<f64> = x[30..30 + n].to_vec();
+        let qd: Vec<f64> = x[36..36 + n].to_vec();
+        let th: Vec<f64> = (0..n).map(|i| q[i] + 0.01 * x[42 + i]).collect();
+        let thd: Vec<f64> = (0..n).map(|i| qd[i] + 0.5 * x[48 + i]).collect();
+        let r = reference(n, &x);
+        let meas = Measurement { q: &q, qd: &qd, theta: &th, theta_d: &thd };
+        let g = ElasticGains::default();
+        for law in [ElasticLaw::Eid, ElasticLaw::Idpb] {
+            let mut c = ElasticController::new(&m, law, g, Derivatives::Model).unwrap();
+            let mut u = [0.0; MAX_DOF];
+            c.step_measured(&meas, &r, 1e-3, &mut u);
+            let [a, j, q4] = q4_under(c.model(), &q, &qd, &th, &thd, &u[..n]);
+            let e: Vec<[f64; 4]> = (0..n)
+                .map(|i| [r.derivs[0][i] - q[i], r.derivs[1][i] - qd[i], r.derivs[2][i] - a[i], r.derivs[3][i] - j[i]])
+                .collect();
+            match law {
+                ElasticLaw::Eid => {
+                    for i in 0..n {
+                        let k = &g.k_id;
+                        let y = r.derivs[4][i] + k[3][i] * e[i][3] + k[2][i] * e[i][2] + k[1][i] * e[i][1] + k[0][i] * e[i][0];
+                        prop_assert!((q4[i] - y).abs() <= 1e-4 * (1.0 + y.abs()), "EID joint {i}: q⁽⁴⁾ {} vs y {y}", q4[i]);
+                    }
+                }
+                _ => {
+                    let (mut rr, mut dr) = ([0.0; MAX_DOF], [0.0; MAX_DOF]);
+                    for i in 0..n {
+                        let (h1, h2, h3) = (g.k_hy[0][i], g.k_hy[1][i], g.k_hy[2][i]);
+                        rr[i] = e[i][3] + h3 * e[i][2] + h2 * e[i][1] + h1 * e[i][0];
+                        dr[i] = r.derivs[4][i] + h3 * e[i][3] + h2 * e[i][2] + h1 * e[i][1] - q4[i];
+                    }
+                    // M ṙ + C r = NEA*₀(q, q̇, r, ṙ).
+                    let mut lhs = [0.0; MAX_DOF];
+                    c.model().star0(&q, &qd, &rr[..n], &dr[..n], &mut lhs);
+                    for i in 0..n {
+                        let res = lhs[i] + g.lambda[i] * rr[i];
+                        let scale = 1.0 + (g.lambda[i] * rr[i]).abs() + lhs[i].abs();
+                        prop_assert!(res.abs() <= 1e-4 * scale, "ID/PB joint {i}: M ṙ + C r + Λ r = {res}");
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn a_rigid_assembly_is_refused_with_a_clear_error() {
+    let (m, _) = model("lwa4p");
+    let e = ElasticController::new(&m, ElasticLaw::Idpb, ElasticGains::default(), Derivatives::Model).unwrap_err();
+    assert_eq!(e, ElasticError::NoElasticJoint);
+    assert!(e.to_string().contains("no joint of the assembly is elastic"));
+}
+
+#[test]
+fn invalid_gains_are_refused_by_name() {
+    let (m, _) = model("planar2-elastic");
+    let mut g = ElasticGains::default();
+    g.lambda[1] = -1.0;
+    let e = ElasticController::new(&m, ElasticLaw::Idpb, g, Derivatives::Model).unwrap_err();
+    assert_eq!(e, ElasticError::Gain { name: "lambda", value: -1.0 });
+}
+
+/// At rest at the static equilibrium (q = q_d, θ = q + K⁻¹g(q)) every model-based law commands
+/// the gravity torque: the desired pose is an equilibrium of each closed loop (the model-free
+/// `epd` commands nothing).
+#[test]
+fn at_equilibrium_every_law_commands_gravity() {
+    let (m, _) = model("planar2-elastic");
+    let em = ElasticModel::new(&m, 100.0).unwrap();
+    let n = em.dof();
+    let q = [0.3, -0.5];
+    let mut g = [0.0; MAX_DOF];
+    em.gravity(&q, &mut g);
+    let th: Vec<f64> = (0..n).map(|i| q[i] + g[i] / em.stiffness(i)).collect();
+    let mut r = Sample { derivs: [[0.0; MAX_DOF]; 5] };
+    r.derivs[0][..n].copy_from_slice(&q);
+    let meas = Measurement { q: &q, qd: &[0.0; 2], theta: &th, theta_d: &[0.0; 2] };
+    for law in ElasticLaw::ALL {
+        let mut c = ElasticController::new(&m, law, ElasticGains::default(), Derivatives::Model).unwrap();
+        let mut u = [0.0; MAX_DOF];
+        c.step_measured(&meas, &r, 1e-3, &mut u);
+        let want = |i: usize| if law == ElasticLaw::Epd { 0.0 } else { g[i] };
+        for i in 0..n {
+            assert!(
+                (u[i] - want(i)).abs() < 1e-6 * (1.0 + g[i].abs()),
+                "{}: u {:?} vs g {:?}",
+                law.name(),
+                &u[..n],
+                &g[..n]
+            );
+        }
+    }
+}
