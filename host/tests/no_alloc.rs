@@ -150,3 +150,48 @@ fn robust_controller_steps_do_not_allocate() {
         }
     }
 }
+
+/// The elastic-joint laws of ch. 4, on a fully elastic and on a mixed rigid/elastic arm (virtual
+/// motors), with model-based and with Kalman-filtered q̈, q⁽³⁾: a step allocates nothing.
+#[test]
+fn elastic_controller_steps_do_not_allocate() {
+    use modrob::control::elastic::kkf::KkfDesign;
+    use modrob::control::elastic::{Derivatives, ElasticController, ElasticGains, ElasticLaw};
+    use modrob::control::trajectory::Sample;
+    use modrob::control::{JointController, Measurement};
+    let mut mixed = examples::tab34();
+    for l in mixed.links.iter_mut().take(3) {
+        l.elastic = Some(protocol::Elasticity { stiffness: 6000.0, link_damping: 0.5 });
+    }
+    let mut elastic = examples::planar2();
+    for l in elastic.links.iter_mut() {
+        l.elastic = Some(protocol::Elasticity { stiffness: 4650.0, link_damping: 0.0 });
+        l.drive.rotor_inertia = l.drive.rotor_inertia.max(1e-5);
+    }
+    for model in [elastic, mixed] {
+        let n = model.dof();
+        let mut s = Sample { derivs: [[0.0; MAX_DOF]; 5] };
+        for k in 0..5 {
+            for (i, x) in s.derivs[k].iter_mut().take(n).enumerate() {
+                *x = 0.1 * (i + k) as f64;
+            }
+        }
+        for law in ElasticLaw::ALL {
+            for d in [Derivatives::Model, Derivatives::Kkf(KkfDesign::thesis(20.0, true, 1e-3))] {
+                let mut c = ElasticController::new(&model, law, ElasticGains::default(), d).unwrap();
+                let count = allocations(|| {
+                    let mut t = [0.0; MAX_DOF];
+                    for k in 0..100 {
+                        let q = [0.01 * k as f64; MAX_DOF];
+                        let th = [0.01 * k as f64 + 1e-3; MAX_DOF];
+                        let v = [0.02; MAX_DOF];
+                        let m = Measurement { q: &q[..n], qd: &v[..n], theta: &th[..n], theta_d: &v[..n] };
+                        std::hint::black_box(c.step_measured(&m, &s, 1e-3, &mut t[..n]));
+                    }
+                    std::hint::black_box(&t);
+                });
+                assert_eq!(count, 0, "{law:?} {d:?}: {count} allocations in 100 steps");
+            }
+        }
+    }
+}

@@ -1,12 +1,16 @@
-//! `modrob scenario`: the simulation test bed of thesis §3.5 (see [`crate::scenario`]).
+//! `modrob scenario`: the simulation test beds of thesis §3.5 and §4.7.1 (see [`crate::scenario`]).
 use super::CmdResult;
+use crate::control::elastic::ElasticLaw;
 use crate::control::{Enclosure, IntegralMode};
+use crate::scenario::elastic::{ElasticScenarioId, ElasticScenarioSpec};
 use crate::scenario::{run, GainSet, ScenarioController, ScenarioGains, ScenarioId, ScenarioSpec, Truth};
 use crate::telemetry::plot::{downsample, plot_series, plot_series_log_y, MAX_POINTS};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-/// Run one scenario of thesis Tab. 3.3 on the two-link arm `planar2` (Tab. 3.2): the controller's
+/// Run one scenario of a thesis test bed, controller and plant connected directly (no bus).
+///
+/// S1–S4 (ch. 3): one scenario of Tab. 3.3 on the two-link arm `planar2` (Tab. 3.2): the controller's
 /// model is the nominal one synthesized from the records (δ = 0) with their bounds [Δ], the plant
 /// (built from the module chain) is the truth (default: the upper corner of [Δ], m₂ = 10 kg,
 /// I₂ = 25/12 kg·m², lc₂ = 0.525 m), friction off, reference eq. 3.44 from q(0) = (0.02, −0.02).
@@ -20,22 +24,56 @@ use std::process::ExitCode;
 /// "tv_u_per_s" (Σ‖u_k − u_{k−1}‖/T), "hf_power_frac" (share of u's power above 100 Hz, t ≥ 2 s,
 /// mean removed), "enclosure_rate" (samples with [Φ] ⊇ w at the truth), "enclosure_width_ratio"
 /// (mean width of [Φ] over the exact range; both null for non-IA controllers), "diverged_at_s"}.
+///
+/// e2r, e6r (ch. 4, §4.7.1): the planar elastic-joint arms `planar2-elastic`, `planar6-elastic`
+/// (K = 4650 N·m/rad, J = 0.5 kg·m²) tracking three rest-to-rest sin² moves per joint (0 → π/4 →
+/// −π/4 → 0, v_max 1.5 rad/s, a_max 3 rad/s²) at 1 kHz; --mismatch X makes the plant's last link
+/// heavier by X (0.1 = +10 %), --noise adds §4.7.3's measurement noise, --observer kkf estimates
+/// q̈, q⁽³⁾ with the kinematic Kalman filter (--kkf-c). Controllers: reg-pd, reg-pd-gravity,
+/// ffwd-fbk, eid, epb, idpb, ffwd-idpb, epd. The JSON adds "mismatch", "noise", "observer" and
+/// "max_deflection_rad"; "max_err_rad" is over the whole run.
+///
 /// Exit code 1 if the run diverged.
 /// (t, Φ̲, Φ̄, w) of one joint at one sample.
 type PhiPoint = (f64, f64, f64, f64);
 
 #[derive(Debug, clap::Args)]
 pub struct ScenarioArgs {
-    /// Scenario of Tab. 3.3.
+    /// Scenario: s1–s4 (Tab. 3.3, ch. 3) or e2r, e6r (§4.7.1, ch. 4).
     #[arg(value_enum)]
-    pub scenario: ScenarioId,
-    /// Controller: id (nominal inverse dynamics), cr (classical robust, eq. 3.45), ia-id, ia-pb
-    /// (interval-arithmetic robust control, §3.4.1), ra (r-α tracker, §3.5.2).
+    pub scenario: ScenarioName,
+    /// Controller. S1–S4: id (nominal inverse dynamics), cr (classical robust, eq. 3.45), ia-id,
+    /// ia-pb (interval-arithmetic robust control, §3.4.1), ra (r-α tracker, §3.5.2). e2r/e6r: the
+    /// ch. 4 laws reg-pd, reg-pd-gravity, ffwd-fbk, eid, epb, idpb, ffwd-idpb, epd.
     #[arg(long, value_enum)]
-    pub controller: ScenarioController,
-    /// Duration, s.
-    #[arg(long, default_value_t = 10.0)]
-    pub duration: f64,
+    pub controller: ControllerName,
+    /// Duration, s (default: 10 s for S1–S4; the reference plus 0.5 s = 5.44 s for e2r/e6r).
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// e2r/e6r: the plant's last link is heavier by this fraction in mass and inertia (0.1 =
+    /// +10 %; negative = lighter).
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub mismatch: f64,
+    /// e2r/e6r: measurement noise of §4.7.3 (variance 1e-9 on q, θ; 1e-7 on q̇, θ̇).
+    #[arg(long)]
+    pub noise: bool,
+    /// e2r/e6r: where q̈ and q⁽³⁾ come from: the model (eqs. 4.38–4.39) or the kinematic Kalman
+    /// filter of §4.7.2.
+    #[arg(long, value_enum, default_value = "model")]
+    pub observer: ObserverArg,
+    /// e2r/e6r with --observer kkf: the filter's tuning c (§4.7.3: 20 and 16).
+    #[arg(long, default_value_t = 20.0)]
+    pub kkf_c: f64,
+    /// e2r/e6r with --observer kkf: feed only q and q̇ to the filter (no q̈ row from eq. 4.38).
+    #[arg(long)]
+    pub kkf_no_acc: bool,
+    /// e2r/e6r with --observer kkf: how c is discretized (per-sample: var(w_k) = c, the default;
+    /// continuous: c is the PSD of the snap, exact discretization).
+    #[arg(long, value_enum, default_value = "per-sample")]
+    pub kkf_noise: crate::control::elastic::kkf::KkfNoise,
+    /// e2r/e6r: override Λ of combined ID/PB (every joint; Fig. 4.3 uses 3, 9, 27).
+    #[arg(long)]
+    pub lambda: Option<f64>,
     /// Seed of the noise, the disturbance, the sampled bounds of cr/ra and `--truth seed`.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -80,6 +118,42 @@ pub struct ScenarioArgs {
     pub json: bool,
 }
 
+/// The scenario argument.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum ScenarioName {
+    S1,
+    S2,
+    S3,
+    S4,
+    E2r,
+    E6r,
+}
+
+/// The `--controller` argument: ch. 3 controllers for S1–S4, ch. 4 laws for e2r/e6r.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum ControllerName {
+    Id,
+    Cr,
+    IaId,
+    IaPb,
+    Ra,
+    RegPd,
+    RegPdGravity,
+    FfwdFbk,
+    Eid,
+    Epb,
+    Idpb,
+    FfwdIdpb,
+    Epd,
+}
+
+/// `--observer`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum ObserverArg {
+    Model,
+    Kkf,
+}
+
 /// `--enclosure`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum EnclosureArg {
@@ -88,13 +162,36 @@ pub enum EnclosureArg {
 }
 
 pub fn run_cmd(a: &ScenarioArgs) -> CmdResult {
-    let mut spec = ScenarioSpec::new(a.scenario, a.controller);
-    spec.duration = a.duration;
+    let robust = match a.scenario {
+        ScenarioName::S1 => ScenarioId::S1,
+        ScenarioName::S2 => ScenarioId::S2,
+        ScenarioName::S3 => ScenarioId::S3,
+        ScenarioName::S4 => ScenarioId::S4,
+        ScenarioName::E2r => return run_elastic(a, ElasticScenarioId::E2r),
+        ScenarioName::E6r => return run_elastic(a, ElasticScenarioId::E6r),
+    };
+    let controller = match a.controller {
+        ControllerName::Id => ScenarioController::Id,
+        ControllerName::Cr => ScenarioController::Cr,
+        ControllerName::IaId => ScenarioController::IaId,
+        ControllerName::IaPb => ScenarioController::IaPb,
+        ControllerName::Ra => ScenarioController::Ra,
+        other => {
+            return Err(format!(
+                "scenario {}: controller {} is an elastic-joint law (ch. 4) and needs e2r or e6r; S1–S4 take id, cr, ia-id, ia-pb, ra",
+                robust.name(),
+                elastic_law(other).map_or("?", ElasticLaw::name)
+            )
+            .into())
+        }
+    };
+    let mut spec = ScenarioSpec::new(robust, controller);
+    spec.duration = a.duration.unwrap_or(10.0);
     spec.seed = a.seed;
     spec.truth = a.truth;
     spec.plant_step = a.plant_step;
     spec.gains = match a.gains {
-        GainSet::Default => ScenarioGains::for_scenario(a.scenario),
+        GainSet::Default => ScenarioGains::for_scenario(robust),
         GainSet::Printed => ScenarioGains::printed(),
     };
     if let Some(m) = a.integral {
@@ -126,7 +223,7 @@ pub fn run_cmd(a: &ScenarioArgs) -> CmdResult {
     if let Some(dir) = &a.plot {
         std::fs::create_dir_all(dir).map_err(|e| format!("--plot {}: {e}", dir.display()))?;
         let title = format!("{} {}", r.scenario.name(), r.controller.name());
-        let eps: Vec<(f64, f64)> = vec![(0.0, crate::scenario::EPSILON), (spec.duration, crate::scenario::EPSILON)];
+        let eps = epsilon_line(spec.duration);
         plot_series_log_y(
             &dir.join("e_norm.svg"),
             &title,
@@ -170,6 +267,89 @@ pub fn run_cmd(a: &ScenarioArgs) -> CmdResult {
     println!("  power above 100 Hz    {:.3} %", 100.0 * r.hf_power_frac);
     println!("  [Φ] ⊇ w               {}", opt(r.enclosure_rate));
     println!("  [Φ] width / exact     {}", opt(r.enclosure_width_ratio));
+    if let Some(t) = r.diverged_at_s {
+        println!("  DIVERGED at t = {t:.3} s");
+    }
+    if a.json {
+        println!("{}", serde_json::to_string(&r)?);
+    }
+    Ok(if r.diverged_at_s.is_some() { ExitCode::from(1) } else { ExitCode::SUCCESS })
+}
+
+fn epsilon_line(duration: f64) -> Vec<(f64, f64)> {
+    vec![(0.0, crate::scenario::EPSILON), (duration, crate::scenario::EPSILON)]
+}
+
+fn elastic_law(c: ControllerName) -> Option<ElasticLaw> {
+    Some(match c {
+        ControllerName::RegPd => ElasticLaw::RegPd,
+        ControllerName::RegPdGravity => ElasticLaw::RegPdGravity,
+        ControllerName::FfwdFbk => ElasticLaw::FfwdFbk,
+        ControllerName::Eid => ElasticLaw::Eid,
+        ControllerName::Epb => ElasticLaw::Epb,
+        ControllerName::Idpb => ElasticLaw::Idpb,
+        ControllerName::FfwdIdpb => ElasticLaw::FfwdIdpb,
+        ControllerName::Epd => ElasticLaw::Epd,
+        _ => return None,
+    })
+}
+
+/// `modrob scenario e2r|e6r`.
+fn run_elastic(a: &ScenarioArgs, id: ElasticScenarioId) -> CmdResult {
+    let Some(law) = elastic_law(a.controller) else {
+        return Err(format!(
+            "scenario {}: {} is a rigid-joint controller; the elastic test bed takes reg-pd, reg-pd-gravity, ffwd-fbk, eid, epb, idpb, ffwd-idpb, epd",
+            id.name(),
+            clap::ValueEnum::to_possible_value(&a.controller).map_or_else(String::new, |v| v.get_name().to_string()),
+        )
+        .into());
+    };
+    let mut spec = ElasticScenarioSpec::new(id, law);
+    if let Some(d) = a.duration {
+        spec.duration = d;
+    }
+    spec.seed = a.seed;
+    spec.plant_step = a.plant_step;
+    spec.mismatch = a.mismatch;
+    spec.noise = a.noise;
+    if a.observer == ObserverArg::Kkf {
+        spec = spec.with_kkf(a.kkf_c, !a.kkf_no_acc, a.kkf_noise);
+    }
+    if let Some(l) = a.lambda {
+        spec.gains.lambda = [l; crate::model::MAX_DOF];
+    }
+    let (r, trace) = crate::scenario::elastic::run(&spec)?;
+    if let Some(dir) = &a.plot {
+        std::fs::create_dir_all(dir).map_err(|e| format!("--plot {}: {e}", dir.display()))?;
+        let title = format!("{} {} (mismatch {:+.0} %, {})", id.name(), law.name(), 100.0 * a.mismatch, r.observer);
+        plot_series_log_y(
+            &dir.join("e_norm.svg"),
+            &title,
+            "t (s)",
+            "‖e‖ (rad)",
+            &[("‖e‖", downsample(&trace.e_norm, MAX_POINTS)), ("ε", epsilon_line(spec.duration))],
+        )?;
+        let names: Vec<String> = (1..=trace.u.len()).map(|i| format!("u{i}")).collect();
+        let series: Vec<(&str, Vec<(f64, f64)>)> =
+            trace.u.iter().zip(&names).map(|(s, n)| (n.as_str(), downsample(s, MAX_POINTS))).collect();
+        plot_series(&dir.join("u.svg"), &title, "t (s)", "u (N·m)", &series)?;
+    }
+    let opt = |x: Option<f64>| x.map_or("—".to_string(), |v| format!("{v:.4}"));
+    println!(
+        "scenario {} controller {} (mismatch {:+.1} %, noise {}, observer {}, seed {})",
+        id.name(),
+        law.name(),
+        100.0 * r.mismatch,
+        if r.noise { "on" } else { "off" },
+        r.observer,
+        a.seed
+    );
+    println!("  max ‖e‖               {:.3e} rad", r.max_err_rad);
+    println!("  t_enter (‖e‖ < 1e-2)  {} s", opt(r.t_enter_s));
+    println!("  ‖u‖ rms / max         {:.2} / {:.2} N·m", r.rms_u, r.max_u);
+    println!("  total variation of u  {:.1} N·m/s", r.tv_u_per_s);
+    println!("  power above 100 Hz    {:.3} %", 100.0 * r.hf_power_frac);
+    println!("  max deflection θ − q  {:.3e} rad", r.max_deflection_rad);
     if let Some(t) = r.diverged_at_s {
         println!("  DIVERGED at t = {t:.3} s");
     }

@@ -4,18 +4,25 @@
 //! or only q and q̇ "if significant systematic errors in the estimate of the accelerations" exist).
 //!
 //! # How c is discretized (the thesis does not say)
-//! w is taken as **continuous** white noise of power spectral density c ((rad/s⁴)²/Hz), and the
-//! filter uses the exact discrete equivalent over one sample T (Van Loan):
-//! A_d = e^{AT} and Q_d = ∫₀ᵀ e^{Aτ} Γ c Γᵀ e^{Aᵀτ} dτ, Q_d,ij = c·T^{a+b+1}/(a! b! (a+b+1)) with
-//! a = 3 − i, b = 3 − j. The measurement covariance R is per sample (the thesis's
-//! R = diag{10⁻⁹, 10⁻⁷, 20} are the variances of the sampled signals). Why this choice: c is then a
-//! property of the motion (how rough the snap is), not of the sample rate, so the same c gives the
-//! same filter at 1 kHz and at 10 kHz; the cheaper "jerk held over a sample" form Q_d = c Γ_d Γ_dᵀ
-//! would make c's meaning change with T. With position-only measurements the continuous filter's
-//! poles lie on a circle of radius ω₀ = (c/(r T))^{1/8} in the Butterworth pattern (r T is the
-//! position noise's spectral density), which the test `position_only_poles_are_butterworth`
-//! checks; with the thesis's values (c = 20, r = 10⁻⁹, T = 1 ms) ω₀ ≈ 46 rad/s, and c enters only
-//! through its 8th root (c = 16 instead of 20: −3 %).
+//! Two readings are implemented ([`KkfNoise`]):
+//! * [`KkfNoise::PerSample`] (default): the printed model run at the sample rate,
+//!   x_{k+1} = e^{AT} x_k + Γ w_k with the printed Γ = (0, 0, 0, 1)ᵀ and var(w_k) = c, so
+//!   Q_d = c Γ Γᵀ: w is a per-sample increment of the jerk.
+//! * [`KkfNoise::Continuous`]: w continuous white noise of power spectral density c, exact
+//!   discretization (Van Loan) Q_d = ∫₀ᵀ e^{Aτ} Γ c Γᵀ e^{Aᵀτ} dτ,
+//!   Q_d,ij = c·T^{a+b+1}/(a! b! (a+b+1)) with a = 3 − i, b = 3 − j.
+//!
+//! To first order in T the per-sample reading is the continuous one with PSD c/T: at 1 kHz the
+//! same c makes it 1000× "rougher", and the filter (bandwidth ∝ PSD^{1/8}) 2.4× faster. With
+//! position-only measurements the continuous filter's poles lie on a circle of radius
+//! ω₀ = (PSD/(r T))^{1/8} in the Butterworth pattern (r T the position noise's spectral density;
+//! test `position_only_poles_are_butterworth`): with §4.7.3's c = 20, r = 10⁻⁹, T = 1 ms that is
+//! ω₀ ≈ 110 rad/s per sample and ≈ 46 rad/s continuous. Why the per-sample default: it is the
+//! literal reading of the printed Γ, and it is the one with which the thesis's c = 20 and 16 work
+//! with its gains — in the continuous reading both ID and combined ID/PB diverge on the 2R test bed
+//! within 1.7 s (the filter's lag; `modrob scenario e2r --controller eid --mismatch 0.1 --noise
+//! --observer kkf --kkf-noise continuous`). Either way c enters through its 8th root: c = 16
+//! instead of 20 moves the poles by 3 %.
 //!
 //! The filter runs with its steady-state gain (the Riccati recursion is iterated to convergence at
 //! construction): one 4×3 multiply-add per joint and sample, no allocation.
@@ -31,6 +38,16 @@ pub struct KkfRows {
     pub acceleration: bool,
 }
 
+/// How the snap surrogate w and its tuning c are discretized (see the module doc).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum KkfNoise {
+    /// Q_d = c Γ Γᵀ: var(w_k) = c per sample (default).
+    #[default]
+    PerSample,
+    /// Q_d of continuous white noise with PSD c (Van Loan).
+    Continuous,
+}
+
 /// Design of a [`Kkf`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct KkfDesign {
@@ -40,6 +57,7 @@ pub struct KkfDesign {
     /// {10⁻⁹, 10⁻⁷, 20}.
     pub r: [f64; 3],
     pub rows: KkfRows,
+    pub noise: KkfNoise,
     /// Sample period T, s.
     pub dt: f64,
 }
@@ -47,7 +65,13 @@ pub struct KkfDesign {
 impl KkfDesign {
     /// §4.7.3's filter: c, R = diag{10⁻⁹, 10⁻⁷, 20}, measured q, q̇ and (if `acceleration`) q̈.
     pub fn thesis(c: f64, acceleration: bool, dt: f64) -> Self {
-        KkfDesign { c, r: [1e-9, 1e-7, 20.0], rows: KkfRows { position: true, velocity: true, acceleration }, dt }
+        KkfDesign {
+            c,
+            r: [1e-9, 1e-7, 20.0],
+            rows: KkfRows { position: true, velocity: true, acceleration },
+            noise: KkfNoise::PerSample,
+            dt,
+        }
     }
 }
 
@@ -104,8 +128,19 @@ impl Kkf {
                 if j >= i {
                     ad[i][j] = t.powi((j - i) as i32) / factorial(j - i);
                 }
-                let (a, b) = (3 - i, 3 - j);
-                q[(i, j)] = d.c * t.powi((a + b + 1) as i32) / (factorial(a) * factorial(b) * (a + b + 1) as f64);
+                q[(i, j)] = match d.noise {
+                    KkfNoise::PerSample => {
+                        if i == 3 && j == 3 {
+                            d.c
+                        } else {
+                            0.0
+                        }
+                    }
+                    KkfNoise::Continuous => {
+                        let (a, b) = (3 - i, 3 - j);
+                        d.c * t.powi((a + b + 1) as i32) / (factorial(a) * factorial(b) * (a + b + 1) as f64)
+                    }
+                };
             }
         }
         let a = M4::from_fn(|i, j| ad[i][j]);
@@ -209,17 +244,21 @@ mod tests {
     #[test]
     fn position_only_poles_are_butterworth() {
         // Only q measured: the continuous filter's poles are the left-half-plane roots of
-        // s⁸ = −c/(r T) (symmetric root locus of 1/s⁴): radius ω₀, angles 112.5°, 157.5°, ….
-        for (c, r, dt) in [(20.0, 1e-9, 1e-3), (16.0, 1e-9, 1e-3), (1e3, 1e-8, 1e-4)] {
+        // s⁸ = −PSD/(r T) (symmetric root locus of 1/s⁴): radius ω₀, angles 112.5°, 157.5°, ….
+        // PSD = c (continuous reading) or c/T (per sample, to first order in T).
+        let cases = [(20.0, 1e-9, 1e-3), (16.0, 1e-9, 1e-3), (1e3, 1e-8, 1e-4), (20.0, 1e-9, 1e-4)];
+        for ((c, r, dt), noise) in cases.into_iter().flat_map(|x| [(x, KkfNoise::Continuous), (x, KkfNoise::PerSample)])
+        {
             let rows = KkfRows { position: true, velocity: false, acceleration: false };
-            let f = Kkf::new(&KkfDesign { c, r: [r, 1.0, 1.0], rows, dt }).unwrap();
-            let w0 = (c / (r * dt)).powf(0.125);
+            let f = Kkf::new(&KkfDesign { c, r: [r, 1.0, 1.0], rows, noise, dt }).unwrap();
+            let psd = if noise == KkfNoise::Continuous { c } else { c / dt };
+            let w0 = (psd / (r * dt)).powf(0.125);
             let mut angles: Vec<f64> = Vec::new();
             for z in f.poles() {
                 assert!(z.0.hypot(z.1) < 1.0, "pole {z:?} outside the unit circle");
                 let s = s_plane(z, dt);
                 let rad = s.0.hypot(s.1);
-                assert!((rad / w0 - 1.0).abs() < 0.05, "c {c}: |s| = {rad}, ω₀ = {w0}");
+                assert!((rad / w0 - 1.0).abs() < 0.05, "c {c} {noise:?}: |s| = {rad}, ω₀ = {w0}");
                 angles.push(s.1.atan2(s.0).abs().to_degrees());
             }
             angles.sort_by(|a, b| a.partial_cmp(b).unwrap());
@@ -232,8 +271,8 @@ mod tests {
     #[test]
     fn thesis_filter_is_stable_and_reconstructs_a_polynomial_motion() {
         let dt = 1e-3;
-        for acc in [false, true] {
-            let mut f = Kkf::new(&KkfDesign::thesis(20.0, acc, dt)).unwrap();
+        for (acc, noise) in [(false, KkfNoise::PerSample), (true, KkfNoise::PerSample), (true, KkfNoise::Continuous)] {
+            let mut f = Kkf::new(&KkfDesign { noise, ..KkfDesign::thesis(20.0, acc, dt) }).unwrap();
             for z in f.poles() {
                 assert!(z.0.hypot(z.1) < 1.0);
             }
@@ -254,6 +293,7 @@ mod tests {
         assert!(matches!(Kkf::new(&KkfDesign::thesis(0.0, true, 1e-3)), Err(KkfError::Parameter { what: "c", .. })));
         assert!(matches!(Kkf::new(&KkfDesign::thesis(20.0, true, f64::NAN)), Err(KkfError::Parameter { .. })));
         let rows = KkfRows { position: false, velocity: true, acceleration: false };
-        assert_eq!(Kkf::new(&KkfDesign { c: 1.0, r: [1.0; 3], rows, dt: 1e-3 }), Err(KkfError::NoPosition));
+        let d = KkfDesign { c: 1.0, r: [1.0; 3], rows, noise: KkfNoise::PerSample, dt: 1e-3 };
+        assert_eq!(Kkf::new(&d), Err(KkfError::NoPosition));
     }
 }

@@ -61,12 +61,10 @@ impl ElasticGains {
         let hy2 = [2.0, 3.5, 3.5, 3.5, 50.0, 50.0, 50.0].map(|x| x * 1e3);
         let hy1 = [50.0, 50.0, 50.0, 50.0, 375.0, 375.0, 375.0];
         let lambda = [70.0, 40.0, 40.0, 40.0, 20.0, 20.0, 20.0];
-        for i in 0..7 {
-            g.k_hy[0][i] = hy1[i];
-            g.k_hy[1][i] = hy2[i];
-            g.k_hy[2][i] = hy3[i];
-            g.lambda[i] = lambda[i];
-        }
+        g.k_hy[0][..7].copy_from_slice(&hy1);
+        g.k_hy[1][..7].copy_from_slice(&hy2);
+        g.k_hy[2][..7].copy_from_slice(&hy3);
+        g.lambda[..7].copy_from_slice(&lambda);
         g
     }
     /// Every gain finite and > 0 (K_HY, K_ID, Λ of the first `n` joints).

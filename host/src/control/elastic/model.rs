@@ -83,7 +83,7 @@ impl ElasticModel {
             let p = em.dm.links()[i];
             match model.links[i].elastic {
                 Some(e) => {
-                    if !(p.rotor > 0.0) {
+                    if p.rotor <= 0.0 || p.rotor.is_nan() {
                         return Err(ElasticError::NoRotorInertia { joint: i });
                     }
                     em.elastic[i] = true;

@@ -25,6 +25,7 @@
 // Index loops over the two joints' parallel arrays read more clearly than zipped iterators.
 #![allow(clippy::needless_range_loop)]
 
+use super::hf_power_share;
 use crate::control::trajectory::Sample;
 use crate::control::uncertainty::{estimate_cr_bounds, estimate_ra_bounds, SampleSpace};
 use crate::control::{
@@ -366,36 +367,6 @@ fn build(spec: &ScenarioSpec, model: &Model) -> Result<Ctrl, ScenarioError> {
             Ctrl::Ra(RAlphaTracker::new(model, g.ra, b))
         }
     })
-}
-
-/// Share of the power of `u` (per joint, mean removed) above `edge_hz`, sampled at `rate_hz`.
-pub fn hf_power_share(u: &[[f64; 2]], rate_hz: f64, edge_hz: f64) -> f64 {
-    use rustfft::{num_complex::Complex, FftPlanner};
-    let n = u.len();
-    if n < 4 {
-        return 0.0;
-    }
-    let mut planner = FftPlanner::<f64>::new();
-    let fft = planner.plan_fft_forward(n);
-    let (mut hf, mut all) = (0.0, 0.0);
-    for j in 0..2 {
-        let mean = u.iter().map(|x| x[j]).sum::<f64>() / n as f64;
-        let mut buf: Vec<Complex<f64>> = u.iter().map(|x| Complex::new(x[j] - mean, 0.0)).collect();
-        fft.process(&mut buf);
-        for (k, c) in buf.iter().enumerate() {
-            let f = k.min(n - k) as f64 * rate_hz / n as f64;
-            let p = c.norm_sqr();
-            all += p;
-            if f > edge_hz {
-                hf += p;
-            }
-        }
-    }
-    if all > 0.0 {
-        hf / all
-    } else {
-        0.0
-    }
 }
 
 /// Runs one scenario.

@@ -1,0 +1,92 @@
+//! The elastic-joint test bed of thesis §4.7.1 (`modrob scenario e2r|e6r`): the predictions of
+//! §4.7.3 on the 2R. Each figure was measured by `cargo run --release --bin modrob -- scenario
+//! e2r --controller C [--mismatch X] [--noise --observer kkf --kkf-c 20] --json` on 2026-12-17
+//! (seed 1, plant RK4 at 1e-4 s, 1 kHz ZOH, model-based q̈/q⁽³⁾ unless the observer is named) and
+//! is kept next to its test; thresholds are the claims or within 3× of the figures.
+#![cfg(feature = "emulator")]
+
+use modrob::control::elastic::kkf::KkfNoise;
+use modrob::control::elastic::ElasticLaw as L;
+use modrob::scenario::elastic::{run, ElasticScenarioId as E, ElasticScenarioReport, ElasticScenarioSpec};
+
+fn go(spec: ElasticScenarioSpec) -> ElasticScenarioReport {
+    let (r, _) = run(&spec).expect("scenario runs");
+    assert!(r.diverged_at_s.is_none(), "{spec:?} diverged: {r:?}");
+    r
+}
+
+fn mismatch(law: L, x: f64) -> ElasticScenarioSpec {
+    ElasticScenarioSpec { mismatch: x, ..ElasticScenarioSpec::new(E::E2r, law) }
+}
+
+/// Measured max‖e‖: perfect model ID 6.63e-4, ID/PB 4.99e-4; +5 % ID 0.1037, ID/PB 0.01503
+/// (0.145×); +10 % ID 0.2509, ID/PB 0.03022 (0.120×).
+#[test]
+fn combined_id_pb_is_at_most_a_fifth_of_id_under_5_and_10_percent_mismatch() {
+    for law in [L::Eid, L::Idpb] {
+        let r = go(mismatch(law, 0.0));
+        // Equivalent with the perfect model (the "fair" tuning of Fig. 4.2), guard 3× 6.6e-4.
+        assert!(r.max_err_rad < 2e-3, "{law:?} perfect model: {}", r.max_err_rad);
+    }
+    for x in [0.05, 0.10] {
+        let id = go(mismatch(L::Eid, x));
+        let idpb = go(mismatch(L::Idpb, x));
+        let ratio = idpb.max_err_rad / id.max_err_rad;
+        assert!(ratio <= 0.2, "+{x}: ID/PB {} vs ID {} = {ratio}", idpb.max_err_rad, id.max_err_rad);
+        assert!(idpb.max_deflection_rad > 1e-3, "the joints deflect: {}", idpb.max_deflection_rad);
+    }
+}
+
+/// Measured (+10 %): Λ = 3 → 0.1092, 9 → 0.03022, 27 → 0.01335 rad.
+#[test]
+fn raising_lambda_lowers_the_combined_id_pb_error_monotonically() {
+    let errs: Vec<f64> = [3.0, 9.0, 27.0]
+        .into_iter()
+        .map(|l| {
+            let mut s = mismatch(L::Idpb, 0.10);
+            s.gains.lambda = [l; modrob::model::MAX_DOF];
+            go(s).max_err_rad
+        })
+        .collect();
+    assert!(errs[0] > errs[1] && errs[1] > errs[2], "Λ = 3, 9, 27: {errs:?}");
+    // Each tripling of Λ at least halves the error (measured 3.6× and 2.3×).
+    assert!(errs[0] > 2.0 * errs[1] && errs[1] > 1.5 * errs[2], "Λ = 3, 9, 27: {errs:?}");
+}
+
+/// Measured (+10 %, noise): ID with model-based q̈/q⁽³⁾ 0.4271, with the KKF (c = 20, per-sample)
+/// 0.03231; ID/PB 0.03145 and 0.05405. With the continuous reading of c both diverge (1.4 s, 1.7 s).
+#[test]
+fn the_observer_robustifies_id_on_the_2r_and_the_continuous_reading_of_c_does_not_work() {
+    let noisy = |law| ElasticScenarioSpec { noise: true, ..mismatch(law, 0.10) };
+    let id_model = go(noisy(L::Eid));
+    let id_kkf = go(noisy(L::Eid).with_kkf(20.0, true, KkfNoise::PerSample));
+    assert!(
+        id_kkf.max_err_rad < id_model.max_err_rad / 5.0,
+        "KKF {} vs model {}",
+        id_kkf.max_err_rad,
+        id_model.max_err_rad
+    );
+    assert!(id_kkf.max_err_rad < 0.1, "ID with KKF: {}", id_kkf.max_err_rad);
+    let idpb_kkf = go(noisy(L::Idpb).with_kkf(20.0, true, KkfNoise::PerSample));
+    // "Comparable performance for the 2R": within a factor 3 of each other.
+    let ratio = idpb_kkf.max_err_rad / id_kkf.max_err_rad;
+    assert!((1.0 / 3.0..3.0).contains(&ratio), "ID/PB {} vs ID {} with KKF", idpb_kkf.max_err_rad, id_kkf.max_err_rad);
+    let (r, _) = run(&noisy(L::Eid).with_kkf(20.0, true, KkfNoise::Continuous)).unwrap();
+    assert!(r.diverged_at_s.is_some(), "continuous c = 20 no longer diverges: {r:?}");
+}
+
+/// Every law runs the perfect-model 2R; the model-based trackers stay within 3× of their figures
+/// (measured max‖e‖: ffwd-fbk 6.65e-5, epb 3.13e-5, ffwd-idpb 5.52e-4 rad), the regulators
+/// (which ignore the reference's motion) lag it by 0.149 rad, and the model-free PD of §4.8.2 —
+/// no gravity compensation on a vertical arm — loses it.
+#[test]
+fn every_law_on_the_perfect_2r() {
+    for (law, bound) in
+        [(L::FfwdFbk, 2e-4), (L::Epb, 1e-4), (L::FfwdIdpb, 1.7e-3), (L::RegPd, 0.45), (L::RegPdGravity, 0.45)]
+    {
+        let r = go(mismatch(law, 0.0));
+        assert!(r.max_err_rad < bound, "{law:?}: {}", r.max_err_rad);
+    }
+    let (r, _) = run(&mismatch(L::Epd, 0.0)).unwrap();
+    assert!(r.diverged_at_s.is_some() || r.max_err_rad > 0.5, "epd holds a vertical arm without gravity: {r:?}");
+}
