@@ -199,12 +199,16 @@ fn ia_pb_over_the_bus_stays_within_epsilon_with_an_unknown_1_kg_payload() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let max = last_json(&out)["max_err_rad"].as_f64().unwrap();
     assert!(max <= MARGIN * MEASURED_LWA4P_IA_PB_1KG_MAX_ERR_RAD, "max ‖e‖ {max}");
-    // An assembly without bounds is refused with a clear error.
-    let out = modrob(&["run", "--bus", "sim:tum2r/A", "--controller", "ia-id", "--json"]);
-    assert_eq!(out.status.code(), Some(2));
-    assert!(
-        String::from_utf8_lossy(&out.stderr).contains("needs parameter bounds"),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    // A rigid-joint law on an elastic assembly, and an elastic law on a rigid one, are refused
+    // with a clear error before anything is enabled (the missing-bounds refusal is a unit test of
+    // the factory).
+    for (bus, controller, says) in [
+        ("sim:tum2r/A", "ia-id", "are elastic (their records carry a stiffness K)"),
+        ("sim:kit/I", "idpb", "no joint of the assembly is elastic"),
+    ] {
+        let out = modrob(&["run", "--bus", bus, "--controller", controller, "--json"]);
+        assert_eq!(out.status.code(), Some(2), "{bus} {controller}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(says), "{bus} {controller}: {err}");
+    }
 }

@@ -38,6 +38,7 @@ pub fn run(args: &DemoArgs) -> CmdResult {
         friction_guess: super::run_cmd::GuessArg::Nominal,
         payload: None,
         gains: None,
+        gain_schedule: None,
         repeat: 1,
         rate: 1000.0,
         duration: None,

@@ -80,10 +80,18 @@ pub struct RunArgs {
     /// controller).
     #[arg(long)]
     pub payload: Option<f64>,
-    /// Gains file (TOML: `[id] omega_n, zeta, ki`, `[pb] k, weighted`, `[pbafc] k_viscous,
-    /// k_coulomb`, `[pid] omega_n, zeta, integral_ratio`; every entry optional).
+    /// Gains file (TOML, one section per controller, every entry optional: `[id] omega_n, zeta,
+    /// ki`, `[pb] k, weighted`, `[pbafc]`, `[pid]`, `[ia_id]`, `[ia_pb]`, `[cr]`, `[ra]`, and for the
+    /// elastic laws `[eid] k_id`, `[idpb]`/`[ffwd_idpb]`/`[epd]` `k_hy1, k_hy2, k_hy3, lambda,
+    /// eq_4_55`, `[epb] kv, lambda_q, lambda_theta`, `[reg_pd]`/`[reg_pd_gravity]`/`[ffwd_fbk]`
+    /// `motor_omega, motor_zeta`, `[elastic] virtual_omega, observer, kkf_c, kkf_acceleration`;
+    /// see the README).
     #[arg(long)]
     pub gains: Option<PathBuf>,
+    /// Online gain changes: CSV `time_s,gain,factor` (from reference time time_s on, gain =
+    /// factor × its initial value; e.g. `4.0,lambda,0.75`). Elastic-joint laws only.
+    #[arg(long)]
+    pub gain_schedule: Option<PathBuf>,
     /// Run the trajectory K times back to back.
     #[arg(long, default_value_t = 1)]
     pub repeat: usize,
@@ -168,6 +176,16 @@ impl RunArgs {
                 Gains::from_toml(&text).map_err(|e| format!("--gains {}: {e}", p.display()))?
             }
         };
+        let gain_schedule = match &self.gain_schedule {
+            None => None,
+            Some(p) => {
+                let text = std::fs::read_to_string(p).map_err(|e| format!("--gain-schedule {}: {e}", p.display()))?;
+                Some(
+                    crate::control::schedule::GainSchedule::from_csv(&text)
+                        .map_err(|e| format!("--gain-schedule {}: {e}", p.display()))?,
+                )
+            }
+        };
         if !(self.rate.is_finite() && self.rate > 0.0 && self.rate <= 10_000.0) {
             return Err(format!("--rate {}: must be in (0, 10000] Hz", self.rate).into());
         }
@@ -205,6 +223,7 @@ impl RunArgs {
             duration_s: self.duration,
             repeat: self.repeat,
             unstable_rad: self.unstable_rad,
+            gain_schedule,
             ..RunSpec::default()
         })
     }

@@ -2,6 +2,7 @@
 //! into a boxed [`JointController`] for the synthesized model of an assembly. The run loop calls
 //! it once per assembly and never knows which controller it runs.
 
+use super::elastic::{ElasticController, ElasticLaw};
 use super::gains::Gains;
 use super::uncertainty::{estimate_cr_bounds, estimate_ra_bounds, SampleSpace};
 use super::{
@@ -36,6 +37,30 @@ pub enum ControllerKind {
     Cr,
     /// r-α tracker of Zenieh and Corless, §3.5.2 (its bounds estimated by sampling the parameter bounds).
     Ra,
+    /// Elastic joints: motor-side PD with constant gravity compensation, eq. 4.3.
+    #[value(name = "reg-pd")]
+    #[serde(rename = "reg-pd")]
+    RegPd,
+    /// Elastic joints: motor-side PD with online gravity compensation, eq. 4.5.
+    #[value(name = "reg-pd-gravity")]
+    #[serde(rename = "reg-pd-gravity")]
+    RegPdGravity,
+    /// Elastic joints: feedforward/feedback tracking, eqs. 4.6–4.10.
+    #[value(name = "ffwd-fbk")]
+    #[serde(rename = "ffwd-fbk")]
+    FfwdFbk,
+    /// Elastic joints: inverse-dynamics tracking, eqs. 4.11–4.16 (EJNEA).
+    Eid,
+    /// Elastic joints: passivity-based tracking, eqs. 4.19–4.28.
+    Epb,
+    /// Elastic joints: combined ID/PB, eqs. 4.31–4.36 / 4.40.
+    Idpb,
+    /// Elastic joints: combined feedforward-ID/PB, eqs. 4.37 / 4.41.
+    #[value(name = "ffwd-idpb")]
+    #[serde(rename = "ffwd-idpb")]
+    FfwdIdpb,
+    /// Elastic joints: the model-free reduced PD of §4.8.2.
+    Epd,
 }
 
 impl ControllerKind {
@@ -50,7 +75,22 @@ impl ControllerKind {
             ControllerKind::IaPb => "ia-pb",
             ControllerKind::Cr => "cr",
             ControllerKind::Ra => "ra",
+            k => k.elastic_law().map_or("?", ElasticLaw::name),
         }
+    }
+    /// The ch. 4 law, for the elastic-joint controllers.
+    pub fn elastic_law(self) -> Option<ElasticLaw> {
+        Some(match self {
+            ControllerKind::RegPd => ElasticLaw::RegPd,
+            ControllerKind::RegPdGravity => ElasticLaw::RegPdGravity,
+            ControllerKind::FfwdFbk => ElasticLaw::FfwdFbk,
+            ControllerKind::Eid => ElasticLaw::Eid,
+            ControllerKind::Epb => ElasticLaw::Epb,
+            ControllerKind::Idpb => ElasticLaw::Idpb,
+            ControllerKind::FfwdIdpb => ElasticLaw::FfwdIdpb,
+            ControllerKind::Epd => ElasticLaw::Epd,
+            _ => return None,
+        })
     }
 }
 
@@ -59,15 +99,25 @@ pub const BOUND_SAMPLES: usize = 100_000;
 /// Seed of those samples.
 pub const BOUND_SEED: u64 = 1;
 
-/// Builds the controller `kind` for `model` (gains from `gains`, else the defaults). Errors when
-/// an interval-arithmetic controller is asked for on a model without bounds \[Δ\], or the
-/// sampled bounds admit no classical robust law.
+/// Builds the controller `kind` for `model` (gains from `gains`, else the defaults) running every
+/// `dt` s. Errors when an interval-arithmetic controller is asked for on a model without bounds
+/// \[Δ\], the sampled bounds admit no classical robust law, an elastic-joint law is asked for on
+/// an assembly without elastic joints, or a rigid-joint law on one with elastic joints.
 pub fn make_controller(
     kind: ControllerKind,
     model: &Model,
     gains: &Gains,
     guess: FrictionGuess,
+    dt: f64,
 ) -> Result<Box<dyn JointController + Send>, String> {
+    let elastic: Vec<usize> = (0..model.dof()).filter(|&i| model.links[i].elastic.is_some()).collect();
+    if kind.elastic_law().is_none() && !elastic.is_empty() {
+        return Err(format!(
+            "--controller {}: joints {:?} (0-based) are elastic (their records carry a stiffness K); a rigid-joint law would ignore the springs — use reg-pd, reg-pd-gravity, ffwd-fbk, eid, epb, idpb, ffwd-idpb or epd",
+            kind.name(),
+            elastic
+        ));
+    }
     let no_bounds = |name: &str| {
         format!(
             "--controller {name} needs parameter bounds [Δ] in the module records (Tab. 3.1); this assembly has none"
@@ -162,6 +212,20 @@ pub fn make_controller(
             }
             Box::new(ClassicalRobust::new(&m, g, b))
         }
+        ControllerKind::RegPd
+        | ControllerKind::RegPdGravity
+        | ControllerKind::FfwdFbk
+        | ControllerKind::Eid
+        | ControllerKind::Epb
+        | ControllerKind::Idpb
+        | ControllerKind::FfwdIdpb
+        | ControllerKind::Epd => {
+            let law = kind.elastic_law().ok_or("not an elastic law")?;
+            let (g, d) = gains.elastic(law, n, dt).map_err(|e| format!("--gains: {e}"))?;
+            let c = ElasticController::new(&with_friction(model, guess), law, g, d)
+                .map_err(|e| format!("--controller {}: {e}", kind.name()))?;
+            Box::new(c)
+        }
         ControllerKind::Ra => {
             let m = with_friction(model, guess);
             if m.bounds.is_none() {
@@ -199,4 +263,60 @@ fn with_friction(model: &Model, guess: FrictionGuess) -> Model {
         }
     }
     m
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::catalog::load_assembly;
+    use crate::model::synthesis::synthesize;
+
+    fn model(name: &str) -> Model {
+        synthesize(&load_assembly(name, None).unwrap().modules).unwrap().model
+    }
+
+    #[test]
+    fn refusals_name_what_is_missing() {
+        let g = Gains::default();
+        let mut m = model("planar2");
+        m.bounds = None;
+        for k in [ControllerKind::IaId, ControllerKind::IaPb, ControllerKind::Cr, ControllerKind::Ra] {
+            let e = make_controller(k, &m, &g, FrictionGuess::Nominal, 1e-3).err().unwrap();
+            assert!(e.contains("needs parameter bounds"), "{k:?}: {e}");
+        }
+        let e = make_controller(ControllerKind::Pb, &model("tum2r/A"), &g, FrictionGuess::Nominal, 1e-3).err().unwrap();
+        assert!(e.contains("joints [0, 1] (0-based) are elastic"), "{e}");
+        let e = make_controller(ControllerKind::Idpb, &model("lwa4p"), &g, FrictionGuess::Nominal, 1e-3).err().unwrap();
+        assert!(e.contains("--controller idpb: no joint of the assembly is elastic"), "{e}");
+    }
+
+    #[test]
+    fn every_elastic_law_builds_on_a_mixed_arm_and_takes_its_gains_section() {
+        let mut m = model("lwa4p");
+        for l in m.links.iter_mut().take(4) {
+            l.elastic = Some(protocol::Elasticity { stiffness: 6000.0, link_damping: 0.0 });
+        }
+        for k in [
+            ControllerKind::RegPd,
+            ControllerKind::RegPdGravity,
+            ControllerKind::FfwdFbk,
+            ControllerKind::Eid,
+            ControllerKind::Epb,
+            ControllerKind::Idpb,
+            ControllerKind::FfwdIdpb,
+            ControllerKind::Epd,
+        ] {
+            assert!(make_controller(k, &m, &Gains::default(), FrictionGuess::Nominal, 1e-3).is_ok(), "{k:?}");
+        }
+        let g = Gains::from_toml("[idpb]\nlambda = [1, 2, 3]\n").unwrap();
+        let e = make_controller(ControllerKind::Idpb, &m, &g, FrictionGuess::Nominal, 1e-3).err().unwrap();
+        assert_eq!(e, "--gains: idpb.lambda: 3 values for 6 joints");
+        let g = Gains::from_toml("[elastic]\nkkf_c = 16\n").unwrap();
+        let e = make_controller(ControllerKind::Eid, &m, &g, FrictionGuess::Nominal, 1e-3).err().unwrap();
+        assert!(e.contains("set observer = \"kkf\""), "{e}");
+        let g = Gains::from_toml("[elastic]\nobserver = \"kkf\"\nkkf_c = 16\n[eid]\nk_id = [1e6, 1e5, 1e4, 100]\n")
+            .unwrap();
+        assert!(make_controller(ControllerKind::Eid, &m, &g, FrictionGuess::Nominal, 1e-3).is_ok());
+        assert!(Gains::from_toml("[idpb]\nlamda = 3\n").is_err(), "unknown keys are refused");
+    }
 }

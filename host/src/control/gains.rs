@@ -1,5 +1,6 @@
 //! The gains file (`--gains FILE`, TOML): every controller's gains, each field optional, the
-//! defaults those of thesis §2.6.4.
+//! defaults those of thesis §2.6.4 (ch. 2), §3.5.3/§3.6.1 (ch. 3) and §4.7.3 (ch. 4). Per-joint
+//! gains of the elastic laws are checked against the assembly when the controller is built.
 
 /// Controller gains (the CLI's `--gains FILE`, TOML; every field optional, defaults of §2.6.4).
 ///
@@ -18,6 +19,26 @@
 /// omega_n = 50.0
 /// zeta = 0.65
 /// integral_ratio = 0.1
+/// # Elastic-joint laws (ch. 4); a per-joint gain is a number (every joint) or a list.
+/// [eid]
+/// k_id = [1e6, 140e3, 7e3, 150]   # K_ID0..K_ID3 of eq. 4.15 (every joint)
+/// [idpb]                          # also [ffwd_idpb] and [epd]
+/// k_hy1 = 40e3                    # eq. 4.34
+/// k_hy2 = 6.5e3
+/// k_hy3 = 150
+/// lambda = [70, 40, 40, 40, 20, 20, 20]
+/// [epb]
+/// kv = 20.0
+/// lambda_q = 20.0
+/// lambda_theta = 20.0
+/// [reg_pd]                        # also [reg_pd_gravity] and [ffwd_fbk]
+/// motor_omega = 30.0              # K_P = J ω², K_D = 2ζJω
+/// motor_zeta = 1.0
+/// [elastic]                       # every elastic law
+/// virtual_omega = 100.0           # virtual motors of rigid joints, rad/s
+/// observer = "model"              # or "kkf": q̈, q⁽³⁾ by the kinematic Kalman filter
+/// kkf_c = 20.0
+/// kkf_acceleration = true         # feed eq. 4.38's q̈ to the filter
 /// ```
 #[derive(Clone, Debug, Default, PartialEq, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -38,6 +59,113 @@ pub struct Gains {
     pub cr: CrGainsFile,
     #[serde(default)]
     pub ra: RaGainsFile,
+    #[serde(default)]
+    pub eid: EidGainsFile,
+    #[serde(default)]
+    pub idpb: HyGainsFile,
+    #[serde(default)]
+    pub ffwd_idpb: HyGainsFile,
+    #[serde(default)]
+    pub epd: HyGainsFile,
+    #[serde(default)]
+    pub epb: EpbGainsFile,
+    #[serde(default)]
+    pub reg_pd: MotorPdGainsFile,
+    #[serde(default)]
+    pub reg_pd_gravity: MotorPdGainsFile,
+    #[serde(default)]
+    pub ffwd_fbk: MotorPdGainsFile,
+    #[serde(default)]
+    pub elastic: ElasticCommonFile,
+}
+
+/// A per-joint gain in a gains file: one number for every joint, or one per joint.
+#[derive(Clone, Debug, PartialEq, serde::Deserialize)]
+#[serde(untagged)]
+pub enum PerJoint {
+    All(f64),
+    Each(Vec<f64>),
+}
+
+impl PerJoint {
+    /// Writes the gain of joints `0..n` into `dst`; errors (naming `name`) on a list of the
+    /// wrong length or a value that is not finite and > 0.
+    pub fn apply(&self, name: &str, n: usize, dst: &mut [f64]) -> Result<(), String> {
+        let at = |i: usize| match self {
+            PerJoint::All(v) => *v,
+            PerJoint::Each(v) => v[i],
+        };
+        if let PerJoint::Each(v) = self {
+            if v.len() != n {
+                return Err(format!("{name}: {} values for {n} joints", v.len()));
+            }
+        }
+        for i in 0..n {
+            let v = at(i);
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("{name}[{i}] = {v}: must be finite and > 0"));
+            }
+            dst[i] = v;
+        }
+        Ok(())
+    }
+}
+
+/// `[eid]` (eq. 4.15).
+#[derive(Clone, Debug, Default, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EidGainsFile {
+    /// K_ID0, K_ID1, K_ID2, K_ID3 for every joint.
+    pub k_id: Option<[f64; 4]>,
+    pub k_id0: Option<PerJoint>,
+    pub k_id1: Option<PerJoint>,
+    pub k_id2: Option<PerJoint>,
+    pub k_id3: Option<PerJoint>,
+}
+/// `[idpb]`, `[ffwd_idpb]`, `[epd]` (eqs. 4.33–4.34).
+#[derive(Clone, Debug, Default, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HyGainsFile {
+    pub k_hy1: Option<PerJoint>,
+    pub k_hy2: Option<PerJoint>,
+    pub k_hy3: Option<PerJoint>,
+    pub lambda: Option<PerJoint>,
+    /// `true`: start from eq. 4.55's 7R gains instead of §4.7.3's.
+    pub eq_4_55: Option<bool>,
+}
+/// `[epb]` (eqs. 4.21–4.27).
+#[derive(Clone, Debug, Default, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EpbGainsFile {
+    pub kv: Option<f64>,
+    pub lambda_q: Option<f64>,
+    pub lambda_theta: Option<f64>,
+}
+/// `[reg_pd]`, `[reg_pd_gravity]`, `[ffwd_fbk]`: the motor-side PD.
+#[derive(Clone, Debug, Default, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MotorPdGainsFile {
+    pub motor_omega: Option<f64>,
+    pub motor_zeta: Option<f64>,
+}
+/// `[elastic]`: settings every elastic law shares.
+#[derive(Clone, Debug, Default, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ElasticCommonFile {
+    pub virtual_omega: Option<f64>,
+    /// "model" (eqs. 4.38–4.39, default) or "kkf".
+    pub observer: Option<ObserverFile>,
+    pub kkf_c: Option<f64>,
+    pub kkf_acceleration: Option<bool>,
+    pub kkf_noise: Option<crate::control::elastic::kkf::KkfNoise>,
+}
+
+/// `[elastic] observer`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ObserverFile {
+    Model,
+    Kkf,
 }
 
 /// `[ia_id]` of a gains file (IA-ID, eq. 3.17; defaults of §3.6.1).
@@ -175,9 +303,100 @@ impl Gains {
             ("ra.q", r.q, false),
             ("ra.delta", r.delta, false),
             ("ra.disturbance", r.disturbance, true),
+            ("epb.kv", g.epb.kv, false),
+            ("epb.lambda_q", g.epb.lambda_q, false),
+            ("epb.lambda_theta", g.epb.lambda_theta, false),
+            ("elastic.virtual_omega", g.elastic.virtual_omega, false),
+            ("elastic.kkf_c", g.elastic.kkf_c, false),
         ] {
             check(name, v, zero_ok)?;
         }
+        for (sec, f) in [("reg_pd", &g.reg_pd), ("reg_pd_gravity", &g.reg_pd_gravity), ("ffwd_fbk", &g.ffwd_fbk)] {
+            check(&format!("{sec}.motor_omega"), f.motor_omega, false)?;
+            check(&format!("{sec}.motor_zeta"), f.motor_zeta, false)?;
+        }
+        if let Some(k) = g.eid.k_id {
+            for (i, v) in k.into_iter().enumerate() {
+                check(&format!("eid.k_id[{i}]"), Some(v), false)?;
+            }
+        }
         Ok(g)
+    }
+}
+
+impl Gains {
+    /// The gains and the q̈/q⁽³⁾ source of elastic law `law` on `n` joints sampled every `dt` s:
+    /// §4.7.3's defaults overridden by the law's section and `[elastic]`.
+    pub fn elastic(
+        &self,
+        law: crate::control::elastic::ElasticLaw,
+        n: usize,
+        dt: f64,
+    ) -> Result<(crate::control::elastic::ElasticGains, crate::control::elastic::Derivatives), String> {
+        use crate::control::elastic::kkf::KkfDesign;
+        use crate::control::elastic::{Derivatives, ElasticGains, ElasticLaw as L};
+        let mut g = ElasticGains::default();
+        let hy = match law {
+            L::Idpb => Some((&self.idpb, "idpb")),
+            L::FfwdIdpb => Some((&self.ffwd_idpb, "ffwd_idpb")),
+            L::Epd => Some((&self.epd, "epd")),
+            _ => None,
+        };
+        if let Some((f, sec)) = hy {
+            if f.eq_4_55 == Some(true) {
+                g = ElasticGains::eq_4_55();
+            }
+            for (k, v, name) in [(0, &f.k_hy1, "k_hy1"), (1, &f.k_hy2, "k_hy2"), (2, &f.k_hy3, "k_hy3")] {
+                if let Some(v) = v {
+                    v.apply(&format!("{sec}.{name}"), n, &mut g.k_hy[k])?;
+                }
+            }
+            if let Some(v) = &f.lambda {
+                v.apply(&format!("{sec}.lambda"), n, &mut g.lambda)?;
+            }
+        }
+        if law == L::Eid {
+            if let Some(k) = self.eid.k_id {
+                for (j, v) in k.into_iter().enumerate() {
+                    g.k_id[j][..n].fill(v);
+                }
+            }
+            for (k, v) in [&self.eid.k_id0, &self.eid.k_id1, &self.eid.k_id2, &self.eid.k_id3].into_iter().enumerate() {
+                if let Some(v) = v {
+                    v.apply(&format!("eid.k_id{k}"), n, &mut g.k_id[k])?;
+                }
+            }
+        }
+        if law == L::Epb {
+            let d = g;
+            g.pb_kv = self.epb.kv.unwrap_or(d.pb_kv);
+            g.pb_lambda_q = self.epb.lambda_q.unwrap_or(d.pb_lambda_q);
+            g.pb_lambda_theta = self.epb.lambda_theta.unwrap_or(d.pb_lambda_theta);
+        }
+        let pd = match law {
+            L::RegPd => Some(&self.reg_pd),
+            L::RegPdGravity => Some(&self.reg_pd_gravity),
+            L::FfwdFbk => Some(&self.ffwd_fbk),
+            _ => None,
+        };
+        if let Some(f) = pd {
+            g.motor_omega = f.motor_omega.unwrap_or(g.motor_omega);
+            g.motor_zeta = f.motor_zeta.unwrap_or(g.motor_zeta);
+        }
+        let e = &self.elastic;
+        g.virtual_omega = e.virtual_omega.unwrap_or(g.virtual_omega);
+        let d = match e.observer.unwrap_or(ObserverFile::Model) {
+            ObserverFile::Model => {
+                if e.kkf_c.is_some() || e.kkf_acceleration.is_some() || e.kkf_noise.is_some() {
+                    return Err("elastic.kkf_*: set observer = \"kkf\" to use the Kalman filter".into());
+                }
+                Derivatives::Model
+            }
+            ObserverFile::Kkf => Derivatives::Kkf(KkfDesign {
+                noise: e.kkf_noise.unwrap_or_default(),
+                ..KkfDesign::thesis(e.kkf_c.unwrap_or(20.0), e.kkf_acceleration.unwrap_or(true), dt)
+            }),
+        };
+        Ok((g, d))
     }
 }

@@ -38,6 +38,7 @@ mod pbafc;
 mod pid;
 mod ralpha;
 mod saturation;
+pub mod schedule;
 pub mod trajectory;
 pub mod uncertainty;
 
@@ -97,6 +98,13 @@ pub trait JointController {
     /// Whether the law needs the motor side θ, θ̇ of the elastic joints (ch. 4 laws).
     fn uses_motor_side(&self) -> bool {
         false
+    }
+    /// Sets gain `name` to `factor` × its value at construction, for every joint (a
+    /// [`schedule::GainSchedule`] row). No allocation on success. The default: no gain can be
+    /// scheduled.
+    fn scale_gain(&mut self, name: &str, factor: f64) -> Result<(), String> {
+        let _ = factor;
+        Err(format!("this controller has no schedulable gain (asked for {name:?}); the elastic-joint laws have them"))
     }
 }
 

@@ -39,7 +39,8 @@ pub struct KkfRows {
 }
 
 /// How the snap surrogate w and its tuning c are discretized (see the module doc).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, clap::ValueEnum, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum KkfNoise {
     /// Q_d = c Γ Γᵀ: var(w_k) = c per sample (default).
     #[default]

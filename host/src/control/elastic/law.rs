@@ -111,6 +111,8 @@ pub struct ElasticController {
     law: ElasticLaw,
     em: ElasticModel,
     g: ElasticGains,
+    /// The gains at construction (what a gain schedule scales).
+    base: ElasticGains,
     kp: [f64; MAX_DOF],
     kd: [f64; MAX_DOF],
     sat: Saturation,
@@ -148,6 +150,7 @@ impl ElasticController {
             law,
             em,
             g: gains,
+            base: gains,
             kp,
             kd,
             sat: Saturation::from_model(model),
@@ -378,6 +381,40 @@ impl JointController for ElasticController {
     }
     fn uses_motor_side(&self) -> bool {
         true
+    }
+    /// Names: `lambda`, `k_hy1`, `k_hy2`, `k_hy3`, `k_id0`…`k_id3` (per joint, all joints
+    /// scaled), `motor_omega`, `pb_kv`, `pb_lambda_q`, `pb_lambda_theta`.
+    fn scale_gain(&mut self, name: &str, factor: f64) -> Result<(), String> {
+        if !(factor.is_finite() && factor > 0.0) {
+            return Err(format!("gain {name}: factor {factor} must be finite and > 0"));
+        }
+        let (b, mut g) = (self.base, self.g);
+        let per_joint = |dst: &mut [f64; MAX_DOF], src: &[f64; MAX_DOF]| {
+            for i in 0..MAX_DOF {
+                dst[i] = src[i] * factor;
+            }
+        };
+        match name {
+            "lambda" => per_joint(&mut g.lambda, &b.lambda),
+            "k_hy1" => per_joint(&mut g.k_hy[0], &b.k_hy[0]),
+            "k_hy2" => per_joint(&mut g.k_hy[1], &b.k_hy[1]),
+            "k_hy3" => per_joint(&mut g.k_hy[2], &b.k_hy[2]),
+            "k_id0" => per_joint(&mut g.k_id[0], &b.k_id[0]),
+            "k_id1" => per_joint(&mut g.k_id[1], &b.k_id[1]),
+            "k_id2" => per_joint(&mut g.k_id[2], &b.k_id[2]),
+            "k_id3" => per_joint(&mut g.k_id[3], &b.k_id[3]),
+            "motor_omega" => g.motor_omega = b.motor_omega * factor,
+            "pb_kv" => g.pb_kv = b.pb_kv * factor,
+            "pb_lambda_q" => g.pb_lambda_q = b.pb_lambda_q * factor,
+            "pb_lambda_theta" => g.pb_lambda_theta = b.pb_lambda_theta * factor,
+            _ => {
+                return Err(format!(
+                    "{} has no gain {name:?} (lambda, k_hy1, k_hy2, k_hy3, k_id0…k_id3, motor_omega, pb_kv, pb_lambda_q, pb_lambda_theta)",
+                    self.law.name()
+                ))
+            }
+        }
+        self.set_gains(g).map_err(|e| e.to_string())
     }
     fn step_measured(&mut self, m: &Measurement, r: &Sample, dt: f64, tau: &mut [f64]) -> usize {
         let n = self.em.dof();

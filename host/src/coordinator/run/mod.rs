@@ -87,6 +87,8 @@ pub struct RunSpec {
     pub discover: DiscoverOptions,
     /// Most re-assemblies before the run gives up.
     pub max_reassemblies: usize,
+    /// Online gain changes over reference time (`--gain-schedule`).
+    pub gain_schedule: Option<crate::control::schedule::GainSchedule>,
 }
 
 impl Default for RunSpec {
@@ -106,6 +108,7 @@ impl Default for RunSpec {
             approach_speed: 0.5,
             discover: DiscoverOptions::default(),
             max_reassemblies: 8,
+            gain_schedule: None,
         }
     }
 }
@@ -267,7 +270,10 @@ pub fn run<B: CanBus>(link: &mut Link<B>, spec: &RunSpec, hooks: &mut Hooks<'_, 
         }
         let mut cyc = Cyclic::new(&d, &torque_limits(&d), copt)?;
         let mut controller =
-            make_controller(spec.controller, &model, &spec.gains, spec.friction_guess).map_err(RunError::Spec)?;
+            make_controller(spec.controller, &model, &spec.gains, spec.friction_guess, dt).map_err(RunError::Spec)?;
+        if let Some(s) = &spec.gain_schedule {
+            s.check(controller.as_mut()).map_err(RunError::Spec)?;
+        }
         let dm = DynModel::new(&model);
         if hooks.interrupt.is_some_and(|f| f.load(std::sync::atomic::Ordering::Relaxed)) {
             return Err(RunError::Interrupted);

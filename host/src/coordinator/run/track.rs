@@ -8,7 +8,7 @@ use super::reference::Reference;
 use super::stop::Enabled;
 use super::{Hooks, RunError, RunSpec};
 use crate::control::trajectory::Sample;
-use crate::control::JointController;
+use crate::control::{JointController, Measurement};
 use crate::coordinator::bus::CanBus;
 use crate::coordinator::cyclic::Event;
 use crate::model::kinematics::tool_frame;
@@ -82,6 +82,8 @@ pub(super) fn track<B: CanBus>(
     // measured one (`dt − period`) at the start of the next: reference and approach are
     // sampled at the SYNC's measured time.
     let (mut first, mut prev_tracking) = (true, false);
+    // The next row of the gain schedule (a new assembly's controller gets every row due again).
+    let mut schedule_next = 0;
     loop {
         if hooks.interrupt.is_some_and(|f| f.load(Ordering::Relaxed)) {
             return Ok(TrackEnd::Interrupted);
@@ -106,7 +108,11 @@ pub(super) fn track<B: CanBus>(
         } else {
             (a.approach.as_ref().map(|ap| ap.sample(t_local)).unwrap_or(a.start), None)
         };
-        let sat = a.controller.step(cyc.q(), cyc.qd(), &r.0, dt, &mut tau[..n]);
+        if let Some(s) = &spec.gain_schedule {
+            s.apply_due(p.t_ref, a.controller, &mut schedule_next);
+        }
+        let m = Measurement::rigid(cyc.q(), cyc.qd());
+        let sat = a.controller.step_measured(&m, &r.0, dt, &mut tau[..n]);
         cyc.command(bus, &tau[..n])?;
         p.metrics.compute(t0.elapsed().as_secs_f64() * 1e6);
         // Telemetry and metrics.
