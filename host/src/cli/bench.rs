@@ -11,8 +11,11 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 /// Time fk, jacobian_and_dot, nea, nea_star, mass_matrix, coriolis_matrix, forward_dynamics,
-/// ianea_star, ejnea and one control cycle `control_cycle_pb_clik` (a second-order CLIK step,
-/// §2.5.2, feeding a passivity-based controller step, eq. 2.35) on an assembly: median ns per call
+/// ianea_star, ejnea and the control cycles `control_cycle_pb_clik` (a second-order CLIK step,
+/// §2.5.2, feeding a passivity-based controller step, eq. 2.35), `control_cycle_ia_id`/`_ia_pb`
+/// (assemblies with bounds) and `control_cycle_idpb` (combined ID/PB, eq. 4.40, q̈, q⁽³⁾ from a
+/// kinematic Kalman filter on q, q̇ as in §4.8.2) / `control_cycle_idpb_model` (q̈, q⁽³⁾ from
+/// eqs. 4.38–4.39) — a rigid assembly gets 5000 N·m/rad springs for those — on an assembly: median ns per call
 /// over ≥ 100 000 calls on varied states, after a warm-up. Build with --release for meaningful
 /// figures.
 #[derive(Debug, clap::Args)]
@@ -216,6 +219,35 @@ pub fn run(args: &BenchArgs) -> CmdResult {
                     let s = &st[k];
                     r.derivs[0][..n].copy_from_slice(&s[2][..n]);
                     black_box(ia_pb.step(&s[0][..n], &s[1][..n], &r, 1e-3, &mut t));
+                    black_box(&t);
+                }),
+            ));
+        }
+    }
+    {
+        // One step of combined ID/PB (eq. 4.40, §4.5) with q̈, q⁽³⁾ from eqs. 4.38–4.39: on the
+        // assembly's own elastic joints, or (a rigid assembly) on the nominal stiffnesses above.
+        use crate::control::elastic::{Derivatives, ElasticController, ElasticGains, ElasticLaw};
+        use crate::control::{JointController, Measurement};
+        let own = rigid_model.links.iter().any(|l| l.elastic.is_some());
+        let m = if own { &rigid_model } else { &model };
+        let mut r = crate::control::trajectory::Sample { derivs: [[0.0; MAX_DOF]; 5] };
+        let mut th = [0.0; MAX_DOF];
+        // §4.8.2's configuration (a kinematic Kalman filter on q, q̇ only) and eqs. 4.38–4.39.
+        let kkf = Derivatives::Kkf(crate::control::elastic::kkf::KkfDesign::thesis(20.0, false, 1e-3));
+        for (name, d) in [("control_cycle_idpb", kkf), ("control_cycle_idpb_model", Derivatives::Model)] {
+            let mut c = ElasticController::new(m, ElasticLaw::Idpb, ElasticGains::default(), d)
+                .map_err(|e| format!("{name}: {e}"))?;
+            res.push((
+                name,
+                median_ns(calls, |k| {
+                    let s = &st[k];
+                    for i in 0..n {
+                        r.derivs[0][i] = s[2][i];
+                        th[i] = s[0][i] + 1e-3 * s[4][i];
+                    }
+                    let meas = Measurement { q: &s[0][..n], qd: &s[1][..n], theta: &th[..n], theta_d: &s[1][..n] };
+                    black_box(c.step_measured(&meas, &r, 1e-3, &mut t));
                     black_box(&t);
                 }),
             ));

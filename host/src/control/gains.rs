@@ -36,6 +36,7 @@
 /// motor_zeta = 1.0
 /// [elastic]                       # every elastic law
 /// virtual_omega = 100.0           # virtual motors of rigid joints, rad/s
+/// rigid_above = 20000.0           # joints with K ≥ this are treated as rigid, N·m/rad
 /// observer = "model"              # or "kkf": q̈, q⁽³⁾ by the kinematic Kalman filter
 /// kkf_c = 20.0
 /// kkf_acceleration = true         # feed eq. 4.38's q̈ to the filter
@@ -153,6 +154,8 @@ pub struct MotorPdGainsFile {
 #[serde(deny_unknown_fields)]
 pub struct ElasticCommonFile {
     pub virtual_omega: Option<f64>,
+    /// Joints with K at least this (N·m/rad) are treated as rigid (default 20000).
+    pub rigid_above: Option<f64>,
     /// "model" (eqs. 4.38–4.39, default) or "kkf".
     pub observer: Option<ObserverFile>,
     pub kkf_c: Option<f64>,
@@ -307,6 +310,7 @@ impl Gains {
             ("epb.lambda_q", g.epb.lambda_q, false),
             ("epb.lambda_theta", g.epb.lambda_theta, false),
             ("elastic.virtual_omega", g.elastic.virtual_omega, false),
+            ("elastic.rigid_above", g.elastic.rigid_above, false),
             ("elastic.kkf_c", g.elastic.kkf_c, false),
         ] {
             check(name, v, zero_ok)?;
@@ -385,6 +389,7 @@ impl Gains {
         }
         let e = &self.elastic;
         g.virtual_omega = e.virtual_omega.unwrap_or(g.virtual_omega);
+        g.rigid_above = e.rigid_above.unwrap_or(g.rigid_above);
         let d = match e.observer.unwrap_or(ObserverFile::Model) {
             ObserverFile::Model => {
                 if e.kkf_c.is_some() || e.kkf_acceleration.is_some() || e.kkf_noise.is_some() {

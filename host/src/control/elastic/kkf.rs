@@ -210,6 +210,11 @@ impl Kkf {
         self.x
     }
 
+    /// Whether the filter takes the model-based q̈ (eq. 4.38) as a measurement.
+    pub fn uses_acceleration(&self) -> bool {
+        self.rows[2]
+    }
+
     /// Forgets the state (the next update restarts at the measurement).
     pub fn reset(&mut self) {
         self.started = false;

@@ -35,6 +35,10 @@ pub struct ElasticGains {
     /// Natural frequency ω_v of the virtual motors of rigid joints, rad/s (K_v = J_v ω_v²).
     /// Default 100.
     pub virtual_omega: f64,
+    /// Joints whose record's stiffness K is at least this are treated as rigid (virtual motor),
+    /// N·m/rad. Default 20000: §4.8.2 treats its 21000 N·m/rad joints, "in the order of the
+    /// harmonic drive flexibility", as rigid.
+    pub rigid_above: f64,
 }
 
 impl Default for ElasticGains {
@@ -49,6 +53,7 @@ impl Default for ElasticGains {
             pb_lambda_q: 20.0,
             pb_lambda_theta: 20.0,
             virtual_omega: 100.0,
+            rigid_above: 20_000.0,
         }
     }
 }
@@ -90,7 +95,8 @@ impl ElasticGains {
         check("pb_kv", self.pb_kv)?;
         check("pb_lambda_q", self.pb_lambda_q)?;
         check("pb_lambda_theta", self.pb_lambda_theta)?;
-        check("virtual_omega", self.virtual_omega)
+        check("virtual_omega", self.virtual_omega)?;
+        check("rigid_above", self.rigid_above)
     }
 }
 
@@ -135,7 +141,7 @@ impl ElasticController {
         derivatives: Derivatives,
     ) -> Result<Self, ElasticError> {
         gains.validate(model.dof())?;
-        let em = ElasticModel::new(model, gains.virtual_omega)?;
+        let em = ElasticModel::new(model, gains.virtual_omega, gains.rigid_above)?;
         let n = em.dof();
         let (mut kp, mut kd) = ([0.0; MAX_DOF], [0.0; MAX_DOF]);
         for i in 0..n {
@@ -179,8 +185,11 @@ impl ElasticController {
     /// Replaces the gains online (no allocation; invalid gains are refused and the old ones kept).
     pub fn set_gains(&mut self, g: ElasticGains) -> Result<(), ElasticError> {
         g.validate(self.em.dof())?;
-        if g.virtual_omega != self.g.virtual_omega {
-            return Err(ElasticError::Gain { name: "virtual_omega (fixed at construction)", value: g.virtual_omega });
+        if g.virtual_omega != self.g.virtual_omega || g.rigid_above != self.g.rigid_above {
+            return Err(ElasticError::Gain {
+                name: "virtual_omega / rigid_above (fixed at construction)",
+                value: g.virtual_omega,
+            });
         }
         for i in 0..self.em.dof() {
             self.kp[i] = self.em.j[i] * g.motor_omega * g.motor_omega;
@@ -204,9 +213,12 @@ impl ElasticController {
     fn estimate(&mut self, q: &[f64], qd: &[f64], th: &[f64; MAX_DOF], thd: &[f64; MAX_DOF]) {
         let n = self.em.dof();
         let (mut qdd, mut q3) = ([0.0; MAX_DOF], [0.0; MAX_DOF]);
-        // M' is positive definite for any physical record; should it not be, the estimates are
-        // zero (the ID-type laws degrade to their feedforward and PD parts).
-        if self.em.accel_jerk(q, qd, th, thd, &mut qdd, &mut q3).is_err() {
+        // Eqs. 4.38–4.39, unless a filter fed with q and q̇ only replaces them (§4.8.2's
+        // implementation: no model evaluation for the estimates at all). M' is positive definite
+        // for any physical record; should it not be, the model's estimates are zero (the ID-type
+        // laws then degrade to their feedforward and PD parts).
+        let model_based = self.kkf.as_ref().is_none_or(|f| f[0].uses_acceleration());
+        if model_based && self.em.accel_jerk(q, qd, th, thd, &mut qdd, &mut q3).is_err() {
             qdd = [0.0; MAX_DOF];
             q3 = [0.0; MAX_DOF];
         }

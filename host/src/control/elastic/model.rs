@@ -28,6 +28,9 @@ pub const MIN_VIRTUAL_INERTIA: f64 = 1e-4;
 ///   commands the real drive τ_i = K_v (θ_v − q_i) + β_c sign(q̇_d,i): the link then obeys
 ///   M' q̈ + h' = K_v (θ_v − q) exactly as an elastic joint would, so every law of ch. 4 applies
 ///   to the whole arm.
+/// * A joint whose record carries a stiffness of at least `rigid_above` is treated as rigid in
+///   this sense (§4.8.2: the 21000 N·m/rad joints of its 7R arm); its physical spring is then an
+///   unmodelled high-frequency mode.
 #[derive(Clone, Debug)]
 pub struct ElasticModel {
     /// Joint geometry (the parameters live in `link` and `inertial`).
@@ -54,13 +57,15 @@ pub struct ElasticModel {
 }
 
 impl ElasticModel {
-    /// From the synthesized model (records' K, σ_r² I_m, friction) and the virtual motors'
-    /// natural frequency `virtual_omega` (rad/s). Refused if no joint is elastic, or an elastic
-    /// joint has no rotor inertia (eq. 4.1b needs J > 0).
-    pub fn new(model: &Model, virtual_omega: f64) -> Result<Self, ElasticError> {
+    /// From the synthesized model (records' K, σ_r² I_m, friction), the virtual motors' natural
+    /// frequency `virtual_omega` (rad/s), and the stiffness `rigid_above` (N·m/rad) from which a
+    /// joint with a spring is treated as rigid. Refused if no joint is elastic (below
+    /// `rigid_above`), or an elastic joint has no rotor inertia (eq. 4.1b needs J > 0).
+    pub fn new(model: &Model, virtual_omega: f64, rigid_above: f64) -> Result<Self, ElasticError> {
         let dm = DynModel::new(model);
         let n = dm.dof();
-        if !model.links.iter().any(|l| l.elastic.is_some()) {
+        let spring = |i: usize| model.links[i].elastic.filter(|e| e.stiffness < rigid_above);
+        if !(0..n).any(|i| spring(i).is_some()) {
             return Err(ElasticError::NoElasticJoint);
         }
         if !(virtual_omega.is_finite() && virtual_omega > 0.0) {
@@ -81,7 +86,7 @@ impl ElasticModel {
         };
         for i in 0..n {
             let p = em.dm.links()[i];
-            match model.links[i].elastic {
+            match spring(i) {
                 Some(e) => {
                     if p.rotor <= 0.0 || p.rotor.is_nan() {
                         return Err(ElasticError::NoRotorInertia { joint: i });
@@ -211,12 +216,23 @@ impl ElasticModel {
         add_rotor_inertia_of(&self.link, n, &mut m);
         cholesky_factor(n, &mut m)?;
         let z = [0.0; MAX_DOF];
-        let mut jets = [Jet2::constant(0.0); MAX_DOF];
-        // NEA(q, q̇, 0) is the value of the jets with q̈ = 0.
-        self.link_jets(q, qd, &z, &z, &z, &mut jets);
+        // NEA(q, q̇, 0) of the link side.
+        let mut h = [0.0; MAX_DOF];
+        newton_euler::<false, f64, f64, f64>(
+            &self.dm,
+            &self.link,
+            q,
+            qd,
+            qd,
+            &z,
+            self.dm.gravity_dh0(),
+            JointTerms::Drive,
+            &mut h,
+        );
         for i in 0..n {
-            qdd[i] = self.k[i] * (theta[i] - q[i]) - jets[i].v;
+            qdd[i] = self.k[i] * (theta[i] - q[i]) - h[i];
         }
+        let mut jets = [Jet2::constant(0.0); MAX_DOF];
         cholesky_solve_factored(n, &m, &mut qdd[..]);
         // NEA'(q, q̇, q̈, 0): d1 of the jets with q⁽³⁾ = 0.
         self.link_jets(q, qd, &qdd[..], &z, &z, &mut jets);

@@ -35,7 +35,7 @@ proptest! {
         x in prop::collection::vec(-1.0f64..1.0, 4 * 6),
     ) {
         let (m, chain) = model(name);
-        let em = ElasticModel::new(&m, 100.0).unwrap();
+        let em = ElasticModel::new(&m, 100.0, f64::INFINITY).unwrap();
         let n = em.dof();
         let mut plant = sim::plant::Plant::from_modules(&chain, sim::plant::PlantOptions { friction: false, ..Default::default() }).unwrap();
         let q: Vec<f64> = x[..n].to_vec();
@@ -180,7 +180,7 @@ fn invalid_gains_are_refused_by_name() {
 #[test]
 fn at_equilibrium_every_law_commands_gravity() {
     let (m, _) = model("planar2-elastic");
-    let em = ElasticModel::new(&m, 100.0).unwrap();
+    let em = ElasticModel::new(&m, 100.0, f64::INFINITY).unwrap();
     let n = em.dof();
     let q = [0.3, -0.5];
     let mut g = [0.0; MAX_DOF];

@@ -5,13 +5,14 @@ use super::parse::*;
 use super::*;
 
 /// The built-in catalog files, compiled into the binary.
-pub(super) const BUILTIN_FILES: [(&str, &str); 6] = [
+pub(super) const BUILTIN_FILES: [(&str, &str); 7] = [
     ("lwa4p", include_str!("../../../catalogs/lwa4p.toml")),
     ("planar2", include_str!("../../../catalogs/planar2.toml")),
     ("planar2-elastic", include_str!("../../../catalogs/planar2-elastic.toml")),
     ("planar6-elastic", include_str!("../../../catalogs/planar6-elastic.toml")),
     ("tum2r", include_str!("../../../catalogs/tum2r.toml")),
     ("kit", include_str!("../../../catalogs/kit.toml")),
+    ("mixed7", include_str!("../../../catalogs/mixed7.toml")),
 ];
 
 pub(super) fn builtins() -> &'static [Catalog] {
@@ -28,7 +29,8 @@ pub(super) fn builtins() -> &'static [Catalog] {
     })
 }
 
-/// The built-in catalogs: `lwa4p`, `planar2`, `planar2-elastic`, `planar6-elastic`, `tum2r`, `kit`.
+/// The built-in catalogs: `lwa4p`, `planar2`, `planar2-elastic`, `planar6-elastic`, `tum2r`, `kit`,
+/// `mixed7`.
 pub fn builtin_catalogs() -> Vec<Catalog> {
     builtins().to_vec()
 }

@@ -169,7 +169,7 @@ fn pseudo_random(seed: &mut u64) -> f64 {
 fn builtin_catalogs_parse_and_validate_clean() {
     let catalogs = builtin_catalogs();
     let names: Vec<_> = catalogs.iter().map(|c| c.name.as_str()).collect();
-    assert_eq!(names, ["lwa4p", "planar2", "planar2-elastic", "planar6-elastic", "tum2r", "kit"]);
+    assert_eq!(names, ["lwa4p", "planar2", "planar2-elastic", "planar6-elastic", "tum2r", "kit", "mixed7"]);
     for (c, (file, text)) in catalogs.iter().zip(BUILTIN_FILES) {
         assert_eq!(c.name, file);
         assert!(validate_catalog(c).is_empty(), "{}: {:?}", c.name, validate_catalog(c));
@@ -240,6 +240,7 @@ fn every_builtin_assembly_resolves_with_its_dof() {
         ("kit/IV", 5),
         ("kit/V", 6),
         ("kit/VI", 7),
+        ("mixed7", 7),
     ];
     assert_eq!(dof, expected.map(|(n, d)| (n.to_string(), d)));
     for info in builtin_assemblies() {
