@@ -30,6 +30,33 @@
 //! Positions and velocities are **link side**. For an elastic joint (ch. 4 of the thesis) the aux
 //! field carries the motor side as the deflection `θ/gear_ratio − q` (rad, link-referred) or the
 //! measured joint torque; for a rigid joint the measured torque or current.
+//!
+//! # Motor feedback of an elastic joint (8 bytes, classic and FD)
+//!
+//! A joint whose record carries [`crate::Elasticity`] sends, right after its feedback frame, a
+//! second frame [`MotorFeedback`] on `MOTOR_FEEDBACK_BASE + a + j` (`0x280 +`, the CANopen TPDO2
+//! range; [`super::ids`]) with the motor side of the same SYNC sample, so that the coordinator has
+//! `q, q̇, θ, θ̇` of one instant (the elastic-joint torque `τ_e = K(θ − q)`, eq. 4.1, and its rate
+//! `K(θ̇ − q̇)` follow). A rigid joint sends no motor frame: its traffic is unchanged.
+//!
+//! | bits  | signal        | resolution                        | range            |
+//! |-------|---------------|-----------------------------------|------------------|
+//! | 0–2   | DriveState    | as in the feedback frame          |                  |
+//! | 3     | Warning       | as in the feedback frame          |                  |
+//! | 4–5   | reserved (0)  |                                   |                  |
+//! | 6–7   | CycleMod4     | SYNC counter of the sample mod 4  |                  |
+//! | 8–31  | MotorPosition | 2⁻²⁰ rad (0.95 µrad), θ link-referred (motor angle / σ_r) | ±8 rad, wraps (host unwraps) |
+//! | 32–47 | MotorVelocity | 2⁻¹² rad/s (0.24 mrad/s), θ̇ link-referred | ±8 rad/s, saturates |
+//! | 48–63 | reserved (0)  |                                   |                  |
+//!
+//! **Why 2⁻¹² rad/s and not the link velocity's 2⁻¹⁰.** The motor velocity enters the jerk-level
+//! quantities of the elastic-joint laws through `K(θ̇ − q̇)`: with K ≈ 5000 N·m/rad one count of
+//! 2⁻¹⁰ rad/s is 4.9 N·m/s of τ̇_e, one count of 2⁻¹² rad/s 1.2 N·m/s. The motor encoder sits
+//! before the gear, so its link-referred resolution is σ_r (≈ 100) times finer than the link
+//! encoder's, and its differenced velocity is worth the finer step. The price is the range: ±8
+//! rad/s link-referred is still more than five times the largest joint velocity limit of the
+//! catalogs (1.5 rad/s), and the node quick-stops a joint long before (its link velocity limit);
+//! a value beyond it saturates at ±8 rad/s instead of wrapping.
 
 use super::signal::Signal;
 use super::FrameError;
@@ -53,6 +80,8 @@ pub const POSITION_LSB: f64 = 1.0 / 1048576.0;
 pub const VELOCITY_LSB: f64 = 1.0 / 1024.0;
 /// Deflection resolution, rad (or m) per count.
 pub const DEFLECTION_LSB: f64 = 1.0 / 65536.0;
+/// Motor-velocity resolution of [`MotorFeedback`], rad/s (or m/s) per count, link-referred.
+pub const MOTOR_VELOCITY_LSB: f64 = 1.0 / 4096.0;
 
 const JOINT_NAMES: [&str; 32] = [
     "Tau00", "Tau01", "Tau02", "Tau03", "Tau04", "Tau05", "Tau06", "Tau07", "Tau08", "Tau09", "Tau10", "Tau11",
@@ -159,6 +188,12 @@ const FB_AUX: Signal = Signal::int("Aux", 48, 16);
 /// Feedback signals (the aux scaling depends on `AuxKind`; the DBC gives raw counts).
 pub const FEEDBACK_SIGNALS: [Signal; 7] =
     [FB_STATE, FB_WARNING, FB_AUX_KIND, FB_CYCLE, FB_POSITION, FB_VELOCITY, FB_AUX];
+const MF_POSITION: Signal = Signal::int("MotorPosition", 8, 24).scaled(POSITION_LSB, "rad");
+const MF_VELOCITY: Signal = Signal::int("MotorVelocity", 32, 16).scaled(MOTOR_VELOCITY_LSB, "rad/s");
+/// Reserved bits of the motor feedback: 4–5 and 48–63 (must be zero).
+const MF_RESERVED: [Signal; 2] = [Signal::uint("reserved", 4, 2), Signal::uint("reserved", 48, 16)];
+/// Motor-feedback signals (bits 4–5 and 48–63 are reserved, zero).
+pub const MOTOR_FEEDBACK_SIGNALS: [Signal; 5] = [FB_STATE, FB_WARNING, FB_CYCLE, MF_POSITION, MF_VELOCITY];
 const DC_CONTROL: Signal = Signal::uint("Control", 0, 8);
 /// Drive-control signals.
 pub const DRIVE_CONTROL_SIGNALS: [Signal; 1] = [DC_CONTROL];
@@ -476,9 +511,121 @@ impl Feedback {
     }
 }
 
+/// Motor feedback of an elastic joint (identifier `0x280 + a + j` for joint `j` of the module at
+/// address `a`, sent right after that joint's [`Feedback`]), the motor side of the same sample.
+/// Raw counts, link-referred (the motor angle divided by the gear ratio σ_r); see the module doc.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct MotorFeedback {
+    pub drive: DriveState,
+    /// As in the joint's [`Feedback`]; also set when the motor-side sample is stale.
+    pub warning: bool,
+    /// SYNC counter of the sample, mod 4 (equal to the joint's [`Feedback::cycle_mod4`]).
+    pub cycle_mod4: u8,
+    /// Motor position θ, link-referred, [`POSITION_LSB`] per count, 24-bit signed (wraps).
+    pub position: i32,
+    /// Motor velocity θ̇, link-referred, [`MOTOR_VELOCITY_LSB`] per count.
+    pub velocity: i16,
+}
+
+impl MotorFeedback {
+    /// Parses an 8-byte motor-feedback payload; the reserved bits must be zero.
+    pub fn parse(data: &[u8]) -> Result<MotorFeedback, FrameError> {
+        exact(data, FEEDBACK_LEN)?;
+        for r in &MF_RESERVED {
+            if r.get(data)? != 0 {
+                return Err(FrameError::Value { field: "reserved" });
+            }
+        }
+        Ok(MotorFeedback {
+            drive: DriveState::from_raw(FB_STATE.get(data)? as u8)?,
+            warning: FB_WARNING.get(data)? == 1,
+            cycle_mod4: FB_CYCLE.get(data)? as u8,
+            position: MF_POSITION.get(data)? as i32,
+            velocity: MF_VELOCITY.get(data)? as i16,
+        })
+    }
+    /// Writes the payload into `buf`, returns its length. `Err` if `position` or `cycle_mod4` is out
+    /// of range.
+    pub fn emit(&self, buf: &mut [u8]) -> Result<usize, FrameError> {
+        room(buf, FEEDBACK_LEN)?;
+        FB_STATE.put(buf, self.drive as i64)?;
+        FB_WARNING.put(buf, self.warning as i64)?;
+        FB_CYCLE.put(buf, self.cycle_mod4 as i64)?;
+        MF_POSITION.put(buf, self.position as i64)?;
+        MF_VELOCITY.put(buf, self.velocity as i64)?;
+        Ok(FEEDBACK_LEN)
+    }
+    /// Motor position θ, link-referred, rad (m).
+    pub fn position_rad(&self) -> f64 {
+        self.position as f64 * POSITION_LSB
+    }
+    /// Motor velocity θ̇, link-referred, rad/s (m/s).
+    pub fn velocity_rad_s(&self) -> f64 {
+        self.velocity as f64 * MOTOR_VELOCITY_LSB
+    }
+    /// Velocity count for `rad_s`, saturating at ±8 rad/s (NaN gives 0). The position count is
+    /// [`Feedback::position_from_rad`].
+    pub fn velocity_from_rad_s(rad_s: f64) -> i16 {
+        if rad_s.is_nan() {
+            return 0;
+        }
+        libm::round(rad_s / MOTOR_VELOCITY_LSB).clamp(i16::MIN as f64, i16::MAX as f64) as i16
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn motor_feedback_layout_is_byte_exact_and_rejects_reserved_bits() {
+        let mf = MotorFeedback {
+            drive: DriveState::OperationEnabled,
+            warning: true,
+            cycle_mod4: 3,
+            position: -2,
+            velocity: 0x1234,
+        };
+        let mut buf = [0xA5u8; 8];
+        assert_eq!(mf.emit(&mut buf), Ok(8));
+        assert_eq!(buf, [0b1100_1010, 0xFE, 0xFF, 0xFF, 0x34, 0x12, 0, 0]);
+        assert_eq!(MotorFeedback::parse(&buf), Ok(mf));
+        for (byte, bit) in [(0, 4), (0, 5), (6, 0), (7, 7)] {
+            let mut bad = buf;
+            bad[byte] |= 1 << bit;
+            assert_eq!(MotorFeedback::parse(&bad), Err(FrameError::Value { field: "reserved" }), "{byte}.{bit}");
+        }
+        let mut bad = buf;
+        bad[0] = (bad[0] & !7) | 6;
+        assert_eq!(MotorFeedback::parse(&bad), Err(FrameError::Value { field: "DriveState" }));
+        assert_eq!(MotorFeedback::parse(&buf[..7]), Err(FrameError::Length { len: 7 }));
+        assert_eq!(MotorFeedback::parse(&[0; 9]), Err(FrameError::Length { len: 9 }));
+        assert_eq!(mf.emit(&mut buf[..7]), Err(FrameError::BufferTooSmall));
+        let far = MotorFeedback { position: 1 << 23, ..mf };
+        assert_eq!(far.emit(&mut buf), Err(FrameError::Value { field: "MotorPosition" }));
+        let bad_cycle = MotorFeedback { cycle_mod4: 4, ..mf };
+        assert_eq!(bad_cycle.emit(&mut buf), Err(FrameError::Value { field: "CycleMod4" }));
+    }
+
+    #[test]
+    fn motor_velocity_has_four_times_the_link_resolution_and_saturates_at_8_rad_s() {
+        assert_eq!(MotorFeedback::velocity_from_rad_s(1.0), 4096);
+        assert_eq!(MotorFeedback::velocity_from_rad_s(-0.25), -1024);
+        assert_eq!(MotorFeedback::velocity_from_rad_s(1e9), i16::MAX);
+        assert_eq!(MotorFeedback::velocity_from_rad_s(-9.0), i16::MIN);
+        assert_eq!(MotorFeedback::velocity_from_rad_s(f64::NAN), 0);
+        let mf = MotorFeedback {
+            drive: DriveState::Fault,
+            warning: false,
+            cycle_mod4: 0,
+            position: Feedback::position_from_rad(-0.75),
+            velocity: MotorFeedback::velocity_from_rad_s(1.3),
+        };
+        assert!((mf.position_rad() + 0.75).abs() <= POSITION_LSB / 2.0);
+        assert!((mf.velocity_rad_s() - 1.3).abs() <= MOTOR_VELOCITY_LSB / 2.0);
+        assert_eq!(MOTOR_VELOCITY_LSB * 4.0, VELOCITY_LSB);
+        assert!(i16::MAX as f64 * MOTOR_VELOCITY_LSB > 7.99);
+    }
 
     #[test]
     fn feedback_layout_is_byte_exact() {

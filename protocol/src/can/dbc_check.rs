@@ -257,6 +257,23 @@ fn dbc_signals_decode_rust_encoded_frames() {
     assert_eq!(extract(&buf, sig("CycleMod4")), 2.0);
     assert_eq!(extract(&buf, sig("Aux")), -1234.0);
 
+    let mf = cyclic::MotorFeedback {
+        drive: DriveState::OperationEnabled,
+        warning: true,
+        cycle_mod4: 1,
+        position: Feedback::position_from_rad(0.375),
+        velocity: cyclic::MotorFeedback::velocity_from_rad_s(-7.5),
+    };
+    mf.emit(&mut buf).unwrap();
+    let m = file.iter().find(|m| m.name == "MOTOR_FEEDBACK_N5").unwrap();
+    assert_eq!(m.id, 0x285);
+    let sig = |n: &str| m.signals.iter().find(|s| s.name == n).unwrap();
+    assert_eq!(extract(&buf, sig("MotorPosition")), 0.375);
+    assert_eq!(extract(&buf, sig("MotorVelocity")), -7.5);
+    assert_eq!(extract(&buf, sig("DriveState")), 2.0);
+    assert_eq!(extract(&buf, sig("Warning")), 1.0);
+    assert_eq!(extract(&buf, sig("CycleMod4")), 1.0);
+
     let cmd = cyclic::ClassicCommand { frame: 1, setpoints: heapless::Vec::from_slice(&[16384, -8192]).unwrap() };
     cmd.emit(&mut buf).unwrap();
     let m = file.iter().find(|m| m.name == "CMD1").unwrap();

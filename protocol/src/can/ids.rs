@@ -18,6 +18,7 @@
 //! | `0x108`            | host → all       | CAN FD command frame, all joints ([`super::cyclic::FdCommand`]) | FD 2–64 |
 //! | `0x180 + n`        | node → host      | feedback of one joint ([`super::cyclic::Feedback`]); joint j of module a: n = a + j | 8 |
 //! | `0x200 + n`        | host → node(s)   | drive control ([`super::cyclic::DriveControl`]), `0x200` = all | 1 |
+//! | `0x280 + n`        | node → host      | motor feedback of one elastic joint ([`super::cyclic::MotorFeedback`]); joint j of module a: n = a + j | 8 |
 //! | `0x480 + n`        | node → host      | record upload segment ([`super::transfer::Segment`]) | 2–8 |
 //! | `0x580 + n`        | node → host      | transfer/service response ([`super::transfer::Response`]) | 8 |
 //! | `0x600 + n`        | host → node      | transfer/service request ([`super::transfer::Request`]) | 8 |
@@ -28,7 +29,10 @@
 //!
 //! SYNC (0x080) and emergencies (0x081…) win arbitration over the cyclic commands, which win over
 //! feedback; management traffic has the lowest priority and cannot delay the cycle by more than one
-//! frame (non-preemptive blocking, Davis et al. 2007 §3).
+//! frame (non-preemptive blocking, Davis et al. 2007 §3). The one exception is drive control
+//! (0x200…), which outranks the motor feedback of elastic joints (0x280…, the CANopen TPDO2 range
+//! next to the feedback's TPDO1): the host sends it only on a state change (enable, quick stop),
+//! and a quick stop should not wait behind sensor data anyway.
 
 /// Highest node address (addresses are `1..=MAX_NODES`).
 pub const MAX_NODES: usize = 32;
@@ -49,6 +53,9 @@ pub const COMMAND_FD: u16 = 0x108;
 pub const FEEDBACK_BASE: u16 = 0x180;
 /// Drive control base; `DRIVE_CONTROL_BASE` itself addresses every node.
 pub const DRIVE_CONTROL_BASE: u16 = 0x200;
+/// Motor feedback base (elastic joints only); joint `j` of the module at address `a` sends on
+/// `MOTOR_FEEDBACK_BASE + a + j`.
+pub const MOTOR_FEEDBACK_BASE: u16 = 0x280;
 /// Record upload segments, node → host.
 pub const UPLOAD_SEGMENT_BASE: u16 = 0x480;
 /// Transfer/service responses, node → host.
@@ -95,6 +102,8 @@ pub enum IdKind {
     Feedback(NodeId),
     /// `None` = all nodes.
     DriveControl(Option<NodeId>),
+    /// Motor feedback of the elastic joint with feedback identifier offset `n`.
+    MotorFeedback(NodeId),
     UploadSegment(NodeId),
     Response(NodeId),
     Request(NodeId),
@@ -115,10 +124,11 @@ fn node_in(id: u16, base: u16) -> Option<NodeId> {
 /// Classifies an 11-bit identifier; `None` if it is not part of the plan.
 pub fn classify(id: u16) -> Option<IdKind> {
     type Ctor = fn(NodeId) -> IdKind;
-    let per_node: [(u16, Ctor); 8] = [
+    let per_node: [(u16, Ctor); 9] = [
         (EMCY_BASE, IdKind::Emergency),
         (FEEDBACK_BASE, IdKind::Feedback),
         (DRIVE_CONTROL_BASE, |n| IdKind::DriveControl(Some(n))),
+        (MOTOR_FEEDBACK_BASE, IdKind::MotorFeedback),
         (UPLOAD_SEGMENT_BASE, IdKind::UploadSegment),
         (RESPONSE_BASE, IdKind::Response),
         (REQUEST_BASE, IdKind::Request),
@@ -155,8 +165,14 @@ mod tests {
                 seen[id as usize] = true;
             }
         }
-        // 6 singletons + 8 command frames + 8 per-node functions × MAX_NODES.
-        assert_eq!(count, 6 + COMMAND_FRAMES as usize + 8 * MAX_NODES);
+        // 6 singletons + 8 command frames + 9 per-node functions × MAX_NODES.
+        assert_eq!(count, 6 + COMMAND_FRAMES as usize + 9 * MAX_NODES);
+        assert_eq!(classify(0x281), Some(IdKind::MotorFeedback(NodeId::new(1).unwrap())));
+        assert_eq!(classify(0x2A0), Some(IdKind::MotorFeedback(NodeId::new(32).unwrap())));
+        assert_eq!((classify(0x280), classify(0x2A1)), (None, None));
+        // The motor range lies between drive control and the upload segments, clear of both.
+        assert!(DRIVE_CONTROL_BASE + (MAX_NODES as u16) < MOTOR_FEEDBACK_BASE);
+        assert!(MOTOR_FEEDBACK_BASE + (MAX_NODES as u16) < UPLOAD_SEGMENT_BASE);
         const { assert!(MAX_NODES >= 16) };
         assert_eq!(classify(0x181), Some(IdKind::Feedback(NodeId::new(1).unwrap())));
         assert_eq!(classify(0x180), None);
@@ -171,18 +187,28 @@ mod tests {
 
     #[test]
     fn cyclic_traffic_outranks_management() {
-        // Lower identifier wins arbitration: every cyclic id (SYNC, commands, feedback) and every
-        // emergency must beat every management id except NMT.
+        // Lower identifier wins arbitration: every cyclic id (SYNC, commands, feedback, motor
+        // feedback) and every emergency must beat every management id except NMT and drive
+        // control (which only the motor feedback yields to, see the module doc).
         let all = || (0u16..0x800).filter_map(|id| classify(id).map(|k| (id, k)));
         let cyclic = |k: &IdKind| {
             matches!(
                 k,
-                IdKind::Sync | IdKind::Command(_) | IdKind::CommandFd | IdKind::Feedback(_) | IdKind::Emergency(_)
+                IdKind::Sync
+                    | IdKind::Command(_)
+                    | IdKind::CommandFd
+                    | IdKind::Feedback(_)
+                    | IdKind::MotorFeedback(_)
+                    | IdKind::Emergency(_)
             )
         };
+        let exempt = |k: &IdKind| matches!(k, IdKind::Nmt | IdKind::DriveControl(_));
         let worst_cyclic = all().filter(|(_, k)| cyclic(k)).map(|(id, _)| id).max().unwrap();
-        let best_mgmt = all().filter(|(_, k)| !cyclic(k) && *k != IdKind::Nmt).map(|(id, _)| id).min().unwrap();
-        assert_eq!(worst_cyclic, FEEDBACK_BASE + MAX_NODES as u16);
+        let best_mgmt = all().filter(|(_, k)| !cyclic(k) && !exempt(k)).map(|(id, _)| id).min().unwrap();
+        assert_eq!(worst_cyclic, MOTOR_FEEDBACK_BASE + MAX_NODES as u16);
         assert!(worst_cyclic < best_mgmt, "{worst_cyclic:#x} vs {best_mgmt:#x}");
+        // Without the motor frames the old rule holds: feedback beats drive control too.
+        let worst_link = all().filter(|(_, k)| cyclic(k) && !matches!(k, IdKind::MotorFeedback(_))).map(|(id, _)| id);
+        assert!(worst_link.max().unwrap() < DRIVE_CONTROL_BASE);
     }
 }

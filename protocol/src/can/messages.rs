@@ -169,6 +169,15 @@ pub const MESSAGES: &[MessageDef] = &[
         signals: &cyclic::DRIVE_CONTROL_SIGNALS,
     },
     MessageDef {
+        name: "MOTOR_FEEDBACK",
+        id: ids::MOTOR_FEEDBACK_BASE,
+        per_node: true,
+        len: 8,
+        fd: false,
+        sender: Sender::Module,
+        signals: &cyclic::MOTOR_FEEDBACK_SIGNALS,
+    },
+    MessageDef {
         name: "UP_SEG",
         id: ids::UPLOAD_SEGMENT_BASE,
         per_node: true,

@@ -3,7 +3,7 @@
 //! | module          | content                                                                 |
 //! |-----------------|-------------------------------------------------------------------------|
 //! | [`ids`]         | identifier plan (11-bit, CANopen-style `function + node`, 32 addresses)  |
-//! | [`cyclic`]      | SYNC, command frames (4 joints per classic frame, all in one FD frame), feedback, CiA-402-like drive state machine |
+//! | [`cyclic`]      | SYNC, command frames (4 joints per classic frame, all in one FD frame), feedback, motor feedback of elastic joints, CiA-402-like drive state machine |
 //! | [`nmt`]         | NMT life cycle, boot-up/heartbeat (100 ms), emergency codes, receive acceptance table |
 //! | [`discovery`]   | chain-order discovery over the daisy-chain enable line                   |
 //! | [`transfer`]    | SDO-block-style record upload/download with CRC-32, abort codes, service mode |
@@ -24,9 +24,10 @@
 //! the drive state ([`cyclic::DriveState::apply`]), discovery and transfer requests are answered
 //! per [`discovery`] and [`transfer`] ([`transfer::Reassembler`] and [`transfer::Segmenter`] do the
 //! block bookkeeping). On SYNC `c` it samples its sensors, sends one [`cyclic::Feedback`] per joint
-//! tagged `c mod 4`, and applies the set-points it received during cycle `c − 1`; a cycle without a
-//! valid set-point for every one of its joints (none received, or [`cyclic::SETPOINT_NONE`]) counts
-//! towards the command watchdog. A module with J joint units serves J consecutive joint indices and
+//! tagged `c mod 4` (an elastic joint follows it with its [`cyclic::MotorFeedback`]), and applies
+//! the set-points it received during cycle `c − 1`; a cycle without a valid set-point for every
+//! one of its joints (none received, or [`cyclic::SETPOINT_NONE`]) counts towards the command
+//! watchdog. A module with J joint units serves J consecutive joint indices and
 //! J consecutive feedback identifiers ([`discovery`], "Complex modules"). Any
 //! fault goes through [`cyclic::DriveState::on_fault`] and an [`nmt::Emergency`].
 
@@ -79,6 +80,7 @@ pub enum Message {
     Feedback(NodeId, cyclic::Feedback),
     /// `None` = all nodes.
     DriveControl(Option<NodeId>, cyclic::DriveControl),
+    MotorFeedback(NodeId, cyclic::MotorFeedback),
     UploadSegment(NodeId, transfer::Segment),
     Response(NodeId, transfer::Response),
     Request(NodeId, transfer::Request),
@@ -101,6 +103,7 @@ impl Message {
             IdKind::CommandFd => Message::FdCommand(cyclic::FdCommand::parse(data)?),
             IdKind::Feedback(n) => Message::Feedback(n, cyclic::Feedback::parse(data)?),
             IdKind::DriveControl(n) => Message::DriveControl(n, cyclic::DriveControl::parse(data)?),
+            IdKind::MotorFeedback(n) => Message::MotorFeedback(n, cyclic::MotorFeedback::parse(data)?),
             IdKind::UploadSegment(n) => Message::UploadSegment(n, transfer::Segment::parse(data)?),
             IdKind::Response(n) => Message::Response(n, transfer::Response::parse(data)?),
             IdKind::Request(n) => Message::Request(n, transfer::Request::parse(data)?),
@@ -122,6 +125,7 @@ impl Message {
             Message::FdCommand(_) => ids::COMMAND_FD,
             Message::Feedback(node, _) => ids::FEEDBACK_BASE + n(node),
             Message::DriveControl(node, _) => ids::DRIVE_CONTROL_BASE + node.as_ref().map_or(0, n),
+            Message::MotorFeedback(node, _) => ids::MOTOR_FEEDBACK_BASE + n(node),
             Message::UploadSegment(node, _) => ids::UPLOAD_SEGMENT_BASE + n(node),
             Message::Response(node, _) => ids::RESPONSE_BASE + n(node),
             Message::Request(node, _) => ids::REQUEST_BASE + n(node),
@@ -142,6 +146,7 @@ impl Message {
             Message::FdCommand(m) => m.emit(buf)?,
             Message::Feedback(_, m) => m.emit(buf)?,
             Message::DriveControl(_, m) => m.emit(buf)?,
+            Message::MotorFeedback(_, m) => m.emit(buf)?,
             Message::UploadSegment(_, m) | Message::DownloadSegment(_, m) => m.emit(buf)?,
             Message::Response(_, m) => m.emit(buf)?,
             Message::Request(_, m) => m.emit(buf)?,

@@ -318,6 +318,7 @@ mod tests {
         for s in [NmtState::PreOperational, NmtState::Operational] {
             for kind in [
                 IdKind::Feedback(n),
+                IdKind::MotorFeedback(n),
                 IdKind::Heartbeat(n),
                 IdKind::Emergency(n),
                 IdKind::Response(n),

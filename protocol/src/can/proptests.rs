@@ -48,6 +48,18 @@ fn feedback() -> impl Strategy<Value = Feedback> {
     )
 }
 
+fn motor_feedback() -> impl Strategy<Value = MotorFeedback> {
+    (drive(), any::<bool>(), 0u8..4, -(1i32 << 23)..(1i32 << 23), any::<i16>()).prop_map(
+        |(drive, warning, cycle_mod4, position, velocity)| MotorFeedback {
+            drive,
+            warning,
+            cycle_mod4,
+            position,
+            velocity,
+        },
+    )
+}
+
 fn bs() -> impl Strategy<Value = u8> {
     1u8..=MAX_BLOCK_SIZE
 }
@@ -137,6 +149,7 @@ fn message() -> impl Strategy<Value = Message> {
             .prop_flat_map(|n| proptest::collection::vec(any::<i16>(), n))
             .prop_map(|sp| Message::FdCommand(FdCommand { setpoints: heapless::Vec::from_slice(&sp).unwrap() })),
         (node(), feedback()).prop_map(|(n, f)| Message::Feedback(n, f)),
+        (node(), motor_feedback()).prop_map(|(n, f)| Message::MotorFeedback(n, f)),
         (proptest::option::of(node()), drive_control()).prop_map(|(n, c)| Message::DriveControl(n, c)),
         (node(), segment()).prop_map(|(n, s)| Message::UploadSegment(n, s)),
         (node(), segment()).prop_map(|(n, s)| Message::DownloadSegment(n, s)),

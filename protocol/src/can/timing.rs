@@ -1,6 +1,7 @@
 //! Bus-timing model: the exact worst-case length of a CAN frame in bit times, and from it the cycle
-//! budget of modrob's cyclic layout ([`cycle_budget`]), counted per joint (a module with J joints
-//! has J command slots and sends J feedback frames).
+//! budget of modrob's cyclic layout ([`cycle_budget`], [`elastic_cycle_budget`]), counted per joint
+//! (a module with J joints has J command slots and sends J feedback frames; an elastic joint sends
+//! its motor-feedback frame besides).
 //!
 //! # Classic CAN (ISO 11898-1, Bosch CAN 2.0)
 //!
@@ -64,6 +65,8 @@ pub enum TimingError {
     InvalidFdPayload { len: usize },
     /// Joint count outside `1..=MAX_JOINTS`.
     Joints { joints: usize },
+    /// More elastic joints than joints.
+    ElasticJoints { elastic: usize, joints: usize },
     /// Bit rate is zero.
     Bitrate,
     /// Load factor not in (0, 1].
@@ -79,6 +82,9 @@ impl core::fmt::Display for TimingError {
             }
             TimingError::Joints { joints } => {
                 write!(f, "{joints} joints: one cycle commands 1 to {MAX_JOINTS} joints")
+            }
+            TimingError::ElasticJoints { elastic, joints } => {
+                write!(f, "{elastic} elastic joints among {joints} joints: at most {joints}")
             }
             TimingError::Bitrate => write!(f, "bit rate must be greater than 0 bit/s"),
             TimingError::Load => write!(f, "load factor must be in (0, 1]"),
@@ -178,14 +184,18 @@ pub enum Bus {
 ///
 /// One cycle = one SYNC ([`super::cyclic::SYNC_LEN`] bytes) + the command frames (classic: ⌈N/4⌉
 /// frames of up to 4 joints × 2 bytes; FD: one frame with all joints, padded to a DLC size) + one
-/// feedback frame of [`super::cyclic::FEEDBACK_LEN`] bytes per joint; all 11-bit identifiers,
+/// feedback frame of [`super::cyclic::FEEDBACK_LEN`] bytes per joint + one motor-feedback frame of
+/// as many bytes per elastic joint ([`super::cyclic::MotorFeedback`]); all 11-bit identifiers,
 /// worst-case stuffing. Acyclic traffic (heartbeats, emergencies, record transfer) is what the
 /// `1 − load` margin is for.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct CycleBudget {
     /// Number of joints N.
     pub joints: usize,
-    /// Frames per cycle: 1 SYNC + command frames + N feedback frames (one per joint).
+    /// Of those, the elastic joints E (each sends a motor-feedback frame).
+    pub elastic_joints: usize,
+    /// Frames per cycle: 1 SYNC + command frames + N feedback frames (one per joint) + E motor
+    /// feedback frames.
     pub frames_per_cycle: usize,
     /// Worst-case bits per cycle, both phases (FD: nominal + data bits).
     pub bits_per_cycle: u32,
@@ -199,12 +209,24 @@ pub struct CycleBudget {
     pub max_rate_hz: f64,
 }
 
-/// Computes the [`CycleBudget`] of `joints` joints on `bus` at bus-load factor `load` ∈ (0, 1].
+/// Computes the [`CycleBudget`] of `joints` rigid joints on `bus` at bus-load factor `load` ∈
+/// (0, 1]: [`elastic_cycle_budget`] without elastic joints.
 pub fn cycle_budget(joints: usize, bus: Bus, load: f64) -> Result<CycleBudget, TimingError> {
+    elastic_cycle_budget(joints, 0, bus, load)
+}
+
+/// Computes the [`CycleBudget`] of `joints` joints of which `elastic` are elastic (each adds its
+/// motor-feedback frame to the cycle) on `bus` at bus-load factor `load` ∈ (0, 1].
+pub fn elastic_cycle_budget(joints: usize, elastic: usize, bus: Bus, load: f64) -> Result<CycleBudget, TimingError> {
     use super::cyclic::{FEEDBACK_LEN, JOINTS_PER_CLASSIC_COMMAND, SYNC_LEN};
     if joints == 0 || joints > MAX_JOINTS {
         return Err(TimingError::Joints { joints });
     }
+    if elastic > joints {
+        return Err(TimingError::ElasticJoints { elastic, joints });
+    }
+    // Feedback frames: one per joint, one more per elastic joint (same length).
+    let feedback_frames = joints + elastic;
     // `!(x > 0)` also rejects NaN.
     if !(load > 0.0 && load <= 1.0) {
         return Err(TimingError::Load);
@@ -224,8 +246,8 @@ pub fn cycle_budget(joints: usize, bus: Bus, load: f64) -> Result<CycleBudget, T
                 frames += 1;
                 left -= n;
             }
-            bits += joints as u32 * classic_frame_bits(IdFormat::Base11, FEEDBACK_LEN)?;
-            frames += joints;
+            bits += feedback_frames as u32 * classic_frame_bits(IdFormat::Base11, FEEDBACK_LEN)?;
+            frames += feedback_frames;
             (frames, bits, 0, bits as f64 * 1e9 / bitrate as f64)
         }
         Bus::Fd { nominal, data } => {
@@ -236,18 +258,19 @@ pub fn cycle_budget(joints: usize, bus: Bus, load: f64) -> Result<CycleBudget, T
             let sync = fd_frame_bits(IdFormat::Base11, SYNC_LEN, true)?;
             let cmd = fd_frame_bits(IdFormat::Base11, cmd_len, true)?;
             let fb = fd_frame_bits(IdFormat::Base11, FEEDBACK_LEN, true)?;
-            let n = joints as u32;
+            let n = feedback_frames as u32;
             let total = FdFrameBits {
                 nominal: sync.nominal + cmd.nominal + n * fb.nominal,
                 data: sync.data + cmd.data + n * fb.data,
             };
-            (2 + joints, total.total(), total.data, total.duration_ns(nominal, data))
+            (2 + feedback_frames, total.total(), total.data, total.duration_ns(nominal, data))
         }
     };
     let bus_time_us = bus_ns / 1e3;
     let cycle_us = bus_time_us / load;
     Ok(CycleBudget {
         joints,
+        elastic_joints: elastic,
         frames_per_cycle: frames,
         bits_per_cycle: bits,
         data_phase_bits: data_bits,
@@ -412,6 +435,29 @@ mod tests {
         // 9 joints need 18 B: padded to the 20-byte size, CRC-21: 34 + 238 = 272 bits.
         let fd9 = cycle_budget(9, Bus::Fd { nominal: 1_000_000, data: 5_000_000 }, 1.0).unwrap();
         assert_eq!(fd9.bits_per_cycle, 77 + 272 + 9 * 147);
+    }
+
+    #[test]
+    fn budget_counts_one_motor_feedback_frame_per_elastic_joint() {
+        let classic = Bus::Classic { bitrate: 1_000_000 };
+        let fd = Bus::Fd { nominal: 1_000_000, data: 5_000_000 };
+        // Six joints, two elastic (e.g. tum2r's joints in a six-joint arm): 2 more 8-byte frames.
+        let b = elastic_cycle_budget(6, 2, classic, 1.0).unwrap();
+        assert_eq!((b.joints, b.elastic_joints), (6, 2));
+        assert_eq!(b.frames_per_cycle, 1 + 2 + 6 + 2);
+        assert_eq!(b.bits_per_cycle, 65 + 135 + 95 + 8 * 135);
+        let f = elastic_cycle_budget(6, 2, fd, 1.0).unwrap();
+        assert_eq!(f.frames_per_cycle, 1 + 1 + 6 + 2);
+        // As `fd_budget_for_six_joints_meets_1500_hz_at_75_percent`, plus 2 × (34 + 113).
+        assert_eq!((f.bits_per_cycle, f.data_phase_bits), (272 + 874 + 2 * 147, 874 + 2 * 113));
+        assert!((f.bus_time_us - (446.8 + 2.0 * (34.0 + 113.0 * 0.2))).abs() < 1e-9, "{}", f.bus_time_us);
+        // No elastic joint: exactly the rigid budget; all elastic: twice the feedback.
+        assert_eq!(elastic_cycle_budget(6, 0, classic, 0.75), cycle_budget(6, classic, 0.75));
+        let all = elastic_cycle_budget(6, 6, classic, 1.0).unwrap();
+        assert_eq!(all.bits_per_cycle, 65 + 135 + 95 + 12 * 135);
+        assert!(all.max_rate_hz < b.max_rate_hz && b.max_rate_hz < cycle_budget(6, classic, 1.0).unwrap().max_rate_hz);
+        assert_eq!(elastic_cycle_budget(6, 7, classic, 1.0), Err(TimingError::ElasticJoints { elastic: 7, joints: 6 }));
+        assert_eq!(elastic_cycle_budget(0, 0, classic, 1.0), Err(TimingError::Joints { joints: 0 }));
     }
 
     #[test]
