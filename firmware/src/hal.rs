@@ -41,7 +41,19 @@ pub enum Aux {
     Current(f32),
 }
 
-/// One sample of a joint's sensors, link side.
+/// The motor side of an elastic joint at the sample instant, **link-referred** (thesis ch. 4, eq.
+/// 4.1): θ is the motor angle divided by the gear ratio σ_r, so `θ = q` when the joint is not
+/// deflected and `τ_e = K(θ − q)`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MotorSample {
+    /// Motor position θ, link-referred, rad (m), before the calibration offset is added (the node
+    /// adds the joint's offset to θ as to q, so the deflection θ − q is unchanged).
+    pub position: f32,
+    /// Motor velocity θ̇, link-referred, rad/s (m/s).
+    pub velocity: f32,
+}
+
+/// One sample of a joint's sensors: link side, and the motor side of an elastic joint.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct JointSample {
     /// Link-side position q, rad (m), before the calibration offset is added.
@@ -50,6 +62,11 @@ pub struct JointSample {
     pub velocity: f32,
     /// Auxiliary sensor.
     pub aux: Aux,
+    /// Motor side, sampled at the same instant: `Some` for a joint with a motor-side encoder.
+    /// The node reports it (a [`protocol::can::cyclic::MotorFeedback`] frame) only for a joint
+    /// whose record is elastic; an elastic joint sampled with `None` gets no motor frame and
+    /// its feedback's warning bit set. A rigid joint's boards return `None`.
+    pub motor: Option<MotorSample>,
 }
 
 /// Why a joint sample could not be taken.

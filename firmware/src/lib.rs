@@ -18,7 +18,7 @@
 //!
 //! Data flow on a module: flash → [`Store`] → record buffer → upload segments on the bus; command
 //! frames → set-point → (next SYNC) saturation → [`JointIo::command`]; [`JointIo::sample`] (at SYNC)
-//! → feedback frame.
+//! → feedback frame (and, for an elastic joint, the motor-feedback frame right after it).
 #![no_std]
 #![forbid(unsafe_code)]
 
@@ -30,7 +30,9 @@ pub mod node;
 pub mod ram_flash;
 pub mod store;
 
-pub use hal::{Aux, ChainPort, Clock, ControlMode, DaisyChain, FdFrame, JointIo, JointSample, SensorFault};
+pub use hal::{
+    Aux, ChainPort, Clock, ControlMode, DaisyChain, FdFrame, JointIo, JointSample, MotorSample, SensorFault,
+};
 pub use node::{Config, Node, RecordState};
 pub use ram_flash::RamFlash;
 pub use store::{Calibration, Key, Store, StoreError};

@@ -66,7 +66,8 @@ where
         self.advance_stop(now);
         // 4. Output.
         self.write_outputs();
-        // 5. One feedback frame per joint, joint 0 first (urgent frames go to the queue's head).
+        // 5. One feedback frame per joint, joint 0 first (urgent frames go to the queue's head, so
+        //    the joints go in reverse and a joint's motor frame before its feedback frame).
         let Some(address) = self.address else { return };
         for j in (0..nj).rev() {
             let Some(id) = NodeId::new(address.get().saturating_add(j as u8)) else { continue };
@@ -83,11 +84,27 @@ where
                     )
                 }
             };
+            let mut warning =
+                self.saturated & (1 << j) != 0 || sensor_ok & (1 << j) == 0 || self.record_state != RecordState::Valid;
+            if d.elastic {
+                match s.motor {
+                    Some(MotorSample { position, velocity }) => {
+                        let mf = MotorFeedback {
+                            drive: self.drive,
+                            warning,
+                            cycle_mod4: counter % 4,
+                            position: position_counts(position),
+                            velocity: motor_velocity_counts(velocity),
+                        };
+                        self.send(&Message::MotorFeedback(id, mf), true);
+                    }
+                    // An elastic joint without its motor side: no motor frame, and a warning.
+                    None => warning = true,
+                }
+            }
             let fb = Feedback {
                 drive: self.drive,
-                warning: self.saturated & (1 << j) != 0
-                    || sensor_ok & (1 << j) == 0
-                    || self.record_state != RecordState::Valid,
+                warning,
                 aux_kind,
                 cycle_mod4: counter % 4,
                 position: position_counts(s.position),

@@ -62,8 +62,11 @@
 //! 4. the output for the drive state goes to each joint, saturated with its own unit's data at
 //!    `min(torque_max, σ_r σ_m · current_max)` (torque mode) or `min(current_max, torque_max /
 //!    (σ_r σ_m))` (current mode), σ_m the motor torque constant, σ_r the gear ratio;
-//! 5. one feedback frame per joint with the drive state, tagged `c mod 4`; a quick stop ends
-//!    when every joint's deceleration is over (standstill or window).
+//! 5. one feedback frame per joint with the drive state, tagged `c mod 4`, joint 0 first; a joint
+//!    whose unit is elastic ([`protocol::Elasticity`]) follows its feedback frame with a
+//!    [`protocol::can::cyclic::MotorFeedback`] of the same sample (θ, θ̇ link-referred, the
+//!    calibration offset added to θ as to q); a quick stop ends when every joint's deceleration is
+//!    over (standstill or window).
 //!
 //! # Stop reaction: joints hold, never fall
 //!
@@ -87,12 +90,14 @@
 //! calibration and serial writes are refused while a reaction runs. A version-1 record's joints
 //! are braked joints without deceleration: brake at once ([`protocol::record`]).
 
-use crate::hal::{Aux, ChainPort, Clock, ControlMode, FdFrame, JointIo, JointSample};
+use crate::hal::{Aux, ChainPort, Clock, ControlMode, FdFrame, JointIo, JointSample, MotorSample};
 use crate::store::{Aligned, Calibration, Key, Store, StoreError, BUFFER_SLACK};
 use crate::{load_record, RecordFault};
 use embedded_can::{nb::Can, Frame, Id, StandardId};
 use embedded_storage_async::nor_flash::NorFlash;
-use protocol::can::cyclic::{AuxKind, DriveControl, DriveState, Feedback, DEFLECTION_LSB, SETPOINT_NONE};
+use protocol::can::cyclic::{
+    AuxKind, DriveControl, DriveState, Feedback, MotorFeedback, DEFLECTION_LSB, SETPOINT_NONE,
+};
 use protocol::can::discovery::{self, NO_JOINT};
 use protocol::can::ids::{self, NodeId};
 use protocol::can::nmt::{self, Emergency, ErrorCode, Heartbeat, NmtCs, NmtState, HEARTBEAT_PERIOD_MS};
@@ -187,6 +192,8 @@ struct JointData {
     torque_constant: f32,
     /// σ_r.
     gear_ratio: f32,
+    /// The unit is elastic: the joint sends a motor-feedback frame.
+    elastic: bool,
     /// What the joint does when the module stops it.
     stop: StopReaction<f32>,
 }
@@ -332,10 +339,22 @@ pub fn position_counts(rad: f32) -> i32 {
 
 /// [`Feedback::velocity_from_rad_s`] in single precision (`rad/s · 2¹⁰`, saturating).
 pub fn velocity_counts(rad_s: f32) -> i16 {
-    if rad_s.is_nan() {
+    counts16(rad_s, 1024.0)
+}
+
+/// [`MotorFeedback::velocity_from_rad_s`] in single precision (`rad/s · 2¹²`, saturating at ±8
+/// rad/s).
+pub fn motor_velocity_counts(rad_s: f32) -> i16 {
+    counts16(rad_s, 4096.0)
+}
+
+/// `x · per_unit` rounded and saturated to i16 (NaN gives 0); `per_unit` a power of two, so the
+/// product is exact.
+fn counts16(x: f32, per_unit: f32) -> i16 {
+    if x.is_nan() {
         return 0;
     }
-    libm::roundf(rad_s * 1024.0).clamp(i16::MIN as f32, i16::MAX as f32) as i16
+    libm::roundf(x * per_unit).clamp(i16::MIN as f32, i16::MAX as f32) as i16
 }
 
 fn q15(raw: i16) -> f32 {
@@ -387,7 +406,7 @@ where
             active: [None; MAX_UNITS],
             missed: 0,
             last_valid_us: 0,
-            last_sample: [JointSample { position: 0.0, velocity: 0.0, aux: Aux::None }; MAX_UNITS],
+            last_sample: [JointSample { position: 0.0, velocity: 0.0, aux: Aux::None, motor: None }; MAX_UNITS],
             last_tick_us: 0,
             saturated: 0,
             tx: Deque::new(),
@@ -449,7 +468,7 @@ where
                     .units
                     .iter()
                     .filter_map(|u| match u {
-                        Unit::Joint { unit, limits, stop, .. } => Some(JointData {
+                        Unit::Joint { unit, limits, stop, elastic, .. } => Some(JointData {
                             position_min: limits.position_min,
                             position_max: limits.position_max,
                             velocity_max: limits.velocity_max,
@@ -457,6 +476,7 @@ where
                             current_max: limits.current_max,
                             torque_constant: unit.drive.torque_constant * unit.drive.gear_ratio,
                             gear_ratio: unit.drive.gear_ratio,
+                            elastic: elastic.is_some(),
                             stop: *stop,
                         }),
                         Unit::Link { .. } => None,

@@ -8,13 +8,16 @@ impl<B: Can, F: NorFlash, P: ChainPort, K: Clock, J: JointIo, const N: usize> No
 where
     B::Frame: FdFrame,
 {
-    /// Samples every joint (calibration offset added); a failed sample keeps the last one and
+    /// Samples every joint (calibration offset added to q and θ); a failed sample keeps the last one and
     /// clears the joint's bit in `sensor_ok`.
     pub(super) fn sample_joints(&mut self) {
         self.sensor_ok = 0;
         for j in 0..self.joints.len() {
             if let Ok(mut s) = self.joint.sample(j as u8) {
                 s.position += self.calibration.position_offset;
+                if let Some(m) = s.motor.as_mut() {
+                    m.position += self.calibration.position_offset;
+                }
                 self.last_sample[j] = s;
                 self.sensor_ok |= 1 << j;
             }

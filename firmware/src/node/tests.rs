@@ -1,7 +1,7 @@
 //! Host tests of the node against an in-memory bus, a RAM flash and fake pins, clock and joint.
 //! The host side is written from the protocol documentation ([`protocol::can`]), frame by frame.
 
-use crate::hal::{Aux, ChainPort, Clock, ControlMode, DaisyChain, JointIo, JointSample, SensorFault};
+use crate::hal::{Aux, ChainPort, Clock, ControlMode, DaisyChain, JointIo, JointSample, MotorSample, SensorFault};
 use crate::node::{Config, Node, RecordState};
 use crate::ram_flash::RamFlash;
 use crate::store::{Aligned, Key, Store, BUFFER_SLACK};
@@ -9,7 +9,9 @@ use crate::RecordFault;
 use core::cell::{Cell, RefCell};
 use core::convert::Infallible;
 use embedded_can::{ErrorKind, Frame, Id, StandardId};
-use protocol::can::cyclic::{ClassicCommand, DriveControl, DriveState, FdCommand, Feedback, Sync, SETPOINT_NONE};
+use protocol::can::cyclic::{
+    ClassicCommand, DriveControl, DriveState, FdCommand, Feedback, MotorFeedback, Sync, SETPOINT_NONE,
+};
 use protocol::can::discovery::{Command, Reply};
 use protocol::can::ids::NodeId;
 use protocol::can::nmt::{ErrorCode, NmtCommand, NmtCs};
@@ -184,6 +186,7 @@ struct JointState {
     position: f32,
     velocity: f32,
     aux: Aux,
+    motor: Option<MotorSample>,
     fail: bool,
     samples: usize,
     command: f32,
@@ -199,6 +202,7 @@ fn fake_joints(n: usize) -> FakeJoint {
         position: 0.1,
         velocity: 0.0,
         aux: Aux::None,
+        motor: None,
         fail: false,
         samples: 0,
         command: f32::NAN,
@@ -219,7 +223,7 @@ impl JointIo for FakeJoint {
         if j.fail {
             return Err(SensorFault);
         }
-        Ok(JointSample { position: j.position, velocity: j.velocity, aux: j.aux })
+        Ok(JointSample { position: j.position, velocity: j.velocity, aux: j.aux, motor: j.motor })
     }
     fn command(&mut self, joint: u8, value: f32) {
         self.0.borrow_mut()[joint as usize].command = value;
@@ -250,6 +254,10 @@ impl FakeJoint {
         let mut all = self.0.borrow_mut();
         all[j].position = position;
         all[j].velocity = velocity;
+    }
+    /// Joint `j`'s motor side (link-referred θ, θ̇), `None`: no motor encoder.
+    fn set_motor_of(&self, j: usize, motor: Option<(f32, f32)>) {
+        self.0.borrow_mut()[j].motor = motor.map(|(position, velocity)| MotorSample { position, velocity });
     }
 }
 
@@ -363,6 +371,17 @@ impl Host {
         let mut buf = [0u8; 64];
         let (id, len) = m.emit(&mut buf).unwrap();
         self.can.send_raw(id, &buf[..len]);
+    }
+    /// Every frame received since the last call, raw: `(identifier, payload)`.
+    fn recv_raw(&self) -> Vec<(u16, Vec<u8>)> {
+        let mut b = self.can.bus.borrow_mut();
+        b.queues[self.can.me]
+            .drain(..)
+            .map(|f| {
+                let Id::Standard(id) = f.id else { panic!("extended frame on the bus") };
+                (id.as_raw(), f.data)
+            })
+            .collect()
     }
     /// Every message received since the last call, parsed.
     fn recv(&self) -> Vec<Message> {
@@ -1258,11 +1277,12 @@ fn flash_power_loss_sweep_leaves_old_or_new_record_never_corrupt() {
 
 #[test]
 fn single_precision_feedback_counts_equal_the_protocol_conversion() {
-    use crate::node::{position_counts, velocity_counts};
+    use crate::node::{motor_velocity_counts, position_counts, velocity_counts};
     let mut x = 0x9E37_79B9u32;
     let check = |v: f32| {
         assert_eq!(position_counts(v), Feedback::position_from_rad(v as f64), "position {v}");
         assert_eq!(velocity_counts(v), Feedback::velocity_from_rad_s(v as f64), "velocity {v}");
+        assert_eq!(motor_velocity_counts(v), MotorFeedback::velocity_from_rad_s(v as f64), "motor velocity {v}");
     };
     for v in [
         0.0,
@@ -1294,6 +1314,117 @@ fn single_precision_feedback_counts_equal_the_protocol_conversion() {
             check(v.clamp(-40.0, 40.0) * 0.37);
         }
     }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Elastic joints: the motor-feedback frame.
+// ---------------------------------------------------------------------------------------------
+
+/// Stiffness of the elastic test joints, N·m/rad.
+const STIFFNESS: f32 = 5000.0;
+
+/// `r` with joint unit `k` elastic.
+fn elastic(mut r: ModuleRecord, k: usize) -> ModuleRecord {
+    if let Unit::Joint { elastic, .. } = &mut r.units[k] {
+        *elastic = Some(Elasticity { stiffness: STIFFNESS, link_damping: 0.0 });
+    }
+    r
+}
+
+#[test]
+fn elastic_joint_sends_its_motor_frame_right_after_its_feedback_each_sync() {
+    let mut r = rig_with(store_with(Some(&bytes(&elastic(joint_record(42, 1, 2.0), 0)))), Config::default());
+    r.node.set_calibration(crate::store::Calibration { position_offset: 0.5 }).unwrap();
+    r.enable();
+    for (c, q, qd, theta, theta_d) in
+        [(6u8, 0.25f32, -0.25f32, 0.2503f32, 1.3f32), (7, -1.0, 0.5, -1.0021, -7.25), (8, 0.0, 0.0, 0.0, 9.5)]
+    {
+        r.joint.set(q, qd);
+        r.joint.set_motor_of(0, Some((theta, theta_d)));
+        r.host.send(Message::Sync(Sync { counter: c }));
+        r.node.poll();
+        let msgs = r.host.recv();
+        let [Message::Feedback(a, fb), Message::MotorFeedback(b, mf)] = &msgs[..] else {
+            panic!("SYNC {c}: expected feedback then motor feedback, got {msgs:?}")
+        };
+        assert_eq!((*a, *b), (n(1), n(1)), "the joint's own identifier offset in both ranges");
+        assert_eq!((fb.cycle_mod4, mf.cycle_mod4), (c % 4, c % 4), "the same sample");
+        assert_eq!((mf.drive, mf.warning), (DriveState::OperationEnabled, false));
+        assert_eq!(fb.drive, mf.drive);
+        // The calibration offset moves θ with q: the deflection θ − q is the sensor's.
+        assert_eq!(mf.position, Feedback::position_from_rad((theta + 0.5) as f64));
+        assert_eq!(mf.velocity, MotorFeedback::velocity_from_rad_s(theta_d as f64));
+        assert!((mf.position_rad() - fb.position_rad() - (theta - q) as f64).abs() < 2e-6);
+        // Half a count of 2⁻¹² rad/s; 9.5 rad/s saturates at the largest count, 8 − 2⁻¹² rad/s.
+        let top = i16::MAX as f64 / 4096.0;
+        assert!((mf.velocity_rad_s() - (theta_d as f64).clamp(-8.0, top)).abs() <= 1.0 / 8192.0 + 1e-9);
+        // τ_e = K (θ − q) from the wire, within K · 2 lsb.
+        let tau_e = STIFFNESS as f64 * (mf.position_rad() - fb.position_rad());
+        assert!((tau_e - STIFFNESS as f64 * (theta - q) as f64).abs() < 0.02, "{tau_e}");
+    }
+    // An elastic joint sampled without its motor side: no motor frame, the feedback warns.
+    r.joint.set_motor_of(0, None);
+    r.host.send(Message::Sync(Sync { counter: 9 }));
+    r.node.poll();
+    let msgs = r.host.recv();
+    let [Message::Feedback(_, fb)] = &msgs[..] else { panic!("{msgs:?}") };
+    assert!(fb.warning);
+}
+
+#[test]
+fn rigid_joint_sends_exactly_the_feedback_frame_it_sent_before() {
+    // A rigid joint whose drive happens to report a motor side: the bytes on the bus are those of
+    // the feedback frame alone, as without one.
+    let mut frames = Vec::new();
+    for motor in [None, Some((0.7, 3.0))] {
+        let mut r = rig(Config::default());
+        r.enable();
+        r.joint.set(0.5, -0.25);
+        r.joint.set_motor_of(0, motor);
+        r.host.send(Message::Sync(Sync { counter: 6 }));
+        r.node.poll();
+        frames.push(r.host.recv_raw());
+    }
+    let expected = Feedback {
+        drive: DriveState::OperationEnabled,
+        warning: false,
+        aux_kind: protocol::can::cyclic::AuxKind::None,
+        cycle_mod4: 2,
+        position: 1 << 19,
+        velocity: -256,
+        aux: 0,
+    };
+    let mut buf = [0u8; 8];
+    expected.emit(&mut buf).unwrap();
+    assert_eq!(frames[0], [(0x181, buf.to_vec())]);
+    assert_eq!(frames[1], frames[0]);
+}
+
+#[test]
+fn two_axis_module_sends_the_motor_frame_of_its_elastic_joint_only() {
+    let rec = elastic(two_joint_record(42), 1);
+    let mut r = rig_with_joints(store_with(Some(&bytes(&rec))), Config::default(), fake_joints(2));
+    r.enable();
+    r.joint.set_of(0, 0.1, 0.0);
+    r.joint.set_of(1, 0.2, 0.1);
+    r.joint.set_motor_of(0, Some((0.3, 0.0)));
+    r.joint.set_motor_of(1, Some((0.25, -0.5)));
+    r.host.send(Message::Sync(Sync { counter: 1 }));
+    r.node.poll();
+    let ids: Vec<u16> = r.host.recv_raw().into_iter().map(|(id, _)| id).collect();
+    assert_eq!(ids, [0x181, 0x182, 0x282], "joint 0 rigid, joint 1 elastic right after its feedback");
+    // A failed sample keeps the last one and warns on both frames.
+    r.joint.0.borrow_mut()[1].fail = true;
+    r.host.send(Message::Sync(Sync { counter: 2 }));
+    r.node.poll();
+    let msgs = r.host.recv();
+    let mf = msgs.iter().find_map(|m| match m {
+        Message::MotorFeedback(a, f) if *a == n(2) => Some(*f),
+        _ => None,
+    });
+    let mf = mf.expect("motor frame of the last good sample");
+    assert!(mf.warning);
+    assert_eq!((mf.cycle_mod4, mf.velocity), (2, MotorFeedback::velocity_from_rad_s(-0.5)));
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -190,8 +190,6 @@ pub const FEEDBACK_SIGNALS: [Signal; 7] =
     [FB_STATE, FB_WARNING, FB_AUX_KIND, FB_CYCLE, FB_POSITION, FB_VELOCITY, FB_AUX];
 const MF_POSITION: Signal = Signal::int("MotorPosition", 8, 24).scaled(POSITION_LSB, "rad");
 const MF_VELOCITY: Signal = Signal::int("MotorVelocity", 32, 16).scaled(MOTOR_VELOCITY_LSB, "rad/s");
-/// Reserved bits of the motor feedback: 4–5 and 48–63 (must be zero).
-const MF_RESERVED: [Signal; 2] = [Signal::uint("reserved", 4, 2), Signal::uint("reserved", 48, 16)];
 /// Motor-feedback signals (bits 4–5 and 48–63 are reserved, zero).
 pub const MOTOR_FEEDBACK_SIGNALS: [Signal; 5] = [FB_STATE, FB_WARNING, FB_CYCLE, MF_POSITION, MF_VELOCITY];
 const DC_CONTROL: Signal = Signal::uint("Control", 0, 8);
@@ -531,10 +529,9 @@ impl MotorFeedback {
     /// Parses an 8-byte motor-feedback payload; the reserved bits must be zero.
     pub fn parse(data: &[u8]) -> Result<MotorFeedback, FrameError> {
         exact(data, FEEDBACK_LEN)?;
-        for r in &MF_RESERVED {
-            if r.get(data)? != 0 {
-                return Err(FrameError::Value { field: "reserved" });
-            }
+        // Reserved: bits 4–5 and 48–63 (bytes 6 and 7).
+        if data[0] & 0x30 != 0 || data[6] != 0 || data[7] != 0 {
+            return Err(FrameError::Value { field: "reserved" });
         }
         Ok(MotorFeedback {
             drive: DriveState::from_raw(FB_STATE.get(data)? as u8)?,

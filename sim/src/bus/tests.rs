@@ -661,7 +661,7 @@ mod firmware_node {
 
     impl JointIo for StillJoint {
         fn sample(&mut self, _: u8) -> Result<JointSample, SensorFault> {
-            Ok(JointSample { position: 0.0, velocity: 0.0, aux: firmware::Aux::None })
+            Ok(JointSample { position: 0.0, velocity: 0.0, aux: firmware::Aux::None, motor: None })
         }
         fn command(&mut self, _: u8, _: f32) {}
         fn set_brake(&mut self, _: u8, _: bool) {}
@@ -802,7 +802,7 @@ mod firmware_bus_off {
     struct Joint;
     impl JointIo for Joint {
         fn sample(&mut self, _: u8) -> Result<JointSample, SensorFault> {
-            Ok(JointSample { position: 0.0, velocity: 0.0, aux: firmware::Aux::None })
+            Ok(JointSample { position: 0.0, velocity: 0.0, aux: firmware::Aux::None, motor: None })
         }
         fn command(&mut self, _: u8, _: f32) {}
         fn set_brake(&mut self, _: u8, _: bool) {}

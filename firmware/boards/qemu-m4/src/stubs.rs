@@ -116,7 +116,7 @@ pub struct StubJoint {
 
 impl JointIo for StubJoint {
     fn sample(&mut self, _joint: u8) -> Result<JointSample, SensorFault> {
-        Ok(JointSample { position: self.position, velocity: self.velocity, aux: Aux::None })
+        Ok(JointSample { position: self.position, velocity: self.velocity, aux: Aux::None, motor: None })
     }
     fn command(&mut self, _joint: u8, value: f32) {
         self.command = value;
