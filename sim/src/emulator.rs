@@ -18,7 +18,10 @@
 //!   [`EmulatorOptions::velocity`], differenced from those samples at every sub-step and
 //!   low-pass filtered as a drive does (`encoder.rs`), or — the idealization — the plant's true
 //!   `q̇` rounded to the encoder step; [`EmulatorOptions::velocity_noise`] adds Gaussian noise
-//!   (rad/s) to what is reported. The motor driver turns the
+//!   (rad/s) to what is reported. An elastic joint's drive also has a motor encoder on the
+//!   plant's θ, θ̇ (link-referred), reported as [`firmware::MotorSample`]: the same step, noise and
+//!   velocity sensing as its link encoder, its own noise stream (`encoder.rs`); a rigid joint
+//!   reports no motor side. The motor driver turns the
 //!   node's command into a motor current (current mode: the command itself; torque mode: `τ /
 //!   (σ_r σ_m)`), clamps it at the record's `current_max` and applies `σ_r σ_m i` to the joint
 //!   (σ_m is the motor's torque constant, motor side, Tab. 2.2).
@@ -90,7 +93,9 @@ use embedded_can::Frame as _;
 pub use encoder::VelocitySensing;
 use encoder::{Encoders, Rng};
 use firmware::store::{Aligned, Key, BUFFER_SLACK};
-use firmware::{Aux, ChainPort, Config, ControlMode, JointIo, JointSample, Node, RamFlash, SensorFault, Store};
+use firmware::{
+    Aux, ChainPort, Config, ControlMode, JointIo, JointSample, MotorSample, Node, RamFlash, SensorFault, Store,
+};
 use peripherals::{lock, DriveSpec, World};
 pub use peripherals::{EmuChain, EmuJoints};
 use protocol::can::cyclic::DriveState;
@@ -255,7 +260,7 @@ fn prepare(
     store.set_serial(serial, &mut scratch.0).map_err(|e| EmulatorError::Store(k, e))?;
     let mut drives = Vec::new();
     for u in &m.units {
-        if let Unit::Joint { unit, limits, stop, .. } = u {
+        if let Unit::Joint { unit, limits, stop, elastic, .. } = u {
             drives.push(DriveSpec {
                 joint: first_joint + drives.len(),
                 gear_ratio: unit.drive.gear_ratio,
@@ -263,6 +268,7 @@ fn prepare(
                 current_max: limits.current_max,
                 prismatic: unit.joint_type == JointType::Prismatic,
                 has_brake: stop.has_brake(),
+                elastic: elastic.is_some(),
             });
         }
     }
@@ -384,7 +390,7 @@ impl<M: Medium + 'static> Emulator<M> {
             plugged: vec![true; assembly.len()],
             enable_out: vec![false; assembly.len()],
             connector: assembly.iter().map(|(_, c, _)| *c).collect(),
-            encoders: Encoders::new(Vec::new(), 0.0, VelocitySensing::Plant, 0),
+            encoders: Encoders::new(Vec::new(), &[], 0.0, VelocitySensing::Plant, 0),
         }));
         let mut specs = Vec::new();
         let mut threads = Vec::new();
@@ -447,6 +453,7 @@ impl<M: Medium + 'static> Emulator<M> {
             noise: self.options.encoder_noise,
             velocity_noise: self.options.velocity_noise,
             rng: Rng(self.options.seed ^ (k as u64).wrapping_mul(0xA24B_AED4_963E_E407) ^ spec.serial as u64),
+            motor_rng: Rng(self.options.seed ^ (k as u64).wrapping_mul(0x9FB2_1C65_1E98_DF25) ^ !(spec.serial as u64)),
         };
         let cfg = self.options.node;
         self.run_on(k, move |s| {
@@ -631,7 +638,7 @@ impl<M: Medium + 'static> Emulator<M> {
             plant.set_state(q, qd);
             plant.set_motor_state(theta, theta_d);
         }
-        encoders.update(plant.q(), plant.qd(), dt);
+        encoders.update(plant.q(), plant.qd(), plant.theta(), plant.theta_d(), dt);
     }
 
     /// Polls the powered nodes that have something to do at this instant (the wake-up rule of
@@ -752,6 +759,16 @@ impl<M: Medium + 'static> Emulator<M> {
         lock(&self.world).plant.as_ref().map_or(Vec::new(), |p| p.qd().to_vec())
     }
 
+    /// The plant's motor-side positions θ, link-referred (`= q` for rigid joints).
+    pub fn theta(&self) -> Vec<f64> {
+        lock(&self.world).plant.as_ref().map_or(Vec::new(), |p| p.theta().to_vec())
+    }
+
+    /// The plant's motor-side velocities θ̇, link-referred (`= q̇` for rigid joints).
+    pub fn theta_d(&self) -> Vec<f64> {
+        lock(&self.world).plant.as_ref().map_or(Vec::new(), |p| p.theta_d().to_vec())
+    }
+
     /// Sets the plant state (no-op without a plant).
     ///
     /// # Panics
@@ -825,10 +842,12 @@ mod peripherals;
 fn encoders(specs: &[ModuleSpec], o: &EmulatorOptions) -> Encoders {
     let n = specs.iter().map(|s| s.drives.len()).sum();
     let mut lsb = vec![2.0 * std::f64::consts::PI / o.encoder_counts; n];
+    let mut elastic = vec![false; n];
     for d in specs.iter().flat_map(|s| s.drives.iter()) {
         if d.prismatic {
             lsb[d.joint] = 1.0 / o.encoder_counts;
         }
+        elastic[d.joint] = d.elastic;
     }
-    Encoders::new(lsb, o.encoder_noise, o.velocity, o.seed)
+    Encoders::new(lsb, &elastic, o.encoder_noise, o.velocity, o.seed)
 }

@@ -9,6 +9,13 @@
 //! cut-off f_c, and the node reads the last quantized position and the filtered velocity at its
 //! SYNC. [`VelocitySensing::Plant`] is the idealization the emulator had before: the plant's true
 //! velocity rounded to one encoder step per second.
+//!
+//! An elastic joint's drive has a second, motor-side encoder reading the plant's θ, θ̇
+//! (link-referred, [`crate::plant::Plant::theta`]): the same step as that joint's link encoder
+//! (link-referred, i.e. a motor encoder with σ_r times fewer counts per motor revolution than the
+//! link encoder has per link revolution — no better than the link side), the same noise and the
+//! same velocity sensing, from its own noise stream, so the link side reads exactly what it read
+//! before. Rigid joints have none.
 
 use std::f64::consts::PI;
 
@@ -34,49 +41,76 @@ struct Estimate {
     init: bool,
 }
 
-/// The encoders of every joint of the chain (indexed like the plant's joints).
+impl Estimate {
+    /// One encoder sample `x` (true velocity `xd`) with `noise` counts, step `lsb`, filter gain
+    /// `alpha` after `dt` s.
+    fn sample(&mut self, x: f64, xd: f64, lsb: f64, noise: f64, alpha: f64, dt: f64) {
+        let xm = (x / lsb + noise).round() * lsb;
+        if self.init && dt > 0.0 {
+            self.v += alpha * ((xm - self.q) / dt - self.v);
+        } else {
+            self.v = (xd / lsb).round() * lsb;
+            self.init = true;
+        }
+        self.q = xm;
+    }
+}
+
+/// The encoders of every joint of the chain (indexed like the plant's joints): the link encoder
+/// of every joint, and the motor encoder of every elastic one.
 #[derive(Clone, Debug)]
 pub(super) struct Encoders {
-    /// Encoder step per joint, rad (m).
+    /// Encoder step per joint, rad (m); the motor encoder's too.
     lsb: Vec<f64>,
     /// Noise, counts (standard deviation).
     noise: f64,
     sensing: VelocitySensing,
     rng: Rng,
     est: Vec<Estimate>,
+    /// Per joint: `Some` estimate of the motor encoder of an elastic joint.
+    motor: Vec<Option<Estimate>>,
+    /// The motor encoders' noise (a stream of its own: the link side is unchanged by them).
+    motor_rng: Rng,
 }
 
 impl Encoders {
-    pub(super) fn new(lsb: Vec<f64>, noise: f64, sensing: VelocitySensing, seed: u64) -> Self {
+    /// The encoders of joints with steps `lsb`; joint `j` has a motor encoder iff `elastic[j]`.
+    pub(super) fn new(lsb: Vec<f64>, elastic: &[bool], noise: f64, sensing: VelocitySensing, seed: u64) -> Self {
         let est = vec![Estimate::default(); lsb.len()];
-        Encoders { lsb, noise, sensing, rng: Rng(seed ^ 0x5EED_E4C0_DE12_3457), est }
+        let motor = (0..lsb.len()).map(|j| elastic.get(j).copied().unwrap_or(false).then(Estimate::default)).collect();
+        Encoders {
+            lsb,
+            noise,
+            sensing,
+            rng: Rng(seed ^ 0x5EED_E4C0_DE12_3457),
+            est,
+            motor,
+            motor_rng: Rng(seed ^ 0x3070_12E4_C0DE_7B1D),
+        }
     }
 
     /// Forgets the estimates (the plant was rebuilt or its state set): the next sample starts
     /// each joint's estimate at the plant's state.
     pub(super) fn reset(&mut self) {
-        for e in &mut self.est {
+        for e in self.est.iter_mut().chain(self.motor.iter_mut().flatten()) {
             e.init = false;
         }
     }
 
     /// Samples every joint after a plant sub-step of `dt` s, positions `q` and true velocities `qd`
-    /// of the plant's joints (no-op for [`VelocitySensing::Plant`]).
-    pub(super) fn update(&mut self, q: &[f64], qd: &[f64], dt: f64) {
+    /// of the plant's joints, and the motor encoders of the elastic ones at the plant's motor
+    /// side `theta`, `theta_d` (link-referred) (no-op for [`VelocitySensing::Plant`]).
+    pub(super) fn update(&mut self, q: &[f64], qd: &[f64], theta: &[f64], theta_d: &[f64], dt: f64) {
         let VelocitySensing::Differenced { cutoff_hz } = self.sensing else { return };
         let alpha = dt / (dt + 1.0 / (2.0 * PI * cutoff_hz));
         for j in 0..q.len().min(self.est.len()) {
-            let lsb = self.lsb[j];
             let noise = if self.noise > 0.0 { self.noise * self.rng.gauss() } else { 0.0 };
-            let qm = (q[j] / lsb + noise).round() * lsb;
-            let e = &mut self.est[j];
-            if e.init && dt > 0.0 {
-                e.v += alpha * ((qm - e.q) / dt - e.v);
-            } else {
-                e.v = (qd[j] / lsb).round() * lsb;
-                e.init = true;
-            }
-            e.q = qm;
+            self.est[j].sample(q[j], qd[j], self.lsb[j], noise, alpha, dt);
+        }
+        for j in 0..theta.len().min(theta_d.len()).min(self.motor.len()) {
+            let Some(e) = self.motor[j].as_mut() else { continue };
+            let noise = if self.noise > 0.0 { self.noise * self.motor_rng.gauss() } else { 0.0 };
+            e.sample(theta[j], theta_d[j], self.lsb[j], noise, alpha, dt);
         }
     }
 
@@ -85,6 +119,17 @@ impl Encoders {
     pub(super) fn read(&self, j: usize) -> Option<(f64, f64)> {
         match self.sensing {
             VelocitySensing::Differenced { .. } => self.est.get(j).filter(|e| e.init).map(|e| (e.q, e.v)),
+            VelocitySensing::Plant => None,
+        }
+    }
+
+    /// The motor encoder's measurement of elastic joint `j`, `(θ, θ̇)` link-referred, as [`Encoders::read`];
+    /// `None` also for a rigid joint.
+    pub(super) fn read_motor(&self, j: usize) -> Option<(f64, f64)> {
+        match self.sensing {
+            VelocitySensing::Differenced { .. } => {
+                self.motor.get(j).copied().flatten().filter(|e| e.init).map(|e| (e.q, e.v))
+            }
             VelocitySensing::Plant => None,
         }
     }
@@ -100,11 +145,11 @@ mod tests {
     #[test]
     fn differenced_velocity_follows_a_ramp_and_rests_at_zero() {
         let lsb = 2.0 * PI / 65_536.0;
-        let mut enc = Encoders::new(vec![lsb, lsb], 0.0, VelocitySensing::Differenced { cutoff_hz: 200.0 }, 1);
+        let mut enc = Encoders::new(vec![lsb, lsb], &[], 0.0, VelocitySensing::Differenced { cutoff_hz: 200.0 }, 1);
         let (dt, speed) = (1e-4, 0.7);
         for k in 0..2000 {
             let t = k as f64 * dt;
-            enc.update(&[speed * t, 0.3], &[speed, 0.0], dt);
+            enc.update(&[speed * t, 0.3], &[speed, 0.0], &[], &[], dt);
         }
         let (q, v) = enc.read(0).unwrap();
         assert!((q - speed * 1999.0 * dt).abs() <= lsb / 2.0 + 1e-12, "{q}");
@@ -116,18 +161,48 @@ mod tests {
         assert!(enc.read(0).is_none());
     }
 
+    /// The motor encoder of an elastic joint reads θ as the link encoder reads q (same step, same
+    /// filter), from its own noise stream: with it, the link side reads what it read without it,
+    /// and a rigid joint has none.
+    #[test]
+    fn motor_encoder_reads_theta_like_the_link_encoder_and_leaves_the_link_side_unchanged() {
+        let lsb = 2.0 * PI / 65_536.0;
+        let sensing = VelocitySensing::Differenced { cutoff_hz: 200.0 };
+        let mut with = Encoders::new(vec![lsb, lsb], &[false, true], 1.0, sensing, 9);
+        let mut without = Encoders::new(vec![lsb, lsb], &[], 1.0, sensing, 9);
+        let (dt, speed) = (1e-4, 0.7);
+        for k in 0..2000 {
+            let t = k as f64 * dt;
+            let (q, theta) = ([speed * t, 0.3], [speed * t, 0.3 + 0.01 * t]);
+            with.update(&q, &[speed, 0.0], &theta, &[speed, 0.01], dt);
+            without.update(&q, &[speed, 0.0], &theta, &[speed, 0.01], dt);
+            assert_eq!(with.read(0), without.read(0));
+            assert_eq!(with.read(1), without.read(1));
+        }
+        assert!(with.read_motor(0).is_none() && without.read_motor(1).is_none(), "rigid: no motor encoder");
+        let (theta, theta_d) = with.read_motor(1).unwrap();
+        let true_theta = 0.3 + 0.01 * 1999.0 * dt;
+        // Whole steps, within one step + 4σ of the noise (1 count) of the true θ.
+        assert!(((theta / lsb) - (theta / lsb).round()).abs() < 1e-6);
+        assert!((theta - true_theta).abs() <= 5.0 * lsb, "{theta} vs {true_theta}");
+        assert!(theta_d.abs() < 1.0, "{theta_d}");
+        with.reset();
+        assert!(with.read_motor(1).is_none());
+        assert!(Encoders::new(vec![lsb], &[true], 0.0, VelocitySensing::Plant, 1).read_motor(0).is_none());
+    }
+
     /// The first-order filter's step response: 63 % after one time constant 1/(2π f_c).
     #[test]
     fn the_filter_has_its_time_constant() {
         let lsb = 1e-9;
         let fc = 100.0;
-        let mut enc = Encoders::new(vec![lsb], 0.0, VelocitySensing::Differenced { cutoff_hz: fc }, 1);
+        let mut enc = Encoders::new(vec![lsb], &[], 0.0, VelocitySensing::Differenced { cutoff_hz: fc }, 1);
         let dt = 1e-5;
-        enc.update(&[0.0], &[0.0], dt);
+        enc.update(&[0.0], &[0.0], &[], &[], dt);
         let tau = 1.0 / (2.0 * PI * fc);
         let steps = (tau / dt).round() as usize;
         for k in 1..=steps {
-            enc.update(&[k as f64 * dt], &[1.0], dt);
+            enc.update(&[k as f64 * dt], &[1.0], &[], &[], dt);
         }
         let v = enc.read(0).unwrap().1;
         assert!((v - (1.0 - (-1.0f64).exp())).abs() < 0.01, "{v}");
@@ -138,17 +213,17 @@ mod tests {
     #[test]
     fn noise_is_unbiased_and_plant_mode_has_no_estimate() {
         let lsb = 2.0 * PI / 524_288.0;
-        let mut enc = Encoders::new(vec![lsb], 1.0, VelocitySensing::Differenced { cutoff_hz: 200.0 }, 3);
+        let mut enc = Encoders::new(vec![lsb], &[], 1.0, VelocitySensing::Differenced { cutoff_hz: 200.0 }, 3);
         let (mut sum, mut sq, n) = (0.0, 0.0, 20_000);
         for _ in 0..n {
-            enc.update(&[0.1], &[0.0], 1e-4);
+            enc.update(&[0.1], &[0.0], &[], &[], 1e-4);
             let v = enc.read(0).unwrap().1;
             sum += v;
             sq += v * v;
         }
         let (mean, sd) = (sum / n as f64, (sq / n as f64).sqrt());
         assert!(sd > 0.0 && mean.abs() < 0.1 * sd, "mean {mean}, sd {sd}");
-        let plant = Encoders::new(vec![lsb], 1.0, VelocitySensing::Plant, 3);
+        let plant = Encoders::new(vec![lsb], &[], 1.0, VelocitySensing::Plant, 3);
         assert!(plant.read(0).is_none());
     }
 }

@@ -60,6 +60,8 @@ pub(super) struct DriveSpec {
     pub(super) prismatic: bool,
     /// The record gives the joint a holding brake (else `set_brake` does nothing).
     pub(super) has_brake: bool,
+    /// The record's joint is elastic: the drive has a motor encoder as well.
+    pub(super) elastic: bool,
 }
 
 /// The joints of one module bound to the plant (see the module doc).
@@ -71,10 +73,13 @@ pub struct EmuJoints {
     pub(super) noise: f64,
     pub(super) velocity_noise: f64,
     pub(super) rng: Rng,
+    /// Noise of the motor encoders of elastic joints (its own stream: the link side reads the
+    /// same with and without them).
+    pub(super) motor_rng: Rng,
 }
 
 impl EmuJoints {
-    /// Encoder resolution of drive `d`, rad (m).
+    /// Encoder resolution of drive `d`, rad (m); its motor encoder's too (link-referred).
     pub(super) fn lsb(&self, d: &DriveSpec) -> f64 {
         if d.prismatic {
             1.0 / self.counts
@@ -84,29 +89,38 @@ impl EmuJoints {
     }
 }
 
+/// What an encoder of step `lsb` reports at position `x`, velocity `xd` when the drive does not
+/// difference its samples ([`super::VelocitySensing::Plant`]): both rounded to whole steps, with
+/// `noise` counts of noise (standard deviation) from `rng`.
+fn ideal_reading(x: f64, xd: f64, lsb: f64, noise: f64, rng: &mut Rng) -> (f64, f64) {
+    let (nx, nv) = if noise > 0.0 { (noise * rng.gauss(), noise * rng.gauss()) } else { (0.0, 0.0) };
+    (((x / lsb).round() + nx.round()) * lsb, ((xd / lsb).round() + nv.round()) * lsb)
+}
+
 impl JointIo for EmuJoints {
     fn sample(&mut self, joint: u8) -> Result<JointSample, SensorFault> {
         let d = *self.drives.get(joint as usize).ok_or(SensorFault)?;
-        let (q, qd, measured) = {
+        let (q, qd, measured, theta, theta_d, measured_motor) = {
             let w = lock(&self.world);
             let p = w.plant.as_ref().filter(|p| d.joint < p.dof()).ok_or(SensorFault)?;
-            (p.q()[d.joint], p.qd()[d.joint], w.encoders.read(d.joint))
+            let k = d.joint;
+            (p.q()[k], p.qd()[k], w.encoders.read(k), p.theta()[k], p.theta_d()[k], w.encoders.read_motor(k))
         };
+        let lsb = self.lsb(&d);
         let (position, velocity) = match measured {
             // The drive's own measurement (differenced velocity; noise added per sub-step).
             Some(m) => m,
-            None => {
-                let lsb = self.lsb(&d);
-                let (nq, nv) = if self.noise > 0.0 {
-                    (self.noise * self.rng.gauss(), self.noise * self.rng.gauss())
-                } else {
-                    (0.0, 0.0)
-                };
-                (((q / lsb).round() + nq.round()) * lsb, ((qd / lsb).round() + nv.round()) * lsb)
-            }
+            None => ideal_reading(q, qd, lsb, self.noise, &mut self.rng),
         };
         let velocity = velocity + if self.velocity_noise > 0.0 { self.velocity_noise * self.rng.gauss() } else { 0.0 };
-        Ok(JointSample { position: position as f32, velocity: velocity as f32, aux: Aux::None })
+        // The motor encoder of an elastic joint: θ, θ̇ (link-referred) read as the link side is.
+        let motor = d.elastic.then(|| {
+            let (position, velocity) =
+                measured_motor.unwrap_or_else(|| ideal_reading(theta, theta_d, lsb, self.noise, &mut self.motor_rng));
+            let noise = if self.velocity_noise > 0.0 { self.velocity_noise * self.motor_rng.gauss() } else { 0.0 };
+            MotorSample { position: position as f32, velocity: (velocity + noise) as f32 }
+        });
+        Ok(JointSample { position: position as f32, velocity: velocity as f32, aux: Aux::None, motor })
     }
     fn command(&mut self, joint: u8, value: f32) {
         let Some(d) = self.drives.get(joint as usize).copied() else { return };

@@ -277,7 +277,11 @@ fn uploaded_records_decode_equal_to_what_was_flashed() {
 
 /// Discovery, NMT start, enable operation of every module.
 fn enabled_arm() -> (Emulator, Host) {
-    let (mut emu, _) = emulator();
+    enabled(emulator().0)
+}
+
+/// [`enabled_arm`] on the three-module emulator `emu`.
+fn enabled(mut emu: Emulator) -> (Emulator, Host) {
     let mut host = Host::new(&emu);
     let (found, _) = discover(&mut emu, &mut host);
     assert_eq!(found.len(), 3);
@@ -355,6 +359,82 @@ fn a_torque_command_on_joint_1_accelerates_it_and_feedback_equals_the_plant_with
     assert!(emu.qd()[0] < qd[0]);
 }
 
+/// [`scara3`] with elastic joints, K = 5000 N·m/rad (thesis ch. 4, the stiffness the motor-velocity
+/// resolution of the motor frame is chosen for).
+fn scara3_elastic() -> Vec<(ModuleData<f64>, usize, u32)> {
+    let mut asm = scara3();
+    for (m, _, _) in &mut asm {
+        if let Some(Unit::Joint { elastic, .. }) = m.units.get_mut(0) {
+            *elastic = Some(protocol::Elasticity { stiffness: 5000.0, link_damping: 0.0 });
+        }
+    }
+    asm
+}
+
+/// Runs 40 cycles of 2 ms with 2 % of torque_max (4 N·m) on joint 1 of the elastic arm and checks
+/// every joint's motor frame against the plant's θ at the sub-step boundaries of its cycle:
+/// within `theta_tol` (rad) in position and `theta_d_tol` (rad/s) in velocity. Returns the
+/// largest |θ − q| seen in the frames, rad.
+fn motor_frames_follow_the_plant(options: EmulatorOptions, theta_tol: f64, theta_d_tol: f64) -> f64 {
+    use protocol::can::cyclic::MotorFeedback;
+    let (mut emu, mut host) = enabled(Emulator::new(&scara3_elastic(), options).unwrap());
+    let mut max_deflection: f64 = 0.0;
+    for c in 0..40u8 {
+        host.send(Message::Sync(Sync { counter: c }));
+        host.send(Message::ClassicCommand(ClassicCommand {
+            frame: 0,
+            setpoints: protocol::heapless::Vec::from_slice(&[655, 0, 0]).unwrap(),
+        }));
+        let (mut fb, mut mf, mut plant) = (Vec::new(), Vec::new(), Vec::new());
+        for _ in 0..20 {
+            emu.advance(100);
+            plant.push((emu.theta(), emu.theta_d()));
+            for (_, m) in host.recv() {
+                match m {
+                    Message::Feedback(a, f) => fb.push((a.get(), f)),
+                    Message::MotorFeedback(a, f) => mf.push((a.get(), f)),
+                    _ => {}
+                }
+            }
+        }
+        assert_eq!(fb.len(), 3, "cycle {c}: {fb:?}");
+        let mf: Vec<(u8, MotorFeedback)> = mf;
+        assert_eq!(mf.iter().map(|(a, _)| *a).collect::<Vec<_>>(), [1, 2, 3], "cycle {c}: one motor frame per joint");
+        for ((a, m), (_, f)) in mf.iter().zip(&fb) {
+            let j = (*a - 1) as usize;
+            assert_eq!((m.cycle_mod4, m.drive), (f.cycle_mod4, DriveState::OperationEnabled));
+            let err = plant.iter().map(|(th, _)| (m.position_rad() - th[j]).abs()).fold(f64::INFINITY, f64::min);
+            assert!(err <= theta_tol, "cycle {c} joint {j}: θ {} off the plant by {err:e}", m.position_rad());
+            let err_d = plant.iter().map(|(_, thd)| (m.velocity_rad_s() - thd[j]).abs()).fold(f64::INFINITY, f64::min);
+            assert!(err_d <= theta_d_tol, "cycle {c} joint {j}: θ̇ {} off the plant by {err_d:e}", m.velocity_rad_s());
+            max_deflection = max_deflection.max((m.position_rad() - f.position_rad()).abs());
+        }
+    }
+    max_deflection
+}
+
+#[test]
+fn elastic_joints_put_the_motor_encoder_on_the_bus_within_one_step_of_the_plant() {
+    let lsb = 2.0 * std::f64::consts::PI / 65_536.0;
+    // Ideal encoders: θ within half a step (+ the wire's 2⁻²⁰ rad), θ̇ rounded to a step.
+    let deflection = motor_frames_follow_the_plant(
+        EmulatorOptions::default(),
+        lsb / 2.0 + POSITION_LSB,
+        lsb / 2.0 + protocol::can::cyclic::MOTOR_VELOCITY_LSB,
+    );
+    // 4 N·m on K = 5000 N·m/rad deflect joint 1 by 0.8 mrad (up to twice that while it
+    // oscillates), 8 steps: the frame carries the motor side, not q again.
+    assert!(deflection > 4.0 * lsb, "largest |θ − q| on the wire {deflection:e} rad");
+    // As the control preset: 0.5 counts of noise, differenced and filtered velocities. θ within
+    // one step + 4σ of noise (rounding after the noise: ≤ (0.5 + 4 · 0.5) steps); θ̇ within 3× the
+    // largest error of the filtered difference quotient measured here (3.8e-2 rad/s: the 200 Hz
+    // filter's lag on the oscillating motor side, `cargo test -p modrob-sim --lib elastic_joints_put`).
+    let o = crate::presets::control(500.0, false);
+    let step = 2.0 * std::f64::consts::PI / o.encoder_counts;
+    let noisy = EmulatorOptions { plant: EmulatorOptions::default().plant, ..o };
+    motor_frames_follow_the_plant(noisy, (0.5 + 4.0 * 0.5) * step + POSITION_LSB, 3.0 * 3.8e-2);
+}
+
 /// Module 0's joints bound to `emu`'s plant: torque mode, 65 536-count encoders with `noise`
 /// counts and `velocity_noise` rad/s of noise, PRNG seed `seed`.
 fn joints_of<M: Medium + 'static>(emu: &Emulator<M>, noise: f64, velocity_noise: f64, seed: u64) -> EmuJoints {
@@ -366,6 +446,7 @@ fn joints_of<M: Medium + 'static>(emu: &Emulator<M>, noise: f64, velocity_noise:
         noise,
         velocity_noise,
         rng: Rng(seed),
+        motor_rng: Rng(seed ^ 1),
     }
 }
 
