@@ -18,6 +18,17 @@
 //!
 //! Positions arrive as 24-bit counts of 2⁻²⁰ rad (±8 rad, wrapping) and are unwrapped here.
 //!
+//! # Elastic joints
+//!
+//! A joint whose record carries `protocol::Elasticity` also sends a motor-feedback frame per
+//! cycle (`MotorFeedback`, `0x280 + n`): the motor side θ, θ̇, link-referred, of the same sample.
+//! [`Cyclic::readings`] gives per joint `q, q̇, θ, θ̇` and which joints are elastic; a rigid joint
+//! has `θ = q`, `θ̇ = q̇`. The motor frame counts like a feedback frame: the cycle is complete only
+//! when every elastic joint's motor frame is in as well; one missing at the deadline is a deadline
+//! miss and a lost feedback frame ([`CycleStats::feedback_lost`], of which
+//! [`CycleStats::motor_feedback_lost`]), and θ is extrapolated by `θ̇·T` as q is. θ is unwrapped
+//! like q, starting from the branch nearest the joint's q (the deflection is far below 8 rad).
+//!
 //! # Supervision ([`Event`])
 //!
 //! * A module whose joints send no feedback at all (late feedback counts) for
@@ -41,8 +52,8 @@ use crate::coordinator::discovery::Discovery;
 use crate::coordinator::grid::Grid;
 use crate::model::MAX_DOF;
 use protocol::can::cyclic::{
-    setpoint_from_fraction, ClassicCommand, DriveControl, DriveState, FdCommand, Feedback, Sync,
-    JOINTS_PER_CLASSIC_COMMAND, POSITION_LSB, VELOCITY_LSB,
+    setpoint_from_fraction, ClassicCommand, DriveControl, DriveState, FdCommand, Feedback, MotorFeedback, Sync,
+    JOINTS_PER_CLASSIC_COMMAND, MOTOR_VELOCITY_LSB, POSITION_LSB, VELOCITY_LSB,
 };
 use protocol::can::discovery::{Command, Reply};
 use protocol::can::ids::NodeId;
@@ -146,9 +157,12 @@ pub struct CycleStats {
     pub cycles: u64,
     /// Cycles whose feedback was not complete at the deadline.
     pub deadline_misses: u64,
-    /// Feedback frames expected but not received by the deadline.
+    /// Feedback frames expected but not received by the deadline (the motor-feedback frames of
+    /// elastic joints included).
     pub feedback_lost: u64,
-    /// Feedback frames of an earlier cycle received late (ignored).
+    /// Of `feedback_lost`, the motor-feedback frames of elastic joints.
+    pub motor_feedback_lost: u64,
+    /// Feedback frames (motor feedback included) of an earlier cycle received late (ignored).
     pub feedback_late: u64,
     /// Frames that did not parse as protocol messages.
     pub unparsable: u64,
@@ -161,10 +175,43 @@ struct JointSlot {
     node: NodeId,
     module: usize,
     torque_max: f64,
+    /// The record is elastic: a motor-feedback frame is expected every cycle.
+    elastic: bool,
     /// Unwrapped position, counts.
     counts: i64,
     last_raw: i32,
     seen: bool,
+    /// Unwrapped motor position, counts (elastic joints).
+    motor_counts: i64,
+    motor_last_raw: i32,
+    motor_seen: bool,
+}
+
+/// The 24-bit step from `from` to `to` (raw position counts) that is shortest modulo 2²⁴.
+fn wrap24(to: i32, from: i32) -> i64 {
+    let d = (to as i64 - from as i64).rem_euclid(1 << 24);
+    if d >= 1 << 23 {
+        d - (1 << 24)
+    } else {
+        d
+    }
+}
+
+/// One cycle's measurement of every joint ([`Cyclic::readings`]), indexed by joint: what the run
+/// loop hands the controller.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Readings<'a> {
+    /// Link positions q, rad (m), unwrapped; extrapolated by `q̇·T` where the feedback was lost.
+    pub q: &'a [f64],
+    /// Link velocities q̇, rad/s (m/s).
+    pub qd: &'a [f64],
+    /// Motor positions θ, link-referred (motor angle / σ_r), rad (m): the motor frame's for an
+    /// elastic joint (extrapolated by `θ̇·T` where it was lost), `q` for a rigid one.
+    pub theta: &'a [f64],
+    /// Motor velocities θ̇, link-referred, rad/s (m/s); `q̇` for a rigid joint.
+    pub theta_d: &'a [f64],
+    /// Whether each joint is elastic (its record carries `protocol::Elasticity`).
+    pub elastic: &'a [bool],
 }
 
 #[derive(Clone, Copy, Debug)]
@@ -208,7 +255,12 @@ pub struct Cyclic {
     next_probe_us: u64,
     q: [f64; MAX_DOF],
     qd: [f64; MAX_DOF],
+    theta: [f64; MAX_DOF],
+    theta_d: [f64; MAX_DOF],
+    elastic: [bool; MAX_DOF],
     fresh: [bool; MAX_DOF],
+    /// The motor frame of this cycle is in (always `true` for rigid joints).
+    motor_fresh: [bool; MAX_DOF],
     /// Some feedback of the module (of this cycle, or a late one of an earlier cycle) arrived since
     /// the last cycle was finished: it is alive even when it misses deadlines.
     heard: [bool; MAX_MODULES],
@@ -222,7 +274,8 @@ pub struct Cyclic {
 
 impl Cyclic {
     /// The exchange with the modules of `d`; `torque_max[i]` is joint i's set-point full scale
-    /// (N·m, from its record's limits).
+    /// (N·m, from its record's limits). Joint i is elastic if its link of the synthesized model is
+    /// (`LinkDynamics::elastic`, from the record).
     pub fn new(d: &Discovery, torque_max: &[f64], opt: CyclicOptions) -> Result<Self, CyclicError> {
         let mut joints = heapless::Vec::new();
         let mut modules = heapless::Vec::new();
@@ -240,13 +293,29 @@ impl Cyclic {
                 let node = NodeId::new(m.address.get() + j).ok_or(CyclicError::TooManyJoints)?;
                 let i = joints.len();
                 let tm = *torque_max.get(i).ok_or(CyclicError::Dof { model: torque_max.len(), found: d.dof() })?;
+                let elastic = d.synthesis.model.links.get(i).is_some_and(|l| l.elastic.is_some());
                 joints
-                    .push(JointSlot { node, module: k, torque_max: tm, counts: 0, last_raw: 0, seen: false })
+                    .push(JointSlot {
+                        node,
+                        module: k,
+                        torque_max: tm,
+                        elastic,
+                        counts: 0,
+                        last_raw: 0,
+                        seen: false,
+                        motor_counts: 0,
+                        motor_last_raw: 0,
+                        motor_seen: false,
+                    })
                     .map_err(|_| CyclicError::TooManyJoints)?;
             }
         }
         if joints.len() != torque_max.len() {
             return Err(CyclicError::Dof { model: torque_max.len(), found: joints.len() });
+        }
+        let mut elastic = [false; MAX_DOF];
+        for (e, s) in elastic.iter_mut().zip(joints.iter()) {
+            *e = s.elastic;
         }
         Ok(Cyclic {
             opt,
@@ -259,7 +328,11 @@ impl Cyclic {
             next_probe_us: 0,
             q: [0.0; MAX_DOF],
             qd: [0.0; MAX_DOF],
+            theta: [0.0; MAX_DOF],
+            theta_d: [0.0; MAX_DOF],
+            elastic,
             fresh: [false; MAX_DOF],
+            motor_fresh: [false; MAX_DOF],
             heard: [false; MAX_MODULES],
             drive: [None; MAX_DOF],
             events: heapless::Deque::new(),
@@ -283,6 +356,23 @@ impl Cyclic {
     /// Measured velocities of the last cycle.
     pub fn qd(&self) -> &[f64] {
         &self.qd[..self.joints.len()]
+    }
+    /// Measured motor positions θ of the last cycle, link-referred (rad or m), unwrapped; `q` for
+    /// rigid joints, extrapolated where an elastic joint's motor frame was lost.
+    pub fn theta(&self) -> &[f64] {
+        &self.theta[..self.joints.len()]
+    }
+    /// Measured motor velocities θ̇ of the last cycle, link-referred; `q̇` for rigid joints.
+    pub fn theta_d(&self) -> &[f64] {
+        &self.theta_d[..self.joints.len()]
+    }
+    /// Whether each joint is elastic (sends a motor-feedback frame).
+    pub fn elastic(&self) -> &[bool] {
+        &self.elastic[..self.joints.len()]
+    }
+    /// The last cycle's measurements of every joint: q, q̇, θ, θ̇ and which joints are elastic.
+    pub fn readings(&self) -> Readings<'_> {
+        Readings { q: self.q(), qd: self.qd(), theta: self.theta(), theta_d: self.theta_d(), elastic: self.elastic() }
     }
     /// Last reported drive state of joint i.
     pub fn drive_state(&self, i: usize) -> Option<DriveState> {
@@ -337,6 +427,10 @@ impl Cyclic {
     /// deadline, [`Cyclic::dt`] and the jitter against the grid are taken from it).
     pub fn sync<B: CanBus>(&mut self, bus: &mut B) -> Result<(), BusError> {
         self.fresh = [false; MAX_DOF];
+        self.motor_fresh = [true; MAX_DOF];
+        for (f, s) in self.motor_fresh.iter_mut().zip(self.joints.iter()) {
+            *f = !s.elastic;
+        }
         let counter = self.counter;
         self.send(bus, &Message::Sync(Sync { counter }))?;
         self.cycle_start_us = bus.now_us();
@@ -362,6 +456,7 @@ impl Cyclic {
         };
         match m {
             Message::Feedback(node, fb) => self.on_feedback(node, &fb),
+            Message::MotorFeedback(node, mf) => self.on_motor_feedback(node, &mf),
             Message::Heartbeat(node, hb) => {
                 if let Some(k) = self.module_of_node(node.get()) {
                     self.modules[k].last_heartbeat_us = f.t_us.max(self.modules[k].last_heartbeat_us);
@@ -394,11 +489,7 @@ impl Cyclic {
         let s = &mut self.joints[i];
         if s.seen {
             // 24-bit wrap: the shortest step between two samples.
-            let mut d = (fb.position as i64 - s.last_raw as i64).rem_euclid(1 << 24);
-            if d >= 1 << 23 {
-                d -= 1 << 24;
-            }
-            s.counts += d;
+            s.counts += wrap24(fb.position, s.last_raw);
         } else {
             s.counts = fb.position as i64;
             s.seen = true;
@@ -406,6 +497,10 @@ impl Cyclic {
         s.last_raw = fb.position;
         self.q[i] = s.counts as f64 * POSITION_LSB;
         self.qd[i] = fb.velocity as f64 * VELOCITY_LSB;
+        if !s.elastic {
+            self.theta[i] = self.q[i];
+            self.theta_d[i] = self.qd[i];
+        }
         let was = self.drive[i].replace(fb.drive);
         self.fresh[i] = true;
         if self.supervise_drives
@@ -414,6 +509,33 @@ impl Cyclic {
         {
             self.event(Event::DriveDisabled { joint: i, state: fb.drive });
         }
+    }
+
+    fn on_motor_feedback(&mut self, node: NodeId, mf: &MotorFeedback) {
+        // A motor frame of a joint that is not elastic (or not ours) is ignored.
+        let Some(i) = self.joints.iter().position(|s| s.node == node && s.elastic) else { return };
+        self.heard[self.joints[i].module] = true;
+        if mf.cycle_mod4 != self.counter % 4 {
+            self.stats.feedback_late += 1;
+            return;
+        }
+        let s = &mut self.joints[i];
+        if s.motor_seen {
+            s.motor_counts += wrap24(mf.position, s.motor_last_raw);
+        } else {
+            // The first motor sample: the branch nearest the link position (|θ − q| ≪ 8 rad).
+            s.motor_counts = if s.seen { s.counts + wrap24(mf.position, s.last_raw) } else { mf.position as i64 };
+            s.motor_seen = true;
+        }
+        s.motor_last_raw = mf.position;
+        self.theta[i] = s.motor_counts as f64 * POSITION_LSB;
+        self.theta_d[i] = mf.velocity as f64 * MOTOR_VELOCITY_LSB;
+        self.motor_fresh[i] = true;
+    }
+
+    /// Whether joint i's frames of this cycle are all in (feedback, and motor feedback if elastic).
+    fn joint_complete(&self, i: usize) -> bool {
+        self.fresh[i] && self.motor_fresh[i]
     }
 
     /// Receives everything queued on `bus` now.
@@ -431,7 +553,7 @@ impl Cyclic {
         let n = self.joints.len();
         let complete = loop {
             self.drain(bus)?;
-            if self.fresh[..n].iter().all(|f| *f) {
+            if (0..n).all(|i| self.joint_complete(i)) {
                 break true;
             }
             if bus.now_us() >= deadline {
@@ -454,6 +576,14 @@ impl Cyclic {
             if !self.fresh[i] {
                 self.stats.feedback_lost += 1;
                 self.q[i] += self.qd[i] * dt;
+            }
+            if !self.joints[i].elastic {
+                self.theta[i] = self.q[i];
+                self.theta_d[i] = self.qd[i];
+            } else if !self.motor_fresh[i] {
+                self.stats.feedback_lost += 1;
+                self.stats.motor_feedback_lost += 1;
+                self.theta[i] += self.theta_d[i] * dt;
             }
         }
         for k in 0..self.modules.len() {
@@ -586,7 +716,7 @@ impl Cyclic {
             }
             if bus.now_us() - start > timeout_us {
                 if !ever_complete {
-                    let missing = (0..n).filter(|&i| !self.fresh[i]).count();
+                    let missing = (0..n).map(|i| !self.fresh[i] as usize + !self.motor_fresh[i] as usize).sum();
                     return Err(CyclicError::FeedbackIncomplete {
                         joints: n,
                         deadline_us: self.opt.deadline_us,
@@ -705,6 +835,128 @@ mod tests {
     use crate::coordinator::discovery::{discover, Options};
     use crate::coordinator::link::Link;
     use crate::model::catalog::load_assembly;
+    use protocol::can::ids::{classify, IdKind};
+
+    /// A bus that loses every motor-feedback frame while `drop_motor` is set.
+    struct DropMotor<B> {
+        inner: B,
+        drop_motor: bool,
+    }
+
+    impl<B: CanBus> CanBus for DropMotor<B> {
+        fn send(&mut self, frame: &Frame) -> Result<(), BusError> {
+            self.inner.send(frame)
+        }
+        fn recv(&mut self) -> Result<Option<Frame>, BusError> {
+            loop {
+                match self.inner.recv()? {
+                    Some(f) if self.drop_motor && matches!(classify(f.id), Some(IdKind::MotorFeedback(_))) => {}
+                    r => return Ok(r),
+                }
+            }
+        }
+        fn wait_us(&mut self, dt_us: u64) {
+            self.inner.wait_us(dt_us)
+        }
+        fn now_us(&self) -> u64 {
+            self.inner.now_us()
+        }
+    }
+
+    /// `catalog`'s assembly on the ideal emulator at 500 Hz (FD), discovered, drives enabled with
+    /// zero torque.
+    fn enabled(catalog: &str) -> (Link<DropMotor<crate::coordinator::bus::EmuBus>>, Cyclic) {
+        let m = load_assembly(catalog, None).unwrap().modules;
+        let bus = DropMotor { inner: emulate(&m, sim::presets::ideal(500.0, true)).unwrap(), drop_motor: false };
+        let mut link = Link::new(bus, 100);
+        let d = discover(&mut link, &Options::default()).unwrap();
+        let tm: Vec<f64> = d.synthesis.model.links.iter().map(|l| l.limits.torque_max).collect();
+        let mut c = Cyclic::new(&d, &tm, CyclicOptions::for_rate(500.0, true)).unwrap();
+        c.enable(link.bus_mut(), 500_000, |_, _, tau| tau.fill(0.0)).unwrap();
+        (link, c)
+    }
+
+    /// One cycle with zero torque; whether its feedback was complete.
+    fn cycle(link: &mut Link<DropMotor<crate::coordinator::bus::EmuBus>>, c: &mut Cyclic) -> bool {
+        c.sync(link.bus_mut()).unwrap();
+        let complete = c.collect(link.bus_mut()).unwrap();
+        c.command(link.bus_mut(), &[0.0; 2]).unwrap();
+        c.wait_next(link.bus_mut()).unwrap();
+        complete
+    }
+
+    /// The elastic arm's readings carry each joint's motor side as the emulated plant has it (the
+    /// arm falls under gravity with zero torque, so θ lags q), and a rigid arm's θ, θ̇ are its q, q̇.
+    #[test]
+    fn readings_carry_the_motor_side_of_elastic_joints_and_q_for_rigid_ones() {
+        let (mut link, mut c) = enabled("planar2-elastic");
+        assert_eq!(c.elastic(), [true, true]);
+        let lsb = 2.0 * std::f64::consts::PI / 65_536.0;
+        let mut deflection: f64 = 0.0;
+        for k in 0..25 {
+            c.sync(link.bus_mut()).unwrap();
+            assert!(c.collect(link.bus_mut()).unwrap(), "cycle {k}: feedback and motor feedback complete");
+            let (theta, theta_d) = (link.bus().inner.emulator().theta(), link.bus().inner.emulator().theta_d());
+            let r = c.readings();
+            assert_eq!((r.q, r.qd, r.elastic), (c.q(), c.qd(), c.elastic()));
+            for j in 0..2 {
+                // Sampled at the SYNC, read after the frames arrived: the plant moved on meanwhile.
+                let tol = lsb / 2.0 + POSITION_LSB + theta_d[j].abs() * 2e-3;
+                assert!((r.theta[j] - theta[j]).abs() <= tol, "cycle {k} joint {j}: {} vs {}", r.theta[j], theta[j]);
+                deflection = deflection.max((r.theta[j] - r.q[j]).abs());
+            }
+            c.command(link.bus_mut(), &[0.0; 2]).unwrap();
+            c.wait_next(link.bus_mut()).unwrap();
+        }
+        assert!(deflection > 2.0 * lsb, "θ − q on the wire {deflection:e} rad");
+        assert_eq!((c.stats().feedback_lost, c.stats().motor_feedback_lost), (0, 0));
+
+        let (mut link, mut c) = enabled("planar2");
+        assert_eq!(c.elastic(), [false, false]);
+        for _ in 0..5 {
+            assert!(cycle(&mut link, &mut c));
+            let r = c.readings();
+            assert_eq!((r.theta, r.theta_d), (r.q, r.qd));
+        }
+    }
+
+    /// A missing motor frame is handled like a missing feedback frame: the cycle is a deadline
+    /// miss, the frame counts as lost (and as a lost motor frame), θ is extrapolated by θ̇·T; the
+    /// next complete cycle reads the motor side again.
+    #[test]
+    fn a_missing_motor_frame_is_a_lost_feedback_frame_and_theta_is_extrapolated() {
+        let (mut link, mut c) = enabled("planar2-elastic");
+        assert!(cycle(&mut link, &mut c));
+        let before = c.stats();
+        link.bus_mut().drop_motor = true;
+        let (theta, theta_d) = (c.theta().to_vec(), c.theta_d().to_vec());
+        c.sync(link.bus_mut()).unwrap();
+        assert!(!c.collect(link.bus_mut()).unwrap(), "incomplete without the motor frames");
+        let s = c.stats();
+        assert_eq!(s.deadline_misses - before.deadline_misses, 1);
+        assert_eq!(s.motor_feedback_lost - before.motor_feedback_lost, 2);
+        assert_eq!(s.feedback_lost - before.feedback_lost, 2, "the link feedback arrived, the motor frames did not");
+        let dt = c.dt();
+        for j in 0..2 {
+            assert!((c.theta()[j] - (theta[j] + theta_d[j] * dt)).abs() < 1e-12, "joint {j} extrapolated");
+            assert_eq!(c.theta_d()[j], theta_d[j]);
+        }
+        c.command(link.bus_mut(), &[0.0; 2]).unwrap();
+        c.wait_next(link.bus_mut()).unwrap();
+        link.bus_mut().drop_motor = false;
+        assert!(cycle(&mut link, &mut c), "complete again");
+        assert_eq!(c.stats().motor_feedback_lost, s.motor_feedback_lost);
+        let theta = link.bus().inner.emulator().theta();
+        assert!((c.theta()[0] - theta[0]).abs() < 1e-3);
+    }
+
+    #[test]
+    fn wrap24_is_the_shortest_step_modulo_2_24() {
+        assert_eq!(wrap24(5, 3), 2);
+        assert_eq!(wrap24(-(1 << 23), (1 << 23) - 1), 1, "across the wrap upwards");
+        assert_eq!(wrap24((1 << 23) - 1, -(1 << 23)), -1, "and downwards");
+        assert_eq!(wrap24(0, 0), 0);
+    }
 
     /// Feedback that always misses a (too short) deadline still shows the modules alive: deadline
     /// misses and late frames are counted, no module is declared lost. With the deadline back at
