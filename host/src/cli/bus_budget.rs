@@ -1,15 +1,16 @@
 //! `modrob bus-budget`: the worst-case cycle budget of the cyclic CAN layout
-//! (`protocol::can::timing::cycle_budget`).
+//! (`protocol::can::timing::elastic_cycle_budget`).
 use super::CmdResult;
 use protocol::can::ids::MAX_NODES;
-use protocol::can::timing::{cycle_budget, Bus, CycleBudget};
+use protocol::can::timing::{elastic_cycle_budget, Bus, CycleBudget};
 use protocol::MAX_UNITS;
 use std::process::ExitCode;
 
 /// Compute the highest cycle rate of the joints of N modules on classic CAN or CAN FD: one SYNC,
 /// the command frames (classic: 4 joints per frame; FD: all joints in one frame) and one feedback
-/// frame per joint (a two-axis module sends two), worst-case bit stuffing (Davis et al. 2007;
-/// ISO 11898-1:2015), at the given bus load. The budget depends on the joint count only.
+/// frame per joint (a two-axis module sends two) plus a motor-feedback frame per elastic joint,
+/// worst-case bit stuffing (Davis et al. 2007; ISO 11898-1:2015), at the given bus load. The
+/// budget depends on the joint counts only.
 #[derive(Debug, clap::Args)]
 pub struct BusBudgetArgs {
     /// Number of modules on the bus (1 to 32).
@@ -19,6 +20,10 @@ pub struct BusBudgetArgs {
     /// J-joint module occupies J bus addresses); default: one joint per module.
     #[arg(long)]
     pub joints: Option<usize>,
+    /// How many of those joints are elastic (0 to the joint count): each sends a second 8-byte
+    /// frame per cycle, its motor feedback (motor position and velocity, link-referred).
+    #[arg(long, value_name = "COUNT", default_value_t = 0)]
+    pub elastic_joints: usize,
     /// Nominal (arbitration) bit rate, bit/s.
     #[arg(long, default_value_t = 1_000_000)]
     pub bitrate: u32,
@@ -50,7 +55,14 @@ pub fn run(args: &BusBudgetArgs) -> CmdResult {
         )
         .into());
     }
-    let b = cycle_budget(joints, bus, args.load).map_err(|e| e.to_string())?;
+    if args.elastic_joints > joints {
+        return Err(format!(
+            "--elastic-joints {}: more elastic joints than the {joints} joints on the bus",
+            args.elastic_joints
+        )
+        .into());
+    }
+    let b = elastic_cycle_budget(joints, args.elastic_joints, bus, args.load).map_err(|e| e.to_string())?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&to_json(args, &b))?);
     } else {
@@ -58,8 +70,12 @@ pub fn run(args: &BusBudgetArgs) -> CmdResult {
             Bus::Classic { bitrate } => format!("classic CAN {} kbit/s", bitrate / 1000),
             Bus::Fd { nominal, data } => format!("CAN FD {}/{} kbit/s", nominal / 1000, data / 1000),
         };
+        let elastic = match b.elastic_joints {
+            0 => String::new(),
+            e => format!(", {e} elastic: + one motor-feedback frame each"),
+        };
         println!(
-            "{} joints of {} modules on {kind}, load ≤ {:.0} % (one feedback frame per joint)",
+            "{} joints of {} modules on {kind}, load ≤ {:.0} % (one feedback frame per joint{elastic})",
             b.joints,
             args.modules,
             args.load * 100.0
@@ -80,6 +96,7 @@ fn to_json(args: &BusBudgetArgs, b: &CycleBudget) -> serde_json::Value {
     serde_json::json!({
         "modules": args.modules,
         "joints": b.joints,
+        "elastic_joints": b.elastic_joints,
         "frames_per_cycle": b.frames_per_cycle,
         "bits_per_cycle": b.bits_per_cycle,
         "cycle_us": round3(b.cycle_us),
@@ -102,20 +119,28 @@ mod tests {
     use super::*;
 
     fn args(modules: usize, fd: Option<u32>, load: f64) -> BusBudgetArgs {
-        BusBudgetArgs { modules, joints: None, bitrate: 1_000_000, fd_data_bitrate: fd, load, json: true }
+        BusBudgetArgs {
+            modules,
+            joints: None,
+            elastic_joints: 0,
+            bitrate: 1_000_000,
+            fd_data_bitrate: fd,
+            load,
+            json: true,
+        }
     }
 
     #[test]
     fn json_has_the_documented_keys_and_meets_the_issue_goals() {
         let a = args(6, None, 0.75);
-        let b = cycle_budget(6, Bus::Classic { bitrate: 1_000_000 }, 0.75).unwrap();
+        let b = elastic_cycle_budget(6, 0, Bus::Classic { bitrate: 1_000_000 }, 0.75).unwrap();
         let v = to_json(&a, &b);
         for k in ["modules", "joints", "frames_per_cycle", "bits_per_cycle", "cycle_us", "max_rate_hz"] {
             assert!(v.get(k).is_some(), "{k}");
         }
         assert_eq!((v["modules"].as_u64(), v["joints"].as_u64()), (Some(6), Some(6)));
         assert!(v["max_rate_hz"].as_f64().unwrap() >= 650.0);
-        let fd = cycle_budget(6, Bus::Fd { nominal: 1_000_000, data: 5_000_000 }, 0.75).unwrap();
+        let fd = elastic_cycle_budget(6, 0, Bus::Fd { nominal: 1_000_000, data: 5_000_000 }, 0.75).unwrap();
         assert!(to_json(&args(6, Some(5_000_000), 0.75), &fd)["max_rate_hz"].as_f64().unwrap() >= 1500.0);
     }
 
@@ -136,10 +161,29 @@ mod tests {
     }
 
     #[test]
+    fn elastic_joints_add_their_motor_frames_and_may_not_outnumber_the_joints() {
+        let classic = Bus::Classic { bitrate: 1_000_000 };
+        // tum2r: two elastic joints on two modules.
+        let a = BusBudgetArgs { joints: Some(2), elastic_joints: 2, ..args(2, None, 0.75) };
+        assert!(run(&a).is_ok());
+        let b = elastic_cycle_budget(2, 2, classic, 0.75).unwrap();
+        let v = to_json(&a, &b);
+        assert_eq!(v["elastic_joints"], 2);
+        assert_eq!(v["frames_per_cycle"], 1 + 1 + 2 + 2);
+        let rigid = elastic_cycle_budget(2, 0, classic, 0.75).unwrap();
+        assert!(v["max_rate_hz"].as_f64().unwrap() < rigid.max_rate_hz);
+        let e = run(&BusBudgetArgs { elastic_joints: 3, ..a }).unwrap_err().to_string();
+        assert!(e.contains("--elastic-joints 3") && e.contains("2 joints"), "{e}");
+        // The default joint count (one per module) bounds it too.
+        assert!(run(&BusBudgetArgs { elastic_joints: 7, ..args(6, None, 0.75) }).is_err());
+        assert!(run(&BusBudgetArgs { elastic_joints: 6, ..args(6, Some(5_000_000), 0.75) }).is_ok());
+    }
+
+    #[test]
     fn budget_counts_per_joint_not_per_module() {
         // lwa4p: three two-axis modules = six joints = six feedback frames.
         let three = BusBudgetArgs { joints: Some(6), ..args(3, None, 0.75) };
-        let b = cycle_budget(6, Bus::Classic { bitrate: 1_000_000 }, 0.75).unwrap();
+        let b = elastic_cycle_budget(6, 0, Bus::Classic { bitrate: 1_000_000 }, 0.75).unwrap();
         let v = to_json(&three, &b);
         assert_eq!((v["modules"].as_u64(), v["joints"].as_u64()), (Some(3), Some(6)));
         assert_eq!(v["frames_per_cycle"], 1 + 2 + 6);
