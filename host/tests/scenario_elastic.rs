@@ -90,3 +90,21 @@ fn every_law_on_the_perfect_2r() {
     let (r, _) = run(&mismatch(L::Epd, 0.0)).unwrap();
     assert!(r.diverged_at_s.is_some() || r.max_err_rad > 0.5, "epd holds a vertical arm without gravity: {r:?}");
 }
+
+/// With the command applied one sample late (as on the coordinator's bus), predicting the state
+/// one period ahead helps combined ID/PB. Measured max‖e‖ (perfect model): without delay 4.99e-4;
+/// delayed, no prediction 1.736e-3; delayed, predict = 1 1.467e-3 (0.85×). With the kinematic
+/// Kalman filter on q, q̇ the delayed loop diverges with the printed gains (5.1 s).
+#[test]
+fn predicting_one_period_ahead_compensates_part_of_the_bus_delay() {
+    let delayed = |predict: f64| {
+        let mut s = ElasticScenarioSpec { command_delay: true, ..mismatch(L::Idpb, 0.0) };
+        s.gains.predict = predict;
+        s
+    };
+    let (without, with) = (go(delayed(0.0)).max_err_rad, go(delayed(1.0)).max_err_rad);
+    assert!(with < 0.9 * without, "predict 1: {with} vs 0: {without}");
+    assert!(with < 3.0 * 1.467e-3, "delayed ID/PB: {with}");
+    let (r, _) = run(&delayed(1.0).with_kkf(20.0, false, KkfNoise::PerSample)).unwrap();
+    assert!(r.diverged_at_s.is_some(), "the delayed KKF loop no longer diverges: {r:?}");
+}

@@ -842,12 +842,12 @@ mod peripherals;
 fn encoders(specs: &[ModuleSpec], o: &EmulatorOptions) -> Encoders {
     let n = specs.iter().map(|s| s.drives.len()).sum();
     let mut lsb = vec![2.0 * std::f64::consts::PI / o.encoder_counts; n];
-    let mut elastic = vec![false; n];
+    let mut motor = vec![None; n];
     for d in specs.iter().flat_map(|s| s.drives.iter()) {
         if d.prismatic {
             lsb[d.joint] = 1.0 / o.encoder_counts;
         }
-        elastic[d.joint] = d.elastic;
+        motor[d.joint] = d.elastic.then(|| d.motor_lsb(lsb[d.joint]));
     }
-    Encoders::new(lsb, &elastic, o.encoder_noise, o.velocity, o.seed)
+    Encoders::new(lsb, &motor, o.encoder_noise, o.velocity, o.seed)
 }

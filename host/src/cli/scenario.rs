@@ -74,6 +74,13 @@ pub struct ScenarioArgs {
     /// e2r/e6r: override Λ of combined ID/PB (every joint; Fig. 4.3 uses 3, 9, 27).
     #[arg(long)]
     pub lambda: Option<f64>,
+    /// e2r/e6r: apply each command one sample late, as the coordinator's bus does (at the next
+    /// SYNC); the controller then predicts one period ahead unless --predict says otherwise.
+    #[arg(long)]
+    pub delay: bool,
+    /// e2r/e6r: the controller's delay compensation, periods (default 1 with --delay, else 0).
+    #[arg(long)]
+    pub predict: Option<f64>,
     /// Seed of the noise, the disturbance, the sampled bounds of cr/ra and `--truth seed`.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -318,6 +325,8 @@ fn run_elastic(a: &ScenarioArgs, id: ElasticScenarioId) -> CmdResult {
     if let Some(l) = a.lambda {
         spec.gains.lambda = [l; crate::model::MAX_DOF];
     }
+    spec.command_delay = a.delay;
+    spec.gains.predict = a.predict.unwrap_or(if a.delay { 1.0 } else { 0.0 });
     let (r, trace) = crate::scenario::elastic::run(&spec)?;
     if let Some(dir) = &a.plot {
         std::fs::create_dir_all(dir).map_err(|e| format!("--plot {}: {e}", dir.display()))?;

@@ -37,9 +37,11 @@
 /// [elastic]                       # every elastic law
 /// virtual_omega = 100.0           # virtual motors of rigid joints, rad/s
 /// rigid_above = 20000.0           # joints with K ≥ this are treated as rigid, N·m/rad
+/// predict = 1.0                   # delay compensation, periods (commands act at the next SYNC)
 /// observer = "model"              # or "kkf": q̈, q⁽³⁾ by the kinematic Kalman filter
 /// kkf_c = 20.0
 /// kkf_acceleration = true         # feed eq. 4.38's q̈ to the filter
+/// kkf_r = [1e-9, 1e-7, 20]        # variances of the measured q, q̇, q̈
 /// ```
 #[derive(Clone, Debug, Default, PartialEq, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -156,9 +158,14 @@ pub struct ElasticCommonFile {
     pub virtual_omega: Option<f64>,
     /// Joints with K at least this (N·m/rad) are treated as rigid (default 20000).
     pub rigid_above: Option<f64>,
+    /// Delay compensation in periods (default 1: the bus applies a command at the next SYNC).
+    pub predict: Option<f64>,
     /// "model" (eqs. 4.38–4.39, default) or "kkf".
     pub observer: Option<ObserverFile>,
     pub kkf_c: Option<f64>,
+    /// Per-sample variances of the filter's measured q, q̇, q̈ (default §4.7.3's
+    /// [1e-9, 1e-7, 20]); match them to the sensors (differenced velocities are much noisier).
+    pub kkf_r: Option<[f64; 3]>,
     pub kkf_acceleration: Option<bool>,
     pub kkf_noise: Option<crate::control::elastic::kkf::KkfNoise>,
 }
@@ -311,6 +318,7 @@ impl Gains {
             ("epb.lambda_theta", g.epb.lambda_theta, false),
             ("elastic.virtual_omega", g.elastic.virtual_omega, false),
             ("elastic.rigid_above", g.elastic.rigid_above, false),
+            ("elastic.predict", g.elastic.predict, true),
             ("elastic.kkf_c", g.elastic.kkf_c, false),
         ] {
             check(name, v, zero_ok)?;
@@ -390,17 +398,19 @@ impl Gains {
         let e = &self.elastic;
         g.virtual_omega = e.virtual_omega.unwrap_or(g.virtual_omega);
         g.rigid_above = e.rigid_above.unwrap_or(g.rigid_above);
+        // The coordinator's bus applies every command at the next SYNC.
+        g.predict = e.predict.unwrap_or(1.0);
         let d = match e.observer.unwrap_or(ObserverFile::Model) {
             ObserverFile::Model => {
-                if e.kkf_c.is_some() || e.kkf_acceleration.is_some() || e.kkf_noise.is_some() {
+                if e.kkf_c.is_some() || e.kkf_acceleration.is_some() || e.kkf_noise.is_some() || e.kkf_r.is_some() {
                     return Err("elastic.kkf_*: set observer = \"kkf\" to use the Kalman filter".into());
                 }
                 Derivatives::Model
             }
-            ObserverFile::Kkf => Derivatives::Kkf(KkfDesign {
-                noise: e.kkf_noise.unwrap_or_default(),
-                ..KkfDesign::thesis(e.kkf_c.unwrap_or(20.0), e.kkf_acceleration.unwrap_or(true), dt)
-            }),
+            ObserverFile::Kkf => {
+                let t = KkfDesign::thesis(e.kkf_c.unwrap_or(20.0), e.kkf_acceleration.unwrap_or(true), dt);
+                Derivatives::Kkf(KkfDesign { noise: e.kkf_noise.unwrap_or_default(), r: e.kkf_r.unwrap_or(t.r), ..t })
+            }
         };
         Ok((g, d))
     }

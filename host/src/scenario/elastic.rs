@@ -86,6 +86,9 @@ pub struct ElasticScenarioSpec {
     pub seed: u64,
     /// RK4 step of the plant, s.
     pub plant_step: f64,
+    /// The command computed at sample k acts from sample k + 1 on (as on the coordinator's bus,
+    /// which applies it at the next SYNC) instead of at once (§4.7.1's ZOH).
+    pub command_delay: bool,
 }
 
 impl ElasticScenarioSpec {
@@ -101,6 +104,7 @@ impl ElasticScenarioSpec {
             duration: reference_trajectory(1).duration() + 0.5,
             seed: 1,
             plant_step: 1e-4,
+            command_delay: false,
         }
     }
     /// The kinematic Kalman filter of §4.7.3 with tuning `c` (R = diag{10⁻⁹, 10⁻⁷, 20}, q̈ of
@@ -299,8 +303,12 @@ pub fn run(spec: &ElasticScenarioSpec) -> Result<(ElasticScenarioReport, Elastic
             thdm[i] = x[3 * n + i] + noise(sigma[1]);
         }
         let meas = Measurement { q: &qm[..n], qd: &qdm[..n], theta: &thm[..n], theta_d: &thdm[..n] };
-        ctrl.step_measured(&meas, &r, dt, &mut u);
-        let uk = u[..n].to_vec();
+        let mut fresh = [0.0; MAX_DOF];
+        ctrl.step_measured(&meas, &r, dt, &mut fresh);
+        // The command acting over this sample: the fresh one, or (delayed) the previous one.
+        let now = if spec.command_delay { u } else { fresh };
+        u = fresh;
+        let uk = now[..n].to_vec();
         if let Some(prev) = us.last() {
             tv += prev.iter().zip(&uk).map(|(a, b)| (a - b) * (a - b)).sum::<f64>().sqrt();
         }
@@ -309,19 +317,19 @@ pub fn run(spec: &ElasticScenarioSpec) -> Result<(ElasticScenarioReport, Elastic
         }
         us.push(uk);
         for _ in 0..sub {
-            deriv(&x, &u, &mut k1);
+            deriv(&x, &now, &mut k1);
             for k in 0..4 * n {
                 xs[k] = x[k] + 0.5 * h * k1[k];
             }
-            deriv(&xs, &u, &mut k2);
+            deriv(&xs, &now, &mut k2);
             for k in 0..4 * n {
                 xs[k] = x[k] + 0.5 * h * k2[k];
             }
-            deriv(&xs, &u, &mut k3);
+            deriv(&xs, &now, &mut k3);
             for k in 0..4 * n {
                 xs[k] = x[k] + h * k3[k];
             }
-            deriv(&xs, &u, &mut k4);
+            deriv(&xs, &now, &mut k4);
             for k in 0..4 * n {
                 x[k] += h / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k]);
             }

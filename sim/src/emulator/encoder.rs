@@ -11,10 +11,12 @@
 //! velocity rounded to one encoder step per second.
 //!
 //! An elastic joint's drive has a second, motor-side encoder reading the plant's θ, θ̇
-//! (link-referred, [`crate::plant::Plant::theta`]): the same step as that joint's link encoder
-//! (link-referred, i.e. a motor encoder with σ_r times fewer counts per motor revolution than the
-//! link encoder has per link revolution — no better than the link side), the same noise and the
-//! same velocity sensing, from its own noise stream, so the link side reads exactly what it read
+//! (link-referred, [`crate::plant::Plant::theta`]). It sits on the motor shaft, before the gear:
+//! with as many counts per motor revolution as the link encoder has per link revolution its
+//! link-referred step is σ_r times finer (the link encoder's step / gear ratio; 100× for the
+//! §4.7.1 arms — which is what makes τ_e = K(θ − q) usable: with the link encoder's step, one count
+//! of deflection would be 0.45 N·m at K = 4650 N·m/rad). Same noise in counts and the same
+//! velocity sensing, from its own noise stream, so the link side reads exactly what it read
 //! before. Rigid joints have none.
 
 use std::f64::consts::PI;
@@ -60,8 +62,10 @@ impl Estimate {
 /// of every joint, and the motor encoder of every elastic one.
 #[derive(Clone, Debug)]
 pub(super) struct Encoders {
-    /// Encoder step per joint, rad (m); the motor encoder's too.
+    /// Encoder step per joint, rad (m).
     lsb: Vec<f64>,
+    /// Link-referred step of each joint's motor encoder, rad (m) (unused for rigid joints).
+    motor_lsb: Vec<f64>,
     /// Noise, counts (standard deviation).
     noise: f64,
     sensing: VelocitySensing,
@@ -74,12 +78,21 @@ pub(super) struct Encoders {
 }
 
 impl Encoders {
-    /// The encoders of joints with steps `lsb`; joint `j` has a motor encoder iff `elastic[j]`.
-    pub(super) fn new(lsb: Vec<f64>, elastic: &[bool], noise: f64, sensing: VelocitySensing, seed: u64) -> Self {
+    /// The encoders of joints with steps `lsb`; joint `j` has a motor encoder of link-referred
+    /// step `motor_lsb[j]` iff that is `Some`.
+    pub(super) fn new(
+        lsb: Vec<f64>,
+        motor_lsb: &[Option<f64>],
+        noise: f64,
+        sensing: VelocitySensing,
+        seed: u64,
+    ) -> Self {
         let est = vec![Estimate::default(); lsb.len()];
-        let motor = (0..lsb.len()).map(|j| elastic.get(j).copied().unwrap_or(false).then(Estimate::default)).collect();
+        let motor = (0..lsb.len()).map(|j| motor_lsb.get(j).copied().flatten().map(|_| Estimate::default())).collect();
+        let motor_steps = (0..lsb.len()).map(|j| motor_lsb.get(j).copied().flatten().unwrap_or(lsb[j])).collect();
         Encoders {
             lsb,
+            motor_lsb: motor_steps,
             noise,
             sensing,
             rng: Rng(seed ^ 0x5EED_E4C0_DE12_3457),
@@ -110,7 +123,7 @@ impl Encoders {
         for j in 0..theta.len().min(theta_d.len()).min(self.motor.len()) {
             let Some(e) = self.motor[j].as_mut() else { continue };
             let noise = if self.noise > 0.0 { self.noise * self.motor_rng.gauss() } else { 0.0 };
-            e.sample(theta[j], theta_d[j], self.lsb[j], noise, alpha, dt);
+            e.sample(theta[j], theta_d[j], self.motor_lsb[j], noise, alpha, dt);
         }
     }
 
@@ -168,7 +181,7 @@ mod tests {
     fn motor_encoder_reads_theta_like_the_link_encoder_and_leaves_the_link_side_unchanged() {
         let lsb = 2.0 * PI / 65_536.0;
         let sensing = VelocitySensing::Differenced { cutoff_hz: 200.0 };
-        let mut with = Encoders::new(vec![lsb, lsb], &[false, true], 1.0, sensing, 9);
+        let mut with = Encoders::new(vec![lsb, lsb], &[None, Some(lsb)], 1.0, sensing, 9);
         let mut without = Encoders::new(vec![lsb, lsb], &[], 1.0, sensing, 9);
         let (dt, speed) = (1e-4, 0.7);
         for k in 0..2000 {
@@ -188,7 +201,7 @@ mod tests {
         assert!(theta_d.abs() < 1.0, "{theta_d}");
         with.reset();
         assert!(with.read_motor(1).is_none());
-        assert!(Encoders::new(vec![lsb], &[true], 0.0, VelocitySensing::Plant, 1).read_motor(0).is_none());
+        assert!(Encoders::new(vec![lsb], &[Some(lsb)], 0.0, VelocitySensing::Plant, 1).read_motor(0).is_none());
     }
 
     /// The first-order filter's step response: 63 % after one time constant 1/(2π f_c).

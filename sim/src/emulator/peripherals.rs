@@ -79,12 +79,25 @@ pub struct EmuJoints {
 }
 
 impl EmuJoints {
-    /// Encoder resolution of drive `d`, rad (m); its motor encoder's too (link-referred).
+    /// Encoder resolution of drive `d`, rad (m).
     pub(super) fn lsb(&self, d: &DriveSpec) -> f64 {
         if d.prismatic {
             1.0 / self.counts
         } else {
             2.0 * std::f64::consts::PI / self.counts
+        }
+    }
+}
+
+impl DriveSpec {
+    /// Link-referred step of the motor encoder, given the link encoder's step: the same counts
+    /// per motor revolution, i.e. `link_lsb / σ_r` (a gear ratio below 1 or not finite keeps the
+    /// link step).
+    pub(super) fn motor_lsb(&self, link_lsb: f64) -> f64 {
+        if self.gear_ratio.is_finite() && self.gear_ratio >= 1.0 {
+            link_lsb / self.gear_ratio
+        } else {
+            link_lsb
         }
     }
 }
@@ -113,10 +126,10 @@ impl JointIo for EmuJoints {
             None => ideal_reading(q, qd, lsb, self.noise, &mut self.rng),
         };
         let velocity = velocity + if self.velocity_noise > 0.0 { self.velocity_noise * self.rng.gauss() } else { 0.0 };
-        // The motor encoder of an elastic joint: θ, θ̇ (link-referred) read as the link side is.
+        // The motor encoder of an elastic joint: θ, θ̇ (link-referred), σ_r times finer than the link side.
         let motor = d.elastic.then(|| {
-            let (position, velocity) =
-                measured_motor.unwrap_or_else(|| ideal_reading(theta, theta_d, lsb, self.noise, &mut self.motor_rng));
+            let (position, velocity) = measured_motor
+                .unwrap_or_else(|| ideal_reading(theta, theta_d, d.motor_lsb(lsb), self.noise, &mut self.motor_rng));
             let noise = if self.velocity_noise > 0.0 { self.velocity_noise * self.motor_rng.gauss() } else { 0.0 };
             MotorSample { position: position as f32, velocity: (velocity + noise) as f32 }
         });

@@ -39,6 +39,12 @@ pub struct ElasticGains {
     /// N·m/rad. Default 20000: §4.8.2 treats its 21000 N·m/rad joints, "in the order of the
     /// harmonic drive flexibility", as rigid.
     pub rigid_above: f64,
+    /// Actuation delay compensation, in sample periods: the law is evaluated at the state and
+    /// reference predicted this far ahead (q, q̇ by the Taylor series of the estimated q̈, q⁽³⁾; θ, θ̇
+    /// by eq. 4.1b under the previous command; the reference by its own derivatives). 0 (default)
+    /// = none, as in the thesis's ZOH simulations; the coordinator's bus applies every command at
+    /// the next SYNC, one period late, and its factory sets 1.
+    pub predict: f64,
 }
 
 impl Default for ElasticGains {
@@ -54,6 +60,7 @@ impl Default for ElasticGains {
             pb_lambda_theta: 20.0,
             virtual_omega: 100.0,
             rigid_above: 20_000.0,
+            predict: 0.0,
         }
     }
 }
@@ -96,7 +103,11 @@ impl ElasticGains {
         check("pb_lambda_q", self.pb_lambda_q)?;
         check("pb_lambda_theta", self.pb_lambda_theta)?;
         check("virtual_omega", self.virtual_omega)?;
-        check("rigid_above", self.rigid_above)
+        check("rigid_above", self.rigid_above)?;
+        if !(self.predict.is_finite() && (0.0..=10.0).contains(&self.predict)) {
+            return Err(ElasticError::Gain { name: "predict (0…10 periods)", value: self.predict });
+        }
+        Ok(())
     }
 }
 
@@ -129,6 +140,8 @@ pub struct ElasticController {
     qdd_est: [f64; MAX_DOF],
     q3_est: [f64; MAX_DOF],
     hit: [bool; MAX_DOF],
+    /// The last command u sent (for the prediction of θ), `None` after a reset.
+    u_prev: Option<[f64; MAX_DOF]>,
 }
 
 impl ElasticController {
@@ -167,6 +180,7 @@ impl ElasticController {
             qdd_est: [0.0; MAX_DOF],
             q3_est: [0.0; MAX_DOF],
             hit: [false; MAX_DOF],
+            u_prev: None,
         })
     }
 
@@ -390,6 +404,7 @@ impl JointController for ElasticController {
         }
         self.qdd_est = [0.0; MAX_DOF];
         self.q3_est = [0.0; MAX_DOF];
+        self.u_prev = None;
     }
     fn uses_motor_side(&self) -> bool {
         true
@@ -449,9 +464,50 @@ impl JointController for ElasticController {
                 (self.virt_theta[i], self.virt_theta_d[i])
             };
         }
-        if self.law.needs_jerk() {
+        let h = self.g.predict * dt;
+        if self.law.needs_jerk() || h > 0.0 {
             self.estimate(q, qd, &th, &thd);
         }
+        let (mut qp, mut qdp) = ([0.0; MAX_DOF], [0.0; MAX_DOF]);
+        qp[..n].copy_from_slice(q);
+        qdp[..n].copy_from_slice(qd);
+        let mut rp = *r;
+        if h > 0.0 {
+            // Where the arm and the reference will be when this command starts to act.
+            let (a, j) = (self.qdd_est, self.q3_est);
+            for i in 0..n {
+                qp[i] = q[i] + h * (qd[i] + h / 2.0 * (a[i] + h / 3.0 * j[i]));
+                qdp[i] = qd[i] + h * (a[i] + h / 2.0 * j[i]);
+                if self.em.elastic[i] {
+                    let u_prev = self.u_prev.map_or(
+                        // No command yet: assume the motor at rest relative to its load.
+                        self.em.k[i] * (th[i] - q[i]) + self.em.motor_friction(i, thd[i], r.derivs[1][i]),
+                        |u| u[i],
+                    );
+                    let thdd =
+                        (u_prev - self.em.motor_friction(i, thd[i], r.derivs[1][i]) - self.em.k[i] * (th[i] - q[i]))
+                            / self.em.j[i];
+                    th[i] += h * (thd[i] + h / 2.0 * thdd);
+                    thd[i] += h * thdd;
+                }
+                self.qdd_est[i] = a[i] + h * j[i];
+            }
+            for k in 0..5 {
+                for i in 0..n {
+                    let mut x = 0.0;
+                    let mut c = 1.0;
+                    for (p, d) in r.derivs[k..].iter().enumerate() {
+                        if p > 0 {
+                            c *= h / p as f64;
+                        }
+                        x += c * d[i];
+                    }
+                    rp.derivs[k][i] = x;
+                }
+            }
+        }
+        let (q, qd) = (&qp[..n], &qdp[..n]);
+        let r = &rp;
         let mut u = [0.0; MAX_DOF];
         self.law_command(q, qd, &th, &thd, r, &mut u);
         for i in 0..n {
@@ -472,6 +528,10 @@ impl JointController for ElasticController {
                 self.virt_theta_d[i] = -x * w * s + v * c;
             }
         }
-        self.sat.apply(&mut tau[..n], &mut self.hit)
+        let k = self.sat.apply(&mut tau[..n], &mut self.hit);
+        let mut sent = [0.0; MAX_DOF];
+        sent[..n].copy_from_slice(&tau[..n]);
+        self.u_prev = Some(sent);
+        k
     }
 }

@@ -111,7 +111,7 @@ pub(super) fn track<B: CanBus>(
         if let Some(s) = &spec.gain_schedule {
             s.apply_due(p.t_ref, a.controller, &mut schedule_next);
         }
-        let m = Measurement::rigid(cyc.q(), cyc.qd());
+        let m = Measurement { q: cyc.q(), qd: cyc.qd(), theta: cyc.theta(), theta_d: cyc.theta_d() };
         let sat = a.controller.step_measured(&m, &r.0, dt, &mut tau[..n]);
         cyc.command(bus, &tau[..n])?;
         p.metrics.compute(t0.elapsed().as_secs_f64() * 1e6);
