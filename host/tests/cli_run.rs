@@ -212,3 +212,27 @@ fn ia_pb_over_the_bus_stays_within_epsilon_with_an_unknown_1_kg_payload() {
         assert!(err.contains(says), "{bus} {controller}: {err}");
     }
 }
+
+/// Elastic joints over the emulated bus (thesis §4.8.1's tum2r, realistic emulator, the sin²
+/// reference of §4.7.1, the printed gains, q̈/q⁽³⁾ from eqs. 4.38–4.39, one period of delay
+/// compensation). Measured 2026-12-17 (`modrob run --bus sim:tum2r/A --controller C --trajectory
+/// sin2 [--payload 2] --json`): ID 0.346, ID/PB 0.0118, ffwd-fbk 6.85e-4 rad; with an unknown 2 kg
+/// payload ffwd-fbk 0.0442 rad while ID and ID/PB halt within 0.16 s (eq. 4.38's q̈ is biased by
+/// the payload: see the issue note).
+#[test]
+fn elastic_laws_track_tum2r_over_the_bus() {
+    let run = |controller: &str, payload: &str| {
+        let out =
+            modrob(&["run", "--bus", "sim:tum2r/A", "--controller", controller, "--trajectory", "sin2", "--payload", payload, "--json"]);
+        let j = last_json(&out);
+        (out.status.code(), j["max_err_rad"].as_f64().unwrap(), j["halted"].as_str().map(str::to_string))
+    };
+    let (code, idpb, halted) = run("idpb", "0");
+    assert_eq!((code, halted), (Some(0), None), "idpb");
+    assert!(idpb <= 3.0 * 0.0118, "idpb {idpb}");
+    let (_, id, _) = run("eid", "0");
+    assert!(idpb < id / 10.0, "idpb {idpb} vs eid {id}");
+    let (code, ffwd, halted) = run("ffwd-fbk", "2");
+    assert_eq!((code, halted), (Some(0), None), "ffwd-fbk with 2 kg");
+    assert!(ffwd <= 3.0 * 0.0442, "ffwd-fbk with 2 kg: {ffwd}");
+}
