@@ -521,4 +521,13 @@ impl ModuleData<f64> {
     pub fn to_f32(&self) -> ModuleData<f32> {
         self.map(&|v| v as f32)
     }
+
+    /// The record a module of this type with serial number `serial` keeps in flash: the data
+    /// rounded to f32 with `identity.serial = serial`. This is what the emulator flashes into its
+    /// modules and what `modrob record encode` writes ([`crate::encode`] gives the bytes).
+    pub fn record(&self, serial: u32) -> ModuleRecord {
+        let mut r = self.to_f32();
+        r.identity.serial = serial;
+        r
+    }
 }

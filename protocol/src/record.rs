@@ -38,11 +38,17 @@
 //!   converted as those of version 2.
 //!
 //! A decoded record re-encodes as version 3; decoding that gives the same record.
+//!
+//! [`decode`] says only [`DecodeError::Payload`] for a payload that is not a record;
+//! [`locate_fault`] names the first field it cannot read (unit, field, byte offset, value).
 
 #[cfg(feature = "old-bounds")]
 use crate::module_data::RigidBodyBounds;
 use crate::module_data::{ModuleRecord, StopReaction, Unit};
 use crc::{Crc, CRC_32_ISO_HDLC};
+
+mod fault;
+pub use fault::{locate_fault, FaultKind, PayloadFault};
 
 /// Record format version written by this crate (versions [`OLDEST_RECORD_VERSION`] ..= this one
 /// are decoded).
@@ -334,6 +340,25 @@ mod tests {
     }
 
     #[test]
+    fn module_data_record_rounds_to_f32_sets_the_serial_and_round_trips() {
+        let mut data = rich_sample().to_f64();
+        if let Some(Unit::Joint { unit, .. }) = data.units.first_mut() {
+            unit.drive.viscous = 0.1; // not an f32: rounded to nearest
+        }
+        let r = data.record(4_000_000_000);
+        assert_eq!(r.identity.serial, 4_000_000_000);
+        assert_eq!((r.identity.type_id, r.identity.name.as_str()), (7, "joint"));
+        let Some(Unit::Joint { unit, .. }) = r.units.first() else { panic!("unit 0 is a joint") };
+        assert_eq!(unit.drive.viscous, 0.1f32);
+        let mut want = data.to_f32();
+        want.identity.serial = 4_000_000_000;
+        assert_eq!(r, want);
+        let mut buf = [0u8; MAX_RECORD_LEN];
+        let n = encode(&r, &mut buf).unwrap();
+        assert_eq!(decode(&buf[..n]).unwrap(), r);
+    }
+
+    #[test]
     fn record_round_trips_and_sizes_meet_thesis_budget() {
         let r = sample();
         let mut buf = [0u8; MAX_RECORD_LEN];
@@ -372,7 +397,7 @@ mod tests {
 
     /// A record that uses every variant and option: a joint unit with elasticity and bounds, a link
     /// unit with bounds, an additional output connector.
-    fn rich_sample() -> ModuleRecord {
+    pub(super) fn rich_sample() -> ModuleRecord {
         let mut r = sample();
         if let Some(Unit::Joint { elastic, bounds, .. }) = r.units.first_mut() {
             *elastic = Some(Elasticity { stiffness: 5000.0, link_damping: 2.0 });
@@ -387,7 +412,7 @@ mod tests {
     }
 
     /// The payload of `r`'s encoding.
-    fn payload_of(r: &ModuleRecord) -> std::vec::Vec<u8> {
+    pub(super) fn payload_of(r: &ModuleRecord) -> std::vec::Vec<u8> {
         let mut buf = [0u8; MAX_RECORD_LEN];
         let n = encode(r, &mut buf).unwrap();
         buf[HEADER_LEN..n - CRC_LEN].to_vec()
@@ -516,6 +541,10 @@ mod version_tests {
         let bytes = v1_bytes();
         assert_eq!(bytes[0], 1);
         let r = decode(&bytes).unwrap();
+        // The fault walker reads the version-1 layout (no stop reaction) as such.
+        let payload = &bytes[HEADER_LEN..bytes.len() - CRC_LEN];
+        assert_eq!(locate_fault(1, payload), None);
+        assert!(locate_fault(3, payload).is_some());
         assert_eq!((r.identity.serial, r.identity.revision, r.identity.name.as_str()), (123456, 2, "v1-joint"));
         assert_eq!(r.units.len(), 2);
         let Unit::Joint { unit, limits, elastic, bounds, stop } = &r.units[0] else { panic!("unit 0 is a joint") };

@@ -96,7 +96,7 @@ pub use peripherals::{EmuChain, EmuJoints};
 use protocol::can::cyclic::DriveState;
 use protocol::can::ids::NodeId;
 use protocol::can::nmt::NmtState;
-use protocol::{JointType, ModuleData, ModuleRecord, Unit, MAX_RECORD_LEN};
+use protocol::{JointType, ModuleData, Unit, MAX_RECORD_LEN};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc;
 use std::sync::{Arc, Mutex, MutexGuard};
@@ -245,8 +245,7 @@ fn prepare(
     if connector >= m.connector_count() {
         return Err(EmulatorError::Connector { module: k, connector });
     }
-    let mut rec: ModuleRecord = m.map(&|x: f64| x as f32);
-    rec.identity.serial = serial;
+    let rec = m.record(serial);
     let mut buf = [0u8; MAX_RECORD_LEN];
     let len = protocol::encode(&rec, &mut buf).map_err(|_| EmulatorError::Encode(k))?;
     let mut store = Store::new(Flash::new(), 0..Flash::CAPACITY as u32).map_err(|e| EmulatorError::Store(k, e))?;
