@@ -1,6 +1,7 @@
 //! Record transfers over `can::transfer`: the block upload a coordinator reads a module's record
 //! with, its checks (CRC, decode, serial, validation, joint count), and the service-mode download
-//! that rewrites a record in a module's flash (used by `identify --write`).
+//! that rewrites a record in a module's flash (used by `identify --write`), and [`provision`], the
+//! whole `modrob write-record` (discover, check, write, rediscover).
 
 use crate::coordinator::bus::{BusError, CanBus};
 use crate::coordinator::discovery::{DiscoverError, Discovered, Options};
@@ -316,6 +317,148 @@ fn write_locked<B: CanBus>(link: &mut Link<B>, m: &Discovered, bytes: &[u8], opt
     Ok(())
 }
 
+/// Why [`provision`] did not put a record into a module. Modules are counted from 1 (`k`) here,
+/// as on `modrob write-record`'s command line.
+#[derive(Debug, thiserror::Error)]
+pub enum ProvisionError {
+    #[error("discovery: {0}")]
+    Discover(#[from] DiscoverError),
+    #[error("refused: node {node} is operational (its heartbeat says so): an arm is running on this bus; stop it (its coordinator's safe stop) before writing a record, which needs every module pre-operational with its drives disabled")]
+    Operational { node: u8 },
+    #[error("--module {k}: the chain has {count} module(s), counted from 1")]
+    NoSuchModule { k: usize, count: usize },
+    #[error("module {k} ({name}) has serial {module}, the record serial {record}: a module takes only a record with its own serial (encode it with --serial {module})")]
+    Serial { k: usize, name: String, module: u32, record: u32 },
+    #[error("module {k} ({name}, serial {serial}) has {module} joint(s), the record {record}: its joint count (and so the node addresses of the chain) cannot change by a record write")]
+    Joints { k: usize, name: String, serial: u32, module: u8, record: usize },
+    #[error("the record is invalid: {0}")]
+    Invalid(String),
+    #[error("{0}")]
+    Write(WriteError),
+    #[error("module {k} (serial {serial}): after the write, a fresh discovery uploads a different record ({reason})")]
+    Rediscovered { k: usize, serial: u32, reason: String },
+}
+
+/// What [`provision`] did.
+#[derive(Clone, Debug)]
+pub struct Provisioned {
+    /// The module (1-based) and its record before the write.
+    pub k: usize,
+    pub before: Discovered,
+    /// The record as a fresh discovery after the write uploads it.
+    pub after: Discovered,
+}
+
+/// Puts `record` into the flash of module `k` (counted from 1 in chain order) on `link`:
+/// discovers the chain; checks that the record is valid and has the module's serial and joint
+/// count; writes it with [`write_record`] (service mode, download, commit, read-back); then resets
+/// the chain and discovers it again, and checks that the module now serves exactly `record`.
+///
+/// A chain that does not answer the discovery query is listened to for two heartbeat periods: an
+/// operational module is [`ProvisionError::Operational`] (a running arm is never taken out of
+/// operation by this); modules that are only left addressed by an earlier session (pre-operational
+/// or stopped heartbeats) are reset and discovered again.
+pub fn provision<B: CanBus>(
+    link: &mut Link<B>,
+    k: usize,
+    record: &ModuleRecord,
+    opt: &Options,
+) -> Result<Provisioned, ProvisionError> {
+    use crate::coordinator::discovery::{discover, reset_chain};
+    let mut problems = Vec::new();
+    protocol::validate::validate_module(record, None, &mut |p| problems.push(p.to_string()));
+    if !problems.is_empty() {
+        return Err(ProvisionError::Invalid(problems.join("; ")));
+    }
+    let d = match discover(link, opt) {
+        Err(DiscoverError::NoModule { timeout_us }) => {
+            let window_us = 2 * protocol::can::nmt::HEARTBEAT_PERIOD_MS as u64 * 1000 + 50_000;
+            match listen_heartbeats(link, window_us).map_err(DiscoverError::Bus)? {
+                Heard::Operational(node) => return Err(ProvisionError::Operational { node }),
+                Heard::Addressed => {
+                    reset_chain(link).map_err(DiscoverError::Bus)?;
+                    discover(link, opt)?
+                }
+                Heard::Nothing => return Err(DiscoverError::NoModule { timeout_us }.into()),
+            }
+        }
+        r => r?,
+    };
+    let count = d.modules.len();
+    let m = match k.checked_sub(1).and_then(|i| d.modules.get(i)) {
+        Some(m) => m.clone(),
+        None => return Err(ProvisionError::NoSuchModule { k, count }),
+    };
+    let name = m.record.identity.name.as_str().to_string();
+    if record.identity.serial != m.serial {
+        return Err(ProvisionError::Serial { k, name, module: m.serial, record: record.identity.serial });
+    }
+    if record.joint_count() != m.joints as usize {
+        return Err(ProvisionError::Joints {
+            k,
+            name,
+            serial: m.serial,
+            module: m.joints,
+            record: record.joint_count(),
+        });
+    }
+    write_record(link, &m, record, opt).map_err(|e| ProvisionError::Write(counted_from_1(e)))?;
+    reset_chain(link).map_err(DiscoverError::Bus)?;
+    let again = discover(link, opt)?;
+    let after = again.modules.get(k - 1).cloned().ok_or_else(|| ProvisionError::Rediscovered {
+        k,
+        serial: m.serial,
+        reason: format!("the chain now has {} module(s)", again.modules.len()),
+    })?;
+    if after.serial != m.serial || after.record != *record {
+        return Err(ProvisionError::Rediscovered {
+            k,
+            serial: m.serial,
+            reason: format!("serial {}, {:?}", after.serial, after.record.identity),
+        });
+    }
+    Ok(Provisioned { k, before: m, after })
+}
+
+/// `e` with its module index counted from 1 (as `write-record --module` counts).
+fn counted_from_1(e: WriteError) -> WriteError {
+    match e {
+        WriteError::NoAnswer { index, serial, what, timeout_us } => {
+            WriteError::NoAnswer { index: index + 1, serial, what, timeout_us }
+        }
+        WriteError::Aborted { index, serial, step, code } => {
+            WriteError::Aborted { index: index + 1, serial, step, code }
+        }
+        WriteError::Encode { index, serial, reason } => WriteError::Encode { index: index + 1, serial, reason },
+        WriteError::ReadBack { index, serial, reason } => WriteError::ReadBack { index: index + 1, serial, reason },
+        e @ WriteError::Bus(_) => e,
+    }
+}
+
+enum Heard {
+    Operational(u8),
+    Addressed,
+    Nothing,
+}
+
+/// Heartbeats on `link` for `window_us`: the first operational node, else whether any node beat.
+fn listen_heartbeats<B: CanBus>(link: &mut Link<B>, window_us: u64) -> Result<Heard, BusError> {
+    use protocol::can::nmt::NmtState;
+    let mut any = false;
+    let op = link.wait(window_us, |m| match m {
+        Message::Heartbeat(node, hb) => {
+            any = true;
+            (hb.state == NmtState::Operational).then_some(node.get())
+        }
+        _ => None,
+    })?;
+    Ok(match op {
+        Some(node) => Heard::Operational(node),
+        None if any => Heard::Addressed,
+        None => Heard::Nothing,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -379,5 +522,85 @@ mod tests {
         reset_chain(&mut link).unwrap();
         let again = discover(&mut link, &opt).unwrap();
         assert_eq!(again.modules[1].record, rec);
+    }
+
+    /// The lwa4p on the emulator and the record of its module `k` (from 1) from the catalog.
+    fn lwa4p_and_record(k: usize) -> (Link<crate::coordinator::bus::EmuBus>, Options, ModuleRecord) {
+        let m = asm("lwa4p");
+        let link = Link::new(emulate(&m, EmulatorOptions::default()).unwrap(), 100);
+        let rec = m[k - 1].data.record(m[k - 1].data.identity.serial);
+        (link, opts(Some(m.len())), rec)
+    }
+
+    fn viscous_mut(r: &mut ModuleRecord) -> &mut f32 {
+        match r.units.iter_mut().find(|u| matches!(u, protocol::Unit::Joint { .. })) {
+            Some(protocol::Unit::Joint { unit, .. }) => &mut unit.drive.viscous,
+            _ => panic!("the module has a joint"),
+        }
+    }
+
+    #[test]
+    fn provision_writes_module_k_counted_from_1_and_a_fresh_discovery_uploads_it() {
+        let (mut link, opt, mut rec) = lwa4p_and_record(3);
+        *viscous_mut(&mut rec) = 7.25;
+        let p = provision(&mut link, 3, &rec, &opt).unwrap();
+        assert_eq!((p.k, p.before.index, p.after.index), (3, 2, 2));
+        assert_ne!(p.before.record, rec);
+        assert_eq!(p.after.record, rec);
+        let mut buf = [0u8; protocol::MAX_RECORD_LEN];
+        let n = protocol::encode(&rec, &mut buf).unwrap();
+        assert_eq!(link.bus().emulator().flashed_record(2).as_deref(), Some(&buf[..n]));
+        // The other modules are untouched, and a second session (the chain left addressed by
+        // this one: pre-operational heartbeats, no answer to the query) is reset and works.
+        let again = provision(&mut link, 3, &rec, &opt).unwrap();
+        assert_eq!(again.before.record, rec);
+    }
+
+    #[test]
+    fn provision_refuses_a_wrong_module_serial_joint_count_or_invalid_record_before_writing() {
+        let (mut link, opt, rec) = lwa4p_and_record(2);
+        let e = |link: &mut Link<_>, k, r: &ModuleRecord| provision(link, k, r, &opt).unwrap_err().to_string();
+        assert!(e(&mut link, 0, &rec).contains("--module 0: the chain has 5 module(s), counted from 1"));
+        assert!(e(&mut link, 6, &rec).contains("--module 6: the chain has 5 module(s)"));
+        let mut other = rec.clone();
+        other.identity.serial += 100;
+        let msg = e(&mut link, 2, &other);
+        assert!(
+            msg.contains(&format!("serial {}, the record serial {}", rec.identity.serial, other.identity.serial)),
+            "{msg}"
+        );
+        assert!(msg.contains(&format!("--serial {}", rec.identity.serial)), "{msg}");
+        // The base's record (no joint) under module 2's serial.
+        let (_, _, base) = lwa4p_and_record(1);
+        let mut base = base;
+        base.identity.serial = rec.identity.serial;
+        let msg = e(&mut link, 2, &base);
+        assert!(msg.contains("has 2 joint(s), the record 0"), "{msg}");
+        let mut bad = rec.clone();
+        *viscous_mut(&mut bad) = -1.0;
+        let msg = e(&mut link, 2, &bad);
+        assert!(msg.contains("invalid") && msg.contains("viscous = -1"), "{msg}");
+        // Nothing was written.
+        let mut buf = [0u8; protocol::MAX_RECORD_LEN];
+        let n = protocol::encode(&rec, &mut buf).unwrap();
+        assert_eq!(link.bus().emulator().flashed_record(1).as_deref(), Some(&buf[..n]));
+    }
+
+    #[test]
+    fn provision_refuses_a_running_arm_naming_the_operational_node() {
+        use protocol::can::nmt::{NmtCommand, NmtCs};
+        let (mut link, opt, rec) = lwa4p_and_record(2);
+        discover(&mut link, &opt).unwrap();
+        link.send(&Message::Nmt(NmtCommand { cs: NmtCs::Start, node: None })).unwrap();
+        link.bus_mut().wait_us(5_000);
+        let e = provision(&mut link, 2, &rec, &opt).unwrap_err();
+        assert!(matches!(e, ProvisionError::Operational { .. }), "{e}");
+        assert!(e.to_string().contains("is operational") && e.to_string().contains("stop it"), "{e}");
+    }
+
+    #[test]
+    fn write_errors_are_renumbered_from_1() {
+        let e = WriteError::Aborted { index: 1, serial: 9, step: "service unlock", code: 0 };
+        assert!(counted_from_1(e).to_string().starts_with("module 2 (serial 9)"));
     }
 }

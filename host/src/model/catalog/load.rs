@@ -54,6 +54,19 @@ pub fn builtin_assemblies() -> Vec<AssemblyInfo> {
         .collect()
 }
 
+/// A catalog given on the command line: a catalog file, or else a built-in catalog name (a file
+/// of that name wins, as for `modrob validate`). An unknown name lists the built-in ones.
+pub fn load_catalog(name_or_path: &str) -> Result<Catalog, CatalogError> {
+    let path = Path::new(name_or_path);
+    if path.is_file() {
+        return read_catalog(path);
+    }
+    builtin_catalog(name_or_path).ok_or_else(|| CatalogError::UnknownCatalog {
+        name: name_or_path.to_string(),
+        known: builtins().iter().map(|c| c.name.as_str()).collect::<Vec<_>>().join(", "),
+    })
+}
+
 /// Reads and parses a catalog file.
 pub fn read_catalog(path: &Path) -> Result<Catalog, CatalogError> {
     let text = read(path)?;

@@ -119,7 +119,9 @@ mod validate;
 mod tests;
 
 pub use angle::parse_angle;
-pub use load::{builtin_assemblies, builtin_catalog, builtin_catalogs, load_assembly, read_catalog, validate_files};
+pub use load::{
+    builtin_assemblies, builtin_catalog, builtin_catalogs, load_assembly, load_catalog, read_catalog, validate_files,
+};
 pub use parse::{parse_assembly, parse_catalog};
 pub use validate::{validate_assembly, validate_catalog};
 

@@ -908,3 +908,17 @@ fn a_joints_stop_reaction_is_read_from_its_stop_table() {
     assert!(found.contains(&(Some(1), Some(0), "stop.hold.kp", Some(0.0))), "{found:?}");
     assert!(found.contains(&(Some(1), Some(0), "stop.hold.time_ms", Some(65000.0))), "{found:?}");
 }
+
+#[test]
+fn load_catalog_takes_a_file_or_a_builtin_name_and_lists_the_builtins_when_unknown() {
+    assert_eq!(load_catalog("lwa4p").unwrap().name, "lwa4p");
+    let dir = std::env::temp_dir().join(format!("modrob-load-catalog-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("mine.toml");
+    let text = load::BUILTIN_FILES.iter().find(|(n, _)| *n == "planar2").unwrap().1;
+    std::fs::write(&file, text).unwrap();
+    assert_eq!(load_catalog(file.to_str().unwrap()).unwrap().name, "planar2");
+    let e = load_catalog("no-such-catalog").unwrap_err().to_string();
+    assert!(e.contains("unknown catalog `no-such-catalog`") && e.contains("lwa4p, planar2"), "{e}");
+    std::fs::remove_dir_all(&dir).ok();
+}
