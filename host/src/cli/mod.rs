@@ -18,11 +18,13 @@ mod eval;
 mod identify;
 mod jitter;
 pub mod model_cmd;
+mod record_cmd;
 pub mod run_cmd;
 #[cfg(feature = "emulator")]
 mod scenario;
 mod urdf_cmd;
 mod validate_cmd;
+mod write_record;
 
 /// Result of a command: its exit code, or an error printed as `error: …` with exit code 2.
 pub type CmdResult = Result<ExitCode, Box<dyn std::error::Error>>;
@@ -68,6 +70,12 @@ pub enum Command {
     Identify(identify::IdentifyArgs),
     /// Check a model against a logged run (MCAP): per-joint RMS torque difference (§2.6.3).
     CheckModel(check_model::CheckModelArgs),
+    /// A module's record as the firmware stores it: `encode` one from a catalog's module type and
+    /// a serial, `show` (decode and validate) one.
+    Record(record_cmd::RecordArgs),
+    /// Write a record file into module K of a bus (service mode: download, commit, read-back),
+    /// then check that a fresh discovery uploads it; refused while the arm is operational.
+    WriteRecord(write_record::WriteRecordArgs),
     /// Run the emulator as its own process on the wall clock behind a Unix socket, for
     /// `modrob run --bus unix:PATH`; report its lateness and the joints after the coordinator left.
     #[cfg(feature = "emulator")]
@@ -93,6 +101,8 @@ pub fn main(cli: Cli) -> ExitCode {
         Command::Bench(a) => bench::run(a),
         Command::Identify(a) => identify::run(a),
         Command::CheckModel(a) => check_model::run(a),
+        Command::Record(a) => record_cmd::run(a),
+        Command::WriteRecord(a) => write_record::run(a),
         #[cfg(feature = "emulator")]
         Command::Emulate(a) => emulate::run(a),
         #[cfg(feature = "emulator")]
