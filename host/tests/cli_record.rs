@@ -1,0 +1,252 @@
+//! Provisioning a module's record through the binary: `modrob record encode` writes a catalog
+//! module's record exactly as the firmware stores it, `modrob record show` decodes every field back
+//! (and names what is wrong with a corrupt file, exit code 2), `modrob write-record` puts a
+//! record into a module of the emulated arm. The `sim:` emulator lives inside one `modrob`
+//! process, so a second process (`modrob discover`) starts a fresh arm: that a fresh discovery
+//! uploads the written record is checked inside `write-record` itself (it rediscovers the chain
+//! and its JSON carries the uploaded record) and, through the library, by
+//! `coordinator::records::tests::provision_writes_module_k_counted_from_1_and_a_fresh_discovery_uploads_it`.
+
+use modrob::model::catalog;
+use protocol::ModuleRecord;
+use serde_json::Value;
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+fn modrob(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_modrob")).args(args).output().unwrap()
+}
+
+fn temp_dir(tag: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("modrob-cli-record-{tag}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn json(out: &Output) -> Value {
+    let text = String::from_utf8_lossy(&out.stdout);
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{e}: {text}\n{}", String::from_utf8_lossy(&out.stderr)))
+}
+
+fn stderr(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+fn catalog_record(module: &str, serial: u32) -> ModuleRecord {
+    catalog::builtin_catalog("lwa4p").unwrap().module(module).unwrap().data.record(serial)
+}
+
+#[test]
+fn encode_then_show_round_trips_every_field_of_the_catalog_module() {
+    let dir = temp_dir("roundtrip");
+    let file = dir.join("elbow.rec");
+    let f = file.to_str().unwrap();
+    let enc = modrob(&[
+        "record",
+        "encode",
+        "--catalog",
+        "lwa4p",
+        "--module",
+        "lwa4p-elbow",
+        "--serial",
+        "3003",
+        "-o",
+        f,
+        "--json",
+    ]);
+    assert!(enc.status.success(), "{}", stderr(&enc));
+    let want = catalog_record("lwa4p-elbow", 3003);
+    let bytes = std::fs::read(&file).unwrap();
+    let mut buf = [0u8; protocol::MAX_RECORD_LEN];
+    let n = protocol::encode(&want, &mut buf).unwrap();
+    assert_eq!(bytes, &buf[..n], "the file is the firmware's encoding of the catalog module");
+    let e = json(&enc);
+    assert_eq!(
+        (e["module"].as_str(), e["type_id"].as_u64(), e["serial"].as_u64()),
+        (Some("lwa4p-elbow"), Some(102), Some(3003))
+    );
+    assert_eq!(
+        (e["bytes"].as_u64(), e["version"].as_u64(), e["units"].as_u64(), e["joints"].as_u64()),
+        (Some(n as u64), Some(3), Some(2), Some(2))
+    );
+    let crc = u32::from_le_bytes(bytes[n - 4..].try_into().unwrap());
+    assert_eq!(e["crc"], format!("{crc:#010x}"));
+
+    let show = modrob(&["record", "show", f, "--json"]);
+    assert!(show.status.success(), "{}", stderr(&show));
+    let s = json(&show);
+    let decoded: ModuleRecord = serde_json::from_value(s["record"].clone()).unwrap();
+    assert_eq!(decoded, want, "every field round-trips");
+    assert_eq!(
+        (s["bytes"].as_u64(), s["joints"].as_u64(), s["crc"].clone()),
+        (Some(n as u64), Some(2), e["crc"].clone())
+    );
+    assert_eq!(s["problems"], serde_json::json!([]));
+
+    let text = modrob(&["record", "show", f]);
+    assert!(text.status.success());
+    let t = String::from_utf8_lossy(&text.stdout);
+    assert!(
+        t.starts_with("lwa4p-elbow (type 102, serial 3003, revision 0)")
+            && t.contains("viscous 17.89")
+            && t.trim_end().ends_with("valid"),
+        "{t}"
+    );
+
+    // Without -o into a pipe: the same bytes on stdout.
+    let piped = modrob(&["record", "encode", "--catalog", "lwa4p", "--module", "lwa4p-elbow", "--serial", "3003"]);
+    assert!(piped.status.success(), "{}", stderr(&piped));
+    assert_eq!(piped.stdout, bytes);
+    let no_o =
+        modrob(&["record", "encode", "--catalog", "lwa4p", "--module", "lwa4p-elbow", "--serial", "3", "--json"]);
+    assert_eq!(no_o.status.code(), Some(2));
+    assert!(stderr(&no_o).contains("give -o FILE"), "{}", stderr(&no_o));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn a_corrupt_or_truncated_record_fails_naming_what_is_wrong() {
+    let dir = temp_dir("corrupt");
+    let file = dir.join("shoulder.rec");
+    let f = file.to_str().unwrap();
+    let enc =
+        modrob(&["record", "encode", "--catalog", "lwa4p", "--module", "lwa4p-shoulder", "--serial", "2", "-o", f]);
+    assert!(enc.status.success(), "{}", stderr(&enc));
+    let good = std::fs::read(&file).unwrap();
+    let bad = dir.join("bad.rec");
+    let b = bad.to_str().unwrap();
+    let show = |bytes: &[u8]| {
+        std::fs::write(&bad, bytes).unwrap();
+        let out = modrob(&["record", "show", b]);
+        assert_eq!(out.status.code(), Some(2), "{}", String::from_utf8_lossy(&out.stdout));
+        stderr(&out)
+    };
+    // One byte changed: the CRC says so.
+    let mut m = good.clone();
+    m[60] ^= 0x01;
+    let e = show(&m);
+    assert!(e.contains(&format!("error: {b}: not a valid record: CRC (last 4 bytes): record CRC mismatch")), "{e}");
+    // One byte changed and the CRC recomputed: the field is named (unit 0's kind tag).
+    let unit0 = 3 + 4 + good[3 + 3] as usize + 1;
+    let mut m = good.clone();
+    m[unit0] = 7;
+    let len = m.len();
+    let crc = protocol::record::RECORD_CRC.checksum(&m[..len - 4]);
+    m[len - 4..].copy_from_slice(&crc.to_le_bytes());
+    let e = show(&m);
+    assert!(
+        e.contains(&format!("payload: unit 0, kind (0 joint, 1 link) at byte {unit0}: tag 7, at most 1 is defined")),
+        "{e}"
+    );
+    // Truncated, empty, a wrong version byte.
+    assert!(show(&good[..good.len() - 10]).contains("payload length (bytes 1–2)"));
+    assert!(show(&[]).contains("length: 0 bytes"));
+    let mut m = good.clone();
+    m[0] = 0;
+    assert!(show(&m).contains("version (byte 0): unknown record version 0"));
+    let missing = modrob(&["record", "show", dir.join("none.rec").to_str().unwrap()]);
+    assert_eq!(missing.status.code(), Some(2));
+    assert!(stderr(&missing).contains("none.rec"));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn unknown_module_types_and_bad_serials_are_clear_errors() {
+    let unknown = modrob(&[
+        "record",
+        "encode",
+        "--catalog",
+        "lwa4p",
+        "--module",
+        "lwa4p-knee",
+        "--serial",
+        "1",
+        "-o",
+        "/dev/null",
+    ]);
+    assert_eq!(unknown.status.code(), Some(2));
+    let e = stderr(&unknown);
+    assert!(
+        e.contains("--module lwa4p-knee: no such module type in catalog `lwa4p`") && e.contains("lwa4p-elbow"),
+        "{e}"
+    );
+    let cat =
+        modrob(&["record", "encode", "--catalog", "no-such", "--module", "x", "--serial", "1", "-o", "/dev/null"]);
+    assert_eq!(cat.status.code(), Some(2));
+    assert!(stderr(&cat).contains("unknown catalog `no-such`"), "{}", stderr(&cat));
+    for serial in ["4294967296", "-1", "twelve"] {
+        let out = modrob(&[
+            "record",
+            "encode",
+            "--catalog",
+            "lwa4p",
+            "--module",
+            "lwa4p-elbow",
+            "--serial",
+            serial,
+            "-o",
+            "/dev/null",
+        ]);
+        assert_eq!(out.status.code(), Some(2), "{serial}");
+        assert!(stderr(&out).contains(&format!("'{serial}'")) && stderr(&out).contains("--serial"), "{}", stderr(&out));
+    }
+}
+
+#[test]
+fn write_record_puts_a_modified_catalog_module_into_the_emulated_arm_and_a_fresh_discovery_uploads_it() {
+    let dir = temp_dir("write");
+    // The lwa4p catalog with the elbow's first joint's viscous friction changed.
+    let text = include_str!("../catalogs/lwa4p.toml");
+    let old = "rotor_inertia = 5.23e-5, viscous = 17.89, coulomb = 6.84";
+    assert_eq!(text.matches(old).count(), 1);
+    let cat = dir.join("lwa4p-refit.toml");
+    std::fs::write(&cat, text.replace(old, "rotor_inertia = 5.23e-5, viscous = 20.5, coulomb = 6.84")).unwrap();
+    let rec = dir.join("elbow.rec");
+    let r = rec.to_str().unwrap();
+    let enc = modrob(&[
+        "record",
+        "encode",
+        "--catalog",
+        cat.to_str().unwrap(),
+        "--module",
+        "lwa4p-elbow",
+        "--serial",
+        "3",
+        "-o",
+        r,
+    ]);
+    assert!(enc.status.success(), "{}", stderr(&enc));
+
+    // Before: discover sees the catalog value on module 3 (index 2).
+    let before = modrob(&["discover", "--bus", "sim:lwa4p", "--json"]);
+    assert!(before.status.success(), "{}", stderr(&before));
+    let d = json(&before);
+    assert_eq!((d["modules"][2]["name"].as_str(), d["modules"][2]["serial"].as_u64()), (Some("lwa4p-elbow"), Some(3)));
+
+    let out = modrob(&["write-record", "--bus", "sim:lwa4p", "--module", "3", "--record", r, "--json"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let w = json(&out);
+    assert_eq!((w["module"].as_u64(), w["index"].as_u64(), w["serial"].as_u64()), (Some(3), Some(2), Some(3)));
+    assert_eq!(w["changed"], true);
+    let after: ModuleRecord = serde_json::from_value(w["rediscovered"].clone()).unwrap();
+    let protocol::Unit::Joint { unit, .. } = &after.units[0] else { panic!("unit 0 is a joint") };
+    assert_eq!(unit.drive.viscous, 20.5);
+    let mut want = catalog_record("lwa4p-elbow", 3);
+    if let protocol::Unit::Joint { unit, .. } = &mut want.units[0] {
+        unit.drive.viscous = 20.5;
+    }
+    assert_eq!(after, want, "the fresh discovery uploads exactly the file's record");
+
+    // Refusals: the wrong serial (module 2 has serial 2), a module beyond the chain.
+    let wrong = modrob(&["write-record", "--bus", "sim:lwa4p", "--module", "2", "--record", r]);
+    assert_eq!(wrong.status.code(), Some(2));
+    assert!(
+        stderr(&wrong).contains("has serial 2, the record serial 3") && stderr(&wrong).contains("--serial 2"),
+        "{}",
+        stderr(&wrong)
+    );
+    let beyond = modrob(&["write-record", "--bus", "sim:lwa4p", "--module", "9", "--record", r]);
+    assert_eq!(beyond.status.code(), Some(2));
+    assert!(stderr(&beyond).contains("--module 9: the chain has 5 module(s)"), "{}", stderr(&beyond));
+    std::fs::remove_dir_all(&dir).ok();
+}
