@@ -269,7 +269,7 @@ fn uploaded_records_decode_equal_to_what_was_flashed() {
         let (bytes, crc) = upload(&mut emu, &mut host, f.address);
         assert_eq!(crc, transfer_crc(&bytes));
         assert_eq!(Some(&bytes), emu.flashed_record(k).as_ref());
-        let mut expect: ModuleRecord = asm[k].0.map(&|x: f64| x as f32);
+        let mut expect: protocol::ModuleRecord = asm[k].0.map(&|x: f64| x as f32);
         expect.identity.serial = asm[k].2;
         assert_eq!(protocol::decode(&bytes).unwrap(), expect);
     }
