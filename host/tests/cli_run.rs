@@ -222,8 +222,18 @@ fn ia_pb_over_the_bus_stays_within_epsilon_with_an_unknown_1_kg_payload() {
 #[test]
 fn elastic_laws_track_tum2r_over_the_bus() {
     let run = |controller: &str, payload: &str| {
-        let out =
-            modrob(&["run", "--bus", "sim:tum2r/A", "--controller", controller, "--trajectory", "sin2", "--payload", payload, "--json"]);
+        let out = modrob(&[
+            "run",
+            "--bus",
+            "sim:tum2r/A",
+            "--controller",
+            controller,
+            "--trajectory",
+            "sin2",
+            "--payload",
+            payload,
+            "--json",
+        ]);
         let j = last_json(&out);
         (out.status.code(), j["max_err_rad"].as_f64().unwrap(), j["halted"].as_str().map(str::to_string))
     };
