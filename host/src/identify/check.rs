@@ -51,7 +51,9 @@ pub fn check_model(model: &Model, samples: &[Sample], dt: f64) -> Result<ModelCh
 /// The model check of §2.6.3 (Fig. 2.13): for every sample the torque the synthesized model
 /// predicts, full NEA ([`nea`]: M q̈ + C q̇ + g + β_v q̇ + β_c sign(q̇) + σ_r² I_m q̈) at the filtered
 /// measured (q, q̇, q̈), against the filtered applied torque; per joint the RMS difference (N·m)
-/// and its ratio to the RMS applied torque. All samples are used.
+/// and its ratio to the RMS applied torque. All samples are used. On an arm with elastic joints
+/// whose log carries the motor side (`/joint_states/motor`), an elastic joint's row compares the
+/// measured spring torque τ_e = K(θ − q) with the link side M q̈ + C q̇ + g + D q̇ (Figs. 4.6, 4.9).
 ///
 /// One deviation from the literal sign(q̇) (sign(0) = 0): a joint slower than
 /// [`Options::rest_speed`] is at rest, and the Coulomb friction of a resting joint is static —
@@ -70,16 +72,25 @@ pub fn check_model_with(
     if samples.len() < NEED {
         return Err(IdentifyError::TooFewSamples { joint: 0, got: samples.len(), need: NEED });
     }
-    let p = process(model, samples, dt, options)?;
+    let p = process(model, samples, dt, options, true)?;
     if p.last <= p.first {
         return Err(IdentifyError::TooFewSamples { joint: 0, got: 0, need: NEED });
     }
-    // The Coulomb terms are added outside the NEA (static at rest).
+    // The Coulomb terms are added outside the NEA (static at rest). An elastic joint of a log with
+    // motor data is checked on its link side (Figs. 4.6, 4.9): measured τ_e = K(θ − q) against
+    // M q̈ + C q̇ + g + D q̇ — its row without rotor inertia and drive friction, which act behind the
+    // spring.
+    let motor = samples.iter().all(|s| s.motor.is_some());
     let mut dm = DynModel::new(model);
     let mut bc = [0.0; MAX_DOF];
     for j in 0..n {
-        bc[j] = dm.links()[j].coulomb;
-        let l = LinkParams { coulomb: 0.0, ..dm.links()[j] };
+        let l = dm.links()[j];
+        let l = if motor && model.links[j].elastic.is_some() {
+            LinkParams { coulomb: 0.0, rotor: 0.0, viscous: l.link_damping, ..l }
+        } else {
+            bc[j] = l.coulomb;
+            LinkParams { coulomb: 0.0, ..l }
+        };
         dm.set_link_params(j, l);
     }
     let (mut q, mut qd, mut qdd, mut pred) = ([0.0; MAX_DOF], [0.0; MAX_DOF], [0.0; MAX_DOF], [0.0; MAX_DOF]);

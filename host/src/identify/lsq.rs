@@ -103,7 +103,7 @@ pub fn identify_joint_with(
     if samples.len() < NEED {
         return Err(IdentifyError::TooFewSamples { joint, got: samples.len(), need: NEED });
     }
-    let p = process(model, samples, dt, options)?;
+    let p = process(model, samples, dt, options, false)?;
     let dm = DynModel::new(model);
     let (mut q, mut qd, mut qdd, mut rigid) = ([0.0; MAX_DOF], [0.0; MAX_DOF], [0.0; MAX_DOF], [0.0; MAX_DOF]);
     let mut phi = Vec::new();

@@ -118,7 +118,16 @@ struct Processed {
     last: usize,
 }
 
-fn process(model: &Model, samples: &[Sample], dt: f64, o: &Options) -> Result<Processed, IdentifyError> {
+/// Filters the samples; `u` is the applied torque (the command, shifted by the torque delay), or
+/// with `spring_torque` for an elastic joint of a log with motor data the measured spring torque
+/// τ_e = K(θ − q) of eq. 4.1 (measured at the sample: no delay).
+fn process(
+    model: &Model,
+    samples: &[Sample],
+    dt: f64,
+    o: &Options,
+    spring_torque: bool,
+) -> Result<Processed, IdentifyError> {
     let n = model.dof();
     if !(dt > 0.0 && dt.is_finite()) {
         return Err(IdentifyError::InvalidArgument("dt must be > 0"));
@@ -137,12 +146,19 @@ fn process(model: &Model, samples: &[Sample], dt: f64, o: &Options) -> Result<Pr
     for j in 0..n {
         let q: Vec<f64> = samples.iter().map(|s| s.q[j]).collect();
         let qd: Vec<f64> = samples.iter().map(|s| s.qd[j]).collect();
+        let stiffness = model.links[j].elastic.map(|e| e.stiffness).filter(|_| spring_torque);
+        let spring: Option<Vec<f64>> = stiffness
+            .and_then(|k| samples.iter().map(|s| s.motor.as_ref().map(|m| k * (m.theta[j] - s.q[j]))).collect());
         let u: Vec<f64> = samples.iter().map(|s| s.tau[j]).collect();
-        let (q, qd, uf) = (f.filtfilt(&q), f.filtfilt(&qd), f.filtfilt(&u));
+        let (q, qd, uf) = (f.filtfilt(&q), f.filtfilt(&qd), f.filtfilt(spring.as_deref().unwrap_or(&u)));
         let qdd = central_difference(&qd, dt);
         // u acting at instant k was commanded at k − delay: interpolate the filtered u there.
         let mut us = vec![0.0; len];
         for k in 0..len {
+            if spring.is_some() {
+                us[k] = uf[k];
+                continue;
+            }
             let a = k.checked_sub(delay_i + 1);
             let b = k.checked_sub(delay_i);
             us[k] = match (a, b) {

@@ -1,7 +1,7 @@
 //! The MCAP side of telemetry: one JSON channel per quantity with its JSON schema (table in
 //! [`super`]), the file sink of the writer thread, and [`read_mcap`], which reassembles samples.
 
-use super::{Sample, TaskSample, TelemetryError};
+use super::{MotorState, Sample, TaskSample, TelemetryError};
 use crate::model::MAX_DOF;
 use serde::{Deserialize, Deserializer, Serialize};
 use std::collections::BTreeMap;
@@ -21,6 +21,8 @@ pub const TOPIC_ERRORS: &str = "/joint_errors";
 pub const TOPIC_CYCLE: &str = "/cycle";
 /// Topic of the task-space data (CLIK runs).
 pub const TOPIC_TASK: &str = "/task";
+/// Topic of the motor side of arms with elastic joints (θ, θ̇ link-referred).
+pub const TOPIC_MOTOR: &str = "/joint_states/motor";
 
 #[derive(Serialize)]
 struct DesiredOut<'a> {
@@ -219,6 +221,19 @@ fn channel_defs() -> Vec<(&'static str, &'static str, String)> {
                 ],
             ),
         ),
+        (
+            TOPIC_MOTOR,
+            "modrob.MotorState",
+            schema(
+                "modrob.MotorState",
+                &[
+                    t(),
+                    c(),
+                    ("position", arr("motor position theta per joint, link-referred (motor angle / gear ratio), rad (m); q for rigid joints")),
+                    ("velocity", arr("motor velocity per joint, link-referred, rad/s (m/s); qd for rigid joints")),
+                ],
+            ),
+        ),
     ]
 }
 
@@ -226,7 +241,7 @@ pub(super) struct McapSink {
     path: PathBuf,
     w: mcap::Writer<BufWriter<File>>,
     /// Channel ids in the order of [`channel_defs`].
-    ids: [u16; 6],
+    ids: [u16; 7],
     seq: u32,
     buf: Vec<u8>,
 }
@@ -237,7 +252,7 @@ impl McapSink {
         let me = |source| TelemetryError::Mcap { path: path.into(), source };
         let opts = mcap::WriteOptions::new().compression(None).profile("").library("modrob");
         let mut w = opts.create(BufWriter::new(file)).map_err(me)?;
-        let mut ids = [0u16; 6];
+        let mut ids = [0u16; 7];
         for (i, (topic, name, sch)) in channel_defs().into_iter().enumerate() {
             let sid = w.add_schema(name, "jsonschema", sch.as_bytes()).map_err(me)?;
             ids[i] = w.add_channel(sid, topic, "json", &BTreeMap::new()).map_err(me)?;
@@ -290,6 +305,9 @@ impl McapSink {
                 },
             )?;
         }
+        if let Some(m) = &s.motor {
+            self.put(6, t, &ActualOut { t, cycle, position: &m.theta[..n], velocity: &m.theta_d[..n] })?;
+        }
         Ok(())
     }
 
@@ -303,8 +321,8 @@ impl McapSink {
 
 /// Reads a telemetry MCAP file written by [`Recorder`](crate::telemetry::Recorder) back into samples, ordered by cycle.
 ///
-/// Every cycle must have a message on each of the five joint/cycle channels; `/task` is
-/// optional. Errors name the file and what was wrong: unreadable file, malformed or truncated
+/// Every cycle must have a message on each of the five joint/cycle channels; `/task` and
+/// `/joint_states/motor` are optional. Errors name the file and what was wrong: unreadable file, malformed or truncated
 /// MCAP, bad JSON on a telemetry channel, inconsistent joint counts, a cycle missing a channel,
 /// or no samples at all.
 pub fn read_mcap(path: &Path) -> Result<Vec<Sample>, TelemetryError> {
@@ -319,6 +337,7 @@ pub fn read_mcap(path: &Path) -> Result<Vec<Sample>, TelemetryError> {
         joints: [Option<JointsIn>; 4],
         cycle: Option<CycleMsg>,
         task: Option<TaskSample>,
+        motor: Option<JointsIn>,
     }
     const JOINT_TOPICS: [&str; 4] = [TOPIC_DESIRED, TOPIC_ACTUAL, TOPIC_COMMANDS, TOPIC_ERRORS];
     let mut parts: BTreeMap<u64, Parts> = BTreeMap::new();
@@ -330,6 +349,7 @@ pub fn read_mcap(path: &Path) -> Result<Vec<Sample>, TelemetryError> {
             Some(k) => k,
             None if topic == TOPIC_CYCLE => 4,
             None if topic == TOPIC_TASK => 5,
+            None if topic == TOPIC_MOTOR => 6,
             None => continue,
         };
         if m.channel.message_encoding != "json" {
@@ -338,6 +358,14 @@ pub fn read_mcap(path: &Path) -> Result<Vec<Sample>, TelemetryError> {
         let json = |e| TelemetryError::Json { path: path.into(), topic: topic.into(), sequence: m.sequence, source: e };
         let dup = |cycle: u64| fmt(format!("cycle {cycle}: two messages on {topic}"));
         match k {
+            6 => {
+                let j: JointsIn = serde_json::from_slice(&m.data).map_err(json)?;
+                let p = parts.entry(j.cycle).or_default();
+                if p.motor.is_some() {
+                    return Err(dup(j.cycle));
+                }
+                p.motor = Some(j);
+            }
             5 => {
                 let ti: TaskIn = serde_json::from_slice(&m.data).map_err(json)?;
                 let p = parts.entry(ti.cycle).or_default();
@@ -417,6 +445,19 @@ pub fn read_mcap(path: &Path) -> Result<Vec<Sample>, TelemetryError> {
                 _ => &mut s.e,
             };
             dst[..n].copy_from_slice(v);
+        }
+        if let Some(m) = p.motor {
+            if m.position.len() != n || m.velocity.len() != n {
+                return Err(fmt(format!(
+                    "cycle {cycle}: {TOPIC_MOTOR} has {}/{} entries, {TOPIC_DESIRED} position has {n}",
+                    m.position.len(),
+                    m.velocity.len()
+                )));
+            }
+            let mut ms = MotorState { theta: [0.0; MAX_DOF], theta_d: [0.0; MAX_DOF] };
+            ms.theta[..n].copy_from_slice(&m.position);
+            ms.theta_d[..n].copy_from_slice(&m.velocity);
+            s.motor = Some(ms);
         }
         out.push(s);
     }

@@ -31,6 +31,7 @@
 //! | `/joint_errors` | `modrob.JointError` | `t`, `cycle`, `position` (e = q_d − q, rad), `norm` (‖e‖, rad) |
 //! | `/cycle` | `modrob.Cycle` | `t`, `cycle`, `deadline_miss` (bool) |
 //! | `/task` (CLIK runs only) | `modrob.TaskState` | `t`, `cycle`, `pos_d` (m), `quat_d` (`[w,x,y,z]`), `pos` (m), `quat`, `clik_pos_err` (m), `clik_ori_err` (rad) |
+//! | `/joint_states/motor` (arms with elastic joints) | `modrob.MotorState` | `t`, `cycle`, `position` θ (rad, link-referred; q for rigid joints), `velocity` θ̇ (rad/s) |
 //!
 //! [`read_mcap`] reassembles [`Sample`]s from these channels (by `cycle`); other topics are
 //! ignored.
@@ -74,7 +75,7 @@ pub use self::csv_file::csv_header;
 use self::csv_file::CsvSink;
 use self::mcap_file::McapSink;
 pub use self::mcap_file::{
-    read_mcap, TOPIC_ACTUAL, TOPIC_COMMANDS, TOPIC_CYCLE, TOPIC_DESIRED, TOPIC_ERRORS, TOPIC_TASK,
+    read_mcap, TOPIC_ACTUAL, TOPIC_COMMANDS, TOPIC_CYCLE, TOPIC_DESIRED, TOPIC_ERRORS, TOPIC_MOTOR, TOPIC_TASK,
 };
 
 use crate::model::MAX_DOF;
@@ -136,6 +137,18 @@ pub struct Sample {
     pub deadline_miss: bool,
     /// Task-space data (CLIK runs only).
     pub task: Option<TaskSample>,
+    /// Motor side of an arm with elastic joints (thesis eq. 4.1): θ and θ̇, link-referred, rad and
+    /// rad/s (= q, q̇ for rigid joints). `None` on a rigid arm.
+    pub motor: Option<MotorState>,
+}
+
+/// The motor side of one cycle (`/joint_states/motor`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MotorState {
+    /// θ per joint, link-referred, rad (m).
+    pub theta: [f64; MAX_DOF],
+    /// θ̇ per joint, link-referred, rad/s (m/s).
+    pub theta_d: [f64; MAX_DOF],
 }
 
 impl Sample {
@@ -155,6 +168,7 @@ impl Sample {
             e: z,
             deadline_miss: false,
             task: None,
+            motor: None,
         }
     }
     /// ‖e‖ over the `n` joints, rad.

@@ -60,7 +60,16 @@ fn write(dir: &Path, samples: &[Sample]) -> (PathBuf, PathBuf, Recording) {
 #[test]
 fn recorder_round_trips_through_mcap_and_memory() {
     let d = tmpdir("roundtrip");
-    let samples: Vec<Sample> = (0..1500).map(|k| sample(k, 4, k % 2 == 0)).collect();
+    let mut samples: Vec<Sample> = (0..1500).map(|k| sample(k, 4, k % 2 == 0)).collect();
+    // Every third cycle also carries a motor side (an elastic arm's /joint_states/motor).
+    for s in samples.iter_mut().filter(|s| s.cycle % 3 == 0) {
+        let mut m = MotorState { theta: [0.0; MAX_DOF], theta_d: [0.0; MAX_DOF] };
+        for i in 0..s.n {
+            m.theta[i] = s.q[i] + 1e-3 * (i as f64 + 0.5);
+            m.theta_d[i] = s.qd[i] - 0.25;
+        }
+        s.motor = Some(m);
+    }
     let (m, _, r) = write(&d, &samples);
     assert_eq!(r.written, 1500);
     assert!(r.samples == samples, "kept samples differ");

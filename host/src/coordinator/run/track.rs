@@ -129,6 +129,12 @@ pub(super) fn track<B: CanBus>(
             s.e[j] = s.q_d[j] - s.q[j];
         }
         s.deadline_miss = !complete;
+        if cyc.elastic().iter().any(|&e| e) {
+            let mut m = crate::telemetry::MotorState { theta: [0.0; MAX_DOF], theta_d: [0.0; MAX_DOF] };
+            m.theta[..n].copy_from_slice(cyc.theta());
+            m.theta_d[..n].copy_from_slice(cyc.theta_d());
+            s.motor = Some(m);
+        }
         let err = s.err_norm();
         let settled = tracking && p.t_ref - t_ref_start >= SETTLE_S;
         if let Some((ik_p, ik_o, pos_d, quat_d)) = r.1 {
