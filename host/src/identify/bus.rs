@@ -75,7 +75,10 @@ pub enum BusIdentifyError {
 /// synthesizes the model, resets it again and runs the [`excitation`] of that joint
 /// (`options.duration_s`, the others held at 0) with [`crate::coordinator::run::run`] (approach, enable,
 /// cyclic control, safe stop), logs every cycle's [`Sample`] through `Hooks::telemetry` and
-/// fits [`identify_joint_with`] at the control period.
+/// fits [`identify_joint_with`] at the control period — for an elastic joint
+/// [`identify_motor_friction`](super::identify_motor_friction) (§4.8.2: β_v, β_c of the motor
+/// side; the rotor inertia stays the record's). An elastic assembly needs an elastic law in
+/// `options.controller` (e.g. `ffwd-fbk`).
 pub fn run_identification<B: crate::coordinator::bus::CanBus>(
     link: &mut crate::coordinator::link::Link<B>,
     joint: usize,
@@ -109,7 +112,24 @@ pub fn run_identification<B: crate::coordinator::bus::CanBus>(
         return Err(BusIdentifyError::Unstable(t));
     }
     let dt = crate::coordinator::cyclic::CyclicOptions::for_rate(options.rate_hz, options.fd).period_us as f64 * 1e-6;
-    let identified = identify_joint_with(&model, &samples, joint, dt, &options.identify)?;
+    // An elastic joint: its drive friction acts on the motor side (eq. 4.1b) and is fitted by the
+    // §4.8.2 regression; its rotor inertia stays the record's (the regression needs it).
+    let identified = match model.links.get(joint) {
+        Some(l) if l.elastic.is_some() => {
+            let f = super::identify_motor_friction(&model, &samples, joint, dt, &options.identify)?;
+            let sigma2 = l.drive.gear_ratio * l.drive.gear_ratio;
+            super::Identified {
+                joint,
+                rotor_inertia_eq: sigma2 * l.drive.rotor_inertia,
+                rotor_inertia: l.drive.rotor_inertia,
+                viscous: f.viscous,
+                coulomb: f.coulomb,
+                rms_residual: f.rms_residual,
+                samples_used: f.samples,
+            }
+        }
+        _ => identify_joint_with(&model, &samples, joint, dt, &options.identify)?,
+    };
     Ok(BusIdentification {
         identified,
         record_drive: model.links[joint].drive,

@@ -69,6 +69,7 @@ mod check;
 mod excitation;
 mod filter;
 mod lsq;
+mod motor;
 
 #[cfg(test)]
 mod tests;
@@ -80,6 +81,7 @@ pub use check::{check_model, check_model_with, JointCheck, ModelCheck};
 pub use excitation::{excitation, excitation_at, Excitation};
 pub use filter::{central_difference, Butterworth2};
 pub use lsq::{identify_joint, identify_joint_with, least_squares3, Identified};
+pub use motor::{identify_motor_friction, MotorFriction};
 
 /// Settings of [`identify_joint_with`] and [`check_model_with`].
 #[derive(Clone, Copy, Debug, PartialEq)]
