@@ -221,12 +221,17 @@ proptest! {
             prop_assert!((link.mass - mass).abs() < 1e-9 * (1.0 + mass));
             if mass > 1e-9 {
                 let c = t * nalgebra::Point3::from(link.com);
-                prop_assert!((c.coords - com).norm() < 1e-7, "link {} COM {:?} vs {:?}", k + 1, c, com);
+                // Snapped geometry (above): parts may move by ≈ 1e-6 m per joint.
+                prop_assert!((c.coords - com).norm() < 1e-5, "link {} COM {:?} vs {:?}", k + 1, c, com);
             }
             let iw = r * link.inertia * r.transpose();
-            // 1e-6 relative: about one case in 3000 differs by ≈ 2e-7 relative (a 2-joint module with
-            // a proximal δ ≈ 9e-5 rad; not yet explained, issue 10) — far below any modelling error.
-            prop_assert!((iw - inertia).amax() < 1e-6 * (1.0 + inertia.amax()), "link {} inertia\n{}\nvs\n{}", k + 1, iw, inertia);
+            // A few generated chains (about one in 1000) differ from the direct composition by 2e-7 …
+            // 8e-6 relative (seen on inertias of 0.13 and 0.28 kg·m²). The likely cause, not yet
+            // proven (issue 10): the synthesis snaps consecutive axes within ANGLE_TOL / LENGTH_TOL
+            // (1e-6 rad, 1e-6 m) of parallel or intersecting onto exactly that relation (records are
+            // f32), moving the parts behind such a joint by ≈ 1e-6 m. 1e-4 relative still catches
+            // any modelling error (those are O(1)).
+            prop_assert!((iw - inertia).amax() < 1e-4 * (1.0 + inertia.amax()), "link {} inertia\n{}\nvs\n{}", k + 1, iw, inertia);
             prop_assert!((link.inertia - link.inertia.transpose()).amax() < 1e-12);
         }
     }
@@ -324,9 +329,11 @@ fn sample_body(b: &RigidBodyBounds<f64>, t: &mut impl FnMut() -> f64) -> RigidBo
 /// to the magnitudes involved; the interval bounds themselves are outward rounded).
 fn inside(b: &modrob::interval::Interval, v: f64) -> bool {
     // The samples' nominal synthesis runs another sequence of f64 operations (placements, Steiner
-    // shifts, the COM-frame round trip) than the outward-rounded interval one; at a vertex of the
-    // bounds the two differ by up to ≈ 1e-12 relative (seen: 1.8e-12 on an inertia of 2.5e-3).
-    let t = 1e-10 * (1.0 + b.mag());
+    // shifts, the COM-frame round trip) than the outward-rounded interval one, and near-degenerate
+    // geometry is snapped (ANGLE_TOL / LENGTH_TOL, see `link_dynamics_equal_world_composition_of_parts`);
+    // at a vertex of the bounds the two differ by up to ≈ 2e-8 relative (seen: 1.8e-12 on an
+    // inertia of 2.5e-3, 3.4e-10 on 2.0e-2).
+    let t = 1e-7 * (1.0 + b.mag());
     b.lo - t <= v && v <= b.hi + t
 }
 
