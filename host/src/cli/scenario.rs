@@ -1,6 +1,6 @@
 //! `modrob scenario`: the simulation test beds of thesis §3.5 and §4.7.1 (see [`crate::scenario`]).
 use super::CmdResult;
-use crate::control::elastic::ElasticLaw;
+use crate::control::factory::ControllerKind;
 use crate::control::{Enclosure, IntegralMode};
 use crate::scenario::elastic::{ElasticScenarioId, ElasticScenarioSpec};
 use crate::scenario::{run, GainSet, ScenarioController, ScenarioGains, ScenarioId, ScenarioSpec, Truth};
@@ -46,7 +46,7 @@ pub struct ScenarioArgs {
     /// ia-pb (interval-arithmetic robust control, §3.4.1), ra (r-α tracker, §3.5.2). e2r/e6r: the
     /// ch. 4 laws reg-pd, reg-pd-gravity, ffwd-fbk, eid, epb, idpb, ffwd-idpb, epd.
     #[arg(long, value_enum)]
-    pub controller: ControllerName,
+    pub controller: ControllerKind,
     /// Duration, s (default: 10 s for S1–S4; the reference plus 0.5 s = 5.44 s for e2r/e6r).
     #[arg(long)]
     pub duration: Option<f64>,
@@ -136,24 +136,6 @@ pub enum ScenarioName {
     E6r,
 }
 
-/// The `--controller` argument: ch. 3 controllers for S1–S4, ch. 4 laws for e2r/e6r.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum ControllerName {
-    Id,
-    Cr,
-    IaId,
-    IaPb,
-    Ra,
-    RegPd,
-    RegPdGravity,
-    FfwdFbk,
-    Eid,
-    Epb,
-    Idpb,
-    FfwdIdpb,
-    Epd,
-}
-
 /// `--observer`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum ObserverArg {
@@ -178,18 +160,23 @@ pub fn run_cmd(a: &ScenarioArgs) -> CmdResult {
         ScenarioName::E6r => return run_elastic(a, ElasticScenarioId::E6r),
     };
     let controller = match a.controller {
-        ControllerName::Id => ScenarioController::Id,
-        ControllerName::Cr => ScenarioController::Cr,
-        ControllerName::IaId => ScenarioController::IaId,
-        ControllerName::IaPb => ScenarioController::IaPb,
-        ControllerName::Ra => ScenarioController::Ra,
+        ControllerKind::Id => ScenarioController::Id,
+        ControllerKind::Cr => ScenarioController::Cr,
+        ControllerKind::IaId => ScenarioController::IaId,
+        ControllerKind::IaPb => ScenarioController::IaPb,
+        ControllerKind::Ra => ScenarioController::Ra,
         other => {
+            let what = if other.elastic_law().is_some() {
+                "is an elastic-joint law (ch. 4) and needs e2r or e6r"
+            } else {
+                "is not one of §3.5's controllers"
+            };
             return Err(format!(
-                "scenario {}: controller {} is an elastic-joint law (ch. 4) and needs e2r or e6r; S1–S4 take id, cr, ia-id, ia-pb, ra",
+                "scenario {}: controller {} {what}; S1–S4 take id, cr, ia-id, ia-pb, ra",
                 robust.name(),
-                elastic_law(other).map_or("?", ElasticLaw::name)
+                other.name()
             )
-            .into())
+            .into());
         }
     };
     let mut spec = ScenarioSpec::new(robust, controller);
@@ -287,27 +274,13 @@ fn epsilon_line(duration: f64) -> Vec<(f64, f64)> {
     vec![(0.0, crate::scenario::EPSILON), (duration, crate::scenario::EPSILON)]
 }
 
-fn elastic_law(c: ControllerName) -> Option<ElasticLaw> {
-    Some(match c {
-        ControllerName::RegPd => ElasticLaw::RegPd,
-        ControllerName::RegPdGravity => ElasticLaw::RegPdGravity,
-        ControllerName::FfwdFbk => ElasticLaw::FfwdFbk,
-        ControllerName::Eid => ElasticLaw::Eid,
-        ControllerName::Epb => ElasticLaw::Epb,
-        ControllerName::Idpb => ElasticLaw::Idpb,
-        ControllerName::FfwdIdpb => ElasticLaw::FfwdIdpb,
-        ControllerName::Epd => ElasticLaw::Epd,
-        _ => return None,
-    })
-}
-
 /// `modrob scenario e2r|e6r`.
 fn run_elastic(a: &ScenarioArgs, id: ElasticScenarioId) -> CmdResult {
-    let Some(law) = elastic_law(a.controller) else {
+    let Some(law) = a.controller.elastic_law() else {
         return Err(format!(
             "scenario {}: {} is a rigid-joint controller; the elastic test bed takes reg-pd, reg-pd-gravity, ffwd-fbk, eid, epb, idpb, ffwd-idpb, epd",
             id.name(),
-            clap::ValueEnum::to_possible_value(&a.controller).map_or_else(String::new, |v| v.get_name().to_string()),
+            a.controller.name(),
         )
         .into());
     };

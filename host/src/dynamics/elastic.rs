@@ -7,11 +7,12 @@
 //! NEA'' = M q⁽⁴⁾ + 2Ṁ q⁽³⁾ + M̈ q̈ + ḧ.
 
 use super::rnea::{newton_euler, sign0, JointTerms};
-use super::DynModel;
+use super::{DynModel, LinkParams};
 use crate::model::MAX_DOF;
 use crate::scalar::Jet2;
 
-/// The jet recursion: `out[i] = (M q̈ + h, NEA', NEA'')_i`.
+/// The jet recursion: `out[i] = (M q̈ + h, NEA', NEA'')_i` with the model's own link parameters
+/// and the link damping D of eq. 4.2.
 fn link_side_jets(
     dm: &DynModel,
     q: &[f64],
@@ -21,7 +22,20 @@ fn link_side_jets(
     q4: &[f64],
     out: &mut [Jet2; MAX_DOF],
 ) {
+    jets_along(dm, &dm.links, JointTerms::LinkDamping, [q, qd, qdd, q3, q4], out);
+}
+
+/// NEA with parameters `params` and joint terms `terms` evaluated on the jets of the trajectory
+/// `x = [q, q̇, q̈, q⁽³⁾, q⁽⁴⁾]`: `out[i]` = the torque and its first two time derivatives.
+pub(crate) fn jets_along(
+    dm: &DynModel,
+    params: &[LinkParams<f64>],
+    terms: JointTerms,
+    x: [&[f64]; 5],
+    out: &mut [Jet2; MAX_DOF],
+) {
     let n = dm.dof();
+    let [q, qd, qdd, q3, q4] = x;
     let z = Jet2::constant(0.0);
     let (mut jq, mut jqd, mut jqdd) = ([z; MAX_DOF], [z; MAX_DOF], [z; MAX_DOF]);
     for i in 0..n {
@@ -31,13 +45,13 @@ fn link_side_jets(
     }
     newton_euler::<false, Jet2, f64, Jet2>(
         dm,
-        &dm.links,
+        params,
         &jq[..n],
         &jqd[..n],
         &jqd[..n],
         &jqdd[..n],
         dm.gravity,
-        JointTerms::LinkDamping,
+        terms,
         &mut out[..n],
     );
 }

@@ -132,25 +132,7 @@ impl ElasticModel {
     /// (q, q̇, q̈, q⁽³⁾, q⁽⁴⁾): `(NEA, NEA', NEA'')` of §4.5, one Newton-Euler pass on jets.
     #[allow(clippy::too_many_arguments)]
     pub fn link_jets(&self, q: &[f64], qd: &[f64], qdd: &[f64], q3: &[f64], q4: &[f64], out: &mut [Jet2; MAX_DOF]) {
-        let n = self.n;
-        let z = Jet2::constant(0.0);
-        let (mut jq, mut jqd, mut jqdd) = ([z; MAX_DOF], [z; MAX_DOF], [z; MAX_DOF]);
-        for i in 0..n {
-            jq[i] = Jet2::new(q[i], qd[i], qdd[i]);
-            jqd[i] = Jet2::new(qd[i], qdd[i], q3[i]);
-            jqdd[i] = Jet2::new(qdd[i], q3[i], q4[i]);
-        }
-        newton_euler::<false, Jet2, f64, Jet2>(
-            &self.dm,
-            &self.link,
-            &jq[..n],
-            &jqd[..n],
-            &jqd[..n],
-            &jqdd[..n],
-            self.dm.gravity_dh0(),
-            JointTerms::Drive,
-            &mut out[..n],
-        );
+        crate::dynamics::elastic::jets_along(&self.dm, &self.link, JointTerms::Drive, [q, qd, qdd, q3, q4], out);
     }
 
     /// NEA*(q, q̇, q̇_a, q̈_a) = M' q̈_a + C(q, q̇) q̇_a + D q̇ + g of the link side, with the C of
