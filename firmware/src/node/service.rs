@@ -161,11 +161,11 @@ where
             return self.abort(AbortCode::SEQUENCE);
         }
         if !d.done && seg.seq == d.last_good + 1 {
-            let end = d.received + seg.data.len();
-            if (seg.last && end != d.len) || (!seg.last && (end >= d.len || seg.data.len() != SEGMENT_DATA)) {
+            let Some(bytes) = seg.record_bytes(d.received, d.len) else {
                 return self.abort(AbortCode::LENGTH);
-            }
-            self.stage.0[d.received..end].copy_from_slice(&seg.data);
+            };
+            let end = d.received + bytes.len();
+            self.stage.0[d.received..end].copy_from_slice(bytes);
             d.received = end;
             d.last_good = seg.seq;
             d.done = seg.last;

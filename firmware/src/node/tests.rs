@@ -673,7 +673,9 @@ fn upload(r: &mut Rig, bs: u8, short_ack: Option<u8>) -> (Vec<u8>, u32) {
             if short.is_some_and(|k| s.seq > k) {
                 continue;
             }
-            out.extend_from_slice(&s.data);
+            // The last segment is zero-padded to 8 bytes: take the record's rest of it.
+            let bytes = s.record_bytes(out.len(), len as usize).expect("segment fits the record length");
+            out.extend_from_slice(bytes);
             ack = s.seq;
         }
         short = None;

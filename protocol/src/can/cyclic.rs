@@ -232,7 +232,8 @@ pub(crate) fn room(buf: &mut [u8], len: usize) -> Result<(), FrameError> {
 }
 
 /// Classic command frame `frame` (identifier `0x100 + frame`): set-points of joints
-/// `4·frame .. 4·frame + setpoints.len()`, 1 to 4 of them.
+/// `4·frame .. 4·frame + setpoints.len()`, 1 to 4 of them, sent as 8 bytes (padded with
+/// [`SETPOINT_NONE`]; padding slots decode as [`SETPOINT_NONE`]).
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct ClassicCommand {
     /// Frame index, `0..8`.
@@ -246,14 +247,12 @@ impl ClassicCommand {
     pub fn first_joint(&self) -> usize {
         self.frame as usize * JOINTS_PER_CLASSIC_COMMAND
     }
-    /// Parses frame `frame`'s payload (2, 4, 6 or 8 bytes).
+    /// Parses frame `frame`'s payload (8 bytes; padding slots decode as [`SETPOINT_NONE`]).
     pub fn parse(frame: u8, data: &[u8]) -> Result<ClassicCommand, FrameError> {
         if frame as usize >= CLASSIC_COMMAND_SIGNALS.len() {
             return Err(FrameError::Value { field: "frame" });
         }
-        if data.is_empty() || data.len() > 8 || !data.len().is_multiple_of(2) {
-            return Err(FrameError::Length { len: data.len() });
-        }
+        exact(data, 2 * JOINTS_PER_CLASSIC_COMMAND)?;
         let mut setpoints = Vec::new();
         for s in CLASSIC_COMMAND_SIGNALS[frame as usize].iter().take(data.len() / 2) {
             setpoints.push(s.get(data)? as i16).map_err(|_| FrameError::Length { len: data.len() })?;
@@ -268,17 +267,20 @@ impl ClassicCommand {
         if self.setpoints.is_empty() {
             return Err(FrameError::Value { field: "setpoints" });
         }
-        let len = 2 * self.setpoints.len();
+        // Always 8 bytes (a DBC gives an identifier one length): the slots past the last joint
+        // are padded with SETPOINT_NONE.
+        let len = 2 * JOINTS_PER_CLASSIC_COMMAND;
         room(buf, len)?;
-        for (s, &v) in CLASSIC_COMMAND_SIGNALS[self.frame as usize].iter().zip(self.setpoints.iter()) {
-            s.put(buf, v as i64)?;
+        for (i, s) in CLASSIC_COMMAND_SIGNALS[self.frame as usize].iter().enumerate() {
+            s.put(buf, self.setpoints.get(i).copied().unwrap_or(SETPOINT_NONE) as i64)?;
         }
         Ok(len)
     }
 }
 
-/// The CAN FD command frame (identifier `0x108`): set-points of joints `0..setpoints.len()`, the
-/// payload padded with [`SETPOINT_NONE`] to the next FD size.
+/// The CAN FD command frame: set-points of joints `0..setpoints.len()`, the payload padded with
+/// [`SETPOINT_NONE`] to the next FD size, on the identifier of that size
+/// ([`super::ids::fd_command_id`]: one identifier per length, as a DBC describes a message).
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct FdCommand {
     /// Q15 set-points, joint 0 first.
@@ -683,6 +685,16 @@ mod tests {
         assert_eq!(ClassicCommand::parse(1, &buf), Ok(c));
         assert!(ClassicCommand::parse(1, &buf[..3]).is_err());
         assert!(ClassicCommand::parse(8, &buf).is_err());
+    }
+
+    #[test]
+    fn classic_command_is_always_eight_bytes_padded_with_setpoint_none() {
+        let c = ClassicCommand { frame: 1, setpoints: Vec::from_slice(&[5, -6]).unwrap() };
+        let mut buf = [0xA5u8; 8];
+        assert_eq!(c.emit(&mut buf), Ok(8));
+        let back = ClassicCommand::parse(1, &buf).unwrap();
+        assert_eq!(&back.setpoints[..], &[5, -6, SETPOINT_NONE, SETPOINT_NONE]);
+        assert_eq!(ClassicCommand::parse(1, &buf[..4]), Err(FrameError::Length { len: 4 }));
     }
 
     #[test]

@@ -49,8 +49,12 @@ const ADDR_A: Signal = Signal::uint("Address", 40, 8).when(2);
 const SLOT_A: Signal = Signal::uint("FirstJoint", 48, 8).when(2);
 const ADDR_E: Signal = Signal::uint("EnableAddress", 40, 8).when(3);
 const CONN_E: Signal = Signal::uint("Connector", 48, 8).when(3);
+// Query and Reset carry no field; their bytes 1–4 (zero, like the rest) are named only so that
+// the DBC defines the multiplexer values 1 and 4 (a DBC tool rejects an undefined value).
+const ZERO_Q: Signal = Signal::uint("QueryZero", 8, 32).when(1);
+const ZERO_R: Signal = Signal::uint("ResetZero", 8, 32).when(4);
 /// Discovery command signals.
-pub const COMMAND_SIGNALS: [Signal; 6] = [CS, SERIAL_Q, ADDR_A, SLOT_A, ADDR_E, CONN_E];
+pub const COMMAND_SIGNALS: [Signal; 8] = [CS, ZERO_Q, SERIAL_Q, ADDR_A, SLOT_A, ADDR_E, CONN_E, ZERO_R];
 
 /// Host → modules (identifier 0x7E5).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

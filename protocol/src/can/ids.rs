@@ -14,18 +14,22 @@
 //! | `0x000`            | host → nodes     | NMT command ([`super::nmt::NmtCommand`])    | 2       |
 //! | `0x080`            | host → all       | SYNC with cycle counter ([`super::cyclic::Sync`]) | 1 |
 //! | `0x080 + n`        | node → host      | emergency ([`super::nmt::Emergency`])       | 8       |
-//! | `0x100 + k`, k<8   | host → all       | classic command frame k, joints 4k…4k+3 ([`super::cyclic::ClassicCommand`]) | 2–8 |
-//! | `0x108`            | host → all       | CAN FD command frame, all joints ([`super::cyclic::FdCommand`]) | FD 2–64 |
+//! | `0x100 + k`, k<8   | host → all       | classic command frame k, joints 4k…4k+3 ([`super::cyclic::ClassicCommand`]) | 8 |
+//! | `0x108 + l`, l<11  | host → all       | CAN FD command frame, all joints ([`super::cyclic::FdCommand`]) | `COMMAND_FD_LENS[l]`, 2…64 |
 //! | `0x180 + n`        | node → host      | feedback of one joint ([`super::cyclic::Feedback`]); joint j of module a: n = a + j | 8 |
 //! | `0x200 + n`        | host → node(s)   | drive control ([`super::cyclic::DriveControl`]), `0x200` = all | 1 |
 //! | `0x280 + n`        | node → host      | motor feedback of one elastic joint ([`super::cyclic::MotorFeedback`]); joint j of module a: n = a + j | 8 |
-//! | `0x480 + n`        | node → host      | record upload segment ([`super::transfer::Segment`]) | 2–8 |
+//! | `0x480 + n`        | node → host      | record upload segment ([`super::transfer::Segment`]) | 8 |
 //! | `0x580 + n`        | node → host      | transfer/service response ([`super::transfer::Response`]) | 8 |
 //! | `0x600 + n`        | host → node      | transfer/service request ([`super::transfer::Request`]) | 8 |
-//! | `0x680 + n`        | host → node      | record download segment ([`super::transfer::Segment`]) | 2–8 |
+//! | `0x680 + n`        | host → node      | record download segment ([`super::transfer::Segment`]) | 8 |
 //! | `0x700 + n`        | node → host      | heartbeat / boot-up ([`super::nmt::Heartbeat`]) | 2   |
 //! | `0x7E4`            | node → host      | discovery reply ([`super::discovery::Reply`]) | 8     |
 //! | `0x7E5`            | host → nodes     | discovery command ([`super::discovery::Command`]) | 8 |
+//!
+//! Every identifier has exactly one payload length (so that `protocol/modrob.dbc`, which can give
+//! an identifier only one, describes the wire): short frames are padded, and the FD command frame,
+//! whose length follows the number of joints, has one identifier per padded size.
 //!
 //! SYNC (0x080) and emergencies (0x081…) win arbitration over the cyclic commands, which win over
 //! feedback; management traffic has the lowest priority and cannot delay the cycle by more than one
@@ -47,8 +51,25 @@ pub const EMCY_BASE: u16 = 0x080;
 pub const COMMAND_BASE: u16 = 0x100;
 /// Number of command-frame identifiers (classic: 4 joints each, 32 joints).
 pub const COMMAND_FRAMES: u16 = 8;
-/// The CAN FD command frame carrying every joint.
+/// The CAN FD command frame carrying every joint: the first of its [`COMMAND_FD_LENS`]`.len()`
+/// identifiers, one per padded payload size (a DBC, and so every tool that reads one, gives an
+/// identifier exactly one length): the frame of size `COMMAND_FD_LENS[l]` is `COMMAND_FD + l`.
 pub const COMMAND_FD: u16 = 0x108;
+/// The payload sizes of the FD command frame, identifier `COMMAND_FD + index`: the even CAN FD
+/// sizes, i.e. `2·N` set-points padded to the next FD size (N = 1…32 joints).
+pub const COMMAND_FD_LENS: [u8; 11] = [2, 4, 6, 8, 12, 16, 20, 24, 32, 48, 64];
+
+/// The FD command identifier of a padded payload of `len` bytes, `None` if `len` is not in
+/// [`COMMAND_FD_LENS`].
+pub fn fd_command_id(len: usize) -> Option<u16> {
+    COMMAND_FD_LENS.iter().position(|&l| l as usize == len).map(|p| COMMAND_FD + p as u16)
+}
+
+/// The payload length of the FD command identifier `id`, `None` if `id` is not one.
+pub fn fd_command_len(id: u16) -> Option<usize> {
+    let k = id.checked_sub(COMMAND_FD)? as usize;
+    COMMAND_FD_LENS.get(k).map(|&l| l as usize)
+}
 /// Feedback base; joint `j` of the module at address `a` sends on `FEEDBACK_BASE + a + j`.
 pub const FEEDBACK_BASE: u16 = 0x180;
 /// Drive control base; `DRIVE_CONTROL_BASE` itself addresses every node.
@@ -141,11 +162,13 @@ pub fn classify(id: u16) -> Option<IdKind> {
         DRIVE_CONTROL_BASE => return Some(IdKind::DriveControl(None)),
         DISCOVERY_REPLY => return Some(IdKind::DiscoveryReply),
         DISCOVERY_COMMAND => return Some(IdKind::DiscoveryCommand),
-        COMMAND_FD => return Some(IdKind::CommandFd),
         _ => {}
     }
     if (COMMAND_BASE..COMMAND_BASE + COMMAND_FRAMES).contains(&id) {
         return Some(IdKind::Command((id - COMMAND_BASE) as u8));
+    }
+    if fd_command_len(id).is_some() {
+        return Some(IdKind::CommandFd);
     }
     per_node.iter().find_map(|&(base, f)| node_in(id, base).map(f))
 }
@@ -165,8 +188,8 @@ mod tests {
                 seen[id as usize] = true;
             }
         }
-        // 6 singletons + 8 command frames + 9 per-node functions × MAX_NODES.
-        assert_eq!(count, 6 + COMMAND_FRAMES as usize + 9 * MAX_NODES);
+        // 5 singletons + 8 classic command frames + 11 FD command sizes + 9 per-node functions × MAX_NODES.
+        assert_eq!(count, 5 + COMMAND_FRAMES as usize + COMMAND_FD_LENS.len() + 9 * MAX_NODES);
         assert_eq!(classify(0x281), Some(IdKind::MotorFeedback(NodeId::new(1).unwrap())));
         assert_eq!(classify(0x2A0), Some(IdKind::MotorFeedback(NodeId::new(32).unwrap())));
         assert_eq!((classify(0x280), classify(0x2A1)), (None, None));
@@ -181,8 +204,22 @@ mod tests {
         assert_eq!(classify(0x0A0), Some(IdKind::Emergency(NodeId::new(32).unwrap())));
         assert_eq!(classify(0x107), Some(IdKind::Command(7)));
         assert_eq!(classify(0x108), Some(IdKind::CommandFd));
-        assert_eq!(classify(0x109), None);
+        assert_eq!(classify(0x112), Some(IdKind::CommandFd));
+        assert_eq!(classify(0x113), None);
+        assert!(COMMAND_FD + (COMMAND_FD_LENS.len() as u16) < FEEDBACK_BASE);
         assert!(NodeId::new(0).is_none() && NodeId::new(33).is_none());
+    }
+
+    #[test]
+    fn every_even_fd_size_has_one_fd_command_identifier() {
+        for len in (2..=64).step_by(2) {
+            let id = fd_command_id(len);
+            assert_eq!(id.is_some(), super::super::timing::fd_dlc(len).is_some(), "{len}");
+            if let Some(id) = id {
+                assert_eq!(fd_command_len(id), Some(len));
+            }
+        }
+        assert_eq!((fd_command_id(12), fd_command_len(0x107), fd_command_len(0x113)), (Some(0x10C), None, None));
     }
 
     #[test]

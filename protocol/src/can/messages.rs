@@ -19,7 +19,7 @@ pub struct MessageDef {
     pub id: u16,
     /// One message per node address `1..=MAX_NODES`.
     pub per_node: bool,
-    /// Largest payload, bytes (DBC DLC).
+    /// Payload, bytes (DBC DLC): every frame on the identifier has exactly this length.
     pub len: u8,
     /// Sent as a CAN FD frame.
     pub fd: bool,
@@ -30,6 +30,24 @@ pub struct MessageDef {
 }
 
 use super::{cyclic, discovery, ids, nmt, transfer};
+
+const FD_COMMAND_SIGNALS: &[Signal] = &cyclic::FD_COMMAND_SIGNALS;
+
+/// The FD command frame of size `ids::COMMAND_FD_LENS[k]` (identifier `COMMAND_FD + k`): one
+/// message per size, the set-points of joints `0 .. len/2`.
+const fn cmd_fd(name: &'static str, k: usize) -> MessageDef {
+    let len = ids::COMMAND_FD_LENS[k];
+    MessageDef {
+        name,
+        id: ids::COMMAND_FD + k as u16,
+        per_node: false,
+        len,
+        // As the host sends it: an FD frame only when it needs more than 8 bytes.
+        fd: len > 8,
+        sender: Sender::Host,
+        signals: FD_COMMAND_SIGNALS.split_at(len as usize / 2).0,
+    }
+}
 
 /// Every message of the protocol (cyclic and management), in identifier order.
 pub const MESSAGES: &[MessageDef] = &[
@@ -132,15 +150,17 @@ pub const MESSAGES: &[MessageDef] = &[
         sender: Sender::Host,
         signals: &cyclic::CLASSIC_COMMAND_SIGNALS[7],
     },
-    MessageDef {
-        name: "CMD_FD",
-        id: ids::COMMAND_FD,
-        per_node: false,
-        len: 64,
-        fd: true,
-        sender: Sender::Host,
-        signals: &cyclic::FD_COMMAND_SIGNALS,
-    },
+    cmd_fd("CMD_FD2", 0),
+    cmd_fd("CMD_FD4", 1),
+    cmd_fd("CMD_FD6", 2),
+    cmd_fd("CMD_FD8", 3),
+    cmd_fd("CMD_FD12", 4),
+    cmd_fd("CMD_FD16", 5),
+    cmd_fd("CMD_FD20", 6),
+    cmd_fd("CMD_FD24", 7),
+    cmd_fd("CMD_FD32", 8),
+    cmd_fd("CMD_FD48", 9),
+    cmd_fd("CMD_FD64", 10),
     MessageDef {
         name: "FEEDBACK",
         id: ids::FEEDBACK_BASE,

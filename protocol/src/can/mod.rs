@@ -100,7 +100,12 @@ impl Message {
             IdKind::Sync => Message::Sync(cyclic::Sync::parse(data)?),
             IdKind::Emergency(n) => Message::Emergency(n, nmt::Emergency::parse(data)?),
             IdKind::Command(k) => Message::ClassicCommand(cyclic::ClassicCommand::parse(k, data)?),
-            IdKind::CommandFd => Message::FdCommand(cyclic::FdCommand::parse(data)?),
+            IdKind::CommandFd => {
+                if ids::fd_command_len(id) != Some(data.len()) {
+                    return Err(FrameError::Length { len: data.len() });
+                }
+                Message::FdCommand(cyclic::FdCommand::parse(data)?)
+            }
             IdKind::Feedback(n) => Message::Feedback(n, cyclic::Feedback::parse(data)?),
             IdKind::DriveControl(n) => Message::DriveControl(n, cyclic::DriveControl::parse(data)?),
             IdKind::MotorFeedback(n) => Message::MotorFeedback(n, cyclic::MotorFeedback::parse(data)?),
@@ -122,7 +127,9 @@ impl Message {
             Message::Sync(_) => ids::SYNC,
             Message::Emergency(node, _) => ids::EMCY_BASE + n(node),
             Message::ClassicCommand(c) => ids::COMMAND_BASE + c.frame as u16,
-            Message::FdCommand(_) => ids::COMMAND_FD,
+            Message::FdCommand(c) => {
+                timing::fd_padded_len(2 * c.setpoints.len()).and_then(ids::fd_command_id).unwrap_or(ids::COMMAND_FD)
+            }
             Message::Feedback(node, _) => ids::FEEDBACK_BASE + n(node),
             Message::DriveControl(node, _) => ids::DRIVE_CONTROL_BASE + node.as_ref().map_or(0, n),
             Message::MotorFeedback(node, _) => ids::MOTOR_FEEDBACK_BASE + n(node),

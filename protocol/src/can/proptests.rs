@@ -96,9 +96,9 @@ fn response() -> impl Strategy<Value = Response> {
 fn segment() -> impl Strategy<Value = Segment> {
     (1u8..=MAX_BLOCK_SIZE, any::<bool>(), proptest::collection::vec(any::<u8>(), 1..=7)).prop_map(
         |(seq, last, mut d)| {
-            if !last {
-                d.resize(7, 0);
-            }
+            // A short last segment goes on the wire zero-padded to 8 bytes and parses back as 7
+            // data bytes (the receiver cuts it to the record length): generate it padded.
+            d.resize(7, 0);
             Segment { seq, last, data: heapless::Vec::from_slice(&d).unwrap() }
         },
     )
@@ -141,7 +141,9 @@ fn message() -> impl Strategy<Value = Message> {
         (node(), any::<u16>(), any::<u8>(), drive(), any::<u32>()).prop_map(|(n, c, register, drive, info)| {
             Message::Emergency(n, Emergency { code: ErrorCode(c), register, drive, info })
         }),
-        (0u8..8, proptest::collection::vec(any::<i16>(), 1..=4)).prop_map(|(frame, sp)| {
+        // Classic command frames are always 8 bytes: only full ones round-trip as they are (a
+        // shorter one parses back padded with SETPOINT_NONE, see cyclic's tests).
+        (0u8..8, proptest::collection::vec(any::<i16>(), 4)).prop_map(|(frame, sp)| {
             Message::ClassicCommand(ClassicCommand { frame, setpoints: heapless::Vec::from_slice(&sp).unwrap() })
         }),
         // FD set-point counts that fill their DLC exactly round-trip as they are.

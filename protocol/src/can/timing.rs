@@ -239,13 +239,10 @@ pub fn elastic_cycle_budget(joints: usize, elastic: usize, bus: Bus, load: f64) 
             }
             let mut bits = classic_frame_bits(IdFormat::Base11, SYNC_LEN)?;
             let mut frames = 1;
-            let mut left = joints;
-            while left > 0 {
-                let n = left.min(per);
-                bits += classic_frame_bits(IdFormat::Base11, 2 * n)?;
-                frames += 1;
-                left -= n;
-            }
+            // One 8-byte command frame per 4 joints (the last one padded, see ClassicCommand).
+            let commands = joints.div_ceil(per);
+            bits += commands as u32 * classic_frame_bits(IdFormat::Base11, 2 * per)?;
+            frames += commands;
             bits += feedback_frames as u32 * classic_frame_bits(IdFormat::Base11, FEEDBACK_LEN)?;
             frames += feedback_frames;
             (frames, bits, 0, bits as f64 * 1e9 / bitrate as f64)
@@ -381,10 +378,11 @@ mod tests {
     fn classic_budget_for_six_joints_meets_650_hz_at_75_percent() {
         // Six joints: six one-joint modules, or the three two-axis modules of the lwa4p catalog.
         let b = cycle_budget(6, Bus::Classic { bitrate: 1_000_000 }, 0.75).unwrap();
-        // SYNC (1 B) 65 + commands 4 joints (8 B) 135 + 2 joints (4 B) 95 + 6 × feedback (8 B) 135.
+        // SYNC (1 B) 65 + commands 4 joints (8 B) 135 + 2 joints (padded to 8 B) 135 + 6 ×
+        // feedback (8 B) 135.
         assert_eq!(b.frames_per_cycle, 1 + 2 + 6);
-        assert_eq!(b.bits_per_cycle, 65 + 135 + 95 + 6 * 135);
-        assert!((b.cycle_us - 1105.0 / 0.75).abs() < 1e-9);
+        assert_eq!(b.bits_per_cycle, 65 + 135 + 135 + 6 * 135);
+        assert!((b.cycle_us - 1145.0 / 0.75).abs() < 1e-9);
         assert!(b.max_rate_hz >= 650.0, "{}", b.max_rate_hz);
         // The thesis's layout (one command + one feedback frame per joint, 8 B each) gives ~617 Hz
         // at 100 % load on the same bus — our packing must beat it at 75 %.
@@ -445,7 +443,7 @@ mod tests {
         let b = elastic_cycle_budget(6, 2, classic, 1.0).unwrap();
         assert_eq!((b.joints, b.elastic_joints), (6, 2));
         assert_eq!(b.frames_per_cycle, 1 + 2 + 6 + 2);
-        assert_eq!(b.bits_per_cycle, 65 + 135 + 95 + 8 * 135);
+        assert_eq!(b.bits_per_cycle, 65 + 135 + 135 + 8 * 135);
         let f = elastic_cycle_budget(6, 2, fd, 1.0).unwrap();
         assert_eq!(f.frames_per_cycle, 1 + 1 + 6 + 2);
         // As `fd_budget_for_six_joints_meets_1500_hz_at_75_percent`, plus 2 × (34 + 113).
@@ -454,7 +452,7 @@ mod tests {
         // No elastic joint: exactly the rigid budget; all elastic: twice the feedback.
         assert_eq!(elastic_cycle_budget(6, 0, classic, 0.75), cycle_budget(6, classic, 0.75));
         let all = elastic_cycle_budget(6, 6, classic, 1.0).unwrap();
-        assert_eq!(all.bits_per_cycle, 65 + 135 + 95 + 12 * 135);
+        assert_eq!(all.bits_per_cycle, 65 + 135 + 135 + 12 * 135);
         assert!(all.max_rate_hz < b.max_rate_hz && b.max_rate_hz < cycle_budget(6, classic, 1.0).unwrap().max_rate_hz);
         assert_eq!(elastic_cycle_budget(6, 7, classic, 1.0), Err(TimingError::ElasticJoints { elastic: 7, joints: 6 }));
         assert_eq!(elastic_cycle_budget(0, 0, classic, 1.0), Err(TimingError::Joints { joints: 0 }));

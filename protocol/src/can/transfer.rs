@@ -10,7 +10,8 @@
 //!  ── Request::UploadInit{bs} (0x600+n) ──►
 //!  ◄── Response::UploadInitAck{len, bs} ──     (bs ≤ requested)
 //!  ── Request::BlockAck{ack 0, bs} ───────►   "start"
-//!  ◄── Segment seq 1..=bs (0x480+n) ───────   7 data bytes each, last segment flagged
+//!  ◄── Segment seq 1..=bs (0x480+n) ───────   7 data bytes each, last segment flagged (and
+//!                                             zero-padded: every segment frame is 8 bytes)
 //!  ── Request::BlockAck{ack, bs} ─────────►   ack = last in-order seq; resend from ack+1
 //!  …                                          (seq restarts at 1 in every block)
 //!  ◄── Response::UploadEnd{crc} ───────────   after the acknowledged last segment
@@ -126,23 +127,21 @@ pub struct Segment {
 }
 
 impl Segment {
-    /// Parses a segment payload (2..=8 bytes).
+    /// Parses a segment payload (8 bytes; a last segment's data includes its zero padding, see
+    /// [`Segment::record_bytes`]).
     pub fn parse(data: &[u8]) -> Result<Segment, FrameError> {
-        if data.len() < 2 || data.len() > 8 {
-            return Err(FrameError::Length { len: data.len() });
-        }
+        exact(data, 1 + SEGMENT_DATA)?;
         let seq = SEQ.get(data)? as u8;
         let last = LAST.get(data)? == 1;
         if seq == 0 {
             return Err(FrameError::Value { field: "Seq" });
         }
-        if !last && data.len() != 8 {
-            return Err(FrameError::Length { len: data.len() });
-        }
         let payload = Vec::from_slice(&data[1..]).map_err(|_| FrameError::Length { len: data.len() })?;
         Ok(Segment { seq, last, data: payload })
     }
-    /// Writes the payload, returns its length.
+    /// Writes the payload, returns its length: always 8 (a DBC gives an identifier one length),
+    /// a short last segment padded with zeros (the receiver knows the record length from the
+    /// init, as in CiA 301 block transfer, and takes [`Segment::record_bytes`]).
     pub fn emit(&self, buf: &mut [u8]) -> Result<usize, FrameError> {
         if self.seq == 0 || self.seq > MAX_BLOCK_SIZE {
             return Err(FrameError::Value { field: "Seq" });
@@ -150,12 +149,24 @@ impl Segment {
         if self.data.is_empty() || (!self.last && self.data.len() != SEGMENT_DATA) {
             return Err(FrameError::Value { field: "data" });
         }
+        room(buf, 1 + SEGMENT_DATA)?;
         let len = 1 + self.data.len();
-        room(buf, len)?;
         SEQ.put(buf, self.seq as i64)?;
         LAST.put(buf, self.last as i64)?;
         buf[1..len].copy_from_slice(&self.data);
-        Ok(len)
+        Ok(1 + SEGMENT_DATA)
+    }
+    /// The bytes of a record of `len` bytes that this segment carries when `received` bytes came
+    /// before it: all 7 of a segment that is not the last (it must leave some), the rest of the
+    /// record from the last one (its padding must be zero); `None` if the lengths disagree.
+    pub fn record_bytes(&self, received: usize, len: usize) -> Option<&[u8]> {
+        let rest = len.checked_sub(received)?;
+        if self.last {
+            let (bytes, pad) = self.data.split_at_checked(rest)?;
+            (rest > 0 && pad.iter().all(|&b| b == 0)).then_some(bytes)
+        } else {
+            (self.data.len() == SEGMENT_DATA && rest > SEGMENT_DATA).then_some(&self.data[..])
+        }
     }
 }
 
@@ -177,9 +188,12 @@ const Q_END_CRC: Signal = Signal::uint("DownCrc", 32, 32).when(0x40);
 const Q_KEY: Signal = Signal::uint("UnlockKey", 32, 32).when(0x50);
 const Q_COMMIT_CRC: Signal = Signal::uint("CommitCrc", 32, 32).when(0x51);
 const Q_ABORT: Signal = Signal::uint("AbortCode", 32, 32).when(0x7F);
+// ServiceLock carries no field; its (zero) bytes 4–7 are named only so that the DBC defines the
+// multiplexer value 0x52 (a DBC tool rejects an undefined value).
+const Q_LOCK_ZERO: Signal = Signal::uint("LockZero", 32, 32).when(0x52);
 /// Request signals.
-pub const REQUEST_SIGNALS: [Signal; 10] =
-    [Q_CMD, Q_UP_BS, Q_DN_BS, Q_DN_LEN, Q_ACK_SEQ, Q_ACK_BS, Q_END_CRC, Q_KEY, Q_COMMIT_CRC, Q_ABORT];
+pub const REQUEST_SIGNALS: [Signal; 11] =
+    [Q_CMD, Q_UP_BS, Q_DN_BS, Q_DN_LEN, Q_ACK_SEQ, Q_ACK_BS, Q_END_CRC, Q_KEY, Q_COMMIT_CRC, Q_LOCK_ZERO, Q_ABORT];
 
 /// Host → module transfer and service requests (identifier `0x600 + n`, 8 bytes, byte 0 = command).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -493,12 +507,10 @@ impl<'a> Reassembler<'a> {
             return Err(AbortCode::SEQUENCE);
         }
         if !self.done && seg.seq == self.last_good + 1 {
-            let end = self.received + seg.data.len();
-            // The last segment must end the record exactly; any other must be full and leave some.
-            if (seg.last && end != self.len) || (!seg.last && (end >= self.len || seg.data.len() != SEGMENT_DATA)) {
-                return Err(AbortCode::LENGTH);
-            }
-            self.buf[self.received..end].copy_from_slice(&seg.data);
+            // The last segment must end the record; any other must be full and leave some.
+            let bytes = seg.record_bytes(self.received, self.len).ok_or(AbortCode::LENGTH)?;
+            let end = self.received + bytes.len();
+            self.buf[self.received..end].copy_from_slice(bytes);
             self.received = end;
             self.last_good = seg.seq;
             self.done = seg.last;
@@ -652,7 +664,20 @@ mod tests {
         assert!(Request::parse(&[0x52, 0, 0, 0, 0, 0, 0, 1]).is_err());
         assert!(Request::parse(&[0x10, 0, 0, 0, 0, 0, 0, 0]).is_err());
         assert!(Request::parse(&[0x99, 0, 0, 0, 0, 0, 0, 0]).is_err());
-        assert!(Segment::parse(&[0x01, 1, 2]).is_err(), "short segment must be the last");
-        assert!(Segment::parse(&[0x81, 1, 2]).is_ok());
+        // Every segment frame is 8 bytes; a short last one is zero-padded and cut by the receiver.
+        assert!(Segment::parse(&[0x01, 1, 2]).is_err());
+        assert!(Segment::parse(&[0x81, 1, 2]).is_err());
+        let last = Segment { seq: 1, last: true, data: Vec::from_slice(&[1, 2]).unwrap() };
+        assert_eq!(last.emit(&mut b), Ok(8));
+        assert_eq!(b, [0x81, 1, 2, 0, 0, 0, 0, 0]);
+        let back = Segment::parse(&b).unwrap();
+        assert_eq!((back.last, back.data.len()), (true, 7));
+        // 12-byte record, 7 received: the last segment carries 5 bytes, its padding must be zero.
+        assert_eq!(back.record_bytes(10, 12), Some(&[1, 2][..]));
+        assert_eq!(back.record_bytes(11, 12), None, "padding (the 2) not zero");
+        assert_eq!(back.record_bytes(4, 12), None, "last segment short of the record's end");
+        let full = Segment { seq: 1, last: false, data: Vec::from_slice(&[9; 7]).unwrap() };
+        assert_eq!(full.record_bytes(0, 12), Some(&[9; 7][..]));
+        assert_eq!(full.record_bytes(5, 12), None, "a segment that is not the last must leave some");
     }
 }

@@ -99,16 +99,15 @@ fn upload(node: &mut BoardNode) -> Option<Bytes> {
         let mut end = None;
         let mut overflow = false;
         exchange(node, |m| match m {
-            Message::UploadSegment(_, s) => {
-                let l = out.len + s.data.len();
-                if l <= RECORD_CAP {
-                    out.buf[out.len..l].copy_from_slice(&s.data);
-                    out.len = l;
+            // The last segment is zero-padded to 8 bytes: take the record's rest of it.
+            Message::UploadSegment(_, s) => match s.record_bytes(out.len, len as usize) {
+                Some(bytes) if out.len + bytes.len() <= RECORD_CAP => {
+                    out.buf[out.len..out.len + bytes.len()].copy_from_slice(bytes);
+                    out.len += bytes.len();
                     last = s.seq;
-                } else {
-                    overflow = true;
                 }
-            }
+                _ => overflow = true,
+            },
             Message::Response(_, Response::UploadEnd { crc }) => end = Some(crc),
             _ => {}
         });
