@@ -179,10 +179,13 @@ fn cyclic_load(timing: BusTiming, joints: usize, period_us: u64, cycles: u64) ->
         bus.advance_to(c * period_us);
         queue(&mut host, ids::SYNC, cyclic::SYNC_LEN);
         if fd {
-            queue(&mut host, ids::COMMAND_FD, 2 * joints);
+            // Padded to the next FD size, on that size's identifier.
+            let len = protocol::can::timing::fd_padded_len(2 * joints).unwrap();
+            queue(&mut host, ids::fd_command_id(len).unwrap(), len);
         } else {
-            for (k, chunk) in (0..joints).collect::<Vec<_>>().chunks(cyclic::JOINTS_PER_CLASSIC_COMMAND).enumerate() {
-                queue(&mut host, ids::COMMAND_BASE + k as u16, 2 * chunk.len());
+            // Every classic command frame is 8 bytes (the last one padded).
+            for k in 0..joints.div_ceil(cyclic::JOINTS_PER_CLASSIC_COMMAND) {
+                queue(&mut host, ids::COMMAND_BASE + k as u16, 2 * cyclic::JOINTS_PER_CLASSIC_COMMAND);
             }
         }
         for (j, ep) in nodes.iter_mut().enumerate() {
@@ -203,19 +206,19 @@ fn bus_load_of_the_cyclic_pattern_equals_the_timing_model() {
     assert_eq!(blocked, 0);
     assert!((load - budget.bus_time_us / 1000.0).abs() < 1e-12, "FD load {load} vs {}", budget.bus_time_us / 1000.0);
     assert!((load - 0.4468).abs() < 1e-12, "{load}");
-    // Classic 1 Mbit/s: 1105 bit times = 1105 µs per cycle — more than 1 ms: at 1 kHz the offered
-    // load is 110.5 %, the bus saturates (load → 100 %) and frames back up in the mailboxes.
+    // Classic 1 Mbit/s: 1145 bit times = 1145 µs per cycle — more than 1 ms: at 1 kHz the offered
+    // load is 114.5 %, the bus saturates (load → 100 %) and frames back up in the mailboxes.
     let classic = cycle_budget(6, CLASSIC_1M, 1.0).unwrap();
-    assert_eq!(classic.bits_per_cycle, 1105);
+    assert_eq!(classic.bits_per_cycle, 1145);
     let (load, blocked) = cyclic_load(CLASSIC_1M, 6, 1000, 200);
     assert!(load > 0.999 && load <= 1.0, "classic saturates: {load}");
     assert!(blocked > 0, "the backlog must overflow the mailboxes");
-    // At 500 Hz the same pattern fits: load = 1105 µs / 2000 µs.
+    // At 500 Hz the same pattern fits: load = 1145 µs / 2000 µs.
     let (load, blocked) = cyclic_load(CLASSIC_1M, 6, 2000, 200);
     assert_eq!(blocked, 0);
     assert!((load - classic.bus_time_us / 2000.0).abs() < 1e-12, "{load}");
-    // The highest rate the model allows at 100 % load keeps up exactly (905 Hz ⇔ 1105 µs).
-    let (load, blocked) = cyclic_load(CLASSIC_1M, 6, 1105, 200);
+    // The highest rate the model allows at 100 % load keeps up exactly (873 Hz ⇔ 1145 µs).
+    let (load, blocked) = cyclic_load(CLASSIC_1M, 6, 1145, 200);
     assert_eq!(blocked, 0);
     assert!((load - 1.0).abs() < 1e-12, "{load}");
 }
