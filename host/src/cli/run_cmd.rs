@@ -119,7 +119,8 @@ pub struct RunArgs {
     /// Telemetry as CSV (one row per cycle).
     #[arg(long)]
     pub csv: Option<PathBuf>,
-    /// Emulator only: bus capture in can-utils candump log format.
+    /// Emulator only: bus capture in can-utils candump log format, stamped with epoch seconds (the
+    /// wall clock at the start of the run plus the virtual bus time).
     #[arg(long)]
     pub capture: Option<PathBuf>,
     /// Write SVG plots (joint errors, error norm, torques, task errors) into this directory.
@@ -441,7 +442,14 @@ pub fn execute(args: &RunArgs) -> Result<Finished, Box<dyn std::error::Error>> {
                 Some(path) => {
                     let file = std::fs::File::create(path).map_err(|e| format!("--capture {}: {e}", path.display()))?;
                     let out: Box<dyn Write + Send> = Box::new(std::io::BufWriter::new(file));
-                    on_emulator(&asm, options, Capture::new(injector, out), &spec, args, &label)
+                    // Stamped like candump: epoch seconds, the wall clock at the run's start plus
+                    // the virtual bus time (can-utils' log2asc takes a time of 0 s for "no frame
+                    // yet" and would restart its output at every frame of a capture from 0 s).
+                    let epoch_us = std::time::SystemTime::now()
+                        .duration_since(std::time::UNIX_EPOCH)
+                        .map_or(0, |d| d.as_micros() as u64);
+                    let capture = Capture::new(injector, out).epoch_us(epoch_us);
+                    on_emulator(&asm, options, capture, &spec, args, &label)
                 }
                 None => on_emulator(&asm, options, injector, &spec, args, &label),
             };
