@@ -233,7 +233,7 @@ fn corrupt_record_never_enables_control_and_the_error_names_the_module() {
         .filter_map(|r| r.frame.standard_id())
         .filter(|&id| {
             id == ids::SYNC
-                || (ids::COMMAND_BASE..=ids::COMMAND_FD).contains(&id)
+                || matches!(ids::classify(id), Some(ids::IdKind::Command(_) | ids::IdKind::CommandFd))
                 || (ids::FEEDBACK_BASE..ids::DRIVE_CONTROL_BASE + 64).contains(&id)
         })
         .collect();
