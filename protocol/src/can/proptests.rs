@@ -232,6 +232,37 @@ proptest! {
     }
 
     #[test]
+    fn every_frame_has_its_dbc_length_and_a_defined_multiplexer_value(
+        m in prop_oneof![
+            message(),
+            // Every set-point count, not only those that fill a frame.
+            (0u8..8, proptest::collection::vec(any::<i16>(), 1..=4)).prop_map(|(frame, sp)| {
+                Message::ClassicCommand(ClassicCommand { frame, setpoints: heapless::Vec::from_slice(&sp).unwrap() })
+            }),
+            proptest::collection::vec(any::<i16>(), 1..=MAX_JOINTS)
+                .prop_map(|sp| Message::FdCommand(FdCommand { setpoints: heapless::Vec::from_slice(&sp).unwrap() })),
+        ],
+    ) {
+        // What strict DBC tools (cantools `strict=True`, no truncated or excess data) need: the
+        // frame is exactly as long as its message in MESSAGES (= protocol/modrob.dbc), and a
+        // multiplexed message defines the multiplexer value it carries.
+        let mut buf = [0u8; MAX_PAYLOAD];
+        let (id, len) = m.emit(&mut buf).unwrap();
+        let def = messages::MESSAGES
+            .iter()
+            .find(|d| if d.per_node { id > d.id && id <= d.id + MAX_NODES as u16 } else { id == d.id })
+            .unwrap_or_else(|| panic!("{id:#x} is not in MESSAGES"));
+        prop_assert_eq!(len, def.len as usize, "{}", def.name);
+        if let Some(switch) = def.signals.iter().find(|s| s.mux == signal::Mux::Switch) {
+            let v = switch.get(&buf[..len]).unwrap();
+            prop_assert!(
+                def.signals.iter().any(|s| s.mux == signal::Mux::Value(v as u8)),
+                "{} multiplexer value {:#x} has no signal", def.name, v
+            );
+        }
+    }
+
+    #[test]
     fn every_message_round_trips(m in message()) {
         let mut buf = [0u8; MAX_PAYLOAD];
         let (id, len) = m.emit(&mut buf).unwrap();
