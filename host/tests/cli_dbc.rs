@@ -112,7 +112,7 @@ fn asc_frames(text: &str) -> Vec<(f64, String)> {
 
 #[test]
 fn captures_convert_with_log2asc_frame_for_frame_with_their_times() {
-    if !Command::new("log2asc").arg("-?").output().is_ok() {
+    if Command::new("log2asc").arg("-?").output().is_err() {
         return skip("no log2asc (Debian package can-utils)");
     }
     let dir = std::env::temp_dir().join(format!("modrob-cli-asc-{}", std::process::id()));
