@@ -96,9 +96,9 @@ fn response() -> impl Strategy<Value = Response> {
 fn segment() -> impl Strategy<Value = Segment> {
     (1u8..=MAX_BLOCK_SIZE, any::<bool>(), proptest::collection::vec(any::<u8>(), 1..=7)).prop_map(
         |(seq, last, mut d)| {
-            if !last {
-                d.resize(7, 0);
-            }
+            // A short last segment goes on the wire zero-padded to 8 bytes and parses back as 7
+            // data bytes (the receiver cuts it to the record length): generate it padded.
+            d.resize(7, 0);
             Segment { seq, last, data: heapless::Vec::from_slice(&d).unwrap() }
         },
     )
@@ -141,7 +141,9 @@ fn message() -> impl Strategy<Value = Message> {
         (node(), any::<u16>(), any::<u8>(), drive(), any::<u32>()).prop_map(|(n, c, register, drive, info)| {
             Message::Emergency(n, Emergency { code: ErrorCode(c), register, drive, info })
         }),
-        (0u8..8, proptest::collection::vec(any::<i16>(), 1..=4)).prop_map(|(frame, sp)| {
+        // Classic command frames are always 8 bytes: only full ones round-trip as they are (a
+        // shorter one parses back padded with SETPOINT_NONE, see cyclic's tests).
+        (0u8..8, proptest::collection::vec(any::<i16>(), 4)).prop_map(|(frame, sp)| {
             Message::ClassicCommand(ClassicCommand { frame, setpoints: heapless::Vec::from_slice(&sp).unwrap() })
         }),
         // FD set-point counts that fill their DLC exactly round-trip as they are.
@@ -226,6 +228,37 @@ proptest! {
             let (eid, elen) = back.emit(&mut out).unwrap();
             prop_assert_eq!(eid, id);
             prop_assert_eq!(&out[..elen], &buf[..len]);
+        }
+    }
+
+    #[test]
+    fn every_frame_has_its_dbc_length_and_a_defined_multiplexer_value(
+        m in prop_oneof![
+            message(),
+            // Every set-point count, not only those that fill a frame.
+            (0u8..8, proptest::collection::vec(any::<i16>(), 1..=4)).prop_map(|(frame, sp)| {
+                Message::ClassicCommand(ClassicCommand { frame, setpoints: heapless::Vec::from_slice(&sp).unwrap() })
+            }),
+            proptest::collection::vec(any::<i16>(), 1..=MAX_JOINTS)
+                .prop_map(|sp| Message::FdCommand(FdCommand { setpoints: heapless::Vec::from_slice(&sp).unwrap() })),
+        ],
+    ) {
+        // What strict DBC tools (cantools `strict=True`, no truncated or excess data) need: the
+        // frame is exactly as long as its message in MESSAGES (= protocol/modrob.dbc), and a
+        // multiplexed message defines the multiplexer value it carries.
+        let mut buf = [0u8; MAX_PAYLOAD];
+        let (id, len) = m.emit(&mut buf).unwrap();
+        let def = messages::MESSAGES
+            .iter()
+            .find(|d| if d.per_node { id > d.id && id <= d.id + MAX_NODES as u16 } else { id == d.id })
+            .unwrap_or_else(|| panic!("{id:#x} is not in MESSAGES"));
+        prop_assert_eq!(len, def.len as usize, "{}", def.name);
+        if let Some(switch) = def.signals.iter().find(|s| s.mux == signal::Mux::Switch) {
+            let v = switch.get(&buf[..len]).unwrap();
+            prop_assert!(
+                def.signals.iter().any(|s| s.mux == signal::Mux::Value(v as u8)),
+                "{} multiplexer value {:#x} has no signal", def.name, v
+            );
         }
     }
 
