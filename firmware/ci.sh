@@ -1,12 +1,16 @@
 #!/usr/bin/env bash
 # Builds the module-node board binary for Cortex-M4F (firmware/boards/qemu-m4), runs its self-test
-# under QEMU (mps2-an386) and checks the size budgets (flash ≤ 64 KiB, static RAM ≤ 16 KiB).
+# under QEMU (mps2-an386) and checks the size budgets (flash ≤ 64 KiB, static RAM ≤ 16 KiB); then
+# builds the production board firmware/boards/nucleo-g474re and checks it against the STM32G474RE's
+# budget minus the store's pages (boards/nucleo-g474re/ci.sh; built, not run: QEMU has no STM32G4).
 #
 # Installs nothing: it checks its prerequisites and says what is missing. `.ci/run` installs them.
 # The LAST line of output is always one JSON object:
-#   {"target": "thumbv7em-none-eabihf", "flash_bytes": N, "ram_bytes": N, "qemu_selftest": "pass"|"fail"}
-# flash = text + data, ram = data + bss (arm-none-eabi-size, Berkeley format).
-# Exit status: 0 only if the build, the self-test and both budgets pass.
+#   {"target": "thumbv7em-none-eabihf", "flash_bytes": N, "ram_bytes": N, "qemu_selftest": "pass"|"fail",
+#    "g474_flash_bytes": N, "g474_ram_bytes": N, "g474": "pass"|"fail"}
+# flash = text + data, ram = data + bss (arm-none-eabi-size, Berkeley format); the first three
+# figures are the QEMU board's, the g474_* ones the NUCLEO-G474RE's (null if not built).
+# Exit status: 0 only if both builds, the self-test and all four budgets pass.
 set -uo pipefail
 cd "$(dirname "$0")/boards/qemu-m4"
 
@@ -19,8 +23,11 @@ ELF=${CARGO_TARGET_DIR:-target}/$TARGET/release/modrob-board-qemu-m4
 flash=null
 ram=null
 selftest=fail
+g474_flash=null
+g474_ram=null
+g474=fail
 json() {
-    echo "{\"target\": \"$TARGET\", \"flash_bytes\": $flash, \"ram_bytes\": $ram, \"qemu_selftest\": \"$selftest\"}"
+    echo "{\"target\": \"$TARGET\", \"flash_bytes\": $flash, \"ram_bytes\": $ram, \"qemu_selftest\": \"$selftest\", \"g474_flash_bytes\": $g474_flash, \"g474_ram_bytes\": $g474_ram, \"g474\": \"$g474\"}"
 }
 fail() {
     echo "firmware/ci.sh: $*" >&2
@@ -72,8 +79,20 @@ else
 fi
 rm -f "$log"
 
+# --- production board: NUCLEO-G474RE (build and size budget only) -------------------------
+log=$(mktemp)
+bash ../nucleo-g474re/ci.sh | tee "$log"
+[ "${PIPESTATUS[0]}" -eq 0 ] && g474=pass
+last=$(tail -n 1 "$log")
+g474_flash=$(sed -n 's/.*"flash_bytes": \([0-9][0-9]*\).*/\1/p' <<<"$last")
+g474_ram=$(sed -n 's/.*"ram_bytes": \([0-9][0-9]*\).*/\1/p' <<<"$last")
+g474_flash=${g474_flash:-null}
+g474_ram=${g474_ram:-null}
+rm -f "$log"
+
 status=0
 [ "$selftest" = pass ] || status=1
+[ "$g474" = pass ] || { echo "firmware/ci.sh: board nucleo-g474re failed (build or budget, see above)" >&2; status=1; }
 if [ "$flash" -gt "$FLASH_BUDGET" ]; then echo "firmware/ci.sh: flash $flash B exceeds $FLASH_BUDGET B" >&2; status=1; fi
 if [ "$ram" -gt "$RAM_BUDGET" ]; then echo "firmware/ci.sh: static RAM $ram B exceeds $RAM_BUDGET B" >&2; status=1; fi
 json
