@@ -19,7 +19,8 @@
 //! see `firmware::node`); in addition the independent watchdog (IWDG, [`IWDG_TIMEOUT_US`]) resets
 //! the MCU if the main loop stops, and the panic handler drops the enable and brake-release lines
 //! before waiting for that reset. After any reset every output is high-impedance until the node
-//! has booted with torque off.
+//! has booted with torque off. The IWDG is deliberately not frozen while a debugger halts the
+//! core: a halted node must not keep a motor energised.
 //!
 //! Build: `cargo build --release` here (target thumbv7em-none-eabihf, from .cargo/config.toml);
 //! check the size budget: `bash ci.sh`; flash and run with a probe: `cargo run --release` (runs
@@ -129,8 +130,20 @@ fn enable_tdc() {
         w.set_tdco(TDC_OFFSET);
         w.set_tdcf(0);
     });
-    r.cccr().modify(|w| w.set_init(false)); // leaves configuration mode too (CCE clears)
+    // Back to normal operation (CCE grants write access only while INIT is set).
+    r.cccr().modify(|w| w.set_init(false));
     while r.cccr().read().init() {}
+}
+
+/// The factory serial of a board whose store has none: the XOR of the three 32-bit words of the
+/// STM32's 96-bit unique device ID (wafer position, wafer and lot number), never 0 (0 means
+/// "no serial"). Factory tooling may set another one ([`firmware::Node::set_serial`]).
+pub fn serial_from_uid(uid: [u8; 12]) -> u32 {
+    let word = |i: usize| u32::from_le_bytes([uid[i], uid[i + 1], uid[i + 2], uid[i + 3]]);
+    match word(0) ^ word(4) ^ word(8) {
+        0 => 1,
+        s => s,
+    }
 }
 
 #[entry]
@@ -173,6 +186,13 @@ fn main() -> ! {
     // In .bss, not on the stack: `ci.sh`'s static-RAM figure includes the node.
     let node: &'static mut BoardNode =
         cortex_m::singleton!(: BoardNode = Node::new(bus, store, chain, clock::EmbassyClock, joint, config)).unwrap();
+
+    if node.serial() == 0 {
+        // A fresh board (no serial in its store): its factory serial from the unique device ID.
+        // Failing to write it leaves serial 0; the node still works and the write is retried at
+        // the next boot.
+        let _ = node.set_serial(serial_from_uid(embassy_stm32::uid::uid()));
+    }
 
     let mut wdg = IndependentWatchdog::new(p.IWDG, IWDG_TIMEOUT_US);
     wdg.unleash();
