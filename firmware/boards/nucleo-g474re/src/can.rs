@@ -14,6 +14,12 @@
 //! [`firmware::FdFrame`] trait. `embedded_can::Frame::new` builds a *classic* frame (≤ 8 bytes;
 //! embassy's own `Frame::new` for `FdFrame` would build an FD frame), [`firmware::FdFrame::new_fd`]
 //! an FD frame with bit-rate switch.
+//!
+//! Reception: the board's global filter puts every standard data frame into RX FIFO 0 (3 elements
+//! on the G4) and drops extended and remote frames; the main loop polls the node continuously
+//! (a pass takes microseconds), so the FIFO does not overflow in operation. A protocol error the
+//! controller saw since the last read comes back once as `Err(Other)`; bus-off is read from the
+//! controller's status by the main loop ([`FdcanPort::is_bus_off`]).
 
 use core::task::Poll;
 use embassy_futures::poll_once;

@@ -17,6 +17,13 @@
 //! page, and the largest module record is [`protocol::MAX_RECORD_LEN`] = 2048 bytes plus item
 //! and page headers — more than one 2 KiB page. With 4 KiB units the store has 4 of them.
 //! Erasing a unit erases its two pages (about 2 × 22 ms, well inside the watchdog's 250 ms).
+//!
+//! Timing: embassy erases each page inside a critical section (≈ 22 ms with interrupts off;
+//! embassy-time's TIM4 driver tolerates up to half its 65.5 ms overflow period) and the node
+//! stands still meanwhile, so CAN frames arriving then may overflow the FDCAN's 3-element receive
+//! FIFO. Store writes happen only in service mode (no torque) or at a fresh board's first boot
+//! (its serial), and the host waits for the commit's response, so nothing of the cyclic path is
+//! lost.
 
 use embassy_stm32::flash::{Blocking, Error, Flash, FLASH_BASE};
 use embedded_storage::nor_flash::{ErrorType, NorFlash, ReadNorFlash};
