@@ -156,6 +156,10 @@ fn main() -> ! {
     let reference = DacChannel::new_blocking(p.DAC1, p.PA4);
     let encoder = Qei::new(p.TIM2, p.PA0, p.PA1, Default::default());
     let joint = joint::EncoderJoint::new(encoder, reference, enable, brake_release);
+    // From here on any hang or panic ends in a reset (booting, including a fresh board's serial
+    // write, takes well under the timeout).
+    let mut wdg = IndependentWatchdog::new(p.IWDG, IWDG_TIMEOUT_US);
+    wdg.unleash();
     let mut led = Output::new(p.PA5, Level::Low, Speed::Low);
 
     let chain = DaisyChain {
@@ -193,9 +197,6 @@ fn main() -> ! {
         // the next boot.
         let _ = node.set_serial(serial_from_uid(embassy_stm32::uid::uid()));
     }
-
-    let mut wdg = IndependentWatchdog::new(p.IWDG, IWDG_TIMEOUT_US);
-    wdg.unleash();
 
     let mut bus_off = false;
     loop {
