@@ -31,6 +31,8 @@ pub mod dynamics;
 pub mod identify;
 pub mod interval;
 pub mod model;
+#[cfg(feature = "emulator")]
+pub mod reproduce;
 pub mod scalar;
 #[cfg(feature = "emulator")]
 pub mod scenario;

@@ -142,6 +142,47 @@ fn demo_tracks_tab_b1_on_the_realistic_and_the_ideal_arm_and_prints_the_json_lin
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// The plain demo tells the story in order: the bus, the five lwa4p modules in chain order with
+/// their addresses, serials and connectors, the synthesized D-H table with the records' masses
+/// (link 1: 3.9 kg in the built-in lwa4p catalog), the generated PB controller with the §2.6.4 gains
+/// K_r = Λ = 42·diag(1, 1, 1, 1, ½, ½), then the tracking summary and the plots.
+#[test]
+fn demo_plain_output_tells_modules_model_controller_then_tracking_in_that_order() {
+    let dir = std::env::temp_dir().join(format!("modrob-cli-demo-story-{}", std::process::id()));
+    let out = modrob(&["demo", "--ideal", "--plot", dir.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout);
+    let at = |needle: &str| text.find(needle).unwrap_or_else(|| panic!("{needle:?} missing in:\n{text}"));
+    let order = [
+        at("CAN FD"),
+        at("1. Found 5 module(s) in chain order (6 joints)"),
+        at("lwa4p-base"),
+        at("lwa4p-shoulder"),
+        at("lwa4p-elbow"),
+        at("lwa4p-wrist"),
+        at("lwa4p-gripper"),
+        at("2. Synthesized model"),
+        at("PB (eq. 2.35): K_r = [42, 42, 42, 42, 21, 21]"),
+        at("3. Tracking Tab. B.1"),
+        at("tracking (after 0.5 s)"),
+        at("plot: "),
+    ];
+    assert!(order.windows(2).all(|w| w[0] < w[1]), "out of order: {order:?}\n{text}");
+    // The module rows: chain position from 1, address, serial, connector "-" on the last.
+    let rows: Vec<Vec<&str>> =
+        text.lines().filter(|l| l.contains("lwa4p-")).map(|l| l.split_whitespace().collect()).collect();
+    assert_eq!(rows.len(), 5, "{text}");
+    for (k, r) in rows.iter().enumerate() {
+        assert_eq!(r[0], (k + 1).to_string(), "{r:?}");
+    }
+    assert_eq!(rows[4][5], "-", "the last module has no successor: {:?}", rows[4]);
+    // D-H row 1: revolute, link mass from the record.
+    let dh1 = text.lines().find(|l| l.trim_start().starts_with("1  revolute")).expect("D-H row 1");
+    let mass: f64 = dh1.split_whitespace().last().unwrap().parse().unwrap();
+    assert!((mass - 3.9).abs() < 1e-3, "{dh1}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// An unstable run is stopped safely and reported with exit code 1 (here: the decentralized PID
 /// on the 7-DOF kit/VI against a tight threshold).
 #[test]

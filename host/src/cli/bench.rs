@@ -71,7 +71,27 @@ pub fn run(args: &BenchArgs) -> CmdResult {
     if let Some(cycles) = args.jitter {
         return super::jitter::run(cycles, args.rate, args.rt, args.json);
     }
-    let mut model = load_model(&args.assembly)?;
+    let (n, res) = measure(&args.assembly, args.calls)?;
+    if args.json {
+        let mut ns = serde_json::Map::new();
+        for (k, v) in &res {
+            ns.insert((*k).into(), json!((v * 10.0).round() / 10.0));
+        }
+        println!("{}", json!({"assembly": args.assembly, "dof": n, "ns_per_call": ns}));
+    } else {
+        println!("{} ({n} DOF), median ns per call:", args.assembly);
+        for (k, v) in &res {
+            println!("  {k:<21} {v:>9.1}");
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// What `modrob bench` measures on `assembly` (a built-in name or an assembly file) with `calls`
+/// calls per algorithm: the joint count and `(algorithm, median ns per call)` in the order
+/// printed, all in this process (so that ratios between them are meaningful).
+pub fn measure(assembly: &str, calls: usize) -> Result<(usize, Vec<(&'static str, f64)>), Box<dyn std::error::Error>> {
+    let mut model = load_model(assembly)?;
     // The control cycle runs on the model as synthesized (no stiffness added).
     let rigid_model = model.clone();
     // ejnea needs stiffnesses; give rigid joints a nominal one for timing only.
@@ -88,11 +108,11 @@ pub fn run(args: &BenchArgs) -> CmdResult {
     }
     let n = dm.dof();
     let st = dynamics::examples::bench_states(n);
-    let calls = args.calls.max(1);
+    let calls = calls.max(1);
     let mut t = [0.0; MAX_DOF];
     let mut ti = [Interval::point(0.0); MAX_DOF];
     let mut m = dynamics::joint_matrix();
-    let mut res: Vec<(&str, f64)> = Vec::new();
+    let mut res: Vec<(&'static str, f64)> = Vec::new();
     res.push((
         "fk",
         median_ns(calls, |k| {
@@ -253,17 +273,5 @@ pub fn run(args: &BenchArgs) -> CmdResult {
             ));
         }
     }
-    if args.json {
-        let mut ns = serde_json::Map::new();
-        for (k, v) in &res {
-            ns.insert((*k).into(), json!((v * 10.0).round() / 10.0));
-        }
-        println!("{}", json!({"assembly": args.assembly, "dof": n, "ns_per_call": ns}));
-    } else {
-        println!("{} ({n} DOF), median ns per call:", args.assembly);
-        for (k, v) in &res {
-            println!("  {k:<21} {v:>9.1}");
-        }
-    }
-    Ok(ExitCode::SUCCESS)
+    Ok((n, res))
 }

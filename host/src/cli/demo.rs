@@ -2,7 +2,11 @@
 use super::run_cmd::{execute, exit_code, summary, RunArgs};
 use super::CmdResult;
 use crate::control::factory::ControllerKind;
+use crate::control::JointController;
 use crate::coordinator::bus::BusSpec;
+use crate::coordinator::discovery::Discovery;
+use protocol::JointType;
+use std::fmt::Write;
 use std::path::PathBuf;
 
 /// Start the emulator with the built-in `lwa4p` arm (firmware in every module, CAN FD bus,
@@ -30,34 +34,71 @@ pub struct DemoArgs {
 
 pub fn run(args: &DemoArgs) -> CmdResult {
     let run_args = RunArgs {
-        bus: BusSpec::Sim("lwa4p".into()),
-        controller: ControllerKind::Pb,
-        trajectory: "b1".into(),
-        task: None,
-        task_start: None,
-        friction_guess: super::run_cmd::GuessArg::Nominal,
-        payload: None,
-        gains: None,
-        gain_schedule: None,
-        repeat: 1,
-        rate: 1000.0,
-        duration: None,
-        classic: false,
-        emu: args.emu.clone(),
-        loss: 0.0,
-        unstable_rad: 0.5,
-        log: args.log.clone(),
-        csv: None,
-        capture: None,
         plot: Some(args.plot.clone()),
-        reassemble: None,
+        log: args.log.clone(),
+        emu: args.emu.clone(),
         json: args.json,
-        rt: false,
+        ..RunArgs::new(BusSpec::Sim("lwa4p".into()), ControllerKind::Pb)
     };
+    if !args.json {
+        println!("modrob demo: the emulated lwa4p arm (firmware in every module, CAN FD 1/5 Mbit/s, physics plant from the module chain).");
+        println!("Discovering the chain over the bus, uploading every module's record, synthesizing the model …\n");
+    }
     let f = execute(&run_args)?;
+    if !args.json {
+        print!("{}", f.story);
+        println!("3. Tracking Tab. B.1 (quintic via points, App. B) at 1 kHz on the bus:");
+    }
     print!("{}", summary(&f));
     if args.json {
         println!("{}", serde_json::to_string(&f.report)?);
     }
     Ok(exit_code(&f))
+}
+
+/// What discovery found and what the coordinator made of it, for a newcomer: the modules in
+/// chain order (address, name, serial, joints, the connector its successor hangs on), the
+/// synthesized D-H table (Alg. 1, eqs. 2.6–2.17) and link masses (eqs. 2.18–2.26), and the
+/// generated controller with its gains.
+pub fn story(d: &Discovery, controller: &dyn JointController) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "1. Found {} module(s) in chain order ({} joints), each record uploaded and its CRC checked:",
+        d.modules.len(),
+        d.dof()
+    );
+    for line in super::discover::modules_table(d).lines() {
+        let _ = writeln!(s, "   {line}");
+    }
+    let _ = writeln!(s, "   (connector: output connector of this module its successor hangs on / outputs it has)\n");
+    let m = &d.synthesis.model;
+    let _ = writeln!(s, "2. Synthesized model (D-H table at q = 0, link masses; `modrob model --help` for all of it):");
+    let _ = writeln!(
+        s,
+        "   {:>2}  {:<9} {:>9} {:>9} {:>9} {:>9} {:>9}",
+        "i", "joint", "a m", "α rad", "d m", "θ rad", "mass kg"
+    );
+    for (i, (j, l)) in m.joints.iter().zip(&m.links).enumerate() {
+        let t = match j.joint_type {
+            JointType::Revolute => "revolute",
+            JointType::Prismatic => "prismatic",
+        };
+        let _ = writeln!(
+            s,
+            "   {:>2}  {:<9} {:>9.4} {:>9.4} {:>9.4} {:>9.4} {:>9.3}",
+            i + 1,
+            t,
+            j.a,
+            j.alpha,
+            j.d,
+            j.theta,
+            l.mass
+        );
+    }
+    let total: f64 = m.links.iter().map(|l| l.mass).sum();
+    let _ = writeln!(s, "   moving mass {total:.2} kg\n");
+    let _ = writeln!(s, "   Controller generated for this assembly, no tuning by hand:");
+    let _ = writeln!(s, "   {}\n", controller.gains_text());
+    s
 }

@@ -47,7 +47,8 @@ fn modules_json(d: &Discovery) -> serde_json::Value {
         .collect::<Vec<_>>())
 }
 
-fn modules_table(d: &Discovery) -> String {
+/// The modules in chain order, numbered from 1 as `write-record --module K` counts them.
+pub(super) fn modules_table(d: &Discovery) -> String {
     let mut s = format!(
         "{:>3}  {:>4}  {:<24} {:>6}  {:>10}  {:>9}  {:>6}\n",
         "#", "addr", "module", "type", "serial", "connector", "joints"
@@ -56,7 +57,7 @@ fn modules_table(d: &Discovery) -> String {
         let conn = m.connector.map_or("-".to_string(), |c| format!("{c}/{}", m.outputs));
         s += &format!(
             "{:>3}  {:>4}  {:<24} {:>6}  {:>10}  {:>9}  {:>6}\n",
-            m.index,
+            m.index + 1,
             m.address.get(),
             m.record.identity.name.as_str(),
             m.type_id,

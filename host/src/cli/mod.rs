@@ -6,7 +6,7 @@ use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
 mod assemblies;
-mod bench;
+pub mod bench;
 mod bus_budget;
 mod check_model;
 mod demo;
@@ -19,6 +19,8 @@ mod identify;
 mod jitter;
 pub mod model_cmd;
 mod record_cmd;
+#[cfg(feature = "emulator")]
+mod reproduce_cmd;
 pub mod run_cmd;
 #[cfg(feature = "emulator")]
 mod scenario;
@@ -85,6 +87,10 @@ pub enum Command {
     /// arm with a robust controller (id, cr, ia-id, ia-pb, ra), no bus; metrics and plots.
     #[cfg(feature = "emulator")]
     Scenario(scenario::ScenarioArgs),
+    /// Every experiment of the thesis's chapters 2–4 in emulation, each judged against the
+    /// thesis's claim: per figure an SVG and a metrics JSON, and `report.html`.
+    #[cfg(feature = "emulator")]
+    Reproduce(reproduce_cmd::ReproduceArgs),
 }
 
 /// Runs a parsed command line and returns the process exit code.
@@ -108,6 +114,8 @@ pub fn main(cli: Cli) -> ExitCode {
         Command::Emulate(a) => emulate::run(a),
         #[cfg(feature = "emulator")]
         Command::Scenario(a) => scenario::run_cmd(a),
+        #[cfg(feature = "emulator")]
+        Command::Reproduce(a) => reproduce_cmd::run(a),
     };
     match result {
         Ok(code) => code,

@@ -6,7 +6,7 @@ use crate::control::factory::ControllerKind;
 use crate::control::gains::Gains;
 use crate::control::trajectory::spec::{TaskSpec, TrajectorySpec};
 use crate::control::trajectory::{Blend, ViaPoints};
-use crate::control::FrictionGuess;
+use crate::control::{FrictionGuess, JointController};
 #[cfg(feature = "emulator")]
 use crate::coordinator::bus::EmuBus;
 use crate::coordinator::bus::{BusSpec, CanBus, SocketBus};
@@ -139,6 +139,46 @@ pub struct RunArgs {
     /// message if the system refuses (needs CAP_SYS_NICE and CAP_IPC_LOCK or matching limits).
     #[arg(long)]
     pub rt: bool,
+    /// Gains given in code instead of `--gains FILE` (`modrob reproduce`); takes precedence.
+    #[arg(skip)]
+    pub gains_inline: Option<Gains>,
+    /// Keep every sample in [`Finished::samples`] even without `--plot` (`modrob reproduce`).
+    #[arg(skip)]
+    pub keep_samples: bool,
+}
+
+impl RunArgs {
+    /// `modrob run`'s defaults on `bus` with `controller` (Tab. B.1 at 1 kHz over CAN FD, the
+    /// realistic emulated arm, nothing logged), for commands that run the loop themselves.
+    pub fn new(bus: BusSpec, controller: ControllerKind) -> RunArgs {
+        RunArgs {
+            bus,
+            controller,
+            trajectory: "b1".into(),
+            task: None,
+            task_start: None,
+            friction_guess: GuessArg::Nominal,
+            payload: None,
+            gains: None,
+            gain_schedule: None,
+            repeat: 1,
+            rate: 1000.0,
+            duration: None,
+            classic: false,
+            emu: EmuArgs::default(),
+            loss: 0.0,
+            unstable_rad: 0.5,
+            log: None,
+            csv: None,
+            capture: None,
+            plot: None,
+            reassemble: None,
+            json: true,
+            rt: false,
+            gains_inline: None,
+            keep_samples: false,
+        }
+    }
 }
 
 impl RunArgs {
@@ -170,9 +210,10 @@ impl RunArgs {
                 ))
             }
         };
-        let gains = match &self.gains {
-            None => Gains::default(),
-            Some(p) => {
+        let gains = match (&self.gains_inline, &self.gains) {
+            (Some(g), _) => g.clone(),
+            (None, None) => Gains::default(),
+            (None, Some(p)) => {
                 let text = std::fs::read_to_string(p).map_err(|e| format!("--gains {}: {e}", p.display()))?;
                 Gains::from_toml(&text).map_err(|e| format!("--gains {}: {e}", p.display()))?
             }
@@ -244,6 +285,9 @@ pub struct Finished {
     /// Under which conditions the figures were measured (the emulator's realism; empty on a real
     /// bus).
     pub conditions: String,
+    /// What the first discovery found, as `modrob demo` prints it: the modules in chain order,
+    /// the synthesized D-H table and link masses, the controller and its gains.
+    pub story: String,
 }
 
 /// A progress bar on stderr fed from an atomic counter by its own thread, so that the control
@@ -298,7 +342,7 @@ fn drive<B: CanBus>(
     let mut spec = spec.clone();
     spec.discover = DiscoverOptions { expected, ..DiscoverOptions::default() };
     let mut link = Link::new(bus, spec.discover.poll_us);
-    let keep = args.plot.is_some();
+    let keep = args.plot.is_some() || args.keep_samples;
     let recorder = Recorder::new(args.log.as_deref(), args.csv.as_deref(), keep)?;
     let counter = Arc::new(AtomicU64::new(0));
     let nominal = match &spec.task {
@@ -312,6 +356,7 @@ fn drive<B: CanBus>(
     if args.rt {
         crate::coordinator::realtime::enter()?;
     }
+    let mut story = None;
     let result = {
         let mut sink = |s: &Sample| {
             recorder.push(s);
@@ -323,8 +368,18 @@ fn drive<B: CanBus>(
             Some(f) => Some(&mut **f),
             None => None,
         };
-        let mut hooks: Hooks<'_, B> =
-            Hooks { telemetry: Some(&mut sink), tick, progress: Some(&counter), interrupt: Some(&signals.stop) };
+        let mut on_discovery = |d: &crate::coordinator::discovery::Discovery, c: &dyn JointController| {
+            if story.is_none() {
+                story = Some(super::demo::story(d, c));
+            }
+        };
+        let mut hooks: Hooks<'_, B> = Hooks {
+            telemetry: Some(&mut sink),
+            tick,
+            progress: Some(&counter),
+            interrupt: Some(&signals.stop),
+            discovered: Some(&mut on_discovery),
+        };
         run(&mut link, &spec, &mut hooks)
     };
     if args.rt {
@@ -356,6 +411,7 @@ fn drive<B: CanBus>(
         bus: label.to_string(),
         signal,
         conditions: String::new(),
+        story: story.unwrap_or_default(),
     })
 }
 

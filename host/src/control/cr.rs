@@ -185,6 +185,13 @@ impl JointController for ClassicalRobust {
     fn dof(&self) -> usize {
         self.dm.dof()
     }
+    fn gains_text(&self) -> String {
+        let g = &self.gains;
+        format!(
+            "CR (eq. 3.45): ω_n = {} rad/s, ζ = {}, Q = {} I, δ = {}, β_d = {} N·m",
+            g.omega_n, g.zeta, g.q_diag, g.delta, g.beta_d
+        )
+    }
     fn step(&mut self, q: &[f64], qd: &[f64], r: &Sample, _dt: f64, tau: &mut [f64]) -> usize {
         let n = self.dm.dof();
         let (mut e, mut ed) = ([0.0; MAX_DOF], [0.0; MAX_DOF]);

@@ -276,6 +276,12 @@ impl JointController for IaId {
     fn dof(&self) -> usize {
         self.core.dm.dof()
     }
+    fn gains_text(&self) -> String {
+        format!(
+            "IA-ID (eqs. 3.3–3.21): K_P = {:.1} s⁻², K_D = {:.2} s⁻¹, κ_P = {}, P from Q = I per joint, [Φ_ID] by interval arithmetic",
+            self.kp, self.kd, self.kappa
+        )
+    }
     fn step(&mut self, q: &[f64], qd: &[f64], r: &Sample, _dt: f64, tau: &mut [f64]) -> usize {
         let n = self.core.dm.dof();
         let mut z = [0.0; MAX_DOF];
@@ -454,6 +460,13 @@ ia_common!(IaPb, "Φ_PB");
 impl JointController for IaPb {
     fn dof(&self) -> usize {
         self.core.dm.dof()
+    }
+    fn gains_text(&self) -> String {
+        let g = &self.g;
+        format!(
+            "IA-PB (eqs. 3.22–3.40): K_r = Λ = {} s⁻¹, ε = {} rad, κ_P = {}, κ_I = {}, φ_P = {}, φ_I = {}, integral action {:?}",
+            g.kr, g.epsilon, g.kappa_p, g.kappa_i, g.phi_p, g.phi_i, g.mode
+        )
     }
     fn step(&mut self, q: &[f64], qd: &[f64], s: &Sample, dt: f64, tau: &mut [f64]) -> usize {
         let n = self.core.dm.dof();

@@ -83,6 +83,16 @@ impl JointController for InverseDynamics {
     fn dof(&self) -> usize {
         self.dm.dof()
     }
+    fn gains_text(&self) -> String {
+        let wn = self.kp.sqrt();
+        format!(
+            "ID (eq. 2.31): K_P = {:.1} s⁻², K_D = {:.2} s⁻¹, K_I = {} s⁻³ on every joint (ω_n = {wn:.1} rad/s, ζ = {:.2})",
+            self.kp,
+            self.kd,
+            self.ki,
+            if wn > 0.0 { self.kd / (2.0 * wn) } else { 0.0 }
+        )
+    }
     fn step(&mut self, q: &[f64], qd: &[f64], r: &Sample, dt: f64, tau: &mut [f64]) -> usize {
         let n = self.dm.dof();
         let mut de = [0.0; MAX_DOF];

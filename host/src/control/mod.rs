@@ -106,6 +106,28 @@ pub trait JointController {
         let _ = factor;
         Err(format!("this controller has no schedulable gain (asked for {name:?}); the elastic-joint laws have them"))
     }
+    /// The gains in effect, one line in the thesis's symbols and SI units (what `modrob demo`
+    /// and `modrob run` print before enabling). Not called on the cyclic path.
+    fn gains_text(&self) -> String;
+}
+
+/// `v`'s first `n` entries as `[a, b, …]` with 4 significant digits (for
+/// [`JointController::gains_text`]).
+pub fn fmt_axes(v: &[f64], n: usize) -> String {
+    let items: Vec<String> = v.iter().take(n).map(|x| format!("{x:.4}")).map(|s| trim_zeros(&s)).collect();
+    if items.windows(2).all(|w| w[0] == w[1]) && !items.is_empty() {
+        format!("{} (every joint)", items[0])
+    } else {
+        format!("[{}]", items.join(", "))
+    }
+}
+
+fn trim_zeros(s: &str) -> String {
+    if s.contains('.') {
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        s.to_string()
+    }
 }
 
 /// What the controller's friction model starts from (the CLI's `--friction-guess`).

@@ -55,6 +55,19 @@ pub(super) struct PbCore {
 }
 
 impl PbCore {
+    /// K_r, Λ and K_I per joint, for [`JointController::gains_text`].
+    pub(super) fn gains_text(&self, law: &str) -> String {
+        let n = self.dm.dof();
+        let mut s = format!(
+            "{law}: K_r = {} s⁻¹, Λ = {} N·m·s/rad",
+            super::fmt_axes(&self.g.kr, n),
+            super::fmt_axes(&self.g.lambda, n)
+        );
+        if self.g.ki[..n].iter().any(|k| *k != 0.0) {
+            s += &format!(", K_I = {} N·m/rad", super::fmt_axes(&self.g.ki, n));
+        }
+        s
+    }
     pub(super) fn new(dm: DynModel, bc: [f64; MAX_DOF], sat: Saturation, g: PbGains) -> Self {
         PbCore {
             dm,
@@ -143,6 +156,9 @@ impl PassivityBased {
 impl JointController for PassivityBased {
     fn dof(&self) -> usize {
         self.core.dm.dof()
+    }
+    fn gains_text(&self) -> String {
+        self.core.gains_text("PB (eq. 2.35)")
     }
     fn step(&mut self, q: &[f64], qd: &[f64], s: &Sample, dt: f64, tau: &mut [f64]) -> usize {
         self.core.torque(q, qd, s, dt, tau);

@@ -70,6 +70,17 @@ impl JointController for PassivityBasedAfc {
     fn dof(&self) -> usize {
         self.core.dm.dof()
     }
+    fn gains_text(&self) -> String {
+        let n = self.core.dm.dof();
+        let kv: Vec<f64> = self.k_beta[..n].iter().map(|k| k[0]).collect();
+        let kc: Vec<f64> = self.k_beta[..n].iter().map(|k| k[1]).collect();
+        format!(
+            "{}, K_Δβ = diag(viscous {}, Coulomb {})",
+            self.core.gains_text("PBAFC (eqs. 2.37–2.39)"),
+            super::fmt_axes(&kv, n),
+            super::fmt_axes(&kc, n)
+        )
+    }
     fn step(&mut self, q: &[f64], qd: &[f64], s: &Sample, dt: f64, tau: &mut [f64]) -> usize {
         let n = self.core.dm.dof();
         self.core.torque(q, qd, s, dt, tau);

@@ -84,6 +84,15 @@ impl JointController for DecentralizedPid {
     fn dof(&self) -> usize {
         self.n
     }
+    fn gains_text(&self) -> String {
+        format!(
+            "decentralized PID (§2.6.4): K_P = {:.1} s⁻², K_D = {:.2} s⁻¹, K_I = {:.1} s⁻³ per axis, times each axis's J = {} kg·m²",
+            self.kp,
+            self.kd,
+            self.ki,
+            super::fmt_axes(&self.j, self.n)
+        )
+    }
     fn step(&mut self, q: &[f64], qd: &[f64], s: &Sample, dt: f64, tau: &mut [f64]) -> usize {
         let mut de = [0.0; MAX_DOF];
         for i in 0..self.n {

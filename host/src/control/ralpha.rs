@@ -157,6 +157,13 @@ impl JointController for RAlphaTracker {
     fn dof(&self) -> usize {
         self.n
     }
+    fn gains_text(&self) -> String {
+        let g = &self.gains;
+        format!(
+            "r-α tracker (§3.5.2): r = {}, α = {}, Λ = {} I, Q = {} I, δ = {}, form {:?}",
+            g.r, g.alpha, g.lambda, g.q, g.delta, g.form
+        )
+    }
     fn step(&mut self, q: &[f64], qd: &[f64], s: &Sample, _dt: f64, tau: &mut [f64]) -> usize {
         let (n, l) = (self.n, self.gains.lambda);
         let (mut qdd_a2, mut qd_a2, mut qd2) = (0.0, 0.0, 0.0);

@@ -158,6 +158,34 @@ pub fn plot_series_log_y(
     draw_file(path, title, &[Panel { x_label, y_label, series, log_y: true }])
 }
 
+/// One panel of [`plot_panels`]: its axes and series, owned.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct PanelSpec {
+    /// x axis label with unit.
+    pub x_label: String,
+    /// y axis label with unit.
+    pub y_label: String,
+    /// Logarithmic y axis (points with y ≤ 0 are left out).
+    pub log_y: bool,
+    /// `(name, points)` per line.
+    pub series: Vec<(String, Vec<(f64, f64)>)>,
+}
+
+/// Draws the panels stacked top to bottom into one SVG at `path` (height grows with the number
+/// of panels), e.g. a thesis figure's error-norm and torque rows (`modrob reproduce`).
+///
+/// Errors: [`PlotError::Empty`] when no panel has a finite point; drawing errors.
+pub fn plot_panels(path: &Path, title: &str, panels: &[PanelSpec]) -> Result<(), PlotError> {
+    let refs: Vec<Vec<(&str, Vec<(f64, f64)>)>> = panels.iter().map(|p| as_refs(&p.series)).collect();
+    let ps: Vec<Panel> = panels
+        .iter()
+        .zip(&refs)
+        .map(|(p, r)| Panel { x_label: &p.x_label, y_label: &p.y_label, series: r, log_y: p.log_y })
+        .collect();
+    let height = SIZE.1.max(300 * panels.len() as u32);
+    draw_file_sized(path, title, &ps, (SIZE.0, height))
+}
+
 /// Reduces `pts` to at most `max` points: per bucket its minimum and maximum (by y), in x
 /// order, so that peaks survive. Non-finite points are dropped first.
 pub fn downsample(pts: &[(f64, f64)], max: usize) -> Vec<(f64, f64)> {
@@ -248,12 +276,16 @@ fn prepare(p: &Panel) -> Option<Prepared> {
 }
 
 fn draw_file(path: &Path, title: &str, panels: &[Panel]) -> Result<(), PlotError> {
+    draw_file_sized(path, title, panels, SIZE)
+}
+
+fn draw_file_sized(path: &Path, title: &str, panels: &[Panel], size: (u32, u32)) -> Result<(), PlotError> {
     let prepared: Vec<Option<Prepared>> = panels.iter().map(prepare).collect();
     if prepared.iter().all(Option::is_none) {
         return Err(PlotError::Empty(format!("{title}: no finite points")));
     }
     let derr = |msg: String| PlotError::Draw { path: path.into(), msg };
-    let root = SVGBackend::new(path, SIZE).into_drawing_area();
+    let root = SVGBackend::new(path, size).into_drawing_area();
     root.fill(&WHITE).map_err(|e| derr(e.to_string()))?;
     let body = root.titled(title, ("sans-serif", 22)).map_err(|e| derr(e.to_string()))?;
     let areas = body.split_evenly((panels.len().max(1), 1));

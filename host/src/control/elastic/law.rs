@@ -391,6 +391,32 @@ impl JointController for ElasticController {
     fn dof(&self) -> usize {
         self.em.dof()
     }
+    fn gains_text(&self) -> String {
+        let g = &self.g;
+        let n = self.em.dof();
+        let ax = super::super::fmt_axes;
+        let laws = match self.law {
+            ElasticLaw::Eid => format!(
+                "K_ID0..3 = {}, {}, {}, {}",
+                ax(&g.k_id[0], n),
+                ax(&g.k_id[1], n),
+                ax(&g.k_id[2], n),
+                ax(&g.k_id[3], n)
+            ),
+            ElasticLaw::Idpb | ElasticLaw::FfwdIdpb => format!(
+                "K_HY1..3 = {}, {}, {}, Λ = {}",
+                ax(&g.k_hy[0], n),
+                ax(&g.k_hy[1], n),
+                ax(&g.k_hy[2], n),
+                ax(&g.lambda, n)
+            ),
+            ElasticLaw::Epb => {
+                format!("K_V = {} s⁻¹, Λ_q = {}, Λ_θ = {} N·m·s/rad", g.pb_kv, g.pb_lambda_q, g.pb_lambda_theta)
+            }
+            _ => format!("motor-side PD K_P = {}, K_D = {}", ax(&self.kp, n), ax(&self.kd, n)),
+        };
+        format!("{} (ch. 4): {laws}; delay compensation {} period(s)", self.law.name(), g.predict)
+    }
     /// Without a motor-side measurement: θ = q, θ̇ = q̇ is assumed for every elastic joint (no
     /// deflection). Only for tests of a stiff arm: the run loop calls
     /// [`JointController::step_measured`].

@@ -40,7 +40,7 @@ mod track;
 use crate::control::factory::{make_controller, ControllerKind};
 use crate::control::gains::Gains;
 use crate::control::trajectory::spec::{TaskSpec, TrajectorySpec};
-use crate::control::FrictionGuess;
+use crate::control::{FrictionGuess, JointController};
 use crate::coordinator::bus::CanBus;
 use crate::coordinator::cyclic::{CycleStats, Cyclic, CyclicError, CyclicOptions, Event};
 use crate::coordinator::discovery::{discover, DiscoverError, Discovery, Options as DiscoverOptions};
@@ -223,11 +223,15 @@ pub struct Hooks<'a, B> {
     /// safely and ends with [`RunReport::interrupted_at_s`]; before enabling, it ends with
     /// [`RunError::Interrupted`].
     pub interrupt: Option<&'a std::sync::atomic::AtomicBool>,
+    /// Called after every discovery (the first and each re-assembly's), before enabling, with
+    /// what was found and the controller generated for it (e.g. for `modrob demo`'s story).
+    /// Off the cyclic path.
+    pub discovered: Option<&'a mut dyn FnMut(&Discovery, &dyn JointController)>,
 }
 
 impl<B> Default for Hooks<'_, B> {
     fn default() -> Self {
-        Hooks { telemetry: None, tick: None, progress: None, interrupt: None }
+        Hooks { telemetry: None, tick: None, progress: None, interrupt: None, discovered: None }
     }
 }
 
@@ -273,6 +277,9 @@ pub fn run<B: CanBus>(link: &mut Link<B>, spec: &RunSpec, hooks: &mut Hooks<'_, 
             make_controller(spec.controller, &model, &spec.gains, spec.friction_guess, dt).map_err(RunError::Spec)?;
         if let Some(s) = &spec.gain_schedule {
             s.check(controller.as_mut()).map_err(RunError::Spec)?;
+        }
+        if let Some(f) = hooks.discovered.as_mut() {
+            f(&d, controller.as_ref());
         }
         let dm = DynModel::new(&model);
         if hooks.interrupt.is_some_and(|f| f.load(std::sync::atomic::Ordering::Relaxed)) {
