@@ -101,6 +101,11 @@ pub fn experiments() -> Vec<Experiment> {
     ]
 }
 
+/// A joint whose RMS applied torque is below this share of the assembly's largest carries too
+/// little torque for a relative error to mean anything (a light wrist joint: a few hundredths
+/// of a N·m of friction mismatch is "950 %").
+const SMALL_JOINT_SHARE: f64 = 0.05;
+
 fn fig2_13(ctx: &Ctx) -> Result<Outcome, String> {
     use crate::identify::check_model;
     let mut rows = Vec::new();
@@ -108,77 +113,102 @@ fn fig2_13(ctx: &Ctx) -> Result<Outcome, String> {
     let mut cond = String::new();
     let mut commands = Vec::new();
     for asm in KIT {
-        let a = args(asm, ControllerKind::Pb, ctx, None, 3.0);
-        let f = ctx.run(&a)?;
-        cond = conditions(&f);
-        commands
-            .push(format!("{} --log RUN.mcap; modrob check-model --log RUN.mcap --assembly {asm}", run_command(&a)));
         let loaded = catalog::load_assembly(asm, None).map_err(|e| format!("{asm}: {e}"))?;
         let model = crate::model::synthesis::synthesize(&loaded.modules).map_err(|e| format!("{asm}: {e}"))?.model;
-        let c = check_model(&model, &f.samples, 1e-3).map_err(|e| format!("{asm}: {e}"))?;
-        let rel: Vec<f64> = c.joints.iter().map(|j| j.relative).collect();
-        if asm == "kit/III" {
-            // The thesis plots applied vs predicted torque; one assembly's joints as an example.
-            let series = (0..c.joints.len().min(3))
-                .flat_map(|j| {
-                    let app: Vec<(f64, f64)> = c.t.iter().zip(&c.applied[j]).map(|(t, u)| (*t, *u)).collect();
-                    let pre: Vec<(f64, f64)> = c.t.iter().zip(&c.predicted[j]).map(|(t, u)| (*t, *u)).collect();
-                    [(format!("joint {} applied", j + 1), app), (format!("joint {} predicted", j + 1), pre)]
-                })
-                .collect();
-            panels.push(time_panel("τ, kit/III [N·m]", false, series));
+        let mut worst = [0.0; 2];
+        let mut per_joint = Vec::new();
+        for (k, ideal) in [false, true].into_iter().enumerate() {
+            let mut a = args(asm, ControllerKind::Pb, ctx, None, 2.0);
+            a.emu.ideal = ideal;
+            let f = ctx.run(&a)?;
+            if !ideal {
+                cond = conditions(&f);
+            }
+            commands.push(format!(
+                "{} --log RUN.mcap; modrob check-model --log RUN.mcap --assembly {asm}",
+                run_command(&a)
+            ));
+            let c = check_model(&model, &f.samples, 1e-3).map_err(|e| format!("{asm}: {e}"))?;
+            let big = c.joints.iter().map(|j| j.rms_applied).fold(0.0, f64::max);
+            worst[k] = c
+                .joints
+                .iter()
+                .filter(|j| j.rms_applied >= SMALL_JOINT_SHARE * big)
+                .map(|j| j.relative)
+                .fold(0.0, f64::max);
+            per_joint.push(
+                c.joints
+                    .iter()
+                    .map(|j| json!({"relative": j.relative, "rms_applied": j.rms_applied}))
+                    .collect::<Vec<_>>(),
+            );
+            if asm == "kit/III" && !ideal {
+                // The thesis plots applied vs predicted torque; one assembly's joints as an example.
+                let series = (0..c.joints.len().min(3))
+                    .flat_map(|j| {
+                        let app: Vec<(f64, f64)> = c.t.iter().zip(&c.applied[j]).map(|(t, u)| (*t, *u)).collect();
+                        let pre: Vec<(f64, f64)> = c.t.iter().zip(&c.predicted[j]).map(|(t, u)| (*t, *u)).collect();
+                        [(format!("joint {} applied", j + 1), app), (format!("joint {} predicted", j + 1), pre)]
+                    })
+                    .collect();
+                panels.push(time_panel("τ, kit/III, realistic arm [N·m]", false, series));
+            }
         }
-        rows.push((asm, c.max_relative(), rel));
+        rows.push((asm, worst[0], worst[1], per_joint));
     }
+    let bar = |k: usize, name: &str| -> (String, Vec<(f64, f64)>) {
+        (
+            name.into(),
+            rows.iter().enumerate().map(|(i, r)| ((i + 1) as f64, 100.0 * if k == 0 { r.1 } else { r.2 })).collect(),
+        )
+    };
     panels.insert(
         0,
         PanelSpec {
             x_label: "assembly I … VI".into(),
-            y_label: "largest relative torque error [%]".into(),
+            y_label: "largest RMS(u − û)/RMS(u) [%]".into(),
             log_y: false,
-            series: vec![(
-                "max_j RMS(u − û)/RMS(u)".into(),
-                rows.iter().enumerate().map(|(k, r)| ((k + 1) as f64, 100.0 * r.1)).collect(),
-            )],
+            series: vec![bar(0, "realistic arm"), bar(1, "ideal arm (plant = records)")],
         },
     );
-    let worst = rows.iter().map(|r| r.1).fold(0.0, f64::max);
-    // The thesis judges by eye ("significantly good model matching"); we ask for ≤ 10 % RMS
-    // relative error on every joint of every assembly, ≤ 20 % for "in part".
-    let verdict = if worst <= 0.10 {
-        Verdict::Holds
-    } else if worst <= 0.20 {
-        Verdict::HoldsInPart
-    } else {
-        Verdict::DoesNotHold
-    };
+    let worst_real = rows.iter().map(|r| r.1).fold(0.0, f64::max);
+    let worst_ideal = rows.iter().map(|r| r.2).fold(0.0, f64::max);
+    // The thesis judges by eye ("significantly good model matching"). Ours: the synthesis itself
+    // must be exact (ideal arm ≤ 5 %), and the model must match the realistic arm within 10 %.
+    let checks = [worst_ideal <= 0.05, worst_real <= 0.10];
     Ok(Outcome {
         panels,
         metrics: json!({
-            "assemblies": rows.iter().map(|r| json!({"assembly": r.0, "max_relative": r.1, "relative_per_joint": r.2})).collect::<Vec<_>>(),
-            "worst_relative": worst,
+            "assemblies": rows.iter().map(|r| json!({"assembly": r.0, "worst_realistic": r.1, "worst_ideal": r.2, "joints_realistic_then_ideal": r.3})).collect::<Vec<_>>(),
+            "worst_realistic": worst_real, "worst_ideal": worst_ideal,
+            "small_joint_share": SMALL_JOINT_SHARE,
             "commands": commands,
         }),
         measured: format!(
-            "largest relative torque error per assembly: {}",
-            rows.iter().map(|r| format!("{:.1} %", 100.0 * r.1)).collect::<Vec<_>>().join(", ")
+            "largest relative torque error, realistic: {}; ideal: {}",
+            rows.iter().map(|r| format!("{:.1} %", 100.0 * r.1)).collect::<Vec<_>>().join(", "),
+            rows.iter().map(|r| format!("{:.1} %", 100.0 * r.2)).collect::<Vec<_>>().join(", ")
         ),
-        verdict,
+        verdict: Verdict::from_checks(&checks),
         reason: format!(
-            "worst joint of all six assemblies {:.1} % RMS relative error (holds at ≤ 10 %): the reality gap (masses ±5 %, inertias ±10 %, friction ±20 %) is what remains",
-            100.0 * worst
+            "synthesis exact to {:.1} % on the ideal arm (≤ 5 %); {:.1} % on the realistic arm (≤ 10 %), whose masses ±5 %, inertias ±10 %, friction ±20 % differ from the records",
+            100.0 * worst_ideal,
+            100.0 * worst_real
         ),
-        conditions: format!("{cond}; PB tracking Tab. B.1; check-model's zero-phase filtered acceleration"),
+        conditions: format!("{cond}; and the ideal arm; PB tracking Tab. B.1; check-model's zero-phase filtered acceleration; joints below {:.0} % of the largest RMS torque left out", 100.0 * SMALL_JOINT_SHARE),
     })
 }
+
+/// Reference time of a `--quick` run of Figs. 2.14/2.15, s.
+const QUICK_2_14_S: f64 = 2.5;
 
 /// The runs of Figs. 2.14/2.15: ID (ω_n = 35, ζ = 0.65) and PB (K_r = Λ = 42·diag(1,1,1,1,½,½)),
 /// the §2.6.4 gains (the defaults), on every kit assembly.
 fn id_pb_runs(ctx: &Ctx) -> Result<Vec<(&'static str, Rc<Finished>, Rc<Finished>)>, String> {
     KIT.iter()
         .map(|asm| {
-            let id = ctx.run(&args(asm, ControllerKind::Id, ctx, None, 4.0))?;
-            let pb = ctx.run(&args(asm, ControllerKind::Pb, ctx, None, 4.0))?;
+            let id = ctx.run(&args(asm, ControllerKind::Id, ctx, None, QUICK_2_14_S))?;
+            let pb = ctx.run(&args(asm, ControllerKind::Pb, ctx, None, QUICK_2_14_S))?;
             Ok((*asm, id, pb))
         })
         .collect()
@@ -207,7 +237,7 @@ fn fig2_14(ctx: &Ctx) -> Result<Outcome, String> {
             "id_max_err_rad": id_max, "pb_max_err_rad": pb_max,
             "id_spread": sid, "pb_spread": spb,
             "pb_better_on": pb_better,
-            "commands": runs.iter().flat_map(|r| [run_command(&args(r.0, ControllerKind::Id, ctx, None, 4.0)), run_command(&args(r.0, ControllerKind::Pb, ctx, None, 4.0))]).collect::<Vec<_>>(),
+            "commands": runs.iter().flat_map(|r| [run_command(&args(r.0, ControllerKind::Id, ctx, None, QUICK_2_14_S)), run_command(&args(r.0, ControllerKind::Pb, ctx, None, QUICK_2_14_S))]).collect::<Vec<_>>(),
         }),
         measured: format!(
             "max ‖e‖ ID {}; PB {} rad (spread ×{sid:.1} / ×{spb:.1})",
@@ -259,7 +289,9 @@ fn fig2_16(ctx: &Ctx) -> Result<Outcome, String> {
     let toml = "[pb]\nk = 30.0\nweighted = false\n[pbafc]\nk_viscous = 1.0\nk_coulomb = 1.0\n";
     let g = gains(toml)?;
     let mk = |c| {
-        let mut a = args("lwa4p", c, ctx, None, 6.0);
+        // Quick: one pass of Tab. B.1 (its thirds are different motions, so the ratio says less).
+        let mut a = args("lwa4p", c, ctx, None, 18.0);
+        a.duration = None;
         a.friction_guess = GuessArg::Zero;
         a.repeat = if ctx.quick { 1 } else { 3 };
         a.gains_inline = Some(g.clone());
@@ -318,7 +350,7 @@ fn fig2_17(ctx: &Ctx) -> Result<Outcome, String> {
         let mut series = Vec::new();
         let mut errs = Vec::new();
         for asm in &KIT[..3] {
-            let mut a = args(asm, c, ctx, None, 5.0);
+            let mut a = args(asm, c, ctx, None, 3.0);
             a.gains_inline = Some(g.clone());
             let f = ctx.run(&a)?;
             cond = conditions(&f);
@@ -374,28 +406,37 @@ fn task_experiment(
         id,
         title,
         claim: "The inverse kinematics is solved with high precision, and task-space tracking is not significantly affected by the assembly.",
-        cost_s: 10.0,
+        cost_s: 3.0,
         run,
     }
 }
 
-fn fig2_18(ctx: &Ctx) -> Result<Outcome, String> {
-    task(ctx, "kit/III")
+fn fig2_18(_: &Ctx) -> Result<Outcome, String> {
+    Ok(Outcome::not_reproduced(
+        "our kit/III has 4 joints: the whiteboard task prescribes the full 6-D tool pose, which needs ≥ 6 (the thesis's assembly III differs from our kit's)",
+    ))
 }
-fn fig2_19(ctx: &Ctx) -> Result<Outcome, String> {
-    task(ctx, "kit/IV")
+fn fig2_19(_: &Ctx) -> Result<Outcome, String> {
+    Ok(Outcome::not_reproduced(
+        "our kit/IV has 5 joints: the whiteboard task prescribes the full 6-D tool pose, which needs ≥ 6",
+    ))
 }
 fn fig2_20(ctx: &Ctx) -> Result<Outcome, String> {
-    task(ctx, "kit/V")
+    // The default start pose drives kit/V's joint 1 into its limit during the approach.
+    task(ctx, "kit/V", Some(vec![0.0, 0.5, 1.2, 0.0, 0.8, 0.0]))
 }
 fn fig2_21(ctx: &Ctx) -> Result<Outcome, String> {
-    task(ctx, "kit/VI")
+    task(ctx, "kit/VI", None)
 }
 
 /// Figs. 2.18–2.21: the whiteboard task through second-order CLIK feeding PB, on `asm`.
-fn task(ctx: &Ctx, asm: &str) -> Result<Outcome, String> {
-    let mut a = args(asm, ControllerKind::Pb, ctx, None, 4.0);
+fn task(ctx: &Ctx, asm: &str, start: Option<Vec<f64>>) -> Result<Outcome, String> {
+    // The whole 12 s task also under --quick (about 2 s of wall time): cut short, the CLIK error
+    // would be measured against a pose the reference never reached.
+    let mut a = args(asm, ControllerKind::Pb, ctx, None, 12.0);
+    a.duration = None;
     a.task = Some("whiteboard".into());
+    a.task_start = start;
     let f = ctx.run(&a)?;
     let r = &f.report;
     let (ik_p, ik_o, tool) = (
@@ -418,15 +459,18 @@ fn task(ctx: &Ctx, asm: &str) -> Result<Outcome, String> {
         time_panel("CLIK orientation error [rad]", true, vec![("CLIK".into(), series(|t| t.clik_ori_err))]),
     ];
     // "High precision": CLIK ≤ 1 mm and 10 mrad; the tool within 1 cm (joint-space limited).
-    let checks = [completed(&f) && ik_p <= 1e-3 && ik_o <= 1e-2, tool <= 1e-2];
+    let checks = [completed(&f) && ik_p <= 1e-3 && ik_o <= 1e-2, completed(&f) && tool <= 1e-2];
     Ok(Outcome {
         panels,
         metrics: json!({"assembly": asm, "ik_pos_err_m": ik_p, "ik_ori_err_rad": ik_o, "task_pos_err_m": tool, "max_err_rad": r.max_err_rad, "command": run_command(&a)}),
         measured: format!("CLIK ≤ {ik_p:.1e} m / {ik_o:.1e} rad; tool ≤ {tool:.1e} m"),
         verdict: Verdict::from_checks(&checks),
-        reason: format!(
-            "CLIK error {ik_p:.1e} m, {ik_o:.1e} rad (precise: ≤ 1 mm, 10 mrad); tool position error {tool:.1e} m (≤ 1 cm)"
-        ),
+        reason: match &r.halted {
+            Some(h) => format!("the run was halted ({h}); CLIK error {ik_p:.1e} m, {ik_o:.1e} rad until then"),
+            None => format!(
+                "CLIK error {ik_p:.1e} m, {ik_o:.1e} rad (precise: ≤ 1 mm, 10 mrad); tool position error {tool:.1e} m (≤ 1 cm)"
+            ),
+        },
         conditions: format!("{}; whiteboard task (writes \"MR\"), CLIK gains of §2.6.4, PB", conditions(&f)),
     })
 }

@@ -259,6 +259,9 @@ pub fn run_command(a: &RunArgs) -> String {
     if let Some(t) = &a.task {
         s += &format!(" --task {t}");
     }
+    if let Some(q) = &a.task_start {
+        s += &format!(" --task-start {}", q.iter().map(|x| x.to_string()).collect::<Vec<_>>().join(","));
+    }
     if a.friction_guess != crate::cli::run_cmd::GuessArg::Nominal {
         s += " --friction-guess zero";
     }
