@@ -11,6 +11,7 @@
 //! | [`node`]      | [`Node`]: NMT, heartbeat, emergencies, discovery, record upload, service-mode write, cyclic exchange, drive state machine, command watchdog, saturation and limits |
 //! | [`hal`]       | the traits the node needs besides `embedded-can` and `embedded-storage-async`: [`Clock`] (µs), [`JointIo`], [`ChainPort`] (with [`DaisyChain`] over `embedded-hal` pins) |
 //! | [`store`]     | [`Store`]: power-loss-safe key-value map (`sequential-storage`) with the keys record / calibration / serial |
+//! | [`provision`] | [`provision::first_boot`]: a provisioning blob flashed beside the image becomes the store's record on first boot |
 //! | [`ram_flash`] | [`RamFlash`]: a RAM-backed NOR flash for boards without one and for tests |
 //!
 //! The protocol itself (frames, identifiers, NMT, discovery, transfer, cyclic, timing) lives in
@@ -27,6 +28,7 @@ extern crate std;
 
 pub mod hal;
 pub mod node;
+pub mod provision;
 pub mod ram_flash;
 pub mod store;
 

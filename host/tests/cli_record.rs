@@ -104,6 +104,46 @@ fn encode_then_show_round_trips_every_field_of_the_catalog_module() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+/// `record encode --blob` writes the provisioning blob of exactly the record `record encode`
+/// writes (what the node moves into its store on first boot, firmware/ci.sh's QEMU runs); `record
+/// show` reads the record inside it; a corrupted blob fails naming the blob's CRC.
+#[test]
+fn encode_blob_wraps_the_same_record_and_show_reads_it_and_names_a_corrupt_blob() {
+    let dir = temp_dir("blob");
+    let (rec, blob) = (dir.join("wrist.rec"), dir.join("wrist.blob"));
+    let args = |out: &PathBuf, blob: bool| {
+        let mut a = vec!["record", "encode", "--catalog", "lwa4p", "--module", "lwa4p-wrist", "--serial", "4004", "-o"];
+        a.push(out.to_str().unwrap());
+        a.push("--json");
+        if blob {
+            a.push("--blob");
+        }
+        a.iter().map(|s| s.to_string()).collect::<Vec<_>>()
+    };
+    let run = |a: Vec<String>| modrob(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(run(args(&rec, false)).status.success());
+    let enc = run(args(&blob, true));
+    assert!(enc.status.success(), "{}", stderr(&enc));
+    let e = json(&enc);
+    let (r, b) = (std::fs::read(&rec).unwrap(), std::fs::read(&blob).unwrap());
+    assert_eq!(
+        (e["format"].as_str(), e["file_bytes"].as_u64(), e["bytes"].as_u64()),
+        (Some("blob"), Some(b.len() as u64), Some(r.len() as u64))
+    );
+    let parsed = protocol::provision::parse_blob(&b).unwrap();
+    assert_eq!((parsed.record, parsed.serial), (&r[..], 4004));
+    let show = modrob(&["record", "show", blob.to_str().unwrap(), "--json"]);
+    assert!(show.status.success(), "{}", stderr(&show));
+    assert_eq!(json(&show)["record"]["identity"]["serial"], 4004);
+    let mut bad = b.clone();
+    bad[12] ^= 0x40;
+    std::fs::write(&blob, &bad).unwrap();
+    let show = modrob(&["record", "show", blob.to_str().unwrap()]);
+    assert_eq!(show.status.code(), Some(2));
+    assert!(stderr(&show).contains("not a valid provisioning blob: blob CRC-32"), "{}", stderr(&show));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn a_corrupt_or_truncated_record_fails_naming_what_is_wrong() {
     let dir = temp_dir("corrupt");

@@ -18,6 +18,7 @@ extern crate std;
 
 pub mod can;
 pub mod module_data;
+pub mod provision;
 pub mod record;
 mod steiner;
 #[cfg(feature = "proptest")]

@@ -318,7 +318,7 @@ pub mod sizes {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::module_data::*;
 
@@ -397,7 +397,7 @@ mod tests {
 
     /// A record that uses every variant and option: a joint unit with elasticity and bounds, a link
     /// unit with bounds, an additional output connector.
-    pub(super) fn rich_sample() -> ModuleRecord {
+    pub(crate) fn rich_sample() -> ModuleRecord {
         let mut r = sample();
         if let Some(Unit::Joint { elastic, bounds, .. }) = r.units.first_mut() {
             *elastic = Some(Elasticity { stiffness: 5000.0, link_damping: 2.0 });

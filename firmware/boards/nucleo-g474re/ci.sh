@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Builds the NUCLEO-G474RE board binary (firmware/boards/nucleo-g474re, release, --locked) and
 # checks its size against the STM32G474RE's budget minus the store's pages:
-#   flash (text + data) ≤ 512 KiB − 16 KiB store = 496 KiB (memory.x's FLASH),
+#   flash (text + data) ≤ 512 KiB − 16 KiB store − 8 KiB provisioning blob = 488 KiB (memory.x's FLASH),
 #   static RAM (data + bss) ≤ 128 KiB (memory.x's RAM; the rest is stack).
 # Not run: QEMU emulates no STM32G4 (the node's logic runs under QEMU in boards/qemu-m4).
 #
@@ -16,7 +16,8 @@ cd "$(dirname "$0")"
 
 TARGET=thumbv7em-none-eabihf
 STORE_BYTES=$((16 * 1024))
-FLASH_BUDGET=$((512 * 1024 - STORE_BYTES))
+BLOB_BYTES=$((8 * 1024))
+FLASH_BUDGET=$((512 * 1024 - STORE_BYTES - BLOB_BYTES))
 RAM_BUDGET=$((128 * 1024))
 ELF=${CARGO_TARGET_DIR:-target}/$TARGET/release/modrob-board-nucleo-g474re
 
@@ -44,7 +45,7 @@ if [ ${#missing[@]} -gt 0 ]; then
 fi
 
 # The store's size here must match src/store_flash.rs and memory.x.
-grep -q "LENGTH = $((FLASH_BUDGET / 1024))K" memory.x || fail "memory.x's FLASH is not $((FLASH_BUDGET / 1024))K (512K minus the store)"
+grep -q "LENGTH = $((FLASH_BUDGET / 1024))K" memory.x || fail "memory.x's FLASH is not $((FLASH_BUDGET / 1024))K (512K minus the store and the blob region)"
 
 echo "== firmware: build board nucleo-g474re ($TARGET, release, --locked)"
 cargo build --release --locked 2>&1 || fail "build failed"

@@ -83,6 +83,16 @@ fn main() {
     let mut bad = encoded(&record(3, 2.0, BRAKED));
     bad[9] ^= 0x10;
     fs::write(out.join("record_rev3_bad_crc.bin"), bad).unwrap();
+    // Provisioning blobs for firmware/ci.sh's first-boot runs (protocol::provision): one carrying
+    // the revision-1 record, and the same with one bit of the record flipped (the blob's CRC-32
+    // fails). ci.sh finds them by name under the build directory.
+    let rev1 = encoded(&record(1, 2.0, BRAKED));
+    let mut blob = vec![0u8; protocol::provision::MAX_BLOB_LEN];
+    let n = protocol::provision::encode_blob(&rev1, &mut blob).unwrap();
+    blob.truncate(n);
+    fs::write(out.join("provision_good.blob"), &blob).unwrap();
+    blob[protocol::provision::BLOB_HEADER + 5] ^= 0x04;
+    fs::write(out.join("provision_corrupt.blob"), &blob).unwrap();
     println!("cargo:rerun-if-changed=memory.x");
     println!("cargo:rerun-if-changed=build.rs");
 }

@@ -2087,3 +2087,76 @@ fn service_mode_and_calibration_are_refused_while_a_joint_is_held() {
     assert!(!r.node.stop_reaction_running());
     assert!(matches!(unlock(&mut r), Response::ServiceAck { .. }));
 }
+
+// ---------------------------------------------------------------------------------------------
+// First boot from a provisioning blob.
+// ---------------------------------------------------------------------------------------------
+
+fn blob(record: &[u8]) -> Vec<u8> {
+    let mut out = [0u8; protocol::provision::MAX_BLOB_LEN];
+    let n = protocol::provision::encode_blob(record, &mut out).unwrap();
+    out[..n].to_vec()
+}
+
+/// The blob's record lands in an empty store (with its serial) and the node serves it; a second
+/// boot leaves the store alone even with another blob; a corrupt blob or erased flash changes
+/// nothing and the node stays unprovisioned.
+#[test]
+fn first_boot_moves_a_blob_into_an_empty_store_once_and_refuses_a_corrupt_one() {
+    use crate::provision::{first_boot, FirstBoot};
+    let mut scratch = Aligned::<{ MAX_RECORD_LEN + BUFFER_SLACK }>::zeroed();
+    let rec = bytes(&joint_record(777, 1, 2.0));
+    let good = blob(&rec);
+    let mut s = store_with(None);
+    assert_eq!(first_boot(&mut s, &[0xFF; 64], &mut scratch.0), Ok(FirstBoot::NoBlob));
+    let mut corrupt = good.clone();
+    corrupt[20] ^= 1;
+    assert!(matches!(first_boot(&mut s, &corrupt, &mut scratch.0), Ok(FirstBoot::Refused(_))));
+    assert_eq!(s.read(Key::Record, &mut scratch.0), Ok(None));
+    assert_eq!(first_boot(&mut s, &good, &mut scratch.0), Ok(FirstBoot::Provisioned { len: rec.len(), serial: 777 }));
+    let other = blob(&bytes(&joint_record(778, 2, 2.5)));
+    assert_eq!(first_boot(&mut s, &other, &mut scratch.0), Ok(FirstBoot::AlreadyProvisioned));
+    let r = s.read(Key::Record, &mut scratch.0).unwrap().unwrap();
+    assert_eq!(&scratch.0[r], &rec[..]);
+    assert_eq!(s.serial(&mut scratch.0), Some(777));
+    let r = rig_with(s, Config::default());
+    assert_eq!((r.node.record_state(), r.node.serial()), (RecordState::Valid, 777));
+}
+
+/// Power cut at every byte of the first-boot writes: the next boot either finds the whole record
+/// or none (and provisions again), never a corrupt one.
+#[test]
+fn first_boot_power_loss_sweep_ends_provisioned_or_retries() {
+    use crate::provision::{first_boot, FirstBoot};
+    use sequential_storage::mock_flash::{MockFlashBase, WriteCountCheck};
+    type Mock = MockFlashBase<4, 4, 1024>;
+    let mut scratch = Aligned::<{ MAX_RECORD_LEN + BUFFER_SLACK }>::zeroed();
+    let rec = bytes(&joint_record(31, 1, 2.0));
+    let good = blob(&rec);
+    let mut cut = 0u32;
+    loop {
+        let mut flash = Mock::new(WriteCountCheck::Twice, None, true);
+        flash.bytes_until_shutoff = Some(cut);
+        let mut s = Store::new(flash, Mock::FULL_FLASH_RANGE).unwrap();
+        let result = first_boot(&mut s, &good, &mut scratch.0);
+        let mut flash = s.into_flash();
+        let completed = flash.bytes_until_shutoff.is_some();
+        flash.bytes_until_shutoff = None;
+        let mut s = Store::new(flash, Mock::FULL_FLASH_RANGE).unwrap();
+        match s.read(Key::Record, &mut scratch.0).unwrap() {
+            Some(r) => assert_eq!(&scratch.0[r], &rec[..], "cut {cut}: corrupt record"),
+            None => {
+                assert!(!completed, "cut {cut}: a completed first boot lost the record");
+                // The next boot provisions again.
+                let again = first_boot(&mut s, &good, &mut scratch.0);
+                assert_eq!(again, Ok(FirstBoot::Provisioned { len: rec.len(), serial: 31 }), "cut {cut}");
+            }
+        }
+        if completed {
+            assert!(result.is_ok());
+            break;
+        }
+        cut += 1;
+    }
+    assert!(cut > 100, "the sweep covered the writes ({cut} bytes)");
+}

@@ -50,8 +50,15 @@ pub struct EncodeArgs {
     /// Output file. Without it the record goes to stdout, which must then not be a terminal.
     #[arg(short = 'o', long, value_name = "FILE")]
     pub output: Option<PathBuf>,
+    /// Write a provisioning blob instead of the bare record: the record wrapped for first boot
+    /// from an image (`protocol::provision`: magic `MRPV`, version, length, record, CRC-32). Flash
+    /// it at the board's blob address (README, "Provisioning a module"); the node moves the record
+    /// into its store on first boot.
+    #[arg(long)]
+    pub blob: bool,
     /// Print one JSON summary on stdout (needs `-o`): `{"catalog", "module", "type_id", "serial",
-    /// "revision", "version", "bytes", "crc", "units", "joints", "output"}`.
+    /// "revision", "version", "bytes", "crc", "units", "joints", "output", "format": "record" |
+    /// "blob", "file_bytes"}` (`bytes`, `crc`: the record's; `file_bytes`: what was written).
     #[arg(long)]
     pub json: bool,
 }
@@ -105,8 +112,16 @@ fn trailer_crc(bytes: &[u8]) -> u32 {
 
 fn encode(args: &EncodeArgs) -> CmdResult {
     let (record, bytes) = encode_record(&args.catalog, &args.module, args.serial)?;
+    let file = if args.blob {
+        let mut out = vec![0u8; protocol::provision::MAX_BLOB_LEN];
+        let n = protocol::provision::encode_blob(&bytes, &mut out).map_err(|e| format!("provisioning blob: {e}"))?;
+        out.truncate(n);
+        out
+    } else {
+        bytes.clone()
+    };
     match &args.output {
-        Some(path) => std::fs::write(path, &bytes).map_err(|e| format!("-o {}: {e}", path.display()))?,
+        Some(path) => std::fs::write(path, &file).map_err(|e| format!("-o {}: {e}", path.display()))?,
         None if args.json => {
             return Err("--json prints the summary on stdout: give -o FILE for the record".into());
         }
@@ -115,7 +130,7 @@ fn encode(args: &EncodeArgs) -> CmdResult {
         }
         None => {
             let mut out = std::io::stdout().lock();
-            out.write_all(&bytes)?;
+            out.write_all(&file)?;
             out.flush()?;
         }
     }
@@ -144,6 +159,8 @@ fn encode(args: &EncodeArgs) -> CmdResult {
             "units": record.units.len(),
             "joints": record.joint_count(),
             "output": args.output.as_ref().map(|p| p.display().to_string()),
+            "format": if args.blob { "blob" } else { "record" },
+            "file_bytes": file.len(),
         });
         println!("{}", serde_json::to_string_pretty(&doc)?);
     } else {
@@ -174,9 +191,17 @@ pub fn decode_bytes(bytes: &[u8]) -> Result<ModuleRecord, String> {
     })
 }
 
-/// Reads and decodes a record file; errors name the file.
+/// Reads and decodes a record file, or the record inside a provisioning blob (`record encode
+/// --blob`, recognised by its magic `MRPV`); errors name the file.
 pub fn read_record_file(path: &Path) -> Result<(Vec<u8>, ModuleRecord), String> {
-    let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let mut bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    if bytes.starts_with(&protocol::provision::BLOB_MAGIC) {
+        let inner = protocol::provision::parse_blob(&bytes)
+            .map_err(|e| format!("{}: not a valid provisioning blob: {e}", path.display()))?
+            .record
+            .to_vec();
+        bytes = inner;
+    }
     let record = decode_bytes(&bytes).map_err(|e| format!("{}: not a valid record: {e}", path.display()))?;
     Ok((bytes, record))
 }

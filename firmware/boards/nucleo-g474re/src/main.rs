@@ -146,6 +146,20 @@ pub fn serial_from_uid(uid: [u8; 12]) -> u32 {
     }
 }
 
+/// Start of the provisioning-blob region: the 8 KiB of flash right below the store (memory.x ends
+/// the program's FLASH below it). `probe-rs download --binary-format bin --base-address 0x0807A000
+/// module.blob` puts a blob there.
+pub const BLOB_START: u32 = 0x0807_A000;
+const _: () = assert!(BLOB_START + 8 * 1024 == store_flash::STORE_START);
+const _: () = assert!(protocol::provision::MAX_BLOB_LEN <= 8 * 1024);
+
+/// The blob region as bytes.
+fn blob_region() -> &'static [u8] {
+    // SAFETY: BLOB_START .. + MAX_BLOB_LEN is internal flash, memory-mapped and always readable;
+    // the program never writes it (memory.x keeps code below it, the store starts above it).
+    unsafe { core::slice::from_raw_parts(BLOB_START as *const u8, protocol::provision::MAX_BLOB_LEN) }
+}
+
 #[entry]
 fn main() -> ! {
     let p = embassy_stm32::init(clocks());
@@ -182,9 +196,17 @@ fn main() -> ! {
     enable_tdc();
 
     let flash = BlockingAsync::new(store_flash::StorePages::new(Flash::new_blocking(p.FLASH)));
-    let Ok(store) = Store::new(flash, 0..store_flash::STORE_LEN) else {
+    let Ok(mut store) = Store::new(flash, 0..store_flash::STORE_LEN) else {
         panic!("store range");
     };
+    // First boot from an image: a provisioning blob flashed at BLOB_START (`modrob record encode
+    // --blob`) becomes the record of an empty store; a store with a record ignores it, a corrupt
+    // blob is refused (the node then boots unprovisioned). The buffer lives only for this call.
+    {
+        let mut scratch =
+            firmware::store::Aligned::<{ protocol::MAX_RECORD_LEN + firmware::store::BUFFER_SLACK }>::zeroed();
+        let _ = firmware::provision::first_boot(&mut store, blob_region(), &mut scratch.0);
+    }
 
     let config = Config { fd: true, ..Config::default() };
     // In .bss, not on the stack: `ci.sh`'s static-RAM figure includes the node.

@@ -3,6 +3,7 @@
 
 use crate::stubs::{BoardFrame, StubCan, StubClock, StubJoint, StubPin};
 use embedded_can::{Frame, StandardId};
+use firmware::provision::{first_boot, FirstBoot};
 use firmware::store::{Aligned, Key, BUFFER_SLACK};
 use firmware::{Config, DaisyChain, Node, RamFlash, RecordState, Store};
 use protocol::can::cyclic::{ClassicCommand, DriveControl, DriveState, Sync};
@@ -12,6 +13,7 @@ use protocol::can::nmt::{ErrorCode, NmtCommand, NmtCs};
 use protocol::can::transfer::{service_key, transfer_crc, Request, Response, Segment, ServiceOp};
 use protocol::can::Message;
 use protocol::heapless;
+use protocol::provision::{parse_blob, BlobError, MAX_BLOB_LEN};
 
 /// Largest record this board holds, bytes.
 pub const RECORD_CAP: usize = 512;
@@ -19,6 +21,19 @@ const BUF: usize = RECORD_CAP + BUFFER_SLACK;
 type BoardFlash = RamFlash<4, 1024>;
 type Chain = DaisyChain<StubPin, StubPin, StubPin, 1>;
 type BoardNode = Node<StubCan, BoardFlash, Chain, StubClock, StubJoint, BUF>;
+
+/// Where `firmware/ci.sh` puts a provisioning blob for a first-boot run (QEMU's `-device
+/// loader,file=BLOB,addr=0x00300000`), in the code memory above the image (memory.x keeps the
+/// program below 3 MiB). Without a loader the region reads all zero: no blob.
+pub const BLOB_ADDR: usize = 0x0030_0000;
+
+/// The provisioning-blob region, [`MAX_BLOB_LEN`] bytes at [`BLOB_ADDR`].
+fn blob_region() -> &'static [u8] {
+    // SAFETY: BLOB_ADDR .. + MAX_BLOB_LEN lies in the mps2-an386's 4 MiB code SSRAM, which is
+    // always mapped and readable, outside the program (memory.x: FLASH ends at 3 MiB), and
+    // nothing writes it while the self-test runs; u8 has no alignment or validity requirement.
+    unsafe { core::slice::from_raw_parts(BLOB_ADDR as *const u8, MAX_BLOB_LEN) }
+}
 
 /// Serial number of the test module (also in the records built by build.rs).
 const SERIAL: u32 = 4711;
@@ -206,7 +221,28 @@ pub fn run() -> u32 {
         t.check(false, "flash store opens");
         return t.0;
     };
-    t.check(store.write(Key::Record, OLD, &mut scratch.0).is_ok(), "record programmed");
+    match parse_blob(blob_region()) {
+        Err(BlobError::Empty) => {
+            crate::say(&["selftest: blob: none (factory programming)"]);
+            t.check(
+                first_boot(&mut store, blob_region(), &mut scratch.0) == Ok(FirstBoot::NoBlob),
+                "first boot without a blob: nothing to do",
+            );
+            t.check(store.write(Key::Record, OLD, &mut scratch.0).is_ok(), "record programmed");
+        }
+        Ok(b) => {
+            crate::say(&["selftest: blob: provisioning"]);
+            t.check(b.record == OLD, "blob carries the self-test record");
+            let first = first_boot(&mut store, blob_region(), &mut scratch.0);
+            t.check(
+                first == Ok(FirstBoot::Provisioned { len: OLD.len(), serial: SERIAL }),
+                "first boot: blob moved into the store",
+            );
+            let again = first_boot(&mut store, blob_region(), &mut scratch.0);
+            t.check(again == Ok(FirstBoot::AlreadyProvisioned), "second boot: store keeps its record, blob ignored");
+        }
+        Err(_) => return refused_blob(t, store, &mut scratch),
+    }
 
     let chain = DaisyChain { enable_in: StubPin(true), enable_out: [StubPin(false)], sense: [StubPin(false)] };
     let joint = StubJoint { position: 0.25, velocity: 0.0, command: f32::NAN, brake: false };
@@ -330,5 +366,56 @@ pub fn run() -> u32 {
     drive(node, DriveControl::Shutdown);
     drive(node, DriveControl::EnableOperation);
     t.check(reported && node.drive_state() != DriveState::OperationEnabled, "bad record: reported, enable refused");
+    t.0
+}
+
+/// A corrupt provisioning blob: refused at first boot, the store stays empty, and the node boots
+/// unprovisioned — it takes an address but reports RECORD_INVALID, refuses to enable and sends
+/// nothing on the cyclic identifiers.
+fn refused_blob(mut t: Tally, mut store: Store<BoardFlash>, scratch: &mut Aligned<BUF>) -> u32 {
+    crate::say(&["selftest: blob: corrupt (must be refused)"]);
+    let first = first_boot(&mut store, blob_region(), &mut scratch.0);
+    t.check(matches!(first, Ok(FirstBoot::Refused(_))), "first boot: corrupt blob refused");
+    t.check(matches!(store.read(Key::Record, &mut scratch.0), Ok(None)), "store unchanged: no record");
+    let chain = DaisyChain { enable_in: StubPin(true), enable_out: [StubPin(false)], sense: [StubPin(false)] };
+    let joint = StubJoint { position: 0.25, velocity: 0.0, command: f32::NAN, brake: false };
+    let node: &'static mut BoardNode = match cortex_m::singleton!(: BoardNode = Node::new(StubCan::new(), store, chain, StubClock(0), joint, Config::default()))
+    {
+        Some(n) => n,
+        None => return t.0 + 1,
+    };
+    t.check(node.record_state() == RecordState::Missing, "boot: unprovisioned");
+    send(node, Message::DiscoveryCommand(Command::Query));
+    let mut serial = None;
+    exchange(node, |m| {
+        if let Message::DiscoveryReply(Reply::Identify { serial: s, .. }) = m {
+            serial = Some(s);
+        }
+    });
+    let Some(serial) = serial else {
+        t.check(false, "unprovisioned node answers discovery");
+        return t.0;
+    };
+    send(node, Message::DiscoveryCommand(Command::Assign { serial, address: n1(), first_joint: 0 }));
+    let mut reported = false;
+    exchange(node, |m| reported |= matches!(m, Message::Emergency(_, e) if e.code == ErrorCode::RECORD_INVALID));
+    t.check(reported, "unprovisioned: RECORD_INVALID reported");
+    nmt(node, NmtCs::Start);
+    drive(node, DriveControl::Shutdown);
+    drive(node, DriveControl::EnableOperation);
+    let mut cyclic = 0;
+    for c in 0..10u8 {
+        send(node, Message::Sync(Sync { counter: c }));
+        exchange(node, |m| {
+            if matches!(m, Message::Feedback(..) | Message::MotorFeedback(..)) {
+                cyclic += 1;
+            }
+        });
+        node.clock_mut().0 += node.config().cycle_us as u64;
+    }
+    t.check(
+        cyclic == 0 && node.drive_state() != DriveState::OperationEnabled,
+        "unprovisioned: silent on the cyclic ids, not enabled",
+    );
     t.0
 }
