@@ -114,7 +114,19 @@ pub enum Event {
     Emergency { module: usize, node: u8, code: u16, register: u8 },
     /// Joint `joint`'s drive reports `state` although operation should be enabled.
     DriveDisabled { joint: usize, state: DriveState },
+    /// The feedback was incomplete at the deadline in `cycles` consecutive cycles: the
+    /// controller would act on stale measurements (raised by the run loop's supervision,
+    /// [`crate::coordinator::run`], after [`LATE_CYCLES_LIMIT`]).
+    FeedbackLate { cycles: u32, deadline_us: u64 },
 }
+
+/// Consecutive cycles with incomplete feedback at the deadline after which a run stops the arm
+/// ([`Event::FeedbackLate`]). A lost frame now and then leaves one cycle on stale feedback; at
+/// 5 % random frame loss on a 6-joint arm a cycle is incomplete with probability 0.26, ten in a
+/// row 1.4·10⁻⁶ per cycle (once in 12 min at 1 kHz), while feedback that is late every cycle
+/// (a bus slower than the rate, a delayed medium) stops the arm within 10 periods instead of
+/// letting the controller drive it on stale measurements until a joint limit trips.
+pub const LATE_CYCLES_LIMIT: u32 = 10;
 
 impl core::fmt::Display for Event {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
@@ -124,6 +136,7 @@ impl core::fmt::Display for Event {
             Event::Rebooted { module } => write!(f, "module {module} rebooted"),
             Event::Emergency { module, node, code, register } => write!(f, "emergency from module {module} (node {node}): code {code:#06x} ({}), register {register:#04x}", error_name(*code)),
             Event::DriveDisabled { joint, state } => write!(f, "joint {} drive left operation: {state:?}", joint + 1),
+            Event::FeedbackLate { cycles, deadline_us } => write!(f, "feedback incomplete at the {deadline_us} µs deadline in {cycles} consecutive cycles: stopped rather than control on stale measurements"),
         }
     }
 }

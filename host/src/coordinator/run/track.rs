@@ -10,7 +10,7 @@ use super::{Hooks, RunError, RunSpec};
 use crate::control::trajectory::Sample;
 use crate::control::{JointController, Measurement};
 use crate::coordinator::bus::CanBus;
-use crate::coordinator::cyclic::Event;
+use crate::coordinator::cyclic::{Event, LATE_CYCLES_LIMIT};
 use crate::model::kinematics::tool_frame;
 use crate::model::{Model, MAX_DOF};
 use crate::telemetry::{Sample as Telemetry, TaskSample};
@@ -84,6 +84,8 @@ pub(super) fn track<B: CanBus>(
     let (mut first, mut prev_tracking) = (true, false);
     // The next row of the gain schedule (a new assembly's controller gets every row due again).
     let mut schedule_next = 0;
+    // Consecutive cycles whose feedback was incomplete at the deadline.
+    let mut late_cycles = 0u32;
     loop {
         if hooks.interrupt.is_some_and(|f| f.load(Ordering::Relaxed)) {
             return Ok(TrackEnd::Interrupted);
@@ -180,12 +182,18 @@ pub(super) fn track<B: CanBus>(
             return Ok(TrackEnd::Done);
         }
         // Supervision.
+        late_cycles = if complete { 0 } else { late_cycles + 1 };
+        if late_cycles >= LATE_CYCLES_LIMIT {
+            let e = Event::FeedbackLate { cycles: late_cycles, deadline_us: cyc.options().deadline_us };
+            p.events.halt(link.bus().now_us(), e);
+            return Ok(TrackEnd::Halted);
+        }
         while let Some(e) = cyc.next_event() {
             match e {
                 Event::Lost { .. } | Event::Appeared { .. } | Event::Rebooted { .. } => {
                     return Ok(TrackEnd::Reassemble(e));
                 }
-                Event::DriveDisabled { .. } => {
+                Event::DriveDisabled { .. } | Event::FeedbackLate { .. } => {
                     // One module stopped its drive (limit, watchdog, fault): the arm cannot be
                     // controlled as modelled, so everything stops safely.
                     p.events.halt(link.bus().now_us(), e);
