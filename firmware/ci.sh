@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Builds the module-node board binary for Cortex-M4F (firmware/boards/qemu-m4), runs its self-test
-# under QEMU (mps2-an386) and checks the size budgets (flash ≤ 64 KiB, static RAM ≤ 16 KiB).
+# under QEMU (mps2-an386) and checks the size budgets (flash ≤ 128 KiB, static RAM ≤ 16 KiB).
 #
 # Installs nothing: it checks its prerequisites and says what is missing. `.ci/run` installs them.
 # The LAST line of output is always one JSON object:
@@ -11,7 +11,10 @@ set -uo pipefail
 cd "$(dirname "$0")/boards/qemu-m4"
 
 TARGET=thumbv7em-none-eabihf
-FLASH_BUDGET=$((64 * 1024))
+# 128 KiB: the authenticated service mode (HMAC-SHA256, protocol::auth) pushed the node past
+# 64 KiB. The production target MCUs (STM32G431 / STM32G474) have 128 / 512 KiB of flash; the
+# QEMU mps2-an386 board is only a stand-in for them.
+FLASH_BUDGET=$((128 * 1024))
 RAM_BUDGET=$((16 * 1024))
 TIMEOUT_S=${QEMU_TIMEOUT_S:-60}
 ELF=${CARGO_TARGET_DIR:-target}/$TARGET/release/modrob-board-qemu-m4

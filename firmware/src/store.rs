@@ -1,6 +1,8 @@
 //! The module's non-volatile store: a power-loss-safe key-value map (`sequential-storage`) on an
-//! `embedded-storage-async` NOR flash, with three keys: [`Key::Record`] (the encoded module
-//! record, [`protocol::record`]), [`Key::Calibration`] and [`Key::Serial`].
+//! `embedded-storage-async` NOR flash, with five keys: [`Key::Record`] (the encoded module
+//! record, [`protocol::record`]), [`Key::Calibration`], [`Key::Serial`], [`Key::ModuleKey`] (the
+//! module's secret service-mode key, [`protocol::auth`]) and [`Key::NonceCounter`] (the
+//! challenge counter of the service-mode nonce).
 //!
 //! `sequential-storage` is async; the node has no executor, so every operation is driven to
 //! completion by [`embassy_futures::block_on`] (a busy poll loop with a no-op waker). A flash
@@ -28,6 +30,13 @@ pub enum Key {
     Calibration = 2,
     /// Factory serial number, u32 little endian (4 bytes).
     Serial = 3,
+    /// The module key of the service-mode challenge–response ([`protocol::auth`]), 32 bytes.
+    /// Written only by the factory / first-boot path ([`Store::set_module_key`]), never over the
+    /// bus; never sent.
+    ModuleKey = 4,
+    /// The last challenge counter used in a service-mode nonce, u32 little endian (4 bytes);
+    /// absent = 0. Incremented and written before each nonce is sent.
+    NonceCounter = 5,
 }
 
 /// Bytes a data buffer needs beyond the value: the 1-byte key plus up to 31 bytes of rounding to
@@ -145,6 +154,42 @@ impl<F: NorFlash> Store<F> {
     /// Writes the factory serial number. `scratch`: see [`Store`].
     pub fn set_serial(&mut self, serial: u32, scratch: &mut [u8]) -> Result<(), StoreError> {
         self.write(Key::Serial, &serial.to_le_bytes(), scratch)
+    }
+
+    /// Reads the module key, if one was provisioned. `scratch`: see [`Store`].
+    pub fn module_key(&mut self, scratch: &mut [u8]) -> Option<protocol::auth::Key> {
+        let r = self.read(Key::ModuleKey, scratch).ok()??;
+        scratch[r].try_into().ok()
+    }
+
+    /// Writes the module key (factory / first-boot provisioning only). `scratch`: see [`Store`].
+    pub fn set_module_key(&mut self, key: &protocol::auth::Key, scratch: &mut [u8]) -> Result<(), StoreError> {
+        self.write(Key::ModuleKey, key, scratch)
+    }
+
+    /// The last challenge counter used (0 if none was ever written); `Err` if the flash cannot be
+    /// read or the value is malformed — the node then sends no nonce. `scratch`: see [`Store`].
+    pub fn nonce_counter(&mut self, scratch: &mut [u8]) -> Result<u32, StoreError> {
+        match self.read(Key::NonceCounter, scratch)? {
+            None => Ok(0),
+            Some(r) => {
+                let b: [u8; 4] = scratch[r].try_into().map_err(|_| StoreError::Flash)?;
+                Ok(u32::from_le_bytes(b))
+            }
+        }
+    }
+
+    /// Takes the next challenge counter: reads the last one, writes last + 1 and reads it back,
+    /// and only then returns it (power-loss safe: an interrupted write leaves the old value, and
+    /// a counter is returned only once it is in flash, so no nonce is ever used twice). `Err` at
+    /// `u32::MAX` (the counter never wraps) or on a flash error. `scratch`: see [`Store`].
+    pub fn next_nonce_counter(&mut self, scratch: &mut [u8]) -> Result<u32, StoreError> {
+        let next = self.nonce_counter(scratch)?.checked_add(1).ok_or(StoreError::TooBig)?;
+        self.write(Key::NonceCounter, &next.to_le_bytes(), scratch)?;
+        if self.nonce_counter(scratch)? != next {
+            return Err(StoreError::Flash);
+        }
+        Ok(next)
     }
 
     /// The flash (tests inspect or corrupt it).

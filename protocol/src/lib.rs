@@ -16,6 +16,7 @@
 #[cfg(any(test, feature = "proptest"))]
 extern crate std;
 
+pub mod auth;
 pub mod can;
 pub mod module_data;
 pub mod record;

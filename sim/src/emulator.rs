@@ -6,8 +6,11 @@
 //! * **CAN**: a [`Bus::endpoint`]; the node's clock is [`Bus::clock`] (virtual time).
 //! * **Flash**: a [`Flash`] (RAM NOR flash) with a [`Store`] holding the module's record
 //!   (the assembly's `ModuleData<f64>` converted to f32 and [`protocol::encode`]d, its
-//!   `identity.serial` set to the assembly serial) and the serial number. The flash survives
-//!   unplugging and power cycles; the node's RAM state does not.
+//!   `identity.serial` set to the assembly serial), the serial number and the module key of the
+//!   service-mode challenge–response, derived from the built-in **test-only** maker key
+//!   [`TEST_MAKER_KEY`] ([`protocol::auth::module_key`]). Its MCU unique id ([`emulated_uid`]) is
+//!   derived from the serial. The flash survives unplugging and power cycles; the node's RAM state
+//!   does not.
 //! * **Daisy chain**: one enable-out per output connector of the record; module `k`'s enable-out
 //!   on the connector the assembly names for it drives module `k + 1`'s enable-in and senses
 //!   module `k + 1` there while it is plugged; module 0's enable-in is driven high by the host.
@@ -228,6 +231,21 @@ fn node_filter(f: &CanFrame) -> bool {
     !f.is_remote_frame() && f.standard_id().is_some_and(firmware::node::accepts_id)
 }
 
+/// The maker key the emulator provisions every emulated module's key from. **TEST ONLY**: it is
+/// public (it is in the source), so anything keyed by it has no secret; a real maker keeps its own
+/// key out of every repository. The coordinator falls back to it only for `sim:` buses.
+pub const TEST_MAKER_KEY: protocol::auth::Key = *b"modrob TEST ONLY maker key, v1!!";
+
+/// The 96-bit MCU unique id of the emulated module with `serial` (an emulated MCU has none):
+/// `"EMU\0"` followed by the serial (u32 LE) and its complement.
+pub fn emulated_uid(serial: u32) -> [u8; protocol::auth::UID_LEN] {
+    let mut u = [0u8; protocol::auth::UID_LEN];
+    u[..4].copy_from_slice(b"EMU\0");
+    u[4..8].copy_from_slice(&serial.to_le_bytes());
+    u[8..].copy_from_slice(&(!serial).to_le_bytes());
+    u
+}
+
 /// Everything needed to power a module up.
 #[derive(Clone)]
 struct ModuleSpec {
@@ -257,6 +275,8 @@ fn prepare(
     let mut scratch = Aligned::<{ MAX_RECORD_LEN + BUFFER_SLACK }>::zeroed();
     store.write(Key::Record, &buf[..len], &mut scratch.0).map_err(|e| EmulatorError::Store(k, e))?;
     store.set_serial(serial, &mut scratch.0).map_err(|e| EmulatorError::Store(k, e))?;
+    let key = protocol::auth::module_key(&TEST_MAKER_KEY, serial);
+    store.set_module_key(&key, &mut scratch.0).map_err(|e| EmulatorError::Store(k, e))?;
     let mut drives = Vec::new();
     for u in &m.units {
         if let Unit::Joint { unit, limits, stop, elastic, .. } = u {
@@ -454,7 +474,7 @@ impl<M: Medium + 'static> Emulator<M> {
             rng: Rng(self.options.seed ^ (k as u64).wrapping_mul(0xA24B_AED4_963E_E407) ^ spec.serial as u64),
             motor_rng: Rng(self.options.seed ^ (k as u64).wrapping_mul(0x9FB2_1C65_1E98_DF25) ^ !(spec.serial as u64)),
         };
-        let cfg = self.options.node;
+        let cfg = firmware::Config { uid: emulated_uid(spec.serial), ..self.options.node };
         self.run_on(k, move |s| {
             if s.node.is_none() {
                 let flash = s.flash.take().expect("flash of a powered-off module");

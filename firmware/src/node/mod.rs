@@ -32,9 +32,13 @@
 //!   unless NMT operational, the record valid ([`crate::load_record`]), the module has at least one
 //!   joint and service mode is locked; a refusal because of the record is reported by an emergency
 //!   [`ErrorCode::RECORD_INVALID`].
-//! * Service mode ([`protocol::can::transfer`]): entered by `ServiceUnlock` with
-//!   `service_key(serial)` only where `service_unlock_allowed`; left by `ServiceLock`, NMT start,
-//!   any reset.
+//! * Service mode ([`protocol::can::transfer`], "Service mode"): entered by the challenge–response
+//!   (`ServiceChallenge`, 3 `Challenge` frames with a fresh nonce, 3 `ServiceUnlock` frames with
+//!   the HMAC tag under the module key of [`Key::ModuleKey`]) only where
+//!   `service_unlock_allowed`; left by `ServiceLock`, a new challenge, NMT start, any reset.
+//!   Failed answers are counted ([`Node::auth_failures`]) and, after three in a row, challenges
+//!   are refused for an exponentially growing back-off on the node's clock
+//!   ([`protocol::can::transfer::backoff_s`]; kept through NMT resets, cleared by a success).
 //!
 //! # Joints
 //!
@@ -95,6 +99,7 @@ use crate::store::{Aligned, Calibration, Key, Store, StoreError, BUFFER_SLACK};
 use crate::{load_record, RecordFault};
 use embedded_can::{nb::Can, Frame, Id, StandardId};
 use embedded_storage_async::nor_flash::NorFlash;
+use protocol::auth::{AuthOp, Nonce, TAG_LEN, UID_LEN};
 use protocol::can::cyclic::{
     AuxKind, DriveControl, DriveState, Feedback, MotorFeedback, DEFLECTION_LSB, SETPOINT_NONE,
 };
@@ -102,8 +107,8 @@ use protocol::can::discovery::{self, NO_JOINT};
 use protocol::can::ids::{self, NodeId};
 use protocol::can::nmt::{self, Emergency, ErrorCode, Heartbeat, NmtCs, NmtState, HEARTBEAT_PERIOD_MS};
 use protocol::can::transfer::{
-    self, service_key, service_unlock_allowed, transfer_crc, AbortCode, Request, Response, Segment, ServiceOp,
-    DEFAULT_BLOCK_SIZE, SEGMENT_DATA,
+    self, service_unlock_allowed, transfer_crc, AbortCode, Request, Response, Segment, ServiceOp, DEFAULT_BLOCK_SIZE,
+    SEGMENT_DATA,
 };
 use protocol::can::Message;
 use protocol::heapless::{self, Deque};
@@ -139,6 +144,10 @@ pub struct Config {
     /// then take a fraction of a classic frame's time, `protocol::can::timing`). Received frames
     /// may be classic or FD either way. Default false.
     pub fd: bool,
+    /// The MCU's 96-bit unique id (e.g. the STM32 UID registers), the second half of every
+    /// service-mode nonce ([`protocol::auth::Nonce`]). Boards without one (QEMU) give a fixed id,
+    /// the emulator one derived from the module's serial. Default all zero.
+    pub uid: [u8; UID_LEN],
 }
 
 impl Default for Config {
@@ -151,6 +160,7 @@ impl Default for Config {
             control: ControlMode::Torque,
             block_size: DEFAULT_BLOCK_SIZE,
             fd: false,
+            uid: [0; UID_LEN],
         }
     }
 }
@@ -239,6 +249,16 @@ struct Upload {
     next: u8,
 }
 
+/// An outstanding service-mode challenge and the answer parts received so far.
+#[derive(Clone, Copy, Debug)]
+struct Challenge {
+    nonce: Nonce,
+    op: AuthOp,
+    /// Answer parts received (in order).
+    got: u8,
+    tag: [u8; TAG_LEN],
+}
+
 #[derive(Clone, Copy, Debug)]
 struct Download {
     len: usize,
@@ -272,6 +292,16 @@ pub struct Node<B: Can, F: NorFlash, P: ChainPort, K: Clock, J: JointIo, const N
     /// Bit j: joint j's last sample succeeded.
     sensor_ok: u8,
     service: bool,
+    /// The module key from flash, `None` if none was provisioned (service mode then refused).
+    module_key: Option<protocol::auth::Key>,
+    /// The outstanding challenge (single use).
+    challenge: Option<Challenge>,
+    /// Consecutive failed answers (cleared by a successful unlock; kept through NMT resets).
+    auth_fail_run: u32,
+    /// All failed answers since power-up.
+    auth_failures: u32,
+    /// Challenges are refused before this clock time, µs.
+    backoff_until_us: u64,
 
     record: Aligned<N>,
     record_len: usize,
@@ -393,6 +423,11 @@ where
             last_output: [0.0; MAX_UNITS],
             sensor_ok: 0,
             service: false,
+            module_key: None,
+            challenge: None,
+            auth_fail_run: 0,
+            auth_failures: 0,
+            backoff_until_us: 0,
             record: Aligned::zeroed(),
             record_len: 0,
             record_state: RecordState::Missing,
@@ -425,6 +460,7 @@ where
         self.nmt = NmtState::PreOperational;
         self.drive = DriveState::SwitchOnDisabled;
         self.service = false;
+        self.challenge = None;
         self.upload = None;
         self.download = None;
         self.staged = None;
@@ -438,6 +474,7 @@ where
         self.calibration = self.store.calibration(&mut self.stage.0);
         self.load_record_from_flash();
         self.serial = self.store.serial(&mut self.stage.0).unwrap_or(self.serial);
+        self.module_key = self.store.module_key(&mut self.stage.0);
         self.write_outputs();
     }
 
@@ -511,6 +548,18 @@ where
     pub fn service_mode(&self) -> bool {
         self.service
     }
+    /// Failed service-mode answers (wrong tag, answer without a challenge) since power-up.
+    pub fn auth_failures(&self) -> u32 {
+        self.auth_failures
+    }
+    /// Clock time until which challenges are refused (back-off), µs; 0 or past if none.
+    pub fn backoff_until_us(&self) -> u64 {
+        self.backoff_until_us
+    }
+    /// Whether a module key is provisioned.
+    pub fn has_module_key(&self) -> bool {
+        self.module_key.is_some()
+    }
     /// State of the record in flash.
     pub fn record_state(&self) -> RecordState {
         self.record_state
@@ -571,6 +620,18 @@ where
         self.store.set_calibration(c, &mut self.stage.0)?;
         self.calibration = self.store.calibration(&mut self.stage.0);
         Ok(())
+    }
+
+    /// Writes the module key to flash and uses it: the factory / first-boot provisioning path
+    /// (there is no bus command for it; refused under torque).
+    pub fn set_module_key(&mut self, key: &protocol::auth::Key) -> Result<(), StoreError> {
+        if self.under_torque() {
+            return Err(StoreError::Flash);
+        }
+        self.lock_service();
+        self.store.set_module_key(key, &mut self.stage.0)?;
+        self.module_key = self.store.module_key(&mut self.stage.0);
+        self.module_key.ok_or(StoreError::Flash).map(|_| ())
     }
 
     /// Writes the factory serial number to flash and uses it (refused under torque).

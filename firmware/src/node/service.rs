@@ -21,6 +21,7 @@ where
 
     pub(super) fn lock_service(&mut self) {
         self.service = false;
+        self.challenge = None;
         self.download = None;
         self.staged = None;
     }
@@ -98,17 +99,8 @@ where
                 self.staged = Some((d.len, crc));
                 self.respond(Response::DownloadEndAck { crc });
             }
-            Request::ServiceUnlock { key } => {
-                if !service_unlock_allowed(self.nmt, self.drive) || self.stop.is_some() {
-                    return self.abort(AbortCode::STATE);
-                }
-                if key != service_key(self.serial) {
-                    return self.abort(AbortCode::ACCESS);
-                }
-                self.service = true;
-                let crc = self.record_crc();
-                self.respond(Response::ServiceAck { op: ServiceOp::Unlock, revision: self.revision, crc });
-            }
+            Request::ServiceChallenge { op } => self.on_challenge_request(op),
+            Request::ServiceUnlock { part, data } => self.on_answer(part, &data),
             Request::ServiceCommit { crc } => {
                 if !self.service {
                     return self.abort(AbortCode::READ_ONLY);
@@ -139,6 +131,80 @@ where
                 self.download = None;
             }
         }
+    }
+
+    /// A challenge request (protocol `can::transfer`, "Service mode"): refused while not allowed,
+    /// without a module key, or during a back-off; otherwise the previous session ends, the next
+    /// counter is written to flash and only then the nonce goes out in three frames.
+    fn on_challenge_request(&mut self, op: AuthOp) {
+        self.challenge = None;
+        if !service_unlock_allowed(self.nmt, self.drive) || self.stop.is_some() {
+            return self.abort(AbortCode::STATE);
+        }
+        if self.module_key.is_none() {
+            return self.abort(AbortCode::NO_KEY);
+        }
+        let now = self.clock.now_us();
+        if now < self.backoff_until_us {
+            let s = (self.backoff_until_us - now).div_ceil(1_000_000);
+            return self.abort(AbortCode::backoff(s.min(u32::MAX as u64) as u32));
+        }
+        self.lock_service();
+        let counter = match self.store.next_nonce_counter(&mut self.stage.0) {
+            Ok(c) => c,
+            Err(StoreError::TooBig) => return self.abort(AbortCode::STATE),
+            Err(StoreError::Flash) => return self.abort(AbortCode::STORE),
+        };
+        let nonce = Nonce::new(counter, &self.cfg.uid);
+        self.challenge = Some(Challenge { nonce, op, got: 0, tag: [0; TAG_LEN] });
+        for (part, data) in transfer::split_parts(&nonce.0).into_iter().enumerate() {
+            self.respond(Response::Challenge { part: part as u8, data });
+        }
+    }
+
+    /// Counts a failed answer and starts or extends the back-off.
+    fn auth_failed(&mut self) {
+        self.auth_failures = self.auth_failures.saturating_add(1);
+        self.auth_fail_run = self.auth_fail_run.saturating_add(1);
+        let s = transfer::backoff_s(self.auth_fail_run);
+        if s > 0 {
+            self.backoff_until_us = self.clock.now_us().saturating_add(s as u64 * 1_000_000);
+        }
+    }
+
+    /// One answer frame. The third (in order) consumes the nonce and unlocks service mode iff the
+    /// tag verifies (constant-time compare); an out-of-order part consumes it too.
+    fn on_answer(&mut self, part: u8, data: &[u8; transfer::PART_BYTES]) {
+        let Some(mut ch) = self.challenge.take() else {
+            // One refusal (and one count) per answer: its first part. Later parts without a
+            // challenge are the rest of an answer already refused (or consumed): dropped.
+            if part == 0 {
+                self.auth_failed();
+                self.abort(AbortCode::NO_CHALLENGE);
+            }
+            return;
+        };
+        if part != ch.got {
+            return self.abort(AbortCode::SEQUENCE);
+        }
+        transfer::join_part(&mut ch.tag, part, data);
+        ch.got += 1;
+        if ch.got < transfer::AUTH_PARTS {
+            self.challenge = Some(ch);
+            return;
+        }
+        if !service_unlock_allowed(self.nmt, self.drive) || self.stop.is_some() {
+            return self.abort(AbortCode::STATE);
+        }
+        let Some(key) = self.module_key else { return self.abort(AbortCode::NO_KEY) };
+        if !protocol::auth::verify_tag(&key, &ch.nonce, self.serial, ch.op, &ch.tag) {
+            self.auth_failed();
+            return self.abort(AbortCode::ACCESS);
+        }
+        self.auth_fail_run = 0;
+        self.service = ch.op == AuthOp::RecordWrite;
+        let crc = self.record_crc();
+        self.respond(Response::ServiceAck { op: ServiceOp::Unlock, revision: self.revision, crc });
     }
 
     /// Writes the staged record to flash and reads it back into the record buffer; `Ok` only if

@@ -9,13 +9,14 @@ use crate::RecordFault;
 use core::cell::{Cell, RefCell};
 use core::convert::Infallible;
 use embedded_can::{ErrorKind, Frame, Id, StandardId};
+use protocol::auth::{self as auth, AuthOp, Nonce};
 use protocol::can::cyclic::{
     ClassicCommand, DriveControl, DriveState, FdCommand, Feedback, MotorFeedback, Sync, SETPOINT_NONE,
 };
 use protocol::can::discovery::{Command, Reply};
 use protocol::can::ids::NodeId;
 use protocol::can::nmt::{ErrorCode, NmtCommand, NmtCs};
-use protocol::can::transfer::{service_key, transfer_crc, AbortCode, Request, Response, Segment, ServiceOp};
+use protocol::can::transfer::{self as xfer, transfer_crc, AbortCode, Request, Response, Segment, ServiceOp};
 use protocol::can::Message;
 use protocol::validate::ProblemKind;
 use protocol::*;
@@ -349,7 +350,19 @@ fn bytes(r: &ModuleRecord) -> Vec<u8> {
     buf[..n].to_vec()
 }
 
+/// The module key every test store is provisioned with (test only).
+const KEY: auth::Key = [0x5A; 32];
+
+/// A store with `record` and the module key [`KEY`].
 fn store_with(record: Option<&[u8]>) -> Store<Flash> {
+    let mut s = store_without_key(record);
+    let mut scratch = Aligned::<{ MAX_RECORD_LEN + BUFFER_SLACK }>::zeroed();
+    s.set_module_key(&KEY, &mut scratch.0).unwrap();
+    s
+}
+
+/// A store with `record` and no module key (a factory-fresh module).
+fn store_without_key(record: Option<&[u8]>) -> Store<Flash> {
     let mut s = Store::new(Flash::new(), 0..Flash::CAPACITY as u32).unwrap();
     if let Some(r) = record {
         let mut scratch = Aligned::<{ MAX_RECORD_LEN + BUFFER_SLACK }>::zeroed();
@@ -742,10 +755,254 @@ fn download(r: &mut Rig, rec: &[u8]) -> Response {
     r.host.one_response(&mut r.node)
 }
 
-fn unlock(r: &mut Rig) -> Response {
-    let key = service_key(r.node.serial());
-    r.host.send(Message::Request(n(1), Request::ServiceUnlock { key }));
+/// Asks node 1 for a challenge: the nonce of its three `Challenge` frames, or its abort code.
+fn challenge(r: &mut Rig) -> Result<Nonce, AbortCode> {
+    r.host.send(Message::Request(n(1), Request::ServiceChallenge { op: AuthOp::RecordWrite }));
+    r.node.poll();
+    let rs = r.host.responses(1);
+    if let [Response::Abort { code }] = rs[..] {
+        return Err(code);
+    }
+    assert_eq!(rs.len(), 3, "{rs:?}");
+    let mut nonce = [0u8; 16];
+    for (i, x) in rs.iter().enumerate() {
+        let Response::Challenge { part, data } = x else { panic!("{rs:?}") };
+        assert_eq!(*part as usize, i);
+        xfer::join_part(&mut nonce, *part, data);
+    }
+    Ok(Nonce(nonce))
+}
+
+/// Sends `tag` as the three answer frames; the node's one response.
+fn answer(r: &mut Rig, tag: &[u8; 16]) -> Response {
+    for (part, data) in xfer::split_parts(tag).into_iter().enumerate() {
+        r.host.send(Message::Request(n(1), Request::ServiceUnlock { part: part as u8, data }));
+    }
     r.host.one_response(&mut r.node)
+}
+
+/// The tag of module `serial` with [`KEY`] for `nonce`.
+fn good_tag(nonce: &Nonce, serial: u32) -> [u8; 16] {
+    auth::tag(&KEY, nonce, serial, AuthOp::RecordWrite)
+}
+
+/// The whole challenge–response with the right key.
+fn unlock(r: &mut Rig) -> Response {
+    match challenge(r) {
+        Err(code) => Response::Abort { code },
+        Ok(nonce) => {
+            let t = good_tag(&nonce, r.node.serial());
+            answer(r, &t)
+        }
+    }
+}
+
+#[test]
+fn service_unlock_needs_the_tag_of_the_module_key_and_refuses_replays() {
+    let rec = bytes(&joint_record(42, 1, 2.0));
+    let cfg = Config { uid: [7; 12], ..Config::default() };
+    let mut r = rig_with(store_with(Some(&rec)), cfg);
+    r.assign();
+    // Wrong key: refused, counted, not unlocked.
+    let n1 = challenge(&mut r).unwrap();
+    assert_eq!(n1.0[4..], [7; 12], "the nonce carries the MCU unique id");
+    let wrong = auth::tag(&[0x5B; 32], &n1, 42, AuthOp::RecordWrite);
+    assert_eq!(answer(&mut r, &wrong), Response::Abort { code: AbortCode::ACCESS });
+    assert_eq!(r.node.auth_failures(), 1);
+    assert!(!r.node.service_mode());
+    // The nonce is consumed by the wrong answer: the right tag for it now finds no challenge.
+    assert_eq!(answer(&mut r, &good_tag(&n1, 42)), Response::Abort { code: AbortCode::NO_CHALLENGE });
+    assert_eq!(r.node.auth_failures(), 2);
+    // Another node injects a tag computed for another module's serial (same key, same nonce).
+    let n2 = challenge(&mut r).unwrap();
+    assert_ne!(n2, n1, "every challenge is a fresh nonce");
+    assert_eq!(answer(&mut r, &good_tag(&n2, 43)), Response::Abort { code: AbortCode::ACCESS });
+    assert_eq!(r.node.auth_failures(), 3);
+    // Three failures in a row: back-off. Wait it out (1 s), then the right answer unlocks.
+    r.clock.advance(1_000_000);
+    let n3 = challenge(&mut r).unwrap();
+    let captured = good_tag(&n3, 42);
+    assert!(matches!(answer(&mut r, &captured), Response::ServiceAck { op: ServiceOp::Unlock, .. }));
+    assert!(r.node.service_mode());
+    r.host.send(Message::Request(n(1), Request::ServiceLock));
+    r.node.poll();
+    r.host.recv();
+    // Replay of the captured exchange: without a challenge, and against a fresh nonce.
+    assert_eq!(answer(&mut r, &captured), Response::Abort { code: AbortCode::NO_CHALLENGE });
+    let n4 = challenge(&mut r).unwrap();
+    assert_eq!(answer(&mut r, &captured), Response::Abort { code: AbortCode::ACCESS });
+    // A stale nonce's right tag against the fresh one.
+    let _n5 = challenge(&mut r).unwrap();
+    assert_eq!(answer(&mut r, &good_tag(&n4, 42)), Response::Abort { code: AbortCode::ACCESS });
+    assert_eq!(r.node.auth_failures(), 6);
+    assert!(!r.node.service_mode());
+    // Nothing of it let a download in.
+    r.host.send(Message::Request(n(1), Request::DownloadInit { len: 10, block_size: 4 }));
+    assert_eq!(r.host.one_response(&mut r.node), Response::Abort { code: AbortCode::READ_ONLY });
+}
+
+#[test]
+fn answer_parts_out_of_order_consume_the_nonce() {
+    let mut r = rig(Config::default());
+    r.assign();
+    let nonce = challenge(&mut r).unwrap();
+    let parts = xfer::split_parts(&good_tag(&nonce, 42));
+    r.host.send(Message::Request(n(1), Request::ServiceUnlock { part: 1, data: parts[1] }));
+    assert_eq!(r.host.one_response(&mut r.node), Response::Abort { code: AbortCode::SEQUENCE });
+    assert_eq!(answer(&mut r, &good_tag(&nonce, 42)), Response::Abort { code: AbortCode::NO_CHALLENGE });
+    assert!(!r.node.service_mode());
+    // A new challenge consumes the outstanding one as well.
+    let old = challenge(&mut r).unwrap();
+    let _new = challenge(&mut r).unwrap();
+    assert_eq!(answer(&mut r, &good_tag(&old, 42)), Response::Abort { code: AbortCode::ACCESS });
+    assert!(matches!(unlock(&mut r), Response::ServiceAck { op: ServiceOp::Unlock, .. }));
+}
+
+#[test]
+fn repeated_wrong_answers_back_off_exponentially_on_the_node_clock() {
+    let mut r = rig(Config::default());
+    r.assign();
+    let wrong = [0u8; 16];
+    for _ in 0..3 {
+        challenge(&mut r).unwrap();
+        assert_eq!(answer(&mut r, &wrong), Response::Abort { code: AbortCode::ACCESS });
+    }
+    // 3 failures: 1 s. Even the right key gets no challenge until it has passed.
+    assert_eq!(challenge(&mut r), Err(AbortCode::backoff(1)));
+    r.clock.advance(999_999);
+    assert_eq!(challenge(&mut r), Err(AbortCode::backoff(1)));
+    // An NMT reset does not clear the back-off.
+    r.nmt(NmtCs::ResetNode);
+    r.assign();
+    assert_eq!(challenge(&mut r), Err(AbortCode::backoff(1)));
+    r.clock.advance(1);
+    challenge(&mut r).unwrap();
+    assert_eq!(answer(&mut r, &wrong), Response::Abort { code: AbortCode::ACCESS });
+    // 4 failures: 2 s, then 5: 4 s.
+    assert_eq!(challenge(&mut r), Err(AbortCode::backoff(2)));
+    r.clock.advance(1_999_999);
+    assert_eq!(challenge(&mut r), Err(AbortCode::backoff(1)));
+    r.clock.advance(1);
+    challenge(&mut r).unwrap();
+    assert_eq!(answer(&mut r, &wrong), Response::Abort { code: AbortCode::ACCESS });
+    assert_eq!(challenge(&mut r), Err(AbortCode::backoff(4)));
+    assert_eq!(r.node.backoff_until_us(), r.clock.0.get() + 4_000_000);
+    // Answers without a challenge count too (and extend the back-off: 6 failures, 8 s).
+    assert_eq!(answer(&mut r, &wrong), Response::Abort { code: AbortCode::NO_CHALLENGE });
+    assert_eq!(challenge(&mut r), Err(AbortCode::backoff(8)));
+    assert_eq!(r.node.auth_failures(), 6);
+    // After it, the right answer unlocks and clears the run: one more failure is no back-off.
+    r.clock.advance(8_000_000);
+    assert!(matches!(unlock(&mut r), Response::ServiceAck { op: ServiceOp::Unlock, .. }));
+    challenge(&mut r).unwrap();
+    assert_eq!(answer(&mut r, &wrong), Response::Abort { code: AbortCode::ACCESS });
+    assert!(challenge(&mut r).is_ok());
+}
+
+#[test]
+fn a_module_without_a_key_refuses_service_mode_until_provisioned_locally() {
+    let rec = bytes(&joint_record(42, 1, 2.0));
+    let mut r = rig_with(store_without_key(Some(&rec)), Config::default());
+    r.assign();
+    assert!(!r.node.has_module_key());
+    assert_eq!(challenge(&mut r), Err(AbortCode::NO_KEY));
+    // No answer can unlock it either (there is no challenge).
+    assert_eq!(answer(&mut r, &[0; 16]), Response::Abort { code: AbortCode::NO_CHALLENGE });
+    // The factory / first-boot path writes the key into flash; it survives a reset.
+    r.node.set_module_key(&KEY).unwrap();
+    r.nmt(NmtCs::ResetNode);
+    r.assign();
+    assert!(r.node.has_module_key());
+    assert!(matches!(unlock(&mut r), Response::ServiceAck { op: ServiceOp::Unlock, .. }));
+}
+
+#[test]
+fn challenges_and_answers_are_refused_while_operational() {
+    let mut r = rig(Config::default());
+    r.assign();
+    r.nmt(NmtCs::Start);
+    assert_eq!(challenge(&mut r), Err(AbortCode::STATE));
+    // A challenge taken in pre-operational dies with NMT start: its answer finds nothing.
+    r.nmt(NmtCs::EnterPreOperational);
+    let nonce = challenge(&mut r).unwrap();
+    r.nmt(NmtCs::Start);
+    assert_eq!(answer(&mut r, &good_tag(&nonce, 42)), Response::Abort { code: AbortCode::NO_CHALLENGE });
+    assert!(!r.node.service_mode());
+    r.host.send(Message::Request(n(1), Request::DownloadInit { len: 10, block_size: 4 }));
+    assert_eq!(r.host.one_response(&mut r.node), Response::Abort { code: AbortCode::READ_ONLY });
+}
+
+/// A copy of `f` (the flash survives the power cycle).
+fn copy_flash(f: &mut Flash) -> Flash {
+    let mut out = Flash::new();
+    for i in 0..Flash::CAPACITY {
+        *out.byte_mut(i) = f.byte(i);
+    }
+    out
+}
+
+#[test]
+fn the_nonce_counter_survives_power_cycles_and_never_repeats() {
+    let rec = bytes(&joint_record(42, 1, 2.0));
+    let mut r = rig(Config::default());
+    r.assign();
+    let mut seen = std::collections::BTreeSet::new();
+    for cycle in 0..4 {
+        for _ in 0..3 {
+            let nonce = challenge(&mut r).unwrap();
+            assert!(seen.insert(nonce.counter()), "cycle {cycle}: counter {} reused", nonce.counter());
+        }
+        // Power cycle: a new node over a copy of the flash (RAM state gone).
+        let flash = copy_flash(r.node.store_mut().flash());
+        let store = Store::new(flash, 0..Flash::CAPACITY as u32).unwrap();
+        r = rig_with(store, Config::default());
+        assert_eq!(r.node.record_bytes(), &rec[..]);
+        r.assign();
+    }
+    assert_eq!(seen.len(), 12);
+    assert_eq!(*seen.iter().next().unwrap(), 1);
+    assert_eq!(*seen.iter().last().unwrap(), 12, "counted on across the power cycles");
+}
+
+#[test]
+fn nonce_counter_power_loss_sweep_never_returns_a_counter_twice() {
+    use sequential_storage::mock_flash::{MockFlashBase, WriteCountCheck};
+    type Mock = MockFlashBase<4, 4, 1024>;
+    let mut scratch = Aligned::<{ MAX_RECORD_LEN + BUFFER_SLACK }>::zeroed();
+    let rec = bytes(&joint_record(42, 1, 2.0));
+    let mut base = Store::new(Mock::new(WriteCountCheck::Twice, None, true), Mock::FULL_FLASH_RANGE).unwrap();
+    base.write(Key::Record, &rec, &mut scratch.0).unwrap();
+    for _ in 0..5 {
+        base.next_nonce_counter(&mut scratch.0).unwrap();
+    }
+    let image = base.into_flash();
+    let mut cut = 0u32;
+    loop {
+        let mut flash = image.clone();
+        flash.bytes_until_shutoff = Some(cut);
+        let mut s = Store::new(flash, Mock::FULL_FLASH_RANGE).unwrap();
+        let got = s.next_nonce_counter(&mut scratch.0);
+        let mut flash = s.into_flash();
+        let completed = flash.bytes_until_shutoff.is_some();
+        flash.bytes_until_shutoff = None;
+        let mut s = Store::new(flash, Mock::FULL_FLASH_RANGE).unwrap();
+        let now = s.nonce_counter(&mut scratch.0).unwrap_or_else(|e| panic!("cut {cut}: {e:?}"));
+        match got {
+            // A counter handed out is in flash: the next one after power-up is larger.
+            Ok(c) => {
+                assert_eq!((c, now), (6, 6), "cut {cut}");
+                assert!(completed);
+            }
+            // Interrupted: the old or the new value, and the next one is never a counter used before.
+            Err(_) => assert!(now == 5 || now == 6, "cut {cut}: {now}"),
+        }
+        assert!(s.next_nonce_counter(&mut scratch.0).unwrap() > 5, "cut {cut}");
+        if completed {
+            break;
+        }
+        cut += 1;
+    }
+    assert!(cut > 8, "swept {cut} cut points");
 }
 
 #[test]
@@ -790,8 +1047,9 @@ fn service_mode_write_is_refused_without_unlock_with_a_wrong_key_and_while_opera
     r.host.send(Message::Request(n(1), Request::ServiceCommit { crc: transfer_crc(&new) }));
     assert_eq!(r.host.one_response(&mut r.node), Response::Abort { code: AbortCode::READ_ONLY });
     // Wrong key.
-    r.host.send(Message::Request(n(1), Request::ServiceUnlock { key: service_key(43) }));
-    assert_eq!(r.host.one_response(&mut r.node), Response::Abort { code: AbortCode::ACCESS });
+    let nonce = challenge(&mut r).unwrap();
+    let wrong = auth::tag(&[1; 32], &nonce, 42, AuthOp::RecordWrite);
+    assert_eq!(answer(&mut r, &wrong), Response::Abort { code: AbortCode::ACCESS });
     assert!(!r.node.service_mode());
     // Operational: unlock refused.
     r.nmt(NmtCs::Start);

@@ -35,6 +35,9 @@ pub struct IdentifyArgs {
     /// commit, read-back).
     #[arg(long)]
     pub write: bool,
+    /// With --write: the maker key (service-mode unlock).
+    #[command(flatten)]
+    pub key: super::maker_key::MakerKeyArgs,
     /// Print only the JSON line on stdout (the summary goes to stderr).
     #[arg(long)]
     pub json: bool,
@@ -126,7 +129,9 @@ pub fn run(args: &IdentifyArgs) -> CmdResult {
         return Err(format!("--duration {}: must be a positive number of seconds", args.duration).into());
     }
     #[cfg_attr(not(feature = "emulator"), allow(unused_mut))]
-    let mut opt = Options { expected: args.expect, ..Options::default() };
+    // The key is checked before the excitation runs: a write that cannot unlock is refused first.
+    let maker_key = if args.write { Some(args.key.for_bus(&args.bus)?) } else { None };
+    let mut opt = Options { expected: args.expect, maker_key, ..Options::default() };
     match &args.bus {
         #[cfg(not(feature = "emulator"))]
         BusSpec::Sim(_) => Err(crate::coordinator::bus::no_emulator(&args.bus).into()),
@@ -156,6 +161,7 @@ mod tests {
             controller: ControllerKind::Pb,
             expect: None,
             write,
+            key: Default::default(),
             json: true,
             emu: Default::default(),
         }

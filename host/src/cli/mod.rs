@@ -17,6 +17,7 @@ mod emulate;
 mod eval;
 mod identify;
 mod jitter;
+pub mod maker_key;
 pub mod model_cmd;
 mod record_cmd;
 pub mod run_cmd;

@@ -50,10 +50,30 @@ pub struct EncodeArgs {
     /// Output file. Without it the record goes to stdout, which must then not be a terminal.
     #[arg(short = 'o', long, value_name = "FILE")]
     pub output: Option<PathBuf>,
+    /// Also write the module's service-mode key (HKDF-SHA256 of the maker key with the serial,
+    /// 64 hex digits and a newline; file mode 0600) to FILE, for the factory / first-boot
+    /// provisioning that programs it into the module's flash beside the record (firmware store
+    /// key `ModuleKey`). A module gets its key only this way, never over the bus. Needs the
+    /// maker key: --maker-key FILE, $MODROB_MAKER_KEY or $MODROB_MAKER_KEY_FILE.
+    #[arg(long, value_name = "FILE")]
+    pub key_out: Option<PathBuf>,
+    #[command(flatten)]
+    pub key: super::maker_key::MakerKeyArgs,
     /// Print one JSON summary on stdout (needs `-o`): `{"catalog", "module", "type_id", "serial",
-    /// "revision", "version", "bytes", "crc", "units", "joints", "output"}`.
+    /// "revision", "version", "bytes", "crc", "units", "joints", "output", "key_out"}`.
     #[arg(long)]
     pub json: bool,
+}
+
+/// Writes `key` as 64 hex digits and a newline to `path`, readable by the owner only (Unix).
+fn write_key_file(path: &Path, key: &protocol::auth::Key) -> std::io::Result<()> {
+    let mut text: String = key.iter().map(|b| format!("{b:02x}")).collect();
+    text.push('\n');
+    let mut o = std::fs::OpenOptions::new();
+    o.write(true).create(true).truncate(true);
+    #[cfg(unix)]
+    std::os::unix::fs::OpenOptionsExt::mode(&mut o, 0o600);
+    o.open(path)?.write_all(text.as_bytes())
 }
 
 #[derive(Debug, clap::Args)]
@@ -104,7 +124,20 @@ fn trailer_crc(bytes: &[u8]) -> u32 {
 }
 
 fn encode(args: &EncodeArgs) -> CmdResult {
+    if args.key.maker_key.is_some() && args.key_out.is_none() {
+        return Err("--maker-key: only --key-out uses it here (give --key-out FILE)".into());
+    }
+    let maker = match &args.key_out {
+        None => None,
+        Some(_) => Some(args.key.explicit()?.ok_or(
+            "--key-out: needs the maker key: --maker-key FILE, $MODROB_MAKER_KEY (64 hex digits) or $MODROB_MAKER_KEY_FILE",
+        )?),
+    };
     let (record, bytes) = encode_record(&args.catalog, &args.module, args.serial)?;
+    if let (Some(path), Some(maker)) = (&args.key_out, &maker) {
+        write_key_file(path, &maker.module_key(args.serial))
+            .map_err(|e| format!("--key-out {}: {e}", path.display()))?;
+    }
     match &args.output {
         Some(path) => std::fs::write(path, &bytes).map_err(|e| format!("-o {}: {e}", path.display()))?,
         None if args.json => {
@@ -144,6 +177,7 @@ fn encode(args: &EncodeArgs) -> CmdResult {
             "units": record.units.len(),
             "joints": record.joint_count(),
             "output": args.output.as_ref().map(|p| p.display().to_string()),
+            "key_out": args.key_out.as_ref().map(|p| p.display().to_string()),
         });
         println!("{}", serde_json::to_string_pretty(&doc)?);
     } else {

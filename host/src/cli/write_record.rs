@@ -37,6 +37,8 @@ pub struct WriteRecordArgs {
     /// Timeout for each answer, ms.
     #[arg(long, default_value_t = 20)]
     pub timeout_ms: u64,
+    #[command(flatten)]
+    pub key: super::maker_key::MakerKeyArgs,
     /// Print one JSON document: `{"bus", "module", "index", "serial", "name", "type_id",
     /// "name_before", "revision_before", "revision_after", "bytes", "changed", "rediscovered": the record a
     /// fresh discovery uploads after the write, as `record show --json` prints records}`.
@@ -94,7 +96,9 @@ pub fn run(args: &WriteRecordArgs) -> CmdResult {
     // Refuse a bad file before touching the bus.
     read_record_file(&args.record).map_err(|e| format!("--record {e}"))?;
     #[cfg_attr(not(feature = "emulator"), allow(unused_mut))]
-    let mut opt = Options { expected: args.expect, timeout_us: args.timeout_ms.max(1) * 1000, ..Options::default() };
+    let maker_key = Some(args.key.for_bus(&args.bus)?);
+    let mut opt =
+        Options { expected: args.expect, timeout_us: args.timeout_ms.max(1) * 1000, maker_key, ..Options::default() };
     match &args.bus {
         #[cfg(not(feature = "emulator"))]
         BusSpec::Sim(_) => Err(crate::coordinator::bus::no_emulator(&args.bus).into()),
@@ -113,7 +117,15 @@ mod tests {
     use super::*;
 
     fn args(module: usize, record: PathBuf) -> WriteRecordArgs {
-        WriteRecordArgs { bus: "sim:lwa4p".parse().unwrap(), module, record, expect: None, timeout_ms: 20, json: true }
+        WriteRecordArgs {
+            bus: "sim:lwa4p".parse().unwrap(),
+            module,
+            record,
+            expect: None,
+            timeout_ms: 20,
+            key: Default::default(),
+            json: true,
+        }
     }
 
     #[test]
@@ -133,7 +145,11 @@ mod tests {
     #[test]
     fn the_report_says_what_changed() {
         let loaded = crate::model::catalog::load_assembly("lwa4p", None).unwrap();
-        let opt = Options { expected: Some(loaded.modules.len()), ..Options::default() };
+        let opt = Options {
+            expected: Some(loaded.modules.len()),
+            maker_key: Some(crate::coordinator::records::MakerKey(sim::emulator::TEST_MAKER_KEY)),
+            ..Options::default()
+        };
         let bus = crate::coordinator::bus::emulate(&loaded.modules, EmulatorOptions::default()).unwrap();
         let mut link = Link::new(bus, 100);
         let mut rec = loaded.modules[1].data.record(loaded.modules[1].data.identity.serial);

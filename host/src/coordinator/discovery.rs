@@ -52,11 +52,15 @@ pub struct Options {
     /// How often an unanswered request is repeated (a frame may be lost on the bus); a record
     /// upload that fails is restarted as often.
     pub retries: u8,
+    /// The maker key that the module keys of the service-mode challenge–response derive from
+    /// ([`protocol::auth`]); `None`: record writes are refused
+    /// ([`crate::coordinator::records::WriteError::NoMakerKey`]). Discovery and uploads need none.
+    pub maker_key: Option<crate::coordinator::records::MakerKey>,
 }
 
 impl Default for Options {
     fn default() -> Self {
-        Options { expected: None, timeout_us: 20_000, block_size: 32, poll_us: 100, retries: 2 }
+        Options { expected: None, timeout_us: 20_000, block_size: 32, poll_us: 100, retries: 2, maker_key: None }
     }
 }
 
@@ -319,9 +323,14 @@ pub(crate) mod tests {
         load_assembly(name, None).unwrap().modules
     }
 
-    /// Discovery options with a 10 ms answer timeout.
+    /// Discovery options with a 10 ms answer timeout and the emulator's test maker key.
     pub(crate) fn opts(expected: Option<usize>) -> Options {
-        Options { expected, timeout_us: 10_000, ..Options::default() }
+        Options {
+            expected,
+            timeout_us: 10_000,
+            maker_key: Some(crate::coordinator::records::MakerKey(sim::emulator::TEST_MAKER_KEY)),
+            ..Options::default()
+        }
     }
 
     #[test]

@@ -2,6 +2,11 @@
 //! with, its checks (CRC, decode, serial, validation, joint count), and the service-mode download
 //! that rewrites a record in a module's flash (used by `identify --write`), and [`provision`], the
 //! whole `modrob write-record` (discover, check, write, rediscover).
+//!
+//! A record write first unlocks service mode by the challenge–response of
+//! [`protocol::can::transfer`] ("Service mode"): the module key is derived from the maker key of
+//! [`Options::maker_key`] and the module's serial ([`protocol::auth::module_key`]), the tag is the
+//! HMAC of the module's fresh nonce ([`protocol::auth::tag`]).
 
 use crate::coordinator::bus::{BusError, CanBus};
 use crate::coordinator::discovery::{DiscoverError, Discovered, Options};
@@ -136,19 +141,70 @@ pub fn check_record(
     Ok(record)
 }
 
+/// A 32-byte maker key (the secret every module key derives from, [`protocol::auth`]). Its
+/// `Debug` output never shows the bytes.
+#[derive(Clone, PartialEq, Eq)]
+pub struct MakerKey(pub protocol::auth::Key);
+
+impl std::fmt::Debug for MakerKey {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("MakerKey(<secret>)")
+    }
+}
+
+impl MakerKey {
+    /// A key from a file's or a variable's contents: exactly 32 raw bytes, or 64 hexadecimal
+    /// digits (surrounding whitespace ignored). The error says which form was wrong, never the key.
+    pub fn parse(bytes: &[u8]) -> Result<MakerKey, String> {
+        let text = std::str::from_utf8(bytes).ok().map(str::trim);
+        if let Some(t) = text.filter(|t| t.len() == 64 && t.bytes().all(|b| b.is_ascii_hexdigit())) {
+            let mut k = [0u8; 32];
+            for (i, b) in k.iter_mut().enumerate() {
+                *b = u8::from_str_radix(&t[2 * i..2 * i + 2], 16).map_err(|e| e.to_string())?;
+            }
+            return Ok(MakerKey(k));
+        }
+        if bytes.len() == 32 {
+            let mut k = [0u8; 32];
+            k.copy_from_slice(bytes);
+            return Ok(MakerKey(k));
+        }
+        Err(format!(
+            "not a maker key: expected 64 hexadecimal digits or 32 raw bytes, got {} bytes",
+            text.map_or(bytes.len(), str::len)
+        ))
+    }
+
+    /// The module key of module `serial` ([`protocol::auth::module_key`]).
+    pub fn module_key(&self, serial: u32) -> protocol::auth::Key {
+        protocol::auth::module_key(&self.0, serial)
+    }
+}
+
 /// Why a record write (service-mode download) failed.
 #[derive(Debug, thiserror::Error)]
 pub enum WriteError {
+    #[error("module {index} (serial {serial}): no maker key: a record write needs the key the module was provisioned from (--maker-key FILE, or MODROB_MAKER_KEY / MODROB_MAKER_KEY_FILE)")]
+    NoMakerKey { index: usize, serial: u32 },
     #[error("bus: {0}")]
     Bus(#[from] BusError),
     #[error("module {index} (serial {serial}): no {what} within {timeout_us} µs")]
     NoAnswer { index: usize, serial: u32, what: &'static str, timeout_us: u64 },
-    #[error("module {index} (serial {serial}): {step} aborted by the module with code {code:#010x} ({})", abort_name(*code))]
+    #[error("module {index} (serial {serial}): {step} aborted by the module with code {code:#010x} ({})", describe_abort(*code))]
     Aborted { index: usize, serial: u32, step: &'static str, code: u32 },
     #[error("module {index} (serial {serial}): the new record does not encode: {reason}")]
     Encode { index: usize, serial: u32, reason: String },
     #[error("module {index} (serial {serial}): read-back mismatch: {reason}")]
     ReadBack { index: usize, serial: u32, reason: String },
+}
+
+/// What an abort code means, for error messages (with the seconds of a back-off).
+fn describe_abort(code: u32) -> String {
+    use protocol::can::transfer::AbortCode as A;
+    match A(code).backoff_remaining_s() {
+        Some(s) => format!("back-off active after repeated wrong answers: retry after {s} s"),
+        None => abort_name(code).to_string(),
+    }
 }
 
 fn abort_name(code: u32) -> &'static str {
@@ -160,7 +216,9 @@ fn abort_name(code: u32) -> &'static str {
         A::SEQUENCE => "invalid sequence number",
         A::CRC => "CRC error",
         A::OUT_OF_MEMORY => "record too large",
-        A::ACCESS => "wrong unlock key",
+        A::ACCESS => "wrong key: the answer does not verify with the module's key (is the maker key the one this module was provisioned from?)",
+        A::NO_CHALLENGE => "replay refused: no outstanding challenge (its nonce was already used, or never issued)",
+        A::NO_KEY => "the module has no service key: a factory-fresh module gets its key only by provisioning in the factory, never over the bus",
         A::READ_ONLY => "write outside service mode",
         A::LENGTH => "length mismatch",
         A::INVALID_RECORD => "record fails validation",
@@ -171,7 +229,8 @@ fn abort_name(code: u32) -> &'static str {
 }
 
 /// Writes `record` into the flash of discovered module `m` through service mode
-/// (`can::transfer`): unlock with `service_key(serial)`, download (block transfer, resending from
+/// (`can::transfer`): unlock by the challenge–response with the module key derived from
+/// `opt.maker_key` (none: [`WriteError::NoMakerKey`]), download (block transfer, resending from
 /// the last acknowledged segment), end with the CRC (the module validates and stages), commit
 /// (the module writes flash and reads it back), lock; then the host uploads the record again and
 /// compares it byte for byte with what was sent (read-back). The module must be pre-operational
@@ -230,24 +289,69 @@ pub fn write_record<B: CanBus>(
     })
 }
 
+/// Unlocks service mode of `m` by the challenge–response (`can::transfer`, "Service mode"):
+/// asks for a challenge, collects the three nonce frames, answers with the three tag frames and
+/// waits for the acknowledgement. An exchange that goes unanswered is restarted with a fresh
+/// challenge (never the same answer twice), up to `opt.retries` times.
+pub fn unlock_service<B: CanBus>(link: &mut Link<B>, m: &Discovered, opt: &Options) -> Result<(), WriteError> {
+    use protocol::auth::{AuthOp, Nonce};
+    use protocol::can::transfer::{join_part, split_parts, ServiceOp, AUTH_PARTS};
+    let (index, serial, address, t) = (m.index, m.serial, m.address, opt.timeout_us);
+    let maker = opt.maker_key.as_ref().ok_or(WriteError::NoMakerKey { index, serial })?;
+    let key = maker.module_key(serial);
+    let aborted = |step, code: u32| WriteError::Aborted { index, serial, step, code };
+    let mut lost = "service challenge";
+    for _ in 0..=opt.retries {
+        link.flush()?;
+        link.send(&Message::Request(address, Request::ServiceChallenge { op: AuthOp::RecordWrite }))?;
+        let mut nonce = [0u8; 16];
+        let mut complete = true;
+        for want in 0..AUTH_PARTS {
+            let part = link.wait(t, |msg| match msg {
+                Message::Response(a, Response::Challenge { part, data }) if *a == address && *part == want => {
+                    Some(Ok(*data))
+                }
+                Message::Response(a, Response::Abort { code }) if *a == address => Some(Err(code.0)),
+                _ => None,
+            })?;
+            match part {
+                None => {
+                    complete = false;
+                    break;
+                }
+                Some(Err(c)) => return Err(aborted("service challenge", c)),
+                Some(Ok(d)) => join_part(&mut nonce, want, &d),
+            }
+        }
+        if !complete {
+            lost = "service challenge";
+            continue;
+        }
+        let tag = protocol::auth::tag(&key, &Nonce(nonce), serial, AuthOp::RecordWrite);
+        for (part, data) in split_parts(&tag).into_iter().enumerate() {
+            link.send(&Message::Request(address, Request::ServiceUnlock { part: part as u8, data }))?;
+        }
+        let ack = link.wait(t, |msg| match msg {
+            Message::Response(a, Response::ServiceAck { op: ServiceOp::Unlock, .. }) if *a == address => Some(Ok(())),
+            Message::Response(a, Response::Abort { code }) if *a == address => Some(Err(code.0)),
+            _ => None,
+        })?;
+        match ack {
+            Some(Ok(())) => return Ok(()),
+            Some(Err(c)) => return Err(aborted("service unlock", c)),
+            None => lost = "service unlock acknowledgement",
+        }
+    }
+    Err(WriteError::NoAnswer { index, serial, what: lost, timeout_us: t })
+}
+
 fn write_locked<B: CanBus>(link: &mut Link<B>, m: &Discovered, bytes: &[u8], opt: &Options) -> Result<(), WriteError> {
-    use protocol::can::transfer::{service_key, Segmenter, ServiceOp};
+    use protocol::can::transfer::{Segmenter, ServiceOp};
     let (index, serial, address, t, r) = (m.index, m.serial, m.address, opt.timeout_us, opt.retries);
     let no = |what| WriteError::NoAnswer { index, serial, what, timeout_us: t };
     let aborted = |step, code: u32| WriteError::Aborted { index, serial, step, code };
     let crc = transfer_crc(bytes);
-    // Unlock.
-    let unlock = link.ask(
-        &Message::Request(address, Request::ServiceUnlock { key: service_key(serial) }),
-        t,
-        r,
-        |msg| match msg {
-            Message::Response(a, Response::ServiceAck { op: ServiceOp::Unlock, .. }) if *a == address => Some(Ok(())),
-            Message::Response(a, Response::Abort { code }) if *a == address => Some(Err(code.0)),
-            _ => None,
-        },
-    )?;
-    unlock.ok_or(no("service unlock acknowledgement"))?.map_err(|c| aborted("service unlock", c))?;
+    unlock_service(link, m, opt)?;
     // Download, restarted from the init when a block is not acknowledged.
     let mut attempts = 0;
     'download: loop {
@@ -430,6 +534,7 @@ fn counted_from_1(e: WriteError) -> WriteError {
             WriteError::Aborted { index: index + 1, serial, step, code }
         }
         WriteError::Encode { index, serial, reason } => WriteError::Encode { index: index + 1, serial, reason },
+        WriteError::NoMakerKey { index, serial } => WriteError::NoMakerKey { index: index + 1, serial },
         WriteError::ReadBack { index, serial, reason } => WriteError::ReadBack { index: index + 1, serial, reason },
         e @ WriteError::Bus(_) => e,
     }
@@ -512,7 +617,7 @@ mod tests {
         link.send(&Message::Nmt(NmtCommand { cs: NmtCs::Start, node: None })).unwrap();
         link.bus_mut().wait_us(5_000);
         let e = write_record(&mut link, target, &rec, &opt).unwrap_err();
-        assert!(matches!(e, WriteError::Aborted { index: 1, step: "service unlock", .. }), "{e}");
+        assert!(matches!(e, WriteError::Aborted { index: 1, step: "service challenge", .. }), "{e}");
         assert!(
             e.to_string().contains(&format!("module 1 (serial {})", target.serial))
                 && e.to_string().contains("pre-operational"),
@@ -596,6 +701,52 @@ mod tests {
         let e = provision(&mut link, 2, &rec, &opt).unwrap_err();
         assert!(matches!(e, ProvisionError::Operational { .. }), "{e}");
         assert!(e.to_string().contains("is operational") && e.to_string().contains("stop it"), "{e}");
+    }
+
+    #[test]
+    fn a_wrong_or_missing_maker_key_is_refused_naming_the_module_and_backs_off() {
+        let m = asm("kit/III");
+        let mut link = Link::new(emulate(&m, EmulatorOptions::default()).unwrap(), 100);
+        let opt = opts(Some(m.len()));
+        let d = discover(&mut link, &opt).unwrap();
+        let target = &d.modules[1];
+        let mut rec = target.record.clone();
+        rec.identity.revision += 1;
+        let before = link.bus().emulator().flashed_record(1);
+        let none = Options { maker_key: None, ..opt.clone() };
+        let e = write_record(&mut link, target, &rec, &none).unwrap_err();
+        assert!(matches!(e, WriteError::NoMakerKey { index: 1, .. }), "{e}");
+        assert!(e.to_string().contains("--maker-key FILE"), "{e}");
+        let wrong = Options { maker_key: Some(MakerKey([9; 32])), ..opt.clone() };
+        for _ in 0..3 {
+            let e = write_record(&mut link, target, &rec, &wrong).unwrap_err();
+            assert!(matches!(e, WriteError::Aborted { index: 1, step: "service unlock", .. }), "{e}");
+            let s = e.to_string();
+            assert!(s.contains(&format!("module 1 (serial {})", target.serial)) && s.contains("wrong key"), "{s}");
+        }
+        // Three wrong answers: the module backs off, and says for how long.
+        let e = write_record(&mut link, target, &rec, &opt).unwrap_err().to_string();
+        assert!(
+            e.contains("service challenge") && e.contains("back-off active") && e.contains("retry after 1 s"),
+            "{e}"
+        );
+        assert_eq!(link.bus().emulator().flashed_record(1), before, "nothing was written");
+        // After the back-off the right key writes.
+        link.bus_mut().wait_us(1_000_000);
+        assert_eq!(write_record(&mut link, target, &rec, &opt).unwrap(), rec);
+    }
+
+    #[test]
+    fn maker_keys_parse_from_hex_or_raw_bytes_and_never_print() {
+        let hex = "00112233445566778899aabbccddeeff00112233445566778899AABBCCDDEEFF\n";
+        let k = MakerKey::parse(hex.as_bytes()).unwrap();
+        assert_eq!(k.0[..3], [0x00, 0x11, 0x22]);
+        assert_eq!(k.0[31], 0xFF);
+        assert_eq!(MakerKey::parse(&[7u8; 32]).unwrap(), MakerKey([7; 32]));
+        assert!(MakerKey::parse(b"0011").unwrap_err().contains("64 hexadecimal digits"));
+        assert!(MakerKey::parse(&[0u8; 31]).is_err());
+        assert_eq!(format!("{k:?}"), "MakerKey(<secret>)");
+        assert_eq!(k.module_key(5), protocol::auth::module_key(&k.0, 5));
     }
 
     #[test]

@@ -70,7 +70,13 @@ fn request() -> impl Strategy<Value = Request> {
         (any::<u16>(), bs()).prop_map(|(len, block_size)| Request::DownloadInit { len, block_size }),
         (0u8..=MAX_BLOCK_SIZE, bs()).prop_map(|(ack_seq, block_size)| Request::BlockAck { ack_seq, block_size }),
         any::<u32>().prop_map(|crc| Request::DownloadEnd { crc }),
-        any::<u32>().prop_map(|key| Request::ServiceUnlock { key }),
+        (0u8..3, any::<[u8; 6]>()).prop_map(|(part, mut data)| {
+            if part == 2 {
+                data[4..].fill(0);
+            }
+            Request::ServiceUnlock { part, data }
+        }),
+        Just(Request::ServiceChallenge { op: crate::auth::AuthOp::RecordWrite }),
         any::<u32>().prop_map(|crc| Request::ServiceCommit { crc }),
         Just(Request::ServiceLock),
         any::<u32>().prop_map(|c| Request::Abort { code: AbortCode(c) }),
@@ -88,6 +94,12 @@ fn response() -> impl Strategy<Value = Response> {
             op: [ServiceOp::Unlock, ServiceOp::Commit, ServiceOp::Lock][o],
             revision,
             crc
+        }),
+        (0u8..3, any::<[u8; 6]>()).prop_map(|(part, mut data)| {
+            if part == 2 {
+                data[4..].fill(0);
+            }
+            Response::Challenge { part, data }
         }),
         any::<u32>().prop_map(|c| Response::Abort { code: AbortCode(c) }),
     ]

@@ -17,11 +17,51 @@
 //!  ◄── Response::UploadEnd{crc} ───────────   after the acknowledged last segment
 //! ```
 //!
+//! # Service mode: challenge–response (host → module)
+//!
+//! A record write needs service mode, and service mode needs proof that the tool knows the
+//! module's secret key ([`crate::auth`]: key derivation, tag). Never while operational or under
+//! torque ([`service_unlock_allowed`]).
+//!
+//! ```text
+//!  ── Request::ServiceChallenge{op} ──────►   op = AuthOp::RecordWrite (1)
+//!                                             module: counter += 1, written to flash FIRST
+//!  ◄── Response::Challenge{part 0..=2} ────   3 frames: the 16-byte nonce, counter ‖ uid
+//!  ── Request::ServiceUnlock{part 0..=2} ─►   3 frames: the 16-byte tag (HMAC-SHA256, left 128 bits)
+//!  ◄── Response::ServiceAck{Unlock, rev, crc}   or Abort{ACCESS | NO_CHALLENGE | SEQUENCE …}
+//! ```
+//!
+//! Frame layout of both 3-frame messages (8 bytes, identifier `0x580 + n` / `0x600 + n`):
+//!
+//! ```text
+//! byte 0   cmd: 0x53 Challenge (response) / 0x50 ServiceUnlock (request)
+//! byte 1   part p = 0, 1, 2 (in this order)
+//! 2..8     bytes 6p .. 6p+6 of the 16-byte nonce / tag; part 2 carries bytes 12..16 in its
+//!          bytes 2..6, bytes 6 and 7 zero
+//! ```
+//!
+//! Rules of the module (firmware `node::service`):
+//!
+//! * Each challenge is a fresh nonce: the persistent counter is incremented and written to flash
+//!   before any nonce frame is sent (a write failure aborts with `STORE`, no nonce goes out), so a
+//!   power cycle never reuses one. The counter never wraps (at `u32::MAX`: `STATE` forever).
+//! * A nonce is single-use: the third answer part (right or wrong), an out-of-order part, a new
+//!   challenge request, a lock or any reset consume it. An answer without an outstanding nonce
+//!   (e.g. a replay of a captured exchange) is refused with [`AbortCode::NO_CHALLENGE`] at its
+//!   part 0 (parts 1 and 2 without a challenge are dropped silently); an out-of-order part with
+//!   [`AbortCode::SEQUENCE`].
+//! * A wrong tag is [`AbortCode::ACCESS`]; wrong tags and answers without a challenge count as
+//!   failures. After [`BACKOFF_AFTER`] consecutive failures the module refuses challenges with
+//!   [`AbortCode::backoff`]`(s)` (retry after s seconds) for `BACKOFF_BASE_S · 2^(f − 3)` s,
+//!   f the consecutive failures, capped at [`BACKOFF_MAX_S`], measured on the node's clock. A
+//!   successful unlock resets f. (A real power cycle resets it too; NMT reset does not.)
+//! * A module without a provisioned key refuses challenges with [`AbortCode::NO_KEY`]. Its first
+//!   key is written only by the factory / first-boot path into its flash, never over the bus.
+//!
 //! # Download (host → module), only in service mode
 //!
 //! ```text
-//!  ── Request::ServiceUnlock{key} ────────►   key = service_key(serial); only pre-operational,
-//!  ◄── Response::ServiceAck{Unlock, rev, crc}   drive not enabled (see service_unlock_allowed)
+//!  (service mode unlocked as above)
 //!  ── Request::DownloadInit{len, bs} ─────►
 //!  ◄── Response::DownloadInitAck{bs} ──────
 //!  ── Segment seq 1..=bs (0x680+n) ───────►
@@ -41,6 +81,7 @@ use super::cyclic::{exact, room, DriveState};
 use super::nmt::NmtState;
 use super::signal::Signal;
 use super::FrameError;
+use crate::auth::{AuthOp, NONCE_LEN, TAG_LEN};
 use crate::record::RECORD_CRC;
 use heapless::Vec;
 
@@ -50,14 +91,48 @@ pub const SEGMENT_DATA: usize = 7;
 pub const MAX_BLOCK_SIZE: u8 = 127;
 /// Block size a module offers by default.
 pub const DEFAULT_BLOCK_SIZE: u8 = 32;
-/// XOR mask of the service-mode unlock key.
-pub const SERVICE_KEY_MAGIC: u32 = 0x5345_5256; // "SERV"
+/// Frames of a challenge or of an answer (module docs, "Service mode").
+pub const AUTH_PARTS: u8 = 3;
+/// Nonce or tag bytes per challenge / answer frame.
+pub const PART_BYTES: usize = 6;
+/// Consecutive failed answers after which the module backs off.
+pub const BACKOFF_AFTER: u32 = 3;
+/// First back-off period, s.
+pub const BACKOFF_BASE_S: u32 = 1;
+/// Longest back-off period, s.
+pub const BACKOFF_MAX_S: u32 = 1024;
 
-/// The unlock key of the module with serial number `serial`: a host must know which physical
-/// module it is about to rewrite.
-pub const fn service_key(serial: u32) -> u32 {
-    serial ^ SERVICE_KEY_MAGIC
+/// The back-off period after `failures` consecutive failed answers, s (0 below [`BACKOFF_AFTER`]):
+/// `BACKOFF_BASE_S · 2^(failures − BACKOFF_AFTER)`, at most [`BACKOFF_MAX_S`].
+pub fn backoff_s(failures: u32) -> u32 {
+    if failures < BACKOFF_AFTER {
+        return 0;
+    }
+    let e = (failures - BACKOFF_AFTER).min(31);
+    BACKOFF_BASE_S.saturating_mul(1u32 << e).min(BACKOFF_MAX_S)
 }
+
+/// The 16-byte nonce or tag cut into its [`AUTH_PARTS`] frames of [`PART_BYTES`] (the last one
+/// zero-padded).
+pub fn split_parts(bytes: &[u8; 16]) -> [[u8; PART_BYTES]; AUTH_PARTS as usize] {
+    let mut out = [[0u8; PART_BYTES]; AUTH_PARTS as usize];
+    for (i, b) in bytes.iter().enumerate() {
+        out[i / PART_BYTES][i % PART_BYTES] = *b;
+    }
+    out
+}
+
+/// Puts part `part` (0-based) into the 16-byte buffer `into`; bytes past 16 are dropped (they are
+/// zero: [`Request::parse`] and [`Response::parse`] check it).
+pub fn join_part(into: &mut [u8; 16], part: u8, data: &[u8; PART_BYTES]) {
+    for (j, b) in data.iter().enumerate() {
+        if let Some(slot) = into.get_mut(part as usize * PART_BYTES + j) {
+            *slot = *b;
+        }
+    }
+}
+
+const _: () = assert!(NONCE_LEN == 16 && TAG_LEN == 16 && AUTH_PARTS as usize * PART_BYTES >= 16);
 
 /// Whether a module may enter service mode: pre-operational and drive without torque (switch-on
 /// disabled, or fault — a bad record must be repairable). Never while operational.
@@ -99,6 +174,26 @@ impl AbortCode {
     pub const STORE: AbortCode = AbortCode(0x0800_0020);
     /// Not allowed in the present state (e.g. unlock while operational).
     pub const STATE: AbortCode = AbortCode(0x0800_0022);
+    /// No module key provisioned: service mode cannot be unlocked (CiA "no data available").
+    pub const NO_KEY: AbortCode = AbortCode(0x0800_0024);
+    /// modrob: an answer without an outstanding challenge (nonce already used — a replay — or
+    /// never issued).
+    pub const NO_CHALLENGE: AbortCode = AbortCode(0x0F00_0001);
+    /// modrob: base of the back-off codes, `BACKOFF | seconds` ([`AbortCode::backoff`]).
+    pub const BACKOFF: AbortCode = AbortCode(0x0F01_0000);
+
+    /// Challenges refused for another `s` seconds (saturated at 65535) after repeated failures.
+    pub const fn backoff(s: u32) -> AbortCode {
+        AbortCode(Self::BACKOFF.0 | if s > 0xFFFF { 0xFFFF } else { s })
+    }
+    /// The seconds of a back-off code, `None` for any other code.
+    pub const fn backoff_remaining_s(self) -> Option<u32> {
+        if self.0 & 0xFFFF_0000 == Self::BACKOFF.0 {
+            Some(self.0 & 0xFFFF)
+        } else {
+            None
+        }
+    }
 }
 
 const SEQ: Signal = Signal::uint("Seq", 0, 7);
@@ -185,15 +280,32 @@ const Q_DN_LEN: Signal = Signal::uint("DownLength", 16, 16).when(0x20).scaled(1.
 const Q_ACK_SEQ: Signal = Signal::uint("AckSeq", 8, 8).when(0x30);
 const Q_ACK_BS: Signal = Signal::uint("AckBlockSize", 16, 8).when(0x30);
 const Q_END_CRC: Signal = Signal::uint("DownCrc", 32, 32).when(0x40);
-const Q_KEY: Signal = Signal::uint("UnlockKey", 32, 32).when(0x50);
+const Q_UNLOCK_PART: Signal = Signal::uint("UnlockPart", 8, 8).when(0x50);
+const Q_UNLOCK_A: Signal = Signal::uint("UnlockTagA", 16, 32).when(0x50);
+const Q_UNLOCK_B: Signal = Signal::uint("UnlockTagB", 48, 16).when(0x50);
+const Q_CHALLENGE_OP: Signal = Signal::uint("ChallengeOp", 8, 8).when(0x53);
 const Q_COMMIT_CRC: Signal = Signal::uint("CommitCrc", 32, 32).when(0x51);
 const Q_ABORT: Signal = Signal::uint("AbortCode", 32, 32).when(0x7F);
 // ServiceLock carries no field; its (zero) bytes 4–7 are named only so that the DBC defines the
 // multiplexer value 0x52 (a DBC tool rejects an undefined value).
 const Q_LOCK_ZERO: Signal = Signal::uint("LockZero", 32, 32).when(0x52);
 /// Request signals.
-pub const REQUEST_SIGNALS: [Signal; 11] =
-    [Q_CMD, Q_UP_BS, Q_DN_BS, Q_DN_LEN, Q_ACK_SEQ, Q_ACK_BS, Q_END_CRC, Q_KEY, Q_COMMIT_CRC, Q_LOCK_ZERO, Q_ABORT];
+pub const REQUEST_SIGNALS: [Signal; 14] = [
+    Q_CMD,
+    Q_UP_BS,
+    Q_DN_BS,
+    Q_DN_LEN,
+    Q_ACK_SEQ,
+    Q_ACK_BS,
+    Q_END_CRC,
+    Q_UNLOCK_PART,
+    Q_UNLOCK_A,
+    Q_UNLOCK_B,
+    Q_COMMIT_CRC,
+    Q_LOCK_ZERO,
+    Q_CHALLENGE_OP,
+    Q_ABORT,
+];
 
 /// Host → module transfer and service requests (identifier `0x600 + n`, 8 bytes, byte 0 = command).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -207,8 +319,11 @@ pub enum Request {
     BlockAck { ack_seq: u8, block_size: u8 },
     /// Download finished; CRC-32 of the whole record. (0x40)
     DownloadEnd { crc: u32 },
-    /// Enter service mode. (0x50)
-    ServiceUnlock { key: u32 },
+    /// Part `part` (0..=2) of the answer to the outstanding challenge: tag bytes
+    /// `6·part..6·part+6` (part 2: bytes 12..16, then two zero bytes). (0x50)
+    ServiceUnlock { part: u8, data: [u8; PART_BYTES] },
+    /// Ask for a challenge nonce for `op`. (0x53)
+    ServiceChallenge { op: AuthOp },
     /// Write the staged record, whose CRC-32 is `crc`, to flash. (0x51)
     ServiceCommit { crc: u32 },
     /// Leave service mode. (0x52)
@@ -223,6 +338,32 @@ fn block_size(v: i64) -> Result<u8, FrameError> {
     } else {
         Err(FrameError::Value { field: "BlockSize" })
     }
+}
+
+fn part(v: i64) -> Result<u8, FrameError> {
+    if (0..AUTH_PARTS as i64).contains(&v) {
+        Ok(v as u8)
+    } else {
+        Err(FrameError::Value { field: "Part" })
+    }
+}
+
+/// The 6 data bytes of a challenge/answer frame; the last part's padding must be zero.
+fn part_data(data: &[u8], p: u8) -> Result<[u8; PART_BYTES], FrameError> {
+    let mut out = [0u8; PART_BYTES];
+    out.copy_from_slice(&data[2..2 + PART_BYTES]);
+    let first = p as usize * PART_BYTES;
+    if out.iter().enumerate().any(|(j, &b)| first + j >= 16 && b != 0) {
+        return Err(FrameError::Value { field: "padding" });
+    }
+    Ok(out)
+}
+
+fn put_part(buf: &mut [u8], p: u8, d: &[u8; PART_BYTES]) -> Result<(), FrameError> {
+    part(p as i64)?;
+    buf[1] = p;
+    buf[2..2 + PART_BYTES].copy_from_slice(d);
+    Ok(())
 }
 
 fn ack_seq(v: i64) -> Result<u8, FrameError> {
@@ -255,7 +396,14 @@ impl Request {
                 block_size: block_size(Q_ACK_BS.get(data)?)?,
             },
             0x40 => Request::DownloadEnd { crc: Q_END_CRC.get(data)? as u32 },
-            0x50 => Request::ServiceUnlock { key: Q_KEY.get(data)? as u32 },
+            0x50 => {
+                let p = part(Q_UNLOCK_PART.get(data)?)?;
+                Request::ServiceUnlock { part: p, data: part_data(data, p)? }
+            }
+            0x53 => Request::ServiceChallenge {
+                op: AuthOp::from_u8(Q_CHALLENGE_OP.get(data)? as u8)
+                    .ok_or(FrameError::Value { field: "ChallengeOp" })?,
+            },
             0x51 => Request::ServiceCommit { crc: Q_COMMIT_CRC.get(data)? as u32 },
             0x52 => Request::ServiceLock,
             0x7F => Request::Abort { code: AbortCode(Q_ABORT.get(data)? as u32) },
@@ -287,9 +435,14 @@ impl Request {
                 Q_CMD.put(buf, 0x40)?;
                 Q_END_CRC.put(buf, crc as i64)?;
             }
-            Request::ServiceUnlock { key } => {
+            Request::ServiceUnlock { part: p, data } => {
                 Q_CMD.put(buf, 0x50)?;
-                Q_KEY.put(buf, key as i64)?;
+                buf[1..8].fill(0);
+                put_part(buf, p, &data)?;
+            }
+            Request::ServiceChallenge { op } => {
+                Q_CMD.put(buf, 0x53)?;
+                Q_CHALLENGE_OP.put(buf, op as i64)?;
             }
             Request::ServiceCommit { crc } => {
                 Q_CMD.put(buf, 0x51)?;
@@ -316,10 +469,27 @@ const R_DN_CRC: Signal = Signal::uint("DownCrc", 32, 32).when(0x42);
 const R_SVC_OP: Signal = Signal::uint("ServiceOp", 8, 8).when(0x5F);
 const R_SVC_REV: Signal = Signal::uint("Revision", 16, 16).when(0x5F);
 const R_SVC_CRC: Signal = Signal::uint("RecordCrc", 32, 32).when(0x5F);
+const R_CHALLENGE_PART: Signal = Signal::uint("ChallengePart", 8, 8).when(0x53);
+const R_CHALLENGE_A: Signal = Signal::uint("NonceA", 16, 32).when(0x53);
+const R_CHALLENGE_B: Signal = Signal::uint("NonceB", 48, 16).when(0x53);
 const R_ABORT: Signal = Signal::uint("AbortCode", 32, 32).when(0x7F);
 /// Response signals.
-pub const RESPONSE_SIGNALS: [Signal; 12] = [
-    R_CMD, R_UP_BS, R_UP_LEN, R_DN_BS, R_ACK_SEQ, R_ACK_BS, R_UP_CRC, R_DN_CRC, R_SVC_OP, R_SVC_REV, R_SVC_CRC, R_ABORT,
+pub const RESPONSE_SIGNALS: [Signal; 15] = [
+    R_CMD,
+    R_UP_BS,
+    R_UP_LEN,
+    R_DN_BS,
+    R_ACK_SEQ,
+    R_ACK_BS,
+    R_UP_CRC,
+    R_DN_CRC,
+    R_SVC_OP,
+    R_SVC_REV,
+    R_SVC_CRC,
+    R_CHALLENGE_PART,
+    R_CHALLENGE_A,
+    R_CHALLENGE_B,
+    R_ABORT,
 ];
 
 /// Module → host transfer and service responses (identifier `0x580 + n`, 8 bytes).
@@ -337,6 +507,9 @@ pub enum Response {
     DownloadEndAck { crc: u32 },
     /// Service operation done: record revision and CRC-32 of the record now in flash. (0x5F)
     ServiceAck { op: ServiceOp, revision: u16, crc: u32 },
+    /// Part `part` (0..=2) of the challenge nonce ([`crate::auth::Nonce`]): bytes
+    /// `6·part..6·part+6` (part 2: bytes 12..16, then two zero bytes). (0x53)
+    Challenge { part: u8, data: [u8; PART_BYTES] },
     /// Abort. (0x7F)
     Abort { code: AbortCode },
 }
@@ -366,6 +539,10 @@ impl Response {
                 revision: R_SVC_REV.get(data)? as u16,
                 crc: R_SVC_CRC.get(data)? as u32,
             },
+            0x53 => {
+                let p = part(R_CHALLENGE_PART.get(data)?)?;
+                Response::Challenge { part: p, data: part_data(data, p)? }
+            }
             0x7F => Response::Abort { code: AbortCode(R_ABORT.get(data)? as u32) },
             _ => return Err(FrameError::Value { field: "Cmd" }),
         };
@@ -377,6 +554,11 @@ impl Response {
     pub fn emit(&self, buf: &mut [u8]) -> Result<usize, FrameError> {
         room(buf, 8)?;
         match *self {
+            Response::Challenge { part: p, data } => {
+                R_CMD.put(buf, 0x53)?;
+                buf[1..8].fill(0);
+                put_part(buf, p, &data)?;
+            }
             Response::UploadInitAck { len, block_size: bs } => {
                 R_CMD.put(buf, 0x11)?;
                 R_UP_BS.put(buf, block_size(bs as i64)? as i64)?;
@@ -647,7 +829,44 @@ mod tests {
         assert!(!service_unlock_allowed(NmtState::Operational, DriveState::SwitchOnDisabled));
         assert!(!service_unlock_allowed(NmtState::PreOperational, DriveState::OperationEnabled));
         assert!(!service_unlock_allowed(NmtState::Stopped, DriveState::SwitchOnDisabled));
-        assert_ne!(service_key(1), service_key(2));
+    }
+
+    #[test]
+    fn challenge_and_answer_frames_have_the_documented_bytes() {
+        let mut b = [0u8; 8];
+        Request::ServiceChallenge { op: AuthOp::RecordWrite }.emit(&mut b).unwrap();
+        assert_eq!(b, [0x53, 1, 0, 0, 0, 0, 0, 0]);
+        assert!(Request::parse(&[0x53, 2, 0, 0, 0, 0, 0, 0]).is_err(), "unknown op");
+        let tag: [u8; 16] = core::array::from_fn(|i| i as u8 + 1);
+        let parts = split_parts(&tag);
+        assert_eq!(parts[2], [13, 14, 15, 16, 0, 0]);
+        let mut back = [0u8; 16];
+        for (p, d) in parts.iter().enumerate() {
+            Request::ServiceUnlock { part: p as u8, data: *d }.emit(&mut b).unwrap();
+            let Ok(Request::ServiceUnlock { part, data }) = Request::parse(&b) else { panic!("{b:?}") };
+            join_part(&mut back, part, &data);
+        }
+        assert_eq!(b, [0x50, 2, 13, 14, 15, 16, 0, 0]);
+        assert_eq!(back, tag);
+        // Part 3 does not exist; the last part's padding must be zero.
+        assert!(Request::parse(&[0x50, 3, 0, 0, 0, 0, 0, 0]).is_err());
+        assert!(Request::parse(&[0x50, 2, 1, 2, 3, 4, 5, 0]).is_err());
+        assert!(Request::parse(&[0x50, 1, 1, 2, 3, 4, 5, 6]).is_ok());
+        Response::Challenge { part: 0, data: [1, 2, 3, 4, 5, 6] }.emit(&mut b).unwrap();
+        assert_eq!(b, [0x53, 0, 1, 2, 3, 4, 5, 6]);
+        assert_eq!(Response::parse(&b), Ok(Response::Challenge { part: 0, data: [1, 2, 3, 4, 5, 6] }));
+        assert!(Response::parse(&[0x53, 2, 1, 2, 3, 4, 0, 9]).is_err());
+        assert!(Response::Challenge { part: 3, data: [0; 6] }.emit(&mut b).is_err());
+    }
+
+    #[test]
+    fn backoff_doubles_after_three_failures_and_is_capped() {
+        assert_eq!((0..=5).map(backoff_s).collect::<std::vec::Vec<_>>(), [0, 0, 0, 1, 2, 4]);
+        assert_eq!(backoff_s(13), 1024);
+        assert_eq!(backoff_s(u32::MAX), BACKOFF_MAX_S);
+        assert_eq!(AbortCode::backoff(17).backoff_remaining_s(), Some(17));
+        assert_eq!(AbortCode::backoff(1 << 20).backoff_remaining_s(), Some(0xFFFF));
+        assert_eq!(AbortCode::ACCESS.backoff_remaining_s(), None);
     }
 
     #[test]

@@ -9,7 +9,8 @@ use protocol::can::cyclic::{ClassicCommand, DriveControl, DriveState, Sync};
 use protocol::can::discovery::{Command, Reply};
 use protocol::can::ids::NodeId;
 use protocol::can::nmt::{ErrorCode, NmtCommand, NmtCs};
-use protocol::can::transfer::{service_key, transfer_crc, Request, Response, Segment, ServiceOp};
+use protocol::auth::{AuthOp, Nonce};
+use protocol::can::transfer::{self, transfer_crc, AbortCode, Request, Response, Segment, ServiceOp};
 use protocol::can::Message;
 use protocol::heapless;
 
@@ -22,6 +23,10 @@ type BoardNode = Node<StubCan, BoardFlash, Chain, StubClock, StubJoint, BUF>;
 
 /// Serial number of the test module (also in the records built by build.rs).
 const SERIAL: u32 = 4711;
+/// The module key the self-test provisions (TEST ONLY: a real module gets its own from the maker).
+const TEST_MODULE_KEY: protocol::auth::Key = [0x42; 32];
+/// The board's stand-in for the MCU unique id (QEMU has none).
+const UID: [u8; 12] = *b"qemu-mps2-m4";
 
 /// Records encoded at build time by build.rs (the firmware only decodes records; encoding them on
 /// the target would cost flash for the postcard serialiser): revision 1 (a braked joint), revision
@@ -124,10 +129,41 @@ fn upload(node: &mut BoardNode) -> Option<Bytes> {
     None
 }
 
-/// Unlocks service mode and writes `rec`; `true` if commit acknowledged with `rec`'s CRC.
+/// Asks for a challenge; the nonce if all three parts came.
+fn challenge(node: &mut BoardNode) -> Option<Nonce> {
+    send(node, Message::Request(n1(), Request::ServiceChallenge { op: AuthOp::RecordWrite }));
+    let (mut nonce, mut parts) = ([0u8; 16], 0u8);
+    exchange(node, |m| {
+        if let Message::Response(_, Response::Challenge { part, data }) = m {
+            if part == parts {
+                transfer::join_part(&mut nonce, part, &data);
+                parts += 1;
+            }
+        }
+    });
+    (parts == transfer::AUTH_PARTS).then_some(Nonce(nonce))
+}
+
+/// Answers a challenge with `key`'s tag; the node's response.
+fn answer(node: &mut BoardNode, nonce: &Nonce, key: &protocol::auth::Key) -> Option<Response> {
+    let tag = protocol::auth::tag(key, nonce, SERIAL, AuthOp::RecordWrite);
+    for (part, data) in transfer::split_parts(&tag).into_iter().enumerate() {
+        send(node, Message::Request(n1(), Request::ServiceUnlock { part: part as u8, data }));
+    }
+    response(node)
+}
+
+/// A wrong key is refused; `true` if so.
+fn wrong_key_refused(node: &mut BoardNode) -> bool {
+    let Some(nonce) = challenge(node) else { return false };
+    answer(node, &nonce, &[0x43; 32]) == Some(Response::Abort { code: AbortCode::ACCESS }) && !node.service_mode()
+}
+
+/// Unlocks service mode (challenge–response) and writes `rec`; `true` if commit acknowledged with
+/// `rec`'s CRC.
 fn service_write(node: &mut BoardNode, rec: &[u8]) -> bool {
-    send(node, Message::Request(n1(), Request::ServiceUnlock { key: service_key(SERIAL) }));
-    if !matches!(response(node), Some(Response::ServiceAck { op: ServiceOp::Unlock, .. })) {
+    let Some(nonce) = challenge(node) else { return false };
+    if !matches!(answer(node, &nonce, &TEST_MODULE_KEY), Some(Response::ServiceAck { op: ServiceOp::Unlock, .. })) {
         return false;
     }
     send(node, Message::Request(n1(), Request::DownloadInit { len: rec.len() as u16, block_size: 8 }));
@@ -207,10 +243,11 @@ pub fn run() -> u32 {
         return t.0;
     };
     t.check(store.write(Key::Record, OLD, &mut scratch.0).is_ok(), "record programmed");
+    t.check(store.set_module_key(&TEST_MODULE_KEY, &mut scratch.0).is_ok(), "module key programmed");
 
     let chain = DaisyChain { enable_in: StubPin(true), enable_out: [StubPin(false)], sense: [StubPin(false)] };
     let joint = StubJoint { position: 0.25, velocity: 0.0, command: f32::NAN, brake: false };
-    let node: &'static mut BoardNode = match cortex_m::singleton!(: BoardNode = Node::new(StubCan::new(), store, chain, StubClock(0), joint, Config::default()))
+    let node: &'static mut BoardNode = match cortex_m::singleton!(: BoardNode = Node::new(StubCan::new(), store, chain, StubClock(0), joint, Config { uid: UID, ..Config::default() }))
     {
         Some(n) => n,
         None => return t.0 + 1,
@@ -263,7 +300,8 @@ pub fn run() -> u32 {
     node.joint_mut().velocity = 0.0;
     nmt(node, NmtCs::EnterPreOperational);
 
-    // Service-mode write.
+    // Service-mode write: a wrong key is refused, the provisioned one unlocks (HMAC-SHA256).
+    t.check(wrong_key_refused(node), "service mode: wrong key refused");
     t.check(service_write(node, NEW), "service write: commit");
     t.check(upload(node).is_some_and(|b| b.get() == NEW), "service write: read-back");
 
