@@ -1,6 +1,7 @@
 //! `protocol/modrob.dbc` describes the wire exactly: captures of the emulator's traffic
 //! (`modrob run --capture`: discovery, NMT, heartbeats, record upload, SYNC, cyclic commands and
-//! feedback, drive control; CAN FD and classic; an elastic assembly for the motor feedback) decode
+//! feedback, drive control; CAN FD and classic; an elastic assembly for the motor feedback; and
+//! `modrob write-record --capture`: the service-mode challenge–response, download, commit) decode
 //! frame by frame with cantools in strict mode (`protocol/tools/dbc_decode_check.py`: a frame whose
 //! length differs from the DBC's or whose multiplexer value it does not define fails).
 //!
@@ -52,7 +53,20 @@ fn every_captured_frame_decodes_with_cantools_strict() {
     let Some(python) = python_with_cantools() else { return };
     let dir = std::env::temp_dir().join(format!("modrob-cli-dbc-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
+    // A record write: the service-mode challenge–response, download, commit and read-back.
+    let rec = dir.join("elbow.rec");
+    let enc = Command::new(env!("CARGO_BIN_EXE_modrob"))
+        .args(["record", "encode", "--catalog", "lwa4p", "--module", "lwa4p-elbow", "--serial", "3", "-o"])
+        .arg(&rec)
+        .output()
+        .unwrap();
+    assert!(enc.status.success(), "{}", String::from_utf8_lossy(&enc.stderr));
     let logs = [
+        capture(
+            &dir,
+            "service",
+            &["write-record", "--bus", "sim:lwa4p", "--module", "3", "--record", rec.to_str().unwrap()],
+        ),
         capture(&dir, "fd", &["run", "--bus", "sim:lwa4p", "--duration", "0.3"]),
         // Six joints at 1 kHz do not fit classic CAN (`modrob bus-budget`): 250 Hz.
         capture(&dir, "classic", &["run", "--bus", "sim:lwa4p", "--duration", "0.3", "--classic", "--rate", "250"]),
@@ -82,6 +96,7 @@ fn every_captured_frame_decodes_with_cantools_strict() {
         "transfer request",
         "transfer response",
         "upload segment",
+        "download segment",
         "sync",
         "command classic",
         "command fd",

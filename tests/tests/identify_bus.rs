@@ -33,7 +33,12 @@ fn identification_over_the_bus_recovers_the_plant_within_5_percent_and_writes_th
     o.plant = PlantOptions { drive_truth: Some(Arc::new(|_, d| scale(d))), ..PlantOptions::default() };
     let mut link = Link::new(emulate(&modules, o).unwrap(), 100);
     let options = BusOptions {
-        discover: DiscoverOptions { expected: Some(modules.len()), ..DiscoverOptions::default() },
+        discover: DiscoverOptions {
+            expected: Some(modules.len()),
+            // The emulator's modules carry keys from its test maker key (service-mode write).
+            maker_key: Some(modrob::coordinator::records::MakerKey(sim::emulator::TEST_MAKER_KEY)),
+            ..DiscoverOptions::default()
+        },
         ..BusOptions::default()
     };
     let mut last = None;

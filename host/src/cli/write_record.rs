@@ -39,6 +39,11 @@ pub struct WriteRecordArgs {
     pub timeout_ms: u64,
     #[command(flatten)]
     pub key: super::maker_key::MakerKeyArgs,
+    /// Emulator only (`sim:`): capture the bus in can-utils candump log format, as `modrob run
+    /// --capture` does (discovery, the service-mode challenge–response, download, commit,
+    /// read-back and rediscovery).
+    #[arg(long, value_name = "FILE")]
+    pub capture: Option<PathBuf>,
     /// Print one JSON document: `{"bus", "module", "index", "serial", "name", "type_id",
     /// "name_before", "revision_before", "revision_after", "bytes", "changed", "rediscovered": the record a
     /// fresh discovery uploads after the write, as `record show --json` prints records}`.
@@ -103,9 +108,35 @@ pub fn run(args: &WriteRecordArgs) -> CmdResult {
         #[cfg(not(feature = "emulator"))]
         BusSpec::Sim(_) => Err(crate::coordinator::bus::no_emulator(&args.bus).into()),
         #[cfg(feature = "emulator")]
-        BusSpec::Sim(assembly) => {
-            let (bus, _) = super::emulated(assembly, EmulatorOptions::default(), &mut opt.expected)?;
-            run_on(bus, args, &opt)
+        BusSpec::Sim(assembly) => match &args.capture {
+            None => {
+                let (bus, _) = super::emulated(assembly, EmulatorOptions::default(), &mut opt.expected)?;
+                run_on(bus, args, &opt)
+            }
+            Some(path) => {
+                use sim::bus::{candump::Capture, Ideal};
+                use std::io::Write;
+                let loaded = crate::model::catalog::load_assembly(assembly, None)?;
+                opt.expected.get_or_insert(loaded.modules.len());
+                let asm: Vec<_> = loaded
+                    .modules
+                    .iter()
+                    .enumerate()
+                    .map(|(k, m)| (m.data.clone(), m.connector, crate::coordinator::bus::sim_serial(m, k)))
+                    .collect();
+                let file = std::fs::File::create(path).map_err(|e| format!("--capture {}: {e}", path.display()))?;
+                let out: Box<dyn Write + Send> = Box::new(std::io::BufWriter::new(file));
+                // candump stamps: epoch seconds, the wall clock at the start plus the bus time.
+                let epoch_us = std::time::SystemTime::now()
+                    .duration_since(std::time::UNIX_EPOCH)
+                    .map_or(0, |d| d.as_micros() as u64);
+                let medium = Capture::new(Ideal, out).epoch_us(epoch_us);
+                let emu = sim::emulator::Emulator::with_medium(&asm, EmulatorOptions::default(), medium)?;
+                run_on(crate::coordinator::bus::EmuBus::new(emu), args, &opt)
+            }
+        },
+        _ if args.capture.is_some() => {
+            Err("--capture acts on the in-process emulator (sim:); on a real bus use candump".into())
         }
         BusSpec::SocketCan(iface) => run_on(SocketBus::open(iface)?, args, &opt),
         BusSpec::Unix(path) => run_on(SocketBus::open_unix(path)?, args, &opt),
@@ -124,6 +155,7 @@ mod tests {
             expect: None,
             timeout_ms: 20,
             key: Default::default(),
+            capture: None,
             json: true,
         }
     }

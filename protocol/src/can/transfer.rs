@@ -162,7 +162,7 @@ impl AbortCode {
     pub const CRC: AbortCode = AbortCode(0x0504_0004);
     /// Out of memory (record larger than the module can hold).
     pub const OUT_OF_MEMORY: AbortCode = AbortCode(0x0504_0005);
-    /// Wrong unlock key.
+    /// Wrong answer: the service-mode tag does not verify with the module key.
     pub const ACCESS: AbortCode = AbortCode(0x0601_0000);
     /// Write attempted outside service mode.
     pub const READ_ONLY: AbortCode = AbortCode(0x0601_0002);
