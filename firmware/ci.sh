@@ -17,7 +17,8 @@ cd "$(dirname "$0")/boards/qemu-m4"
 TARGET=thumbv7em-none-eabihf
 # The QEMU board stands in for a module MCU; the budget is the smallest production target's, the
 # STM32G431's 128 KiB (the NUCLEO-G474RE build below has its own, 488 KiB). It was 64 KiB until
-# the first-boot provisioning path (protocol::provision, firmware::provision) took it past 65 536 B.
+# the authenticated service mode (HMAC-SHA256, protocol::auth) and the first-boot provisioning
+# path (protocol::provision, firmware::provision) took the node past 65 536 B.
 FLASH_BUDGET=$((128 * 1024))
 RAM_BUDGET=$((16 * 1024))
 TIMEOUT_S=${QEMU_TIMEOUT_S:-60}

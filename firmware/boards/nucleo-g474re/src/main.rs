@@ -208,7 +208,8 @@ fn main() -> ! {
         let _ = firmware::provision::first_boot(&mut store, blob_region(), &mut scratch.0);
     }
 
-    let config = Config { fd: true, ..Config::default() };
+    // The UID is the second half of every service-mode nonce (protocol::auth::Nonce).
+    let config = Config { fd: true, uid: embassy_stm32::uid::uid(), ..Config::default() };
     // In .bss, not on the stack: `ci.sh`'s static-RAM figure includes the node.
     let node: &'static mut BoardNode =
         cortex_m::singleton!(: BoardNode = Node::new(bus, store, chain, clock::EmbassyClock, joint, config)).unwrap();
