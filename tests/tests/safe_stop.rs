@@ -12,7 +12,7 @@ use modrob::coordinator::link::Link;
 use modrob::coordinator::run::{run, Hooks, RunSpec};
 use modrob::model::catalog::load_assembly;
 use protocol::can::cyclic::{DriveControl, DriveState};
-use protocol::can::ids::{COMMAND_FD, SYNC};
+use protocol::can::ids::{fd_command_len, SYNC};
 use protocol::can::Message;
 use std::cell::Cell;
 use std::rc::Rc;
@@ -112,7 +112,7 @@ impl CanBus for Failing {
             // The SYNC goes out; the cycle it starts panics.
             self.fail_now(Call::Panic);
         }
-        if frame.id == COMMAND_FD {
+        if fd_command_len(frame.id).is_some() {
             if self.fail_now(Call::Command) {
                 return Err(BusError::Full);
             }
