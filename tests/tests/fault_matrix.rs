@@ -90,7 +90,10 @@ struct Measured {
     pass: bool,
 }
 
-fn assembly() -> (Vec<ModuleInstance>, Vec<(ModuleData<f64>, usize, u32)>) {
+/// The emulator's view of an assembly: data, connector, serial per module.
+type EmuAssembly = Vec<(ModuleData<f64>, usize, u32)>;
+
+fn assembly() -> (Vec<ModuleInstance>, EmuAssembly) {
     let m = load_assembly("lwa4p", None).unwrap().modules;
     let a = m.iter().enumerate().map(|(k, i)| (i.data.clone(), i.connector, sim_serial(i, k))).collect();
     (m, a)

@@ -87,10 +87,13 @@ pub fn run(args: &BenchArgs) -> CmdResult {
     Ok(ExitCode::SUCCESS)
 }
 
+/// `(algorithm, median ns per call)` in the order `modrob bench` prints them.
+pub type Timings = Vec<(&'static str, f64)>;
+
 /// What `modrob bench` measures on `assembly` (a built-in name or an assembly file) with `calls`
 /// calls per algorithm: the joint count and `(algorithm, median ns per call)` in the order
 /// printed, all in this process (so that ratios between them are meaningful).
-pub fn measure(assembly: &str, calls: usize) -> Result<(usize, Vec<(&'static str, f64)>), Box<dyn std::error::Error>> {
+pub fn measure(assembly: &str, calls: usize) -> Result<(usize, Timings), Box<dyn std::error::Error>> {
     let mut model = load_model(assembly)?;
     // The control cycle runs on the model as synthesized (no stiffness added).
     let rigid_model = model.clone();

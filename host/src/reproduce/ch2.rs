@@ -202,9 +202,12 @@ fn fig2_13(ctx: &Ctx) -> Result<Outcome, String> {
 /// Reference time of a `--quick` run of Figs. 2.14/2.15, s.
 const QUICK_2_14_S: f64 = 2.5;
 
+/// An assembly's ID run and PB run.
+type IdPbRun = (&'static str, Rc<Finished>, Rc<Finished>);
+
 /// The runs of Figs. 2.14/2.15: ID (ω_n = 35, ζ = 0.65) and PB (K_r = Λ = 42·diag(1,1,1,1,½,½)),
 /// the §2.6.4 gains (the defaults), on every kit assembly.
-fn id_pb_runs(ctx: &Ctx) -> Result<Vec<(&'static str, Rc<Finished>, Rc<Finished>)>, String> {
+fn id_pb_runs(ctx: &Ctx) -> Result<Vec<IdPbRun>, String> {
     KIT.iter()
         .map(|asm| {
             let id = ctx.run(&args(asm, ControllerKind::Id, ctx, None, QUICK_2_14_S))?;

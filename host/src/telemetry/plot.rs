@@ -176,7 +176,7 @@ pub struct PanelSpec {
 ///
 /// Errors: [`PlotError::Empty`] when no panel has a finite point; drawing errors.
 pub fn plot_panels(path: &Path, title: &str, panels: &[PanelSpec]) -> Result<(), PlotError> {
-    let refs: Vec<Vec<(&str, Vec<(f64, f64)>)>> = panels.iter().map(|p| as_refs(&p.series)).collect();
+    let refs: Vec<Vec<_>> = panels.iter().map(|p| as_refs(&p.series)).collect();
     let ps: Vec<Panel> = panels
         .iter()
         .zip(&refs)

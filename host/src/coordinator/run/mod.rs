@@ -226,7 +226,7 @@ pub struct Hooks<'a, B> {
     /// Called after every discovery (the first and each re-assembly's), before enabling, with
     /// what was found and the controller generated for it (e.g. for `modrob demo`'s story).
     /// Off the cyclic path.
-    pub discovered: Option<&'a mut dyn FnMut(&Discovery, &dyn JointController)>,
+    pub discovered: Option<DiscoveredHook<'a>>,
 }
 
 impl<B> Default for Hooks<'_, B> {
@@ -234,6 +234,9 @@ impl<B> Default for Hooks<'_, B> {
         Hooks { telemetry: None, tick: None, progress: None, interrupt: None, discovered: None }
     }
 }
+
+/// The [`Hooks::discovered`] callback: what discovery found and the controller made for it.
+pub type DiscoveredHook<'a> = &'a mut dyn FnMut(&Discovery, &dyn JointController);
 
 /// Runs `spec` on the arm behind `link` (see the module doc).
 pub fn run<B: CanBus>(link: &mut Link<B>, spec: &RunSpec, hooks: &mut Hooks<'_, B>) -> Result<RunReport, RunError> {
