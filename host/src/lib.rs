@@ -28,6 +28,8 @@ pub mod cli;
 pub mod control;
 pub mod coordinator;
 pub mod dynamics;
+#[cfg(feature = "emulator")]
+pub mod faults;
 pub mod identify;
 pub mod interval;
 pub mod model;

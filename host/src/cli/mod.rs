@@ -25,6 +25,8 @@ mod reproduce_cmd;
 pub mod run_cmd;
 #[cfg(feature = "emulator")]
 mod scenario;
+#[cfg(feature = "emulator")]
+mod soak;
 mod urdf_cmd;
 mod validate_cmd;
 mod write_record;
@@ -92,6 +94,10 @@ pub enum Command {
     /// thesis's claim: per figure an SVG and a metrics JSON, and `report.html`.
     #[cfg(feature = "emulator")]
     Reproduce(reproduce_cmd::ReproduceArgs),
+    /// Many control cycles on the emulator under a random schedule of the fault matrix's faults:
+    /// per fault type count, outcomes and reaction times, panics, and whether memory grew.
+    #[cfg(feature = "emulator")]
+    Soak(soak::SoakArgs),
 }
 
 /// Runs a parsed command line and returns the process exit code.
@@ -117,6 +123,8 @@ pub fn main(cli: Cli) -> ExitCode {
         Command::Scenario(a) => scenario::run_cmd(a),
         #[cfg(feature = "emulator")]
         Command::Reproduce(a) => reproduce_cmd::run(a),
+        #[cfg(feature = "emulator")]
+        Command::Soak(a) => soak::run(a),
     };
     match result {
         Ok(code) => code,

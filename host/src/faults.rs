@@ -1,0 +1,369 @@
+//! The fault matrix (issue 15): faults the emulator can inject, when they strike, the end state
+//! each must reach, and [`measure`], which runs one on the emulated lwa4p (firmware nodes as
+//! threads, bit-timed CAN FD at 1 kHz, the realistic arm) and judges it. Used by the table-driven
+//! test `tests/tests/fault_matrix.rs` (whose output is the README's reliability table) and by
+//! `modrob soak` (random schedules of these faults, many runs in a row). Emulator only; nothing
+//! here is on a cyclic path (the faults are injected from the run loop's tick hook).
+//!
+//! Reaction times are bus time from the injection: "stop" = until every drive has left operation
+//! with zero torque (sampled every millisecond where the coordinator cannot act: babbling node,
+//! coordinator silence), or the last tracking cycle (the coordinator's decision); "re-assembly" =
+//! the coordinator's detection latency and downtime.
+
+use crate::coordinator::bus::{sim_serial, CanBus, EmuBus};
+use crate::coordinator::discovery::Options;
+use crate::coordinator::link::Link;
+use crate::coordinator::run::{run, Hooks, RunError, RunReport, RunSpec};
+use crate::model::catalog::load_assembly;
+use crate::model::ModuleInstance;
+use protocol::can::cyclic::DriveState;
+use protocol::ModuleData;
+use sim::bus::fault::{FaultInjector, Faults};
+use sim::bus::{CanFrame, Ideal};
+use sim::emulator::Emulator;
+use sim::presets::{control, watchdog};
+use std::cell::{Cell, RefCell};
+use std::sync::atomic::{AtomicU64, Ordering};
+
+type Bus = EmuBus<FaultInjector<Ideal>>;
+
+/// When the fault strikes.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Phase {
+    /// From the start: discovery and enabling run under it.
+    Enable,
+    /// At t_ref = 1 s of tracking.
+    Tracking,
+    /// During the re-assembly that a power cycle at t_ref = 1 s starts.
+    Reassembly,
+}
+
+#[derive(Clone, Copy, Debug)]
+pub enum Fault {
+    Loss(f64),
+    Corrupt(f64),
+    /// Every frame delivered this much later, µs.
+    Delay(u64),
+    /// A node flooding identifier 0x001 from the injection on.
+    Babble,
+    /// One joint module (the third) goes bus-off and stays there.
+    BusOff,
+    /// One joint module (the second) loses power and boots again.
+    PowerCycle,
+    /// The last three modules unplugged, plugged back 0.5 s later.
+    UnplugReplug,
+    /// The coordinator stops sending (hangs) for 200 ms.
+    CoordinatorSilence,
+}
+
+/// The end state a row must reach.
+#[derive(Clone, Copy, Debug)]
+pub enum Expect {
+    /// The run completes, no re-assembly, max ‖e‖ within this, rad.
+    Tracks(f64),
+    /// Every drive leaves operation with zero torque within this many periods of the injection;
+    /// the run ends with an error or a halt, never completes as if nothing happened.
+    SafeStop(u64),
+    /// The run re-assembles (at least once) and completes.
+    Reassembles,
+    /// The run completes with max ‖e‖ within this, rad; re-assemblies allowed (a module whose
+    /// feedback is lost 3 periods in a row is treated as lost and rediscovered).
+    TracksOrRecovers(f64),
+    /// The coordinator stops tracking (halt or re-assembly) within this many ms of the fault, and
+    /// when the run is over every drive is out of operation with zero torque.
+    StopsWithin(u64),
+}
+
+/// One row of the matrix.
+#[derive(Clone, Copy, Debug)]
+pub struct Row {
+    pub fault: Fault,
+    pub phase: Phase,
+    pub expect: Expect,
+}
+
+/// What one row measured.
+#[derive(Clone, Debug)]
+pub struct Measured {
+    /// One line: the reaction.
+    pub reaction: String,
+    /// Whether the specified end state was reached.
+    pub pass: bool,
+    /// Reaction time, ms (detection, stop or re-assembly; periods of 1 ms for the module-side
+    /// stops), when the row has one.
+    pub reaction_ms: Option<f64>,
+}
+
+/// The emulator's view of an assembly: data, connector, serial per module.
+type EmuAssembly = Vec<(ModuleData<f64>, usize, u32)>;
+
+fn assembly(name: &str) -> Result<(Vec<ModuleInstance>, EmuAssembly), String> {
+    let m = load_assembly(name, None).map_err(|e| format!("assembly {name}: {e}"))?.modules;
+    let a = m.iter().enumerate().map(|(k, i)| (i.data.clone(), i.connector, sim_serial(i, k))).collect();
+    Ok((m, a))
+}
+
+fn joint_modules(m: &[ModuleInstance]) -> Vec<usize> {
+    (0..m.len()).filter(|&k| m[k].data.joint_count() > 0).collect()
+}
+
+/// Every joint drive out of operation with zero torque (a module that is off counts as stopped).
+fn all_stopped(emu: &Emulator<FaultInjector<Ideal>>, jm: &[usize]) -> bool {
+    jm.iter().all(|&k| {
+        emu.node_state(k).is_none_or(|s| !matches!(s.2, DriveState::OperationEnabled | DriveState::QuickStopActive))
+    }) && emu.drive_torque().iter().all(|t| *t == 0.0)
+}
+
+/// Advances the emulator 1 ms at a time, the coordinator silent, until every drive stopped;
+/// returns the periods it took (`None` if not within `limit`).
+fn periods_until_stopped(bus: &mut Bus, jm: &[usize], limit: u64) -> Option<u64> {
+    for k in 1..=limit {
+        bus.emulator_mut().advance(1000);
+        if all_stopped(bus.emulator(), jm) {
+            return Some(k);
+        }
+    }
+    None
+}
+
+/// Runs `row` once on the emulated `assembly` (built-in name or file; it needs at least three
+/// joint modules and five modules) for `duration_s` of reference, the fault at t_ref = `at_s`,
+/// fault PRNG seed `seed`, and judges it against its end state. `Err` only if the assembly or the
+/// emulator cannot be set up.
+pub fn measure(row: &Row, assembly_name: &str, duration_s: f64, at_s: f64, seed: u64) -> Result<Measured, String> {
+    let (m, a) = assembly(assembly_name)?;
+    let jm = joint_modules(&m);
+    if jm.len() < 3 || m.len() < 5 {
+        return Err(format!("assembly {assembly_name}: the fault matrix needs ≥ 3 joint modules and ≥ 5 modules"));
+    }
+    let opts = control(1000.0, true);
+    let (w_cycles, _) = watchdog(&opts);
+    let faults = match (row.phase, row.fault) {
+        (Phase::Enable, Fault::Loss(p)) => Faults { drop_prob: p, ..Faults::default() },
+        _ => Faults::default(),
+    };
+    let emu = Emulator::with_medium(&a, opts, FaultInjector::new(Ideal, faults, seed)).map_err(|e| e.to_string())?;
+    let mut link = Link::new(EmuBus::new(emu), 100);
+    let progress = AtomicU64::new(0);
+    let injected = Cell::new(None::<u64>);
+    let replug_at = Cell::new(None::<u64>);
+    // Reaction measured inside the tick (coordinator blocked): periods until all stopped.
+    let blocked_stop = RefCell::new(None::<Option<u64>>);
+    let last_tick = Cell::new(0u64);
+    let mut tick = |bus: &mut Bus, _t: f64| {
+        let t_ref_ms = progress.load(Ordering::Relaxed);
+        let now = bus.now_us();
+        last_tick.set(now);
+        if injected.get().is_none() && row.phase != Phase::Enable && t_ref_ms as f64 >= at_s * 1000.0 {
+            injected.set(Some(now));
+            let ep = |bus: &Bus, k: usize| bus.emulator().endpoint_index(k);
+            match (row.phase, row.fault) {
+                (Phase::Reassembly, f) => {
+                    bus.emulator_mut().power_cycle(jm[1]);
+                    if let Fault::Loss(p) = f {
+                        bus.emulator()
+                            .bus()
+                            .with_medium(|i| i.set_faults(Faults { drop_prob: p, ..Faults::default() }));
+                    }
+                }
+                (_, Fault::Loss(p)) => {
+                    bus.emulator().bus().with_medium(|i| i.set_faults(Faults { drop_prob: p, ..Faults::default() }))
+                }
+                (_, Fault::Corrupt(p)) => {
+                    bus.emulator().bus().with_medium(|i| i.set_faults(Faults { corrupt_prob: p, ..Faults::default() }))
+                }
+                (_, Fault::Delay(us)) => {
+                    bus.emulator().bus().with_medium(|i| i.set_faults(Faults { delay_us: us, ..Faults::default() }))
+                }
+                (_, Fault::Babble) => {
+                    let f = CanFrame::standard(0x001, &[0; 8], false).expect("babble frame");
+                    bus.emulator().bus().with_medium(|i| i.babble(f, now, u64::MAX));
+                    *blocked_stop.borrow_mut() = Some(periods_until_stopped(bus, &jm, 200));
+                }
+                (_, Fault::BusOff) => {
+                    let e = ep(bus, jm[2]);
+                    bus.emulator().bus().with_medium(|i| i.bus_off(e, now));
+                }
+                (_, Fault::PowerCycle) => bus.emulator_mut().power_cycle(jm[1]),
+                (_, Fault::UnplugReplug) => {
+                    let k = m.len() - 3;
+                    bus.emulator_mut().unplug(k);
+                    replug_at.set(Some(now + 500_000));
+                }
+                (_, Fault::CoordinatorSilence) => {
+                    *blocked_stop.borrow_mut() = Some(periods_until_stopped(bus, &jm, 200));
+                }
+            }
+        }
+        if replug_at.get().is_some_and(|at| now >= at) {
+            replug_at.set(None);
+            bus.emulator_mut().plug(m.len() - 1);
+        }
+    };
+    let spec = RunSpec {
+        duration_s: Some(duration_s),
+        max_reassemblies: 3,
+        discover: Options { expected: None, retries: 5, ..Options::default() },
+        ..RunSpec::default()
+    };
+    let r = run(&mut link, &spec, &mut Hooks { tick: Some(&mut tick), progress: Some(&progress), ..Hooks::default() });
+    let end = link.bus().now_us();
+    let stopped_at_end = all_stopped(link.bus().emulator(), &jm);
+    let since = |t0: Option<u64>| t0.map_or(0.0, |t| (end.saturating_sub(t)) as f64 / 1000.0);
+    let outcome = |r: &Result<RunReport, RunError>| match r {
+        Ok(rep) if rep.halted.is_some() => format!("halted: {}", rep.halted.as_deref().unwrap_or("")),
+        Ok(rep) if rep.unstable_at_s.is_some() => "stopped as unstable".to_string(),
+        Ok(_) => "completed".to_string(),
+        Err(e) => format!("error: {e}"),
+    };
+    let fs = link.bus().emulator().bus().with_medium(|i| i.stats());
+    Ok(match row.expect {
+        Expect::Tracks(limit) => {
+            let ok = matches!(&r, Ok(rep) if rep.halted.is_none() && rep.unstable_at_s.is_none() && rep.reassemblies.is_empty() && rep.max_err_rad <= limit);
+            let reaction = match &r {
+                Ok(rep) => format!(
+                    "{}: max ‖e‖ {:.1e} rad, {} feedback frames lost, {} deadline misses ({} dropped / {} corrupted on the wire)",
+                    outcome(&r),
+                    rep.max_err_rad,
+                    rep.frames_lost,
+                    rep.deadline_misses,
+                    fs.dropped,
+                    fs.corrupted
+                ),
+                Err(_) => outcome(&r),
+            };
+            Measured { reaction, pass: ok, reaction_ms: None }
+        }
+        Expect::SafeStop(limit) => {
+            let completed_normally = matches!(&r, Ok(rep) if rep.halted.is_none() && rep.unstable_at_s.is_none() && rep.reassemblies.is_empty());
+            match *blocked_stop.borrow() {
+                Some(periods) => {
+                    let ok = periods.is_some_and(|p| p <= limit) && stopped_at_end && !completed_normally;
+                    Measured {
+                        reaction: format!(
+                            "every drive stopped by its module's watchdog after {} periods (W = {w_cycles}); run: {}",
+                            periods.map_or("—".into(), |p| p.to_string()),
+                            outcome(&r)
+                        ),
+                        pass: ok,
+                        reaction_ms: periods.map(|p| p as f64),
+                    }
+                }
+                None => {
+                    let ms = since(injected.get());
+                    let ok = stopped_at_end && !completed_normally && ms <= limit as f64;
+                    Measured {
+                        reaction: format!("safe stop, run over {ms:.0} ms after the fault; run: {}", outcome(&r)),
+                        pass: ok,
+                        reaction_ms: Some(ms),
+                    }
+                }
+            }
+        }
+        Expect::TracksOrRecovers(limit) => {
+            let ok = matches!(&r, Ok(rep) if rep.halted.is_none() && rep.unstable_at_s.is_none() && rep.max_err_rad <= limit);
+            let reaction = match &r {
+                Ok(rep) => format!(
+                    "{}: max ‖e‖ {:.1e} rad, {} re-assembl{} on lost modules, {} feedback frames lost ({} dropped on the wire)",
+                    outcome(&r),
+                    rep.max_err_rad,
+                    rep.reassemblies.len(),
+                    if rep.reassemblies.len() == 1 { "y" } else { "ies" },
+                    rep.frames_lost,
+                    fs.dropped
+                ),
+                Err(_) => outcome(&r),
+            };
+            Measured { reaction, pass: ok, reaction_ms: None }
+        }
+        Expect::StopsWithin(limit_ms) => {
+            // The last tracking cycle: the coordinator's decision to stop (or to re-assemble).
+            let ms = injected.get().map_or(0.0, |t| last_tick.get().saturating_sub(t) as f64 / 1000.0);
+            let over = since(injected.get());
+            let completed_normally = matches!(&r, Ok(rep) if rep.halted.is_none() && rep.unstable_at_s.is_none() && rep.reassemblies.is_empty());
+            let err = match &r {
+                Ok(rep) => format!(", max ‖e‖ {:.1e} rad", rep.max_err_rad),
+                Err(_) => String::new(),
+            };
+            Measured {
+                reaction: format!(
+                    "tracking stopped {ms:.0} ms after the fault, drives {} when the run ended {over:.0} ms after it{err}; run: {}",
+                    if stopped_at_end { "all stopped" } else { "NOT all stopped" },
+                    outcome(&r)
+                ),
+                pass: stopped_at_end && !completed_normally && ms <= limit_ms as f64,
+                reaction_ms: Some(ms),
+            }
+        }
+        Expect::Reassembles => match &r {
+            Ok(rep) if !rep.reassemblies.is_empty() && rep.halted.is_none() => {
+                let a = &rep.reassemblies[0];
+                let detect_ms = (a.t_bus * 1e6 - injected.get().unwrap_or(0) as f64).max(0.0) / 1000.0;
+                Measured {
+                    reaction_ms: Some(detect_ms),
+                    reaction: format!(
+                        "{} re-assembl{}: detected {:.0} ms after the fault ({}), downtime {:.0} ms; max ‖e‖ {:.1e} rad",
+                        rep.reassemblies.len(),
+                        if rep.reassemblies.len() == 1 { "y" } else { "ies" },
+                        detect_ms,
+                        a.cause,
+                        a.downtime_s * 1e3,
+                        rep.max_err_rad
+                    ),
+                    pass: true,
+                }
+            }
+            _ => Measured { reaction: outcome(&r), pass: false, reaction_ms: None },
+        },
+    })
+}
+
+/// The matrix: every fault and phase with its specified end state.
+pub fn rows() -> Vec<Row> {
+    use Expect::*;
+    use Fault::*;
+    use Phase::*;
+    vec![
+        Row { fault: Loss(0.01), phase: Tracking, expect: Tracks(0.01) },
+        Row { fault: Loss(0.05), phase: Tracking, expect: TracksOrRecovers(0.01) },
+        Row { fault: Loss(0.05), phase: Enable, expect: TracksOrRecovers(0.01) },
+        Row { fault: Corrupt(0.01), phase: Tracking, expect: Tracks(0.01) },
+        Row { fault: Delay(50), phase: Tracking, expect: Tracks(0.01) },
+        // Beyond the 600 µs feedback deadline: the supervision stops the arm after
+        // LATE_CYCLES_LIMIT = 10 incomplete cycles in a row (before it, the controller drove the
+        // arm on stale feedback into joint 1's limit, 470 ms after a 200 µs delay began).
+        Row { fault: Delay(200), phase: Tracking, expect: StopsWithin(100) },
+        Row { fault: Delay(5000), phase: Tracking, expect: StopsWithin(100) },
+        Row { fault: Babble, phase: Tracking, expect: SafeStop(12) },
+        Row { fault: BusOff, phase: Tracking, expect: StopsWithin(500) },
+        Row { fault: PowerCycle, phase: Tracking, expect: Reassembles },
+        Row { fault: UnplugReplug, phase: Tracking, expect: Reassembles },
+        Row { fault: CoordinatorSilence, phase: Tracking, expect: SafeStop(12) },
+        Row { fault: Loss(0.01), phase: Reassembly, expect: Reassembles },
+    ]
+}
+
+/// The fault in words.
+pub fn fault_name(f: Fault) -> String {
+    match f {
+        Fault::Loss(p) => format!("frame loss {:.0} %", p * 100.0),
+        Fault::Corrupt(p) => format!("corrupted frames {:.0} %", p * 100.0),
+        Fault::Delay(us) => format!("every frame delayed {us} µs"),
+        Fault::Babble => "babbling node on id 0x001".into(),
+        Fault::BusOff => "bus-off of joint module 3".into(),
+        Fault::PowerCycle => "power cycle of joint module 2".into(),
+        Fault::UnplugReplug => "last 3 modules unplugged, replugged after 0.5 s".into(),
+        Fault::CoordinatorSilence => "coordinator silent (hangs)".into(),
+    }
+}
+
+/// The end state in words.
+pub fn expect_name(e: Expect) -> String {
+    match e {
+        Expect::Tracks(x) => format!("keeps tracking, max ‖e‖ ≤ {x} rad"),
+        Expect::SafeStop(n) => format!("every drive safely stopped within {n} periods"),
+        Expect::Reassembles => "re-assembles and completes".into(),
+        Expect::TracksOrRecovers(x) => format!("completes, max ‖e‖ ≤ {x} rad (re-assemblies allowed)"),
+        Expect::StopsWithin(ms) => format!("tracking stopped within {ms} ms, every drive stopped at the end"),
+    }
+}
