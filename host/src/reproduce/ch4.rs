@@ -1,82 +1,638 @@
 //! Chapter 4's experiments: the elastic-joint trackers on §4.7.1's planar test beds (Figs.
 //! 4.2–4.4, [`crate::scenario::elastic`]) and on the emulated elastic-joint arms tum2r and mixed7
-//! (Figs. 4.6–4.13, Tab. 4.3, through `modrob run` and `modrob check-model`).
+//! (Figs. 4.6–4.13, Tab. 4.3, through `modrob run` and the model check of `modrob check-model`).
+//!
+//! The test-bed runs are cheap (< 0.5 s each) and run the whole reference also under `--quick`.
+//! `mixed7` runs at 500 Hz: its 7 joints' feedback plus 7 motor frames do not fit a 1 kHz cycle
+//! on the emulated CAN FD bus (`modrob run` refuses: "the bus cannot carry this rate").
 
-use super::{Experiment, Outcome};
+use super::{err_norm, run_command, tau_norm, time_panel, Ctx, Experiment, Outcome, Verdict};
+use crate::cli::run_cmd::{Finished, RunArgs};
+use crate::control::elastic::kkf::KkfNoise;
+use crate::control::elastic::ElasticLaw;
+use crate::control::factory::ControllerKind;
+use crate::control::gains::Gains;
+use crate::coordinator::bus::BusSpec;
+use crate::model::catalog;
+use crate::scenario::elastic::{
+    run as run_elastic, ElasticScenarioId as E, ElasticScenarioReport, ElasticScenarioSpec, ElasticScenarioTrace,
+};
+use crate::telemetry::plot::PanelSpec;
+use serde_json::json;
+use std::rc::Rc;
 
-fn pending(_: &super::Ctx) -> Result<Outcome, String> {
-    Ok(Outcome::not_reproduced("not wired into `modrob reproduce` yet; `modrob scenario e2r|e6r` runs the test bed"))
+fn not_reproduced_4_10(_: &Ctx) -> Result<Outcome, String> {
+    Ok(Outcome::not_reproduced(
+        "the KKF's q̈, q⁽³⁾ estimates are internal to the elastic controller: neither the test bed's trace (‖e‖, u) nor the arm's telemetry (q, q̇, θ, θ̇, τ) records them, so estimate vs truth cannot be plotted",
+    ))
 }
 
 /// The chapter's experiments in the thesis's order.
 pub fn experiments() -> Vec<Experiment> {
-    let e = |id, title, claim, cost_s| Experiment { id, title, claim, cost_s, run: pending };
+    let e = |id, title, claim, cost_s, run| Experiment { id, title, claim, cost_s, run };
     vec![
         e(
             "fig4.2",
             "ID vs combined ID/PB, 2R elastic arm, 0 / 5 / 10 % mass mismatch",
             "Combined ID/PB tracks far better than ID as the second link's mass mismatch grows.",
-            10.0,
+            1.0,
+            fig4_2,
         ),
         e(
             "fig4.3",
             "Effect of Λ on combined ID/PB, 2R, 10 % mismatch",
             "A larger Λ reduces the tracking error of combined ID/PB.",
-            10.0,
+            0.5,
+            fig4_3,
         ),
         e(
             "fig4.4",
             "Effect of the observer, 2R and 6R, 10 % mismatch, noise, KKF c = 20 / 16",
             "With noise and the kinematic Kalman filter, combined ID/PB stays accurate on both arms while ID degrades.",
-            20.0,
+            3.0,
+            fig4_4,
         ),
         e(
             "fig4.6",
             "Model matching, 2R elastic assemblies (a) and (b)",
             "The automatically generated elastic-joint model matches the measured torques.",
-            10.0,
+            2.5,
+            fig4_6,
         ),
         e(
             "fig4.7",
             "ID vs combined ID/PB on the 2R arm, with and without payload",
             "Both controllers track acceptably, also with an unmodelled payload.",
-            15.0,
+            2.5,
+            fig4_7,
         ),
         e(
             "tab4.3",
             "Execution time of the elastic controllers (2R)",
             "No significant computational effort is required for either controller.",
-            5.0,
+            2.0,
+            tab4_3,
         ),
         e(
             "fig4.9",
             "Model accuracy on the mixed arm, closed-loop test",
             "The generated model predicts the measured torques of the mixed rigid/elastic arm.",
-            15.0,
+            5.0,
+            fig4_9,
         ),
         e(
             "fig4.10",
             "Acceleration and jerk estimation, axis 2",
             "The estimated acceleration and jerk follow the true ones.",
-            10.0,
+            0.0,
+            not_reproduced_4_10,
         ),
         e(
             "fig4.11",
             "Fast trajectory on the mixed arm",
             "The controllers track the fast trajectory despite saturation of joint 1's current.",
-            15.0,
+            2.0,
+            fig4_11,
         ),
         e(
             "fig4.12",
             "Different payloads on the mixed arm",
             "Tracking stays acceptable for the different payloads.",
-            15.0,
+            3.0,
+            fig4_12,
         ),
         e(
             "fig4.13",
             "Sawing motion with online reduction of Λ by 25 % / 50 %",
             "Reducing Λ online during motion keeps tracking stable.",
-            15.0,
+            2.0,
+            fig4_13,
         ),
     ]
+}
+
+// ---------------------------------------------------------------------------------------------
+// The bus-free test bed (§4.7.1)
+
+type Bed = (ElasticScenarioSpec, ElasticScenarioReport, ElasticScenarioTrace);
+
+fn bed(ctx: &Ctx, arm: E, law: ElasticLaw, tweak: impl FnOnce(&mut ElasticScenarioSpec)) -> Result<Bed, String> {
+    let mut spec = ElasticScenarioSpec::new(arm, law);
+    spec.seed = ctx.seed;
+    tweak(&mut spec);
+    let (r, t) = run_elastic(&spec).map_err(|e| format!("{}: {e}", bed_command(&spec)))?;
+    Ok((spec, r, t))
+}
+
+fn bed_command(s: &ElasticScenarioSpec) -> String {
+    let mut c = format!("modrob scenario {} --controller {} --seed {}", s.scenario.name(), s.law.name(), s.seed);
+    if s.mismatch != 0.0 {
+        c += &format!(" --mismatch {}", s.mismatch);
+    }
+    if s.noise {
+        c += " --noise";
+    }
+    if let crate::control::elastic::Derivatives::Kkf(d) = s.derivatives {
+        c += &format!(" --observer kkf --kkf-c {}", d.c);
+    }
+    if s.gains.lambda[0] != crate::control::elastic::ElasticGains::default().lambda[0] {
+        c += &format!(" --lambda {}", s.gains.lambda[0]);
+    }
+    c
+}
+
+fn bed_json(b: &Bed) -> serde_json::Value {
+    json!({"command": bed_command(&b.0), "report": b.1})
+}
+
+fn bed_conditions(arms: &str) -> String {
+    format!(
+        "bus-free test bed §4.7.1 ({arms}, K = 4650 N·m/rad, J = 0.5 kg·m², 1 kHz ZOH, RK4 plant 1e-4 s, no actuator limits), three sin² moves per joint, §4.7.3's printed gains; the whole 5.44 s reference also under --quick"
+    )
+}
+
+fn err(b: &Bed) -> f64 {
+    b.1.max_err_rad
+}
+
+fn fig4_2(ctx: &Ctx) -> Result<Outcome, String> {
+    let mut rows = Vec::new();
+    for m in [0.0, 0.05, 0.10] {
+        let id = bed(ctx, E::E2r, ElasticLaw::Eid, |s| s.mismatch = m)?;
+        let hy = bed(ctx, E::E2r, ElasticLaw::Idpb, |s| s.mismatch = m)?;
+        rows.push((m, id, hy));
+    }
+    let ratio: Vec<f64> = rows.iter().map(|r| err(&r.2) / err(&r.1)).collect();
+    let checks =
+        [ratio[1] <= 0.2, ratio[2] <= 0.2, err(&rows[2].2) / err(&rows[0].2) < err(&rows[2].1) / err(&rows[0].1)];
+    let mut e = Vec::new();
+    for r in &rows {
+        e.push((format!("ID +{:.0} %", 100.0 * r.0), r.1 .2.e_norm.clone()));
+        e.push((format!("ID/PB +{:.0} %", 100.0 * r.0), r.2 .2.e_norm.clone()));
+    }
+    let last = &rows[2];
+    let u = (0..last.1 .2.u.len())
+        .flat_map(|j| {
+            [
+                (format!("ID u_{}", j + 1), last.1 .2.u[j].clone()),
+                (format!("ID/PB u_{}", j + 1), last.2 .2.u[j].clone()),
+            ]
+        })
+        .collect();
+    Ok(Outcome {
+        panels: vec![time_panel("‖e‖ [rad]", true, e), time_panel("u at +10 % [N·m]", false, u)],
+        metrics: json!({"rows": rows.iter().map(|r| json!({"mismatch": r.0, "eid": bed_json(&r.1), "idpb": bed_json(&r.2)})).collect::<Vec<_>>(), "idpb_over_eid": ratio}),
+        measured: rows
+            .iter()
+            .zip(&ratio)
+            .map(|(r, q)| format!("+{:.0} %: ID {:.2e}, ID/PB {:.2e} rad (×{q:.2})", 100.0 * r.0, err(&r.1), err(&r.2)))
+            .collect::<Vec<_>>()
+            .join("; "),
+        verdict: Verdict::from_checks(&checks),
+        reason: format!(
+            "checks: ID/PB's max ‖e‖ ≤ 0.2× ID's at +5 % ({}) and at +10 % ({}), and grows less from 0 to +10 % than ID's ({})",
+            checks[0], checks[1], checks[2]
+        ),
+        conditions: bed_conditions("e2r = planar2-elastic; the last link heavier by the mismatch"),
+    })
+}
+
+fn fig4_3(ctx: &Ctx) -> Result<Outcome, String> {
+    let mut rows = Vec::new();
+    for l in [3.0, 9.0, 27.0] {
+        rows.push((
+            l,
+            bed(ctx, E::E2r, ElasticLaw::Idpb, |s| {
+                s.mismatch = 0.10;
+                s.gains.lambda = [l; crate::model::MAX_DOF];
+            })?,
+        ));
+    }
+    let v: Vec<f64> = rows.iter().map(|r| err(&r.1)).collect();
+    let checks = [v[1] < v[0] && v[2] < v[1], v[2] <= 0.5 * v[0]];
+    Ok(Outcome {
+        panels: vec![time_panel(
+            "‖e‖ ID/PB [rad]",
+            true,
+            rows.iter().map(|r| (format!("Λ = {}", r.0), r.1 .2.e_norm.clone())).collect(),
+        )],
+        metrics: json!({"rows": rows.iter().map(|r| json!({"lambda": r.0, "idpb": bed_json(&r.1)})).collect::<Vec<_>>()}),
+        measured: format!("max ‖e‖ at Λ = 3, 9, 27: {:.3e}, {:.3e}, {:.3e} rad", v[0], v[1], v[2]),
+        verdict: Verdict::from_checks(&checks),
+        reason: format!(
+            "checks: max ‖e‖ falls strictly with Λ ({}), Λ = 27 at most half of Λ = 3 ({})",
+            checks[0], checks[1]
+        ),
+        conditions: bed_conditions("e2r, +10 % mass mismatch of link 2, Λ on every joint"),
+    })
+}
+
+fn fig4_4(ctx: &Ctx) -> Result<Outcome, String> {
+    #[derive(Clone, Copy)]
+    enum Row {
+        Clean,
+        Kkf(f64),
+    }
+    let rows =
+        [("no noise, model", Row::Clean), ("noise, KKF c = 20", Row::Kkf(20.0)), ("noise, KKF c = 16", Row::Kkf(16.0))];
+    let mut panels = Vec::new();
+    let mut table = Vec::new();
+    for arm in [E::E2r, E::E6r] {
+        let mut series = Vec::new();
+        let mut vals = Vec::new();
+        for (name, row) in rows {
+            let set = |s: &mut ElasticScenarioSpec| {
+                s.mismatch = 0.10;
+                if let Row::Kkf(c) = row {
+                    s.noise = true;
+                    *s = s.with_kkf(c, true, KkfNoise::PerSample);
+                }
+            };
+            let id = bed(ctx, arm, ElasticLaw::Eid, set)?;
+            let hy = bed(ctx, arm, ElasticLaw::Idpb, set)?;
+            series.push((format!("ID, {name}"), id.2.e_norm.clone()));
+            series.push((format!("ID/PB, {name}"), hy.2.e_norm.clone()));
+            vals.push((name, id, hy));
+        }
+        panels.push(time_panel(&format!("‖e‖ {} [rad]", arm.name()), true, series));
+        table.push((arm, vals));
+    }
+    // Per arm: (ID/PB with KKF c = 20 within 2× its noise-free error; ID worse than ID/PB there).
+    let accurate: Vec<bool> =
+        table.iter().map(|(_, v)| err(&v[1].2) <= 2.0 * err(&v[0].2) && err(&v[1].2) <= 0.2).collect();
+    let id_worse: Vec<bool> = table.iter().map(|(_, v)| err(&v[1].1) > err(&v[1].2)).collect();
+    let checks = [accurate[0], accurate[1], id_worse[0], id_worse[1]];
+    let line = |(arm, v): &(E, Vec<(&str, Bed, Bed)>)| {
+        format!(
+            "{}: {}",
+            arm.name(),
+            v.iter()
+                .map(|r| format!("{} ID {:.3} / ID/PB {:.3}", r.0, err(&r.1), err(&r.2)))
+                .collect::<Vec<_>>()
+                .join(", ")
+        )
+    };
+    Ok(Outcome {
+        panels,
+        metrics: json!({"arms": table.iter().map(|(arm, v)| json!({"arm": arm.name(), "rows": v.iter().map(|r| json!({"row": r.0, "eid": bed_json(&r.1), "idpb": bed_json(&r.2)})).collect::<Vec<_>>()})).collect::<Vec<_>>()}),
+        measured: format!("max ‖e‖ rad — {}", table.iter().map(line).collect::<Vec<_>>().join("; ")),
+        verdict: Verdict::from_checks(&checks),
+        reason: format!(
+            "checks: ID/PB with noise + KKF c = 20 within 2× its noise-free error and ≤ 0.2 rad on e2r ({}) and e6r ({}); ID's error above ID/PB's there on e2r ({}) and e6r ({}) — the observer robustifies ID instead",
+            checks[0], checks[1], checks[2], checks[3]
+        ),
+        conditions: bed_conditions(
+            "e2r and e6r = planar6-elastic, +10 % mass of the last link; noise = §4.7.3's variances 1e-9 (q, θ) / 1e-7 (q̇, θ̇); KKF per sample with eq. 4.38's q̈ row",
+        ),
+    })
+}
+
+// ---------------------------------------------------------------------------------------------
+// The emulated arms (§4.8)
+
+fn run_args(asm: &str, c: ControllerKind, trajectory: &str) -> RunArgs {
+    let mut a = RunArgs::new(BusSpec::Sim(asm.into()), c);
+    a.trajectory = trajectory.into();
+    a.keep_samples = true;
+    a
+}
+
+fn completed(f: &Finished) -> bool {
+    f.report.unstable_at_s.is_none() && f.report.halted.is_none()
+}
+
+fn stop_text(f: &Finished) -> String {
+    match (&f.report.unstable_at_s, &f.report.halted) {
+        (Some(t), _) => format!(" (unstable at {t:.3} s)"),
+        (None, Some(h)) => format!(" (halted: {h})"),
+        _ => String::new(),
+    }
+}
+
+/// The run's result in one phrase: max ‖e‖, or where it stopped.
+fn result_text(f: &Finished) -> String {
+    if completed(f) {
+        format!("{:.2e} rad", f.report.max_err_rad)
+    } else {
+        format!("lost after {:.3} s{}", f.report.duration_s, stop_text(f))
+    }
+}
+
+fn arm_conditions(f: &Finished, what: &str) -> String {
+    let emu = if f.conditions.is_empty() { "emulated arm".to_string() } else { format!("emulated {}", f.conditions) };
+    format!("{emu}; {what}")
+}
+
+/// The model check of a run (spring torque K(θ − q) of the elastic joints against the link-side
+/// model, applied torque of the rigid ones), at control period `dt`.
+fn model_check(asm: &str, f: &Finished, dt: f64) -> Result<crate::identify::ModelCheck, String> {
+    let loaded = catalog::load_assembly(asm, None).map_err(|e| format!("{asm}: {e}"))?;
+    let model = crate::model::synthesis::synthesize(&loaded.modules).map_err(|e| format!("{asm}: {e}"))?.model;
+    crate::identify::check_model(&model, &f.samples, dt).map_err(|e| format!("{asm}: {e}"))
+}
+
+fn check_panel(label: &str, c: &crate::identify::ModelCheck, joints: usize) -> PanelSpec {
+    let series = (0..c.joints.len().min(joints))
+        .flat_map(|j| {
+            let app: Vec<(f64, f64)> = c.t.iter().zip(&c.applied[j]).map(|(t, u)| (*t, *u)).collect();
+            let pre: Vec<(f64, f64)> = c.t.iter().zip(&c.predicted[j]).map(|(t, u)| (*t, *u)).collect();
+            [(format!("joint {} measured", j + 1), app), (format!("joint {} model", j + 1), pre)]
+        })
+        .collect();
+    time_panel(label, false, series)
+}
+
+fn fig4_6(ctx: &Ctx) -> Result<Outcome, String> {
+    let mut panels = Vec::new();
+    let mut rows = Vec::new();
+    let mut cond = String::new();
+    for asm in ["tum2r/A", "tum2r/B"] {
+        let mut a = run_args(asm, ControllerKind::Idpb, "sin2");
+        a.duration = if ctx.quick { Some(3.0) } else { None };
+        let f = ctx.run(&a)?;
+        cond = arm_conditions(&f, "combined ID/PB on the sin² moves, q̈ and q⁽³⁾ from the model (eqs. 4.38–4.39)");
+        let c = model_check(asm, &f, 1e-3)?;
+        panels.push(check_panel(&format!("τ_e = K(θ − q), {asm} [N·m]"), &c, 2));
+        rows.push((
+            asm,
+            c.joints.iter().map(|j| j.relative).collect::<Vec<_>>(),
+            c.max_relative(),
+            completed(&f),
+            f.report.max_err_rad,
+            format!("{} --log RUN.mcap; modrob check-model --log RUN.mcap --assembly {asm}", run_command(&a)),
+        ));
+    }
+    let worst = rows.iter().map(|r| r.2).fold(0.0, f64::max);
+    let all_done = rows.iter().all(|r| r.3);
+    let verdict = if !all_done {
+        Verdict::DoesNotHold
+    } else if worst <= 0.10 {
+        Verdict::Holds
+    } else if worst <= 0.20 {
+        Verdict::HoldsInPart
+    } else {
+        Verdict::DoesNotHold
+    };
+    Ok(Outcome {
+        panels,
+        metrics: json!({"assemblies": rows.iter().map(|r| json!({"assembly": r.0, "relative_per_joint": r.1, "max_relative": r.2, "completed": r.3, "max_err_rad": r.4, "command": r.5})).collect::<Vec<_>>()}),
+        measured: rows
+            .iter()
+            .map(|r| format!("{}: {} RMS relative", r.0, r.1.iter().map(|x| format!("{:.2} %", 100.0 * x)).collect::<Vec<_>>().join(" / ")))
+            .collect::<Vec<_>>()
+            .join("; "),
+        verdict,
+        reason: format!(
+            "worst joint {:.2} % RMS(τ_e − τ̂)/RMS(τ_e) (holds at ≤ 10 %, in part ≤ 20 %); both runs completed: {all_done}",
+            100.0 * worst
+        ),
+        conditions: format!("{cond}; tum2r/A and tum2r/B stand for assemblies (a) and (b); check-model's zero-phase filtered acceleration"),
+    })
+}
+
+/// Fig. 4.7's runs: ID and ID/PB on tum2r/A, without and with a 2 kg payload.
+fn fig4_7_runs(ctx: &Ctx) -> Result<Vec<(ControllerKind, f64, RunArgs, Rc<Finished>)>, String> {
+    let mut v = Vec::new();
+    for kg in [0.0, 2.0] {
+        for c in [ControllerKind::Eid, ControllerKind::Idpb] {
+            let mut a = run_args("tum2r/A", c, "sin2");
+            a.duration = if ctx.quick { Some(3.0) } else { None };
+            if kg > 0.0 {
+                a.payload = Some(kg);
+            }
+            let f = ctx.run(&a)?;
+            v.push((c, kg, a, f));
+        }
+    }
+    Ok(v)
+}
+
+fn fig4_7(ctx: &Ctx) -> Result<Outcome, String> {
+    let runs = fig4_7_runs(ctx)?;
+    const OK_RAD: f64 = 0.05;
+    let acceptable = |f: &Finished| completed(f) && f.report.max_err_rad <= OK_RAD;
+    let unloaded = runs.iter().filter(|r| r.1 == 0.0).all(|r| acceptable(&r.3));
+    let loaded = runs.iter().filter(|r| r.1 > 0.0).all(|r| acceptable(&r.3));
+    let checks = [unloaded, loaded];
+    let name = |c: ControllerKind| if c == ControllerKind::Eid { "ID" } else { "ID/PB" };
+    let panel = |kg: f64, tau: bool| {
+        let s = runs
+            .iter()
+            .filter(|r| r.1 == kg)
+            .map(|r| (name(r.0).to_string(), if tau { tau_norm(&r.3.samples) } else { err_norm(&r.3.samples) }))
+            .collect();
+        if tau {
+            time_panel(&format!("‖u‖, {kg} kg [N·m]"), false, s)
+        } else {
+            time_panel(&format!("‖e‖, {kg} kg [rad]"), true, s)
+        }
+    };
+    Ok(Outcome {
+        panels: vec![panel(0.0, false), panel(2.0, false), panel(0.0, true), panel(2.0, true)],
+        metrics: json!({"acceptable_rad": OK_RAD, "runs": runs.iter().map(|r| json!({"controller": r.0.name(), "payload_kg": r.1, "completed": completed(&r.3), "max_err_rad": r.3.report.max_err_rad, "duration_s": r.3.report.duration_s, "halted": r.3.report.halted, "unstable_at_s": r.3.report.unstable_at_s, "command": run_command(&r.2)})).collect::<Vec<_>>()}),
+        measured: runs.iter().map(|r| format!("{} {} kg: {}", name(r.0), r.1, result_text(&r.3))).collect::<Vec<_>>().join("; "),
+        verdict: Verdict::from_checks(&checks),
+        reason: format!(
+            "checks: both complete with max ‖e‖ ≤ {OK_RAD} rad without payload ({unloaded}) and with the unmodelled 2 kg ({loaded})"
+        ),
+        conditions: arm_conditions(
+            &runs[0].3,
+            "tum2r/A (assembly (a)), sin² moves, §4.7.3's gains, q̈ and q⁽³⁾ from the model (the thesis used the KKF here)",
+        ),
+    })
+}
+
+fn tab4_3(ctx: &Ctx) -> Result<Outcome, String> {
+    let calls = if ctx.quick { 20_000 } else { 100_000 };
+    let (n, res) = crate::cli::bench::measure("tum2r/A", calls).map_err(|e| e.to_string())?;
+    let get = |k: &str| res.iter().find(|r| r.0 == k).map(|r| r.1).ok_or(format!("bench has no {k}"));
+    let (nea, kkf, model) = (get("nea")?, get("control_cycle_idpb")?, get("control_cycle_idpb_model")?);
+    let runs = fig4_7_runs(ctx)?;
+    let loop_of = |c: ControllerKind| runs.iter().find(|r| r.0 == c && r.1 == 0.0).map(|r| r.3.clone()).ok_or("no run");
+    let (id, hy) = (loop_of(ControllerKind::Eid)?, loop_of(ControllerKind::Idpb)?);
+    // The thesis: mean 5.3·10⁻⁵ s, max 1.45·10⁻⁴ s per output (1 ms period).
+    let checks = [
+        kkf * 1e-3 <= 53.9 && model * 1e-3 <= 53.9,
+        id.report.compute_us_max <= 144.9 && hy.report.compute_us_max <= 144.9,
+    ];
+    Ok(Outcome {
+        panels: vec![PanelSpec {
+            x_label: "algorithm (1 nea, 2 ID/PB cycle with KKF, 3 ID/PB cycle with eqs. 4.38–4.39)".into(),
+            y_label: "median ns per call".into(),
+            log_y: false,
+            series: vec![("tum2r/A".into(), vec![(1.0, nea), (2.0, kkf), (3.0, model)])],
+        }],
+        metrics: json!({"dof": n, "calls": calls, "ns_per_call": res.iter().map(|r| (r.0.to_string(), r.1)).collect::<std::collections::BTreeMap<_, _>>(), "loop_us": {"eid_mean": id.report.compute_us_mean, "eid_max": id.report.compute_us_max, "idpb_mean": hy.report.compute_us_mean, "idpb_max": hy.report.compute_us_max}}),
+        measured: format!(
+            "ID/PB cycle {:.2} µs (KKF) / {:.2} µs (model); in the 1 kHz loop ID mean {:.1} max {:.1} µs, ID/PB mean {:.1} max {:.1} µs",
+            kkf * 1e-3,
+            model * 1e-3,
+            id.report.compute_us_mean,
+            id.report.compute_us_max,
+            hy.report.compute_us_mean,
+            hy.report.compute_us_max
+        ),
+        verdict: Verdict::from_checks(&checks),
+        reason: format!(
+            "checks: bench medians ≤ the thesis's mean 53.9 µs ({}), the loop's worst host cycle (fig4.7's unloaded runs) ≤ its max 144.9 µs ({}); the bench has no ID cycle, the loop compares both",
+            checks[0], checks[1]
+        ),
+        conditions: "this 2-core machine, release build, wall clock; tum2r/A (2 DOF); the loop's max includes the whole host cycle and scheduling noise".into(),
+    })
+}
+
+fn fig4_9(ctx: &Ctx) -> Result<Outcome, String> {
+    // The ID-type laws lose mixed7 within the first second (fig4.11); the closed-loop test runs
+    // the feedforward/feedback tracker, which completes b2 up to joint 5's limit at ≈ 10.5 s.
+    let mut a = run_args("mixed7", ControllerKind::FfwdFbk, "b2");
+    a.rate = 500.0;
+    a.duration = Some(ctx.secs(10.0, 4.0));
+    let f = ctx.run(&a)?;
+    let c = model_check("mixed7", &f, 1.0 / a.rate)?;
+    let rel: Vec<f64> = c.joints.iter().map(|j| j.relative).collect();
+    let worst = c.max_relative();
+    let verdict = if !completed(&f) {
+        Verdict::DoesNotHold
+    } else if worst <= 0.10 {
+        Verdict::Holds
+    } else if worst <= 0.20 {
+        Verdict::HoldsInPart
+    } else {
+        Verdict::DoesNotHold
+    };
+    Ok(Outcome {
+        panels: vec![check_panel("τ_e (joints 1–4), τ (5–7), mixed7 [N·m]", &c, 7)],
+        metrics: json!({"relative_per_joint": rel, "max_relative": worst, "completed": completed(&f), "max_err_rad": f.report.max_err_rad, "command": format!("{} --log RUN.mcap; modrob check-model --log RUN.mcap --assembly mixed7", run_command(&a))}),
+        measured: format!(
+            "RMS relative error per joint {}; tracking {}",
+            rel.iter().map(|x| format!("{:.1} %", 100.0 * x)).collect::<Vec<_>>().join(", "),
+            result_text(&f)
+        ),
+        verdict,
+        reason: format!(
+            "worst joint {:.1} % RMS(τ − τ̂)/RMS(τ) (holds at ≤ 10 %, in part ≤ 20 %); run completed: {}",
+            100.0 * worst,
+            completed(&f)
+        ),
+        conditions: arm_conditions(
+            &f,
+            "mixed7 at 500 Hz (1 kHz does not fit the bus), feedforward/feedback tracker on Tab. B.2 for 10 s (4 s quick): the ID-type laws cannot hold the arm (fig4.11)",
+        ),
+    })
+}
+
+const GAINS_4_55: &str = "[idpb]\neq_4_55 = true\n[ffwd_idpb]\neq_4_55 = true\n[epd]\neq_4_55 = true\n";
+
+fn mixed_args(c: ControllerKind, trajectory: &str, ctx: &Ctx, quick_s: f64) -> Result<RunArgs, String> {
+    let mut a = run_args("mixed7", c, trajectory);
+    a.rate = 500.0;
+    a.duration = if ctx.quick { Some(quick_s) } else { None };
+    a.gains_inline = Some(Gains::from_toml(GAINS_4_55).map_err(|e| format!("built-in gains: {e}"))?);
+    Ok(a)
+}
+
+const MIXED_OK_RAD: f64 = 0.1;
+
+fn mixed_name(c: ControllerKind) -> &'static str {
+    match c {
+        ControllerKind::Idpb => "ID/PB",
+        ControllerKind::FfwdIdpb => "ffwd-ID/PB",
+        ControllerKind::Epd => "PD",
+        _ => c.name(),
+    }
+}
+
+/// Runs `(label, args)` and judges every one: completed with max ‖e‖ ≤ 0.1 rad.
+fn mixed_outcome(
+    ctx: &Ctx,
+    runs: Vec<(String, RunArgs)>,
+    what: &str,
+    extra_commands: &[String],
+) -> Result<Outcome, String> {
+    let mut done = Vec::new();
+    for (label, a) in runs {
+        let f = ctx.run(&a)?;
+        done.push((label, a, f));
+    }
+    let ok: Vec<bool> = done.iter().map(|r| completed(&r.2) && r.2.report.max_err_rad <= MIXED_OK_RAD).collect();
+    let panels = vec![
+        time_panel("‖e‖ [rad]", true, done.iter().map(|r| (r.0.clone(), err_norm(&r.2.samples))).collect()),
+        time_panel("‖τ‖ [N·m]", false, done.iter().map(|r| (r.0.clone(), tau_norm(&r.2.samples))).collect()),
+    ];
+    let mut commands: Vec<String> = done.iter().map(|r| run_command(&r.1)).collect();
+    commands.extend(extra_commands.iter().cloned());
+    Ok(Outcome {
+        panels,
+        metrics: json!({"acceptable_rad": MIXED_OK_RAD, "runs": done.iter().map(|r| json!({"run": r.0, "completed": completed(&r.2), "max_err_rad": r.2.report.max_err_rad, "duration_s": r.2.report.duration_s, "halted": r.2.report.halted, "unstable_at_s": r.2.report.unstable_at_s, "saturated_cycles": r.2.report.saturated_cycles})).collect::<Vec<_>>(), "gains_toml": GAINS_4_55, "commands": commands}),
+        measured: done.iter().map(|r| format!("{}: {}", r.0, result_text(&r.2))).collect::<Vec<_>>().join("; "),
+        verdict: Verdict::from_checks(&ok),
+        reason: format!(
+            "{} of {} runs complete with max ‖e‖ ≤ {MIXED_OK_RAD} rad (the check per run); a lost run was stopped by the supervision (‖e‖ > 0.5 rad) or a drive's limit",
+            ok.iter().filter(|x| **x).count(),
+            ok.len()
+        ),
+        conditions: arm_conditions(&done[0].2, what),
+    })
+}
+
+fn fig4_11(ctx: &Ctx) -> Result<Outcome, String> {
+    let runs = [ControllerKind::Idpb, ControllerKind::FfwdIdpb, ControllerKind::Epd]
+        .into_iter()
+        .map(|c| Ok((mixed_name(c).to_string(), mixed_args(c, "b2", ctx, 4.0)?)))
+        .collect::<Result<Vec<_>, String>>()?;
+    mixed_outcome(ctx, runs, "mixed7 at 500 Hz, Tab. B.2 (fast), eq. 4.55's gains, q̈ and q⁽³⁾ from the model", &[])
+}
+
+fn fig4_12(ctx: &Ctx) -> Result<Outcome, String> {
+    let mut runs = Vec::new();
+    for kg in [0.0, 2.0, 4.0] {
+        for c in [ControllerKind::Idpb, ControllerKind::FfwdIdpb] {
+            let mut a = mixed_args(c, "b3", ctx, 4.0)?;
+            if kg > 0.0 {
+                a.payload = Some(kg);
+            }
+            runs.push((format!("{} {kg} kg", mixed_name(c)), a));
+        }
+    }
+    mixed_outcome(
+        ctx,
+        runs,
+        "mixed7 at 500 Hz, Tab. B.3 (slower), payloads 0 / 2 / 4 kg unknown to the controller, eq. 4.55's gains",
+        &[],
+    )
+}
+
+fn fig4_13(ctx: &Ctx) -> Result<Outcome, String> {
+    // Tab. B.4 lasts 20 s: full Λ to 8 s, 75 % from 8 s, 50 % from 14 s (4 s quick: 1.5 s, 3 s).
+    let (t1, t2) = if ctx.quick { (1.5, 3.0) } else { (8.0, 14.0) };
+    let text = format!("time_s,gain,factor\n{t1},lambda,0.75\n{t2},lambda,0.5\n");
+    let path = std::env::temp_dir().join(format!("modrob-reproduce-fig4.13-{}.csv", std::process::id()));
+    std::fs::write(&path, &text).map_err(|e| format!("{}: {e}", path.display()))?;
+    let mut runs = Vec::new();
+    for c in [ControllerKind::FfwdIdpb, ControllerKind::Epd] {
+        let mut a = mixed_args(c, "b4", ctx, 4.0)?;
+        a.gain_schedule = Some(path.clone());
+        runs.push((mixed_name(c).to_string(), a));
+    }
+    let out = mixed_outcome(
+        ctx,
+        runs,
+        &format!("mixed7 at 500 Hz, Tab. B.4 (sawing), eq. 4.55's gains, Λ × 0.75 from {t1} s and × 0.5 from {t2} s"),
+        &[format!("--gain-schedule SCHEDULE.csv with: {}", text.replace('\n', "; "))],
+    );
+    let _ = std::fs::remove_file(&path);
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn ids_unique_and_described() {
+        let e = super::experiments();
+        let mut ids: Vec<_> = e.iter().map(|x| x.id).collect();
+        ids.sort();
+        ids.dedup();
+        assert_eq!(ids.len(), e.len());
+        assert!(e.iter().all(|x| !x.title.is_empty() && !x.claim.is_empty() && x.cost_s >= 0.0));
+    }
 }
