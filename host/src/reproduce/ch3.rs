@@ -33,49 +33,49 @@ pub fn experiments() -> Vec<Experiment> {
             id: "fig3.6",
             title: "IA-ID vs CR vs ID, scenario 1 (no sampling)",
             claim: "Both robust controllers keep ‖e‖ within the 0.01 rad bound that nominal ID exceeds.",
-            cost_s: 2.3,
+            cost_s: 1.2,
             run: fig3_6,
         },
         Experiment {
             id: "fig3.7",
             title: "IA-ID vs CR vs ID, scenario 2 (1 ms sampling, velocity noise)",
             claim: "With sampling and noise both robust controllers still track, but CR is far more conservative (larger, noisier command) than IA-ID.",
-            cost_s: 2.2,
+            cost_s: 0.8,
             run: fig3_7,
         },
         Experiment {
             id: "fig3.8",
             title: "IA-PB vs r-α tracker, scenario 3 (0.1 ms sampling, input disturbance)",
             claim: "IA-PB reaches the prescribed tracking bound ε under the input disturbance, as the r-α tracker does.",
-            cost_s: 2.2,
+            cost_s: 1.1,
             run: fig3_8,
         },
         Experiment {
             id: "fig3.9",
             title: "IA-PB vs r-α tracker, scenario 4 (1 ms sampling, disturbance, noise)",
             claim: "With sampling, disturbance and noise IA-PB still approaches ε with a smoother command than the r-α tracker.",
-            cost_s: 1.6,
+            cost_s: 0.8,
             run: fig3_9,
         },
         Experiment {
             id: "fig3.10",
             title: "IA-ID vs ID on the arm, 0.5 kg unmodelled payload",
             claim: "IA-ID tracks better than nominal ID with an unmodelled 0.5 kg payload, and [Φ] bounds the perturbation online.",
-            cost_s: 8.0,
+            cost_s: 13.4,
             run: fig3_10,
         },
         Experiment {
             id: "fig3.11",
             title: "IA-ID vs ID on the arm, 1 kg unmodelled payload",
             claim: "IA-ID tracks better than nominal ID with an unmodelled 1 kg payload.",
-            cost_s: 8.0,
+            cost_s: 12.0,
             run: fig3_11,
         },
         Experiment {
             id: "fig3.12",
             title: "IA-PB on the arm, 0.5 and 1 kg payload, initial conditions IC1",
             claim: "IA-PB approaches the desired robust performance for both payloads, better than the IA-ID variant.",
-            cost_s: 12.0,
+            cost_s: 13.3,
             run: fig3_12,
         },
         Experiment {
@@ -89,14 +89,14 @@ pub fn experiments() -> Vec<Experiment> {
             id: "fig3.14",
             title: "IA-PB naive vs safe-stopped integral action, 1 kg, 10× IC2",
             claim: "Naively integrated κ(t), φ(t) lead to severe chattering; stopping the integral actions avoids it.",
-            cost_s: 4.5,
+            cost_s: 1.4,
             run: fig3_14,
         },
         Experiment {
             id: "timing3.6",
             title: "IA controller execution time (§3.6)",
             claim: "The IA controller's command takes about 2·10⁻⁵ s per cycle.",
-            cost_s: 5.0,
+            cost_s: 4.2,
             run: timing3_6,
         },
     ]
@@ -105,7 +105,7 @@ pub fn experiments() -> Vec<Experiment> {
 // ---------------------------------------------------------------------------------------------
 // The bus-free test bed (§3.5)
 
-/// One test-bed run: §3.5's setup for `s`, `c` (10 s, 4 s under `--quick`), seeded by the
+/// One test-bed run: §3.5's setup for `s`, `c` (10 s, 3 s under `--quick`), seeded by the
 /// context, then `tweak`.
 fn scen(
     ctx: &Ctx,
@@ -114,7 +114,7 @@ fn scen(
     tweak: impl FnOnce(&mut ScenarioSpec),
 ) -> Result<(ScenarioSpec, ScenarioReport, ScenarioTrace), String> {
     let mut spec = ScenarioSpec::new(s, c);
-    spec.duration = ctx.secs(10.0, 4.0);
+    spec.duration = ctx.secs(10.0, 3.0);
     spec.seed = ctx.seed;
     tweak(&mut spec);
     let (r, t) = run_scenario(&spec).map_err(|e| format!("{}: {e}", scen_command(&spec)))?;
@@ -372,12 +372,12 @@ fn fig3_14(ctx: &Ctx) -> Result<Outcome, String> {
 const ARM_GAINS: &str =
     "[id]\nomega_n = 15.0\nzeta = 0.65\n[ia_id]\nomega_n = 15.0\nzeta = 0.65\nkappa_p = 2.0\nq = 1.0\ndisturbance = 10.0\n";
 
-/// Tab. B.1 twice (§3.6: "replicated once to double its duration"), 4 s under `--quick`, with
+/// Tab. B.1 twice (§3.6: "replicated once to double its duration"), 2.5 s under `--quick`, with
 /// `kg` of payload unknown to the controller.
 fn arm_args(ctx: &Ctx, c: ControllerKind, kg: f64) -> Result<RunArgs, String> {
     let mut a = RunArgs::new(BusSpec::Sim("lwa4p".into()), c);
     a.repeat = 2;
-    a.duration = if ctx.quick { Some(4.0) } else { None };
+    a.duration = if ctx.quick { Some(2.5) } else { None };
     a.payload = Some(kg);
     a.keep_samples = true;
     a.gains_inline = Some(Gains::from_toml(ARM_GAINS).map_err(|e| format!("built-in gains: {e}"))?);
