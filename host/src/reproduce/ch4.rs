@@ -21,12 +21,6 @@ use crate::telemetry::plot::PanelSpec;
 use serde_json::json;
 use std::rc::Rc;
 
-fn not_reproduced_4_10(_: &Ctx) -> Result<Outcome, String> {
-    Ok(Outcome::not_reproduced(
-        "the KKF's q̈, q⁽³⁾ estimates are internal to the elastic controller: neither the test bed's trace (‖e‖, u) nor the arm's telemetry (q, q̇, θ, θ̇, τ) records them, so estimate vs truth cannot be plotted",
-    ))
-}
-
 /// The chapter's experiments in the thesis's order.
 pub fn experiments() -> Vec<Experiment> {
     let e = |id, title, claim, cost_s, run| Experiment { id, title, claim, cost_s, run };
@@ -84,8 +78,8 @@ pub fn experiments() -> Vec<Experiment> {
             "fig4.10",
             "Acceleration and jerk estimation, axis 2",
             "The estimated acceleration and jerk follow the true ones.",
-            0.0,
-            not_reproduced_4_10,
+            0.3,
+            fig4_10,
         ),
         e(
             "fig4.11",
@@ -292,6 +286,96 @@ fn fig4_4(ctx: &Ctx) -> Result<Outcome, String> {
         ),
         conditions: bed_conditions(
             "e2r and e6r = planar6-elastic, +10 % mass of the last link; noise = §4.7.3's variances 1e-9 (q, θ) / 1e-7 (q̇, θ̇); KKF per sample with eq. 4.38's q̈ row",
+        ),
+    })
+}
+
+/// RMS(est − truth)/RMS(truth) of `(truth, est)` pairs.
+fn rel_rms(pairs: impl Iterator<Item = (f64, f64)>) -> f64 {
+    let (mut d, mut a) = (0.0, 0.0);
+    for (t, e) in pairs {
+        d += (e - t) * (e - t);
+        a += t * t;
+    }
+    if a > 0.0 {
+        (d / a).sqrt()
+    } else {
+        f64::INFINITY
+    }
+}
+
+fn fig4_10(ctx: &Ctx) -> Result<Outcome, String> {
+    // Axis 2 of the 2R test bed with noise and +10 % mismatch, combined ID/PB with the KKF (c = 20):
+    // with eq. 4.38's q̈ as a filter measurement (§4.7.3) and on q, q̇ only (§4.8.2's arm).
+    const AXIS: usize = 1;
+    const MAX_LAG: usize = 20;
+    let variants = [("KKF on q, q̇, q̈ (§4.7.3)", true), ("KKF on q, q̇ only (§4.8.2)", false)];
+    let mut rows = Vec::new();
+    let (mut pa, mut pj) = (Vec::new(), Vec::new());
+    for (name, acc) in variants {
+        let b = bed(ctx, E::E2r, ElasticLaw::Idpb, |s| {
+            s.mismatch = 0.10;
+            s.noise = true;
+            *s = s.with_kkf(20.0, acc, KkfNoise::PerSample);
+        })?;
+        let d = &b.2.derivs[AXIS];
+        if d.len() < 3 {
+            return Err(format!("{}: too few samples", bed_command(&b.0)));
+        }
+        let dt = d[1].0 - d[0].0;
+        // The true jerk by central differences of the plant's q̈ (exact q̈, 1 ms samples).
+        let jerk: Vec<(f64, f64, f64)> =
+            d.windows(3).map(|w| (w[1].0, (w[2].1 - w[0].1) / (2.0 * dt), w[1].3)).collect();
+        let ra = rel_rms(d.iter().map(|p| (p.1, p.2)));
+        // The filter lags (the thesis: "an unavoidable phase lag"): the error against the truth
+        // delayed by the best lag up to MAX_LAG samples, too.
+        let lagged = |lag: usize| rel_rms(jerk[..jerk.len() - lag].iter().zip(&jerk[lag..]).map(|(t, e)| (t.1, e.2)));
+        let rj = lagged(0);
+        let (best_lag, rj_lag) =
+            (0..=MAX_LAG).map(|l| (l, lagged(l))).fold((0, f64::INFINITY), |b, x| if x.1 < b.1 { x } else { b });
+        let rms = |v: &mut dyn Iterator<Item = f64>| {
+            let (s, n) = v.fold((0.0, 0usize), |a, x| (a.0 + x * x, a.1 + 1));
+            (s / n.max(1) as f64).sqrt()
+        };
+        let (rms_true, rms_est) = (rms(&mut jerk.iter().map(|p| p.1)), rms(&mut jerk.iter().map(|p| p.2)));
+        if pa.is_empty() {
+            pa.push(("true q̈₂".to_string(), d.iter().map(|p| (p.0, p.1)).collect::<Vec<_>>()));
+            pj.push(("true q⁽³⁾₂".to_string(), jerk.iter().map(|p| (p.0, p.1)).collect::<Vec<_>>()));
+        }
+        pa.push((format!("estimate, {name}"), d.iter().map(|p| (p.0, p.2)).collect()));
+        pj.push((format!("estimate, {name}"), jerk.iter().map(|p| (p.0, p.2)).collect()));
+        rows.push((name, ra, rj, b, best_lag as f64 * dt, rj_lag, rms_true, rms_est));
+    }
+    let checks: Vec<bool> = rows.iter().flat_map(|r| [r.1 <= 0.2, r.5 <= 0.5]).collect();
+    Ok(Outcome {
+        panels: vec![time_panel("q̈, axis 2 [rad/s²]", false, pa), time_panel("q⁽³⁾, axis 2 [rad/s³]", false, pj)],
+        metrics: json!({"axis": AXIS + 1, "variants": rows.iter().map(|r| json!({"variant": r.0, "acc_rel_rms": r.1, "jerk_rel_rms": r.2, "jerk_best_lag_s": r.4, "jerk_rel_rms_at_best_lag": r.5, "jerk_rms_true": r.6, "jerk_rms_est": r.7, "run": bed_json(&r.3)})).collect::<Vec<_>>()}),
+        measured: rows
+            .iter()
+            .map(|r| {
+                format!(
+                    "{}: RMS error q̈ {:.1} %, q⁽³⁾ {:.1} % ({:.1} % lagged {:.0} ms; RMS q⁽³⁾ true {:.1}, est {:.1} rad/s³)",
+                    r.0,
+                    100.0 * r.1,
+                    100.0 * r.2,
+                    100.0 * r.5,
+                    1e3 * r.4,
+                    r.6,
+                    r.7
+                )
+            })
+            .collect::<Vec<_>>()
+            .join("; "),
+        verdict: Verdict::from_checks(&checks),
+        reason: format!(
+            "checks per variant: RMS(est − true)/RMS(true) of q̈ ≤ 20 %, of q⁽³⁾ ≤ 50 % against the truth delayed by the best lag ≤ {MAX_LAG} ms: {}",
+            rows.iter()
+                .map(|r| format!("{} ({}, {})", r.0, r.1 <= 0.2, r.5 <= 0.5))
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+        conditions: bed_conditions(
+            "e2r standing for the mixed arm's axis 2 (the arm's telemetry does not carry the estimates), +10 % mass of link 2, §4.7.3's noise, combined ID/PB with KKF c = 20; true q⁽³⁾ by central differences of the plant's q̈",
         ),
     })
 }

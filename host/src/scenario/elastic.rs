@@ -153,6 +153,9 @@ pub struct ElasticScenarioTrace {
     pub e_norm: Vec<(f64, f64)>,
     /// Per joint (t, u_i).
     pub u: Vec<Vec<(f64, f64)>>,
+    /// Per joint (t, q̈ of the plant, the controller's q̈ estimate, its q⁽³⁾ estimate) at each
+    /// sample (the estimates are 0 for laws that use none; Fig. 4.10).
+    pub derivs: Vec<Vec<(f64, f64, f64, f64)>>,
 }
 
 /// What can go wrong setting up an elastic scenario.
@@ -267,7 +270,11 @@ pub fn run(spec: &ElasticScenarioSpec) -> Result<(ElasticScenarioReport, Elastic
         }
     };
 
-    let mut trace = ElasticScenarioTrace { u: vec![Vec::with_capacity(steps); n], ..Default::default() };
+    let mut trace = ElasticScenarioTrace {
+        u: vec![Vec::with_capacity(steps); n],
+        derivs: vec![Vec::with_capacity(steps); n],
+        ..Default::default()
+    };
     let mut us: Vec<Vec<f64>> = Vec::with_capacity(steps);
     let (mut max_err, mut max_defl, mut tv) = (0.0f64, 0.0f64, 0.0);
     let mut last_outside = None;
@@ -316,8 +323,15 @@ pub fn run(spec: &ElasticScenarioSpec) -> Result<(ElasticScenarioReport, Elastic
             series.push((t, ui));
         }
         us.push(uk);
-        for _ in 0..sub {
+        for s in 0..sub {
             deriv(&x, &now, &mut k1);
+            if s == 0 {
+                // The link side's q̈ at the sample (it does not depend on u) against the estimates.
+                let (a, j) = ctrl.estimates();
+                for (i, series) in trace.derivs.iter_mut().enumerate() {
+                    series.push((t, k1[n + i], a[i], j[i]));
+                }
+            }
             for k in 0..4 * n {
                 xs[k] = x[k] + 0.5 * h * k1[k];
             }
