@@ -85,7 +85,7 @@ pub fn experiments() -> Vec<Experiment> {
             "fig4.11",
             "Fast trajectory on the mixed arm",
             "The controllers track the fast trajectory despite saturation of joint 1's current.",
-            0.9,
+            1.5,
             fig4_11,
         ),
         e(
@@ -678,7 +678,18 @@ fn fig4_11(ctx: &Ctx) -> Result<Outcome, String> {
         .into_iter()
         .map(|c| Ok((mixed_name(c).to_string(), mixed_args(c, "b2", ctx, 2.0)?)))
         .collect::<Result<Vec<_>, String>>()?;
-    mixed_outcome(ctx, runs, "mixed7 at 500 Hz, Tab. B.2 (fast), eq. 4.55's gains, q̈ and q⁽³⁾ from the model", &[])
+    let mut runs = runs;
+    // The same ID/PB run on the ideal emulator (no reality gap, no noise): does the arm's
+    // realism lose it?
+    let mut ideal = mixed_args(ControllerKind::Idpb, "b2", ctx, 2.0)?;
+    ideal.emu.ideal = true;
+    runs.push(("ID/PB, ideal emulator".to_string(), ideal));
+    mixed_outcome(
+        ctx,
+        runs,
+        "mixed7 at 500 Hz, Tab. B.2 (fast), eq. 4.55's gains, q̈ and q⁽³⁾ from the model; the last run on the ideal emulator",
+        &[],
+    )
 }
 
 fn fig4_12(ctx: &Ctx) -> Result<Outcome, String> {
