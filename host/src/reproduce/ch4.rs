@@ -483,8 +483,11 @@ fn fig4_6(ctx: &Ctx) -> Result<Outcome, String> {
     })
 }
 
+/// One run of Fig. 4.7: controller, payload (kg), arguments, result.
+type PayloadRun = (ControllerKind, f64, RunArgs, Rc<Finished>);
+
 /// Fig. 4.7's runs: ID and ID/PB on tum2r/A, without and with a 2 kg payload.
-fn fig4_7_runs(ctx: &Ctx) -> Result<Vec<(ControllerKind, f64, RunArgs, Rc<Finished>)>, String> {
+fn fig4_7_runs(ctx: &Ctx) -> Result<Vec<PayloadRun>, String> {
     let mut v = Vec::new();
     for kg in [0.0, 2.0] {
         for c in [ControllerKind::Eid, ControllerKind::Idpb] {
