@@ -283,6 +283,9 @@ pub fn run_command(a: &RunArgs) -> String {
     if let Some(r) = a.emu.reality_seed {
         s += &format!(" --reality-seed {r}");
     }
+    if let Some(p) = &a.gain_schedule {
+        s += &format!(" --gain-schedule {}", p.display());
+    }
     if a.gains_inline.is_some() {
         s += " --gains GAINS.toml";
     }
