@@ -128,9 +128,9 @@ pub fn run(args: &IdentifyArgs) -> CmdResult {
     if !(args.duration.is_finite() && args.duration > 0.0) {
         return Err(format!("--duration {}: must be a positive number of seconds", args.duration).into());
     }
-    #[cfg_attr(not(feature = "emulator"), allow(unused_mut))]
     // The key is checked before the excitation runs: a write that cannot unlock is refused first.
     let maker_key = if args.write { Some(args.key.for_bus(&args.bus)?) } else { None };
+    #[cfg_attr(not(feature = "emulator"), allow(unused_mut))]
     let mut opt = Options { expected: args.expect, maker_key, ..Options::default() };
     match &args.bus {
         #[cfg(not(feature = "emulator"))]

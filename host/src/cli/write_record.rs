@@ -100,8 +100,8 @@ pub fn run(args: &WriteRecordArgs) -> CmdResult {
     }
     // Refuse a bad file before touching the bus.
     read_record_file(&args.record).map_err(|e| format!("--record {e}"))?;
-    #[cfg_attr(not(feature = "emulator"), allow(unused_mut))]
     let maker_key = Some(args.key.for_bus(&args.bus)?);
+    #[cfg_attr(not(feature = "emulator"), allow(unused_mut))]
     let mut opt =
         Options { expected: args.expect, timeout_us: args.timeout_ms.max(1) * 1000, maker_key, ..Options::default() };
     match &args.bus {
