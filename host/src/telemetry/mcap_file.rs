@@ -327,9 +327,30 @@ impl McapSink {
 /// or no samples at all.
 pub fn read_mcap(path: &Path) -> Result<Vec<Sample>, TelemetryError> {
     let bytes = std::fs::read(path).map_err(|source| TelemetryError::Io { path: path.into(), source })?;
+    // mcap 0.26 (the newest release) subtracts an untrusted chunk length without a check
+    // (`sans_io/linear_reader.rs`, "attempt to subtract with overflow" in a debug build, a
+    // wrapped count in a release one); host/tests/fuzz_inputs.rs found it. A malformed file must
+    // be an error naming the file, not a crash: the reader runs under catch_unwind.
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| parse_mcap(path, &bytes))) {
+        Ok(r) => r,
+        Err(panic) => {
+            let why = panic
+                .downcast_ref::<&str>()
+                .map(|s| s.to_string())
+                .or_else(|| panic.downcast_ref::<String>().cloned())
+                .unwrap_or_else(|| "unknown".into());
+            Err(TelemetryError::Format {
+                path: path.into(),
+                what: format!("malformed MCAP (the mcap reader failed: {why})"),
+            })
+        }
+    }
+}
+
+fn parse_mcap(path: &Path, bytes: &[u8]) -> Result<Vec<Sample>, TelemetryError> {
     let fmt = |what: String| TelemetryError::Format { path: path.into(), what };
     let stream =
-        mcap::MessageStream::new(&bytes).map_err(|source| TelemetryError::Mcap { path: path.into(), source })?;
+        mcap::MessageStream::new(bytes).map_err(|source| TelemetryError::Mcap { path: path.into(), source })?;
 
     /// The messages of one cycle: the four joint channels, /cycle, /task.
     #[derive(Default)]
