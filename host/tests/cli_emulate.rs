@@ -89,8 +89,12 @@ fn a_run_over_the_wall_clock_emulator_completes_and_kill_9_leaves_the_joints_hel
     assert!(ej["frames_in"].as_u64().unwrap() > 2000 && ej["frames_out"].as_u64().unwrap() > 2000, "{ej}");
 
     // 2. kill -9 of the coordinator mid-run: the modules hold the arm by themselves.
+    // kit/I as in part 1: the wall-clock emulator of a 6-joint arm in a debug build falls behind
+    // real time on this 2-core machine when it is busy, its feedback is then late every cycle,
+    // and the coordinator's late-feedback supervision (10 incomplete cycles in a row) rightly
+    // stops the run before the kill this part is about.
     let socket = dir.join("b.sock");
-    let emu = emulator("lwa4p", &socket);
+    let emu = emulator("kit/I", &socket);
     let csv = dir.join("b.csv");
     let unix_bus = format!("unix:{}", socket.display());
     let mut coordinator = modrob()
