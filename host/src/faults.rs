@@ -318,24 +318,30 @@ pub fn measure(row: &Row, assembly_name: &str, duration_s: f64, at_s: f64, seed:
     })
 }
 
+/// max ‖e‖ a row that keeps tracking may reach, rad: within 3× of the 3.1e-3 rad the rows measure
+/// (realistic emulated lwa4p, PB on Tab. B.1, `cargo test -p modrob-tests --test fault_matrix --
+/// --nocapture`). The stop bounds below are likewise 3× the measured 9 ms (200 µs delay: 10 late
+/// cycles) and 2 ms (5 ms delay, bus-off: the lost-module rule).
+pub const TRACK_LIMIT_RAD: f64 = 9e-3;
+
 /// The matrix: every fault and phase with its specified end state.
 pub fn rows() -> Vec<Row> {
     use Expect::*;
     use Fault::*;
     use Phase::*;
     vec![
-        Row { fault: Loss(0.01), phase: Tracking, expect: Tracks(0.01) },
-        Row { fault: Loss(0.05), phase: Tracking, expect: TracksOrRecovers(0.01) },
-        Row { fault: Loss(0.05), phase: Enable, expect: TracksOrRecovers(0.01) },
-        Row { fault: Corrupt(0.01), phase: Tracking, expect: Tracks(0.01) },
-        Row { fault: Delay(50), phase: Tracking, expect: Tracks(0.01) },
+        Row { fault: Loss(0.01), phase: Tracking, expect: Tracks(TRACK_LIMIT_RAD) },
+        Row { fault: Loss(0.05), phase: Tracking, expect: TracksOrRecovers(TRACK_LIMIT_RAD) },
+        Row { fault: Loss(0.05), phase: Enable, expect: TracksOrRecovers(TRACK_LIMIT_RAD) },
+        Row { fault: Corrupt(0.01), phase: Tracking, expect: Tracks(TRACK_LIMIT_RAD) },
+        Row { fault: Delay(50), phase: Tracking, expect: Tracks(TRACK_LIMIT_RAD) },
         // Beyond the 600 µs feedback deadline: the supervision stops the arm after
         // LATE_CYCLES_LIMIT = 10 incomplete cycles in a row (before it, the controller drove the
         // arm on stale feedback into joint 1's limit, 470 ms after a 200 µs delay began).
-        Row { fault: Delay(200), phase: Tracking, expect: StopsWithin(100) },
-        Row { fault: Delay(5000), phase: Tracking, expect: StopsWithin(100) },
+        Row { fault: Delay(200), phase: Tracking, expect: StopsWithin(27) },
+        Row { fault: Delay(5000), phase: Tracking, expect: StopsWithin(6) },
         Row { fault: Babble, phase: Tracking, expect: SafeStop(12) },
-        Row { fault: BusOff, phase: Tracking, expect: StopsWithin(500) },
+        Row { fault: BusOff, phase: Tracking, expect: StopsWithin(6) },
         Row { fault: PowerCycle, phase: Tracking, expect: Reassembles },
         Row { fault: UnplugReplug, phase: Tracking, expect: Reassembles },
         Row { fault: CoordinatorSilence, phase: Tracking, expect: SafeStop(12) },
