@@ -64,11 +64,19 @@ fn a_run_over_the_wall_clock_emulator_completes_and_kill_9_leaves_the_joints_hel
     let dir = std::env::temp_dir().join(format!("modrob-cli-emulate-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
 
+    // The emulator's records are signed by the built-in test maker, which the coordinator
+    // trusts only on the in-process emulator: over a socket it must be listed.
+    let makers = dir.join("makers.toml");
+    let entry = modrob().args(["record", "public-key", "--test-maker"]).output().unwrap();
+    assert!(entry.status.success());
+    std::fs::write(&makers, &entry.stdout).unwrap();
+    let trusted = ["--trusted-makers", makers.to_str().unwrap()];
+
     // 1. A run completes over the socket.
     let socket = dir.join("a.sock");
     let emu = emulator("kit/I", &socket);
     let unix_bus = format!("unix:{}", socket.display());
-    let run = modrob().args(["run", "--bus", &unix_bus, "--duration", "2", "--json"]).output().unwrap();
+    let run = modrob().args(["run", "--bus", &unix_bus, "--duration", "2", "--json"]).args(trusted).output().unwrap();
     let stdout = String::from_utf8_lossy(&run.stdout);
     assert!(run.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&run.stderr));
     let j = last_json(&run.stdout);
@@ -100,6 +108,7 @@ fn a_run_over_the_wall_clock_emulator_completes_and_kill_9_leaves_the_joints_hel
     let mut coordinator = modrob()
         .args(["run", "--bus", &unix_bus, "--duration", "60", "--csv"])
         .arg(&csv)
+        .args(trusted)
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()

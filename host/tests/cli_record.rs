@@ -13,9 +13,26 @@ use serde_json::Value;
 use std::path::PathBuf;
 use std::process::{Command, Output};
 
+/// The maker key of these tests (64 hex digits), given to `record encode` through
+/// `$MODROB_MAKER_KEY`.
+const MAKER: &str = "1111111111111111111111111111111111111111111111111111111111111111";
+
+/// Runs `modrob ARGS` with none of the maker-key and trusted-makers variables set, except that
+/// `record encode` gets [`MAKER`] (it signs with it).
 fn modrob(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_modrob")).args(args).output().unwrap()
+    let mut c = Command::new(env!("CARGO_BIN_EXE_modrob"));
+    c.args(args);
+    for v in ["MODROB_MAKER_KEY", "MODROB_MAKER_KEY_FILE", "MODROB_TRUSTED_MAKERS"] {
+        c.env_remove(v);
+    }
+    if args.starts_with(&["record", "encode"]) {
+        c.env("MODROB_MAKER_KEY", MAKER);
+    }
+    c.output().unwrap()
 }
+
+/// Bytes of the maker's signature block after the record envelope.
+const SIG: usize = protocol::record::signature::SIGNATURE_BLOCK_LEN;
 
 fn temp_dir(tag: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("modrob-cli-record-{tag}-{}", std::process::id()));
@@ -59,7 +76,8 @@ fn encode_then_show_round_trips_every_field_of_the_catalog_module() {
     let bytes = std::fs::read(&file).unwrap();
     let mut buf = [0u8; protocol::MAX_RECORD_LEN];
     let n = protocol::encode(&want, &mut buf).unwrap();
-    assert_eq!(bytes, &buf[..n], "the file is the firmware's encoding of the catalog module");
+    assert_eq!(&bytes[..n], &buf[..n], "the file is the firmware's encoding of the catalog module");
+    assert_eq!(bytes.len(), n + SIG, "followed by the maker's signature block");
     let e = json(&enc);
     assert_eq!(
         (e["module"].as_str(), e["type_id"].as_u64(), e["serial"].as_u64()),
@@ -67,9 +85,9 @@ fn encode_then_show_round_trips_every_field_of_the_catalog_module() {
     );
     assert_eq!(
         (e["bytes"].as_u64(), e["version"].as_u64(), e["units"].as_u64(), e["joints"].as_u64()),
-        (Some(n as u64), Some(3), Some(2), Some(2))
+        (Some((n + SIG) as u64), Some(3), Some(2), Some(2))
     );
-    let crc = u32::from_le_bytes(bytes[n - 4..].try_into().unwrap());
+    let crc = u32::from_le_bytes(bytes[n - 4..n].try_into().unwrap());
     assert_eq!(e["crc"], format!("{crc:#010x}"));
 
     let show = modrob(&["record", "show", f, "--json"]);
@@ -79,7 +97,12 @@ fn encode_then_show_round_trips_every_field_of_the_catalog_module() {
     assert_eq!(decoded, want, "every field round-trips");
     assert_eq!(
         (s["bytes"].as_u64(), s["joints"].as_u64(), s["crc"].clone()),
-        (Some(n as u64), Some(2), e["crc"].clone())
+        (Some((n + SIG) as u64), Some(2), e["crc"].clone())
+    );
+    assert_eq!(s["signature"]["key_id"], e["signed_by"]);
+    assert_eq!(
+        (s["signature"]["maker"].clone(), s["signature"]["verified"].clone()),
+        (Value::Null, Value::Bool(false))
     );
     assert_eq!(s["problems"], serde_json::json!([]));
 
@@ -165,14 +188,19 @@ fn a_corrupt_or_truncated_record_fails_naming_what_is_wrong() {
     let mut m = good.clone();
     m[60] ^= 0x01;
     let e = show(&m);
-    assert!(e.contains(&format!("error: {b}: not a valid record: CRC (last 4 bytes): record CRC mismatch")), "{e}");
+    assert!(
+        e.contains(&format!(
+            "error: {b}: not a valid record: CRC (the 4 bytes after the payload): record CRC mismatch"
+        )),
+        "{e}"
+    );
     // One byte changed and the CRC recomputed: the field is named (unit 0's kind tag).
     let unit0 = 3 + 4 + good[3 + 3] as usize + 1;
     let mut m = good.clone();
     m[unit0] = 7;
-    let len = m.len();
+    let len = m.len() - SIG;
     let crc = protocol::record::RECORD_CRC.checksum(&m[..len - 4]);
-    m[len - 4..].copy_from_slice(&crc.to_le_bytes());
+    m[len - 4..len].copy_from_slice(&crc.to_le_bytes());
     let e = show(&m);
     assert!(
         e.contains(&format!("payload: unit 0, kind (0 joint, 1 link) at byte {unit0}: tag 7, at most 1 is defined")),
@@ -184,6 +212,11 @@ fn a_corrupt_or_truncated_record_fails_naming_what_is_wrong() {
     let mut m = good.clone();
     m[0] = 0;
     assert!(show(&m).contains("version (byte 0): unknown record version 0"));
+    // A damaged signature block.
+    let mut m = good.clone();
+    let at = m.len() - SIG;
+    m[at] = b'X';
+    assert!(show(&m).contains("signature block (after the CRC)"), "{}", show(&m));
     let missing = modrob(&["record", "show", dir.join("none.rec").to_str().unwrap()]);
     assert_eq!(missing.status.code(), Some(2));
     assert!(stderr(&missing).contains("none.rec"));
@@ -288,5 +321,103 @@ fn write_record_puts_a_modified_catalog_module_into_the_emulated_arm_and_a_fresh
     let beyond = modrob(&["write-record", "--bus", "sim:lwa4p", "--module", "9", "--record", r]);
     assert_eq!(beyond.status.code(), Some(2));
     assert!(stderr(&beyond).contains("--module 9: the chain has 5 module(s)"), "{}", stderr(&beyond));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// `record encode` signs with the maker key (and refuses without one unless `--unsigned`),
+/// `record public-key` prints the maker's trusted-makers entry, `record show --trusted-makers`
+/// names the maker and verifies, and a record altered after signing (its CRC recomputed, so only
+/// the signature can tell) is reported as not verifying, exit code 1.
+#[test]
+fn encode_signs_show_verifies_against_trusted_makers_and_names_an_altered_record() {
+    let dir = temp_dir("sign");
+    let (rec, makers) = (dir.join("elbow.rec"), dir.join("makers.toml"));
+    let (r, mk) = (rec.to_str().unwrap(), makers.to_str().unwrap());
+    let enc = modrob(&["record", "encode", "--catalog", "lwa4p", "--module", "lwa4p-elbow", "--serial", "3", "-o", r]);
+    assert!(enc.status.success(), "{}", stderr(&enc));
+    assert!(stderr(&enc).contains("signed by maker key "), "{}", stderr(&enc));
+    let mut keyless = Command::new(env!("CARGO_BIN_EXE_modrob"));
+    keyless.args(["record", "encode", "--catalog", "lwa4p", "--module", "lwa4p-elbow", "--serial", "3", "-o", r]);
+    for v in ["MODROB_MAKER_KEY", "MODROB_MAKER_KEY_FILE"] {
+        keyless.env_remove(v);
+    }
+    let out = keyless.output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(stderr(&out).contains("needs the maker key to sign the record") && stderr(&out).contains("--unsigned"));
+    assert!(std::fs::read(&rec).unwrap().len() > SIG, "the refused command left the signed file alone");
+
+    let key_file = dir.join("maker.key");
+    std::fs::write(&key_file, MAKER).unwrap();
+    let pk = modrob(&["record", "public-key", "--name", "ACME modules", "--maker-key", key_file.to_str().unwrap()]);
+    assert!(pk.status.success(), "{}", stderr(&pk));
+    let entry = String::from_utf8_lossy(&pk.stdout).into_owned();
+    assert!(entry.starts_with("[[maker]]\nname = \"ACME modules\"\npublic_key = \""), "{entry}");
+    std::fs::write(&makers, &entry).unwrap();
+    let show = modrob(&["record", "show", r, "--trusted-makers", mk]);
+    let t = String::from_utf8_lossy(&show.stdout);
+    assert!(show.status.success() && t.contains("verifies, signed by ACME modules"), "{t}");
+    let test = modrob(&["record", "public-key", "--test-maker"]);
+    assert!(String::from_utf8_lossy(&test.stdout).contains("name = \"built-in TEST maker\""));
+    assert_ne!(test.stdout, pk.stdout);
+
+    // Altered after signing: the viscous friction 17.89 changed in its lowest mantissa bit and
+    // the CRC recomputed.
+    let mut m = std::fs::read(&rec).unwrap();
+    let end = m.len() - SIG - 4;
+    let at = m.windows(4).position(|w| w == 17.89f32.to_le_bytes()).expect("the viscous friction");
+    m[at] ^= 0x01;
+    let crc = protocol::record::RECORD_CRC.checksum(&m[..end]);
+    m[end..end + 4].copy_from_slice(&crc.to_le_bytes());
+    std::fs::write(&rec, &m).unwrap();
+    let show = modrob(&["record", "show", r, "--trusted-makers", mk]);
+    let t = String::from_utf8_lossy(&show.stdout);
+    assert_eq!(show.status.code(), Some(1), "{t}");
+    assert!(t.contains("of ACME modules: DOES NOT VERIFY"), "{t}");
+
+    let uns = modrob(&[
+        "record",
+        "encode",
+        "--catalog",
+        "lwa4p",
+        "--module",
+        "lwa4p-elbow",
+        "--serial",
+        "3",
+        "-o",
+        r,
+        "--unsigned",
+        "--json",
+    ]);
+    assert_eq!(uns.status.code(), Some(2), "the maker key is set for encode: --unsigned alone is contradictory");
+    let mut unsigned = Command::new(env!("CARGO_BIN_EXE_modrob"));
+    unsigned.args([
+        "record",
+        "encode",
+        "--catalog",
+        "lwa4p",
+        "--module",
+        "lwa4p-elbow",
+        "--serial",
+        "3",
+        "-o",
+        r,
+        "--unsigned",
+        "--json",
+    ]);
+    unsigned.env_remove("MODROB_MAKER_KEY").env_remove("MODROB_MAKER_KEY_FILE");
+    let out = unsigned.output().unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert_eq!(json(&out)["signed_by"], Value::Null);
+    let show = modrob(&["record", "show", r]);
+    assert!(String::from_utf8_lossy(&show.stdout).contains("signature: none (UNSIGNED"));
+    let bad = dir.join("bad.toml");
+    std::fs::write(&bad, "[[maker]]\nname = \"x\"\npublic_key = \"00\"\n").unwrap();
+    let show = modrob(&["record", "show", r, "--trusted-makers", bad.to_str().unwrap()]);
+    assert_eq!(show.status.code(), Some(2));
+    assert!(
+        stderr(&show).contains("bad.toml: maker 1 (\"x\"): public_key: expected 64 hexadecimal digits"),
+        "{}",
+        stderr(&show)
+    );
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -128,9 +128,42 @@ pub fn module_key(maker: &Key, serial: u32) -> Key {
     okm
 }
 
+/// HKDF `info` of [`signing_seed`]: longer than the 4-byte serial `info` of every module key, so
+/// the two derivations never collide.
+pub const SIGNING_INFO: &[u8] = b"modrob record signing key v1";
+
+/// The 32-byte Ed25519 seed the maker signs records with ([`crate::record::signature`]), derived
+/// from the maker key like the module keys:
+/// `HKDF-SHA256(salt = KDF_SALT, IKM = maker key, info = SIGNING_INFO, L = 32)`. The maker
+/// publishes the matching public key (`modrob record public-key`) for coordinators to trust.
+#[cfg(feature = "keygen")]
+pub fn signing_seed(maker: &Key) -> Key {
+    let hk = hkdf::Hkdf::<Sha256>::new(Some(KDF_SALT), maker);
+    let mut okm = [0u8; KEY_LEN];
+    if hk.expand(SIGNING_INFO, &mut okm).is_err() {
+        okm = [0; KEY_LEN];
+    }
+    okm
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[cfg(feature = "keygen")]
+    #[test]
+    fn the_signing_seed_is_hkdf_with_its_own_info_and_differs_from_every_module_key() {
+        let maker = [3u8; 32];
+        let mut want = [0u8; 32];
+        hkdf::Hkdf::<Sha256>::new(Some(b"modrob maker key v1"), &maker)
+            .expand(b"modrob record signing key v1", &mut want)
+            .unwrap();
+        assert_eq!(signing_seed(&maker), want);
+        assert_ne!(signing_seed(&maker), signing_seed(&[4u8; 32]));
+        for serial in [0, 1, 7, u32::MAX] {
+            assert_ne!(signing_seed(&maker), module_key(&maker, serial));
+        }
+    }
 
     #[test]
     fn tag_matches_hmac_sha256_of_the_documented_message() {

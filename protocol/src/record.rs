@@ -9,6 +9,10 @@
 //! | 3      | L    | postcard encoding of the [`ModuleRecord`] (f32)      |
 //! | 3 + L  | 4    | CRC-32 (ISO-HDLC, as zlib) over bytes `0 .. 3 + L`   |
 //!
+//! These 7 + L bytes are the record *envelope*. A signed record (what a maker writes) is the
+//! envelope followed by the maker's 75-byte Ed25519 [`signature`] block; the whole of it is what a
+//! module stores and serves, and it must fit [`MAX_RECORD_LEN`].
+//!
 //! postcard writes every `f32` as 4 fixed bytes, enums as a one-byte variant index (varint), and
 //! sequences with a one-byte length prefix at the sizes used here, so sizes are predictable; see
 //! [`sizes`].
@@ -48,6 +52,7 @@ use crate::module_data::{ModuleRecord, StopReaction, Unit};
 use crc::{Crc, CRC_32_ISO_HDLC};
 
 mod fault;
+pub mod signature;
 pub use fault::{locate_fault, FaultKind, PayloadFault};
 
 /// Record format version written by this crate (versions [`OLDEST_RECORD_VERSION`] ..= this one
@@ -89,6 +94,9 @@ pub enum DecodeError {
     Payload,
     /// The payload decodes but leaves unused bytes.
     TrailingBytes { unused: usize },
+    /// Bytes follow the envelope that are not one well-formed maker signature block
+    /// ([`signature`]: magic, version, key id, signature).
+    SignatureBlock,
     /// A version-1/2 record carries bounds about the frame origin, and this build (without the
     /// `old-bounds` feature: the firmware) cannot convert them to about the COM.
     OldBounds { version: u8 },
@@ -121,6 +129,12 @@ impl core::fmt::Display for DecodeError {
                 "version-{version} record with bounds about the frame origin: this build cannot convert them (re-provision the module, or decode on the coordinator)"
             ),
             DecodeError::TrailingBytes { unused } => write!(f, "record payload has {unused} unused bytes"),
+            DecodeError::SignatureBlock => write!(
+                f,
+                "the bytes after the record are not a signature block (magic \"SG\", version {}, {} bytes)",
+                signature::SIGNATURE_VERSION,
+                signature::SIGNATURE_BLOCK_LEN
+            ),
         }
     }
 }
@@ -146,11 +160,13 @@ pub fn encode(record: &ModuleRecord, buf: &mut [u8]) -> Result<usize, EncodeErro
 /// inertia bounds converted to about the centre of mass, a version-1 record's joints as braked
 /// joints, see "Versions"). Total: any byte string gives `Ok` or `Err`.
 ///
+/// `bytes` may be the envelope alone or the envelope followed by the maker's signature block
+/// ([`signature`]); the signature is not verified here ([`signature::verify`], on the
+/// coordinator).
+///
 /// The record is only *decoded*; call [`crate::validate`] to check its physical consistency.
 pub fn decode(bytes: &[u8]) -> Result<ModuleRecord, DecodeError> {
-    if bytes.len() < HEADER_LEN + CRC_LEN {
-        return Err(DecodeError::TooShort { len: bytes.len() });
-    }
+    let (bytes, _) = signature::split(bytes)?;
     let version = bytes[0];
     if !(OLDEST_RECORD_VERSION..=RECORD_VERSION).contains(&version) {
         return Err(DecodeError::UnknownVersion { version });

@@ -673,8 +673,9 @@ pub fn check_symmetric(
 /// Turns a record decoding error into a [`Problem`] (`unit: None`):
 /// [`DecodeError::UnknownVersion`] → [`ProblemKind::UnknownRecordVersion`] (field `record.version`,
 /// value = the version; also [`DecodeError::OldBounds`]); every other error → [`ProblemKind::CorruptRecord`] with field
-/// `record.length` (value = the length found), `record.crc` (value = the stored CRC) or
-/// `record.payload` (value = unused bytes, or 0).
+/// `record.length` (value = the length found), `record.crc` (value = the stored CRC),
+/// `record.payload` (value = unused bytes, or 0) or `record.signature` (a malformed signature
+/// block, value 0).
 pub fn decode_problem(e: DecodeError, module: Option<usize>) -> Problem {
     let (field, value, kind) = match e {
         DecodeError::UnknownVersion { version } => {
@@ -685,6 +686,7 @@ pub fn decode_problem(e: DecodeError, module: Option<usize>) -> Problem {
         DecodeError::Crc { stored, .. } => ("record.crc", stored as f64, ProblemKind::CorruptRecord),
         DecodeError::Payload => ("record.payload", 0.0, ProblemKind::CorruptRecord),
         DecodeError::TrailingBytes { unused } => ("record.payload", unused as f64, ProblemKind::CorruptRecord),
+        DecodeError::SignatureBlock => ("record.signature", 0.0, ProblemKind::CorruptRecord),
         // A record this build reads only without its bounds: reported as its version.
         DecodeError::OldBounds { version } => {
             ("record.version", version as f64, ProblemKind::UnknownRecordVersion { version })

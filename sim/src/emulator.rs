@@ -6,7 +6,9 @@
 //! * **CAN**: a [`Bus::endpoint`]; the node's clock is [`Bus::clock`] (virtual time).
 //! * **Flash**: a [`Flash`] (RAM NOR flash) with a [`Store`] holding the module's record
 //!   (the assembly's `ModuleData<f64>` converted to f32 and [`protocol::encode`]d, its
-//!   `identity.serial` set to the assembly serial), the serial number and the module key of the
+//!   `identity.serial` set to the assembly serial) and signed by the maker of
+//!   [`EmulatorOptions::record_maker`] (default: the test maker of [`TEST_MAKER_KEY`],
+//!   [`protocol::record::signature`]), the serial number and the module key of the
 //!   service-mode challenge–response, derived from the built-in **test-only** maker key
 //!   [`TEST_MAKER_KEY`] ([`protocol::auth::module_key`]). Its MCU unique id ([`emulated_uid`]) is
 //!   derived from the serial. The flash survives unplugging and power cycles; the node's RAM state
@@ -141,6 +143,11 @@ pub struct EmulatorOptions {
     /// Reference mode: poll every powered node at every sub-step and install no acceptance
     /// filters (the behaviour before the wake-up rule; slower, for equivalence tests).
     pub poll_every_substep: bool,
+    /// The maker key whose record-signing key ([`protocol::auth::signing_seed`]) signs every
+    /// emulated module's record ([`protocol::record::signature`]); `None`: the records are
+    /// unsigned. Default [`TEST_MAKER_KEY`], the built-in test maker; tests of record
+    /// authenticity set another maker or none (a forged module).
+    pub record_maker: Option<protocol::auth::Key>,
 }
 
 impl Default for EmulatorOptions {
@@ -156,6 +163,7 @@ impl Default for EmulatorOptions {
             velocity_noise: 0.0,
             seed: 1,
             poll_every_substep: false,
+            record_maker: Some(TEST_MAKER_KEY),
         }
     }
 }
@@ -264,13 +272,19 @@ fn prepare(
     connector: usize,
     serial: u32,
     first_joint: usize,
+    maker: Option<&protocol::auth::Key>,
 ) -> Result<(ModuleSpec, Flash), EmulatorError> {
     if connector >= m.connector_count() {
         return Err(EmulatorError::Connector { module: k, connector });
     }
     let rec = m.record(serial);
     let mut buf = [0u8; MAX_RECORD_LEN];
-    let len = protocol::encode(&rec, &mut buf).map_err(|_| EmulatorError::Encode(k))?;
+    let mut len = protocol::encode(&rec, &mut buf).map_err(|_| EmulatorError::Encode(k))?;
+    if let Some(maker) = maker {
+        use protocol::record::signature;
+        let block = signature::sign(&protocol::auth::signing_seed(maker), &buf[..len]);
+        len = signature::append(&mut buf, len, &block).ok_or(EmulatorError::Encode(k))?;
+    }
     let mut store = Store::new(Flash::new(), 0..Flash::CAPACITY as u32).map_err(|e| EmulatorError::Store(k, e))?;
     let mut scratch = Aligned::<{ MAX_RECORD_LEN + BUFFER_SLACK }>::zeroed();
     store.write(Key::Record, &buf[..len], &mut scratch.0).map_err(|e| EmulatorError::Store(k, e))?;
@@ -415,7 +429,7 @@ impl<M: Medium + 'static> Emulator<M> {
         let mut threads = Vec::new();
         let mut next_joint = 0;
         for (k, (m, connector, serial)) in assembly.iter().enumerate() {
-            let (spec, flash) = prepare(k, m, *connector, *serial, next_joint)?;
+            let (spec, flash) = prepare(k, m, *connector, *serial, next_joint, options.record_maker.as_ref())?;
             next_joint += spec.drives.len();
             specs.push(spec);
             threads.push(spawn_module::<M>(k, flash));
@@ -549,7 +563,7 @@ impl<M: Medium + 'static> Emulator<M> {
         let mut next_joint: usize = self.specs[..k].iter().map(|s| s.drives.len()).sum();
         let mut prepared = Vec::new();
         for (i, (m, c, serial)) in new_tail.iter().enumerate() {
-            let (spec, flash) = prepare(k + i, m, *c, *serial, next_joint)?;
+            let (spec, flash) = prepare(k + i, m, *c, *serial, next_joint, self.options.record_maker.as_ref())?;
             next_joint += spec.drives.len();
             prepared.push((spec, flash));
         }

@@ -83,9 +83,14 @@ fn identification_over_the_bus_recovers_the_plant_within_5_percent_and_writes_th
     for i in 0..modules.len() {
         assert_eq!(before[i] != after[i], i == k, "module {i}'s flash (joint 3 is on module {k})");
     }
+    // The flash holds the new record, signed by the maker that wrote it (the test maker).
     let mut buf = [0u8; protocol::MAX_RECORD_LEN];
     let n = protocol::encode(&back, &mut buf).unwrap();
-    assert_eq!(after[k].as_deref(), Some(&buf[..n]));
+    let stored = after[k].as_deref().unwrap();
+    assert_eq!(&stored[..n], &buf[..n]);
+    let (envelope, block) = protocol::record::signature::split(stored).unwrap();
+    let test_maker = modrob::coordinator::trust::test_maker_public_key();
+    assert!(protocol::record::signature::verify(&test_maker, envelope, &block.expect("signed")));
     assert_eq!(back.identity.revision, r.discovery.modules[k].record.identity.revision + 1);
     // Rediscovery: the model carries the new drive of joint 3 (f32 on the wire).
     reset_chain(&mut link).unwrap();

@@ -117,6 +117,9 @@ impl Watch {
 }
 
 impl CanBus for Watch {
+    fn in_process_emulator(&self) -> bool {
+        self.bus.in_process_emulator()
+    }
     fn send(&mut self, frame: &Frame) -> Result<(), BusError> {
         self.bus.send(frame)
     }

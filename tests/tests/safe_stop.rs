@@ -102,6 +102,9 @@ impl Failing {
 }
 
 impl CanBus for Failing {
+    fn in_process_emulator(&self) -> bool {
+        self.bus.in_process_emulator()
+    }
     fn send(&mut self, frame: &Frame) -> Result<(), BusError> {
         if frame.id == SYNC {
             self.syncs.set(self.syncs.get() + 1);

@@ -28,6 +28,8 @@ pub struct CheckModelArgs {
     /// Or the model discovered on a bus: `sim:ASSEMBLY` or `socketcan:IFACE`.
     #[arg(long)]
     pub bus: Option<BusSpec>,
+    #[command(flatten)]
+    pub trust: super::trust_args::TrustArgs,
     /// Write Fig. 2.13-style SVGs into this directory: per joint the applied and the predicted
     /// torque over time (`torque_check_joint{J}.svg`).
     #[arg(long)]
@@ -72,7 +74,7 @@ fn model_of(args: &CheckModelArgs) -> Result<Model, Box<dyn std::error::Error>> 
     if let Some(a) = &args.assembly {
         return Ok(synthesize(&catalog::load_assembly(a, None)?.modules)?.model);
     }
-    let opt = Options::default();
+    let opt = Options { trust: args.trust.trust()?, ..Options::default() };
     let d = match args.bus.as_ref().ok_or("give --assembly or --bus")? {
         #[cfg(not(feature = "emulator"))]
         BusSpec::Sim(_) => return Err(crate::coordinator::bus::no_emulator(args.bus.as_ref().unwrap()).into()),
@@ -180,6 +182,7 @@ mod tests {
             assembly: Some(assembly.into()),
             bus: None,
             plot: None,
+            trust: Default::default(),
             json: true,
         };
         assert!(run(&args("lwa4p", path.clone())).is_ok());

@@ -64,7 +64,7 @@ pub fn story(d: &Discovery, controller: &dyn JointController) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "1. Found {} module(s) in chain order ({} joints), each record uploaded and its CRC checked:",
+        "1. Found {} module(s) in chain order ({} joints), each record uploaded, its CRC checked and its maker's signature verified:",
         d.modules.len(),
         d.dof()
     );

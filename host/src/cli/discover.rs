@@ -5,6 +5,7 @@ use super::CmdResult;
 use crate::coordinator::bus::{BusSpec, CanBus, SocketBus};
 use crate::coordinator::discovery::{discover, Discovery, Options};
 use crate::coordinator::link::Link;
+use crate::coordinator::trust::Authenticity;
 use serde_json::json;
 #[cfg(feature = "emulator")]
 use sim::emulator::EmulatorOptions;
@@ -24,6 +25,8 @@ pub struct DiscoverArgs {
     #[arg(long, default_value_t = 20)]
     pub timeout_ms: u64,
     /// Print one JSON document: `{"bus", "modules": [...], "dof", "model": {...}}`.
+    #[command(flatten)]
+    pub trust: super::trust_args::TrustArgs,
     #[arg(long)]
     pub json: bool,
 }
@@ -43,6 +46,14 @@ fn modules_json(d: &Discovery) -> serde_json::Value {
             "connector": m.connector,
             "joints": m.joints,
             "first_joint": m.first_joint,
+            "signed_by": match &m.authenticity {
+                Authenticity::Signed { maker } => Some(maker.as_str()),
+                Authenticity::Unverified { .. } => None,
+            },
+            "unverified": match &m.authenticity {
+                Authenticity::Unverified { reason } => Some(reason.as_str()),
+                Authenticity::Signed { .. } => None,
+            },
         }))
         .collect::<Vec<_>>())
 }
@@ -50,20 +61,24 @@ fn modules_json(d: &Discovery) -> serde_json::Value {
 /// The modules in chain order, numbered from 1 as `write-record --module K` counts them.
 pub(super) fn modules_table(d: &Discovery) -> String {
     let mut s = format!(
-        "{:>3}  {:>4}  {:<24} {:>6}  {:>10}  {:>9}  {:>6}\n",
-        "#", "addr", "module", "type", "serial", "connector", "joints"
+        "{:>3}  {:>4}  {:<24} {:>6}  {:>10}  {:>9}  {:>6}  {}\n",
+        "#", "addr", "module", "type", "serial", "connector", "joints", "record"
     );
     for m in &d.modules {
         let conn = m.connector.map_or("-".to_string(), |c| format!("{c}/{}", m.outputs));
         s += &format!(
-            "{:>3}  {:>4}  {:<24} {:>6}  {:>10}  {:>9}  {:>6}\n",
+            "{:>3}  {:>4}  {:<24} {:>6}  {:>10}  {:>9}  {:>6}  {}\n",
             m.index + 1,
             m.address.get(),
             m.record.identity.name.as_str(),
             m.type_id,
             m.serial,
             conn,
-            m.joints
+            m.joints,
+            match &m.authenticity {
+                Authenticity::Signed { maker } => format!("signed by {maker}"),
+                Authenticity::Unverified { .. } => "NOT VERIFIED (--allow-unsigned)".to_string(),
+            }
         );
     }
     s
@@ -72,6 +87,9 @@ pub(super) fn modules_table(d: &Discovery) -> String {
 fn run_on<B: CanBus>(bus: B, name: &str, spec: &BusSpec, opt: &Options, as_json: bool) -> CmdResult {
     let mut link = Link::new(bus, opt.poll_us);
     let d = discover(&mut link, opt)?;
+    for w in super::trust_args::unverified_warnings(&d) {
+        eprintln!("{w}");
+    }
     if as_json {
         let doc = json!({
             "bus": spec.to_string(),
@@ -96,7 +114,12 @@ fn run_on<B: CanBus>(bus: B, name: &str, spec: &BusSpec, opt: &Options, as_json:
 
 pub fn run(args: &DiscoverArgs) -> CmdResult {
     #[cfg_attr(not(feature = "emulator"), allow(unused_mut))]
-    let mut opt = Options { expected: args.expect, timeout_us: args.timeout_ms.max(1) * 1000, ..Options::default() };
+    let mut opt = Options {
+        expected: args.expect,
+        timeout_us: args.timeout_ms.max(1) * 1000,
+        trust: args.trust.trust()?,
+        ..Options::default()
+    };
     match &args.bus {
         #[cfg(not(feature = "emulator"))]
         BusSpec::Sim(_) => Err(crate::coordinator::bus::no_emulator(&args.bus).into()),

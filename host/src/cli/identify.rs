@@ -38,6 +38,8 @@ pub struct IdentifyArgs {
     /// With --write: the maker key (service-mode unlock).
     #[command(flatten)]
     pub key: super::maker_key::MakerKeyArgs,
+    #[command(flatten)]
+    pub trust: super::trust_args::TrustArgs,
     /// Print only the JSON line on stdout (the summary goes to stderr).
     #[arg(long)]
     pub json: bool,
@@ -131,7 +133,7 @@ pub fn run(args: &IdentifyArgs) -> CmdResult {
     // The key is checked before the excitation runs: a write that cannot unlock is refused first.
     let maker_key = if args.write { Some(args.key.for_bus(&args.bus)?) } else { None };
     #[cfg_attr(not(feature = "emulator"), allow(unused_mut))]
-    let mut opt = Options { expected: args.expect, maker_key, ..Options::default() };
+    let mut opt = Options { expected: args.expect, maker_key, trust: args.trust.trust()?, ..Options::default() };
     match &args.bus {
         #[cfg(not(feature = "emulator"))]
         BusSpec::Sim(_) => Err(crate::coordinator::bus::no_emulator(&args.bus).into()),
@@ -162,6 +164,7 @@ mod tests {
             expect: None,
             write,
             key: Default::default(),
+            trust: Default::default(),
             json: true,
             emu: Default::default(),
         }

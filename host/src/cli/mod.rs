@@ -27,6 +27,7 @@ pub mod run_cmd;
 mod scenario;
 #[cfg(feature = "emulator")]
 mod soak;
+pub mod trust_args;
 mod urdf_cmd;
 mod validate_cmd;
 mod write_record;

@@ -1,11 +1,16 @@
-//! `modrob record encode` / `modrob record show`: a module's record as a file, byte for byte what
-//! the firmware keeps in flash ([`protocol::record`]: version, length, postcard payload, CRC-32).
+//! `modrob record encode` / `show` / `public-key`: a module's record as a file, byte for byte
+//! what the firmware keeps in flash ([`protocol::record`]: version, length, postcard payload,
+//! CRC-32, then the maker's Ed25519 signature block, [`protocol::record::signature`]).
 //! `encode` builds it from a catalog's module type and a serial with
 //! [`ModuleData::record`](protocol::ModuleData::record) — the path the emulator flashes its modules
-//! with; `show` decodes and validates one, naming the field of any fault
-//! ([`protocol::record::locate_fault`]). `modrob write-record` puts such a file into a module.
+//! with — and signs it with the maker key; `show` decodes and validates one, naming the field of
+//! any fault ([`protocol::record::locate_fault`]), and says who signed it; `public-key` prints
+//! the trusted-makers entry a coordinator needs to accept a maker's records
+//! ([`crate::coordinator::trust`]). `modrob write-record` puts a record file into a module.
 use super::CmdResult;
+use crate::coordinator::trust;
 use crate::model::catalog;
+use protocol::record::signature::{self, SignatureBlock};
 use protocol::record::{locate_fault, DecodeError, CRC_LEN, HEADER_LEN};
 use protocol::{ModuleRecord, Unit};
 use serde_json::json;
@@ -24,14 +29,34 @@ pub struct RecordArgs {
 pub enum RecordCommand {
     /// Write the record of one module (a module type of a catalog with a serial number) exactly
     /// as the firmware stores it in flash and serves it over CAN: `[version u8][payload length u16
-    /// LE][postcard(ModuleData<f32>)][CRC-32 u32 LE]`. Put it into a module with `modrob
-    /// write-record`.
+    /// LE][postcard(ModuleData<f32>)][CRC-32 u32 LE]` followed by the maker's 75-byte Ed25519
+    /// signature block (`"SG"`, version, key id, signature), signed with the signing key derived
+    /// from the maker key (--maker-key FILE, $MODROB_MAKER_KEY or $MODROB_MAKER_KEY_FILE; or
+    /// --unsigned). Put it into a module with `modrob write-record`.
     Encode(EncodeArgs),
     /// Decode and validate a record file: identity, then every unit's kinematics, dynamics,
     /// drive, limits, elasticity, stop reaction and Tab. 3.1 bounds. A file that is not a record
     /// (truncated, CRC, a malformed field) is an error naming the field, exit code 2; a record
     /// that decodes but fails validation lists its problems, exit code 1.
     Show(ShowArgs),
+    /// Print the trusted-makers file entry (TOML `[[maker]]` with name and Ed25519 public key)
+    /// of the maker key (--maker-key FILE, $MODROB_MAKER_KEY or $MODROB_MAKER_KEY_FILE), or of the
+    /// emulator's built-in test maker (--test-maker). A coordinator accepts a record only if its
+    /// signer is in the file it is given with --trusted-makers (or $MODROB_TRUSTED_MAKERS).
+    PublicKey(PublicKeyArgs),
+}
+
+#[derive(Debug, clap::Args)]
+pub struct PublicKeyArgs {
+    /// The maker's name in the entry (shown in the coordinator's messages).
+    #[arg(long, value_name = "NAME", default_value = "module maker")]
+    pub name: String,
+    /// The built-in TEST maker (the signer of the emulator's records; its key is public: trust
+    /// it only for emulators, e.g. `modrob emulate` over a unix: socket).
+    #[arg(long, conflicts_with = "maker_key")]
+    pub test_maker: bool,
+    #[command(flatten)]
+    pub key: super::maker_key::MakerKeyArgs,
 }
 
 #[derive(Debug, clap::Args)]
@@ -65,10 +90,14 @@ pub struct EncodeArgs {
     pub key_out: Option<PathBuf>,
     #[command(flatten)]
     pub key: super::maker_key::MakerKeyArgs,
+    /// Write the record without the maker's signature. A coordinator refuses it unless run with
+    /// --allow-unsigned: for lab tests only.
+    #[arg(long)]
+    pub unsigned: bool,
     /// Print one JSON summary on stdout (needs `-o`): `{"catalog", "module", "type_id", "serial",
     /// "revision", "version", "bytes", "crc", "units", "joints", "output", "key_out", "format":
-    /// "record" | "blob", "file_bytes"}` (`bytes`, `crc`: the record's; `file_bytes`: what was
-    /// written).
+    /// "record" | "blob", "file_bytes", "signed_by": key id (16 hex digits) or null}` (`bytes`:
+    /// the signed record's, `crc`: the envelope's; `file_bytes`: what was written).
     #[arg(long)]
     pub json: bool,
 }
@@ -88,8 +117,11 @@ fn write_key_file(path: &Path, key: &protocol::auth::Key) -> std::io::Result<()>
 pub struct ShowArgs {
     /// The record file (as `modrob record encode` writes it).
     pub file: PathBuf,
-    /// Print one JSON document: `{"file", "version", "bytes", "crc", "joints", "record": the
-    /// decoded module data (field names of protocol::module_data), "problems": […]}`.
+    #[command(flatten)]
+    pub trusted: super::trust_args::TrustedMakersArg,
+    /// Print one JSON document: `{"file", "version", "bytes", "crc", "joints", "signature": null
+    /// | {"key_id", "maker": name or null, "verified"}, "record": the decoded module data (field
+    /// names of protocol::module_data), "problems": […]}`.
     #[arg(long)]
     pub json: bool,
 }
@@ -98,7 +130,21 @@ pub fn run(args: &RecordArgs) -> CmdResult {
     match &args.command {
         RecordCommand::Encode(a) => encode(a),
         RecordCommand::Show(a) => show(a),
+        RecordCommand::PublicKey(a) => public_key(a),
     }
+}
+
+fn public_key(args: &PublicKeyArgs) -> CmdResult {
+    let (name, key) = if args.test_maker {
+        (trust::TEST_MAKER_NAME.to_string(), trust::test_maker_public_key())
+    } else {
+        let maker = args.key.explicit()?.ok_or(
+            "needs the maker key: --maker-key FILE, $MODROB_MAKER_KEY (64 hex digits) or $MODROB_MAKER_KEY_FILE; or --test-maker",
+        )?;
+        (args.name.clone(), maker.signing_public_key())
+    };
+    print!("{}", trust::entry(&name, &key));
+    Ok(ExitCode::SUCCESS)
 }
 
 /// The record of module type `module` of `catalog` (a file or a built-in name) with `serial`, and
@@ -125,23 +171,49 @@ fn problems(record: &ModuleRecord) -> Vec<String> {
     out
 }
 
-/// The CRC-32 trailer of an encoded record.
+/// The envelope's CRC-32 (of a record with or without its signature block; 0 if the bytes are
+/// not a record).
 fn trailer_crc(bytes: &[u8]) -> u32 {
-    let n = bytes.len();
-    u32::from_le_bytes([bytes[n - 4], bytes[n - 3], bytes[n - 2], bytes[n - 1]])
+    let env = signature::split(bytes).map_or(bytes, |(e, _)| e);
+    match env.len() {
+        n if n >= 4 => u32::from_le_bytes([env[n - 4], env[n - 3], env[n - 2], env[n - 1]]),
+        _ => 0,
+    }
+}
+
+/// `bytes` (an envelope) with `maker`'s signature block appended.
+pub fn signed(bytes: &[u8], maker: &crate::coordinator::records::MakerKey) -> Vec<u8> {
+    let block = signature::sign(&maker.signing_seed(), bytes);
+    let mut out = bytes.to_vec();
+    out.extend_from_slice(&block.to_bytes());
+    out
 }
 
 fn encode(args: &EncodeArgs) -> CmdResult {
-    if args.key.maker_key.is_some() && args.key_out.is_none() {
-        return Err("--maker-key: only --key-out uses it here (give --key-out FILE)".into());
+    let maker = args.key.explicit()?;
+    if maker.is_none() && !args.unsigned {
+        return Err("needs the maker key to sign the record: --maker-key FILE, $MODROB_MAKER_KEY (64 hex digits) or $MODROB_MAKER_KEY_FILE (or --unsigned: a coordinator refuses such a record unless run with --allow-unsigned)".into());
     }
-    let maker = match &args.key_out {
-        None => None,
-        Some(_) => Some(args.key.explicit()?.ok_or(
-            "--key-out: needs the maker key: --maker-key FILE, $MODROB_MAKER_KEY (64 hex digits) or $MODROB_MAKER_KEY_FILE",
-        )?),
+    if args.unsigned && args.key_out.is_none() && maker.is_some() {
+        return Err("--unsigned: the maker key is given (option or environment) but only --key-out would use it; drop --unsigned to sign".into());
+    }
+    if args.key_out.is_some() && maker.is_none() {
+        return Err("--key-out: needs the maker key: --maker-key FILE, $MODROB_MAKER_KEY (64 hex digits) or $MODROB_MAKER_KEY_FILE".into());
+    }
+    let (record, envelope) = encode_record(&args.catalog, &args.module, args.serial)?;
+    let bytes = match (&maker, args.unsigned) {
+        (Some(m), false) => signed(&envelope, m),
+        _ => envelope,
     };
-    let (record, bytes) = encode_record(&args.catalog, &args.module, args.serial)?;
+    if bytes.len() > protocol::MAX_RECORD_LEN {
+        return Err(format!(
+            "--module {}: the signed record has {} bytes, a module holds at most {}",
+            args.module,
+            bytes.len(),
+            protocol::MAX_RECORD_LEN
+        )
+        .into());
+    }
     let file = if args.blob {
         let mut out = vec![0u8; protocol::provision::MAX_BLOB_LEN];
         let n = protocol::provision::encode_blob(&bytes, &mut out).map_err(|e| format!("provisioning blob: {e}"))?;
@@ -168,8 +240,10 @@ fn encode(args: &EncodeArgs) -> CmdResult {
             out.flush()?;
         }
     }
+    let block = signature::split(&bytes).ok().and_then(|(_, b)| b);
+    let signed_by = block.map(|b| hex(&b.key_id));
     let summary = format!(
-        "{} (type {}, serial {}, revision {}): record version {}, {} bytes, CRC {:#010x}, {} unit(s), {} joint(s)",
+        "{} (type {}, serial {}, revision {}): record version {}, {} bytes, CRC {:#010x}, {} unit(s), {} joint(s), {}",
         record.identity.name.as_str(),
         record.identity.type_id,
         record.identity.serial,
@@ -178,7 +252,8 @@ fn encode(args: &EncodeArgs) -> CmdResult {
         bytes.len(),
         trailer_crc(&bytes),
         record.units.len(),
-        record.joint_count()
+        record.joint_count(),
+        signed_by.as_ref().map_or("UNSIGNED".to_string(), |id| format!("signed by maker key {id}"))
     );
     if args.json {
         let doc = json!({
@@ -196,6 +271,7 @@ fn encode(args: &EncodeArgs) -> CmdResult {
             "format": if args.blob { "blob" } else { "record" },
             "file_bytes": file.len(),
             "key_out": args.key_out.as_ref().map(|p| p.display().to_string()),
+            "signed_by": signed_by,
         });
         println!("{}", serde_json::to_string_pretty(&doc)?);
     } else {
@@ -205,7 +281,12 @@ fn encode(args: &EncodeArgs) -> CmdResult {
     Ok(ExitCode::SUCCESS)
 }
 
-/// Decodes one record; the error names the part of the record that is wrong and the value.
+fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// Decodes one record (with or without its signature block); the error names the part of the
+/// record that is wrong and the value.
 pub fn decode_bytes(bytes: &[u8]) -> Result<ModuleRecord, String> {
     protocol::decode(bytes).map_err(|e| match e {
         DecodeError::TooShort { len } => {
@@ -214,16 +295,47 @@ pub fn decode_bytes(bytes: &[u8]) -> Result<ModuleRecord, String> {
         DecodeError::UnknownVersion { .. } | DecodeError::OldBounds { .. } => format!("version (byte 0): {e}"),
         DecodeError::LengthMismatch { .. } => format!("payload length (bytes 1–2): {e}"),
         DecodeError::Crc { .. } => format!(
-            "CRC (last {CRC_LEN} bytes): {e}; a byte of the {} bytes is changed, or the file is not a record",
+            "CRC (the {CRC_LEN} bytes after the payload): {e}; a byte of the {} bytes is changed, or the file is not a record",
             bytes.len()
         ),
+        DecodeError::SignatureBlock => format!("signature block (after the CRC): {e}"),
         DecodeError::Payload | DecodeError::TrailingBytes { .. } => {
-            match locate_fault(bytes[0], &bytes[HEADER_LEN..bytes.len() - CRC_LEN]) {
+            let env = signature::split(bytes).map_or(bytes, |(env, _)| env);
+            match env.get(HEADER_LEN..env.len().saturating_sub(CRC_LEN)).and_then(|p| locate_fault(env[0], p)) {
                 Some(f) => format!("payload: {f}"),
                 None => format!("payload: {e}"),
             }
         }
     })
+}
+
+/// Who signed `bytes` (a decodable record): `None` if unsigned, else the block, the name of the
+/// trusted maker (of `makers`, or the built-in test maker) whose key id it names, and whether
+/// the signature verifies with that maker's key.
+fn signer(bytes: &[u8], makers: &[trust::TrustedMaker]) -> Option<(SignatureBlock, Option<String>, bool)> {
+    let (env, block) = signature::split(bytes).ok()?;
+    let block = block?;
+    let test = trust::TrustedMaker { name: trust::TEST_MAKER_NAME.into(), public_key: trust::test_maker_public_key() };
+    let maker = makers.iter().chain(std::iter::once(&test)).find(|m| m.key_id() == block.key_id);
+    let verified = maker.is_some_and(|m| signature::verify(&m.public_key, env, &block));
+    Some((block, maker.map(|m| m.name.clone()), verified))
+}
+
+fn signer_text(s: &Option<(SignatureBlock, Option<String>, bool)>) -> String {
+    match s {
+        None => "signature: none (UNSIGNED: a coordinator refuses it unless run with --allow-unsigned)".into(),
+        Some((b, None, _)) => format!(
+            "signature: Ed25519, maker key id {} (not in the trusted-makers file: --trusted-makers FILE)",
+            hex(&b.key_id)
+        ),
+        Some((b, Some(name), true)) => {
+            format!("signature: Ed25519, maker key id {}: verifies, signed by {name}", hex(&b.key_id))
+        }
+        Some((b, Some(name), false)) => format!(
+            "signature: Ed25519, maker key id {} of {name}: DOES NOT VERIFY (altered after signing, or forged)",
+            hex(&b.key_id)
+        ),
+    }
 }
 
 /// Reads and decodes a record file, or the record inside a provisioning blob (`record encode
@@ -242,8 +354,13 @@ pub fn read_record_file(path: &Path) -> Result<(Vec<u8>, ModuleRecord), String> 
 }
 
 fn show(args: &ShowArgs) -> CmdResult {
+    let makers = args.trusted.makers()?;
     let (bytes, record) = read_record_file(&args.file)?;
-    let problems = problems(&record);
+    let mut problems = problems(&record);
+    let signer = signer(&bytes, &makers);
+    if let Some((_, Some(name), false)) = &signer {
+        problems.push(format!("signature: does not verify with the key of {name}"));
+    }
     if args.json {
         let doc = json!({
             "file": args.file.display().to_string(),
@@ -251,12 +368,16 @@ fn show(args: &ShowArgs) -> CmdResult {
             "bytes": bytes.len(),
             "crc": format!("{:#010x}", trailer_crc(&bytes)),
             "joints": record.joint_count(),
+            "signature": signer.as_ref().map(|(b, maker, verified)| json!({
+                "key_id": hex(&b.key_id), "maker": maker, "verified": verified,
+            })),
             "record": serde_json::to_value(&record)?,
             "problems": problems,
         });
         println!("{}", serde_json::to_string_pretty(&doc)?);
     } else {
         print!("{}", record_text(&record, &bytes));
+        println!("{}", signer_text(&signer));
         if problems.is_empty() {
             println!("valid");
         } else {

@@ -107,6 +107,8 @@ pub struct RunArgs {
     pub classic: bool,
     #[command(flatten)]
     pub emu: EmuArgs,
+    #[command(flatten)]
+    pub trust: super::trust_args::TrustArgs,
     /// Emulator only: probability that a frame is lost on the wire.
     #[arg(long, default_value_t = 0.0)]
     pub loss: f64,
@@ -166,6 +168,7 @@ impl RunArgs {
             duration: None,
             classic: false,
             emu: EmuArgs::default(),
+            trust: Default::default(),
             loss: 0.0,
             unstable_rad: 0.5,
             log: None,
@@ -340,7 +343,7 @@ fn drive<B: CanBus>(
 ) -> Result<Finished, Box<dyn std::error::Error>> {
     let start = std::time::Instant::now();
     let mut spec = spec.clone();
-    spec.discover = DiscoverOptions { expected, ..DiscoverOptions::default() };
+    spec.discover = DiscoverOptions { expected, trust: args.trust.trust()?, ..DiscoverOptions::default() };
     let mut link = Link::new(bus, spec.discover.poll_us);
     let keep = args.plot.is_some() || args.keep_samples;
     let recorder = Recorder::new(args.log.as_deref(), args.csv.as_deref(), keep)?;
@@ -370,6 +373,10 @@ fn drive<B: CanBus>(
         };
         let mut on_discovery = |d: &crate::coordinator::discovery::Discovery, c: &dyn JointController| {
             if story.is_none() {
+                // Once, before the first cycle (not on the cyclic path).
+                for w in super::trust_args::unverified_warnings(d) {
+                    eprintln!("{w}");
+                }
                 story = Some(super::demo::story(d, c));
             }
         };

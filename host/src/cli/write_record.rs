@@ -39,6 +39,8 @@ pub struct WriteRecordArgs {
     pub timeout_ms: u64,
     #[command(flatten)]
     pub key: super::maker_key::MakerKeyArgs,
+    #[command(flatten)]
+    pub trust: super::trust_args::TrustArgs,
     /// Emulator only (`sim:`): capture the bus in can-utils candump log format, as `modrob run
     /// --capture` does (discovery, the service-mode challenge–response, download, commit,
     /// read-back and rediscovery).
@@ -102,8 +104,13 @@ pub fn run(args: &WriteRecordArgs) -> CmdResult {
     read_record_file(&args.record).map_err(|e| format!("--record {e}"))?;
     let maker_key = Some(args.key.for_bus(&args.bus)?);
     #[cfg_attr(not(feature = "emulator"), allow(unused_mut))]
-    let mut opt =
-        Options { expected: args.expect, timeout_us: args.timeout_ms.max(1) * 1000, maker_key, ..Options::default() };
+    let mut opt = Options {
+        expected: args.expect,
+        timeout_us: args.timeout_ms.max(1) * 1000,
+        maker_key,
+        trust: args.trust.trust()?,
+        ..Options::default()
+    };
     match &args.bus {
         #[cfg(not(feature = "emulator"))]
         BusSpec::Sim(_) => Err(crate::coordinator::bus::no_emulator(&args.bus).into()),
@@ -155,6 +162,7 @@ mod tests {
             expect: None,
             timeout_ms: 20,
             key: Default::default(),
+            trust: Default::default(),
             capture: None,
             json: true,
         }

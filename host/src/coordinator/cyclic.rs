@@ -857,6 +857,9 @@ mod tests {
     }
 
     impl<B: CanBus> CanBus for DropMotor<B> {
+        fn in_process_emulator(&self) -> bool {
+            self.inner.in_process_emulator()
+        }
         fn send(&mut self, frame: &Frame) -> Result<(), BusError> {
             self.inner.send(frame)
         }

@@ -29,6 +29,7 @@
 use crate::coordinator::bus::{BusError, CanBus};
 use crate::coordinator::link::Link;
 use crate::coordinator::records::{check_record, upload};
+use crate::coordinator::trust::{Authenticity, Trust};
 use crate::model::synthesis::{synthesize, Synthesis, SynthesisError};
 use crate::model::ModuleInstance;
 use protocol::can::discovery::{Command, Reply};
@@ -56,11 +57,23 @@ pub struct Options {
     /// ([`protocol::auth`]); `None`: record writes are refused
     /// ([`crate::coordinator::records::WriteError::NoMakerKey`]). Discovery and uploads need none.
     pub maker_key: Option<crate::coordinator::records::MakerKey>,
+    /// Whose record signatures are accepted ([`crate::coordinator::trust`]); a record without a
+    /// trusted signature is [`DiscoverError::Untrusted`]. Default: the built-in test maker on the
+    /// in-process emulator only.
+    pub trust: Trust,
 }
 
 impl Default for Options {
     fn default() -> Self {
-        Options { expected: None, timeout_us: 20_000, block_size: 32, poll_us: 100, retries: 2, maker_key: None }
+        Options {
+            expected: None,
+            timeout_us: 20_000,
+            block_size: 32,
+            poll_us: 100,
+            retries: 2,
+            maker_key: None,
+            trust: Trust::default(),
+        }
     }
 }
 
@@ -83,6 +96,8 @@ pub struct Discovered {
     pub first_joint: u8,
     /// The record as uploaded (f32).
     pub record: ModuleRecord,
+    /// Whose signature it carries ([`Trust::check`]).
+    pub authenticity: Authenticity,
 }
 
 /// Everything discovery found.
@@ -119,6 +134,8 @@ pub enum DiscoverError {
     NoAnswer { index: usize, serial: u32, what: &'static str, timeout_us: u64 },
     #[error("corrupt record of module {index} (serial {serial}): {reason}")]
     Corrupt { index: usize, serial: u32, reason: String },
+    #[error("untrusted record of module {index} (serial {serial}): {reason}")]
+    Untrusted { index: usize, serial: u32, reason: String },
     #[error("module {index} (serial {serial}): upload aborted by the module with code {code:#010x}")]
     Aborted { index: usize, serial: u32, code: u32 },
     #[error("too many joints: module {index} (serial {serial}) would need addresses beyond the node range")]
@@ -276,6 +293,10 @@ pub fn discover<B: CanBus>(link: &mut Link<B>, opt: &Options) -> Result<Discover
             }
         };
         let record = check_record(index, w.serial, w.joints, &bytes, crc)?;
+        let authenticity = opt
+            .trust
+            .check(&bytes, link.bus().in_process_emulator())
+            .map_err(|reason| DiscoverError::Untrusted { index, serial: w.serial, reason })?;
         if let Some(c) = w.connector {
             let mut problems = Vec::new();
             protocol::validate::validate_connector(&record, c as usize, Some(index), &mut |p| problems.push(p));
@@ -297,6 +318,7 @@ pub fn discover<B: CanBus>(link: &mut Link<B>, opt: &Options) -> Result<Discover
             joints: w.joints,
             first_joint: w.first_joint,
             record,
+            authenticity,
         });
     }
     let instances: Vec<ModuleInstance> = modules
@@ -331,6 +353,46 @@ pub(crate) mod tests {
             maker_key: Some(crate::coordinator::records::MakerKey(sim::emulator::TEST_MAKER_KEY)),
             ..Options::default()
         }
+    }
+
+    /// A foreign or forged module answers discovery: its record is unsigned, or signed by a
+    /// maker the coordinator does not trust. Discovery refuses it naming the module, unless
+    /// `allow_unsigned`; a trusted-makers entry for that maker makes it acceptable.
+    #[test]
+    fn records_without_a_trusted_signature_are_refused_naming_the_module() {
+        use crate::coordinator::trust::{Authenticity, Trust, TrustedMaker, TEST_MAKER_NAME};
+        let m = asm("kit/II");
+        let on = |record_maker: Option<protocol::auth::Key>, trust: Trust| {
+            let o = EmulatorOptions { record_maker, ..EmulatorOptions::default() };
+            let mut link = Link::new(emulate(&m, o).unwrap(), 100);
+            discover(&mut link, &Options { trust, ..opts(Some(m.len())) })
+        };
+        let d = on(Some(sim::emulator::TEST_MAKER_KEY), Trust::default()).unwrap();
+        assert!(d.modules.iter().all(|x| x.authenticity == Authenticity::Signed { maker: TEST_MAKER_NAME.into() }));
+        let e = on(None, Trust::default()).unwrap_err().to_string();
+        assert!(
+            e.starts_with(&format!(
+                "untrusted record of module 0 (serial {}): the record is unsigned: refused",
+                sim_serial(&m[0], 0)
+            )),
+            "{e}"
+        );
+        let rogue = [0x5a; 32];
+        let e = on(Some(rogue), Trust::default()).unwrap_err().to_string();
+        assert!(
+            e.contains("untrusted record of module 0") && e.contains("signed by an untrusted maker key (id "),
+            "{e}"
+        );
+        let lab = Trust { allow_unsigned: true, ..Trust::default() };
+        let d = on(None, lab).unwrap();
+        assert!(d.modules.iter().all(
+            |x| matches!(&x.authenticity, Authenticity::Unverified { reason } if reason == "the record is unsigned")
+        ));
+        let rogue_pk = crate::coordinator::records::MakerKey(rogue).signing_public_key();
+        let listed =
+            Trust { makers: vec![TrustedMaker { name: "Rogue Inc".into(), public_key: rogue_pk }], ..Trust::default() };
+        let d = on(Some(rogue), listed).unwrap();
+        assert_eq!(d.modules[1].authenticity, Authenticity::Signed { maker: "Rogue Inc".into() });
     }
 
     #[test]

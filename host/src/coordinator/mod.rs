@@ -7,6 +7,7 @@
 //!   upload and validation, synthesis of the model (Alg. 1);
 //! - [`records`] — the block transfer of records in both directions: upload, and the service-mode
 //!   download that rewrites a module's record;
+//! - [`trust`] — record authenticity: the makers whose signatures are accepted;
 //! - [`cyclic`] — the cyclic exchange (SYNC, feedback, commands), enabling the drives, supervision
 //!   of heartbeats, emergencies and lost modules;
 //! - [`grid`] — the fixed time grid of the cycles: absolute deadlines, overruns, period jitter;
@@ -27,3 +28,4 @@ pub mod realtime;
 pub mod reassemble;
 pub mod records;
 pub mod run;
+pub mod trust;

@@ -179,6 +179,16 @@ impl MakerKey {
     pub fn module_key(&self, serial: u32) -> protocol::auth::Key {
         protocol::auth::module_key(&self.0, serial)
     }
+
+    /// The Ed25519 seed this maker signs records with ([`protocol::auth::signing_seed`]).
+    pub fn signing_seed(&self) -> protocol::auth::Key {
+        protocol::auth::signing_seed(&self.0)
+    }
+
+    /// The public key of [`MakerKey::signing_seed`]: what a trusted-makers file lists.
+    pub fn signing_public_key(&self) -> [u8; 32] {
+        protocol::record::signature::public_key(&self.signing_seed())
+    }
 }
 
 /// Why a record write (service-mode download) failed.
@@ -229,7 +239,8 @@ fn abort_name(code: u32) -> &'static str {
 }
 
 /// Writes `record` into the flash of discovered module `m` through service mode
-/// (`can::transfer`): unlock by the challenge–response with the module key derived from
+/// (`can::transfer`), signed by the maker of `opt.maker_key` ([`protocol::record::signature`]):
+/// unlock by the challenge–response with the module key derived from
 /// `opt.maker_key` (none: [`WriteError::NoMakerKey`]), download (block transfer, resending from
 /// the last acknowledged segment), end with the CRC (the module validates and stages), commit
 /// (the module writes flash and reads it back), lock; then the host uploads the record again and
@@ -244,11 +255,21 @@ pub fn write_record<B: CanBus>(
 ) -> Result<ModuleRecord, WriteError> {
     let (index, serial, address) = (m.index, m.serial, m.address);
     let mut buf = [0u8; protocol::MAX_RECORD_LEN];
-    let len = protocol::encode(record, &mut buf).map_err(|e| WriteError::Encode {
+    let mut len = protocol::encode(record, &mut buf).map_err(|e| WriteError::Encode {
         index,
         serial,
         reason: format!("{e:?}"),
     })?;
+    // The maker signs what it writes (the unlock below needs the same key).
+    if let Some(maker) = &opt.maker_key {
+        use protocol::record::signature;
+        let block = signature::sign(&maker.signing_seed(), &buf[..len]);
+        len = signature::append(&mut buf, len, &block).ok_or_else(|| WriteError::Encode {
+            index,
+            serial,
+            reason: format!("the signed record exceeds {} bytes", protocol::MAX_RECORD_LEN),
+        })?;
+    }
     let bytes = &buf[..len];
     let r = write_locked(link, m, bytes, opt);
     let lock =
@@ -604,9 +625,7 @@ mod tests {
         rec.identity.revision += 1;
         let back = write_record(&mut link, target, &rec, &opt).unwrap();
         assert_eq!(back, rec);
-        let mut buf = [0u8; protocol::MAX_RECORD_LEN];
-        let n = protocol::encode(&rec, &mut buf).unwrap();
-        assert_eq!(link.bus().emulator().flashed_record(1).as_deref(), Some(&buf[..n]));
+        assert_eq!(link.bus().emulator().flashed_record(1), Some(stored(&rec)));
         // A record of another serial: the module refuses it at the download end.
         let mut other = rec.clone();
         other.identity.serial ^= 1;
@@ -627,6 +646,17 @@ mod tests {
         reset_chain(&mut link).unwrap();
         let again = discover(&mut link, &opt).unwrap();
         assert_eq!(again.modules[1].record, rec);
+    }
+
+    /// What a module's flash holds after a write of `rec` by the test maker: the envelope and
+    /// the test maker's signature.
+    fn stored(rec: &ModuleRecord) -> Vec<u8> {
+        use protocol::record::signature;
+        let mut buf = [0u8; protocol::MAX_RECORD_LEN];
+        let n = protocol::encode(rec, &mut buf).unwrap();
+        let block = signature::sign(&protocol::auth::signing_seed(&sim::emulator::TEST_MAKER_KEY), &buf[..n]);
+        let n = signature::append(&mut buf, n, &block).unwrap();
+        buf[..n].to_vec()
     }
 
     /// The lwa4p on the emulator and the record of its module `k` (from 1) from the catalog.
@@ -652,9 +682,7 @@ mod tests {
         assert_eq!((p.k, p.before.index, p.after.index), (3, 2, 2));
         assert_ne!(p.before.record, rec);
         assert_eq!(p.after.record, rec);
-        let mut buf = [0u8; protocol::MAX_RECORD_LEN];
-        let n = protocol::encode(&rec, &mut buf).unwrap();
-        assert_eq!(link.bus().emulator().flashed_record(2).as_deref(), Some(&buf[..n]));
+        assert_eq!(link.bus().emulator().flashed_record(2), Some(stored(&rec)));
         // The other modules are untouched, and a second session (the chain left addressed by
         // this one: pre-operational heartbeats, no answer to the query) is reset and works.
         let again = provision(&mut link, 3, &rec, &opt).unwrap();
@@ -686,9 +714,7 @@ mod tests {
         let msg = e(&mut link, 2, &bad);
         assert!(msg.contains("invalid") && msg.contains("viscous = -1"), "{msg}");
         // Nothing was written.
-        let mut buf = [0u8; protocol::MAX_RECORD_LEN];
-        let n = protocol::encode(&rec, &mut buf).unwrap();
-        assert_eq!(link.bus().emulator().flashed_record(1).as_deref(), Some(&buf[..n]));
+        assert_eq!(link.bus().emulator().flashed_record(1), Some(stored(&rec)));
     }
 
     #[test]

@@ -109,6 +109,9 @@ impl<M: Medium + 'static> CanBus for EmuBus<M> {
     fn now_us(&self) -> u64 {
         self.emu.now_us()
     }
+    fn in_process_emulator(&self) -> bool {
+        true
+    }
     fn stats(&self) -> Option<BusCounters> {
         let s = self.emu.bus().stats();
         Some(BusCounters { load: s.load(), frames: s.frames, lost: s.dropped + s.crc_errors })

@@ -76,6 +76,12 @@ pub trait CanBus {
     }
     /// Restarts the statistics.
     fn reset_stats(&mut self) {}
+    /// `true` only for the in-process emulator (`sim:` buses): there the coordinator trusts the
+    /// emulator's built-in test maker's record signatures ([`crate::coordinator::trust`]).
+    /// Every other back-end, and every wrapper that does not forward this, says `false`.
+    fn in_process_emulator(&self) -> bool {
+        false
+    }
 }
 
 /// What a back-end can count about the bus itself.
@@ -110,6 +116,9 @@ impl<B: CanBus + ?Sized> CanBus for Box<B> {
     }
     fn reset_stats(&mut self) {
         (**self).reset_stats()
+    }
+    fn in_process_emulator(&self) -> bool {
+        (**self).in_process_emulator()
     }
 }
 
