@@ -550,7 +550,7 @@ mod tests {
         assert!(e.starts_with("payload length (bytes 1–2)"), "{e}");
         let mut b = bytes.clone();
         b[40] ^= 0x10;
-        assert!(decode_bytes(&b).unwrap_err().starts_with("CRC (last 4 bytes): record CRC mismatch"));
+        assert!(decode_bytes(&b).unwrap_err().starts_with("CRC (the 4 bytes after the payload): record CRC mismatch"));
         // A unit tag out of range under a valid CRC: the walker names unit 0's tag.
         let mut b = bytes.clone();
         let name_len = b[HEADER_LEN + 3] as usize; // type_id 101 (1 B), serial 2, revision 0
