@@ -20,13 +20,19 @@ const MAKER: &str = "11111111111111111111111111111111111111111111111111111111111
 /// Runs `modrob ARGS` with none of the maker-key and trusted-makers variables set, except that
 /// `record encode` gets [`MAKER`] (it signs with it).
 fn modrob(args: &[&str]) -> Output {
+    modrob_with(args, args.starts_with(&["record", "encode"]).then_some(MAKER))
+}
+
+/// Runs `modrob ARGS` with `$MODROB_MAKER_KEY` = `maker_key` (unset for `None`) and no other
+/// maker-key or trusted-makers variable.
+fn modrob_with(args: &[&str], maker_key: Option<&str>) -> Output {
     let mut c = Command::new(env!("CARGO_BIN_EXE_modrob"));
     c.args(args);
     for v in ["MODROB_MAKER_KEY", "MODROB_MAKER_KEY_FILE", "MODROB_TRUSTED_MAKERS"] {
         c.env_remove(v);
     }
-    if args.starts_with(&["record", "encode"]) {
-        c.env("MODROB_MAKER_KEY", MAKER);
+    if let Some(k) = maker_key {
+        c.env("MODROB_MAKER_KEY", k);
     }
     c.output().unwrap()
 }
@@ -333,15 +339,11 @@ fn encode_signs_show_verifies_against_trusted_makers_and_names_an_altered_record
     let dir = temp_dir("sign");
     let (rec, makers) = (dir.join("elbow.rec"), dir.join("makers.toml"));
     let (r, mk) = (rec.to_str().unwrap(), makers.to_str().unwrap());
-    let enc = modrob(&["record", "encode", "--catalog", "lwa4p", "--module", "lwa4p-elbow", "--serial", "3", "-o", r]);
+    let encode = ["record", "encode", "--catalog", "lwa4p", "--module", "lwa4p-elbow", "--serial", "3", "-o", r];
+    let enc = modrob(&encode);
     assert!(enc.status.success(), "{}", stderr(&enc));
     assert!(stderr(&enc).contains("signed by maker key "), "{}", stderr(&enc));
-    let mut keyless = Command::new(env!("CARGO_BIN_EXE_modrob"));
-    keyless.args(["record", "encode", "--catalog", "lwa4p", "--module", "lwa4p-elbow", "--serial", "3", "-o", r]);
-    for v in ["MODROB_MAKER_KEY", "MODROB_MAKER_KEY_FILE"] {
-        keyless.env_remove(v);
-    }
-    let out = keyless.output().unwrap();
+    let out = modrob_with(&encode, None);
     assert_eq!(out.status.code(), Some(2));
     assert!(stderr(&out).contains("needs the maker key to sign the record") && stderr(&out).contains("--unsigned"));
     assert!(std::fs::read(&rec).unwrap().len() > SIG, "the refused command left the signed file alone");
@@ -374,38 +376,10 @@ fn encode_signs_show_verifies_against_trusted_makers_and_names_an_altered_record
     assert_eq!(show.status.code(), Some(1), "{t}");
     assert!(t.contains("of ACME modules: DOES NOT VERIFY"), "{t}");
 
-    let uns = modrob(&[
-        "record",
-        "encode",
-        "--catalog",
-        "lwa4p",
-        "--module",
-        "lwa4p-elbow",
-        "--serial",
-        "3",
-        "-o",
-        r,
-        "--unsigned",
-        "--json",
-    ]);
+    let unsigned = [&encode[..], &["--unsigned", "--json"]].concat();
+    let uns = modrob(&unsigned);
     assert_eq!(uns.status.code(), Some(2), "the maker key is set for encode: --unsigned alone is contradictory");
-    let mut unsigned = Command::new(env!("CARGO_BIN_EXE_modrob"));
-    unsigned.args([
-        "record",
-        "encode",
-        "--catalog",
-        "lwa4p",
-        "--module",
-        "lwa4p-elbow",
-        "--serial",
-        "3",
-        "-o",
-        r,
-        "--unsigned",
-        "--json",
-    ]);
-    unsigned.env_remove("MODROB_MAKER_KEY").env_remove("MODROB_MAKER_KEY_FILE");
-    let out = unsigned.output().unwrap();
+    let out = modrob_with(&unsigned, None);
     assert!(out.status.success(), "{}", stderr(&out));
     assert_eq!(json(&out)["signed_by"], Value::Null);
     let show = modrob(&["record", "show", r]);
