@@ -73,6 +73,32 @@ pub struct JointSample {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct SensorFault;
 
+/// A fault the power stage of a joint reports while it can still act (its protection tripped
+/// before damage): the node latches [`protocol::can::cyclic::DriveState::Fault`], runs the joint
+/// stop reaction and reports the cause in an emergency (module docs of [`crate::node`],
+/// "Drive faults"). A power stage that can no longer act must switch itself off; its brake then
+/// holds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DriveFault {
+    /// Power stage or motor winding above its temperature limit
+    /// ([`protocol::can::nmt::ErrorCode::TEMPERATURE`]).
+    OverTemperature,
+    /// Motor current above the power stage's trip level
+    /// ([`protocol::can::nmt::ErrorCode::OVERCURRENT`]).
+    OverCurrent,
+}
+
+impl DriveFault {
+    /// The emergency code that reports this fault.
+    pub fn code(self) -> protocol::can::nmt::ErrorCode {
+        use protocol::can::nmt::ErrorCode;
+        match self {
+            DriveFault::OverTemperature => ErrorCode::TEMPERATURE,
+            DriveFault::OverCurrent => ErrorCode::OVERCURRENT,
+        }
+    }
+}
+
 /// How the power stage is commanded: the unit of [`JointIo::command`] and of the Q15 set-points
 /// (fraction of `torque_max` or of `current_max`, [`protocol::can::cyclic`] "Set-points").
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -97,6 +123,15 @@ pub trait JointIo {
     fn command(&mut self, joint: u8, value: f32);
     /// Engages (`true`) or releases the holding brake of joint `joint`.
     fn set_brake(&mut self, joint: u8, engaged: bool);
+    /// The fault joint `joint`'s power stage reports now, if any (called once per SYNC for each
+    /// joint, after [`JointIo::sample`]). A condition that persists is reported again on every
+    /// call: after a fault reset the node latches the fault anew. The default reports none (a
+    /// board whose power stage has no fault outputs, or reports through
+    /// [`crate::Node::report_fault`]).
+    fn drive_fault(&mut self, joint: u8) -> Option<DriveFault> {
+        let _ = joint;
+        None
+    }
 }
 
 /// The daisy-chain enable lines of a module (see [`protocol::can::discovery`]): one enable-in, and

@@ -33,7 +33,7 @@ pub mod ram_flash;
 pub mod store;
 
 pub use hal::{
-    Aux, ChainPort, Clock, ControlMode, DaisyChain, FdFrame, JointIo, JointSample, MotorSample, SensorFault,
+    Aux, ChainPort, Clock, ControlMode, DaisyChain, DriveFault, FdFrame, JointIo, JointSample, MotorSample, SensorFault,
 };
 pub use node::{Config, Node, RecordState};
 pub use ram_flash::RamFlash;

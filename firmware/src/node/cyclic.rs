@@ -41,7 +41,16 @@ where
         let sensor_ok = self.sensor_ok;
         let driving = self.under_torque() || self.drive == DriveState::QuickStopActive;
         if sensor_ok != (1u8 << nj) - 1 && driving && self.drive != DriveState::Fault {
-            self.fault(ErrorCode::ENCODER, 0);
+            // The first joint whose sample failed, in bits 24–31.
+            let j = (!sensor_ok).trailing_zeros();
+            self.fault(ErrorCode::ENCODER, j << 24);
+        }
+        // Power-stage faults (over-temperature, over-current) latch in every drive state: a drive
+        // that is hot or tripped must not be enabled either. Only the first joint's is reported.
+        if self.drive != DriveState::Fault {
+            if let Some((j, f)) = (0..nj).find_map(|j| self.joint.drive_fault(j as u8).map(|f| (j, f))) {
+                self.fault(f.code(), (j as u32) << 24);
+            }
         }
         // Limits of any joint → quick stop of the module. Written so that NaN counts as outside.
         if self.drive == DriveState::OperationEnabled {

@@ -55,7 +55,9 @@
 //!
 //! 1. the set-points received during cycle `c − 1` become active; a joint without one keeps its
 //!    previous set-point and the cycle counts as missed (every joint needs a valid set-point);
-//! 2. every joint is sampled; any joint's position/velocity outside its unit's limits while
+//! 2. every joint is sampled; a failed sample under torque → latched fault + emergency
+//!    [`ErrorCode::ENCODER`], a power-stage fault in any state → latched fault + its emergency
+//!    (*Drive faults* below); any joint's position/velocity outside its unit's limits while
 //!    enabled → quick stop of the whole module + emergency [`ErrorCode::LIMIT`] (info: joint in
 //!    bits 24–31, position count in bits 0–23);
 //! 3. command watchdog: `W` missed cycles while enabled ([`Config::watchdog_cycles`], default 5,
@@ -72,10 +74,23 @@
 //!    calibration offset added to θ as to q); a quick stop ends when every joint's deceleration is
 //!    over (standstill or window).
 //!
+//! # Drive faults
+//!
+//! After sampling, every SYNC asks each joint's power stage for a fault ([`JointIo::drive_fault`]:
+//! [`crate::DriveFault::OverTemperature`], [`crate::DriveFault::OverCurrent`]). The first joint that reports
+//! one latches [`DriveState::Fault`] for the module — in every drive state, so a hot drive cannot
+//! be enabled either — runs the stop reaction below if the joints were under torque, and sends an
+//! emergency with the cause's code ([`ErrorCode::TEMPERATURE`], [`ErrorCode::OVERCURRENT`]) and the
+//! joint index in bits 24–31 of the info. Only [`DriveControl::FaultReset`] leaves the fault; a
+//! condition that persists latches it again at the next SYNC (with a new emergency). A joint
+//! whose sample fails while the joints are under torque is a fault in the same way
+//! ([`ErrorCode::ENCODER`], info: the first failing joint in bits 24–31); that joint skips its
+//! deceleration and holds without PD.
+//!
 //! # Stop reaction: joints hold, never fall
 //!
 //! Whenever the drive leaves operation enabled — quick stop (host command, limit, NMT stop),
-//! command watchdog, bus-off, a fault ([`Node::report_fault`], encoder), a reset (NMT reset node
+//! command watchdog, bus-off, a fault ([`Node::report_fault`], encoder, drive fault), a reset (NMT reset node
 //! or communication, discovery reset), or a host command that disables torque — each joint runs
 //! the [`StopReaction`] of its record, whatever drive state follows:
 //!

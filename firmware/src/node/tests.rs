@@ -1,7 +1,9 @@
 //! Host tests of the node against an in-memory bus, a RAM flash and fake pins, clock and joint.
 //! The host side is written from the protocol documentation ([`protocol::can`]), frame by frame.
 
-use crate::hal::{Aux, ChainPort, Clock, ControlMode, DaisyChain, JointIo, JointSample, MotorSample, SensorFault};
+use crate::hal::{
+    Aux, ChainPort, Clock, ControlMode, DaisyChain, DriveFault, JointIo, JointSample, MotorSample, SensorFault,
+};
 use crate::node::{Config, Node, RecordState};
 use crate::ram_flash::RamFlash;
 use crate::store::{Aligned, Key, Store, BUFFER_SLACK};
@@ -189,6 +191,8 @@ struct JointState {
     aux: Aux,
     motor: Option<MotorSample>,
     fail: bool,
+    /// What the power stage reports ([`JointIo::drive_fault`]).
+    drive_fault: Option<DriveFault>,
     samples: usize,
     command: f32,
     brake: bool,
@@ -205,6 +209,7 @@ fn fake_joints(n: usize) -> FakeJoint {
         aux: Aux::None,
         motor: None,
         fail: false,
+        drive_fault: None,
         samples: 0,
         command: f32::NAN,
         brake: false,
@@ -231,6 +236,9 @@ impl JointIo for FakeJoint {
     }
     fn set_brake(&mut self, joint: u8, engaged: bool) {
         self.0.borrow_mut()[joint as usize].brake = engaged;
+    }
+    fn drive_fault(&mut self, joint: u8) -> Option<DriveFault> {
+        self.0.borrow()[joint as usize].drive_fault
     }
 }
 
@@ -2119,15 +2127,19 @@ enum StopEvent {
     Watchdog,
     BusOff,
     Fault,
+    /// The power stage reports a fault at the next SYNC ([`JointIo::drive_fault`]).
+    Drive(DriveFault),
     ResetCommunication,
     ResetNode,
 }
 
-const STOP_EVENTS: [StopEvent; 6] = [
+const STOP_EVENTS: [StopEvent; 8] = [
     StopEvent::QuickStop,
     StopEvent::Watchdog,
     StopEvent::BusOff,
     StopEvent::Fault,
+    StopEvent::Drive(DriveFault::OverTemperature),
+    StopEvent::Drive(DriveFault::OverCurrent),
     StopEvent::ResetCommunication,
     StopEvent::ResetNode,
 ];
@@ -2159,12 +2171,17 @@ fn run_to_stop(r: &mut Rig, e: StopEvent) -> u64 {
             r.bus.borrow_mut().offline = false;
         }
         StopEvent::Fault => r.node.report_fault(ErrorCode::TEMPERATURE, 7),
+        StopEvent::Drive(f) => {
+            r.joint.0.borrow_mut()[0].drive_fault = Some(f);
+            r.host.send(Message::Sync(Sync { counter: 2 }));
+            r.node.poll();
+        }
         StopEvent::ResetCommunication => r.nmt(NmtCs::ResetCommunication),
         StopEvent::ResetNode => r.nmt(NmtCs::ResetNode),
     }
     let expected = match e {
         StopEvent::QuickStop => DriveState::QuickStopActive,
-        StopEvent::Watchdog | StopEvent::BusOff | StopEvent::Fault => DriveState::Fault,
+        StopEvent::Watchdog | StopEvent::BusOff | StopEvent::Fault | StopEvent::Drive(_) => DriveState::Fault,
         StopEvent::ResetCommunication | StopEvent::ResetNode => DriveState::SwitchOnDisabled,
     };
     assert_eq!(r.node.drive_state(), expected, "{e:?}");
@@ -2417,4 +2434,144 @@ fn first_boot_power_loss_sweep_ends_provisioned_or_retries() {
         cut += 1;
     }
     assert!(cut > 100, "the sweep covered the writes ({cut} bytes)");
+}
+
+// ---------------------------------------------------------------------------------------------
+// Drive faults and sensor faults (module docs, "Drive faults").
+// ---------------------------------------------------------------------------------------------
+
+/// The two-axis module, enabled, both joints under torque ([`STOP_CMD`]); returns the rig.
+fn two_axis_enabled() -> Rig {
+    let rec = two_joint_record(42);
+    let mut r = rig_with_joints(store_with(Some(&bytes(&rec))), Config::default(), fake_joints(2));
+    r.enable();
+    // Two cycles: the set-points of the first are active from the second SYNC on.
+    for c in 0..2 {
+        r.sync_all(c);
+        r.command_both(STOP_CMD);
+    }
+    r.host.recv();
+    r
+}
+
+impl Rig {
+    /// Set-point `raw` for joints 0 and 1.
+    fn command_both(&mut self, raw: i16) {
+        self.host.send(Message::ClassicCommand(ClassicCommand {
+            frame: 0,
+            setpoints: heapless::Vec::from_slice(&[raw, raw, 0, 0]).unwrap(),
+        }));
+        self.node.poll();
+    }
+    /// SYNC `c`; every frame the node answered with.
+    fn sync_all(&mut self, c: u8) -> Vec<Message> {
+        self.host.send(Message::Sync(Sync { counter: c }));
+        self.node.poll();
+        self.host.recv()
+    }
+}
+
+fn emergencies_of(msgs: &[Message]) -> Vec<(ErrorCode, u32, DriveState)> {
+    msgs.iter()
+        .filter_map(|m| match m {
+            Message::Emergency(_, e) => Some((e.code, e.info, e.drive)),
+            _ => None,
+        })
+        .collect()
+}
+
+fn feedback_states(msgs: &[Message]) -> Vec<DriveState> {
+    msgs.iter()
+        .filter_map(|m| match m {
+            Message::Feedback(_, f) => Some(f.drive),
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn drive_fault_of_joint_1_latches_the_fault_names_joint_and_cause_and_only_a_fault_reset_leaves_it() {
+    for (f, code) in
+        [(DriveFault::OverTemperature, ErrorCode::TEMPERATURE), (DriveFault::OverCurrent, ErrorCode::OVERCURRENT)]
+    {
+        let mut r = two_axis_enabled();
+        assert!(r.joint.command_of(1) > 0.0, "{f:?}: joint 1 under torque before the fault");
+        r.joint.0.borrow_mut()[1].drive_fault = Some(f);
+        let msgs = r.sync_all(1);
+        assert_eq!(r.node.drive_state(), DriveState::Fault, "{f:?}");
+        // One emergency: the cause's code, joint 1 in bits 24–31, the drive state after it.
+        assert_eq!(emergencies_of(&msgs), [(code, 1 << 24, DriveState::Fault)], "{f:?}");
+        assert_eq!(feedback_states(&msgs), [DriveState::Fault, DriveState::Fault], "{f:?}: both joints report it");
+        // Torque off per the stop reaction (the default record: brake at once, zero output).
+        for j in 0..2 {
+            assert_eq!((r.joint.command_of(j), r.joint.brake_of(j)), (0.0, true), "{f:?} joint {j}");
+        }
+        // The condition clears: still latched; no set-point, shutdown or enable leaves it.
+        r.joint.0.borrow_mut()[1].drive_fault = None;
+        r.command_both(STOP_CMD);
+        for c in [DriveControl::Shutdown, DriveControl::EnableOperation, DriveControl::QuickStop] {
+            r.drive(c);
+            assert_eq!(r.node.drive_state(), DriveState::Fault, "{f:?}: {c:?} ignored");
+        }
+        let msgs = r.sync_all(2);
+        assert!(emergencies_of(&msgs).is_empty(), "{f:?}: the latched fault is reported once");
+        assert_eq!((r.joint.command_of(1), r.joint.brake_of(1)), (0.0, true), "{f:?}");
+        // Fault reset: switch-on disabled and the all-clear; the drive can be enabled again.
+        r.drive(DriveControl::FaultReset);
+        assert_eq!(r.node.drive_state(), DriveState::SwitchOnDisabled, "{f:?}");
+        assert_eq!(r.emergencies(), [ErrorCode::NO_ERROR], "{f:?}");
+        r.drive(DriveControl::Shutdown);
+        r.drive(DriveControl::EnableOperation);
+        assert_eq!(r.node.drive_state(), DriveState::OperationEnabled, "{f:?}: enabled again");
+    }
+}
+
+#[test]
+fn a_persisting_drive_fault_latches_again_after_a_fault_reset_and_a_hot_drive_never_enables() {
+    let mut r = two_axis_enabled();
+    r.joint.0.borrow_mut()[0].drive_fault = Some(DriveFault::OverTemperature);
+    r.sync_all(1);
+    assert_eq!(r.node.drive_state(), DriveState::Fault);
+    // Reset while still hot: the next SYNC latches it again, with a new emergency.
+    r.drive(DriveControl::FaultReset);
+    assert_eq!(r.node.drive_state(), DriveState::SwitchOnDisabled);
+    r.host.recv();
+    let msgs = r.sync_all(2);
+    assert_eq!(r.node.drive_state(), DriveState::Fault);
+    assert_eq!(emergencies_of(&msgs), [(ErrorCode::TEMPERATURE, 0, DriveState::Fault)]);
+    // Not under torque (ready to switch on, not enabled): a drive fault latches all the same, so
+    // the enable that follows is refused.
+    let rec = two_joint_record(42);
+    let mut r = rig_with_joints(store_with(Some(&bytes(&rec))), Config::default(), fake_joints(2));
+    r.assign();
+    r.nmt(NmtCs::Start);
+    r.drive(DriveControl::Shutdown);
+    assert_eq!(r.node.drive_state(), DriveState::ReadyToSwitchOn);
+    r.joint.0.borrow_mut()[1].drive_fault = Some(DriveFault::OverCurrent);
+    r.host.recv();
+    let msgs = r.sync_all(0);
+    assert_eq!(emergencies_of(&msgs), [(ErrorCode::OVERCURRENT, 1 << 24, DriveState::Fault)]);
+    r.drive(DriveControl::EnableOperation);
+    assert_eq!(r.node.drive_state(), DriveState::Fault);
+    assert_eq!((r.joint.command_of(1), r.joint.brake_of(1)), (0.0, true));
+}
+
+#[test]
+fn sensor_fault_of_joint_1_under_torque_is_an_encoder_fault_naming_joint_1() {
+    let mut r = two_axis_enabled();
+    r.joint.0.borrow_mut()[1].fail = true;
+    let msgs = r.sync_all(1);
+    assert_eq!(r.node.drive_state(), DriveState::Fault);
+    assert_eq!(emergencies_of(&msgs), [(ErrorCode::ENCODER, 1 << 24, DriveState::Fault)]);
+    for j in 0..2 {
+        assert_eq!((r.joint.command_of(j), r.joint.brake_of(j)), (0.0, true), "joint {j}");
+    }
+    // The encoder keeps failing: no further emergency; after it recovers only a fault reset
+    // leaves the fault.
+    assert!(emergencies_of(&r.sync_all(2)).is_empty());
+    r.joint.0.borrow_mut()[1].fail = false;
+    r.drive(DriveControl::EnableOperation);
+    assert_eq!(r.node.drive_state(), DriveState::Fault);
+    r.drive(DriveControl::FaultReset);
+    assert_eq!(r.node.drive_state(), DriveState::SwitchOnDisabled);
 }

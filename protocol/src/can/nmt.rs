@@ -207,17 +207,20 @@ impl ErrorCode {
     pub const NO_ERROR: ErrorCode = ErrorCode(0x0000);
     /// Generic error.
     pub const GENERIC: ErrorCode = ErrorCode(0x1000);
-    /// Motor over-current (current saturation exceeded).
+    /// Motor over-current: the power stage's current trip (latched fault). Info: joint index of
+    /// the module in bits 24–31.
     pub const OVERCURRENT: ErrorCode = ErrorCode(0x2310);
     /// DC-link over-voltage.
     pub const OVERVOLTAGE: ErrorCode = ErrorCode(0x3210);
-    /// Drive over-temperature.
+    /// Drive over-temperature (power stage or motor; latched fault). Info: joint index of the
+    /// module in bits 24–31.
     pub const TEMPERATURE: ErrorCode = ErrorCode(0x4310);
     /// Flash / data storage fault.
     pub const STORAGE: ErrorCode = ErrorCode(0x5530);
     /// Module record failed CRC or validation; operation refused.
     pub const RECORD_INVALID: ErrorCode = ErrorCode(0x6320);
-    /// Position encoder fault.
+    /// Position encoder fault: a joint's sample failed under torque (latched fault). Info: index
+    /// of the first failing joint of the module in bits 24–31.
     pub const ENCODER: ErrorCode = ErrorCode(0x7305);
     /// CAN overrun (frames lost).
     pub const CAN_OVERRUN: ErrorCode = ErrorCode(0x8110);
