@@ -34,6 +34,14 @@
 //!   has no brake ([`protocol::Hold::Servo`]) has none here either: its brake line does nothing, so
 //!   only the node's servo hold keeps it from falling after a stop.
 //!
+//! # Joint faults
+//!
+//! [`Emulator::inject_joint_fault`]`(k, j, fault, at_us)` gives joint `j` of module `k` a lasting
+//! defect from virtual time `at_us` on ([`JointFault`]): a failed encoder (every sample is a
+//! `SensorFault`), or a power stage reporting over-temperature or over-current
+//! ([`JointIo::drive_fault`]); [`Emulator::clear_joint_faults`] repairs the module. The bus faults
+//! (loss, corruption, delay, bus-off, babbling) are the [`crate::bus::fault::FaultInjector`]'s.
+//!
 //! # Time
 //!
 //! [`Emulator::advance`] runs in sub-steps of [`EmulatorOptions::substep_us`] (default 100 µs,
@@ -97,10 +105,11 @@ pub use encoder::VelocitySensing;
 use encoder::{Encoders, Rng};
 use firmware::store::{Aligned, Key, BUFFER_SLACK};
 use firmware::{
-    Aux, ChainPort, Config, ControlMode, JointIo, JointSample, MotorSample, Node, RamFlash, SensorFault, Store,
+    Aux, ChainPort, Config, ControlMode, DriveFault, JointIo, JointSample, MotorSample, Node, RamFlash, SensorFault,
+    Store,
 };
-use peripherals::{lock, DriveSpec, World};
-pub use peripherals::{EmuChain, EmuJoints};
+use peripherals::{lock, DriveSpec, InjectedFaults, World};
+pub use peripherals::{EmuChain, EmuJoints, JointFault};
 use protocol::can::cyclic::DriveState;
 use protocol::can::ids::NodeId;
 use protocol::can::nmt::NmtState;
@@ -175,6 +184,8 @@ pub enum EmulatorError {
     Substep,
     #[error("module {0}: no such position in the chain")]
     Module(usize),
+    #[error("module {module}: no joint {joint}")]
+    Joint { module: usize, joint: usize },
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -410,6 +421,8 @@ impl<M: Medium + 'static> Emulator<M> {
             enable_out: vec![false; assembly.len()],
             connector: assembly.iter().map(|(_, c, _)| *c).collect(),
             encoders: Encoders::new(Vec::new(), &[], 0.0, VelocitySensing::Plant, 0),
+            faults: vec![InjectedFaults::default(); n],
+            now_us: 0,
         }));
         let mut specs = Vec::new();
         let mut threads = Vec::new();
@@ -546,7 +559,8 @@ impl<M: Medium + 'static> Emulator<M> {
             self.specs[..k].iter().map(|s| (s.data.clone(), s.connector)).collect();
         chain.extend(new_tail.iter().map(|(m, c, _)| (m.clone(), *c)));
         Plant::from_modules(&chain, self.options.plant.clone())?;
-        let mut next_joint: usize = self.specs[..k].iter().map(|s| s.drives.len()).sum();
+        let kept_joints: usize = self.specs[..k].iter().map(|s| s.drives.len()).sum();
+        let mut next_joint = kept_joints;
         let mut prepared = Vec::new();
         for (i, (m, c, serial)) in new_tail.iter().enumerate() {
             let (spec, flash) = prepare(k + i, m, *c, *serial, next_joint)?;
@@ -570,6 +584,9 @@ impl<M: Medium + 'static> Emulator<M> {
             w.connector = self.specs.iter().map(|s| s.connector).collect();
             w.tau.resize(next_joint, 0.0);
             w.brake.resize(next_joint, false);
+            // The new modules' joints have no defect; the kept ones keep theirs.
+            w.faults.truncate(kept_joints);
+            w.faults.resize(next_joint, InjectedFaults::default());
             w.encoders = encoders(&self.specs, &self.options);
         }
         self.tau.resize(next_joint, 0.0);
@@ -617,14 +634,16 @@ impl<M: Medium + 'static> Emulator<M> {
         let h = self.options.substep_us;
         while self.bus.now_us() < end {
             let step = h.min(end - self.bus.now_us());
-            self.step_plant(step as f64 * 1e-6);
+            self.step_plant(step as f64 * 1e-6, self.bus.now_us() + step);
             self.bus.advance_to(self.bus.now_us() + step);
             self.poll_all();
         }
     }
 
-    fn step_plant(&mut self, dt: f64) {
+    /// Steps the plant by `dt` s; the nodes then poll at `end_us` (the joint faults' clock).
+    fn step_plant(&mut self, dt: f64, end_us: u64) {
         let mut w = lock(&self.world);
+        w.now_us = end_us;
         self.tau.copy_from_slice(&w.tau);
         let World { plant, brake, encoders, .. } = &mut *w;
         let Some(plant) = plant.as_mut() else { return };
@@ -747,6 +766,43 @@ impl<M: Medium + 'static> Emulator<M> {
         if lock(&self.world).plugged[k] {
             self.power_off(k);
             self.power_on(k);
+        }
+    }
+
+    /// Injects `fault` into joint `joint` (0-based among module `k`'s joint units, as the node
+    /// addresses them) from virtual time `at_us` on (a past time: from the next sub-step); it
+    /// lasts until [`Emulator::clear_joint_faults`] (see [`JointFault`]). The node notices at its
+    /// next sample (SYNC): a sensor fault under torque and a drive fault in any state latch its
+    /// drive fault (`firmware::node`, "Drive faults").
+    ///
+    /// # Errors
+    /// [`EmulatorError::Module`] if there is no module `k`, [`EmulatorError::Joint`] if it has no
+    /// joint `joint`.
+    pub fn inject_joint_fault(
+        &mut self,
+        k: usize,
+        joint: usize,
+        fault: JointFault,
+        at_us: u64,
+    ) -> Result<(), EmulatorError> {
+        let spec = self.specs.get(k).ok_or(EmulatorError::Module(k))?;
+        let d = spec.drives.get(joint).ok_or(EmulatorError::Joint { module: k, joint })?;
+        let mut w = lock(&self.world);
+        if let Some(f) = w.faults.get_mut(d.joint) {
+            f.inject(fault, at_us);
+        }
+        Ok(())
+    }
+
+    /// Repairs every joint of module `k`: no injected fault from now on (no-op for a module that
+    /// is not there).
+    pub fn clear_joint_faults(&mut self, k: usize) {
+        let Some(spec) = self.specs.get(k) else { return };
+        let mut w = lock(&self.world);
+        for d in &spec.drives {
+            if let Some(f) = w.faults.get_mut(d.joint) {
+                *f = InjectedFaults::default();
+            }
         }
     }
 

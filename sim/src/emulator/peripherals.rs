@@ -1,7 +1,7 @@
 //! The emulated peripherals of the modules (see the module doc of [`super`], *One module*): the
 //! world they share — the plant, every drive's torque and brake, the daisy-chain lines, the
 //! encoders — and per module its chain port ([`EmuChain`]) and its joints ([`EmuJoints`]: encoder
-//! readings, motor driver, brake).
+//! readings, motor driver, brake, and the joint faults injected into them: [`JointFault`]).
 
 use super::*;
 
@@ -18,6 +18,43 @@ pub(super) struct World {
     pub(super) connector: Vec<usize>,
     /// Every chain joint's encoder and velocity estimate (indexed like `tau`).
     pub(super) encoders: Encoders,
+    /// Every chain joint's injected faults (indexed like `tau`).
+    pub(super) faults: Vec<InjectedFaults>,
+    /// Virtual time of the nodes' polls in the current sub-step (its end), µs.
+    pub(super) now_us: u64,
+}
+
+/// A fault of one joint's sensors or power stage that the emulator can inject
+/// ([`super::Emulator::inject_joint_fault`]). Each is a lasting hardware condition: from its
+/// instant on until [`super::Emulator::clear_joint_faults`], through power cycles and unplugging
+/// (the module keeps its defect).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum JointFault {
+    /// The joint's encoder fails: every [`JointIo::sample`] returns [`SensorFault`] (link and
+    /// motor side alike).
+    Sensor,
+    /// The power stage reports over-temperature ([`JointIo::drive_fault`]).
+    OverTemperature,
+    /// The power stage reports over-current ([`JointIo::drive_fault`]).
+    OverCurrent,
+}
+
+/// The faults injected into one chain joint: each the virtual time it starts at, µs.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub(super) struct InjectedFaults {
+    pub(super) sensor_from_us: Option<u64>,
+    /// Over-temperature or over-current; a later injection replaces an earlier one.
+    pub(super) drive: Option<(DriveFault, u64)>,
+}
+
+impl InjectedFaults {
+    pub(super) fn inject(&mut self, f: JointFault, at_us: u64) {
+        match f {
+            JointFault::Sensor => self.sensor_from_us = Some(at_us),
+            JointFault::OverTemperature => self.drive = Some((DriveFault::OverTemperature, at_us)),
+            JointFault::OverCurrent => self.drive = Some((DriveFault::OverCurrent, at_us)),
+        }
+    }
 }
 
 pub(super) fn lock(w: &Mutex<World>) -> MutexGuard<'_, World> {
@@ -115,6 +152,9 @@ impl JointIo for EmuJoints {
         let d = *self.drives.get(joint as usize).ok_or(SensorFault)?;
         let (q, qd, measured, theta, theta_d, measured_motor) = {
             let w = lock(&self.world);
+            if w.faults.get(d.joint).and_then(|f| f.sensor_from_us).is_some_and(|t| w.now_us >= t) {
+                return Err(SensorFault);
+            }
             let p = w.plant.as_ref().filter(|p| d.joint < p.dof()).ok_or(SensorFault)?;
             let k = d.joint;
             (p.q()[k], p.qd()[k], w.encoders.read(k), p.theta()[k], p.theta_d()[k], w.encoders.read_motor(k))
@@ -149,5 +189,10 @@ impl JointIo for EmuJoints {
         if let Some(d) = self.drives.get(joint as usize) {
             lock(&self.world).brake[d.joint] = engaged && d.has_brake;
         }
+    }
+    fn drive_fault(&mut self, joint: u8) -> Option<DriveFault> {
+        let d = self.drives.get(joint as usize)?;
+        let w = lock(&self.world);
+        w.faults.get(d.joint)?.drive.filter(|&(_, t)| w.now_us >= t).map(|(f, _)| f)
     }
 }

@@ -956,3 +956,58 @@ fn a_brake_less_joint_is_held_by_its_drive_after_the_coordinator_goes_silent_the
     emu.advance(300_000);
     assert!((emu.q()[0] - q_run).abs() > 0.3, "released, the joint falls: q {}", emu.q()[0]);
 }
+
+#[test]
+fn injected_joint_faults_strike_at_their_instant_and_the_module_latches_its_drive_fault_naming_the_cause() {
+    for (fault, code) in [
+        (JointFault::Sensor, ErrorCode::ENCODER),
+        (JointFault::OverTemperature, ErrorCode::TEMPERATURE),
+        (JointFault::OverCurrent, ErrorCode::OVERCURRENT),
+    ] {
+        let (mut emu, mut host) = enabled_arm();
+        assert!(matches!(emu.inject_joint_fault(1, 1, fault, 0), Err(EmulatorError::Joint { module: 1, joint: 1 })));
+        assert!(matches!(emu.inject_joint_fault(3, 0, fault, 0), Err(EmulatorError::Module(3))));
+        let at = emu.now_us() + 10_000;
+        emu.inject_joint_fault(1, 0, fault, at).unwrap();
+        let mut log = Vec::new();
+        let mut c = 0u8;
+        // Before its instant: nothing happens.
+        while emu.now_us() + 2_000 <= at {
+            let (fb, _) = cycle(&mut emu, &mut host, c, [655, 328, -164]);
+            assert_eq!(fb.len(), 3, "{fault:?}");
+            assert!(fb.iter().all(|(_, f)| f.drive == DriveState::OperationEnabled), "{fault:?}: {fb:?}");
+            c = c.wrapping_add(1);
+        }
+        // From it on: the next SYNC latches module 1's fault, with an emergency naming the cause
+        // and joint 0 of the module; the other modules stay enabled (the coordinator stops them).
+        for _ in 0..3 {
+            host.send(Message::Sync(Sync { counter: c }));
+            host.send(Message::ClassicCommand(ClassicCommand {
+                frame: 0,
+                setpoints: protocol::heapless::Vec::from_slice(&[655, 328, -164]).unwrap(),
+            }));
+            emu.advance(2_000);
+            log.extend(host.recv());
+            c = c.wrapping_add(1);
+        }
+        assert_eq!(emu.node_state(1).unwrap().2, DriveState::Fault, "{fault:?}");
+        assert_eq!(emu.node_state(0).unwrap().2, DriveState::OperationEnabled, "{fault:?}");
+        assert_eq!(emu.drive_torque()[1], 0.0, "{fault:?}: torque off");
+        let ems: Vec<(u8, ErrorCode, u32)> = log
+            .iter()
+            .filter_map(|(_, m)| match m {
+                Message::Emergency(a, e) => Some((a.get(), e.code, e.info)),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(ems, [(2, code, 0)], "{fault:?}: one emergency from module 1 (address 2)");
+        // Repaired: a fault reset brings it back to switch-on disabled for good.
+        emu.clear_joint_faults(1);
+        host.send(Message::DriveControl(Some(n(2)), DriveControl::FaultReset));
+        for _ in 0..3 {
+            cycle(&mut emu, &mut host, c, [0, 0, 0]);
+            c = c.wrapping_add(1);
+        }
+        assert_eq!(emu.node_state(1).unwrap().2, DriveState::SwitchOnDisabled, "{fault:?}");
+    }
+}
