@@ -5,6 +5,11 @@
 //! `modrob soak` (random schedules of these faults, many runs in a row). Emulator only; nothing
 //! here is on a cyclic path (the faults are injected from the run loop's tick hook).
 //!
+//! The joint faults (sensor, over-temperature, over-current) strike joint 1 of the third joint
+//! module ([`sim::emulator::Emulator::inject_joint_fault`]); their rows also require the run to
+//! say why it stopped, naming that module (1-based in chain order, as `modrob discover` lists it),
+//! the joint and the cause.
+//!
 //! Reaction times are bus time from the injection: "stop" = until every drive has left operation
 //! with zero torque (sampled every millisecond where the coordinator cannot act: babbling node,
 //! coordinator silence), or the last tracking cycle (the coordinator's decision); "re-assembly" =
@@ -20,7 +25,7 @@ use protocol::can::cyclic::DriveState;
 use protocol::ModuleData;
 use sim::bus::fault::{FaultInjector, Faults};
 use sim::bus::{CanFrame, Ideal};
-use sim::emulator::Emulator;
+use sim::emulator::{Emulator, JointFault};
 use sim::presets::{control, watchdog};
 use std::cell::{Cell, RefCell};
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -54,6 +59,24 @@ pub enum Fault {
     UnplugReplug,
     /// The coordinator stops sending (hangs) for 200 ms.
     CoordinatorSilence,
+    /// The encoder of joint 1 of the third joint module fails for good (every sample an error).
+    SensorFault,
+    /// The power stage of joint 1 of the third joint module reports over-temperature from then on.
+    OverTemperature,
+    /// The power stage of joint 1 of the third joint module reports over-current from then on.
+    OverCurrent,
+}
+
+impl Fault {
+    /// The emulator's joint fault behind this fault, if it is one.
+    fn joint_fault(self) -> Option<JointFault> {
+        match self {
+            Fault::SensorFault => Some(JointFault::Sensor),
+            Fault::OverTemperature => Some(JointFault::OverTemperature),
+            Fault::OverCurrent => Some(JointFault::OverCurrent),
+            _ => None,
+        }
+    }
 }
 
 /// The end state a row must reach.
@@ -142,10 +165,25 @@ pub fn measure(row: &Row, assembly_name: &str, duration_s: f64, at_s: f64, seed:
         (Phase::Enable, Fault::Loss(p)) => Faults { drop_prob: p, ..Faults::default() },
         _ => Faults::default(),
     };
-    let emu = Emulator::with_medium(&a, opts, FaultInjector::new(Ideal, faults, seed)).map_err(|e| e.to_string())?;
+    let mut emu =
+        Emulator::with_medium(&a, opts, FaultInjector::new(Ideal, faults, seed)).map_err(|e| e.to_string())?;
+    let injected = Cell::new(None::<u64>);
+    // A joint fault: joint 1 of the third joint module; the run must name it and its cause.
+    let named = row.fault.joint_fault().map(|f| {
+        let (kind, cause) = match f {
+            JointFault::Sensor => ("sensor", "encoder"),
+            JointFault::OverTemperature => ("drive", "over-temperature"),
+            JointFault::OverCurrent => ("drive", "over-current"),
+        };
+        format!("module {} joint 1 {kind} fault: {cause}", jm[2] + 1)
+    });
+    if let (Phase::Enable, Some(f)) = (row.phase, row.fault.joint_fault()) {
+        // Present from power-up: discovery and enabling run with it.
+        emu.inject_joint_fault(jm[2], 0, f, 0).map_err(|e| e.to_string())?;
+        injected.set(Some(0));
+    }
     let mut link = Link::new(EmuBus::new(emu), 100);
     let progress = AtomicU64::new(0);
-    let injected = Cell::new(None::<u64>);
     let replug_at = Cell::new(None::<u64>);
     // Reaction measured inside the tick (coordinator blocked): periods until all stopped.
     let blocked_stop = RefCell::new(None::<Option<u64>>);
@@ -193,6 +231,12 @@ pub fn measure(row: &Row, assembly_name: &str, duration_s: f64, at_s: f64, seed:
                 (_, Fault::CoordinatorSilence) => {
                     *blocked_stop.borrow_mut() = Some(periods_until_stopped(bus, &jm, 200));
                 }
+                (_, Fault::SensorFault | Fault::OverTemperature | Fault::OverCurrent) => {
+                    if let Some(f) = row.fault.joint_fault() {
+                        // The module exists (checked above): the injection cannot fail.
+                        let _ = bus.emulator_mut().inject_joint_fault(jm[2], 0, f, now);
+                    }
+                }
             }
         }
         if replug_at.get().is_some_and(|at| now >= at) {
@@ -217,6 +261,8 @@ pub fn measure(row: &Row, assembly_name: &str, duration_s: f64, at_s: f64, seed:
         Err(e) => format!("error: {e}"),
     };
     let fs = link.bus().emulator().bus().with_medium(|i| i.stats());
+    // A joint fault's row also requires the run to say which module, joint and cause.
+    let names_it = named.as_ref().is_none_or(|t| outcome(&r).contains(t.as_str()));
     Ok(match row.expect {
         Expect::Tracks(limit) => {
             let ok = matches!(&r, Ok(rep) if rep.halted.is_none() && rep.unstable_at_s.is_none() && rep.reassemblies.is_empty() && rep.max_err_rad <= limit);
@@ -251,7 +297,7 @@ pub fn measure(row: &Row, assembly_name: &str, duration_s: f64, at_s: f64, seed:
                 }
                 None => {
                     let ms = since(injected.get());
-                    let ok = stopped_at_end && !completed_normally && ms <= limit as f64;
+                    let ok = stopped_at_end && !completed_normally && ms <= limit as f64 && names_it;
                     Measured {
                         reaction: format!("safe stop, run over {ms:.0} ms after the fault; run: {}", outcome(&r)),
                         pass: ok,
@@ -291,7 +337,7 @@ pub fn measure(row: &Row, assembly_name: &str, duration_s: f64, at_s: f64, seed:
                     if stopped_at_end { "all stopped" } else { "NOT all stopped" },
                     outcome(&r)
                 ),
-                pass: stopped_at_end && !completed_normally && ms <= limit_ms as f64,
+                pass: stopped_at_end && !completed_normally && ms <= limit_ms as f64 && names_it,
                 reaction_ms: Some(ms),
             }
         }
@@ -346,6 +392,14 @@ pub fn rows() -> Vec<Row> {
         Row { fault: UnplugReplug, phase: Tracking, expect: Reassembles },
         Row { fault: CoordinatorSilence, phase: Tracking, expect: SafeStop(12) },
         Row { fault: Loss(0.01), phase: Reassembly, expect: Reassembles },
+        // Joint faults: the module latches its fault at the next SYNC and the coordinator halts
+        // on its emergency. Measured (see TRACK_LIMIT_RAD for the command): the run is over 2 ms
+        // after each tracking fault; the hot drive from power-up fails the enable (timeout
+        // 200 ms) with the run over 224 ms after power-up. Bounds within 3× of those.
+        Row { fault: SensorFault, phase: Tracking, expect: SafeStop(6) },
+        Row { fault: OverTemperature, phase: Tracking, expect: SafeStop(6) },
+        Row { fault: OverCurrent, phase: Tracking, expect: SafeStop(6) },
+        Row { fault: OverTemperature, phase: Enable, expect: SafeStop(600) },
     ]
 }
 
@@ -360,6 +414,9 @@ pub fn fault_name(f: Fault) -> String {
         Fault::PowerCycle => "power cycle of joint module 2".into(),
         Fault::UnplugReplug => "last 3 modules unplugged, replugged after 0.5 s".into(),
         Fault::CoordinatorSilence => "coordinator silent (hangs)".into(),
+        Fault::SensorFault => "encoder of joint module 3 fails".into(),
+        Fault::OverTemperature => "over-temperature of joint module 3".into(),
+        Fault::OverCurrent => "over-current of joint module 3".into(),
     }
 }
 

@@ -110,8 +110,10 @@ pub enum Event {
     Appeared { behind: usize },
     /// Module `module` sent a boot-up heartbeat (it was reset or power-cycled).
     Rebooted { module: usize },
-    /// Emergency of module `module`.
-    Emergency { module: usize, node: u8, code: u16, register: u8 },
+    /// Emergency of module `module` from its node `node`: `code` (protocol `nmt::ErrorCode`),
+    /// CiA 301 error `register`, and the code's detail `info` (for the drive faults
+    /// [`is_drive_fault`] the module's joint index in bits 24–31).
+    Emergency { module: usize, node: u8, code: u16, register: u8, info: u32 },
     /// Joint `joint`'s drive reports `state` although operation should be enabled.
     DriveDisabled { joint: usize, state: DriveState },
     /// The feedback was incomplete at the deadline in `cycles` consecutive cycles: the
@@ -134,11 +136,24 @@ impl core::fmt::Display for Event {
             Event::Lost { module, serial, cycles } => write!(f, "module {module} (serial {serial:#010x}) lost: no feedback or heartbeat for {cycles} cycle(s) (unplugged, powered off or bus-off)"),
             Event::Appeared { behind } => write!(f, "a module was plugged in behind module {behind}"),
             Event::Rebooted { module } => write!(f, "module {module} rebooted"),
-            Event::Emergency { module, node, code, register } => write!(f, "emergency from module {module} (node {node}): code {code:#06x} ({}), register {register:#04x}", error_name(*code)),
+            Event::Emergency { module, node, code, info, .. } if is_drive_fault(*code) => {
+                let kind = if ErrorCode(*code) == ErrorCode::ENCODER { "sensor" } else { "drive" };
+                write!(f, "module {} joint {} {kind} fault: {} (emergency {code:#06x} from node {node})", module.saturating_add(1), (info >> 24) + 1, error_name(*code))
+            }
+            Event::Emergency { module, node, code, register, .. } => write!(f, "emergency from module {module} (node {node}): code {code:#06x} ({}), register {register:#04x}", error_name(*code)),
             Event::DriveDisabled { joint, state } => write!(f, "joint {} drive left operation: {state:?}", joint + 1),
             Event::FeedbackLate { cycles, deadline_us } => write!(f, "feedback incomplete at the {deadline_us} µs deadline in {cycles} consecutive cycles: stopped rather than control on stale measurements"),
         }
     }
+}
+
+/// Whether emergency `code` is a fault of one joint's power stage or sensors that latched its
+/// module's drive fault: over-temperature, over-current, encoder (protocol `nmt::ErrorCode`; the
+/// joint is in bits 24–31 of the info). Its [`Event::Emergency`] reads "module M joint J drive
+/// fault: over-temperature" (M 1-based in chain order as `modrob discover` lists, J 1-based among
+/// the module's joints).
+pub fn is_drive_fault(code: u16) -> bool {
+    matches!(ErrorCode(code), ErrorCode::TEMPERATURE | ErrorCode::OVERCURRENT | ErrorCode::ENCODER)
 }
 
 /// Name of an emergency code (protocol `nmt::ErrorCode`).
@@ -481,7 +496,8 @@ impl Cyclic {
             Message::Emergency(node, em) => {
                 let module = self.module_of_node(node.get()).unwrap_or(usize::MAX);
                 if em.code != ErrorCode::NO_ERROR {
-                    self.event(Event::Emergency { module, node: node.get(), code: em.code.0, register: em.register });
+                    let (code, register, info) = (em.code.0, em.register, em.info);
+                    self.event(Event::Emergency { module, node: node.get(), code, register, info });
                 }
             }
             Message::DiscoveryReply(Reply::Identify { .. }) => {
@@ -1003,5 +1019,25 @@ mod tests {
                 assert!(s.feedback_late >= 40, "{s:?}");
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod event_text_tests {
+    use super::*;
+
+    #[test]
+    fn a_drive_fault_emergency_names_module_1_based_joint_and_cause() {
+        let e =
+            |code: ErrorCode, info: u32| Event::Emergency { module: 2, node: 5, code: code.0, register: 0x09, info };
+        assert!(e(ErrorCode::TEMPERATURE, 1 << 24)
+            .to_string()
+            .starts_with("module 3 joint 2 drive fault: over-temperature"));
+        assert!(e(ErrorCode::OVERCURRENT, 0).to_string().starts_with("module 3 joint 1 drive fault: over-current"));
+        assert!(e(ErrorCode::ENCODER, 0).to_string().starts_with("module 3 joint 1 sensor fault: encoder"));
+        // Other emergencies keep their form.
+        let t = e(ErrorCode::COMMAND_TIMEOUT, 5).to_string();
+        assert!(t.starts_with("emergency from module 2 (node 5): code 0x8250 (command watchdog)"), "{t}");
+        assert!(!is_drive_fault(ErrorCode::LIMIT.0) && is_drive_fault(ErrorCode::ENCODER.0));
     }
 }

@@ -3,7 +3,7 @@
 //! events — kept as `Copy` values in buffers reserved before the first cycle, so that the control
 //! loop never allocates or formats; they are written out after the run.
 
-use crate::coordinator::cyclic::Event;
+use crate::coordinator::cyclic::{is_drive_fault, Event};
 
 /// Most supervision events kept for the report.
 const MAX_EVENTS: usize = 100;
@@ -111,6 +111,20 @@ impl Events {
     pub(super) fn halt(&mut self, t_us: u64, e: Event) {
         self.note(t_us, e);
         self.halted_by = Some((t_us, e));
+    }
+
+    /// Notes `e`, an emergency that arrived with or after the halt (bus time `t_us`); if the halt
+    /// was a drive leaving operation and `e` is a drive fault ([`is_drive_fault`]) of that joint's
+    /// module (`module_of_joint`), `e` says why and becomes the halting event, at the halt's time.
+    pub(super) fn explain(&mut self, t_us: u64, e: Event, module_of_joint: impl Fn(usize) -> usize) {
+        self.note(t_us, e);
+        if let (Some((t, Event::DriveDisabled { joint, .. })), Event::Emergency { module, code, .. }) =
+            (self.halted_by, e)
+        {
+            if is_drive_fault(code) && module_of_joint(joint) == module {
+                self.halted_by = Some((t, e));
+            }
+        }
     }
 
     /// The report's texts: every noted event, and the halting one.

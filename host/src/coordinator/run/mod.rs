@@ -169,7 +169,9 @@ pub struct RunReport {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub unstable_at_s: Option<f64>,
     /// Why the run was stopped early: a drive left operation (its module quick-stopped it on a
-    /// limit, its watchdog or a fault), so the whole arm was stopped safely.
+    /// limit, its watchdog or a fault), so the whole arm was stopped safely. When the module
+    /// reported a drive or sensor fault, the text names module (1-based in chain order), joint
+    /// and cause: "module 3 joint 1 drive fault: over-temperature".
     #[serde(skip_serializing_if = "Option::is_none")]
     pub halted: Option<String>,
     /// Reference time at which the run was interrupted (Ctrl-C, SIGTERM: [`Hooks::interrupt`])
@@ -322,10 +324,11 @@ pub fn run<B: CanBus>(link: &mut Link<B>, spec: &RunSpec, hooks: &mut Hooks<'_, 
         // 5. Safe stop.
         let event_us = drives.parts().0.bus().now_us();
         let stopped_at = drives.stop(STOP_TIMEOUT_US)?;
-        // Emergencies that explain a halt arrive with or just after the drive state.
+        // Emergencies that explain a halt arrive with or just after the drive state: a drive fault
+        // of the module whose drive left operation becomes the reason the run gives.
         while let Some(e) = cyc.next_event() {
             if matches!(e, Event::Emergency { .. }) {
-                p.events.note(event_us, e);
+                p.events.explain(event_us, e, |j| cyc.module_of_joint(j));
             }
         }
         let st = cyc.stats();

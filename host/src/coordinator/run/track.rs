@@ -10,7 +10,7 @@ use super::{Hooks, RunError, RunSpec};
 use crate::control::trajectory::Sample;
 use crate::control::{JointController, Measurement};
 use crate::coordinator::bus::CanBus;
-use crate::coordinator::cyclic::{Event, LATE_CYCLES_LIMIT};
+use crate::coordinator::cyclic::{is_drive_fault, Event, LATE_CYCLES_LIMIT};
 use crate::model::kinematics::tool_frame;
 use crate::model::{Model, MAX_DOF};
 use crate::telemetry::{Sample as Telemetry, TaskSample};
@@ -26,7 +26,7 @@ pub(super) enum TrackEnd {
     Done,
     /// ‖e‖ exceeded `unstable_rad` (the time is in [`Progress::unstable_at`]).
     Unstable,
-    /// A drive left operation (the event is in [`Events::halted_by`]).
+    /// A drive left operation or reported a drive fault (the event is in [`Events::halted_by`]).
     Halted,
     /// A module was lost, appeared or rebooted: stop, rediscover and resume.
     Reassemble(Event),
@@ -196,6 +196,12 @@ pub(super) fn track<B: CanBus>(
                 Event::DriveDisabled { .. } | Event::FeedbackLate { .. } => {
                     // One module stopped its drive (limit, watchdog, fault): the arm cannot be
                     // controlled as modelled, so everything stops safely.
+                    p.events.halt(link.bus().now_us(), e);
+                    return Ok(TrackEnd::Halted);
+                }
+                Event::Emergency { code, .. } if is_drive_fault(code) => {
+                    // A joint's power stage or sensor failed: its module latched a fault and took
+                    // the torque off; the rest of the arm stops too.
                     p.events.halt(link.bus().now_us(), e);
                     return Ok(TrackEnd::Halted);
                 }
