@@ -112,7 +112,8 @@ fn run_on<B: CanBus>(bus: B, args: &IdentifyArgs, opt: &Options) -> CmdResult {
         let (k, back) = write_identified(&mut link, &r.discovery, &r.identified, opt)?;
         let m = &r.discovery.modules[k];
         say(&format!(
-            "written: module {k} ({}, serial {}) record revision {} → {}, committed and read back",
+            "written: module {} ({}, serial {}) record revision {} → {}, committed and read back",
+            k + 1,
             m.record.identity.name.as_str(),
             m.serial,
             m.record.identity.revision,

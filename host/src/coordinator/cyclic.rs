@@ -85,23 +85,59 @@ pub struct CyclicOptions {
     pub poll_us: u64,
 }
 
+/// Cycles in a row without any frame of a module after which it counts as lost
+/// ([`CyclicOptions::lost_after`]): the modules' default command watchdog (firmware
+/// `Config::watchdog_cycles`, 5), so the coordinator gives a module as long as the module gives
+/// the coordinator. At 5 % random frame loss a one-joint module's frames are all lost 5 cycles
+/// in a row with probability 0.05⁵ = 3·10⁻⁷ per cycle (once in 2 h of a 9-module arm at 1 kHz),
+/// where 3 cycles (1.25·10⁻⁴) made such an arm re-assemble for nothing every 1–2 s.
+pub const LOST_AFTER_CYCLES: u32 = 5;
+
+/// Part of every period kept free after the feedback deadline for the controller's computation
+/// and the host's scheduling latency, besides the command frames' bus time: at least this many
+/// µs, and at least a fifth of the period ([`CyclicOptions::with_deadline_for`]).
+pub const COMPUTE_RESERVE_US: u64 = 200;
+
 impl CyclicOptions {
-    /// Options for `rate_hz`: deadline at 60 % of the period, modules lost after 3 silent cycles.
+    /// Options for `rate_hz`: deadline at 60 % of the period (before the chain is known; see
+    /// [`CyclicOptions::with_deadline_for`]), modules lost after [`LOST_AFTER_CYCLES`] silent
+    /// cycles.
     pub fn for_rate(rate_hz: f64, fd: bool) -> Self {
         let period_us = (1e6 / rate_hz).round().max(100.0) as u64;
         CyclicOptions {
             period_us,
             deadline_us: period_us * 6 / 10,
             fd,
-            lost_after: 3,
+            lost_after: LOST_AFTER_CYCLES,
             heartbeat_timeout_us: HEARTBEAT_PERIOD_MS as u64 * 2500,
             probe_us: 20_000,
             poll_us: 100.min(period_us / 4).max(10),
         }
     }
+
+    /// The feedback deadline placed for a chain of `joints` joints: as late as the period allows
+    /// while the command frames of `joints` joints (their worst-case bus time,
+    /// [`protocol::can::timing::command_time_us`], at 1 Mbit/s classic or 1 / 5 Mbit/s FD) and the
+    /// [`COMPUTE_RESERVE_US`] (or a fifth of the period, if longer) still fit before the next
+    /// SYNC; never earlier than 60 % of the period. Later feedback costs nothing — the drives
+    /// apply the set-points at the next SYNC either way — so a later deadline only tolerates more
+    /// latency. 1 kHz, FD, 6 joints: 735 µs; classic CAN, 6 joints: 600 µs (60 %).
+    pub fn with_deadline_for(mut self, joints: usize) -> Self {
+        use protocol::can::timing::{command_time_us, Bus};
+        let bus =
+            if self.fd { Bus::Fd { nominal: 1_000_000, data: 5_000_000 } } else { Bus::Classic { bitrate: 1_000_000 } };
+        let floor = self.period_us * 6 / 10;
+        let Ok(cmd_us) = command_time_us(joints.max(1), bus) else {
+            return self;
+        };
+        let reserve = cmd_us.ceil() as u64 + COMPUTE_RESERVE_US.max(self.period_us / 5);
+        self.deadline_us = self.period_us.saturating_sub(reserve).max(floor);
+        self
+    }
 }
 
-/// Something the supervision noticed (module indices in chain order, joints from 0).
+/// Something the supervision noticed (module indices in chain order and joints from 0 in the
+/// fields; the messages number both from 1, as `modrob discover` does).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Event {
     /// No feedback / heartbeat from module `module` any more.
@@ -133,14 +169,14 @@ pub const LATE_CYCLES_LIMIT: u32 = 10;
 impl core::fmt::Display for Event {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         match self {
-            Event::Lost { module, serial, cycles } => write!(f, "module {module} (serial {serial:#010x}) lost: no feedback or heartbeat for {cycles} cycle(s) (unplugged, powered off or bus-off)"),
-            Event::Appeared { behind } => write!(f, "a module was plugged in behind module {behind}"),
-            Event::Rebooted { module } => write!(f, "module {module} rebooted"),
+            Event::Lost { module, serial, cycles } => write!(f, "module {} (serial {serial:#010x}) lost: no feedback or heartbeat for {cycles} cycle(s) (unplugged, powered off or bus-off)", module + 1),
+            Event::Appeared { behind } => write!(f, "a module was plugged in behind module {}", behind + 1),
+            Event::Rebooted { module } => write!(f, "module {} rebooted", module + 1),
             Event::Emergency { module, node, code, info, .. } if is_drive_fault(*code) => {
                 let kind = if ErrorCode(*code) == ErrorCode::ENCODER { "sensor" } else { "drive" };
                 write!(f, "module {} joint {} {kind} fault: {} (emergency {code:#06x} from node {node})", module.saturating_add(1), (info >> 24) + 1, error_name(*code))
             }
-            Event::Emergency { module, node, code, register, .. } => write!(f, "emergency from module {module} (node {node}): code {code:#06x} ({}), register {register:#04x}", error_name(*code)),
+            Event::Emergency { module, node, code, register, .. } => write!(f, "emergency from module {} (node {node}): code {code:#06x} ({}), register {register:#04x}", module + 1, error_name(*code)),
             Event::DriveDisabled { joint, state } => write!(f, "joint {} drive left operation: {state:?}", joint + 1),
             Event::FeedbackLate { cycles, deadline_us } => write!(f, "feedback incomplete at the {deadline_us} µs deadline in {cycles} consecutive cycles: stopped rather than control on stale measurements"),
         }
@@ -263,7 +299,7 @@ pub enum CyclicError {
     Dof { model: usize, found: usize },
     #[error("more than {MAX_DOF} joints")]
     TooManyJoints,
-    #[error("joint {joint} (module {module}): drive did not reach operation enabled within {timeout_ms} ms (state {state:?}){why}")]
+    #[error("joint {joint} (module {}): drive did not reach operation enabled within {timeout_ms} ms (state {state:?}){why}", .module + 1)]
     EnableFailed { joint: usize, module: usize, state: Option<DriveState>, timeout_ms: u64, why: String },
     #[error("the feedback of all {joints} joints never arrived within the {deadline_us} µs deadline in {cycles} cycles (last cycle: {missing} frame(s) missing): the bus cannot carry this rate — see `modrob bus-budget`, use CAN FD or a lower --rate")]
     FeedbackIncomplete { joints: usize, deadline_us: u64, cycles: u64, missing: usize },
@@ -858,6 +894,31 @@ impl Cyclic {
 }
 
 #[cfg(test)]
+mod deadline_tests {
+    use super::*;
+
+    #[test]
+    fn the_deadline_leaves_the_command_frames_and_the_reserve_before_the_next_sync() {
+        let fd = |joints| CyclicOptions::for_rate(1000.0, true).with_deadline_for(joints).deadline_us;
+        // FD 6 joints: a 12-byte command frame, 34 nominal + 153 data bits = 64.6 µs → 65.
+        assert_eq!(fd(6), 1000 - 65 - 200);
+        let cmd7 = protocol::can::timing::command_time_us(
+            7,
+            protocol::can::timing::Bus::Fd { nominal: 1_000_000, data: 5_000_000 },
+        )
+        .unwrap();
+        assert_eq!(fd(7), 1000 - cmd7.ceil() as u64 - 200);
+        assert!(fd(7) < fd(6));
+        // Classic CAN: two 8-byte command frames (270 µs) would put it before 60 %: 60 % it is.
+        assert_eq!(CyclicOptions::for_rate(1000.0, false).with_deadline_for(6).deadline_us, 600);
+        // 500 Hz: a fifth of the period is the reserve.
+        assert_eq!(CyclicOptions::for_rate(500.0, true).with_deadline_for(6).deadline_us, 2000 - 65 - 400);
+        // Out of range: unchanged.
+        assert_eq!(CyclicOptions::for_rate(1000.0, true).with_deadline_for(10_000).deadline_us, 600);
+    }
+}
+
+#[cfg(test)]
 mod tests {
     use super::*;
     use crate::coordinator::bus::emulate;
@@ -1040,7 +1101,7 @@ mod event_text_tests {
         assert!(e(ErrorCode::ENCODER, 0).to_string().starts_with("module 3 joint 1 sensor fault: encoder"));
         // Other emergencies keep their form.
         let t = e(ErrorCode::COMMAND_TIMEOUT, 5).to_string();
-        assert!(t.starts_with("emergency from module 2 (node 5): code 0x8250 (command watchdog)"), "{t}");
+        assert!(t.starts_with("emergency from module 3 (node 5): code 0x8250 (command watchdog)"), "{t}");
         assert!(!is_drive_fault(ErrorCode::LIMIT.0) && is_drive_fault(ErrorCode::ENCODER.0));
     }
 }

@@ -124,21 +124,21 @@ pub enum DiscoverError {
     NoModule { timeout_us: u64 },
     #[error("missing module: the chain ends after {found} module(s), {expected} expected")]
     Missing { found: usize, expected: usize },
-    #[error("unexpected module {index} (serial {serial}): {expected} module(s) expected")]
+    #[error("unexpected module {} (serial {serial}): {expected} module(s) expected", .index + 1)]
     Unexpected { index: usize, serial: u32, expected: usize },
-    #[error("duplicate serial {serial}: module {index} has the serial of module {first}")]
+    #[error("duplicate serial {serial}: module {} has the serial of module {}", .index + 1, .first + 1)]
     Duplicate { index: usize, serial: u32, first: usize },
-    #[error("silent module {index}: present behind connector {connector} of module {prev} (serial {prev_serial}), enabled, but no {what} within {timeout_us} µs")]
+    #[error("silent module {}: present behind connector {connector} of module {} (serial {prev_serial}), enabled, but no {what} within {timeout_us} µs", .index + 1, .prev + 1)]
     Silent { index: usize, prev: usize, prev_serial: u32, connector: u8, what: &'static str, timeout_us: u64 },
-    #[error("module {index} (serial {serial}): no {what} within {timeout_us} µs")]
+    #[error("module {} (serial {serial}): no {what} within {timeout_us} µs", .index + 1)]
     NoAnswer { index: usize, serial: u32, what: &'static str, timeout_us: u64 },
-    #[error("corrupt record of module {index} (serial {serial}): {reason}")]
+    #[error("corrupt record of module {} (serial {serial}): {reason}", .index + 1)]
     Corrupt { index: usize, serial: u32, reason: String },
-    #[error("untrusted record of module {index} (serial {serial}): {reason}")]
+    #[error("untrusted record of module {} (serial {serial}): {reason}", .index + 1)]
     Untrusted { index: usize, serial: u32, reason: String },
-    #[error("module {index} (serial {serial}): upload aborted by the module with code {code:#010x}")]
+    #[error("module {} (serial {serial}): upload aborted by the module with code {code:#010x}", .index + 1)]
     Aborted { index: usize, serial: u32, code: u32 },
-    #[error("too many joints: module {index} (serial {serial}) would need addresses beyond the node range")]
+    #[error("too many joints: module {} (serial {serial}) would need addresses beyond the node range", .index + 1)]
     Addresses { index: usize, serial: u32 },
     #[error("synthesis: {0}")]
     Synthesis(#[from] SynthesisError),
@@ -299,7 +299,7 @@ pub fn discover<B: CanBus>(link: &mut Link<B>, opt: &Options) -> Result<Discover
             .map_err(|reason| DiscoverError::Untrusted { index, serial: w.serial, reason })?;
         if let Some(c) = w.connector {
             let mut problems = Vec::new();
-            protocol::validate::validate_connector(&record, c as usize, Some(index), &mut |p| problems.push(p));
+            protocol::validate::validate_connector(&record, c as usize, None, &mut |p| problems.push(p));
             if let Some(p) = problems.first() {
                 return Err(DiscoverError::Corrupt {
                     index,
@@ -372,7 +372,7 @@ pub(crate) mod tests {
         let e = on(None, Trust::default()).unwrap_err().to_string();
         assert!(
             e.starts_with(&format!(
-                "untrusted record of module 0 (serial {}): the record is unsigned: refused",
+                "untrusted record of module 1 (serial {}): the record is unsigned: refused",
                 sim_serial(&m[0], 0)
             )),
             "{e}"
@@ -380,7 +380,7 @@ pub(crate) mod tests {
         let rogue = [0x5a; 32];
         let e = on(Some(rogue), Trust::default()).unwrap_err().to_string();
         assert!(
-            e.contains("untrusted record of module 0") && e.contains("signed by an untrusted maker key (id "),
+            e.contains("untrusted record of module 1") && e.contains("signed by an untrusted maker key (id "),
             "{e}"
         );
         let lab = Trust { allow_unsigned: true, ..Trust::default() };
@@ -471,7 +471,7 @@ pub(crate) mod tests {
         let mut link = Link::new(EmuBus::new(Emulator::new(&a, EmulatorOptions::default()).unwrap()), 100);
         let e = discover(&mut link, &opts(None)).unwrap_err();
         assert!(matches!(e, DiscoverError::Duplicate { index: 2, first: 0, .. }), "{e}");
-        assert!(e.to_string().contains("module 2") && e.to_string().contains("module 0"), "{e}");
+        assert!(e.to_string().contains("module 3 has the serial of module 1"), "{e}");
     }
 
     #[test]
@@ -512,6 +512,6 @@ pub(crate) mod tests {
             matches!(&e, DiscoverError::Corrupt { index: 1, serial: s, reason } if *s == serial && reason.contains("invalid")),
             "{e}"
         );
-        assert!(e.to_string().contains(&format!("module 1 (serial {serial})")), "{e}");
+        assert!(e.to_string().contains(&format!("module 2 (serial {serial})")), "{e}");
     }
 }

@@ -126,7 +126,8 @@ pub fn check_record(
         )));
     }
     let mut problems = Vec::new();
-    protocol::validate::validate_module(&record, Some(index), &mut |p| problems.push(p));
+    // The message names the module already (from 1); the problem's own module field stays empty.
+    protocol::validate::validate_module(&record, None, &mut |p| problems.push(p));
     if let Some(p) = problems.first() {
         let more =
             if problems.len() > 1 { format!(" (and {} more problem(s))", problems.len() - 1) } else { String::new() };
@@ -194,17 +195,17 @@ impl MakerKey {
 /// Why a record write (service-mode download) failed.
 #[derive(Debug, thiserror::Error)]
 pub enum WriteError {
-    #[error("module {index} (serial {serial}): no maker key: a record write needs the key the module was provisioned from (--maker-key FILE, or MODROB_MAKER_KEY / MODROB_MAKER_KEY_FILE)")]
+    #[error("module {} (serial {serial}): no maker key: a record write needs the key the module was provisioned from (--maker-key FILE, or MODROB_MAKER_KEY / MODROB_MAKER_KEY_FILE)", .index + 1)]
     NoMakerKey { index: usize, serial: u32 },
     #[error("bus: {0}")]
     Bus(#[from] BusError),
-    #[error("module {index} (serial {serial}): no {what} within {timeout_us} µs")]
+    #[error("module {} (serial {serial}): no {what} within {timeout_us} µs", .index + 1)]
     NoAnswer { index: usize, serial: u32, what: &'static str, timeout_us: u64 },
-    #[error("module {index} (serial {serial}): {step} aborted by the module with code {code:#010x} ({})", describe_abort(*code))]
+    #[error("module {} (serial {serial}): {step} aborted by the module with code {code:#010x} ({})", .index + 1, describe_abort(*code))]
     Aborted { index: usize, serial: u32, step: &'static str, code: u32 },
-    #[error("module {index} (serial {serial}): the new record does not encode: {reason}")]
+    #[error("module {} (serial {serial}): the new record does not encode: {reason}", .index + 1)]
     Encode { index: usize, serial: u32, reason: String },
-    #[error("module {index} (serial {serial}): read-back mismatch: {reason}")]
+    #[error("module {} (serial {serial}): read-back mismatch: {reason}", .index + 1)]
     ReadBack { index: usize, serial: u32, reason: String },
 }
 
@@ -527,7 +528,7 @@ pub fn provision<B: CanBus>(
             record: record.joint_count(),
         });
     }
-    write_record(link, &m, record, opt).map_err(|e| ProvisionError::Write(counted_from_1(e)))?;
+    write_record(link, &m, record, opt).map_err(ProvisionError::Write)?;
     reset_chain(link).map_err(DiscoverError::Bus)?;
     let again = discover(link, opt)?;
     let after = again.modules.get(k - 1).cloned().ok_or_else(|| ProvisionError::Rediscovered {
@@ -543,22 +544,6 @@ pub fn provision<B: CanBus>(
         });
     }
     Ok(Provisioned { k, before: m, after })
-}
-
-/// `e` with its module index counted from 1 (as `write-record --module` counts).
-fn counted_from_1(e: WriteError) -> WriteError {
-    match e {
-        WriteError::NoAnswer { index, serial, what, timeout_us } => {
-            WriteError::NoAnswer { index: index + 1, serial, what, timeout_us }
-        }
-        WriteError::Aborted { index, serial, step, code } => {
-            WriteError::Aborted { index: index + 1, serial, step, code }
-        }
-        WriteError::Encode { index, serial, reason } => WriteError::Encode { index: index + 1, serial, reason },
-        WriteError::NoMakerKey { index, serial } => WriteError::NoMakerKey { index: index + 1, serial },
-        WriteError::ReadBack { index, serial, reason } => WriteError::ReadBack { index: index + 1, serial, reason },
-        e @ WriteError::Bus(_) => e,
-    }
 }
 
 enum Heard {
@@ -604,7 +589,7 @@ mod tests {
         assert_eq!(check_record(0, 7, j, bytes, transfer_crc(bytes)).unwrap(), rec);
         let crc = |e: DiscoverError| e.to_string();
         assert!(crc(check_record(3, 7, j, bytes, transfer_crc(bytes) ^ 1).unwrap_err())
-            .contains("module 3 (serial 7): transfer CRC"));
+            .contains("module 4 (serial 7): transfer CRC"));
         let mut flipped = bytes.to_vec();
         flipped[n / 2] ^= 0x40;
         let c = transfer_crc(&flipped);
@@ -638,7 +623,7 @@ mod tests {
         let e = write_record(&mut link, target, &rec, &opt).unwrap_err();
         assert!(matches!(e, WriteError::Aborted { index: 1, step: "service challenge", .. }), "{e}");
         assert!(
-            e.to_string().contains(&format!("module 1 (serial {})", target.serial))
+            e.to_string().contains(&format!("module 2 (serial {})", target.serial))
                 && e.to_string().contains("pre-operational"),
             "{e}"
         );
@@ -748,7 +733,7 @@ mod tests {
             let e = write_record(&mut link, target, &rec, &wrong).unwrap_err();
             assert!(matches!(e, WriteError::Aborted { index: 1, step: "service unlock", .. }), "{e}");
             let s = e.to_string();
-            assert!(s.contains(&format!("module 1 (serial {})", target.serial)) && s.contains("wrong key"), "{s}");
+            assert!(s.contains(&format!("module 2 (serial {})", target.serial)) && s.contains("wrong key"), "{s}");
         }
         // Three wrong answers: the module backs off, and says for how long.
         let e = write_record(&mut link, target, &rec, &opt).unwrap_err().to_string();
@@ -776,8 +761,8 @@ mod tests {
     }
 
     #[test]
-    fn write_errors_are_renumbered_from_1() {
+    fn write_errors_number_the_module_from_1() {
         let e = WriteError::Aborted { index: 1, serial: 9, step: "service unlock", code: 0 };
-        assert!(counted_from_1(e).to_string().starts_with("module 2 (serial 9)"));
+        assert!(e.to_string().starts_with("module 2 (serial 9)"));
     }
 }

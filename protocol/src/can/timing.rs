@@ -209,6 +209,28 @@ pub struct CycleBudget {
     pub max_rate_hz: f64,
 }
 
+/// Worst-case bus time of the command frames of one cycle for `joints` joints on `bus`, µs:
+/// ⌈N/4⌉ classic 8-byte frames, or one FD frame of all set-points padded to a DLC size (the
+/// command part of [`CycleBudget`]). The coordinator keeps this much of every period free after
+/// its feedback deadline.
+pub fn command_time_us(joints: usize, bus: Bus) -> Result<f64, TimingError> {
+    use super::cyclic::JOINTS_PER_CLASSIC_COMMAND as PER;
+    if joints == 0 || joints > MAX_JOINTS {
+        return Err(TimingError::Joints { joints });
+    }
+    match bus {
+        Bus::Classic { bitrate: 0 } | Bus::Fd { nominal: 0, .. } | Bus::Fd { data: 0, .. } => Err(TimingError::Bitrate),
+        Bus::Classic { bitrate } => {
+            let bits = joints.div_ceil(PER) as u32 * classic_frame_bits(IdFormat::Base11, 2 * PER)?;
+            Ok(bits as f64 * 1e6 / bitrate as f64)
+        }
+        Bus::Fd { nominal, data } => {
+            let len = fd_padded_len(2 * joints).ok_or(TimingError::Joints { joints })?;
+            Ok(fd_frame_bits(IdFormat::Base11, len, true)?.duration_ns(nominal, data) / 1e3)
+        }
+    }
+}
+
 /// Computes the [`CycleBudget`] of `joints` rigid joints on `bus` at bus-load factor `load` ∈
 /// (0, 1]: [`elastic_cycle_budget`] without elastic joints.
 pub fn cycle_budget(joints: usize, bus: Bus, load: f64) -> Result<CycleBudget, TimingError> {
@@ -404,6 +426,18 @@ mod tests {
         assert!(b.max_rate_hz >= 1500.0, "{}", b.max_rate_hz);
         // The per-frame nominal-rate overhead (8 frames × 34 bit at 1 Mbit/s) bounds the rate.
         assert!(b.max_rate_hz < 0.75e6 / (8.0 * 34.0));
+    }
+
+    #[test]
+    fn command_time_is_the_command_part_of_the_hand_counted_budgets() {
+        // The hand counts above: classic 6 joints = 2 × 135 bits at 1 Mbit/s; FD 6 joints = one
+        // 12-byte frame, 34 nominal + 153 data bits at 1 / 5 Mbit/s.
+        let classic = command_time_us(6, Bus::Classic { bitrate: 1_000_000 }).unwrap();
+        assert!((classic - 270.0).abs() < 1e-9, "{classic}");
+        let fd = command_time_us(6, Bus::Fd { nominal: 1_000_000, data: 5_000_000 }).unwrap();
+        assert!((fd - (34.0 + 153.0 * 0.2)).abs() < 1e-9, "{fd}");
+        assert_eq!(command_time_us(0, Bus::Classic { bitrate: 1_000_000 }), Err(TimingError::Joints { joints: 0 }));
+        assert_eq!(command_time_us(3, Bus::Fd { nominal: 0, data: 5_000_000 }), Err(TimingError::Bitrate));
     }
 
     #[test]

@@ -122,8 +122,9 @@ pub struct Reassembly {
     pub t_bus: f64,
     /// What was noticed.
     pub cause: String,
-    /// Periods from noticing the event to sending the quick stop (the event itself is noticed 3
-    /// periods after a module's last feedback, [`CyclicOptions::lost_after`]).
+    /// Periods from noticing the event to sending the quick stop (the event itself is noticed
+    /// [`crate::coordinator::cyclic::LOST_AFTER_CYCLES`] periods after a module's last feedback,
+    /// [`CyclicOptions::lost_after`]).
     pub stop_periods: f64,
     /// Modules and joints found by the rediscovery.
     pub modules: usize,
@@ -277,7 +278,7 @@ pub fn run<B: CanBus>(link: &mut Link<B>, spec: &RunSpec, hooks: &mut Hooks<'_, 
         if n == 0 || n > MAX_DOF {
             return Err(RunError::Spec(format!("{n} joints: need 1..={MAX_DOF}")));
         }
-        let mut cyc = Cyclic::new(&d, &torque_limits(&d), copt)?;
+        let mut cyc = Cyclic::new(&d, &torque_limits(&d), copt.with_deadline_for(d.dof()))?;
         let mut controller =
             make_controller(spec.controller, &model, &spec.gains, spec.friction_guess, dt).map_err(RunError::Spec)?;
         if let Some(s) = &spec.gain_schedule {
