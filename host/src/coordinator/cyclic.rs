@@ -33,7 +33,7 @@
 //!
 //! * A module whose joints send no feedback at all (late feedback counts) for
 //!   [`CyclicOptions::lost_after`] cycles in a row,
-//!   or whose heartbeat (every 100 ms) is not heard for [`CyclicOptions::heartbeat_timeout_us`],
+//!   or from which nothing at all (heartbeat every 100 ms, feedback) is heard for [`CyclicOptions::heartbeat_timeout_us`],
 //!   is [`Event::Lost`] (unplugged, powered off, or bus-off: a bus-off node is silent).
 //! * Every [`CyclicOptions::probe_us`] (20 ms) a discovery [`Command::Query`] is broadcast:
 //!   operational modules ignore it (`nmt::accepts`), but an unaddressed module whose enable-in is
@@ -77,7 +77,10 @@ pub struct CyclicOptions {
     pub fd: bool,
     /// Cycles in a row without any feedback of a module before it counts as lost.
     pub lost_after: u32,
-    /// Heartbeat consumer time, µs (default 2.5 heartbeat periods).
+    /// Heartbeat consumer time, µs (default 3.5 heartbeat periods: three heartbeats lost in a row,
+    /// 1.25·10⁻⁴ per heartbeat at 5 % frame loss, where 2.5 periods — two lost — made a joint-less
+    /// module "lost" every 40 s). Any frame of the module counts as a sign of life, not only its
+    /// heartbeat: a joint module is judged by its feedback ([`CyclicOptions::lost_after`]).
     pub heartbeat_timeout_us: u64,
     /// Period of the probe for modules plugged in behind the chain, µs (0 = never).
     pub probe_us: u64,
@@ -109,7 +112,7 @@ impl CyclicOptions {
             deadline_us: period_us * 6 / 10,
             fd,
             lost_after: LOST_AFTER_CYCLES,
-            heartbeat_timeout_us: HEARTBEAT_PERIOD_MS as u64 * 2500,
+            heartbeat_timeout_us: HEARTBEAT_PERIOD_MS as u64 * 3500,
             probe_us: 20_000,
             poll_us: 100.min(period_us / 4).max(10),
         }
@@ -660,7 +663,7 @@ impl Cyclic {
             let heard = self.heard[k];
             let silent = if heard || m.joints == 0 { 0 } else { m.silent + 1 };
             self.modules[k].silent = silent;
-            if m.last_heartbeat_us == 0 {
+            if m.last_heartbeat_us == 0 || heard {
                 self.modules[k].last_heartbeat_us = now_us;
             }
             let hb_lost = now_us.saturating_sub(self.modules[k].last_heartbeat_us) > self.opt.heartbeat_timeout_us;

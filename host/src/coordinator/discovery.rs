@@ -237,15 +237,23 @@ fn walk<B: CanBus>(link: &mut Link<B>, opt: &Options) -> Result<Vec<Walked>, Dis
     Ok(found)
 }
 
+/// How often [`reset_chain`] (and the run's re-assembly) sends each of its broadcasts: a lost
+/// NMT frame leaves the modules operational, and operational modules ignore discovery, so one
+/// loss would make the whole rediscovery fail (at 5 % frame loss: 1 in 20; sent three times:
+/// 1 in 8000).
+pub const RESET_REPEATS: usize = 3;
+
 /// Makes every module forget its address so that the chain can be discovered again: NMT
 /// enter-pre-operational to all (a module acts on discovery commands only when pre-operational,
-/// e.g. not after a run), then discovery `Reset`, sent twice, 5 ms apart; drops what was received
-/// meanwhile. Call it with every drive disabled (a run's safe stop).
+/// e.g. not after a run), then discovery `Reset`, each sent [`RESET_REPEATS`] times, 2 and 5 ms
+/// apart; drops what was received meanwhile. Call it with every drive disabled (a run's safe stop).
 pub fn reset_chain<B: CanBus>(link: &mut Link<B>) -> Result<(), BusError> {
     use protocol::can::nmt::{NmtCommand, NmtCs};
-    link.send(&Message::Nmt(NmtCommand { cs: NmtCs::EnterPreOperational, node: None }))?;
-    link.bus_mut().wait_us(2_000);
-    for _ in 0..2 {
+    for _ in 0..RESET_REPEATS {
+        link.send(&Message::Nmt(NmtCommand { cs: NmtCs::EnterPreOperational, node: None }))?;
+        link.bus_mut().wait_us(2_000);
+    }
+    for _ in 0..RESET_REPEATS {
         link.send(&Message::DiscoveryCommand(Command::Reset))?;
         link.bus_mut().wait_us(5_000);
     }

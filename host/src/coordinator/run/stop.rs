@@ -6,6 +6,7 @@
 
 use crate::coordinator::bus::{BusError, CanBus};
 use crate::coordinator::cyclic::Cyclic;
+use crate::coordinator::discovery::RESET_REPEATS;
 use crate::coordinator::link::Link;
 use protocol::can::discovery::Command;
 use protocol::can::nmt::NmtCs;
@@ -53,13 +54,17 @@ impl<B: CanBus> Drop for Enabled<'_, B> {
 
 /// Makes every module forget its address so that the changed chain can be discovered again: let
 /// the chain settle (a module being plugged boots), NMT enter-pre-operational to all (operational
-/// modules ignore discovery commands, `nmt::accepts`), then discovery `Reset` twice, 5 ms apart;
-/// drops what arrived meanwhile. Call it after the safe stop.
+/// modules ignore discovery commands, `nmt::accepts`), then discovery `Reset`, each
+/// [`RESET_REPEATS`] times (a lost NMT frame would leave the modules deaf to discovery), 2 and
+/// 5 ms apart; drops what arrived meanwhile. Call it after the safe stop.
 pub(super) fn reset_addresses<B: CanBus>(link: &mut Link<B>, cyc: &mut Cyclic) -> Result<(), BusError> {
     link.bus_mut().wait_us(50_000);
-    cyc.nmt(link.bus_mut(), NmtCs::EnterPreOperational)?;
-    link.bus_mut().wait_us(5_000);
-    for _ in 0..2 {
+    for _ in 0..RESET_REPEATS {
+        cyc.nmt(link.bus_mut(), NmtCs::EnterPreOperational)?;
+        link.bus_mut().wait_us(2_000);
+    }
+    link.bus_mut().wait_us(3_000);
+    for _ in 0..RESET_REPEATS {
         link.send(&Message::DiscoveryCommand(Command::Reset))?;
         link.bus_mut().wait_us(5_000);
     }
