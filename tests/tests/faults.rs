@@ -221,7 +221,7 @@ fn corrupt_record_never_enables_control_and_the_error_names_the_module() {
         matches!(&e, RunError::Discover(DiscoverError::Corrupt { index, serial: s, .. }) if *index == k && *s == serial),
         "{e:?}"
     );
-    assert!(msg.contains(&format!("module {k} (serial {serial})")), "{msg}");
+    assert!(msg.contains(&format!("module {} (serial {serial})", k + 1)), "{msg}");
     assert_eq!(ticks.get(), 0, "control cycles ran");
     // Nothing on the wire ever enabled a drive: no drive control, no SYNC, no command, and no
     // feedback (no joint was ever sampled for control).
@@ -299,7 +299,7 @@ fn bus_off_module_is_detected_reported_and_the_arm_stopped_safely() {
         matches!(&e, RunError::Rediscover { cause, error: DiscoverError::Silent { index, .. } } if cause.contains("lost") && *index == k),
         "{e:?}"
     );
-    assert!(msg.contains(&format!("module {k} (serial {serial:#010x}) lost")), "{msg}");
+    assert!(msg.contains(&format!("module {} (serial {serial:#010x}) lost", k + 1)), "{msg}");
     assert!(end - off < 1_000_000, "the run took {} µs after the bus-off", end - off);
     // The arm is stopped: no drive enabled, no torque, every brake engaged.
     let emu = link.bus().emulator();
@@ -612,7 +612,7 @@ fn transient_bus_off_rediscovers_but_the_latched_watchdog_fault_stops_the_run_sa
         matches!(&e, RunError::Cyclic(CyclicError::EnableFailed { module, state: Some(DriveState::Fault), .. }) if *module == k),
         "{e:?}"
     );
-    assert!(e.to_string().contains(&format!("(module {k})")), "{e}");
+    assert!(e.to_string().contains(&format!("(module {})", k + 1)), "{e}");
     let emu = link.bus().emulator();
     let jm = joint_modules(&m);
     let states = drive_states(emu, &jm);

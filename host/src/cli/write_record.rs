@@ -25,7 +25,7 @@ pub struct WriteRecordArgs {
     #[arg(long)]
     pub bus: BusSpec,
     /// The module to write, counted from 1 in chain order (`modrob discover` lists the chain
-    /// from the base; its `#` column counts from 0, so K = # + 1).
+    /// from the base and numbers it the same way: K is its `#` column).
     #[arg(long, value_name = "K")]
     pub module: usize,
     /// The record file (`modrob record encode … -o FILE`).

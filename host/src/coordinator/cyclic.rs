@@ -89,12 +89,13 @@ pub struct CyclicOptions {
 }
 
 /// Cycles in a row without any frame of a module after which it counts as lost
-/// ([`CyclicOptions::lost_after`]): the modules' default command watchdog (firmware
-/// `Config::watchdog_cycles`, 5), so the coordinator gives a module as long as the module gives
-/// the coordinator. At 5 % random frame loss a one-joint module's frames are all lost 5 cycles
-/// in a row with probability 0.05⁵ = 3·10⁻⁷ per cycle (once in 2 h of a 9-module arm at 1 kHz),
-/// where 3 cycles (1.25·10⁻⁴) made such an arm re-assemble for nothing every 1–2 s.
-pub const LOST_AFTER_CYCLES: u32 = 5;
+/// ([`CyclicOptions::lost_after`]): one less than the modules' default command watchdog
+/// (firmware `Config::watchdog_cycles`, 5), so that the safe stop of the rest of the arm is out
+/// within 5 periods of a module's disappearance. At 5 % random frame loss a one-joint module's
+/// frames are all lost 4 cycles in a row with probability 0.05⁴ = 6.3·10⁻⁶ per cycle: a 7-joint
+/// arm re-assembles for nothing about once in 23 s at 1 kHz, where 3 cycles (1.25·10⁻⁴) made it
+/// do so every 1.1 s.
+pub const LOST_AFTER_CYCLES: u32 = 4;
 
 /// Part of every period kept free after the feedback deadline for the controller's computation
 /// and the host's scheduling latency, besides the command frames' bus time: at least this many
