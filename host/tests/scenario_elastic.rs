@@ -108,3 +108,17 @@ fn predicting_one_period_ahead_compensates_part_of_the_bus_delay() {
     let (r, _) = run(&delayed(1.0).with_kkf(20.0, false, KkfNoise::PerSample)).unwrap();
     assert!(r.diverged_at_s.is_some(), "the delayed KKF loop no longer diverges: {r:?}");
 }
+
+/// Λ far beyond what the 1 kHz sampling carries (Λ = 2000 N·m·s/rad: Λ dt / M'_eff ≈ 1–20 on the
+/// 2R): capped online at κ M'_eff/dt (κ = 0.5) it tracks (measured max‖e‖ 7.66e-5 rad, perfect 2R);
+/// without it (κ = 10⁹, the law as it was before the cap) combined ID/PB diverges.
+#[test]
+fn combined_id_pb_with_lambda_beyond_the_sampling_bound_holds_only_with_the_cap() {
+    let mut spec = ElasticScenarioSpec::new(E::E2r, L::Idpb);
+    spec.gains.lambda = [2000.0; modrob::model::MAX_DOF];
+    let r = go(spec);
+    assert!(r.max_err_rad < 2e-4, "capped: {}", r.max_err_rad);
+    spec.gains.lambda_rate_max = 1e9;
+    let (r, _) = run(&spec).expect("scenario runs");
+    assert!(r.diverged_at_s.is_some(), "uncapped Λ = 2000 at 1 kHz should diverge: {r:?}");
+}

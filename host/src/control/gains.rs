@@ -160,6 +160,9 @@ pub struct ElasticCommonFile {
     pub rigid_above: Option<f64>,
     /// Delay compensation in periods (default 1: the bus applies a command at the next SYNC).
     pub predict: Option<f64>,
+    /// κ of `idpb`, `ffwd-idpb`, `epd`: Λ_i ≤ κ M'_eff,i(q)/dt (default 0.5; see
+    /// [`ElasticGains::lambda_rate_max`](crate::control::elastic::ElasticGains::lambda_rate_max)).
+    pub lambda_rate_max: Option<f64>,
     /// "model" (eqs. 4.38–4.39, default) or "kkf".
     pub observer: Option<ObserverFile>,
     pub kkf_c: Option<f64>,
@@ -398,6 +401,7 @@ impl Gains {
         let e = &self.elastic;
         g.virtual_omega = e.virtual_omega.unwrap_or(g.virtual_omega);
         g.rigid_above = e.rigid_above.unwrap_or(g.rigid_above);
+        g.lambda_rate_max = e.lambda_rate_max.unwrap_or(g.lambda_rate_max);
         // The coordinator's bus applies every command at the next SYNC.
         g.predict = e.predict.unwrap_or(1.0);
         let d = match e.observer.unwrap_or(ObserverFile::Model) {

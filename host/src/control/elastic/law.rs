@@ -19,8 +19,19 @@ pub struct ElasticGains {
     pub k_id: [[f64; MAX_DOF]; 4],
     /// K_HY1, K_HY2, K_HY3 of eq. 4.34 (§4.7.3: 40·10³, 6.5·10³ (printed "6, 5·10³"), 150).
     pub k_hy: [[f64; MAX_DOF]; 3],
-    /// Λ of eq. 4.33 (§4.7.3: 9).
+    /// Λ of eq. 4.33 (§4.7.3: 9), N·m·s/rad. The sampled law uses Λ_i capped online at
+    /// `lambda_rate_max` · M'_eff,i(q) / dt (see there).
     pub lambda: [f64; MAX_DOF],
+    /// κ, the largest Λ_i dt / M'_eff,i(q) the sampled laws `idpb`, `ffwd-idpb`, `epd` use
+    /// (dimensionless; default 0.5), with M'_eff,i = 1/(M'⁻¹)_ii the joint's effective link-side
+    /// inertia ([`ElasticModel::effective_inertia`]). Eq. 4.35, M ṙ + C r + Λ r = 0, makes r
+    /// decay at the rates of M⁻¹Λ, s⁻¹; sampled every dt with the command one period late, that
+    /// loop is unstable once Λ_i dt (M'⁻¹)_ii approaches 1. A joint with a small link-side inertia
+    /// — the vertical axes of an upright arm (mixed7 at q = 0: M'_11 = 0.013, M'_33 = 0.0054
+    /// kg·m², so eq. 4.55's Λ = 70, 40 gives rates of 5400 and 7400 s⁻¹ against 1/dt = 500 s⁻¹)
+    /// — therefore gets Λ_i = min(Λ_i, κ M'_eff,i(q)/dt). A time-varying diagonal Λ(t) > 0 keeps
+    /// eq. 4.35's dissipation d/dt(½ rᵀM r) = −rᵀΛ r, so the continuous-time argument holds.
+    pub lambda_rate_max: f64,
     /// Motor-side PD of `reg-pd`, `reg-pd-gravity`, `ffwd-fbk` (the thesis prints none): K_P =
     /// J ω_m², K_D = 2 ζ_m J ω_m per joint. Default ω_m = 30 rad/s.
     pub motor_omega: f64,
@@ -53,6 +64,7 @@ impl Default for ElasticGains {
             k_id: [[1e6; MAX_DOF], [140e3; MAX_DOF], [7e3; MAX_DOF], [150.0; MAX_DOF]],
             k_hy: [[40e3; MAX_DOF], [6.5e3; MAX_DOF], [150.0; MAX_DOF]],
             lambda: [9.0; MAX_DOF],
+            lambda_rate_max: 0.5,
             motor_omega: 30.0,
             motor_zeta: 1.0,
             pb_kv: 20.0,
@@ -66,12 +78,21 @@ impl Default for ElasticGains {
 }
 
 impl ElasticGains {
-    /// Eq. 4.55, the 7R arm's gains (joints 1–7; further joints keep the defaults).
+    /// Eq. 4.55, the 7R arm's gains (joints 1–7; further joints keep the defaults), with the
+    /// printed labels of K_HY1 and K_HY3 exchanged: K_HY1 = 10³ diag(60, 120, 120, 120, 2000,
+    /// 2000, 2000) s⁻³, K_HY2 = 10³ diag(2, 3.5, 3.5, 3.5, 50, 50, 50) s⁻², K_HY3 = diag(50, 50,
+    /// 50, 50, 375, 375, 375) s⁻¹, Λ = diag(70, 40, 40, 40, 20, 20, 20) N·m·s/rad. As printed
+    /// (K_HY3 = 2·10⁶), the r → e filter of eq. 4.36, s³ + K_HY3 s² + K_HY2 s + K_HY1, has a pole
+    /// at −K_HY3 (−6·10⁴ … −2·10⁶ rad/s, which no sampled controller realizes: mixed7 diverges
+    /// within 10 ms bus-free even at 20 kHz) and a pair at |s| ≈ 0.03 rad/s (no tracking); §4.7.3
+    /// orders its own gains the other way (K_HY1 = 40·10³ ≫ K_HY3 = 150). Exchanged, the
+    /// polynomials are s³ + 50 s² + 2000 s + 60000 (joint 1) … s³ + 375 s² + 5·10⁴ s + 2·10⁶
+    /// (joints 5–7), Hurwitz with poles of modulus 39–170 rad/s (joints 1–4: a pair with ζ ≈ 0.1).
     pub fn eq_4_55() -> Self {
         let mut g = Self::default();
-        let hy3 = [60.0, 120.0, 120.0, 120.0, 2000.0, 2000.0, 2000.0].map(|x| x * 1e3);
+        let hy1 = [60.0, 120.0, 120.0, 120.0, 2000.0, 2000.0, 2000.0].map(|x| x * 1e3);
         let hy2 = [2.0, 3.5, 3.5, 3.5, 50.0, 50.0, 50.0].map(|x| x * 1e3);
-        let hy1 = [50.0, 50.0, 50.0, 50.0, 375.0, 375.0, 375.0];
+        let hy3 = [50.0, 50.0, 50.0, 50.0, 375.0, 375.0, 375.0];
         let lambda = [70.0, 40.0, 40.0, 40.0, 20.0, 20.0, 20.0];
         g.k_hy[0][..7].copy_from_slice(&hy1);
         g.k_hy[1][..7].copy_from_slice(&hy2);
@@ -104,6 +125,7 @@ impl ElasticGains {
         check("pb_lambda_theta", self.pb_lambda_theta)?;
         check("virtual_omega", self.virtual_omega)?;
         check("rigid_above", self.rigid_above)?;
+        check("lambda_rate_max", self.lambda_rate_max)?;
         if !(self.predict.is_finite() && (0.0..=10.0).contains(&self.predict)) {
             return Err(ElasticError::Gain { name: "predict (0…10 periods)", value: self.predict });
         }
@@ -140,6 +162,8 @@ pub struct ElasticController {
     qdd_est: [f64; MAX_DOF],
     q3_est: [f64; MAX_DOF],
     hit: [bool; MAX_DOF],
+    /// Λ as the last step used it (capped, see [`ElasticGains::lambda_rate_max`]), N·m·s/rad.
+    lambda_used: [f64; MAX_DOF],
     /// The last command u sent (for the prediction of θ), `None` after a reset.
     u_prev: Option<[f64; MAX_DOF]>,
 }
@@ -180,6 +204,7 @@ impl ElasticController {
             qdd_est: [0.0; MAX_DOF],
             q3_est: [0.0; MAX_DOF],
             hit: [false; MAX_DOF],
+            lambda_used: [0.0; MAX_DOF],
             u_prev: None,
         })
     }
@@ -216,6 +241,11 @@ impl ElasticController {
     pub fn estimates(&self) -> (&[f64], &[f64]) {
         let n = self.em.dof();
         (&self.qdd_est[..n], &self.q3_est[..n])
+    }
+    /// Λ_i = min(Λ_i, κ M'_eff,i(q)/dt) of the last step of `idpb`, `ffwd-idpb`, `epd`
+    /// ([`ElasticGains::lambda_rate_max`]; 0 before the first step and for other laws), N·m·s/rad.
+    pub fn lambda_used(&self) -> &[f64] {
+        &self.lambda_used[..self.em.dof()]
     }
     /// The virtual motors' θ_v, θ̇_v (entries of elastic joints are unused).
     pub fn virtual_motors(&self) -> (&[f64], &[f64]) {
@@ -276,6 +306,7 @@ impl ElasticController {
         let mut jets = [Jet2::constant(0.0); MAX_DOF];
         // r, q_a⁽³⁾, q_a⁽⁴⁾ of eq. 4.34.
         let hy = |i: usize| (g.k_hy[0][i], g.k_hy[1][i], g.k_hy[2][i]);
+        let lambda = &self.lambda_used;
         match self.law {
             ElasticLaw::RegPd | ElasticLaw::RegPdGravity => {
                 let mut gd = [0.0; MAX_DOF];
@@ -343,13 +374,13 @@ impl ElasticController {
                     em.star0(q, qd, &qa3[..n], &qa4[..n], &mut pb);
                 }
                 for i in 0..n {
-                    u[i] = base[i] + em.j[i] * em.kinv[i] * (pb[i] + g.lambda[i] * rr[i]) + fric(i);
+                    u[i] = base[i] + em.j[i] * em.kinv[i] * (pb[i] + lambda[i] * rr[i]) + fric(i);
                 }
             }
             ElasticLaw::Epd => {
                 for i in 0..n {
                     let (h1, h2, _) = hy(i);
-                    u[i] = em.j[i] * em.kinv[i] * g.lambda[i] * (h2 * de[i] + h1 * e[i]) + fric(i);
+                    u[i] = em.j[i] * em.kinv[i] * lambda[i] * (h2 * de[i] + h1 * e[i]) + fric(i);
                 }
             }
             ElasticLaw::Epb => {
@@ -415,7 +446,13 @@ impl JointController for ElasticController {
             }
             _ => format!("motor-side PD K_P = {}, K_D = {}", ax(&self.kp, n), ax(&self.kd, n)),
         };
-        format!("{} (ch. 4): {laws}; delay compensation {} period(s)", self.law.name(), g.predict)
+        let cap = match self.law {
+            ElasticLaw::Idpb | ElasticLaw::FfwdIdpb | ElasticLaw::Epd => {
+                format!(" (Λ_i ≤ {} M'_eff,i(q)/dt)", g.lambda_rate_max)
+            }
+            _ => String::new(),
+        };
+        format!("{} (ch. 4): {laws}{cap}; delay compensation {} period(s)", self.law.name(), g.predict)
     }
     /// Without a motor-side measurement: θ = q, θ̇ = q̇ is assumed for every elastic joint (no
     /// deflection). Only for tests of a stiff arm: the run loop calls
@@ -534,6 +571,14 @@ impl JointController for ElasticController {
         }
         let (q, qd) = (&qp[..n], &qdp[..n]);
         let r = &rp;
+        if matches!(self.law, ElasticLaw::Idpb | ElasticLaw::FfwdIdpb | ElasticLaw::Epd) {
+            // Λ_i ≤ κ M'_eff,i(q)/dt (ElasticGains::lambda_rate_max).
+            let mut m = [0.0; MAX_DOF];
+            self.em.effective_inertia(q, &mut m);
+            for i in 0..n {
+                self.lambda_used[i] = self.g.lambda[i].min(self.g.lambda_rate_max * m[i] / dt);
+            }
+        }
         let mut u = [0.0; MAX_DOF];
         self.law_command(q, qd, &th, &thd, r, &mut u);
         for i in 0..n {

@@ -24,6 +24,8 @@
 //! q_a⁽⁴⁾ = q_d⁽⁴⁾ + K_HY3 e⁽³⁾ + K_HY2 ë + K_HY1 ė (eq. 4.34). Here EJNEA excludes the friction
 //! term: f(θ̇) = β_v θ̇ + β_c sign(q̇_d) is added at the **measured** θ̇ (the explicit f(θ̇) of
 //! eq. 4.40; EJNEA's own f would count it twice).
+//! In `idpb`, `ffwd-idpb` and `epd` each Λ_i is capped online at κ M'_eff,i(q)/dt so that the
+//! sampled r-dynamics of eq. 4.35 stay stable ([`ElasticGains::lambda_rate_max`]).
 //!
 //! Measurements each law needs: `reg-pd`, `reg-pd-gravity`, `ffwd-fbk` — θ, θ̇ only (q for the
 //! virtual motors of rigid joints); `epd` — q, q̇ (and θ̇ for friction); `eid`, `epb`, `idpb`,

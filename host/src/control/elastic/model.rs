@@ -157,6 +157,31 @@ impl ElasticModel {
         newton_euler::<true, f64, f64, f64>(&self.dm, &self.inertial, q, qd, v, a, [0.0; 3], JointTerms::Drive, out);
     }
 
+    /// The effective link-side inertia of each joint, 1 / (M'(q)⁻¹)_ii: the inertia joint i
+    /// moves when the other joints are free, unactuated (≤ M'_ii; rigid joints with their drive's
+    /// armature σ_r² I_m), kg·m² (kg). Entries beyond N are left unchanged; M' not positive
+    /// definite (no physical record) gives the diagonal M'_ii. Allocates nothing.
+    pub fn effective_inertia(&self, q: &[f64], out: &mut [f64; MAX_DOF]) {
+        let n = self.n;
+        let mut m = [[0.0; MAX_DOF]; MAX_DOF];
+        mass_matrix(&self.dm, q, &mut m);
+        add_rotor_inertia_of(&self.link, n, &mut m);
+        for i in 0..n {
+            out[i] = m[i][i];
+        }
+        if cholesky_factor(n, &mut m).is_err() {
+            return;
+        }
+        for i in 0..n {
+            let mut x = [0.0; MAX_DOF];
+            x[i] = 1.0;
+            cholesky_solve_factored(n, &m, &mut x[..]);
+            if x[i] > 0.0 {
+                out[i] = 1.0 / x[i];
+            }
+        }
+    }
+
     /// g(q) of the link side, N·m.
     pub fn gravity(&self, q: &[f64], out: &mut [f64]) {
         let z = [0.0; MAX_DOF];

@@ -205,3 +205,52 @@ fn at_equilibrium_every_law_commands_gravity() {
         }
     }
 }
+
+/// Eq. 4.55 with K_HY1 and K_HY3 exchanged ([`ElasticGains::eq_4_55`]): every joint's eq. 4.36
+/// filter s³ + K_HY3 s² + K_HY2 s + K_HY1 is Hurwitz (K_HY3 K_HY2 > K_HY1), its poles sum to
+/// −K_HY3 with K_HY3 · dt < 1 at the bus's 500 Hz, and K_HY1 / K_HY2 ≥ 10 rad/s (no pole near 0).
+/// As printed (K_HY3 = 2·10⁶, K_HY1 = 50) the last two fail on every joint.
+#[test]
+fn eq_4_55_filters_are_hurwitz_and_sampleable_at_500_hz() {
+    let g = ElasticGains::eq_4_55();
+    for i in 0..7 {
+        let (k1, k2, k3) = (g.k_hy[0][i], g.k_hy[1][i], g.k_hy[2][i]);
+        assert!(k3 * k2 > k1, "joint {}: not Hurwitz", i + 1);
+        assert!(k3 * 2e-3 < 1.0, "joint {}: K_HY3 = {k3} s⁻¹ is not sampleable at 500 Hz", i + 1);
+        assert!(k1 / k2 >= 10.0, "joint {}: a pole near 0 (K_HY1/K_HY2 = {})", i + 1, k1 / k2);
+    }
+}
+
+/// The online cap Λ_i ≤ κ M'_eff,i(q)/dt ([`ElasticGains::lambda_rate_max`]) on mixed7 upright
+/// (q = 0) at 500 Hz with eq. 4.55's Λ: binding on the vertical axes 1 and 3 (M'_eff ≈ 0.01,
+/// 0.005 kg·m², Λ = 70, 40 would decay r at ≫ 1/dt), not on the loaded shoulder joint 2
+/// (M'_eff ≈ 2 kg·m²), and exactly κ M'_eff/dt where binding.
+#[test]
+fn lambda_is_capped_where_the_link_inertia_is_small_for_the_sample_period() {
+    let (m, _) = model("mixed7");
+    let mut c = ElasticController::new(&m, ElasticLaw::Idpb, ElasticGains::eq_4_55(), Derivatives::Model).unwrap();
+    let n = c.dof();
+    let mut me = [0.0; MAX_DOF];
+    c.model().effective_inertia(&[0.0; MAX_DOF][..n], &mut me);
+    let mut g = [0.0; MAX_DOF];
+    c.model().gravity(&[0.0; MAX_DOF][..n], &mut g);
+    let q = [0.0; MAX_DOF];
+    let th: Vec<f64> = (0..n).map(|i| g[i] / c.model().stiffness(i)).collect();
+    let meas = Measurement { q: &q[..n], qd: &q[..n], theta: &th, theta_d: &q[..n] };
+    let r = Sample { derivs: [[0.0; MAX_DOF]; 5] };
+    let (dt, kappa) = (2e-3, ElasticGains::eq_4_55().lambda_rate_max);
+    let mut u = [0.0; MAX_DOF];
+    c.step_measured(&meas, &r, dt, &mut u);
+    let used = c.lambda_used();
+    for i in [0, 2] {
+        assert!(
+            (used[i] - kappa * me[i] / dt).abs() < 1e-9,
+            "joint {}: Λ {} vs κ M_eff/dt {}",
+            i + 1,
+            used[i],
+            kappa * me[i] / dt
+        );
+        assert!(used[i] < 0.1 * ElasticGains::eq_4_55().lambda[i], "joint {}: Λ {}", i + 1, used[i]);
+    }
+    assert_eq!(used[1], 40.0, "joint 2 keeps eq. 4.55's Λ");
+}
