@@ -420,6 +420,29 @@ mod tests {
         assert!(r.max_err_rad > 0.0 && r.max_err_rad <= 3.0 * MEASURED_MAX_ERR_RAD, "{}", r.max_err_rad);
         assert_eq!(r.deadline_misses, 0);
     }
+
+    /// A law that diverges numerically is stopped at its first non-finite command: combined ID/PB
+    /// on mixed7 (ideal emulator, 500 Hz, Tab. B.2) with eq. 4.55's K_HY labels as printed
+    /// (K_HY3 = 2·10⁶ s⁻¹) commands NaN in its 7th cycle (measured 2026-12-18: stopped at
+    /// t_ref = 0); before this guard the NaN went to the drives until ‖e‖ passed 0.5 rad at
+    /// t_ref = 1.124 s.
+    #[test]
+    fn a_non_finite_command_stops_the_run_at_once() {
+        let m = load_assembly("mixed7", None).unwrap().modules;
+        let mut link = Link::new(emulate(&m, sim::presets::ideal(500.0, true)).unwrap(), 100);
+        let printed = "[idpb]\nk_hy1 = [50, 50, 50, 50, 375, 375, 375]\nk_hy2 = [2e3, 3.5e3, 3.5e3, 3.5e3, 50e3, 50e3, 50e3]\nk_hy3 = [60e3, 120e3, 120e3, 120e3, 2e6, 2e6, 2e6]\nlambda = [70, 40, 40, 40, 20, 20, 20]\n";
+        let spec = RunSpec {
+            controller: ControllerKind::Idpb,
+            gains: Gains::from_toml(printed).unwrap(),
+            trajectory: TrajectorySpec::Table(2),
+            rate_hz: 500.0,
+            ..RunSpec::default()
+        };
+        let r = run(&mut link, &spec, &mut Hooks::default()).unwrap();
+        eprintln!("{r:?}");
+        let t = r.unstable_at_s.expect("stopped as unstable");
+        assert!(t <= 0.04, "stopped at t_ref = {t} s");
+    }
 }
 
 #[cfg(test)]

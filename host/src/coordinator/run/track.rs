@@ -115,6 +115,12 @@ pub(super) fn track<B: CanBus>(
         }
         let m = Measurement { q: cyc.q(), qd: cyc.qd(), theta: cyc.theta(), theta_d: cyc.theta_d() };
         let sat = a.controller.step_measured(&m, &r.0, dt, &mut tau[..n]);
+        // A non-finite command (a law that diverged numerically; saturation passes NaN) is never
+        // sent: the run stops at once as unstable, approach move included.
+        if tau[..n].iter().any(|t| !t.is_finite()) {
+            p.unstable_at = Some(p.t_ref);
+            return Ok(TrackEnd::Unstable);
+        }
         cyc.command(bus, &tau[..n])?;
         p.metrics.compute(t0.elapsed().as_secs_f64() * 1e6);
         // Telemetry and metrics.
