@@ -367,7 +367,7 @@ pub fn measure(row: &Row, assembly_name: &str, duration_s: f64, at_s: f64, seed:
 /// max ‖e‖ a row that keeps tracking may reach, rad: within 3× of the 3.1e-3 rad the rows measure
 /// (realistic emulated lwa4p, PB on Tab. B.1, `cargo test -p modrob-tests --test fault_matrix --
 /// --nocapture`). The stop bounds below are likewise 3× the measured 9 ms (200 µs delay: 10 late
-/// cycles) and 4 ms (5 ms delay, bus-off: the lost-module rule, 4 silent cycles).
+/// cycles) and 3 ms (5 ms delay, bus-off: the lost-module rule, 4 silent cycles).
 pub const TRACK_LIMIT_RAD: f64 = 9e-3;
 
 /// The matrix: every fault and phase with its specified end state.
