@@ -1,5 +1,6 @@
 //! Bad input from files (issue 15.4): every parser of an outside file — catalog and assembly TOML,
-//! trajectory and task CSV, gains TOML, gain schedules, re-assembly scripts, MCAP logs — is fed
+//! trajectory and task CSV, gains TOML, gain schedules, re-assembly scripts, MCAP logs, the
+//! trusted-makers file and (signed) record files — is fed
 //! arbitrary bytes and mutations of a valid file (byte flips, deletions, duplications, inserted
 //! structure characters). No input may panic; every refusal is an error with a message, and the
 //! catalog's names the file it was given.
@@ -132,6 +133,34 @@ fn trajectory_task_gains_schedule_and_script_files_never_panic() {
     fuzz("re-assembly script", &[script], |b| {
         if let Err(e) = Script::parse(&text(b)) {
             assert!(!e.to_string().is_empty());
+        }
+    });
+}
+
+/// The trusted-makers file (errors name the file) and record files as `record show` reads them
+/// (a signed record: envelope and signature block; errors name the part that is wrong). A
+/// mutated record that still decodes is checked for its signature too: it must not verify
+/// unless the bytes are the original ones.
+#[test]
+fn trusted_makers_files_and_signed_records_never_panic() {
+    use modrob::coordinator::trust::{entry, parse_trusted_makers, test_maker_public_key};
+    let makers = (entry("ACME", &test_maker_public_key()) + &entry("Other \"x\"", &[0x11; 32])).into_bytes();
+    fuzz("trusted-makers TOML", &[makers], |b| {
+        if let Err(e) = parse_trusted_makers(&text(b), "makers.toml") {
+            assert!(e.contains("makers.toml"), "the error does not name the file: {e}");
+        }
+    });
+    let (_, envelope) = modrob::cli::record_cmd::encode_record("lwa4p", "lwa4p-elbow", 3).unwrap();
+    let maker = modrob::coordinator::records::MakerKey([0x42; 32]);
+    let signed = modrob::cli::record_cmd::signed(&envelope, &maker);
+    let public = maker.signing_public_key();
+    fuzz("record file", &[signed.clone(), envelope], |b| match modrob::cli::record_cmd::decode_bytes(b) {
+        Err(e) => assert!(!e.is_empty()),
+        Ok(_) => {
+            if let Ok((env, Some(block))) = protocol::record::signature::split(b) {
+                let verifies = protocol::record::signature::verify(&public, env, &block);
+                assert_eq!(verifies, b == signed.as_slice(), "a changed record verified");
+            }
         }
     });
 }

@@ -19,7 +19,7 @@ mod identify;
 mod jitter;
 pub mod maker_key;
 pub mod model_cmd;
-mod record_cmd;
+pub mod record_cmd;
 #[cfg(feature = "emulator")]
 mod reproduce_cmd;
 pub mod run_cmd;
