@@ -156,18 +156,20 @@ pub enum Event {
     Emergency { module: usize, node: u8, code: u16, register: u8, info: u32 },
     /// Joint `joint`'s drive reports `state` although operation should be enabled.
     DriveDisabled { joint: usize, state: DriveState },
-    /// The feedback was incomplete at the deadline in `cycles` consecutive cycles: the
-    /// controller would act on stale measurements (raised by the run loop's supervision,
-    /// [`crate::coordinator::run`], after [`LATE_CYCLES_LIMIT`]).
+    /// A joint's feedback missed the deadline in `cycles` consecutive cycles: the controller
+    /// would act on stale measurements of it (raised by the run loop's supervision,
+    /// [`crate::coordinator::run`], after [`LATE_CYCLES_LIMIT`], [`Cyclic::stale_cycles`]).
     FeedbackLate { cycles: u32, deadline_us: u64 },
 }
 
-/// Consecutive cycles with incomplete feedback at the deadline after which a run stops the arm
-/// ([`Event::FeedbackLate`]). A lost frame now and then leaves one cycle on stale feedback; at
-/// 5 % random frame loss on a 6-joint arm a cycle is incomplete with probability 0.26, ten in a
-/// row 1.4·10⁻⁶ per cycle (once in 12 min at 1 kHz), while feedback that is late every cycle
-/// (a bus slower than the rate, a delayed medium) stops the arm within 10 periods instead of
-/// letting the controller drive it on stale measurements until a joint limit trips.
+/// Consecutive cycles in which one joint's feedback missed the deadline after which a run stops
+/// the arm ([`Event::FeedbackLate`]). Counted per joint ([`Cyclic::stale_cycles`]): a lost frame
+/// now and then leaves one joint one cycle on stale feedback — at 5 % random frame loss a given
+/// joint misses ten in a row with probability ≈ 0.1¹⁰ (its frame or the SYNC lost), never in
+/// practice — while feedback that is late every cycle (a bus slower than the rate, a delayed
+/// medium) stops the arm within 10 periods instead of letting the controller drive it on stale
+/// measurements until a joint limit trips. (Counting incomplete *cycles* instead made a 7-joint
+/// arm at 5 % loss stop every few minutes: a cycle is then incomplete with probability 0.34.)
 pub const LATE_CYCLES_LIMIT: u32 = 10;
 
 impl core::fmt::Display for Event {
@@ -182,7 +184,7 @@ impl core::fmt::Display for Event {
             }
             Event::Emergency { module, node, code, register, .. } => write!(f, "emergency from module {} (node {node}): code {code:#06x} ({}), register {register:#04x}", module + 1, error_name(*code)),
             Event::DriveDisabled { joint, state } => write!(f, "joint {} drive left operation: {state:?}", joint + 1),
-            Event::FeedbackLate { cycles, deadline_us } => write!(f, "feedback incomplete at the {deadline_us} µs deadline in {cycles} consecutive cycles: stopped rather than control on stale measurements"),
+            Event::FeedbackLate { cycles, deadline_us } => write!(f, "a joint's feedback missed the {deadline_us} µs deadline in {cycles} consecutive cycles: stopped rather than control on stale measurements"),
         }
     }
 }
@@ -327,6 +329,9 @@ pub struct Cyclic {
     theta_d: [f64; MAX_DOF],
     elastic: [bool; MAX_DOF],
     fresh: [bool; MAX_DOF],
+    /// Per joint, consecutive finished cycles whose feedback (motor frame included) missed the
+    /// deadline.
+    stale: [u32; MAX_DOF],
     /// The motor frame of this cycle is in (always `true` for rigid joints).
     motor_fresh: [bool; MAX_DOF],
     /// Some feedback of the module (of this cycle, or a late one of an earlier cycle) arrived since
@@ -401,6 +406,7 @@ impl Cyclic {
             elastic,
             fresh: [false; MAX_DOF],
             motor_fresh: [false; MAX_DOF],
+            stale: [0; MAX_DOF],
             heard: [false; MAX_MODULES],
             drive: [None; MAX_DOF],
             events: heapless::Deque::new(),
@@ -642,6 +648,8 @@ impl Cyclic {
             self.stats.deadline_misses += 1;
         }
         for i in 0..n {
+            let in_time = self.fresh[i] && (!self.joints[i].elastic || self.motor_fresh[i]);
+            self.stale[i] = if in_time { 0 } else { self.stale[i].saturating_add(1) };
             if !self.fresh[i] {
                 self.stats.feedback_lost += 1;
                 self.q[i] += self.qd[i] * dt;
@@ -678,6 +686,12 @@ impl Cyclic {
         // Frames that come in from now on (late ones included) count towards the next cycle.
         self.heard = [false; MAX_MODULES];
         self.counter = self.counter.wrapping_add(1);
+    }
+
+    /// The longest run of consecutive cycles, over the joints, in which a joint's feedback missed
+    /// the deadline (0 when every joint's last feedback was in time; [`LATE_CYCLES_LIMIT`]).
+    pub fn stale_cycles(&self) -> u32 {
+        self.stale[..self.joints.len()].iter().copied().max().unwrap_or(0)
     }
 
     /// Sends the set-points of this cycle: `tau[i]` N·m (N), clamped to ±`torque_max` by the Q15

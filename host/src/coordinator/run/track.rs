@@ -84,8 +84,6 @@ pub(super) fn track<B: CanBus>(
     let (mut first, mut prev_tracking) = (true, false);
     // The next row of the gain schedule (a new assembly's controller gets every row due again).
     let mut schedule_next = 0;
-    // Consecutive cycles whose feedback was incomplete at the deadline.
-    let mut late_cycles = 0u32;
     loop {
         if hooks.interrupt.is_some_and(|f| f.load(Ordering::Relaxed)) {
             return Ok(TrackEnd::Interrupted);
@@ -188,9 +186,9 @@ pub(super) fn track<B: CanBus>(
             return Ok(TrackEnd::Done);
         }
         // Supervision.
-        late_cycles = if complete { 0 } else { late_cycles + 1 };
-        if late_cycles >= LATE_CYCLES_LIMIT {
-            let e = Event::FeedbackLate { cycles: late_cycles, deadline_us: cyc.options().deadline_us };
+        let stale = cyc.stale_cycles();
+        if stale >= LATE_CYCLES_LIMIT {
+            let e = Event::FeedbackLate { cycles: stale, deadline_us: cyc.options().deadline_us };
             p.events.halt(link.bus().now_us(), e);
             return Ok(TrackEnd::Halted);
         }
