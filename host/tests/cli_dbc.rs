@@ -55,9 +55,12 @@ fn every_captured_frame_decodes_with_cantools_strict() {
     std::fs::create_dir_all(&dir).unwrap();
     // A record write: the service-mode challenge–response, download, commit and read-back.
     let rec = dir.join("elbow.rec");
+    // Signed with the emulator's test maker key (write-record re-signs with it anyway).
+    let test_key: String = sim::emulator::TEST_MAKER_KEY.iter().map(|b| format!("{b:02x}")).collect();
     let enc = Command::new(env!("CARGO_BIN_EXE_modrob"))
         .args(["record", "encode", "--catalog", "lwa4p", "--module", "lwa4p-elbow", "--serial", "3", "-o"])
         .arg(&rec)
+        .env("MODROB_MAKER_KEY", test_key)
         .output()
         .unwrap();
     assert!(enc.status.success(), "{}", String::from_utf8_lossy(&enc.stderr));
