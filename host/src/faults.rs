@@ -115,6 +115,9 @@ pub struct Measured {
     /// Reaction time, ms (detection, stop or re-assembly; periods of 1 ms for the module-side
     /// stops), when the row has one.
     pub reaction_ms: Option<f64>,
+    /// The run's supervision events (emergencies, lost modules, …; the report's `events`), for
+    /// explaining a missed end state.
+    pub events: Vec<String>,
 }
 
 /// The emulator's view of an assembly: data, connector, serial per module.
@@ -263,7 +266,8 @@ pub fn measure(row: &Row, assembly_name: &str, duration_s: f64, at_s: f64, seed:
     let fs = link.bus().emulator().bus().with_medium(|i| i.stats());
     // A joint fault's row also requires the run to say which module, joint and cause.
     let names_it = named.as_ref().is_none_or(|t| outcome(&r).contains(t.as_str()));
-    Ok(match row.expect {
+    let events = r.as_ref().map(|rep| rep.events.clone()).unwrap_or_default();
+    let mut measured = match row.expect {
         Expect::Tracks(limit) => {
             let ok = matches!(&r, Ok(rep) if rep.halted.is_none() && rep.unstable_at_s.is_none() && rep.reassemblies.is_empty() && rep.max_err_rad <= limit);
             let reaction = match &r {
@@ -278,7 +282,7 @@ pub fn measure(row: &Row, assembly_name: &str, duration_s: f64, at_s: f64, seed:
                 ),
                 Err(_) => outcome(&r),
             };
-            Measured { reaction, pass: ok, reaction_ms: None }
+            Measured { events: Vec::new(), reaction, pass: ok, reaction_ms: None }
         }
         Expect::SafeStop(limit) => {
             let completed_normally = matches!(&r, Ok(rep) if rep.halted.is_none() && rep.unstable_at_s.is_none() && rep.reassemblies.is_empty());
@@ -286,6 +290,7 @@ pub fn measure(row: &Row, assembly_name: &str, duration_s: f64, at_s: f64, seed:
                 Some(periods) => {
                     let ok = periods.is_some_and(|p| p <= limit) && stopped_at_end && !completed_normally;
                     Measured {
+                        events: Vec::new(),
                         reaction: format!(
                             "every drive stopped by its module's watchdog after {} periods (W = {w_cycles}); run: {}",
                             periods.map_or("—".into(), |p| p.to_string()),
@@ -299,6 +304,7 @@ pub fn measure(row: &Row, assembly_name: &str, duration_s: f64, at_s: f64, seed:
                     let ms = since(injected.get());
                     let ok = stopped_at_end && !completed_normally && ms <= limit as f64 && names_it;
                     Measured {
+                        events: Vec::new(),
                         reaction: format!("safe stop, run over {ms:.0} ms after the fault; run: {}", outcome(&r)),
                         pass: ok,
                         reaction_ms: Some(ms),
@@ -320,7 +326,7 @@ pub fn measure(row: &Row, assembly_name: &str, duration_s: f64, at_s: f64, seed:
                 ),
                 Err(_) => outcome(&r),
             };
-            Measured { reaction, pass: ok, reaction_ms: None }
+            Measured { events: Vec::new(), reaction, pass: ok, reaction_ms: None }
         }
         Expect::StopsWithin(limit_ms) => {
             // The last tracking cycle: the coordinator's decision to stop (or to re-assemble).
@@ -332,6 +338,7 @@ pub fn measure(row: &Row, assembly_name: &str, duration_s: f64, at_s: f64, seed:
                 Err(_) => String::new(),
             };
             Measured {
+                events: Vec::new(),
                 reaction: format!(
                     "tracking stopped {ms:.0} ms after the fault, drives {} when the run ended {over:.0} ms after it{err}; run: {}",
                     if stopped_at_end { "all stopped" } else { "NOT all stopped" },
@@ -346,6 +353,7 @@ pub fn measure(row: &Row, assembly_name: &str, duration_s: f64, at_s: f64, seed:
                 let a = &rep.reassemblies[0];
                 let detect_ms = (a.t_bus * 1e6 - injected.get().unwrap_or(0) as f64).max(0.0) / 1000.0;
                 Measured {
+                    events: Vec::new(),
                     reaction_ms: Some(detect_ms),
                     reaction: format!(
                         "{} re-assembl{}: detected {:.0} ms after the fault ({}), downtime {:.0} ms; max ‖e‖ {:.1e} rad",
@@ -359,9 +367,11 @@ pub fn measure(row: &Row, assembly_name: &str, duration_s: f64, at_s: f64, seed:
                     pass: true,
                 }
             }
-            _ => Measured { reaction: outcome(&r), pass: false, reaction_ms: None },
+            _ => Measured { events: Vec::new(), reaction: outcome(&r), pass: false, reaction_ms: None },
         },
-    })
+    };
+    measured.events = events;
+    Ok(measured)
 }
 
 /// max ‖e‖ a row that keeps tracking may reach, rad: within 3× of the 3.1e-3 rad the rows measure

@@ -31,7 +31,8 @@ pub struct SoakArgs {
     pub seed: u64,
     /// Print one JSON document on stdout: `{"assembly", "cycles", "segments", "seed", "panics",
     /// "unspecified", "faults": {NAME: {"count", "reached", "max_reaction_ms", "end_state",
-    /// "outcomes": [...]}}, "rss_kib": {"warm", "end", "peak"}, "rss_growth_kib", "wall_s"}`.
+    /// "outcomes": [...]}}, "rss_kib": {"warm", "end", "peak"}, "rss_growth_kib", "wall_s"}`;
+    /// `outcomes`: up to 5 missed end states, each the reaction and the run's events.
     #[arg(long)]
     pub json: bool,
 }
@@ -93,7 +94,10 @@ pub fn run(args: &SoakArgs) -> CmdResult {
                     e.max_reaction_ms = Some(e.max_reaction_ms.map_or(ms, |x: f64| x.max(ms)));
                 }
                 if e.outcomes.len() < 5 && !m.pass {
-                    e.outcomes.push(m.reaction);
+                    // A missed end state with the run's events, to tell why.
+                    let events =
+                        if m.events.is_empty() { String::new() } else { format!(" [events: {}]", m.events.join("; ")) };
+                    e.outcomes.push(format!("{}{events}", m.reaction));
                 }
             }
             Ok(Err(err)) => return Err(err.into()),
