@@ -13,6 +13,17 @@ use super::{
 use crate::dynamics::DynModel;
 use crate::model::Model;
 
+/// `$base` with every field that the gains-file `$section` sets (`field <- key`) replaced: the
+/// one place where a gains file's optional keys meet a controller's defaults.
+macro_rules! overlay {
+    ($base:expr, $section:expr, { $($field:ident <- $key:ident),* $(,)? }) => {{
+        let mut g = $base;
+        let s = &$section;
+        $( if let Some(v) = s.$key { g.$field = v; } )*
+        g
+    }};
+}
+
 /// Which joint-space controller (the CLI's `--controller`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
 #[serde(rename_all = "lowercase")]
@@ -123,6 +134,15 @@ pub fn make_controller(
             "--controller {name} needs parameter bounds [Δ] in the module records (Tab. 3.1); this assembly has none"
         )
     };
+    // A copy of the model with the friction guess, refused when it has no bounds [Δ].
+    let bounded = |name: &str| {
+        let m = with_friction(model, guess);
+        if m.bounds.is_none() {
+            Err(no_bounds(name))
+        } else {
+            Ok(m)
+        }
+    };
     let n = model.dof();
     let pb = || {
         let d = PbGains::default_for(n);
@@ -133,12 +153,7 @@ pub fn make_controller(
     };
     Ok(match kind {
         ControllerKind::Id => {
-            let d = IdGains::default();
-            let g = IdGains {
-                omega_n: gains.id.omega_n.unwrap_or(d.omega_n),
-                zeta: gains.id.zeta.unwrap_or(d.zeta),
-                ki: gains.id.ki.unwrap_or(d.ki),
-            };
+            let g = overlay!(IdGains::default(), gains.id, { omega_n <- omega_n, zeta <- zeta, ki <- ki });
             Box::new(InverseDynamics::new(&with_friction(model, guess), g))
         }
         ControllerKind::Pb => Box::new(PassivityBased::new(model, pb(), guess)),
@@ -147,60 +162,31 @@ pub fn make_controller(
             Box::new(c.with_k_beta(gains.pbafc.k_viscous.unwrap_or(1.0), gains.pbafc.k_coulomb.unwrap_or(1.0)))
         }
         ControllerKind::Pid => {
-            let d = PidDesign::default();
-            let g = PidDesign {
-                omega_n: gains.pid.omega_n.unwrap_or(d.omega_n),
-                zeta: gains.pid.zeta.unwrap_or(d.zeta),
-                integral_ratio: gains.pid.integral_ratio.unwrap_or(d.integral_ratio),
-            };
+            let g = overlay!(PidDesign::default(), gains.pid, { omega_n <- omega_n, zeta <- zeta, integral_ratio <- integral_ratio });
             Box::new(DecentralizedPid::new(&with_friction(model, guess), g))
         }
         ControllerKind::IaId => {
-            let d = IaIdGains::default();
-            let f = &gains.ia_id;
-            let g = IaIdGains {
-                omega_n: f.omega_n.unwrap_or(d.omega_n),
-                zeta: f.zeta.unwrap_or(d.zeta),
-                kappa_p: f.kappa_p.unwrap_or(d.kappa_p),
-                q: f.q.unwrap_or(d.q),
-                disturbance: f.disturbance.unwrap_or(d.disturbance),
-            };
+            let g = overlay!(IaIdGains::default(), gains.ia_id, {
+                omega_n <- omega_n, zeta <- zeta, kappa_p <- kappa_p, q <- q, disturbance <- disturbance
+            });
             Box::new(IaId::new(&with_friction(model, guess), g).map_err(|_| no_bounds("ia-id"))?)
         }
         ControllerKind::IaPb => {
-            let d = IaPbGains::default();
-            let f = &gains.ia_pb;
-            let g = IaPbGains {
-                epsilon: f.epsilon.unwrap_or(d.epsilon),
-                kappa_p: f.kappa_p.unwrap_or(d.kappa_p),
-                kappa_i: f.kappa_i.unwrap_or(d.kappa_i),
-                phi_p: f.phi_p.unwrap_or(d.phi_p),
-                phi_i: f.phi_i.unwrap_or(d.phi_i),
-                kr: f.kr.unwrap_or(d.kr),
-                mode: f.integral.unwrap_or(d.mode),
-                ..d
-            };
+            let g = overlay!(IaPbGains::default(), gains.ia_pb, {
+                epsilon <- epsilon, kappa_p <- kappa_p, kappa_i <- kappa_i, phi_p <- phi_p, phi_i <- phi_i,
+                kr <- kr, mode <- integral
+            });
             Box::new(IaPb::new(&with_friction(model, guess), g).map_err(|_| no_bounds("ia-pb"))?)
         }
         ControllerKind::Cr => {
-            let m = with_friction(model, guess);
-            if m.bounds.is_none() {
-                return Err(no_bounds("cr"));
-            }
-            let d = CrGains::default();
-            let f = &gains.cr;
-            let g = CrGains {
-                omega_n: f.omega_n.unwrap_or(d.omega_n),
-                zeta: f.zeta.unwrap_or(d.zeta),
-                q_diag: f.q.unwrap_or(d.q_diag),
-                delta: f.delta.unwrap_or(d.delta),
-                beta_d: f.disturbance.unwrap_or(d.beta_d),
-            };
-            let n = m.dof();
+            let m = bounded("cr")?;
+            let g = overlay!(CrGains::default(), gains.cr, {
+                omega_n <- omega_n, zeta <- zeta, q_diag <- q, delta <- delta, beta_d <- disturbance
+            });
             let b = estimate_cr_bounds(
                 &DynModel::new(&m),
-                &SampleSpace::thesis(n),
-                f.q_m.unwrap_or(10.0),
+                &SampleSpace::thesis(m.dof()),
+                gains.cr.q_m.unwrap_or(10.0),
                 BOUND_SAMPLES,
                 BOUND_SEED,
             );
@@ -227,24 +213,14 @@ pub fn make_controller(
             Box::new(c)
         }
         ControllerKind::Ra => {
-            let m = with_friction(model, guess);
-            if m.bounds.is_none() {
-                return Err(no_bounds("ra"));
-            }
-            let d = RAlphaGains::default();
-            let f = &gains.ra;
-            let g = RAlphaGains {
-                r: f.r.unwrap_or(d.r),
-                alpha: f.alpha.unwrap_or(d.alpha),
-                lambda: f.lambda.unwrap_or(d.lambda),
-                q: f.q.unwrap_or(d.q),
-                delta: f.delta.unwrap_or(d.delta),
-                ..d
-            };
+            let m = bounded("ra")?;
+            let g = overlay!(RAlphaGains::default(), gains.ra, {
+                r <- r, alpha <- alpha, lambda <- lambda, q <- q, delta <- delta
+            });
             let b = estimate_ra_bounds(
                 &DynModel::new(&m),
                 &SampleSpace::thesis(m.dof()),
-                f.disturbance.unwrap_or(0.0),
+                gains.ra.disturbance.unwrap_or(0.0),
                 BOUND_SAMPLES,
                 BOUND_SEED,
             );
