@@ -10,7 +10,7 @@ use modrob::scenario::{run, ScenarioController as C, ScenarioId as S, ScenarioRe
 
 fn go(s: S, c: C) -> ScenarioReport {
     let (r, _) = run(&ScenarioSpec::new(s, c)).expect("scenario runs");
-    assert!(r.diverged_at_s.is_none(), "{s:?} {c:?} diverged: {r:?}");
+    assert!(r.tracking.diverged_at_s.is_none(), "{s:?} {c:?} diverged: {r:?}");
     r
 }
 
@@ -18,12 +18,12 @@ fn go(s: S, c: C) -> ScenarioReport {
 #[test]
 fn nominal_id_misses_1e_2_and_ia_id_meets_it_in_s1_and_s2_with_enclosure_rate_1() {
     let id = go(S::S1, C::Id);
-    assert!(id.max_err_rad > 1e-2, "nominal ID meets 1e-2 in S1: {}", id.max_err_rad);
+    assert!(id.tracking.max_err_rad > 1e-2, "nominal ID meets 1e-2 in S1: {}", id.tracking.max_err_rad);
     for s in [S::S1, S::S2] {
         let r = go(s, C::IaId);
-        assert!(r.max_err_rad < 1e-2, "IA-ID {s:?}: {}", r.max_err_rad);
-        assert_eq!(r.enclosure_rate, Some(1.0), "IA-ID {s:?}: [Φ] missed w");
-        let ratio = r.enclosure_width_ratio.unwrap();
+        assert!(r.tracking.max_err_rad < 1e-2, "IA-ID {s:?}: {}", r.tracking.max_err_rad);
+        assert_eq!(r.tracking.enclosure_rate, Some(1.0), "IA-ID {s:?}: [Φ] missed w");
+        let ratio = r.tracking.enclosure_width_ratio.unwrap();
         // Measured 1.0000000006 (tight form: the exact range).
         assert!((1.0 - 1e-6..1.05).contains(&ratio), "IA-ID {s:?}: width ratio {ratio}");
     }
@@ -34,12 +34,12 @@ fn nominal_id_misses_1e_2_and_ia_id_meets_it_in_s1_and_s2_with_enclosure_rate_1(
 fn ia_pb_meets_epsilon_in_s3_and_s4_within_6_s_without_chattering() {
     for s in [S::S3, S::S4] {
         let r = go(s, C::IaPb);
-        assert!(r.max_err_rad < 1e-2, "IA-PB {s:?}: {}", r.max_err_rad);
-        let t = r.t_enter_s.expect("IA-PB enters ε");
+        assert!(r.tracking.max_err_rad < 1e-2, "IA-PB {s:?}: {}", r.tracking.max_err_rad);
+        let t = r.tracking.t_enter_s.expect("IA-PB enters ε");
         // The issue asks ≤ 6 s; the guard is 3× the measured 1.39 s.
         assert!(t <= 3.0 * 1.39, "IA-PB {s:?}: t_enter {t}");
-        assert!(r.hf_power_frac < 1e-2, "IA-PB {s:?}: HF share {}", r.hf_power_frac);
-        assert_eq!(r.enclosure_rate, Some(1.0), "IA-PB {s:?}: [Φ] missed w");
+        assert!(r.tracking.hf_power_frac < 1e-2, "IA-PB {s:?}: HF share {}", r.tracking.hf_power_frac);
+        assert_eq!(r.tracking.enclosure_rate, Some(1.0), "IA-PB {s:?}: [Φ] missed w");
     }
 }
 
@@ -49,18 +49,23 @@ fn ia_pb_meets_epsilon_in_s3_and_s4_within_6_s_without_chattering() {
 fn cr_meets_1e_2_in_s1_and_s2_and_ia_id_commands_at_least_5x_smoother_in_s2() {
     for s in [S::S1, S::S2] {
         let r = go(s, C::Cr);
-        assert!(r.max_err_rad < 1e-2, "CR {s:?}: {}", r.max_err_rad);
+        assert!(r.tracking.max_err_rad < 1e-2, "CR {s:?}: {}", r.tracking.max_err_rad);
     }
     let (cr, ia) = (go(S::S2, C::Cr), go(S::S2, C::IaId));
     // The thesis claims ≥ 5×; the guard is the measured 40× / 3.
-    assert!(cr.tv_u_per_s >= 40.0 / 3.0 * ia.tv_u_per_s, "CR tv {} vs IA-ID {}", cr.tv_u_per_s, ia.tv_u_per_s);
+    assert!(
+        cr.tracking.tv_u_per_s >= 40.0 / 3.0 * ia.tracking.tv_u_per_s,
+        "CR tv {} vs IA-ID {}",
+        cr.tracking.tv_u_per_s,
+        ia.tracking.tv_u_per_s
+    );
 }
 
 /// Measured: r-α S4 max 0.107 rad, HF share 0.858.
 #[test]
 fn r_alpha_chatters_and_misses_epsilon_in_s4() {
     let r = go(S::S4, C::Ra);
-    assert!(r.hf_power_frac > 0.5, "r-α S4 HF share {}", r.hf_power_frac);
-    assert!(r.max_err_rad > 1e-2, "r-α S4 meets ε: {}", r.max_err_rad);
-    assert!(r.enclosure_rate.is_none() && r.enclosure_width_ratio.is_none());
+    assert!(r.tracking.hf_power_frac > 0.5, "r-α S4 HF share {}", r.tracking.hf_power_frac);
+    assert!(r.tracking.max_err_rad > 1e-2, "r-α S4 meets ε: {}", r.tracking.max_err_rad);
+    assert!(r.tracking.enclosure_rate.is_none() && r.tracking.enclosure_width_ratio.is_none());
 }

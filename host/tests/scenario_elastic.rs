@@ -11,7 +11,7 @@ use modrob::scenario::elastic::{run, ElasticScenarioId as E, ElasticScenarioRepo
 
 fn go(spec: ElasticScenarioSpec) -> ElasticScenarioReport {
     let (r, _) = run(&spec).expect("scenario runs");
-    assert!(r.diverged_at_s.is_none(), "{spec:?} diverged: {r:?}");
+    assert!(r.tracking.diverged_at_s.is_none(), "{spec:?} diverged: {r:?}");
     r
 }
 
@@ -26,13 +26,13 @@ fn combined_id_pb_is_at_most_a_fifth_of_id_under_5_and_10_percent_mismatch() {
     for law in [L::Eid, L::Idpb] {
         let r = go(mismatch(law, 0.0));
         // Equivalent with the perfect model (the "fair" tuning of Fig. 4.2), guard 3× 6.6e-4.
-        assert!(r.max_err_rad < 2e-3, "{law:?} perfect model: {}", r.max_err_rad);
+        assert!(r.tracking.max_err_rad < 2e-3, "{law:?} perfect model: {}", r.tracking.max_err_rad);
     }
     for x in [0.05, 0.10] {
         let id = go(mismatch(L::Eid, x));
         let idpb = go(mismatch(L::Idpb, x));
-        let ratio = idpb.max_err_rad / id.max_err_rad;
-        assert!(ratio <= 0.2, "+{x}: ID/PB {} vs ID {} = {ratio}", idpb.max_err_rad, id.max_err_rad);
+        let ratio = idpb.tracking.max_err_rad / id.tracking.max_err_rad;
+        assert!(ratio <= 0.2, "+{x}: ID/PB {} vs ID {} = {ratio}", idpb.tracking.max_err_rad, id.tracking.max_err_rad);
         assert!(idpb.max_deflection_rad > 1e-3, "the joints deflect: {}", idpb.max_deflection_rad);
     }
 }
@@ -45,7 +45,7 @@ fn raising_lambda_lowers_the_combined_id_pb_error_monotonically() {
         .map(|l| {
             let mut s = mismatch(L::Idpb, 0.10);
             s.gains.lambda = [l; modrob::model::MAX_DOF];
-            go(s).max_err_rad
+            go(s).tracking.max_err_rad
         })
         .collect();
     assert!(errs[0] > errs[1] && errs[1] > errs[2], "Λ = 3, 9, 27: {errs:?}");
@@ -61,18 +61,23 @@ fn the_observer_robustifies_id_on_the_2r_and_the_continuous_reading_of_c_does_no
     let id_model = go(noisy(L::Eid));
     let id_kkf = go(noisy(L::Eid).with_kkf(20.0, true, KkfNoise::PerSample));
     assert!(
-        id_kkf.max_err_rad < id_model.max_err_rad / 5.0,
+        id_kkf.tracking.max_err_rad < id_model.tracking.max_err_rad / 5.0,
         "KKF {} vs model {}",
-        id_kkf.max_err_rad,
-        id_model.max_err_rad
+        id_kkf.tracking.max_err_rad,
+        id_model.tracking.max_err_rad
     );
-    assert!(id_kkf.max_err_rad < 0.1, "ID with KKF: {}", id_kkf.max_err_rad);
+    assert!(id_kkf.tracking.max_err_rad < 0.1, "ID with KKF: {}", id_kkf.tracking.max_err_rad);
     let idpb_kkf = go(noisy(L::Idpb).with_kkf(20.0, true, KkfNoise::PerSample));
     // "Comparable performance for the 2R": within a factor 3 of each other.
-    let ratio = idpb_kkf.max_err_rad / id_kkf.max_err_rad;
-    assert!((1.0 / 3.0..3.0).contains(&ratio), "ID/PB {} vs ID {} with KKF", idpb_kkf.max_err_rad, id_kkf.max_err_rad);
+    let ratio = idpb_kkf.tracking.max_err_rad / id_kkf.tracking.max_err_rad;
+    assert!(
+        (1.0 / 3.0..3.0).contains(&ratio),
+        "ID/PB {} vs ID {} with KKF",
+        idpb_kkf.tracking.max_err_rad,
+        id_kkf.tracking.max_err_rad
+    );
     let (r, _) = run(&noisy(L::Eid).with_kkf(20.0, true, KkfNoise::Continuous)).unwrap();
-    assert!(r.diverged_at_s.is_some(), "continuous c = 20 no longer diverges: {r:?}");
+    assert!(r.tracking.diverged_at_s.is_some(), "continuous c = 20 no longer diverges: {r:?}");
 }
 
 /// Every law runs the perfect-model 2R; the model-based trackers stay within 3× of their figures
@@ -85,10 +90,13 @@ fn every_law_on_the_perfect_2r() {
         [(L::FfwdFbk, 2e-4), (L::Epb, 1e-4), (L::FfwdIdpb, 1.7e-3), (L::RegPd, 0.45), (L::RegPdGravity, 0.45)]
     {
         let r = go(mismatch(law, 0.0));
-        assert!(r.max_err_rad < bound, "{law:?}: {}", r.max_err_rad);
+        assert!(r.tracking.max_err_rad < bound, "{law:?}: {}", r.tracking.max_err_rad);
     }
     let (r, _) = run(&mismatch(L::Epd, 0.0)).unwrap();
-    assert!(r.diverged_at_s.is_some() || r.max_err_rad > 0.5, "epd holds a vertical arm without gravity: {r:?}");
+    assert!(
+        r.tracking.diverged_at_s.is_some() || r.tracking.max_err_rad > 0.5,
+        "epd holds a vertical arm without gravity: {r:?}"
+    );
 }
 
 /// With the command applied one sample late (as on the coordinator's bus), predicting the state
@@ -102,11 +110,11 @@ fn predicting_one_period_ahead_compensates_part_of_the_bus_delay() {
         s.gains.predict = predict;
         s
     };
-    let (without, with) = (go(delayed(0.0)).max_err_rad, go(delayed(1.0)).max_err_rad);
+    let (without, with) = (go(delayed(0.0)).tracking.max_err_rad, go(delayed(1.0)).tracking.max_err_rad);
     assert!(with < 0.9 * without, "predict 1: {with} vs 0: {without}");
     assert!(with < 3.0 * 1.467e-3, "delayed ID/PB: {with}");
     let (r, _) = run(&delayed(1.0).with_kkf(20.0, false, KkfNoise::PerSample)).unwrap();
-    assert!(r.diverged_at_s.is_some(), "the delayed KKF loop no longer diverges: {r:?}");
+    assert!(r.tracking.diverged_at_s.is_some(), "the delayed KKF loop no longer diverges: {r:?}");
 }
 
 /// Λ far beyond what the 1 kHz sampling carries (Λ = 2000 N·m·s/rad: Λ dt / M'_eff ≈ 1–20 on the
@@ -117,8 +125,8 @@ fn combined_id_pb_with_lambda_beyond_the_sampling_bound_holds_only_with_the_cap(
     let mut spec = ElasticScenarioSpec::new(E::E2r, L::Idpb);
     spec.gains.lambda = [2000.0; modrob::model::MAX_DOF];
     let r = go(spec);
-    assert!(r.max_err_rad < 2e-4, "capped: {}", r.max_err_rad);
+    assert!(r.tracking.max_err_rad < 2e-4, "capped: {}", r.tracking.max_err_rad);
     spec.gains.lambda_rate_max = 1e9;
     let (r, _) = run(&spec).expect("scenario runs");
-    assert!(r.diverged_at_s.is_some(), "uncapped Λ = 2000 at 1 kHz should diverge: {r:?}");
+    assert!(r.tracking.diverged_at_s.is_some(), "uncapped Λ = 2000 at 1 kHz should diverge: {r:?}");
 }

@@ -245,7 +245,6 @@ pub fn run_cmd(a: &ScenarioArgs) -> CmdResult {
             )?;
         }
     }
-    let opt = |x: Option<f64>| x.map_or("—".to_string(), |v| format!("{v:.4}"));
     println!(
         "scenario {} controller {} (truth {:?}, {:?} gains, seed {})",
         r.scenario.name(),
@@ -254,20 +253,36 @@ pub fn run_cmd(a: &ScenarioArgs) -> CmdResult {
         a.gains,
         a.seed
     );
-    println!("  max ‖e‖ (t ≥ 2 s)    {:.3e} rad", r.max_err_rad);
-    println!("  t_enter (‖e‖ < 1e-2)  {} s", opt(r.t_enter_s));
-    println!("  ‖u‖ rms / max         {:.2} / {:.2} N·m", r.rms_u, r.max_u);
-    println!("  total variation of u  {:.1} N·m/s", r.tv_u_per_s);
-    println!("  power above 100 Hz    {:.3} %", 100.0 * r.hf_power_frac);
-    println!("  [Φ] ⊇ w               {}", opt(r.enclosure_rate));
-    println!("  [Φ] width / exact     {}", opt(r.enclosure_width_ratio));
-    if let Some(t) = r.diverged_at_s {
+    print_metrics(&r.tracking, "max ‖e‖ (t ≥ 2 s)   ", &[]);
+    finish(a, &r, &r.tracking)
+}
+
+/// The metrics lines shared by both test beds (`extra`: (label, value) lines of one bed).
+fn print_metrics(m: &crate::scenario::TrackingMetrics, max_label: &str, extra: &[(&str, String)]) {
+    let opt = |x: Option<f64>| x.map_or("—".to_string(), |v| format!("{v:.4}"));
+    println!("  {max_label}  {:.3e} rad", m.max_err_rad);
+    println!("  t_enter (‖e‖ < 1e-2)  {} s", opt(m.t_enter_s));
+    println!("  ‖u‖ rms / max         {:.2} / {:.2} N·m", m.rms_u, m.max_u);
+    println!("  total variation of u  {:.1} N·m/s", m.tv_u_per_s);
+    println!("  power above 100 Hz    {:.3} %", 100.0 * m.hf_power_frac);
+    if m.enclosure_rate.is_some() || m.enclosure_width_ratio.is_some() {
+        println!("  [Φ] ⊇ w               {}", opt(m.enclosure_rate));
+        println!("  [Φ] width / exact     {}", opt(m.enclosure_width_ratio));
+    }
+    for (label, value) in extra {
+        println!("  {label:<21} {value}");
+    }
+    if let Some(t) = m.diverged_at_s {
         println!("  DIVERGED at t = {t:.3} s");
     }
+}
+
+/// The JSON line (with `--json`) and the exit code: 1 when the run diverged.
+fn finish(a: &ScenarioArgs, report: &impl serde::Serialize, m: &crate::scenario::TrackingMetrics) -> CmdResult {
     if a.json {
-        println!("{}", serde_json::to_string(&r)?);
+        println!("{}", serde_json::to_string(report)?);
     }
-    Ok(if r.diverged_at_s.is_some() { ExitCode::from(1) } else { ExitCode::SUCCESS })
+    Ok(if m.diverged_at_s.is_some() { ExitCode::from(1) } else { ExitCode::SUCCESS })
 }
 
 fn epsilon_line(duration: f64) -> Vec<(f64, f64)> {
@@ -316,7 +331,6 @@ fn run_elastic(a: &ScenarioArgs, id: ElasticScenarioId) -> CmdResult {
             trace.u.iter().zip(&names).map(|(s, n)| (n.as_str(), downsample(s, MAX_POINTS))).collect();
         plot_series(&dir.join("u.svg"), &title, "t (s)", "u (N·m)", &series)?;
     }
-    let opt = |x: Option<f64>| x.map_or("—".to_string(), |v| format!("{v:.4}"));
     println!(
         "scenario {} controller {} (mismatch {:+.1} %, noise {}, observer {}, seed {})",
         id.name(),
@@ -326,17 +340,7 @@ fn run_elastic(a: &ScenarioArgs, id: ElasticScenarioId) -> CmdResult {
         r.observer,
         a.seed
     );
-    println!("  max ‖e‖               {:.3e} rad", r.max_err_rad);
-    println!("  t_enter (‖e‖ < 1e-2)  {} s", opt(r.t_enter_s));
-    println!("  ‖u‖ rms / max         {:.2} / {:.2} N·m", r.rms_u, r.max_u);
-    println!("  total variation of u  {:.1} N·m/s", r.tv_u_per_s);
-    println!("  power above 100 Hz    {:.3} %", 100.0 * r.hf_power_frac);
-    println!("  max deflection θ − q  {:.3e} rad", r.max_deflection_rad);
-    if let Some(t) = r.diverged_at_s {
-        println!("  DIVERGED at t = {t:.3} s");
-    }
-    if a.json {
-        println!("{}", serde_json::to_string(&r)?);
-    }
-    Ok(if r.diverged_at_s.is_some() { ExitCode::from(1) } else { ExitCode::SUCCESS })
+    let deflection = format!("{:.3e} rad", r.max_deflection_rad);
+    print_metrics(&r.tracking, "max ‖e‖              ", &[("max deflection θ − q", deflection)]);
+    finish(a, &r, &r.tracking)
 }

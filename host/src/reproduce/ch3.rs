@@ -190,7 +190,7 @@ fn fmt_opt(x: Option<f64>) -> String {
 }
 
 fn ok_run(r: &ScenarioReport) -> bool {
-    r.diverged_at_s.is_none()
+    r.tracking.diverged_at_s.is_none()
 }
 
 fn fig3_6(ctx: &Ctx) -> Result<Outcome, String> {
@@ -198,11 +198,11 @@ fn fig3_6(ctx: &Ctx) -> Result<Outcome, String> {
     let (si, id, ti) = scen(ctx, s, Sc::Id, |_| {})?;
     let (sc, cr, tc) = scen(ctx, s, Sc::Cr, |_| {})?;
     let (sa, ia, ta) = scen(ctx, s, Sc::IaId, |_| {})?;
-    let enc = ia.enclosure_rate.unwrap_or(0.0);
+    let enc = ia.tracking.enclosure_rate.unwrap_or(0.0);
     let checks = [
-        ok_run(&id) && id.max_err_rad > EPSILON,
-        ok_run(&cr) && cr.max_err_rad <= EPSILON,
-        ok_run(&ia) && ia.max_err_rad <= EPSILON,
+        ok_run(&id) && id.tracking.max_err_rad > EPSILON,
+        ok_run(&cr) && cr.tracking.max_err_rad <= EPSILON,
+        ok_run(&ia) && ia.tracking.max_err_rad <= EPSILON,
         enc == 1.0,
     ];
     Ok(Outcome {
@@ -210,11 +210,11 @@ fn fig3_6(ctx: &Ctx) -> Result<Outcome, String> {
         metrics: json!({"epsilon": EPSILON, "id": report_json(&si, &id), "cr": report_json(&sc, &cr), "ia_id": report_json(&sa, &ia)}),
         measured: format!(
             "max ‖e‖ (t ≥ 2 s) ID {:.2e}, CR {:.2e}, IA-ID {:.2e} rad; t_enter CR {}, IA-ID {}; [Φ] ⊇ w in {:.1} % of samples",
-            id.max_err_rad,
-            cr.max_err_rad,
-            ia.max_err_rad,
-            fmt_opt(cr.t_enter_s),
-            fmt_opt(ia.t_enter_s),
+            id.tracking.max_err_rad,
+            cr.tracking.max_err_rad,
+            ia.tracking.max_err_rad,
+            fmt_opt(cr.tracking.t_enter_s),
+            fmt_opt(ia.tracking.t_enter_s),
             100.0 * enc
         ),
         verdict: Verdict::from_checks(&checks),
@@ -231,23 +231,30 @@ fn fig3_7(ctx: &Ctx) -> Result<Outcome, String> {
     let (si, id, ti) = scen(ctx, s, Sc::Id, |_| {})?;
     let (sc, cr, tc) = scen(ctx, s, Sc::Cr, |_| {})?;
     let (sa, ia, ta) = scen(ctx, s, Sc::IaId, |_| {})?;
-    let enc = ia.enclosure_rate.unwrap_or(0.0);
-    let (tv_ratio, hf_ratio) = (cr.tv_u_per_s / ia.tv_u_per_s, cr.hf_power_frac / ia.hf_power_frac.max(1e-12));
-    let conservative = cr.rms_u > ia.rms_u && (tv_ratio >= 2.0 || hf_ratio >= 2.0);
-    let checks =
-        [ok_run(&cr) && cr.max_err_rad <= EPSILON, ok_run(&ia) && ia.max_err_rad <= EPSILON, conservative, enc == 1.0];
+    let enc = ia.tracking.enclosure_rate.unwrap_or(0.0);
+    let (tv_ratio, hf_ratio) = (
+        cr.tracking.tv_u_per_s / ia.tracking.tv_u_per_s,
+        cr.tracking.hf_power_frac / ia.tracking.hf_power_frac.max(1e-12),
+    );
+    let conservative = cr.tracking.rms_u > ia.tracking.rms_u && (tv_ratio >= 2.0 || hf_ratio >= 2.0);
+    let checks = [
+        ok_run(&cr) && cr.tracking.max_err_rad <= EPSILON,
+        ok_run(&ia) && ia.tracking.max_err_rad <= EPSILON,
+        conservative,
+        enc == 1.0,
+    ];
     Ok(Outcome {
         panels: bed_panels(&[("ID", &id, &ti), ("CR", &cr, &tc), ("IA-ID", &ia, &ta)], si.duration, Some("IA-ID")),
         metrics: json!({"epsilon": EPSILON, "id": report_json(&si, &id), "cr": report_json(&sc, &cr), "ia_id": report_json(&sa, &ia), "cr_over_ia_tv": tv_ratio, "cr_over_ia_hf": hf_ratio}),
         measured: format!(
             "max ‖e‖ CR {:.2e}, IA-ID {:.2e} (ID {:.2e}) rad; rms ‖u‖ CR {:.0} vs IA-ID {:.0} N·m; tv(u) CR/IA-ID ×{tv_ratio:.0}; HF share CR {:.1} % vs IA-ID {:.2} %",
-            cr.max_err_rad,
-            ia.max_err_rad,
-            id.max_err_rad,
-            cr.rms_u,
-            ia.rms_u,
-            100.0 * cr.hf_power_frac,
-            100.0 * ia.hf_power_frac
+            cr.tracking.max_err_rad,
+            ia.tracking.max_err_rad,
+            id.tracking.max_err_rad,
+            cr.tracking.rms_u,
+            ia.tracking.rms_u,
+            100.0 * cr.tracking.hf_power_frac,
+            100.0 * ia.tracking.hf_power_frac
         ),
         verdict: Verdict::from_checks(&checks),
         reason: format!(
@@ -262,10 +269,10 @@ fn fig3_8(ctx: &Ctx) -> Result<Outcome, String> {
     let s = ScenarioId::S3;
     let (sp, pb, tp) = scen(ctx, s, Sc::IaPb, |_| {})?;
     let (sr, ra, tr) = scen(ctx, s, Sc::Ra, |_| {})?;
-    let enc = pb.enclosure_rate.unwrap_or(0.0);
+    let enc = pb.tracking.enclosure_rate.unwrap_or(0.0);
     let checks = [
-        ok_run(&pb) && pb.t_enter_s.is_some() && pb.max_err_rad <= EPSILON,
-        ok_run(&ra) && ra.t_enter_s.is_some() && ra.max_err_rad <= EPSILON,
+        ok_run(&pb) && pb.tracking.t_enter_s.is_some() && pb.tracking.max_err_rad <= EPSILON,
+        ok_run(&ra) && ra.tracking.t_enter_s.is_some() && ra.tracking.max_err_rad <= EPSILON,
         enc == 1.0,
     ];
     Ok(Outcome {
@@ -273,12 +280,12 @@ fn fig3_8(ctx: &Ctx) -> Result<Outcome, String> {
         metrics: json!({"epsilon": EPSILON, "ia_pb": report_json(&sp, &pb), "ra": report_json(&sr, &ra)}),
         measured: format!(
             "max ‖e‖ (t ≥ 2 s) IA-PB {:.2e}, r-α {:.2e} rad; t_enter IA-PB {}, r-α {}; HF share IA-PB {:.3} %, r-α {:.0} %",
-            pb.max_err_rad,
-            ra.max_err_rad,
-            fmt_opt(pb.t_enter_s),
-            fmt_opt(ra.t_enter_s),
-            100.0 * pb.hf_power_frac,
-            100.0 * ra.hf_power_frac
+            pb.tracking.max_err_rad,
+            ra.tracking.max_err_rad,
+            fmt_opt(pb.tracking.t_enter_s),
+            fmt_opt(ra.tracking.t_enter_s),
+            100.0 * pb.tracking.hf_power_frac,
+            100.0 * ra.tracking.hf_power_frac
         ),
         verdict: Verdict::from_checks(&checks),
         reason: format!(
@@ -294,21 +301,21 @@ fn fig3_9(ctx: &Ctx) -> Result<Outcome, String> {
     let (sp, pb, tp) = scen(ctx, s, Sc::IaPb, |_| {})?;
     let (sr, ra, tr) = scen(ctx, s, Sc::Ra, |_| {})?;
     let checks = [
-        ok_run(&pb) && pb.max_err_rad <= EPSILON,
-        pb.tv_u_per_s < ra.tv_u_per_s && pb.hf_power_frac < ra.hf_power_frac,
-        pb.max_err_rad < ra.max_err_rad,
+        ok_run(&pb) && pb.tracking.max_err_rad <= EPSILON,
+        pb.tracking.tv_u_per_s < ra.tracking.tv_u_per_s && pb.tracking.hf_power_frac < ra.tracking.hf_power_frac,
+        pb.tracking.max_err_rad < ra.tracking.max_err_rad,
     ];
     Ok(Outcome {
         panels: bed_panels(&[("IA-PB", &pb, &tp), ("r-α", &ra, &tr)], sp.duration, Some("IA-PB")),
         metrics: json!({"epsilon": EPSILON, "ia_pb": report_json(&sp, &pb), "ra": report_json(&sr, &ra)}),
         measured: format!(
             "max ‖e‖ IA-PB {:.2e}, r-α {:.2e} rad; tv(u) IA-PB {:.2e}, r-α {:.2e} N·m/s; HF share IA-PB {:.2} %, r-α {:.0} %",
-            pb.max_err_rad,
-            ra.max_err_rad,
-            pb.tv_u_per_s,
-            ra.tv_u_per_s,
-            100.0 * pb.hf_power_frac,
-            100.0 * ra.hf_power_frac
+            pb.tracking.max_err_rad,
+            ra.tracking.max_err_rad,
+            pb.tracking.tv_u_per_s,
+            ra.tracking.tv_u_per_s,
+            100.0 * pb.tracking.hf_power_frac,
+            100.0 * ra.tracking.hf_power_frac
         ),
         verdict: Verdict::from_checks(&checks),
         reason: format!(
@@ -330,9 +337,9 @@ fn fig3_14(ctx: &Ctx) -> Result<Outcome, String> {
     let (sn, naive, tn) = scen(ctx, s, Sc::IaPb, with(IntegralMode::Naive))?;
     let (ss, safe, ts) = scen(ctx, s, Sc::IaPb, with(IntegralMode::SafeStop))?;
     let (so, off, to) = scen(ctx, s, Sc::IaPb, with(IntegralMode::Off))?;
-    let tv_ratio = naive.tv_u_per_s / safe.tv_u_per_s;
-    let hf_ratio = naive.hf_power_frac / safe.hf_power_frac.max(1e-12);
-    let checks = [tv_ratio >= 1.5, hf_ratio >= 1.5, naive.hf_power_frac >= 0.05, ok_run(&safe)];
+    let tv_ratio = naive.tracking.tv_u_per_s / safe.tracking.tv_u_per_s;
+    let hf_ratio = naive.tracking.hf_power_frac / safe.tracking.hf_power_frac.max(1e-12);
+    let checks = [tv_ratio >= 1.5, hf_ratio >= 1.5, naive.tracking.hf_power_frac >= 0.05, ok_run(&safe)];
     Ok(Outcome {
         panels: bed_panels(
             &[("IA-PB naive", &naive, &tn), ("IA-PB safe stop", &safe, &ts), ("IA-PB integral off", &off, &to)],
@@ -342,15 +349,15 @@ fn fig3_14(ctx: &Ctx) -> Result<Outcome, String> {
         metrics: json!({"naive": report_json(&sn, &naive), "safe_stop": report_json(&ss, &safe), "off": report_json(&so, &off), "naive_over_safe_tv": tv_ratio, "naive_over_safe_hf": hf_ratio}),
         measured: format!(
             "tv(u) naive {:.2e} / safe stop {:.2e} / off {:.2e} N·m/s; HF share {:.2} / {:.2} / {:.2} %; max ‖e‖ {:.1e} / {:.1e} / {:.1e} rad",
-            naive.tv_u_per_s,
-            safe.tv_u_per_s,
-            off.tv_u_per_s,
-            100.0 * naive.hf_power_frac,
-            100.0 * safe.hf_power_frac,
-            100.0 * off.hf_power_frac,
-            naive.max_err_rad,
-            safe.max_err_rad,
-            off.max_err_rad
+            naive.tracking.tv_u_per_s,
+            safe.tracking.tv_u_per_s,
+            off.tracking.tv_u_per_s,
+            100.0 * naive.tracking.hf_power_frac,
+            100.0 * safe.tracking.hf_power_frac,
+            100.0 * off.tracking.hf_power_frac,
+            naive.tracking.max_err_rad,
+            safe.tracking.max_err_rad,
+            off.tracking.max_err_rad
         ),
         verdict: Verdict::from_checks(&checks),
         reason: format!(

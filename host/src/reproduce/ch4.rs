@@ -155,7 +155,7 @@ fn bed_conditions(arms: &str) -> String {
 }
 
 fn err(b: &Bed) -> f64 {
-    b.1.max_err_rad
+    b.1.tracking.max_err_rad
 }
 
 fn fig4_2(ctx: &Ctx) -> Result<Outcome, String> {

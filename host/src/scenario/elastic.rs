@@ -124,24 +124,9 @@ pub struct ElasticScenarioReport {
     pub noise: bool,
     /// "model" or "kkf c=…".
     pub observer: String,
-    /// max‖e‖ over the run, rad.
-    pub max_err_rad: f64,
-    /// The time after which ‖e‖ < ε = 10⁻² until the end (None if ‖e‖ ≥ ε at the end).
-    pub t_enter_s: Option<f64>,
-    /// RMS of ‖u‖, N·m.
-    pub rms_u: f64,
-    /// max ‖u‖, N·m.
-    pub max_u: f64,
-    /// Σ‖u_k − u_{k−1}‖ / T, N·m/s.
-    pub tv_u_per_s: f64,
-    /// Share of u's power above 100 Hz (mean removed).
-    pub hf_power_frac: f64,
-    /// Always null (kept for the ch. 3 scenarios' keys).
-    pub enclosure_rate: Option<f64>,
-    /// Always null.
-    pub enclosure_width_ratio: Option<f64>,
-    /// When ‖e‖ exceeded 10 rad or a state turned non-finite, s.
-    pub diverged_at_s: Option<f64>,
+    /// max‖e‖ over the run and the other metrics (no enclosure figures: always null).
+    #[serde(flatten)]
+    pub tracking: super::TrackingMetrics,
     /// max |θ − q| of the plant over joints and time, rad.
     pub max_deflection_rad: f64,
 }
@@ -349,9 +334,7 @@ pub fn run(spec: &ElasticScenarioSpec) -> Result<(ElasticScenarioReport, Elastic
             }
         }
     }
-    let t_total = us.len() as f64 * dt;
     let norms: Vec<f64> = us.iter().map(|u| u.iter().map(|x| x * x).sum::<f64>().sqrt()).collect();
-    let rms_u = (norms.iter().map(|x| x * x).sum::<f64>() / norms.len().max(1) as f64).sqrt();
     let report = ElasticScenarioReport {
         scenario: spec.scenario,
         controller: spec.law,
@@ -366,20 +349,15 @@ pub fn run(spec: &ElasticScenarioSpec) -> Result<(ElasticScenarioReport, Elastic
                 if d.rows.acceleration { "" } else { " (q, q̇ only)" }
             ),
         },
-        max_err_rad: if diverged.is_some() { f64::INFINITY } else { max_err },
-        t_enter_s: match (diverged, last_outside) {
-            (Some(_), _) => None,
-            (None, None) => Some(0.0),
-            (None, Some(t)) if t >= t_total - 1.5 * dt => None,
-            (None, Some(t)) => Some(t + dt),
-        },
-        rms_u,
-        max_u: norms.iter().cloned().fold(0.0, f64::max),
-        tv_u_per_s: if t_total > 0.0 { tv / t_total } else { 0.0 },
-        hf_power_frac: hf_power_share(&us, RATE_HZ, super::HF_EDGE_HZ),
-        enclosure_rate: None,
-        enclosure_width_ratio: None,
-        diverged_at_s: diverged,
+        tracking: super::TrackingMetrics::new(
+            &norms,
+            dt,
+            max_err,
+            last_outside,
+            diverged,
+            tv,
+            hf_power_share(&us, RATE_HZ, super::HF_EDGE_HZ),
+        ),
         max_deflection_rad: max_defl,
     };
     Ok((report, trace))

@@ -218,24 +218,9 @@ impl ScenarioSpec {
 pub struct ScenarioReport {
     pub scenario: ScenarioId,
     pub controller: ScenarioController,
-    /// max‖e‖ for t ≥ 2 s, rad.
-    pub max_err_rad: f64,
-    /// The time after which ‖e‖ < ε until the end (None if ‖e‖ ≥ ε at the end).
-    pub t_enter_s: Option<f64>,
-    /// RMS of ‖u‖, N·m.
-    pub rms_u: f64,
-    /// max ‖u‖, N·m.
-    pub max_u: f64,
-    /// Σ‖u_k − u_{k−1}‖ / T, N·m/s.
-    pub tv_u_per_s: f64,
-    /// Share of u's power above 100 Hz (t ≥ 2 s, mean removed).
-    pub hf_power_frac: f64,
-    /// IA controllers: share of samples with \[Φ\] ⊇ w at the plant's truth.
-    pub enclosure_rate: Option<f64>,
-    /// IA controllers: mean width(\[Φ\]) / exact width over components wider than 1e-9.
-    pub enclosure_width_ratio: Option<f64>,
-    /// When ‖e‖ exceeded 10 rad or a state turned non-finite, s.
-    pub diverged_at_s: Option<f64>,
+    /// max‖e‖ for t ≥ 2 s and the other metrics.
+    #[serde(flatten)]
+    pub tracking: super::TrackingMetrics,
 }
 
 /// Time series of a run, for plots.
@@ -490,31 +475,18 @@ pub fn run(spec: &ScenarioSpec) -> Result<(ScenarioReport, ScenarioTrace), Scena
             }
         }
     }
-    let t_total = us.len() as f64 * dt;
     let norms: Vec<f64> = us.iter().map(|u| u[0].hypot(u[1])).collect();
-    let rms_u = (norms.iter().map(|x| x * x).sum::<f64>() / norms.len().max(1) as f64).sqrt();
-    let max_u = norms.iter().cloned().fold(0.0, f64::max);
     let steady = (STEADY_FROM / dt).round() as usize;
     let hf = if us.len() > steady { hf_power_share(&us[steady..], spec.scenario.rate_hz(), HF_EDGE_HZ) } else { 0.0 };
     let is_ia = ctrl.phi().is_some();
     let report = ScenarioReport {
         scenario: spec.scenario,
         controller: spec.controller,
-        max_err_rad: if diverged.is_some() { f64::INFINITY } else { max_err },
-        t_enter_s: match (diverged, last_outside) {
-            (Some(_), _) => None,
-            (None, None) => Some(0.0),
-            // ‖e‖ ≥ ε at the last sample: never entered for good.
-            (None, Some(t)) if t >= t_total - 1.5 * dt => None,
-            (None, Some(t)) => Some(t + dt),
+        tracking: super::TrackingMetrics {
+            enclosure_rate: is_ia.then(|| enc_in as f64 / enc_all.max(1) as f64),
+            enclosure_width_ratio: (is_ia && ratio_n > 0).then(|| ratio_sum / ratio_n as f64),
+            ..super::TrackingMetrics::new(&norms, dt, max_err, last_outside, diverged, tv, hf)
         },
-        rms_u,
-        max_u,
-        tv_u_per_s: if t_total > 0.0 { tv / t_total } else { 0.0 },
-        hf_power_frac: hf,
-        enclosure_rate: is_ia.then(|| enc_in as f64 / enc_all.max(1) as f64),
-        enclosure_width_ratio: (is_ia && ratio_n > 0).then(|| ratio_sum / ratio_n as f64),
-        diverged_at_s: diverged,
     };
     Ok((report, trace))
 }
