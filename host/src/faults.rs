@@ -15,7 +15,7 @@
 //! coordinator silence), or the last tracking cycle (the coordinator's decision); "re-assembly" =
 //! the coordinator's detection latency and downtime.
 
-use crate::coordinator::bus::{sim_serial, CanBus, EmuBus};
+use crate::coordinator::bus::{CanBus, EmuBus};
 use crate::coordinator::discovery::Options;
 use crate::coordinator::link::Link;
 use crate::coordinator::run::{run, Hooks, RunError, RunReport, RunSpec};
@@ -120,12 +120,10 @@ pub struct Measured {
     pub events: Vec<String>,
 }
 
-/// The emulator's view of an assembly: data, connector, serial per module.
-type EmuAssembly = Vec<(ModuleData<f64>, usize, u32)>;
-
-fn assembly(name: &str) -> Result<(Vec<ModuleInstance>, EmuAssembly), String> {
+/// The modules of assembly `name` and the emulator's view of them (data, connector, serial).
+fn assembly(name: &str) -> Result<(Vec<ModuleInstance>, Vec<(ModuleData<f64>, usize, u32)>), String> {
     let m = load_assembly(name, None).map_err(|e| format!("assembly {name}: {e}"))?.modules;
-    let a = m.iter().enumerate().map(|(k, i)| (i.data.clone(), i.connector, sim_serial(i, k))).collect();
+    let a = crate::coordinator::bus::emulator_chain(&m);
     Ok((m, a))
 }
 

@@ -18,19 +18,9 @@ fn check(controller: &str, payload: &str) -> Vec<f64> {
     std::fs::create_dir_all(&dir).unwrap();
     let log = dir.join("run.mcap");
     let log_s = log.to_str().unwrap();
-    let run = modrob(&[
-        "run",
-        "--bus",
-        "sim:tum2r/A",
-        "--controller",
-        controller,
-        "--trajectory",
-        "sin2",
-        "--payload",
-        payload,
-        "--log",
-        log_s,
-    ]);
+    let mut args: Vec<&str> = "run --bus sim:tum2r/A --trajectory sin2 --controller".split(' ').collect();
+    args.extend([controller, "--payload", payload, "--log", log_s]);
+    let run = modrob(&args);
     assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
     let out = modrob(&["check-model", "--log", log_s, "--assembly", "tum2r/A", "--json"]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));

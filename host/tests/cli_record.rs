@@ -37,6 +37,19 @@ fn modrob_with(args: &[&str], maker_key: Option<&str>) -> Output {
     c.output().unwrap()
 }
 
+/// Asserts that `out` is a usage refusal (exit code 2) whose message contains `needle`.
+fn assert_refused(out: &Output, needle: &str) {
+    assert_refused_naming(out, &[needle]);
+}
+
+/// Asserts that `out` is a usage refusal (exit code 2) whose message contains every `needle`.
+fn assert_refused_naming(out: &Output, needles: &[&str]) {
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(out));
+    for needle in needles {
+        assert!(stderr(out).contains(needle), "expected {needle:?} in: {}", stderr(out));
+    }
+}
+
 /// Bytes of the maker's signature block after the record envelope.
 const SIG: usize = protocol::record::signature::SIGNATURE_BLOCK_LEN;
 
@@ -128,8 +141,7 @@ fn encode_then_show_round_trips_every_field_of_the_catalog_module() {
     assert_eq!(piped.stdout, bytes);
     let no_o =
         modrob(&["record", "encode", "--catalog", "lwa4p", "--module", "lwa4p-elbow", "--serial", "3", "--json"]);
-    assert_eq!(no_o.status.code(), Some(2));
-    assert!(stderr(&no_o).contains("give -o FILE"), "{}", stderr(&no_o));
+    assert_refused(&no_o, "give -o FILE");
     std::fs::remove_dir_all(&dir).ok();
 }
 
@@ -168,8 +180,7 @@ fn encode_blob_wraps_the_same_record_and_show_reads_it_and_names_a_corrupt_blob(
     bad[12] ^= 0x40;
     std::fs::write(&blob, &bad).unwrap();
     let show = modrob(&["record", "show", blob.to_str().unwrap()]);
-    assert_eq!(show.status.code(), Some(2));
-    assert!(stderr(&show).contains("not a valid provisioning blob: blob CRC-32"), "{}", stderr(&show));
+    assert_refused(&show, "not a valid provisioning blob: blob CRC-32");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -224,8 +235,7 @@ fn a_corrupt_or_truncated_record_fails_naming_what_is_wrong() {
     m[at] = b'X';
     assert!(show(&m).contains("signature block (after the CRC)"), "{}", show(&m));
     let missing = modrob(&["record", "show", dir.join("none.rec").to_str().unwrap()]);
-    assert_eq!(missing.status.code(), Some(2));
-    assert!(stderr(&missing).contains("none.rec"));
+    assert_refused(&missing, "none.rec");
     std::fs::remove_dir_all(&dir).ok();
 }
 
@@ -243,16 +253,10 @@ fn unknown_module_types_and_bad_serials_are_clear_errors() {
         "-o",
         "/dev/null",
     ]);
-    assert_eq!(unknown.status.code(), Some(2));
-    let e = stderr(&unknown);
-    assert!(
-        e.contains("--module lwa4p-knee: no such module type in catalog `lwa4p`") && e.contains("lwa4p-elbow"),
-        "{e}"
-    );
+    assert_refused_naming(&unknown, &["--module lwa4p-knee: no such module type in catalog `lwa4p`", "lwa4p-elbow"]);
     let cat =
         modrob(&["record", "encode", "--catalog", "no-such", "--module", "x", "--serial", "1", "-o", "/dev/null"]);
-    assert_eq!(cat.status.code(), Some(2));
-    assert!(stderr(&cat).contains("unknown catalog `no-such`"), "{}", stderr(&cat));
+    assert_refused(&cat, "unknown catalog `no-such`");
     for serial in ["4294967296", "-1", "twelve"] {
         let out = modrob(&[
             "record",
@@ -318,15 +322,9 @@ fn write_record_puts_a_modified_catalog_module_into_the_emulated_arm_and_a_fresh
 
     // Refusals: the wrong serial (module 2 has serial 2), a module beyond the chain.
     let wrong = modrob(&["write-record", "--bus", "sim:lwa4p", "--module", "2", "--record", r]);
-    assert_eq!(wrong.status.code(), Some(2));
-    assert!(
-        stderr(&wrong).contains("has serial 2, the record serial 3") && stderr(&wrong).contains("--serial 2"),
-        "{}",
-        stderr(&wrong)
-    );
+    assert_refused_naming(&wrong, &["has serial 2, the record serial 3", "--serial 2"]);
     let beyond = modrob(&["write-record", "--bus", "sim:lwa4p", "--module", "9", "--record", r]);
-    assert_eq!(beyond.status.code(), Some(2));
-    assert!(stderr(&beyond).contains("--module 9: the chain has 5 module(s)"), "{}", stderr(&beyond));
+    assert_refused(&beyond, "--module 9: the chain has 5 module(s)");
     std::fs::remove_dir_all(&dir).ok();
 }
 
@@ -344,8 +342,7 @@ fn encode_signs_show_verifies_against_trusted_makers_and_names_an_altered_record
     assert!(enc.status.success(), "{}", stderr(&enc));
     assert!(stderr(&enc).contains("signed by maker key "), "{}", stderr(&enc));
     let out = modrob_with(&encode, None);
-    assert_eq!(out.status.code(), Some(2));
-    assert!(stderr(&out).contains("needs the maker key to sign the record") && stderr(&out).contains("--unsigned"));
+    assert_refused_naming(&out, &["needs the maker key to sign the record", "--unsigned"]);
     assert!(std::fs::read(&rec).unwrap().len() > SIG, "the refused command left the signed file alone");
 
     let key_file = dir.join("maker.key");
@@ -387,11 +384,6 @@ fn encode_signs_show_verifies_against_trusted_makers_and_names_an_altered_record
     let bad = dir.join("bad.toml");
     std::fs::write(&bad, "[[maker]]\nname = \"x\"\npublic_key = \"00\"\n").unwrap();
     let show = modrob(&["record", "show", r, "--trusted-makers", bad.to_str().unwrap()]);
-    assert_eq!(show.status.code(), Some(2));
-    assert!(
-        stderr(&show).contains("bad.toml: maker 1 (\"x\"): public_key: expected 64 hexadecimal digits"),
-        "{}",
-        stderr(&show)
-    );
+    assert_refused(&show, "bad.toml: maker 1 (\"x\"): public_key: expected 64 hexadecimal digits");
     std::fs::remove_dir_all(&dir).ok();
 }

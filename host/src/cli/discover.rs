@@ -114,12 +114,7 @@ fn run_on<B: CanBus>(bus: B, name: &str, spec: &BusSpec, opt: &Options, as_json:
 
 pub fn run(args: &DiscoverArgs) -> CmdResult {
     #[cfg_attr(not(feature = "emulator"), allow(unused_mut))]
-    let mut opt = Options {
-        expected: args.expect,
-        timeout_us: args.timeout_ms.max(1) * 1000,
-        trust: args.trust.trust()?,
-        ..Options::default()
-    };
+    let mut opt = super::discovery_options(args.expect, args.timeout_ms, &args.trust)?;
     match &args.bus {
         #[cfg(not(feature = "emulator"))]
         BusSpec::Sim(_) => Err(crate::coordinator::bus::no_emulator(&args.bus).into()),

@@ -136,6 +136,37 @@ pub fn main(cli: Cli) -> ExitCode {
     }
 }
 
+/// The discovery options the bus commands share: `expect` modules (None: the assembly's on
+/// `sim:`, none otherwise), `timeout_ms` per answer, and the makers `trust` names.
+pub(crate) fn discovery_options(
+    expect: Option<usize>,
+    timeout_ms: u64,
+    trust: &trust_args::TrustArgs,
+) -> Result<crate::coordinator::discovery::Options, String> {
+    Ok(crate::coordinator::discovery::Options {
+        expected: expect,
+        timeout_us: timeout_ms.max(1) * 1000,
+        trust: trust.trust()?,
+        ..Default::default()
+    })
+}
+
+/// `medium` captured into the file `path` (`--capture`) in candump log format, stamped like
+/// candump: epoch seconds, the wall clock now plus the virtual bus time (can-utils' log2asc
+/// takes a time of 0 s for "no frame yet" and would restart its output at every frame of a
+/// capture from 0 s).
+#[cfg(feature = "emulator")]
+pub(crate) fn capture_to<M: sim::bus::Medium>(
+    medium: M,
+    path: &std::path::Path,
+) -> Result<sim::bus::candump::Capture<M, Box<dyn std::io::Write + Send>>, String> {
+    let file = std::fs::File::create(path).map_err(|e| format!("--capture {}: {e}", path.display()))?;
+    let out: Box<dyn std::io::Write + Send> = Box::new(std::io::BufWriter::new(file));
+    let epoch_us =
+        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_micros() as u64);
+    Ok(sim::bus::candump::Capture::new(medium, out).epoch_us(epoch_us))
+}
+
 /// The emulator running `assembly` (a built-in name or an assembly file) for a `sim:` bus; sets
 /// `expected` to its module count unless given. Returns the bus and the assembly's name.
 #[cfg(feature = "emulator")]

@@ -19,15 +19,11 @@ use crate::coordinator::run::{run, Hooks, RunError, RunReport, RunSpec, TickHook
 use crate::model::catalog;
 use crate::telemetry::{Recorder, Sample};
 #[cfg(feature = "emulator")]
-use sim::bus::candump::Capture;
-#[cfg(feature = "emulator")]
 use sim::bus::fault::{FaultInjector, Faults};
 #[cfg(feature = "emulator")]
 use sim::bus::{Ideal, Medium};
 #[cfg(feature = "emulator")]
 use sim::emulator::Emulator;
-#[cfg(feature = "emulator")]
-use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -488,12 +484,7 @@ pub fn execute(args: &RunArgs) -> Result<Finished, Box<dyn std::error::Error>> {
         #[cfg(feature = "emulator")]
         BusSpec::Sim(name) => {
             let loaded = catalog::load_assembly(name, None)?;
-            let asm: Vec<_> = loaded
-                .modules
-                .iter()
-                .enumerate()
-                .map(|(k, m)| (m.data.clone(), m.connector, crate::coordinator::bus::sim_serial(m, k)))
-                .collect();
+            let asm = crate::coordinator::bus::emulator_chain(&loaded.modules);
             let mut options = args.emu.options(spec.rate_hz, spec.fd)?;
             if let Some(kg) = args.payload.filter(|kg| *kg > 0.0) {
                 options.plant.payload = Some(sim::plant::arms::point_mass(kg, [0.0; 3]));
@@ -502,18 +493,7 @@ pub fn execute(args: &RunArgs) -> Result<Finished, Box<dyn std::error::Error>> {
             let injector = FaultInjector::new(Ideal, faults, 1);
             let label = format!("sim:{}", loaded.name);
             let finished = match &args.capture {
-                Some(path) => {
-                    let file = std::fs::File::create(path).map_err(|e| format!("--capture {}: {e}", path.display()))?;
-                    let out: Box<dyn Write + Send> = Box::new(std::io::BufWriter::new(file));
-                    // Stamped like candump: epoch seconds, the wall clock at the run's start plus
-                    // the virtual bus time (can-utils' log2asc takes a time of 0 s for "no frame
-                    // yet" and would restart its output at every frame of a capture from 0 s).
-                    let epoch_us = std::time::SystemTime::now()
-                        .duration_since(std::time::UNIX_EPOCH)
-                        .map_or(0, |d| d.as_micros() as u64);
-                    let capture = Capture::new(injector, out).epoch_us(epoch_us);
-                    on_emulator(&asm, options, capture, &spec, args, &label)
-                }
+                Some(path) => on_emulator(&asm, options, super::capture_to(injector, path)?, &spec, args, &label),
                 None => on_emulator(&asm, options, injector, &spec, args, &label),
             };
             finished.map(|f| Finished { conditions: args.emu.conditions(), ..f })

@@ -104,13 +104,7 @@ pub fn run(args: &WriteRecordArgs) -> CmdResult {
     read_record_file(&args.record).map_err(|e| format!("--record {e}"))?;
     let maker_key = Some(args.key.for_bus(&args.bus)?);
     #[cfg_attr(not(feature = "emulator"), allow(unused_mut))]
-    let mut opt = Options {
-        expected: args.expect,
-        timeout_us: args.timeout_ms.max(1) * 1000,
-        maker_key,
-        trust: args.trust.trust()?,
-        ..Options::default()
-    };
+    let mut opt = Options { maker_key, ..super::discovery_options(args.expect, args.timeout_ms, &args.trust)? };
     match &args.bus {
         #[cfg(not(feature = "emulator"))]
         BusSpec::Sim(_) => Err(crate::coordinator::bus::no_emulator(&args.bus).into()),
@@ -121,23 +115,11 @@ pub fn run(args: &WriteRecordArgs) -> CmdResult {
                 run_on(bus, args, &opt)
             }
             Some(path) => {
-                use sim::bus::{candump::Capture, Ideal};
-                use std::io::Write;
+                use sim::bus::Ideal;
                 let loaded = crate::model::catalog::load_assembly(assembly, None)?;
                 opt.expected.get_or_insert(loaded.modules.len());
-                let asm: Vec<_> = loaded
-                    .modules
-                    .iter()
-                    .enumerate()
-                    .map(|(k, m)| (m.data.clone(), m.connector, crate::coordinator::bus::sim_serial(m, k)))
-                    .collect();
-                let file = std::fs::File::create(path).map_err(|e| format!("--capture {}: {e}", path.display()))?;
-                let out: Box<dyn Write + Send> = Box::new(std::io::BufWriter::new(file));
-                // candump stamps: epoch seconds, the wall clock at the start plus the bus time.
-                let epoch_us = std::time::SystemTime::now()
-                    .duration_since(std::time::UNIX_EPOCH)
-                    .map_or(0, |d| d.as_micros() as u64);
-                let medium = Capture::new(Ideal, out).epoch_us(epoch_us);
+                let asm = crate::coordinator::bus::emulator_chain(&loaded.modules);
+                let medium = super::capture_to(Ideal, path)?;
                 let emu = sim::emulator::Emulator::with_medium(&asm, EmulatorOptions::default(), medium)?;
                 run_on(crate::coordinator::bus::EmuBus::new(emu), args, &opt)
             }

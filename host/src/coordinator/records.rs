@@ -598,16 +598,24 @@ mod tests {
         assert!(crc(check_record(0, 7, j + 1, bytes, transfer_crc(bytes)).unwrap_err()).contains("acknowledged"));
     }
 
-    #[test]
-    fn write_record_commits_and_reads_back_and_refusals_name_the_module() {
-        use protocol::can::nmt::{NmtCommand, NmtCs};
+    /// The emulated kit/III discovered, its second module and that module's record with the
+    /// revision raised (a record a write changes).
+    fn kit3_second_module_with_a_new_revision(
+    ) -> (Link<crate::coordinator::bus::EmuBus>, Options, Discovered, ModuleRecord) {
         let m = asm("kit/III");
         let mut link = Link::new(emulate(&m, EmulatorOptions::default()).unwrap(), 100);
         let opt = opts(Some(m.len()));
-        let d = discover(&mut link, &opt).unwrap();
-        let target = &d.modules[1];
+        let target = discover(&mut link, &opt).unwrap().modules[1].clone();
         let mut rec = target.record.clone();
         rec.identity.revision += 1;
+        (link, opt, target, rec)
+    }
+
+    #[test]
+    fn write_record_commits_and_reads_back_and_refusals_name_the_module() {
+        use protocol::can::nmt::{NmtCommand, NmtCs};
+        let (mut link, opt, target, rec) = kit3_second_module_with_a_new_revision();
+        let target = &target;
         let back = write_record(&mut link, target, &rec, &opt).unwrap();
         assert_eq!(back, rec);
         assert_eq!(link.bus().emulator().flashed_record(1), Some(stored(&rec)));
@@ -716,13 +724,8 @@ mod tests {
 
     #[test]
     fn a_wrong_or_missing_maker_key_is_refused_naming_the_module_and_backs_off() {
-        let m = asm("kit/III");
-        let mut link = Link::new(emulate(&m, EmulatorOptions::default()).unwrap(), 100);
-        let opt = opts(Some(m.len()));
-        let d = discover(&mut link, &opt).unwrap();
-        let target = &d.modules[1];
-        let mut rec = target.record.clone();
-        rec.identity.revision += 1;
+        let (mut link, opt, target, rec) = kit3_second_module_with_a_new_revision();
+        let target = &target;
         let before = link.bus().emulator().flashed_record(1);
         let none = Options { maker_key: None, ..opt.clone() };
         let e = write_record(&mut link, target, &rec, &none).unwrap_err();

@@ -130,12 +130,16 @@ pub fn sim_serial(m: &crate::model::ModuleInstance, k: usize) -> u32 {
     }
 }
 
+/// The emulator's view of an assembly: per module its data, the connector its successor hangs
+/// on and its serial ([`sim_serial`]).
+pub fn emulator_chain(modules: &[crate::model::ModuleInstance]) -> Vec<(protocol::ModuleData<f64>, usize, u32)> {
+    modules.iter().enumerate().map(|(k, m)| (m.data.clone(), m.connector, sim_serial(m, k))).collect()
+}
+
 /// Builds the emulator of `modules` on an ideal bus, serials from [`sim_serial`].
 pub fn emulate(
     modules: &[crate::model::ModuleInstance],
     options: EmulatorOptions,
 ) -> Result<EmuBus, sim::emulator::EmulatorError> {
-    let asm: Vec<_> =
-        modules.iter().enumerate().map(|(k, m)| (m.data.clone(), m.connector, sim_serial(m, k))).collect();
-    Ok(EmuBus::new(Emulator::new(&asm, options)?))
+    Ok(EmuBus::new(Emulator::new(&emulator_chain(modules), options)?))
 }
