@@ -97,7 +97,12 @@ pub fn run(args: &SoakArgs) -> CmdResult {
                     // A missed end state with the run's events, to tell why.
                     let events =
                         if m.events.is_empty() { String::new() } else { format!(" [events: {}]", m.events.join("; ")) };
-                    e.outcomes.push(format!("{}{events}", m.reaction));
+                    // The segment, its instant and seed: `faults::measure` with these repeats it.
+                    e.outcomes.push(format!(
+                        "segment {} (fault at {at:.3} s, seed {seed:#018x}): {}{events}",
+                        k + 1,
+                        m.reaction
+                    ));
                 }
             }
             Ok(Err(err)) => return Err(err.into()),

@@ -182,6 +182,11 @@ impl core::fmt::Display for Event {
                 let kind = if ErrorCode(*code) == ErrorCode::ENCODER { "sensor" } else { "drive" };
                 write!(f, "module {} joint {} {kind} fault: {} (emergency {code:#06x} from node {node})", module.saturating_add(1), (info >> 24) + 1, error_name(*code))
             }
+            Event::Emergency { module, node, code, info, .. } if ErrorCode(*code) == ErrorCode::LIMIT => {
+                // The firmware's info: the joint in bits 24–31, its position in 24-bit counts below.
+                let counts = ((info << 8) as i32) >> 8;
+                write!(f, "module {} joint {} left its position/velocity limits at {:.4} rad: quick stop (emergency {code:#06x} from node {node})", module.saturating_add(1), (info >> 24) + 1, counts as f64 * protocol::can::cyclic::POSITION_LSB)
+            }
             Event::Emergency { module, node, code, register, .. } => write!(f, "emergency from module {} (node {node}): code {code:#06x} ({}), register {register:#04x}", module + 1, error_name(*code)),
             Event::DriveDisabled { joint, state } => write!(f, "joint {} drive left operation: {state:?}", joint + 1),
             Event::FeedbackLate { cycles, deadline_us } => write!(f, "a joint's feedback missed the {deadline_us} µs deadline in {cycles} consecutive cycles: stopped rather than control on stale measurements"),
@@ -1121,5 +1126,9 @@ mod event_text_tests {
         let t = e(ErrorCode::COMMAND_TIMEOUT, 5).to_string();
         assert!(t.starts_with("emergency from module 3 (node 5): code 0x8250 (command watchdog)"), "{t}");
         assert!(!is_drive_fault(ErrorCode::LIMIT.0) && is_drive_fault(ErrorCode::ENCODER.0));
+        // A limit quick stop: joint 2 at −1.5 rad, as the firmware packs it (24-bit counts).
+        let counts = (-1.5 / protocol::can::cyclic::POSITION_LSB) as i32 as u32 & 0x00FF_FFFF;
+        let t = e(ErrorCode::LIMIT, 1 << 24 | counts).to_string();
+        assert!(t.starts_with("module 3 joint 2 left its position/velocity limits at -1.5000 rad"), "{t}");
     }
 }
