@@ -16,6 +16,7 @@
 //!
 //! Evaluation allocates nothing; construction may.
 
+mod resume;
 mod sin2;
 pub mod spec;
 mod tables;
@@ -25,6 +26,7 @@ mod via;
 #[cfg(test)]
 mod tests;
 
+pub use resume::Resume;
 pub use sin2::Sin2;
 pub use tables::{table_b1, table_b2, table_b3, table_b4};
 pub use task::{TaskFileError, TaskReference, TaskTrajectory, TaskViaPoints, Whiteboard};
@@ -40,7 +42,7 @@ pub struct Sample {
 }
 
 impl Sample {
-    fn zero() -> Self {
+    pub(crate) fn zero() -> Self {
         Sample { derivs: [[0.0; MAX_DOF]; 5] }
     }
     /// q_d.

@@ -7,7 +7,7 @@ use super::metrics::{Events, Metrics};
 use super::reference::Reference;
 use super::stop::Enabled;
 use super::{Hooks, RunError, RunSpec};
-use crate::control::trajectory::Sample;
+use crate::control::trajectory::{Resume, Sample};
 use crate::control::{JointController, Measurement};
 use crate::coordinator::bus::CanBus;
 use crate::coordinator::cyclic::{is_drive_fault, Event, LATE_CYCLES_LIMIT};
@@ -19,6 +19,11 @@ use std::time::Instant;
 
 /// Reference time tracked before an assembly's errors count, s.
 const SETTLE_S: f64 = 0.5;
+
+/// Length of the time warp that resumes a moving joint reference from rest ([`Resume`]), s: after
+/// a re-assembly the arm stands at q_d(t_ref) while the reference moves on; the warp adds at most
+/// 2.19·|q̇_d| rad/s² of reference acceleration and delays the rest of the run by half of it.
+pub const RESUME_S: f64 = 1.0;
 
 /// Why the cycles of an assembly ended.
 pub(super) enum TrackEnd {
@@ -78,6 +83,19 @@ pub(super) fn track<B: CanBus>(
     let mut tau = [0.0; MAX_DOF];
     let mut t_local = 0.0f64; // time since enabling
     let t_ref_start = p.t_ref;
+    // A joint reference that moves where tracking begins (a resumed run) is entered through the
+    // warp; a task reference is not (CLIK integrates its own joint reference from the task's).
+    let resume =
+        (matches!(a.reference, Reference::Joint(_)) && Resume::needed(&a.start, n)).then(|| Resume::new(RESUME_S));
+    // Time tracked since this assembly began tracking, s (= reference time without the warp).
+    let mut tau_track = 0.0f64;
+    let advance = |p: &mut Progress, tau_track: &mut f64, d: f64| {
+        *tau_track += d;
+        match &resume {
+            Some(w) => p.t_ref = t_ref_start + w.elapsed(*tau_track),
+            None => p.t_ref += d,
+        }
+    };
     // The times advance by the nominal period at the end of a cycle and are corrected by the
     // measured one (`dt − period`) at the start of the next: reference and approach are
     // sampled at the SYNC's measured time.
@@ -100,11 +118,15 @@ pub(super) fn track<B: CanBus>(
         }
         let tracking = t_local >= t_approach;
         if tracking && prev_tracking {
-            p.t_ref += dt - period;
+            advance(p, &mut tau_track, dt - period);
         }
         (first, prev_tracking) = (false, tracking);
         let r = if tracking {
-            a.reference.at(p.t_ref, model, spec.repeat, dt, true)
+            let r = a.reference.at(p.t_ref, model, spec.repeat, dt, true);
+            match &resume {
+                Some(w) if tau_track < w.duration() => (w.warp(tau_track, &r.0), r.1),
+                _ => r,
+            }
         } else {
             (a.approach.as_ref().map(|ap| ap.sample(t_local)).unwrap_or(a.start), None)
         };
@@ -173,7 +195,7 @@ pub(super) fn track<B: CanBus>(
         p.cycle += 1;
         t_local += period;
         if tracking {
-            p.t_ref += period;
+            advance(p, &mut tau_track, period);
         }
         if let Some(pr) = hooks.progress {
             pr.store((p.t_ref * 1000.0) as u64, Ordering::Relaxed);
