@@ -37,6 +37,13 @@ fn modrob_with(args: &[&str], maker_key: Option<&str>) -> Output {
     c.output().unwrap()
 }
 
+/// `modrob record encode --catalog CATALOG --module MODULE --serial SERIAL -o OUT [EXTRA…]`.
+fn encode(catalog: &str, module: &str, serial: &str, out: &str, extra: &[&str]) -> Output {
+    let mut args = vec!["record", "encode", "--catalog", catalog, "--module", module, "--serial", serial, "-o", out];
+    args.extend_from_slice(extra);
+    modrob(&args)
+}
+
 /// Asserts that `out` is a usage refusal (exit code 2) whose message contains `needle`.
 fn assert_refused(out: &Output, needle: &str) {
     assert_refused_naming(out, &[needle]);
@@ -53,10 +60,28 @@ fn assert_refused_naming(out: &Output, needles: &[&str]) {
 /// Bytes of the maker's signature block after the record envelope.
 const SIG: usize = protocol::record::signature::SIGNATURE_BLOCK_LEN;
 
-fn temp_dir(tag: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("modrob-cli-record-{tag}-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+/// A scratch directory of one test, removed when the test ends (passed or not).
+struct TempDir(PathBuf);
+
+impl TempDir {
+    fn new(tag: &str) -> TempDir {
+        let dir = std::env::temp_dir().join(format!("modrob-cli-record-{tag}-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        TempDir(dir)
+    }
+}
+
+impl std::ops::Deref for TempDir {
+    type Target = std::path::Path;
+    fn deref(&self) -> &std::path::Path {
+        &self.0
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        std::fs::remove_dir_all(&self.0).ok();
+    }
 }
 
 fn json(out: &Output) -> Value {
@@ -74,22 +99,10 @@ fn catalog_record(module: &str, serial: u32) -> ModuleRecord {
 
 #[test]
 fn encode_then_show_round_trips_every_field_of_the_catalog_module() {
-    let dir = temp_dir("roundtrip");
+    let dir = TempDir::new("roundtrip");
     let file = dir.join("elbow.rec");
     let f = file.to_str().unwrap();
-    let enc = modrob(&[
-        "record",
-        "encode",
-        "--catalog",
-        "lwa4p",
-        "--module",
-        "lwa4p-elbow",
-        "--serial",
-        "3003",
-        "-o",
-        f,
-        "--json",
-    ]);
+    let enc = encode("lwa4p", "lwa4p-elbow", "3003", f, &["--json"]);
     assert!(enc.status.success(), "{}", stderr(&enc));
     let want = catalog_record("lwa4p-elbow", 3003);
     let bytes = std::fs::read(&file).unwrap();
@@ -142,7 +155,6 @@ fn encode_then_show_round_trips_every_field_of_the_catalog_module() {
     let no_o =
         modrob(&["record", "encode", "--catalog", "lwa4p", "--module", "lwa4p-elbow", "--serial", "3", "--json"]);
     assert_refused(&no_o, "give -o FILE");
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 /// `record encode --blob` writes the provisioning blob of exactly the record `record encode`
@@ -150,7 +162,7 @@ fn encode_then_show_round_trips_every_field_of_the_catalog_module() {
 /// show` reads the record inside it; a corrupted blob fails naming the blob's CRC.
 #[test]
 fn encode_blob_wraps_the_same_record_and_show_reads_it_and_names_a_corrupt_blob() {
-    let dir = temp_dir("blob");
+    let dir = TempDir::new("blob");
     let (rec, blob) = (dir.join("wrist.rec"), dir.join("wrist.blob"));
     let args = |out: &PathBuf, blob: bool| {
         let mut a = vec!["record", "encode", "--catalog", "lwa4p", "--module", "lwa4p-wrist", "--serial", "4004", "-o"];
@@ -181,16 +193,14 @@ fn encode_blob_wraps_the_same_record_and_show_reads_it_and_names_a_corrupt_blob(
     std::fs::write(&blob, &bad).unwrap();
     let show = modrob(&["record", "show", blob.to_str().unwrap()]);
     assert_refused(&show, "not a valid provisioning blob: blob CRC-32");
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn a_corrupt_or_truncated_record_fails_naming_what_is_wrong() {
-    let dir = temp_dir("corrupt");
+    let dir = TempDir::new("corrupt");
     let file = dir.join("shoulder.rec");
     let f = file.to_str().unwrap();
-    let enc =
-        modrob(&["record", "encode", "--catalog", "lwa4p", "--module", "lwa4p-shoulder", "--serial", "2", "-o", f]);
+    let enc = encode("lwa4p", "lwa4p-shoulder", "2", f, &[]);
     assert!(enc.status.success(), "{}", stderr(&enc));
     let good = std::fs::read(&file).unwrap();
     let bad = dir.join("bad.rec");
@@ -236,40 +246,16 @@ fn a_corrupt_or_truncated_record_fails_naming_what_is_wrong() {
     assert!(show(&m).contains("signature block (after the CRC)"), "{}", show(&m));
     let missing = modrob(&["record", "show", dir.join("none.rec").to_str().unwrap()]);
     assert_refused(&missing, "none.rec");
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
 fn unknown_module_types_and_bad_serials_are_clear_errors() {
-    let unknown = modrob(&[
-        "record",
-        "encode",
-        "--catalog",
-        "lwa4p",
-        "--module",
-        "lwa4p-knee",
-        "--serial",
-        "1",
-        "-o",
-        "/dev/null",
-    ]);
+    let unknown = encode("lwa4p", "lwa4p-knee", "1", "/dev/null", &[]);
     assert_refused_naming(&unknown, &["--module lwa4p-knee: no such module type in catalog `lwa4p`", "lwa4p-elbow"]);
-    let cat =
-        modrob(&["record", "encode", "--catalog", "no-such", "--module", "x", "--serial", "1", "-o", "/dev/null"]);
+    let cat = encode("no-such", "x", "1", "/dev/null", &[]);
     assert_refused(&cat, "unknown catalog `no-such`");
     for serial in ["4294967296", "-1", "twelve"] {
-        let out = modrob(&[
-            "record",
-            "encode",
-            "--catalog",
-            "lwa4p",
-            "--module",
-            "lwa4p-elbow",
-            "--serial",
-            serial,
-            "-o",
-            "/dev/null",
-        ]);
+        let out = encode("lwa4p", "lwa4p-elbow", serial, "/dev/null", &[]);
         assert_eq!(out.status.code(), Some(2), "{serial}");
         assert!(stderr(&out).contains(&format!("'{serial}'")) && stderr(&out).contains("--serial"), "{}", stderr(&out));
     }
@@ -277,7 +263,7 @@ fn unknown_module_types_and_bad_serials_are_clear_errors() {
 
 #[test]
 fn write_record_puts_a_modified_catalog_module_into_the_emulated_arm_and_a_fresh_discovery_uploads_it() {
-    let dir = temp_dir("write");
+    let dir = TempDir::new("write");
     // The lwa4p catalog with the elbow's first joint's viscous friction changed.
     let text = include_str!("../catalogs/lwa4p.toml");
     let old = "rotor_inertia = 5.23e-5, viscous = 17.89, coulomb = 6.84";
@@ -286,18 +272,7 @@ fn write_record_puts_a_modified_catalog_module_into_the_emulated_arm_and_a_fresh
     std::fs::write(&cat, text.replace(old, "rotor_inertia = 5.23e-5, viscous = 20.5, coulomb = 6.84")).unwrap();
     let rec = dir.join("elbow.rec");
     let r = rec.to_str().unwrap();
-    let enc = modrob(&[
-        "record",
-        "encode",
-        "--catalog",
-        cat.to_str().unwrap(),
-        "--module",
-        "lwa4p-elbow",
-        "--serial",
-        "3",
-        "-o",
-        r,
-    ]);
+    let enc = encode(cat.to_str().unwrap(), "lwa4p-elbow", "3", r, &[]);
     assert!(enc.status.success(), "{}", stderr(&enc));
 
     // Before: discover sees the catalog value on module 3 (index 2).
@@ -325,7 +300,6 @@ fn write_record_puts_a_modified_catalog_module_into_the_emulated_arm_and_a_fresh
     assert_refused_naming(&wrong, &["has serial 2, the record serial 3", "--serial 2"]);
     let beyond = modrob(&["write-record", "--bus", "sim:lwa4p", "--module", "9", "--record", r]);
     assert_refused(&beyond, "--module 9: the chain has 5 module(s)");
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 /// `record encode` signs with the maker key (and refuses without one unless `--unsigned`),
@@ -334,7 +308,7 @@ fn write_record_puts_a_modified_catalog_module_into_the_emulated_arm_and_a_fresh
 /// the signature can tell) is reported as not verifying, exit code 1.
 #[test]
 fn encode_signs_show_verifies_against_trusted_makers_and_names_an_altered_record() {
-    let dir = temp_dir("sign");
+    let dir = TempDir::new("sign");
     let (rec, makers) = (dir.join("elbow.rec"), dir.join("makers.toml"));
     let (r, mk) = (rec.to_str().unwrap(), makers.to_str().unwrap());
     let encode = ["record", "encode", "--catalog", "lwa4p", "--module", "lwa4p-elbow", "--serial", "3", "-o", r];
@@ -385,5 +359,4 @@ fn encode_signs_show_verifies_against_trusted_makers_and_names_an_altered_record
     std::fs::write(&bad, "[[maker]]\nname = \"x\"\npublic_key = \"00\"\n").unwrap();
     let show = modrob(&["record", "show", r, "--trusted-makers", bad.to_str().unwrap()]);
     assert_refused(&show, "bad.toml: maker 1 (\"x\"): public_key: expected 64 hexadecimal digits");
-    std::fs::remove_dir_all(&dir).ok();
 }

@@ -308,21 +308,17 @@ fn sample_body(b: &RigidBodyBounds<f64>, t: &mut impl FnMut() -> f64) -> RigidBo
         xz: s(&b.inertia.xz),
         yz: s(&b.inertia.yz),
     };
+    about_origin(mass, com, Matrix3::from_row_slice(&ic.matrix().concat()))
+}
+
+/// A body of `mass` with its COM at `com` and inertia `ic` about the COM, its inertia stored
+/// about the frame origin (Steiner: I_o = I_c + m(‖c‖²I − ccᵀ)).
+fn about_origin(mass: f64, com: [f64; 3], ic: Matrix3<f64>) -> RigidBody<f64> {
     let c = Vector3::from(com);
-    let io = Matrix3::from_row_slice(&ic.matrix().concat())
-        + (Matrix3::identity() * c.norm_squared() - c * c.transpose()) * mass;
-    RigidBody {
-        mass,
-        com,
-        inertia: Inertia {
-            xx: io[(0, 0)],
-            yy: io[(1, 1)],
-            zz: io[(2, 2)],
-            xy: io[(0, 1)],
-            xz: io[(0, 2)],
-            yz: io[(1, 2)],
-        },
-    }
+    let io = ic + (Matrix3::identity() * c.norm_squared() - c * c.transpose()) * mass;
+    let inertia =
+        Inertia { xx: io[(0, 0)], yy: io[(1, 1)], zz: io[(2, 2)], xy: io[(0, 1)], xz: io[(0, 2)], yz: io[(1, 2)] };
+    RigidBody { mass, com, inertia }
 }
 
 /// `v` in `b` up to the f64 rounding of the nominal synthesis that computed it (1e-12, relative
@@ -499,20 +495,7 @@ fn plain_joint(distal: PartKinematics<f64>, body: RigidBody<f64>) -> Unit<f64> {
     }
 }
 fn point_mass(mass: f64, com: [f64; 3]) -> RigidBody<f64> {
-    let c = Vector3::from(com);
-    let io = (Matrix3::identity() * c.norm_squared() - c * c.transpose()) * mass;
-    RigidBody {
-        mass,
-        com,
-        inertia: Inertia {
-            xx: io[(0, 0)],
-            yy: io[(1, 1)],
-            zz: io[(2, 2)],
-            xy: io[(0, 1)],
-            xz: io[(0, 2)],
-            yz: io[(1, 2)],
-        },
-    }
+    about_origin(mass, com, Matrix3::zeros())
 }
 
 /// A skewed link module whose joint-axis cross product has components of both signs: the

@@ -4,7 +4,7 @@ use crate::control::factory::ControllerKind;
 use crate::control::{Enclosure, IntegralMode};
 use crate::scenario::elastic::{ElasticScenarioId, ElasticScenarioSpec};
 use crate::scenario::{run, GainSet, ScenarioController, ScenarioGains, ScenarioId, ScenarioSpec, Truth};
-use crate::telemetry::plot::{downsample, plot_series, plot_series_log_y, MAX_POINTS};
+use crate::telemetry::plot::{downsample, plot_panels, plot_series, PanelSpec, MAX_POINTS};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -217,14 +217,7 @@ pub fn run_cmd(a: &ScenarioArgs) -> CmdResult {
     if let Some(dir) = &a.plot {
         std::fs::create_dir_all(dir).map_err(|e| format!("--plot {}: {e}", dir.display()))?;
         let title = format!("{} {}", r.scenario.name(), r.controller.name());
-        let eps = epsilon_line(spec.duration);
-        plot_series_log_y(
-            &dir.join("e_norm.svg"),
-            &title,
-            "t (s)",
-            "‖e‖ (rad)",
-            &[("‖e‖", downsample(&trace.e_norm, MAX_POINTS)), ("ε", eps)],
-        )?;
+        plot_error_norm(dir, &title, &trace.e_norm, spec.duration)?;
         plot_series(
             &dir.join("u_norm.svg"),
             &title,
@@ -285,8 +278,17 @@ fn finish(a: &ScenarioArgs, report: &impl serde::Serialize, m: &crate::scenario:
     Ok(if m.diverged_at_s.is_some() { ExitCode::from(1) } else { ExitCode::SUCCESS })
 }
 
-fn epsilon_line(duration: f64) -> Vec<(f64, f64)> {
-    vec![(0.0, crate::scenario::EPSILON), (duration, crate::scenario::EPSILON)]
+/// `DIR/e_norm.svg`: ‖e‖ over t on a logarithmic axis, with the bound ε = 10⁻² as a line.
+fn plot_error_norm(
+    dir: &std::path::Path,
+    title: &str,
+    e_norm: &[(f64, f64)],
+    duration: f64,
+) -> Result<(), crate::telemetry::plot::PlotError> {
+    let eps = vec![(0.0, crate::scenario::EPSILON), (duration, crate::scenario::EPSILON)];
+    let series = vec![("‖e‖".to_string(), downsample(e_norm, MAX_POINTS)), ("ε".to_string(), eps)];
+    let panel = PanelSpec { x_label: "t (s)".into(), y_label: "‖e‖ (rad)".into(), log_y: true, series };
+    plot_panels(&dir.join("e_norm.svg"), title, &[panel])
 }
 
 /// `modrob scenario e2r|e6r`.
@@ -319,13 +321,7 @@ fn run_elastic(a: &ScenarioArgs, id: ElasticScenarioId) -> CmdResult {
     if let Some(dir) = &a.plot {
         std::fs::create_dir_all(dir).map_err(|e| format!("--plot {}: {e}", dir.display()))?;
         let title = format!("{} {} (mismatch {:+.0} %, {})", id.name(), law.name(), 100.0 * a.mismatch, r.observer);
-        plot_series_log_y(
-            &dir.join("e_norm.svg"),
-            &title,
-            "t (s)",
-            "‖e‖ (rad)",
-            &[("‖e‖", downsample(&trace.e_norm, MAX_POINTS)), ("ε", epsilon_line(spec.duration))],
-        )?;
+        plot_error_norm(dir, &title, &trace.e_norm, spec.duration)?;
         let names: Vec<String> = (1..=trace.u.len()).map(|i| format!("u{i}")).collect();
         let series: Vec<(&str, Vec<(f64, f64)>)> =
             trace.u.iter().zip(&names).map(|(s, n)| (n.as_str(), downsample(s, MAX_POINTS))).collect();

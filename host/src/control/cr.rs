@@ -25,7 +25,6 @@ use super::{controller_model, lyapunov_2x2, CoulombSign, FrictionGuess, JointCon
 use crate::control::trajectory::Sample;
 use crate::dynamics::{nea, DynModel};
 use crate::model::{Model, MAX_DOF};
-use crate::scalar::sign0;
 
 /// Gains of [`ClassicalRobust`]; defaults as §3.5.3 (ω_n = 40, ζ = 0.9, Q = I, δ = 0.04).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -206,13 +205,7 @@ impl JointController for ClassicalRobust {
             self.y[i] = r.derivs[2][i] + self.kd * ed[i] + self.kp * e[i] + nu[i];
         }
         nea(&self.dm, &q[..n], &qd[..n], &self.y[..n], &mut tau[..n]);
-        for i in 0..n {
-            let v = match self.sign {
-                CoulombSign::Reference => r.derivs[1][i],
-                CoulombSign::Measured => qd[i],
-            };
-            tau[i] += self.bc[i] * sign0(v);
-        }
+        super::add_coulomb(&mut tau[..n], &self.bc[..n], self.sign, &r.derivs[1][..n], &qd[..n]);
         self.sat.apply(tau, &mut self.hit)
     }
     fn reset(&mut self) {

@@ -7,7 +7,6 @@ use super::{controller_model, CoulombSign, FrictionGuess, JointController, Satur
 use crate::control::trajectory::Sample;
 use crate::dynamics::{nea, DynModel};
 use crate::model::{Model, MAX_DOF};
-use crate::scalar::sign0;
 
 /// Gains of [`InverseDynamics`]: the error dynamics ë + K_D ė + K_P e (+ K_I ∫e) = 0 of eq. 2.30.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -104,13 +103,7 @@ impl JointController for InverseDynamics {
             self.y[i] = r.derivs[2][i] + self.kd * ed + self.kp * e + self.ki * self.int_e[i];
         }
         nea(&self.dm, &q[..n], &qd[..n], &self.y[..n], &mut tau[..n]);
-        for i in 0..n {
-            let v = match self.sign {
-                CoulombSign::Reference => r.derivs[1][i],
-                CoulombSign::Measured => qd[i],
-            };
-            tau[i] += self.bc[i] * sign0(v);
-        }
+        super::add_coulomb(&mut tau[..n], &self.bc[..n], self.sign, &r.derivs[1][..n], &qd[..n]);
         let k = self.sat.apply(tau, &mut self.hit);
         for i in 0..n {
             if self.hit[i] {

@@ -157,6 +157,26 @@ pub enum CoulombSign {
     Measured,
 }
 
+impl CoulombSign {
+    /// The velocity whose sign the Coulomb terms use: the `reference` one (q̇_d or q̇_a) or the
+    /// `measured` q̇.
+    #[inline]
+    pub fn pick(self, reference: f64, measured: f64) -> f64 {
+        match self {
+            CoulombSign::Reference => reference,
+            CoulombSign::Measured => measured,
+        }
+    }
+}
+
+/// τ += β_c·sign(v) per joint, v picked by `sign` from the reference velocity `qd_ref` and the
+/// measured `qd` (the Coulomb term of eqs. 2.31, 3.45). Allocates nothing.
+pub(crate) fn add_coulomb(tau: &mut [f64], bc: &[f64], sign: CoulombSign, qd_ref: &[f64], qd: &[f64]) {
+    for (i, t) in tau.iter_mut().enumerate() {
+        *t += bc[i] * crate::scalar::sign0(sign.pick(qd_ref[i], qd[i]));
+    }
+}
+
 /// The dynamic model used by a controller: the synthesized model with the friction per `guess`,
 /// its Coulomb terms taken out (the controllers add them per [`CoulombSign`]); returns also β_c.
 fn controller_model(model: &Model, guess: FrictionGuess) -> (DynModel, [f64; MAX_DOF]) {

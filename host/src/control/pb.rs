@@ -87,10 +87,7 @@ impl PbCore {
     /// The velocity whose sign the Coulomb terms use.
     #[inline]
     pub(super) fn sign_of(&self, i: usize, qd: &[f64]) -> f64 {
-        match self.sign {
-            CoulombSign::Reference => sign0(self.qd_a[i]),
-            CoulombSign::Measured => sign0(qd[i]),
-        }
+        sign0(self.sign.pick(self.qd_a[i], qd[i]))
     }
 
     /// u = NEA*(q, q̇, q̇_a, q̈_a) + β_c sign + Λ r + K_I ∫r (before saturation).

@@ -222,6 +222,14 @@ fn norm(v: &[f64]) -> f64 {
     v.iter().map(|x| x * x).sum::<f64>().sqrt()
 }
 
+/// The start of both estimators: the joint count (checked against `space`), the seeded PRNG
+/// and the model that each sample overwrites.
+fn start_sampling(dm: &DynModel, space: &SampleSpace, seed: u64) -> (usize, SplitMix64, DynModel) {
+    let n = dm.dof();
+    assert_eq!(space.dof(), n, "sample space for {} joints, model has {n}", space.dof());
+    (n, SplitMix64::new(seed), dm.clone())
+}
+
 /// Estimates the constants of §3.5.1 from `samples` draws of (q, q̇) ∈ `space` and Δ ∈ \[Δ\]
 /// (seeded by `seed`); Q_M is the caller's `qdd_d_max` (rad/s², e.g. from [`max_norm_qdd`]).
 ///
@@ -232,10 +240,7 @@ fn norm(v: &[f64]) -> f64 {
 /// # Panics
 /// If `space` does not have `dm.dof()` joints, or a bound of \[Δ\] is not finite.
 pub fn estimate_cr_bounds(dm: &DynModel, space: &SampleSpace, qdd_d_max: f64, samples: usize, seed: u64) -> CrBounds {
-    let n = dm.dof();
-    assert_eq!(space.dof(), n, "sample space for {} joints, model has {n}", space.dof());
-    let mut rng = SplitMix64::new(seed);
-    let mut sample = dm.clone();
+    let (n, mut rng, mut sample) = start_sampling(dm, space, seed);
     let (mut q, mut qd) = ([0.0; MAX_DOF], [0.0; MAX_DOF]);
     let zero = [0.0; MAX_DOF];
     let (mut n0, mut nd) = ([0.0; MAX_DOF], [0.0; MAX_DOF]);
@@ -295,10 +300,7 @@ pub fn coriolis_forms(dm: &DynModel, q: &[f64]) -> Vec<DMatrix<f64>> {
 /// # Panics
 /// If `space` does not have `dm.dof()` joints, or a bound of \[Δ\] is not finite.
 pub fn estimate_ra_bounds(dm: &DynModel, space: &SampleSpace, d_max: f64, samples: usize, seed: u64) -> RaBounds {
-    let n = dm.dof();
-    assert_eq!(space.dof(), n, "sample space for {} joints, model has {n}", space.dof());
-    let mut rng = SplitMix64::new(seed);
-    let mut sample = dm.clone();
+    let (n, mut rng, mut sample) = start_sampling(dm, space, seed);
     let (mut q, mut qd) = ([0.0; MAX_DOF], [0.0; MAX_DOF]);
     let zero = [0.0; MAX_DOF];
     let (mut g, mut t_drive, mut t_rigid) = ([0.0; MAX_DOF], [0.0; MAX_DOF], [0.0; MAX_DOF]);

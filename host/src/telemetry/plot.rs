@@ -147,17 +147,6 @@ pub fn plot_series(
     draw_file(path, title, &[Panel { x_label, y_label, series, log_y: false }])
 }
 
-/// As [`plot_series`] with a logarithmic y axis (points with y ≤ 0 are left out).
-pub fn plot_series_log_y(
-    path: &Path,
-    title: &str,
-    x_label: &str,
-    y_label: &str,
-    series: &[(&str, Vec<(f64, f64)>)],
-) -> Result<(), PlotError> {
-    draw_file(path, title, &[Panel { x_label, y_label, series, log_y: true }])
-}
-
 /// One panel of [`plot_panels`]: its axes and series, owned.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
 pub struct PanelSpec {
@@ -450,7 +439,8 @@ mod tests {
         plot_series(&p, "one point", "t", "y", &[("c", vec![(1.0, 2.0)])]).unwrap();
         let p = d.join("log.svg");
         let l: Vec<_> = (1..100).map(|k| (k as f64, 10f64.powi(-k / 10))).collect();
-        plot_series_log_y(&p, "log axis", "t", "y", &[("l", l)]).unwrap();
+        let panel = PanelSpec { x_label: "t".into(), y_label: "y".into(), log_y: true, series: vec![("l".into(), l)] };
+        plot_panels(&p, "log axis", &[panel]).unwrap();
         check_svg(&p, "log axis");
         std::fs::remove_dir_all(&d).unwrap();
     }
