@@ -67,10 +67,11 @@ impl Resume {
         out
     }
 
-    /// Whether a reference sample `r` of an `n`-joint arm moves (any derivative of a joint not
-    /// zero): tracking it from rest needs the warp.
+    /// Whether a reference sample `r` of an `n`-joint arm moves (a joint's velocity or
+    /// acceleration not zero): tracking it from rest needs the warp. A jerk or snap alone is the
+    /// start of a rest-to-rest blend (the quintic's jerk at τ = 0), which the arm follows as is.
     pub fn needed(r: &Sample, n: usize) -> bool {
-        r.derivs[1..].iter().any(|d| d[..n].iter().any(|x| x.abs() > 1e-9))
+        r.derivs[1..3].iter().any(|d| d[..n].iter().any(|x| x.abs() > 1e-9))
     }
 }
 
@@ -131,5 +132,8 @@ mod tests {
         assert_eq!(warp.elapsed(0.5), 0.25);
         assert_eq!(warp.elapsed(1.5), 1.25);
         assert!(Resume::needed(&r, 1) && !Resume::needed(&Sample::zero(), MAX_DOF));
+        let mut rest = Sample::zero();
+        rest.derivs[3][0] = 60.0;
+        assert!(!Resume::needed(&rest, 1), "a quintic's start (jerk only) is at rest");
     }
 }
