@@ -22,7 +22,6 @@ use crate::coordinator::run::{run, Hooks, RunError, RunReport, RunSpec};
 use crate::model::catalog::load_assembly;
 use crate::model::ModuleInstance;
 use protocol::can::cyclic::DriveState;
-use protocol::ModuleData;
 use sim::bus::fault::{FaultInjector, Faults};
 use sim::bus::{CanFrame, Ideal};
 use sim::emulator::{Emulator, JointFault};
@@ -121,7 +120,7 @@ pub struct Measured {
 }
 
 /// The modules of assembly `name` and the emulator's view of them (data, connector, serial).
-fn assembly(name: &str) -> Result<(Vec<ModuleInstance>, Vec<(ModuleData<f64>, usize, u32)>), String> {
+fn assembly(name: &str) -> Result<(Vec<ModuleInstance>, crate::coordinator::bus::EmuChain), String> {
     let m = load_assembly(name, None).map_err(|e| format!("assembly {name}: {e}"))?.modules;
     let a = crate::coordinator::bus::emulator_chain(&m);
     Ok((m, a))

@@ -131,8 +131,11 @@ pub fn sim_serial(m: &crate::model::ModuleInstance, k: usize) -> u32 {
 }
 
 /// The emulator's view of an assembly: per module its data, the connector its successor hangs
-/// on and its serial ([`sim_serial`]).
-pub fn emulator_chain(modules: &[crate::model::ModuleInstance]) -> Vec<(protocol::ModuleData<f64>, usize, u32)> {
+/// on and its serial.
+pub type EmuChain = Vec<(protocol::ModuleData<f64>, usize, u32)>;
+
+/// The [`EmuChain`] of `modules`, serials from [`sim_serial`].
+pub fn emulator_chain(modules: &[crate::model::ModuleInstance]) -> EmuChain {
     modules.iter().enumerate().map(|(k, m)| (m.data.clone(), m.connector, sim_serial(m, k))).collect()
 }
 
