@@ -369,50 +369,6 @@ pub fn accepts_id(id: u16) -> bool {
     })
 }
 
-/// [`Feedback::position_from_rad`] in single precision: `rad · 2²⁰` is exact in f32 (a power of two),
-/// so the count equals the f64 computation for every f32 input, without soft-float f64 on an M4F.
-pub fn position_counts(rad: f32) -> i32 {
-    if !rad.is_finite() {
-        return 0;
-    }
-    let c = libm::roundf(rad * 1_048_576.0);
-    // |c| < 2^24 · 2^104: wrap into 24 bits through i64 where it fits, else through the f32 modulo.
-    let c = if libm::fabsf(c) < 9.0e18 { c as i64 } else { libm::fmodf(c, 16_777_216.0) as i64 };
-    let m = c.rem_euclid(1 << 24);
-    (if m >= 1 << 23 { m - (1 << 24) } else { m }) as i32
-}
-
-/// [`Feedback::velocity_from_rad_s`] in single precision (`rad/s · 2¹⁰`, saturating).
-pub fn velocity_counts(rad_s: f32) -> i16 {
-    counts16(rad_s, 1024.0)
-}
-
-/// [`MotorFeedback::velocity_from_rad_s`] in single precision (`rad/s · 2¹²`, saturating at ±8
-/// rad/s).
-pub fn motor_velocity_counts(rad_s: f32) -> i16 {
-    counts16(rad_s, 4096.0)
-}
-
-/// `x · per_unit` rounded and saturated to i16 (NaN gives 0); `per_unit` a power of two, so the
-/// product is exact.
-fn counts16(x: f32, per_unit: f32) -> i16 {
-    if x.is_nan() {
-        return 0;
-    }
-    libm::roundf(x * per_unit).clamp(i16::MIN as f32, i16::MAX as f32) as i16
-}
-
-fn q15(raw: i16) -> f32 {
-    raw as f32 / 32768.0
-}
-
-fn to_q15(x: f32) -> i16 {
-    if !x.is_finite() {
-        return 0;
-    }
-    libm::roundf(x * 32768.0).clamp(-32767.0, 32767.0) as i16
-}
-
 impl<B: Can, F: NorFlash, P: ChainPort, K: Clock, J: JointIo, const N: usize> Node<B, F, P, K, J, N>
 where
     B::Frame: FdFrame,
@@ -624,43 +580,6 @@ where
     pub fn store_mut(&mut self) -> &mut Store<F> {
         &mut self.store
     }
-    /// Writes a new calibration to flash and uses it (factory or service tooling; refused under
-    /// torque).
-    pub fn set_calibration(&mut self, c: Calibration) -> Result<(), StoreError> {
-        if self.under_torque() {
-            return Err(StoreError::Flash);
-        }
-        self.download = None;
-        self.staged = None;
-        self.store.set_calibration(c, &mut self.stage.0)?;
-        self.calibration = self.store.calibration(&mut self.stage.0);
-        Ok(())
-    }
-
-    /// Writes the module key to flash and uses it: the factory / first-boot provisioning path
-    /// (there is no bus command for it; refused under torque).
-    pub fn set_module_key(&mut self, key: &protocol::auth::Key) -> Result<(), StoreError> {
-        if self.under_torque() {
-            return Err(StoreError::Flash);
-        }
-        self.lock_service();
-        self.store.set_module_key(key, &mut self.stage.0)?;
-        self.module_key = self.store.module_key(&mut self.stage.0);
-        self.module_key.ok_or(StoreError::Flash).map(|_| ())
-    }
-
-    /// Writes the factory serial number to flash and uses it (refused under torque).
-    pub fn set_serial(&mut self, serial: u32) -> Result<(), StoreError> {
-        if self.under_torque() {
-            return Err(StoreError::Flash);
-        }
-        self.download = None;
-        self.staged = None;
-        self.store.set_serial(serial, &mut self.stage.0)?;
-        self.serial = self.store.serial(&mut self.stage.0).ok_or(StoreError::Flash)?;
-        Ok(())
-    }
-
     // ------------------------------------------------------------------------------------------
     // Main loop
     // ------------------------------------------------------------------------------------------
@@ -1025,8 +944,13 @@ fn to_tx<Fr: Frame>(f: &Fr) -> Option<TxFrame> {
 }
 
 mod chain;
+mod counts;
 mod cyclic;
+mod provision;
 mod service;
 mod stop;
+
+pub use counts::{motor_velocity_counts, position_counts, velocity_counts};
+use counts::{q15, to_q15};
 #[cfg(test)]
 mod tests;
