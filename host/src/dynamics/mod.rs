@@ -146,6 +146,8 @@ pub struct DynModel {
     bounds_mr: [LinkParams<interval::MidRad>; MAX_DOF],
     /// Links with at least one non-degenerate bound.
     uncertain: [bool; MAX_DOF],
+    /// What of each link's bounds the tight enclosure ranges (from \[Δ\] and Δ₀).
+    plans: [enclosure::Plan; MAX_DOF],
     /// Gravity in DH frame 0, m/s².
     gravity: [f64; 3],
 }
@@ -176,6 +178,7 @@ impl DynModel {
             bounds: None,
             bounds_mr: [LinkParams::zero(); MAX_DOF],
             uncertain: [false; MAX_DOF],
+            plans: [enclosure::Plan::EMPTY; MAX_DOF],
             gravity: [0.0; 3],
         };
         for (i, j) in model.joints.iter().enumerate() {
@@ -271,6 +274,14 @@ impl DynModel {
         }
         self.inertia_origin[i] = io;
         self.links[i] = p;
+        if let Some(b) = &self.bounds {
+            self.plans[i] = enclosure::Plan::new(&b[i], &p);
+        }
+    }
+
+    /// What of link `i`'s bounds the tight enclosure ranges.
+    pub(crate) fn plan(&self, i: usize) -> &enclosure::Plan {
+        &self.plans[i]
     }
 
     /// The interval parameters \[Δ\], when the model carries bounds.
@@ -291,6 +302,7 @@ impl DynModel {
             for i in 0..self.n {
                 self.bounds_mr[i] = interval::to_midrad(&b[i]);
                 self.uncertain[i] = enclosure::is_uncertain(&b[i]);
+                self.plans[i] = enclosure::Plan::new(&b[i], &self.links[i]);
             }
         }
     }

@@ -904,3 +904,98 @@ fn tight_enclosure_of_degenerate_bounds_is_the_disturbance() {
     nb.set_bounds(None);
     assert_eq!(phi_id_tight(&nb, &[0.0; 2], &[0.0; 2], &[0.0; 2], &d[..2], &mut phi[..2]), Err(NoBounds));
 }
+
+/// (mean, max) of width(a-priori \[Φ_PB\]) / width(rounding-tracked \[Φ_PB\]) over components wider
+/// than 1e-9, at `states` random states scaled by `scale` (q̇, q̇_a by `scale`, q̈_a by `scale²`);
+/// asserts on the way that the a-priori enclosure contains the tracked one's midpoint and, when
+/// `exact` (one uncertain COM component per link: both are the exact range up to rounding), that
+/// their endpoints agree to 1e-9 of the width plus 1e-12 of the magnitude.
+fn a_priori_vs_tracked(dm: &DynModel, states: usize, scale: f64, exact: bool, seed: u64) -> (f64, f64) {
+    let n = dm.dof();
+    let mut rng = Rng(seed);
+    let d = [Interval::new(-0.5, 0.25); MAX_DOF];
+    let mut ratios = vec![];
+    for _ in 0..states {
+        let s = [rng.vec(n, 3.0), rng.vec(n, 2.0 * scale), rng.vec(n, 2.0 * scale), rng.vec(n, 5.0 * scale * scale)];
+        let (mut pn, mut po) = ([Interval::point(0.0); MAX_DOF], [Interval::point(0.0); MAX_DOF]);
+        phi_pb_tight(dm, &s[0][..n], &s[1][..n], &s[2][..n], &s[3][..n], &d[..n], &mut pn).unwrap();
+        enclosure::tracked::phi_pb_tight_tracked(dm, &s[0][..n], &s[1][..n], &s[2][..n], &s[3][..n], &d[..n], &mut po)
+            .unwrap();
+        for i in 0..n {
+            assert!(pn[i].contains(po[i].mid()), "joint {i}: {:?} misses the tracked midpoint of {:?}", pn[i], po[i]);
+            let tol = 1e-9 * po[i].width() + 1e-12 * po[i].mag();
+            if exact {
+                assert!(
+                    (pn[i].lo - po[i].lo).abs() <= tol && (pn[i].hi - po[i].hi).abs() <= tol,
+                    "joint {i}: a-priori {:?} vs tracked {:?}",
+                    pn[i],
+                    po[i]
+                );
+            }
+            if po[i].width() > 1e-9 {
+                ratios.push(pn[i].width() / po[i].width());
+            }
+        }
+    }
+    (ratios.iter().sum::<f64>() / ratios.len() as f64, ratios.iter().cloned().fold(0.0, f64::max))
+}
+
+/// Width ratio a-priori / tracked measured by `cargo test --release -p modrob --lib
+/// a_priori_enclosure -- --nocapture` (2026-12-18): 1.0000000 (mean and max) on planar2, tab34
+/// and lwa4p at ordinary and at 10³× velocities (asserted: ≤ 1 + 10⁻⁹). With every link of tab34
+/// uncertain (±30 %, several COM components each) the a-priori form expands h(c) about c₀, where the
+/// tracked one used c itself, so the products of two COM components are enclosed differently:
+/// mean 0.9989, max 1.0001 (asserted: mean ≤ 1).
+const A_PRIORI_OVER_TRACKED_MAX: f64 = 1.0 + 1e-9;
+
+/// The a-priori rounding bound (plain f64 coefficients with shadows) replaces the rounding-tracked
+/// evaluation without losing tightness: where both are the exact range (one uncertain COM
+/// component per link) they agree to 1e-9 of the width, also at large magnitudes (q̇ ≈ 2·10³,
+/// q̈ ≈ 5·10⁶, where rounding is ≈ 10⁶ times larger); the a-priori one always contains the
+/// tracked one's midpoint.
+#[test]
+fn a_priori_enclosure_matches_the_rounding_tracked_one() {
+    let loaded = crate::model::catalog::load_assembly("lwa4p", None).unwrap();
+    let lwa4p = crate::model::synthesis::synthesize(&loaded.modules).unwrap().model;
+    for (name, model) in [("planar2", planar2()), ("tab34", tab34()), ("lwa4p", lwa4p)] {
+        let dm = DynModel::new(&model);
+        for scale in [1.0, 1e3] {
+            let (mean, max) = a_priori_vs_tracked(&dm, 40, scale, true, 7);
+            println!("{name} ×{scale}: a-priori / tracked width mean {mean:.7} max {max:.7}");
+            assert!(max <= A_PRIORI_OVER_TRACKED_MAX, "{name}: {max}");
+        }
+    }
+    let mut dm = DynModel::new(&tab34());
+    let b = widened(&dm, 0.3);
+    dm.set_bounds(Some(&b));
+    let (mean, max) = a_priori_vs_tracked(&dm, 40, 1.0, false, 9);
+    println!("tab34 every link ±30 %: a-priori / tracked width mean {mean:.4} max {max:.4}");
+    assert!(mean <= 1.0, "the centred form is wider on average: {mean}");
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+    /// Soundness at large magnitudes, where the f64 rounding of the coefficients is far above the
+    /// slack of the sampled reference: every sampled w (q̇ up to 2·10³ rad/s, q̈ up to 5·10⁶
+    /// rad/s², evaluated in f64 with its own rounding slack) lies in the a-priori \[Φ_PB\] of lwa4p
+    /// with the Tab. 3.4 bounds.
+    #[test]
+    fn a_priori_enclosure_is_sound_at_large_magnitudes(seed in 1u64..u64::MAX) {
+        let loaded = crate::model::catalog::load_assembly("lwa4p", None).unwrap();
+        let dm = DynModel::new(&crate::model::synthesis::synthesize(&loaded.modules).unwrap().model);
+        let n = dm.dof();
+        let mut rng = Rng(seed);
+        let s = [rng.vec(n, 3.0), rng.vec(n, 2e3), rng.vec(n, 2e3), rng.vec(n, 5e6)];
+        let zero = [Interval::point(0.0); MAX_DOF];
+        let mut pt = [Interval::point(0.0); MAX_DOF];
+        phi_pb_tight(&dm, &s[0][..n], &s[1][..n], &s[2][..n], &s[3][..n], &zero[..n], &mut pt).unwrap();
+        let samples = enclosure::grid_samples(&dm, 3);
+        for w in enclosure::sampled_w(&dm, &samples, &s[0][..n], &s[1][..n], &s[2][..n], &s[3][..n]) {
+            for i in 0..n {
+                // The f64 reference's own rounding: two NEA* of magnitude ≈ m·|q̈|·1 m.
+                let slack = 1e-12 * (1.0 + w[i].abs()) + 1e-13 * 3.0 * 5e6;
+                prop_assert!(pt[i].lo - slack <= w[i] && w[i] <= pt[i].hi + slack, "w[{}] = {} ∉ {:?}", i, w[i], pt[i]);
+            }
+        }
+    }
+}
