@@ -1,6 +1,6 @@
 //! Interval-arithmetic-based robust control, thesis §3.4.1: IA-ID (eqs. 3.3–3.21) and IA-PB
 //! (eqs. 3.22–3.40), with the worst-case perturbation \[Φ\] computed every cycle from the model's
-//! parameter bounds \[Δ\] — by default in the tight form of [`phi_pb_tight`] (each uncertain
+//! parameter bounds \[Δ\] — by default in the tight form of [`phi_pb_tight`](crate::dynamics::phi_pb_tight) (each uncertain
 //! parameter once: the exact range), optionally by IANEA* as printed (Alg. 4, [`Enclosure::Ianea`]).
 //!
 //! # IA-ID
@@ -49,7 +49,9 @@
 
 use super::{CoulombSign, JointController, Saturation};
 use crate::control::trajectory::Sample;
-use crate::dynamics::{nea_star, phi_pb, phi_pb_tight, rho, DynModel, NoBounds};
+use crate::dynamics::enclosure::phi_pb_tight_kin;
+use crate::dynamics::rnea::{forward_kinematics, nea_star_kin};
+use crate::dynamics::{nea_star, phi_pb, rho, DynModel, NoBounds};
 use crate::interval::Interval;
 use crate::model::{Model, MAX_DOF};
 use crate::scalar::sign0;
@@ -57,7 +59,7 @@ use crate::scalar::sign0;
 /// How \[Φ\] is computed.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum Enclosure {
-    /// Each uncertain parameter once ([`phi_pb_tight`]): the exact range for one uncertain COM
+    /// Each uncertain parameter once ([`phi_pb_tight`](crate::dynamics::phi_pb_tight)): the exact range for one uncertain COM
     /// component per link.
     #[default]
     Tight,
@@ -117,18 +119,12 @@ fn ia_model(model: &Model) -> Result<(DynModel, [f64; MAX_DOF]), NoBounds> {
     Ok((dm, bc))
 }
 
-/// \[Φ\] by the chosen enclosure, shifted by −s, into `rec`; returns ‖ρ(\[Φ\])‖ (eqs. 3.7, 3.28).
-fn enclose(dm: &DynModel, how: Enclosure, d: &[Interval], rec: &mut PhiRecord) -> f64 {
-    let n = dm.dof();
-    let args = (&rec.q[..n], &rec.qd[..n], &rec.qd_a[..n], &rec.qdd_a[..n]);
-    let r = match how {
-        Enclosure::Tight => phi_pb_tight(dm, args.0, args.1, args.2, args.3, &d[..n], &mut rec.phi[..n]),
-        Enclosure::Ianea => phi_pb(dm, args.0, args.1, args.2, args.3, &d[..n], &mut rec.phi[..n]),
-    };
-    // The model was checked for bounds at construction.
-    debug_assert!(r.is_ok());
+/// \[Φ\] (already computed into `rec.phi`) shifted by −s; returns ‖ρ(\[Φ\])‖ (eqs. 3.7, 3.28).
+fn shift_and_rho(n: usize, rec: &mut PhiRecord) -> f64 {
     for i in 0..n {
-        rec.phi[i] -= Interval::point(rec.shift[i]);
+        if rec.shift[i] != 0.0 {
+            rec.phi[i] -= Interval::point(rec.shift[i]);
+        }
     }
     let mut rh = [0.0; MAX_DOF];
     rho(&rec.phi[..n], &mut rh[..n]);
@@ -206,9 +202,23 @@ impl IaCore {
     /// number of saturated joints.
     fn command(&mut self, gain: impl FnOnce(f64) -> f64, dir: &[f64], tau: &mut [f64]) -> usize {
         let n = self.dm.dof();
-        let r = &self.rec;
-        nea_star(&self.dm, &r.q[..n], &r.qd[..n], &r.qd_a[..n], &r.qdd_a[..n], &mut tau[..n]);
-        self.rho_norm = enclose(&self.dm, self.how, &self.d, &mut self.rec);
+        let (dm, r) = (&self.dm, &mut self.rec);
+        let args = (&r.q[..n], &r.qd[..n], &r.qd_a[..n], &r.qdd_a[..n]);
+        let res = match self.how {
+            Enclosure::Tight => {
+                // One forward pass of Alg. 3 for the nominal NEA* and [Φ].
+                let kin = forward_kinematics::<true, f64>(dm, args.0, args.1, args.2, args.3, dm.gravity_dh0());
+                nea_star_kin(dm, &kin, args.1, args.3, &mut tau[..n]);
+                phi_pb_tight_kin(dm, &kin, args.1, args.3, &self.d[..n], &mut r.phi[..n])
+            }
+            Enclosure::Ianea => {
+                nea_star(dm, args.0, args.1, args.2, args.3, &mut tau[..n]);
+                phi_pb(dm, args.0, args.1, args.2, args.3, &self.d[..n], &mut r.phi[..n])
+            }
+        };
+        // The model was checked for bounds at construction.
+        debug_assert!(res.is_ok());
+        self.rho_norm = shift_and_rho(n, r);
         let g = gain(self.rho_norm);
         for i in 0..n {
             tau[i] += self.rec.shift[i] + g * dir[i];

@@ -204,12 +204,33 @@ pub fn newton_euler<const STAR: bool, K, P, S>(
     P: Scalar,
     S: Scalar + From<K> + Mul<K, Output = S> + Mul<P, Output = S> + Mul<f64, Output = S>,
 {
+    let kin = forward_kinematics::<STAR, K>(dm, q, qd, qd_a, qdd, gravity);
+    backward(dm, params, &kin, qd, qdd, terms, tau);
+}
+
+/// The backward recursion of Alg. 3 (lines 22–34) on the kinematics `kin` of
+/// [`forward_kinematics`] (the second half of [`newton_euler`], for callers that share one forward
+/// pass between several evaluations). `qd`, `qdd` are the q̇, q̈ the kinematics were computed from
+/// (for the drive terms).
+#[inline]
+pub(crate) fn backward<K, P, S>(
+    dm: &DynModel,
+    params: &[LinkParams<P>],
+    kin: &Kinematics<K>,
+    qd: &[K],
+    qdd: &[K],
+    terms: JointTerms,
+    tau: &mut [S],
+) where
+    K: Real + Mul<P, Output = S>,
+    P: Scalar,
+    S: Scalar + From<K> + Mul<K, Output = S> + Mul<P, Output = S> + Mul<f64, Output = S>,
+{
     let n = dm.n;
     let joints = &dm.joints[..n];
     let params = &params[..n];
     let (qd, qdd, tau) = (&qd[..n], &qdd[..n], &mut tau[..n]);
-    let kin = forward_kinematics::<STAR, K>(dm, q, qd, qd_a, qdd, gravity);
-    let Kinematics { rot, r, w, wa, dw, a } = &kin;
+    let Kinematics { rot, r, w, wa, dw, a } = kin;
     // a_c,i = a_i + ω̇ᵢ × r_C + ωᵢ × (ω_a,i × r_C)   (Alg. 4 line 22 for interval r_C)
     let mut ac = [[S::zero(); 3]; MAX_DOF];
     for i in 0..n {
@@ -278,6 +299,12 @@ pub fn nea_rigid(dm: &DynModel, q: &[f64], qd: &[f64], qdd: &[f64], tau: &mut [f
 /// skew-symmetric); `nea_star(q, q̇, q̇, q̈) = nea(q, q̇, q̈)`.
 pub fn nea_star(dm: &DynModel, q: &[f64], qd: &[f64], qd_a: &[f64], qdd: &[f64], tau: &mut [f64]) {
     newton_euler::<true, _, _, _>(dm, &dm.links, q, qd, qd_a, qdd, dm.gravity, JointTerms::Drive, tau);
+}
+
+/// NEA* (Alg. 3) from the forward pass `kin` = `forward_kinematics::<true, f64>(dm, q, q̇, q̇_a,
+/// q̈, dm.gravity)`: the same u as [`nea_star`], N·m (N).
+pub(crate) fn nea_star_kin(dm: &DynModel, kin: &Kinematics<f64>, qd: &[f64], qdd: &[f64], tau: &mut [f64]) {
+    backward(dm, &dm.links, kin, qd, qdd, JointTerms::Drive, tau);
 }
 
 /// Gravity torques g(q) = NEA(q, 0, 0) without drive terms, N·m (N).
