@@ -96,6 +96,7 @@ fn bad_arguments_fail_with_exit_code_2_naming_the_argument() {
         (vec!["run", "--bus", "sim:kit/I", "--repeat", "0"], "--repeat"),
         (vec!["run", "--bus", "sim:kit/I", "--loss", "1.5"], "--loss"),
         (vec!["run", "--bus", "sim:no-such-assembly"], "no-such-assembly"),
+        (vec!["run", "--bus", "sim:kit/I", "--settle", "-1"], "--settle"),
     ] {
         let out = modrob(&args);
         assert_eq!(out.status.code(), Some(2), "{args:?}");
@@ -286,4 +287,93 @@ fn elastic_laws_track_tum2r_over_the_bus() {
     let (code, ffwd, halted) = run("ffwd-fbk", "2");
     assert_eq!((code, halted), (Some(0), None), "ffwd-fbk with 2 kg");
     assert!(ffwd <= 3.0 * 0.0442, "ffwd-fbk with 2 kg: {ffwd}");
+}
+
+/// IA-PB from §3.6's IC₂ (`--initial-error ic2`: q(0) − q_d(0) = 2ε(1, −1, 1, −1, 1, −1), ε = 1e-2)
+/// on the realistic emulated LWA 4P (reality gap seed 1) with the unknown 1 kg payload, Tab. B.1
+/// twice at 1 kHz, default gains: ‖e(0)‖ = 4.900e-2 rad, inside ε after 0.08 s, then max ‖e‖ after
+/// the 0.5 s settle 2.813e-3 rad, measured 2026-12-18 with `modrob run --bus sim:lwa4p --controller
+/// ia-pb --trajectory b1 --repeat 2 --payload 1 --initial-error ic2 --json` (IC₁ measured 2.740e-3 the
+/// same day). Guarded at 3×, which is also inside ε.
+const MEASURED_LWA4P_IA_PB_1KG_IC2_MAX_ERR_RAD: f64 = 2.813e-3;
+
+#[test]
+fn ia_pb_from_ic2_over_the_bus_stays_within_epsilon_after_its_transient() {
+    let out = modrob(&[
+        "run",
+        "--bus",
+        "sim:lwa4p",
+        "--controller",
+        "ia-pb",
+        "--trajectory",
+        "b1",
+        "--repeat",
+        "2",
+        "--payload",
+        "1",
+        "--initial-error",
+        "ic2",
+        "--json",
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let j = last_json(&out);
+    // Tracking really started from IC₂: ‖e(0)‖ = 2ε√6.
+    let e0 = j["initial_err_rad"].as_f64().unwrap();
+    let ic2 = 2.0 * 1e-2 * 6f64.sqrt();
+    assert!((e0 - ic2).abs() <= 0.05 * ic2, "‖e(0)‖ {e0} vs {ic2}");
+    assert_eq!(j["settle_s"], 0.5);
+    let max = j["max_err_rad"].as_f64().unwrap();
+    assert!(max > 0.0 && max <= MARGIN * MEASURED_LWA4P_IA_PB_1KG_IC2_MAX_ERR_RAD && max <= 1e-2, "max ‖e‖ {max}");
+    // With no settle time the transient itself is the maximum.
+    let short = modrob(&[
+        "run",
+        "--bus",
+        "sim:lwa4p",
+        "--controller",
+        "ia-pb",
+        "--duration",
+        "1",
+        "--initial-error",
+        "ic2",
+        "--settle",
+        "0",
+        "--json",
+    ]);
+    let max0 = last_json(&short)["max_err_rad"].as_f64().unwrap();
+    assert!((max0 - ic2).abs() <= 0.05 * ic2, "max ‖e‖ with --settle 0: {max0}");
+}
+
+/// A bad `--initial-error` is refused with exit code 2 before any drive moves, the message naming
+/// the option and what was wrong: not a number (which joint), not finite, the wrong count for the
+/// assembly (kit/I has 2 joints), a joint driven outside its position limits.
+#[test]
+fn a_bad_initial_error_is_refused_naming_the_joint() {
+    for (value, says) in [
+        ("0.1,abc", "joint 2: \"abc\" is not a number"),
+        ("0.1,inf", "joint 2: inf is not finite"),
+        ("ic2:x", "scale"),
+        ("0.1,0.1,0.1", "3 value(s) given, the assembly has 2 joint(s)"),
+        ("10,0", "joint 1: q_d(0) + 10"),
+    ] {
+        let out = modrob(&["run", "--bus", "sim:kit/I", "--initial-error", value, "--json"]);
+        assert_eq!(out.status.code(), Some(2), "{value}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains("--initial-error") && err.contains(says), "{value}: {err}");
+        assert!(out.stdout.is_empty(), "{value}: nothing ran");
+    }
+    // A valid one on the same assembly starts tracking with that error.
+    let j = last_json(&modrob(&[
+        "run",
+        "--bus",
+        "sim:kit/I",
+        "--duration",
+        "1",
+        "--initial-error",
+        "-0.03,0.04",
+        "--settle",
+        "0",
+        "--json",
+    ]));
+    let e0 = j["initial_err_rad"].as_f64().unwrap();
+    assert!((e0 - 0.05).abs() <= 2.5e-3, "‖e(0)‖ {e0}, expected 0.05");
 }

@@ -95,6 +95,18 @@ pub struct RunArgs {
     /// Run the trajectory K times back to back.
     #[arg(long, default_value_t = 1)]
     pub repeat: usize,
+    /// Start tracking with an error q(0) − q_d(0) (thesis §3.6's IC₂): `ic2` = 2ε(1, −1, 1, −1, …)
+    /// with ε of the `[ia_pb]` gains (default 1e-2 rad), `ic2:SCALE` = SCALE × that, or one offset
+    /// per joint `RAD,RAD,…` (m for a prismatic joint). The approach move goes to q_d(0) + offset
+    /// and the controller is reset when tracking starts (q̇(0) = q̇_d(0)); first assembly only.
+    /// Refused when the count differs from the joints or q_d(0) + offset leaves a joint's limits.
+    /// The initial transient counts in max ‖e‖ unless `--settle` outlasts it; the JSON's
+    /// `initial_err_rad` is ‖e‖ at the first tracking cycle.
+    #[arg(long, allow_hyphen_values = true)]
+    pub initial_error: Option<String>,
+    /// Reference time of tracking before the errors count in max ‖e‖ / RMS ‖e‖, s.
+    #[arg(long, default_value_t = 0.5, allow_hyphen_values = true)]
+    pub settle: f64,
     /// Control rate, Hz.
     #[arg(long, default_value_t = 1000.0)]
     pub rate: f64,
@@ -164,6 +176,8 @@ impl RunArgs {
             gains: None,
             gain_schedule: None,
             repeat: 1,
+            initial_error: None,
+            settle: 0.5,
             rate: 1000.0,
             duration: None,
             classic: false,
@@ -253,6 +267,15 @@ impl RunArgs {
         if !(self.unstable_rad.is_finite() && self.unstable_rad > 0.0) {
             return Err(format!("--unstable-rad {}: must be > 0", self.unstable_rad).into());
         }
+        if !(self.settle.is_finite() && self.settle >= 0.0) {
+            return Err(format!("--settle {}: must be ≥ 0 s", self.settle).into());
+        }
+        let initial_error = match &self.initial_error {
+            None => None,
+            Some(t) => {
+                Some(crate::coordinator::run::InitialError::parse(t).map_err(|e| format!("--initial-error {t}: {e}"))?)
+            }
+        };
         Ok(RunSpec {
             controller: self.controller,
             gains,
@@ -269,6 +292,8 @@ impl RunArgs {
             repeat: self.repeat,
             unstable_rad: self.unstable_rad,
             gain_schedule,
+            initial_error,
+            settle_s: self.settle,
             ..RunSpec::default()
         })
     }
@@ -549,9 +574,12 @@ pub fn summary(f: &Finished) -> String {
         s += &format!("  emulated: {}\n", f.conditions);
     }
     s += &format!(
-        "  tracking (after 0.5 s): max ‖e‖ = {:.3e} rad, RMS ‖e‖ = {:.3e} rad\n",
-        r.max_err_rad, r.rms_err_rad
+        "  tracking (after {} s): max ‖e‖ = {:.3e} rad, RMS ‖e‖ = {:.3e} rad\n",
+        r.settle_s, r.max_err_rad, r.rms_err_rad
     );
+    if r.initial_err_rad >= 1e-3 {
+        s += &format!("  initial error ‖e(0)‖ = {:.3e} rad\n", r.initial_err_rad);
+    }
     if let (Some(a), Some(b)) = (r.err_first_third_rad, r.err_last_third_rad) {
         s += &format!(
             "  adaptation: RMS ‖e‖ first third {a:.3e} rad, last third {b:.3e} rad (ratio {:.2})\n",

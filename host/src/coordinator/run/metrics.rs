@@ -1,7 +1,8 @@
-//! What a run measures (see the module doc of [`super`]): tracking errors after the first 0.5 s
-//! of each assembly, CLIK and task errors, saturation, host computation time, and the supervision
-//! events — kept as `Copy` values in buffers reserved before the first cycle, so that the control
-//! loop never allocates or formats; they are written out after the run.
+//! What a run measures (see the module doc of [`super`]): tracking errors after the first
+//! `settle_s` (0.5 s by default) of each assembly, the error at the first tracking cycle, CLIK and
+//! task errors, saturation, host computation time, and the supervision events — kept as `Copy`
+//! values in buffers reserved before the first cycle, so that the control loop never allocates or
+//! formats; they are written out after the run.
 
 use crate::coordinator::cyclic::{is_drive_fault, Event};
 
@@ -13,6 +14,8 @@ const MAX_EVENTS: usize = 100;
 pub(super) struct Metrics {
     /// max ‖e‖ over the settled cycles, rad.
     pub(super) max_err: f64,
+    /// ‖e‖ at the run's first tracking cycle, rad.
+    pub(super) initial_err: Option<f64>,
     sq: f64,
     count: u64,
     /// Σ‖e‖² and count per third of the reference time (Fig. 2.16).

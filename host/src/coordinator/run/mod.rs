@@ -10,6 +10,9 @@
 //! 2. [`Cyclic::enable`]: drives enabled while holding the measured pose (gravity compensation).
 //! 3. **Approach**: if the measured q is away from the reference start, a quintic joint move to it
 //!    (`approach_speed` rad/s on the farthest joint, at least 0.5 s); not counted in the errors.
+//!    With [`RunSpec::initial_error`] the move goes to q_d(0) + offset instead (first assembly
+//!    only), and the controller is reset when tracking starts: tracking begins from
+//!    q(0) − q_d(0) = offset with the controller's initial state (thesis §3.6's IC₂).
 //! 4. **Track** the reference from its time `t_ref` (0 on the first assembly; after a re-assembly
 //!    the time at which the previous assembly stopped).
 //! 5. The run ends at the reference's end (× `repeat`) or `duration_s`, or when
@@ -24,9 +27,10 @@
 //! **re-assembly** ([`Reassembly`]). A tracking error above `unstable_rad` stops the run safely
 //! and marks it unstable.
 //!
-//! # Metrics (after the first 0.5 s of tracking of each assembly)
+//! # Metrics (after the first `settle_s` of tracking of each assembly, 0.5 s by default)
 //!
-//! `max_err_rad` = max ‖e(t)‖, `rms_err_rad` = RMS ‖e‖, the first/last third RMS over the
+//! `max_err_rad` = max ‖e(t)‖ (with an initial error its transient counts unless `settle_s`
+//! outlasts it), `initial_err_rad` = ‖e‖ at the first tracking cycle, `rms_err_rad` = RMS ‖e‖, the first/last third RMS over the
 //! reference time (for PBAFC's adaptation, Fig. 2.16), and for task-space runs the largest CLIK
 //! errors and the largest actual tool position error.
 
@@ -50,6 +54,7 @@ use crate::dynamics::DynModel;
 use crate::model::MAX_DOF;
 use crate::telemetry::Sample as Telemetry;
 use approach::Approach;
+pub use approach::InitialError;
 use enable::enable;
 use metrics::{Events, Metrics};
 use reference::Reference;
@@ -89,6 +94,10 @@ pub struct RunSpec {
     pub max_reassemblies: usize,
     /// Online gain changes over reference time (`--gain-schedule`).
     pub gain_schedule: Option<crate::control::schedule::GainSchedule>,
+    /// Start tracking with this error (`--initial-error`, thesis §3.6's IC₂; see the module doc).
+    pub initial_error: Option<InitialError>,
+    /// Reference time of each assembly before its errors count in the metrics, s (≥ 0).
+    pub settle_s: f64,
 }
 
 impl Default for RunSpec {
@@ -109,6 +118,8 @@ impl Default for RunSpec {
             discover: DiscoverOptions::default(),
             max_reassemblies: 8,
             gain_schedule: None,
+            initial_error: None,
+            settle_s: 0.5,
         }
     }
 }
@@ -142,8 +153,15 @@ pub struct RunReport {
     pub rate_hz: f64,
     /// Reference time tracked, s (all assemblies).
     pub duration_s: f64,
+    /// max ‖e‖ over the tracking cycles after `settle_s` (0.5 s by default) of each assembly, rad.
     pub max_err_rad: f64,
+    /// RMS ‖e‖ over the same cycles, rad.
     pub rms_err_rad: f64,
+    /// ‖e‖ at the first tracking cycle, rad: about ‖offset‖ with an initial error (IC₂ on six
+    /// joints: 2ε√6 ≈ 0.049 rad), near 0 without.
+    pub initial_err_rad: f64,
+    /// Reference time before the errors counted, s ([`RunSpec::settle_s`]).
+    pub settle_s: f64,
     pub deadline_misses: u64,
     /// Cycles not finished by the next grid point (the loop skipped to the one after,
     /// [`crate::coordinator::grid`]).
@@ -249,6 +267,9 @@ pub fn run<B: CanBus>(link: &mut Link<B>, spec: &RunSpec, hooks: &mut Hooks<'_, 
     if spec.repeat == 0 {
         return Err(RunError::Spec("repeat must be at least 1".into()));
     }
+    if !(spec.settle_s.is_finite() && spec.settle_s >= 0.0) {
+        return Err(RunError::Spec(format!("settle {} s: must be ≥ 0", spec.settle_s)));
+    }
     let copt = CyclicOptions::for_rate(spec.rate_hz, spec.fd);
     let dt = copt.period_us as f64 * 1e-6;
     let mut p = Progress {
@@ -288,6 +309,20 @@ pub fn run<B: CanBus>(link: &mut Link<B>, spec: &RunSpec, hooks: &mut Hooks<'_, 
             f(&d, controller.as_ref());
         }
         let dm = DynModel::new(&model);
+        // 3a. Reference of this assembly and the initial error (checked before enabling).
+        let mut reference = Reference::build(spec, &model)?;
+        let mut start = reference.at(p.t_ref, &model, spec.repeat, dt, false).0;
+        let offset = match (&spec.initial_error, reassemblies.is_empty()) {
+            (Some(ie), true) => Some(
+                ie.resolve(
+                    &model,
+                    spec.gains.ia_pb.epsilon.unwrap_or(crate::control::IaPbGains::default().epsilon),
+                    start.q(),
+                )
+                .map_err(|e| RunError::Spec(format!("--initial-error: {e}")))?,
+            ),
+            _ => None,
+        };
         if hooks.interrupt.is_some_and(|f| f.load(std::sync::atomic::Ordering::Relaxed)) {
             return Err(RunError::Interrupted);
         }
@@ -304,12 +339,15 @@ pub fn run<B: CanBus>(link: &mut Link<B>, spec: &RunSpec, hooks: &mut Hooks<'_, 
                 link.bus_mut().reset_stats();
             }
         }
-        // 3. Reference of this assembly and the approach to its start.
-        let mut reference = Reference::build(spec, &model)?;
+        // 3. The approach to the reference's start (plus the initial error).
         if end_ref.is_infinite() {
             end_ref = spec.duration_s.unwrap_or(reference.duration() * spec.repeat as f64);
         }
-        let start = reference.at(p.t_ref, &model, spec.repeat, dt, false).0;
+        if let Some(o) = &offset {
+            for (q, d) in start.derivs[0].iter_mut().zip(o) {
+                *q += d;
+            }
+        }
         let approach = Approach::plan(&model, drives.parts().1.q(), start.q(), spec.approach_speed);
         controller.reset();
         // 4. Cycles.
@@ -320,6 +358,7 @@ pub fn run<B: CanBus>(link: &mut Link<B>, spec: &RunSpec, hooks: &mut Hooks<'_, 
             start,
             approach,
             end_ref,
+            reset_on_track: offset.is_some(),
         };
         let end = track(&mut drives, assembly, spec, dt, &mut p, hooks)?;
         // 5. Safe stop.
@@ -374,6 +413,8 @@ pub fn run<B: CanBus>(link: &mut Link<B>, spec: &RunSpec, hooks: &mut Hooks<'_, 
         duration_s: p.t_ref,
         max_err_rad: m.max_err,
         rms_err_rad: m.rms(),
+        initial_err_rad: m.initial_err.unwrap_or(0.0),
+        settle_s: spec.settle_s,
         deadline_misses: total_stats.deadline_misses,
         overruns,
         period_jitter_us: jitter.summary(),

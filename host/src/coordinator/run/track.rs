@@ -17,9 +17,6 @@ use crate::telemetry::{Sample as Telemetry, TaskSample};
 use std::sync::atomic::Ordering;
 use std::time::Instant;
 
-/// Reference time tracked before an assembly's errors count, s.
-const SETTLE_S: f64 = 0.5;
-
 /// Why the cycles of an assembly ended.
 pub(super) enum TrackEnd {
     /// The reference's end (× repeat) or the run's duration was reached.
@@ -58,6 +55,8 @@ pub(super) struct Assembly<'a> {
     pub(super) approach: Option<Approach>,
     /// Reference time at which the run ends, s.
     pub(super) end_ref: f64,
+    /// Reset the controller at the first tracking cycle (the run starts from an initial error).
+    pub(super) reset_on_track: bool,
 }
 
 /// Runs the cycles of one assembly until the run ends, becomes unstable, halts, re-assembles or
@@ -102,6 +101,10 @@ pub(super) fn track<B: CanBus>(
         if tracking && prev_tracking {
             p.t_ref += dt - period;
         }
+        let track_start = tracking && !prev_tracking;
+        if track_start && a.reset_on_track {
+            a.controller.reset();
+        }
         (first, prev_tracking) = (false, tracking);
         let r = if tracking {
             a.reference.at(p.t_ref, model, spec.repeat, dt, true)
@@ -142,7 +145,10 @@ pub(super) fn track<B: CanBus>(
             s.motor = Some(m);
         }
         let err = s.err_norm();
-        let settled = tracking && p.t_ref - t_ref_start >= SETTLE_S;
+        if track_start && p.metrics.initial_err.is_none() {
+            p.metrics.initial_err = Some(err);
+        }
+        let settled = tracking && p.t_ref - t_ref_start >= spec.settle_s;
         if let Some((ik_p, ik_o, pos_d, quat_d)) = r.1 {
             let fk = tool_frame(model, cyc.q());
             let pos = fk.translation.vector;
