@@ -20,12 +20,6 @@ use crate::telemetry::plot::PanelSpec;
 use serde_json::json;
 use std::rc::Rc;
 
-fn not_reproduced_ic2(_: &Ctx) -> Result<Outcome, String> {
-    Ok(Outcome::not_reproduced(
-        "IC₂ is an initial tracking error on the arm; `modrob run` first approaches q_d(0) and starts tracking on the reference, so the emulated arm cannot start from IC₂ (the test bed's 10× initial error is fig3.14)",
-    ))
-}
-
 /// The chapter's experiments in the thesis's order.
 pub fn experiments() -> Vec<Experiment> {
     vec![
@@ -82,8 +76,8 @@ pub fn experiments() -> Vec<Experiment> {
             id: "fig3.13",
             title: "IA-PB on the arm, 0.5 and 1 kg payload, initial conditions IC2",
             claim: "IA-PB approaches the desired robust performance for both payloads from IC2 as well.",
-            cost_s: 0.0,
-            run: not_reproduced_ic2,
+            cost_s: 22.0,
+            run: fig3_13,
         },
         Experiment {
             id: "fig3.14",
@@ -390,6 +384,28 @@ fn arm(ctx: &Ctx, c: ControllerKind, kg: f64) -> Result<(RunArgs, Rc<Finished>),
     Ok((a, f))
 }
 
+/// IC₂ of §3.6 on the six joints of lwa4p: q(0) − q_d(0) = 2ε(1, −1, 1, −1, 1, −1), ε = 1e-2.
+const IC2: &str = "ic2";
+
+/// ‖IC₂‖ = 2ε√6, rad.
+fn ic2_norm() -> f64 {
+    2.0 * EPSILON * 6f64.sqrt()
+}
+
+/// Reference time from the start of tracking after which ‖e‖ < ε until the end, s (`None` if the
+/// last sample is outside ε). Tracking started `duration_s` before the last sample (one assembly).
+fn t_enter(f: &Finished) -> Option<f64> {
+    let s = &f.samples;
+    let last = s.last()?;
+    let dt = 1.0 / f.report.rate_hz;
+    let t0 = last.t - f.report.duration_s + dt;
+    match s.iter().rposition(|x| x.err_norm() >= EPSILON) {
+        None => Some(0.0),
+        Some(k) if k + 1 == s.len() => None,
+        Some(k) => Some((s[k + 1].t - t0).max(0.0)),
+    }
+}
+
 fn completed(f: &Finished) -> bool {
     f.report.unstable_at_s.is_none() && f.report.halted.is_none()
 }
@@ -513,6 +529,61 @@ fn fig3_12(ctx: &Ctx) -> Result<Outcome, String> {
         verdict: Verdict::from_checks(&checks),
         reason: format!(
             "checks: IA-PB's max ‖e‖ (after 0.5 s) ≤ ε = 0.01 with both payloads ({pb_ok}), below IA-ID's ({pb_better}), with comparable noise amplification: RMS Δτ per sample ≤ 3× IA-ID's ({comparable}); IC₁ = starting on the reference"
+        ),
+        conditions: cond,
+    })
+}
+
+fn fig3_13(ctx: &Ctx) -> Result<Outcome, String> {
+    let mut rows = Vec::new();
+    let mut e_series = Vec::new();
+    let mut u_series = Vec::new();
+    let mut commands = Vec::new();
+    let mut cond = String::new();
+    for kg in [0.5, 1.0] {
+        let mut a = arm_args(ctx, ControllerKind::IaPb, kg)?;
+        a.initial_error = Some(IC2.into());
+        let pb = ctx.run(&a)?;
+        // IC₁: fig3.12's run (cached when fig3.12 ran before in the same session).
+        let (a1, ic1) = arm(ctx, ControllerKind::IaPb, kg)?;
+        cond = arm_conditions(&pb);
+        commands.push(run_command(&a));
+        commands.push(run_command(&a1));
+        e_series.push((format!("IA-PB {kg} kg, IC₂"), err_norm(&pb.samples)));
+        u_series.push((format!("IA-PB {kg} kg, IC₂"), tau_norm(&pb.samples)));
+        rows.push((kg, pb.clone(), ic1.clone(), t_enter(&pb)));
+    }
+    let t_end = rows[0].1.samples.last().map_or(1.0, |s| s.t);
+    e_series.push(eps_line(t_end));
+    let settle = rows[0].1.report.settle_s;
+    let ic2 = ic2_norm();
+    let applied = rows.iter().all(|r| (r.1.report.initial_err_rad - ic2).abs() <= 0.05 * ic2);
+    let entered = rows.iter().all(|r| completed(&r.1) && r.3.is_some_and(|t| t <= settle));
+    let pb_ok = rows.iter().all(|r| completed(&r.1) && r.1.report.max_err_rad <= EPSILON);
+    let as_ic1 = rows.iter().all(|r| completed(&r.2) && r.1.report.max_err_rad <= 1.5 * r.2.report.max_err_rad);
+    let checks = [applied, entered, pb_ok, as_ic1];
+    let fmt = |r: &(f64, Rc<Finished>, Rc<Finished>, Option<f64>)| {
+        format!(
+            "{} kg: ‖e(0)‖ {:.2e} rad, inside ε after {}, then max ‖e‖ {:.2e}{} rad (IC₁ {:.2e})",
+            r.0,
+            r.1.report.initial_err_rad,
+            fmt_opt(r.3),
+            r.1.report.max_err_rad,
+            stop_text(&r.1),
+            r.2.report.max_err_rad
+        )
+    };
+    Ok(Outcome {
+        panels: vec![time_panel("‖e‖ [rad]", true, e_series), time_panel("‖τ‖ IA-PB [N·m]", false, u_series)],
+        metrics: json!({
+            "epsilon": EPSILON, "ic2_norm_rad": ic2, "settle_s": settle,
+            "payloads": rows.iter().map(|r| json!({"payload_kg": r.0, "initial_err_rad": r.1.report.initial_err_rad, "t_enter_s": r.3, "ia_pb_max_err_rad": r.1.report.max_err_rad, "ia_pb_ic1_max_err_rad": r.2.report.max_err_rad, "ia_pb_saturated_cycles": r.1.report.saturated_cycles})).collect::<Vec<_>>(),
+            "gains_toml": ARM_GAINS, "commands": commands,
+        }),
+        measured: rows.iter().map(fmt).collect::<Vec<_>>().join("; "),
+        verdict: Verdict::from_checks(&checks),
+        reason: format!(
+            "checks: tracking started from IC₂, ‖e(0)‖ within 5 % of 2ε√6 = {ic2:.3e} rad with both payloads ({applied}), ‖e‖ entered ε = 0.01 for good within the first {settle} s ({entered}), max ‖e‖ after {settle} s ≤ ε ({pb_ok}) and ≤ 1.5× IC₁'s (fig3.12's run) ({as_ic1}); IC₂ = 2ε(1, −1, 1, −1, 1, −1) on the six joints (`--initial-error ic2`: the approach ends at q_d(0) + IC₂ and the controller starts there)"
         ),
         conditions: cond,
     })

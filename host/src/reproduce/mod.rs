@@ -53,11 +53,12 @@ impl Ctx {
         if !args.emu.ideal && args.emu.reality_seed.is_none() {
             args.emu.reality_seed = Some(self.seed);
         }
-        let key = run_command(&args);
+        // Inline gains show as `--gains GAINS.toml` in the command: their content is in the key.
+        let key = format!("{} {:?}", run_command(&args), args.gains_inline);
         if let Some(f) = self.runs.borrow().get(&key) {
             return Ok(f.clone());
         }
-        let f = Rc::new(execute(&args).map_err(|e| format!("{key}: {e}"))?);
+        let f = Rc::new(execute(&args).map_err(|e| format!("{}: {e}", run_command(&args)))?);
         self.runs.borrow_mut().insert(key, f.clone());
         Ok(f)
     }
@@ -270,6 +271,15 @@ pub fn run_command(a: &RunArgs) -> String {
     }
     if a.repeat != 1 {
         s += &format!(" --repeat {}", a.repeat);
+    }
+    if let Some(e) = &a.initial_error {
+        s += &format!(" --initial-error {e}");
+    }
+    if a.settle != 0.5 {
+        s += &format!(" --settle {}", a.settle);
+    }
+    if a.unstable_rad != 0.5 {
+        s += &format!(" --unstable-rad {}", a.unstable_rad);
     }
     if a.rate != 1000.0 {
         s += &format!(" --rate {}", a.rate);
