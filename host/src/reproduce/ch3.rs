@@ -1,6 +1,7 @@
 //! Chapter 3's experiments: the robust controllers on §3.5's two-link test bed (Figs. 3.6–3.9,
 //! 3.14, [`crate::scenario::robust`]) and on the emulated arm with an unmodelled payload (Figs.
-//! 3.10–3.13, through `modrob run`).
+//! 3.10–3.13, through `modrob run`; IC₂ through `--initial-error`). Fig. 3.14's 10×IC₂ is tried on
+//! the arm first and stopped there by the drives' velocity limit, so its figure is the test bed's.
 //!
 //! The test-bed figures run `planar2` bus-free (controller and plant connected directly, plant by
 //! RK4, truth at the upper corner of [Δ], the scenario's default gains, see
@@ -83,7 +84,7 @@ pub fn experiments() -> Vec<Experiment> {
             id: "fig3.14",
             title: "IA-PB naive vs safe-stopped integral action, 1 kg, 10× IC2",
             claim: "Naively integrated κ(t), φ(t) lead to severe chattering; stopping the integral actions avoids it.",
-            cost_s: 1.4,
+            cost_s: 3.0,
             run: fig3_14,
         },
         Experiment {
@@ -324,6 +325,18 @@ fn fig3_14(ctx: &Ctx) -> Result<Outcome, String> {
     let (sn, naive, tn) = scen(ctx, s, Sc::IaPb, with(IntegralMode::Naive))?;
     let (ss, safe, ts) = scen(ctx, s, Sc::IaPb, with(IntegralMode::SafeStop))?;
     let (so, off, to) = scen(ctx, s, Sc::IaPb, with(IntegralMode::Off))?;
+    // The thesis's own setting first: the emulated arm from 10×IC₂ with 1 kg (both runs end within
+    // tens of ms on the drives' velocity limit, so the figure is the test bed's).
+    let (arm_naive, arm_safe) = (arm_10x_ic2(ctx, true)?, arm_10x_ic2(ctx, false)?);
+    let arm_text = |f: &(RunArgs, Rc<Finished>, String)| {
+        if completed(&f.1) {
+            format!("completed, max ‖e‖ {:.2e} rad", f.1.report.max_err_rad)
+        } else {
+            format!("stopped after {:.3} s of tracking{}", f.1.report.duration_s, stop_text(&f.1))
+        }
+    };
+    let arm_line = format!("naive {}; safe stop {}", arm_text(&arm_naive), arm_text(&arm_safe));
+    let arm_json: Vec<_> = [&arm_naive, &arm_safe].into_iter().map(|f| json!({"command": run_command(&f.0), "gains_toml": f.2, "completed": completed(&f.1), "tracked_s": f.1.report.duration_s, "initial_err_rad": f.1.report.initial_err_rad, "halted": f.1.report.halted, "unstable_at_s": f.1.report.unstable_at_s, "events": f.1.report.events})).collect();
     let tv_ratio = naive.tv_u_per_s / safe.tv_u_per_s;
     let hf_ratio = naive.hf_power_frac / safe.hf_power_frac.max(1e-12);
     let checks = [tv_ratio >= 1.5, hf_ratio >= 1.5, naive.hf_power_frac >= 0.05, ok_run(&safe)];
@@ -333,9 +346,10 @@ fn fig3_14(ctx: &Ctx) -> Result<Outcome, String> {
             sn.duration,
             None,
         ),
-        metrics: json!({"naive": report_json(&sn, &naive), "safe_stop": report_json(&ss, &safe), "off": report_json(&so, &off), "naive_over_safe_tv": tv_ratio, "naive_over_safe_hf": hf_ratio}),
+        metrics: json!({"naive": report_json(&sn, &naive), "safe_stop": report_json(&ss, &safe), "off": report_json(&so, &off), "naive_over_safe_tv": tv_ratio, "naive_over_safe_hf": hf_ratio,
+            "arm_10x_ic2": arm_json}),
         measured: format!(
-            "tv(u) naive {:.2e} / safe stop {:.2e} / off {:.2e} N·m/s; HF share {:.2} / {:.2} / {:.2} %; max ‖e‖ {:.1e} / {:.1e} / {:.1e} rad",
+            "test bed: tv(u) naive {:.2e} / safe stop {:.2e} / off {:.2e} N·m/s; HF share {:.2} / {:.2} / {:.2} %; max ‖e‖ {:.1e} / {:.1e} / {:.1e} rad; arm from 10×IC₂: {arm_line}",
             naive.tv_u_per_s,
             safe.tv_u_per_s,
             off.tv_u_per_s,
@@ -352,8 +366,13 @@ fn fig3_14(ctx: &Ctx) -> Result<Outcome, String> {
             checks[0], checks[1], checks[2], checks[3]
         ),
         conditions: format!(
-            "{}; initial error 10× §3.5's (ic_scale 10) standing for 10× IC₂; the thesis's 1 kg payload is on the arm, here the truth's upper corner of [Δ] (m₂ = 10 kg vs nominal 5 kg) is the unmodelled load",
-            bed_conditions(s)
+            "{}; initial error 10× §3.5's (ic_scale 10) standing for 10× IC₂; the thesis's 1 kg payload is on the arm, here the truth's upper corner of [Δ] (m₂ = 10 kg vs nominal 5 kg) is the unmodelled load. On the realistic emulated lwa4p with 1 kg (`--initial-error ic2:10`, 0.2 rad per joint, IA-PB's printed gains): {arm_line}{}",
+            bed_conditions(s),
+            if completed(&arm_naive.1) || completed(&arm_safe.1) {
+                ""
+            } else {
+                " — removing 0.2 rad at K_r = 30 asks ≈ 6 rad/s, above the lwa4p modules' 1.5 rad/s velocity limit, whose quick stop (0x8612 in the run's events) halts the arm with either integral mode, so the figure is the test bed's"
+            }
         ),
     })
 }
@@ -382,6 +401,19 @@ fn arm(ctx: &Ctx, c: ControllerKind, kg: f64) -> Result<(RunArgs, Rc<Finished>),
     let a = arm_args(ctx, c, kg)?;
     let f = ctx.run(&a)?;
     Ok((a, f))
+}
+
+/// IA-PB on the arm from 10×IC₂ with 1 kg (Fig. 3.14's setting), naive or safe-stopped
+/// integrals; `--unstable-rad 1` (‖10·IC₂‖ = 0.49 rad is at the default 0.5).
+/// Returns the arguments, the run and its gains file.
+fn arm_10x_ic2(ctx: &Ctx, naive: bool) -> Result<(RunArgs, Rc<Finished>, String), String> {
+    let mut a = arm_args(ctx, ControllerKind::IaPb, 1.0)?;
+    a.initial_error = Some("ic2:10".into());
+    a.unstable_rad = 1.0;
+    let toml = if naive { format!("{ARM_GAINS}[ia_pb]\nintegral = \"naive\"\n") } else { ARM_GAINS.to_string() };
+    a.gains_inline = Some(Gains::from_toml(&toml).map_err(|e| format!("built-in gains: {e}"))?);
+    let f = ctx.run(&a)?;
+    Ok((a, f, toml))
 }
 
 /// IC₂ of §3.6 on the six joints of lwa4p: q(0) − q_d(0) = 2ε(1, −1, 1, −1, 1, −1), ε = 1e-2.
