@@ -115,8 +115,8 @@ fn clik_plus_passivity_based_control_cycle_does_not_allocate() {
     assert_eq!(count, 0, "{count} allocations");
 }
 
-/// The robust controllers of ch. 3 (IA-ID, IA-PB, CR, r-α): a step allocates nothing (their
-/// construction, and the sampled bounds of CR and r-α, may).
+/// The robust controllers of ch. 3 (IA-ID, IA-PB, CR, r-α): a step and a reset allocate nothing
+/// (their construction, and the sampled bounds of CR and r-α, may).
 #[test]
 fn robust_controller_steps_do_not_allocate() {
     use modrob::control::trajectory::Sample;
@@ -142,6 +142,11 @@ fn robust_controller_steps_do_not_allocate() {
                 for k in 0..200 {
                     let q = [0.01 * k as f64; MAX_DOF];
                     let qd = [0.02; MAX_DOF];
+                    if k == 100 {
+                        // The run loop resets the controller when tracking starts from an initial
+                        // error (`--initial-error`): on the cyclic path too.
+                        c.reset();
+                    }
                     std::hint::black_box(c.step(&q[..n], &qd[..n], &s, 1e-3, &mut t[..n]));
                 }
                 std::hint::black_box(&t);
