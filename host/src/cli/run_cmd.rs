@@ -98,7 +98,8 @@ pub struct RunArgs {
     /// Start tracking with an error q(0) − q_d(0) (thesis §3.6's IC₂): `ic2` = 2ε(1, −1, 1, −1, …)
     /// with ε of the `[ia_pb]` gains (default 1e-2 rad), `ic2:SCALE` = SCALE × that, or one offset
     /// per joint `RAD,RAD,…` (m for a prismatic joint). The approach move goes to q_d(0) + offset
-    /// and the controller is reset when tracking starts (q̇(0) = q̇_d(0)); first assembly only.
+    /// and the controller is reset when tracking starts (q̇(0) = 0: the approach ends at rest);
+    /// first assembly only.
     /// Refused when the count differs from the joints or q_d(0) + offset leaves a joint's limits.
     /// The initial transient counts in max ‖e‖ unless `--settle` outlasts it; the JSON's
     /// `initial_err_rad` is ‖e‖ at the first tracking cycle.

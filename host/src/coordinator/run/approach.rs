@@ -46,7 +46,8 @@ impl Approach {
 
 /// A deliberate tracking error at the start of the run (`modrob run --initial-error`, thesis
 /// §3.6's IC₂): the approach move goes to q_d(0) + offset instead of q_d(0), so that tracking
-/// starts from q(0) − q_d(0) = offset with q̇(0) = 0 (when the reference starts at rest).
+/// starts from q(0) − q_d(0) = offset with q̇(0) = 0 (= q̇_d(0) when the reference starts at
+/// rest).
 #[derive(Clone, Debug, PartialEq)]
 pub enum InitialError {
     /// `scale` × IC₂: offset 2ε(1, −1, 1, −1, …) with ε of the `[ia_pb]` gains (1e-2 rad by

@@ -30,9 +30,9 @@
 //! # Metrics (after the first `settle_s` of tracking of each assembly, 0.5 s by default)
 //!
 //! `max_err_rad` = max ‖e(t)‖ (with an initial error its transient counts unless `settle_s`
-//! outlasts it), `initial_err_rad` = ‖e‖ at the first tracking cycle, `rms_err_rad` = RMS ‖e‖, the first/last third RMS over the
-//! reference time (for PBAFC's adaptation, Fig. 2.16), and for task-space runs the largest CLIK
-//! errors and the largest actual tool position error.
+//! outlasts it), `initial_err_rad` = ‖e‖ at the first tracking cycle, `rms_err_rad` = RMS ‖e‖,
+//! the first/last third RMS over the reference time (for PBAFC's adaptation, Fig. 2.16), and for
+//! task-space runs the largest CLIK errors and the largest actual tool position error.
 
 mod approach;
 mod enable;
