@@ -1,6 +1,7 @@
 //! Chapter 3's experiments: the robust controllers on §3.5's two-link test bed (Figs. 3.6–3.9,
 //! 3.14, [`crate::scenario::robust`]) and on the emulated arm with an unmodelled payload (Figs.
-//! 3.10–3.13, through `modrob run`).
+//! 3.10–3.13, through `modrob run`; IC₂ through `--initial-error`). Fig. 3.14's 10×IC₂ is tried on
+//! the arm first and stopped there by the drives' velocity limit, so its figure is the test bed's.
 //!
 //! The test-bed figures run `planar2` bus-free (controller and plant connected directly, plant by
 //! RK4, truth at the upper corner of [Δ], the scenario's default gains, see
@@ -19,12 +20,6 @@ use crate::scenario::robust::{
 use crate::telemetry::plot::PanelSpec;
 use serde_json::json;
 use std::rc::Rc;
-
-fn not_reproduced_ic2(_: &Ctx) -> Result<Outcome, String> {
-    Ok(Outcome::not_reproduced(
-        "IC₂ is an initial tracking error on the arm; `modrob run` first approaches q_d(0) and starts tracking on the reference, so the emulated arm cannot start from IC₂ (the test bed's 10× initial error is fig3.14)",
-    ))
-}
 
 /// The chapter's experiments in the thesis's order.
 pub fn experiments() -> Vec<Experiment> {
@@ -82,14 +77,14 @@ pub fn experiments() -> Vec<Experiment> {
             id: "fig3.13",
             title: "IA-PB on the arm, 0.5 and 1 kg payload, initial conditions IC2",
             claim: "IA-PB approaches the desired robust performance for both payloads from IC2 as well.",
-            cost_s: 0.0,
-            run: not_reproduced_ic2,
+            cost_s: 22.0,
+            run: fig3_13,
         },
         Experiment {
             id: "fig3.14",
             title: "IA-PB naive vs safe-stopped integral action, 1 kg, 10× IC2",
             claim: "Naively integrated κ(t), φ(t) lead to severe chattering; stopping the integral actions avoids it.",
-            cost_s: 1.4,
+            cost_s: 3.0,
             run: fig3_14,
         },
         Experiment {
@@ -337,6 +332,18 @@ fn fig3_14(ctx: &Ctx) -> Result<Outcome, String> {
     let (sn, naive, tn) = scen(ctx, s, Sc::IaPb, with(IntegralMode::Naive))?;
     let (ss, safe, ts) = scen(ctx, s, Sc::IaPb, with(IntegralMode::SafeStop))?;
     let (so, off, to) = scen(ctx, s, Sc::IaPb, with(IntegralMode::Off))?;
+    // The thesis's own setting first: the emulated arm from 10×IC₂ with 1 kg (both runs end within
+    // tens of ms on the drives' velocity limit, so the figure is the test bed's).
+    let (arm_naive, arm_safe) = (arm_10x_ic2(ctx, true)?, arm_10x_ic2(ctx, false)?);
+    let arm_text = |f: &(RunArgs, Rc<Finished>, String)| {
+        if completed(&f.1) {
+            format!("completed, max ‖e‖ {:.2e} rad", f.1.report.max_err_rad)
+        } else {
+            format!("stopped after {:.3} s of tracking{}", f.1.report.duration_s, stop_text(&f.1))
+        }
+    };
+    let arm_line = format!("naive {}; safe stop {}", arm_text(&arm_naive), arm_text(&arm_safe));
+    let arm_json: Vec<_> = [&arm_naive, &arm_safe].into_iter().map(|f| json!({"command": run_command(&f.0), "gains_toml": f.2, "completed": completed(&f.1), "tracked_s": f.1.report.duration_s, "initial_err_rad": f.1.report.initial_err_rad, "halted": f.1.report.halted, "unstable_at_s": f.1.report.unstable_at_s, "events": f.1.report.events})).collect();
     let tv_ratio = naive.tracking.tv_u_per_s / safe.tracking.tv_u_per_s;
     let hf_ratio = naive.tracking.hf_power_frac / safe.tracking.hf_power_frac.max(1e-12);
     let checks = [tv_ratio >= 1.5, hf_ratio >= 1.5, naive.tracking.hf_power_frac >= 0.05, ok_run(&safe)];
@@ -346,9 +353,10 @@ fn fig3_14(ctx: &Ctx) -> Result<Outcome, String> {
             sn.duration,
             None,
         ),
-        metrics: json!({"naive": report_json(&sn, &naive), "safe_stop": report_json(&ss, &safe), "off": report_json(&so, &off), "naive_over_safe_tv": tv_ratio, "naive_over_safe_hf": hf_ratio}),
+        metrics: json!({"naive": report_json(&sn, &naive), "safe_stop": report_json(&ss, &safe), "off": report_json(&so, &off), "naive_over_safe_tv": tv_ratio, "naive_over_safe_hf": hf_ratio,
+            "arm_10x_ic2": arm_json}),
         measured: format!(
-            "tv(u) naive {:.2e} / safe stop {:.2e} / off {:.2e} N·m/s; HF share {:.2} / {:.2} / {:.2} %; max ‖e‖ {:.1e} / {:.1e} / {:.1e} rad",
+            "test bed: tv(u) naive {:.2e} / safe stop {:.2e} / off {:.2e} N·m/s; HF share {:.2} / {:.2} / {:.2} %; max ‖e‖ {:.1e} / {:.1e} / {:.1e} rad; arm from 10×IC₂: {arm_line}",
             naive.tracking.tv_u_per_s,
             safe.tracking.tv_u_per_s,
             off.tracking.tv_u_per_s,
@@ -365,8 +373,13 @@ fn fig3_14(ctx: &Ctx) -> Result<Outcome, String> {
             checks[0], checks[1], checks[2], checks[3]
         ),
         conditions: format!(
-            "{}; initial error 10× §3.5's (ic_scale 10) standing for 10× IC₂; the thesis's 1 kg payload is on the arm, here the truth's upper corner of [Δ] (m₂ = 10 kg vs nominal 5 kg) is the unmodelled load",
-            bed_conditions(s)
+            "{}; initial error 10× §3.5's (ic_scale 10) standing for 10× IC₂; the thesis's 1 kg payload is on the arm, here the truth's upper corner of [Δ] (m₂ = 10 kg vs nominal 5 kg) is the unmodelled load. On the realistic emulated lwa4p with 1 kg (`--initial-error ic2:10`, 0.2 rad per joint, IA-PB's printed gains): {arm_line}{}",
+            bed_conditions(s),
+            if completed(&arm_naive.1) || completed(&arm_safe.1) {
+                ""
+            } else {
+                " — removing 0.2 rad at K_r = 30 asks ≈ 6 rad/s, above the lwa4p modules' 1.5 rad/s velocity limit, whose quick stop (0x8612 in the run's events) halts the arm with either integral mode, so the figure is the test bed's"
+            }
         ),
     })
 }
@@ -395,6 +408,41 @@ fn arm(ctx: &Ctx, c: ControllerKind, kg: f64) -> Result<(RunArgs, Rc<Finished>),
     let a = arm_args(ctx, c, kg)?;
     let f = ctx.run(&a)?;
     Ok((a, f))
+}
+
+/// IA-PB on the arm from 10×IC₂ with 1 kg (Fig. 3.14's setting), naive or safe-stopped
+/// integrals; `--unstable-rad 1` (‖10·IC₂‖ = 0.49 rad is at the default 0.5).
+/// Returns the arguments, the run and its gains file.
+fn arm_10x_ic2(ctx: &Ctx, naive: bool) -> Result<(RunArgs, Rc<Finished>, String), String> {
+    let mut a = arm_args(ctx, ControllerKind::IaPb, 1.0)?;
+    a.initial_error = Some("ic2:10".into());
+    a.unstable_rad = 1.0;
+    let toml = if naive { format!("{ARM_GAINS}[ia_pb]\nintegral = \"naive\"\n") } else { ARM_GAINS.to_string() };
+    a.gains_inline = Some(Gains::from_toml(&toml).map_err(|e| format!("built-in gains: {e}"))?);
+    let f = ctx.run(&a)?;
+    Ok((a, f, toml))
+}
+
+/// IC₂ of §3.6 on the six joints of lwa4p: q(0) − q_d(0) = 2ε(1, −1, 1, −1, 1, −1), ε = 1e-2.
+const IC2: &str = "ic2";
+
+/// ‖IC₂‖ = 2ε√6, rad.
+fn ic2_norm() -> f64 {
+    2.0 * EPSILON * 6f64.sqrt()
+}
+
+/// Reference time from the start of tracking after which ‖e‖ < ε until the end, s (`None` if the
+/// last sample is outside ε). Tracking started `duration_s` before the last sample (one assembly).
+fn t_enter(f: &Finished) -> Option<f64> {
+    let s = &f.samples;
+    let last = s.last()?;
+    let dt = 1.0 / f.report.rate_hz;
+    let t0 = last.t - f.report.duration_s + dt;
+    match s.iter().rposition(|x| x.err_norm() >= EPSILON) {
+        None => Some(0.0),
+        Some(k) if k + 1 == s.len() => None,
+        Some(k) => Some((s[k + 1].t - t0).max(0.0)),
+    }
 }
 
 fn completed(f: &Finished) -> bool {
@@ -520,6 +568,61 @@ fn fig3_12(ctx: &Ctx) -> Result<Outcome, String> {
         verdict: Verdict::from_checks(&checks),
         reason: format!(
             "checks: IA-PB's max ‖e‖ (after 0.5 s) ≤ ε = 0.01 with both payloads ({pb_ok}), below IA-ID's ({pb_better}), with comparable noise amplification: RMS Δτ per sample ≤ 3× IA-ID's ({comparable}); IC₁ = starting on the reference"
+        ),
+        conditions: cond,
+    })
+}
+
+fn fig3_13(ctx: &Ctx) -> Result<Outcome, String> {
+    let mut rows = Vec::new();
+    let mut e_series = Vec::new();
+    let mut u_series = Vec::new();
+    let mut commands = Vec::new();
+    let mut cond = String::new();
+    for kg in [0.5, 1.0] {
+        let mut a = arm_args(ctx, ControllerKind::IaPb, kg)?;
+        a.initial_error = Some(IC2.into());
+        let pb = ctx.run(&a)?;
+        // IC₁: fig3.12's run (cached when fig3.12 ran before in the same session).
+        let (a1, ic1) = arm(ctx, ControllerKind::IaPb, kg)?;
+        cond = arm_conditions(&pb);
+        commands.push(run_command(&a));
+        commands.push(run_command(&a1));
+        e_series.push((format!("IA-PB {kg} kg, IC₂"), err_norm(&pb.samples)));
+        u_series.push((format!("IA-PB {kg} kg, IC₂"), tau_norm(&pb.samples)));
+        rows.push((kg, pb.clone(), ic1.clone(), t_enter(&pb)));
+    }
+    let t_end = rows[0].1.samples.last().map_or(1.0, |s| s.t);
+    e_series.push(eps_line(t_end));
+    let settle = rows[0].1.report.settle_s;
+    let ic2 = ic2_norm();
+    let applied = rows.iter().all(|r| (r.1.report.initial_err_rad - ic2).abs() <= 0.05 * ic2);
+    let entered = rows.iter().all(|r| completed(&r.1) && r.3.is_some_and(|t| t <= settle));
+    let pb_ok = rows.iter().all(|r| completed(&r.1) && r.1.report.max_err_rad <= EPSILON);
+    let as_ic1 = rows.iter().all(|r| completed(&r.2) && r.1.report.max_err_rad <= 1.5 * r.2.report.max_err_rad);
+    let checks = [applied, entered, pb_ok, as_ic1];
+    let fmt = |r: &(f64, Rc<Finished>, Rc<Finished>, Option<f64>)| {
+        format!(
+            "{} kg: ‖e(0)‖ {:.2e} rad, inside ε after {}, then max ‖e‖ {:.2e}{} rad (IC₁ {:.2e})",
+            r.0,
+            r.1.report.initial_err_rad,
+            fmt_opt(r.3),
+            r.1.report.max_err_rad,
+            stop_text(&r.1),
+            r.2.report.max_err_rad
+        )
+    };
+    Ok(Outcome {
+        panels: vec![time_panel("‖e‖ [rad]", true, e_series), time_panel("‖τ‖ IA-PB [N·m]", false, u_series)],
+        metrics: json!({
+            "epsilon": EPSILON, "ic2_norm_rad": ic2, "settle_s": settle,
+            "payloads": rows.iter().map(|r| json!({"payload_kg": r.0, "initial_err_rad": r.1.report.initial_err_rad, "t_enter_s": r.3, "ia_pb_max_err_rad": r.1.report.max_err_rad, "ia_pb_ic1_max_err_rad": r.2.report.max_err_rad, "ia_pb_saturated_cycles": r.1.report.saturated_cycles})).collect::<Vec<_>>(),
+            "gains_toml": ARM_GAINS, "commands": commands,
+        }),
+        measured: rows.iter().map(fmt).collect::<Vec<_>>().join("; "),
+        verdict: Verdict::from_checks(&checks),
+        reason: format!(
+            "checks: tracking started from IC₂, ‖e(0)‖ within 5 % of 2ε√6 = {ic2:.3e} rad with both payloads ({applied}), ‖e‖ entered ε = 0.01 for good within the first {settle} s ({entered}), max ‖e‖ after {settle} s ≤ ε ({pb_ok}) and ≤ 1.5× IC₁'s (fig3.12's run) ({as_ic1}); IC₂ = 2ε(1, −1, 1, −1, 1, −1) on the six joints (`--initial-error ic2`: the approach ends at q_d(0) + IC₂ and the controller starts there)"
         ),
         conditions: cond,
     })

@@ -17,9 +17,6 @@ use crate::telemetry::{Sample as Telemetry, TaskSample};
 use std::sync::atomic::Ordering;
 use std::time::Instant;
 
-/// Reference time tracked before an assembly's errors count, s.
-const SETTLE_S: f64 = 0.5;
-
 /// Length of the time warp that resumes a moving joint reference from rest ([`Resume`]), s: after
 /// a re-assembly the arm stands at q_d(t_ref) while the reference moves on; the warp adds at most
 /// 2.19·|q̇_d| rad/s² of reference acceleration and delays the rest of the run by half of it.
@@ -63,6 +60,8 @@ pub(super) struct Assembly<'a> {
     pub(super) approach: Option<Approach>,
     /// Reference time at which the run ends, s.
     pub(super) end_ref: f64,
+    /// Reset the controller at the first tracking cycle (the run starts from an initial error).
+    pub(super) reset_on_track: bool,
 }
 
 /// Runs the cycles of one assembly until the run ends, becomes unstable, halts, re-assembles or
@@ -120,6 +119,10 @@ pub(super) fn track<B: CanBus>(
         if tracking && prev_tracking {
             advance(p, &mut tau_track, dt - period);
         }
+        let track_start = tracking && !prev_tracking;
+        if track_start && a.reset_on_track {
+            a.controller.reset();
+        }
         (first, prev_tracking) = (false, tracking);
         let r = if tracking {
             let r = a.reference.at(p.t_ref, model, spec.repeat, dt, true);
@@ -164,7 +167,10 @@ pub(super) fn track<B: CanBus>(
             s.motor = Some(m);
         }
         let err = s.err_norm();
-        let settled = tracking && p.t_ref - t_ref_start >= SETTLE_S;
+        if track_start && p.metrics.initial_err.is_none() {
+            p.metrics.initial_err = Some(err);
+        }
+        let settled = tracking && p.t_ref - t_ref_start >= spec.settle_s;
         if let Some((ik_p, ik_o, pos_d, quat_d)) = r.1 {
             let fk = tool_frame(model, cyc.q());
             let pos = fk.translation.vector;
