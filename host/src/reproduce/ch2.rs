@@ -2,7 +2,8 @@
 //! (Fig. 2.13), ID vs PB over the kit assemblies (Figs. 2.14, 2.15), adaptive friction
 //! compensation (Fig. 2.16), model-based control vs decentralized PID as the assembly grows
 //! (Fig. 2.17), task-space CLIK on four assemblies (Figs. 2.18–2.21) and the §2.6.4 execution
-//! time. The kit assemblies I–VI stand for the thesis's Fig. 2.11.
+//! time. The kit assemblies I–VI stand for the thesis's Fig. 2.11; the task-space figures need six
+//! joints, so kit/III-6 and kit/IV-6 stand for III and IV there (`TaskSetup`).
 //!
 //! Every arm is the realistic emulated one (reality gap seeded by `--seed`, encoder noise 0.5
 //! counts, differenced velocities) unless an experiment says otherwise.
@@ -87,10 +88,10 @@ pub fn experiments() -> Vec<Experiment> {
             cost_s: 30.0,
             run: fig2_17,
         },
-        task_experiment("fig2.18", "kit/III", "Task-space tracking (whiteboard), assembly III", fig2_18),
-        task_experiment("fig2.19", "kit/IV", "Task-space tracking (whiteboard), assembly IV", fig2_19),
-        task_experiment("fig2.20", "kit/V", "Task-space tracking (whiteboard), assembly V", fig2_20),
-        task_experiment("fig2.21", "kit/VI", "Task-space tracking (whiteboard), assembly VI", fig2_21),
+        task_experiment("fig2.18", "Task-space tracking (whiteboard), assembly III (kit/III-6)", fig2_18),
+        task_experiment("fig2.19", "Task-space tracking (whiteboard), assembly IV (kit/IV-6)", fig2_19),
+        task_experiment("fig2.20", "Task-space tracking (whiteboard), assembly V", fig2_20),
+        task_experiment("fig2.21", "Task-space tracking (whiteboard), assembly VI", fig2_21),
         Experiment {
             id: "timing2.6.4",
             title: "Execution time of the model-based control command (§2.6.4)",
@@ -399,12 +400,7 @@ fn fig2_17(ctx: &Ctx) -> Result<Outcome, String> {
     })
 }
 
-fn task_experiment(
-    id: &'static str,
-    _asm: &str,
-    title: &'static str,
-    run: fn(&Ctx) -> Result<Outcome, String>,
-) -> Experiment {
+fn task_experiment(id: &'static str, title: &'static str, run: fn(&Ctx) -> Result<Outcome, String>) -> Experiment {
     Experiment {
         id,
         title,
@@ -414,32 +410,75 @@ fn task_experiment(
     }
 }
 
-fn fig2_18(_: &Ctx) -> Result<Outcome, String> {
-    Ok(Outcome::not_reproduced(
-        "our kit/III has 4 joints: the whiteboard task prescribes the full 6-D tool pose, which needs ≥ 6 (the thesis's assembly III differs from our kit's)",
-    ))
-}
-fn fig2_19(_: &Ctx) -> Result<Outcome, String> {
-    Ok(Outcome::not_reproduced(
-        "our kit/IV has 5 joints: the whiteboard task prescribes the full 6-D tool pose, which needs ≥ 6",
-    ))
-}
-fn fig2_20(ctx: &Ctx) -> Result<Outcome, String> {
-    // The default start pose drives kit/V's joint 1 into its limit during the approach.
-    task(ctx, "kit/V", Some(vec![0.0, 0.5, 1.2, 0.0, 0.8, 0.0]))
-}
-fn fig2_21(ctx: &Ctx) -> Result<Outcome, String> {
-    task(ctx, "kit/VI", None)
+/// The arm and start configuration of one task-space figure (Figs. 2.18–2.21).
+///
+/// The thesis writes on the whiteboard with the full 6-D tool pose (eqs. 2.40–2.42) on each of its
+/// assemblies III–VI, so every one of them has at least six joints (its assembly III is the 6-DOF
+/// arm of Tab. 3.4). Our kit/III (4 joints) and kit/IV (5) cannot follow a 6-D pose: Figs. 2.18
+/// and 2.19 run on the six-joint kit assemblies `kit/III-6` and `kit/IV-6` instead (option "new
+/// assemblies" rather than a reduced task, so the task and the CLIK are the thesis's on every
+/// figure); Figs. 2.13–2.17 keep kit/III and kit/IV.
+#[derive(Clone, Copy, Debug)]
+struct TaskSetup {
+    asm: &'static str,
+    /// Start configuration (rad; m for a prismatic joint), `None`: [`task_start`](crate::control::trajectory::spec::task_start).
+    start: Option<&'static [f64]>,
+    /// What differs from the thesis's setup of this figure, for its conditions.
+    note: &'static str,
 }
 
-/// Figs. 2.18–2.21: the whiteboard task through second-order CLIK feeding PB, on `asm`.
-fn task(ctx: &Ctx, asm: &str, start: Option<Vec<f64>>) -> Result<Outcome, String> {
-    // The whole 12 s task also under --quick (about 2 s of wall time): cut short, the CLIK error
-    // would be measured against a pose the reference never reached.
-    let mut a = args(asm, ControllerKind::Pb, ctx, None, 12.0);
-    a.duration = None;
+/// Fig. 2.18: three two-axis modules in line (roll–pitch ×3), shoulder, elbow and wrist bent.
+const SETUP_2_18: TaskSetup = TaskSetup {
+    asm: "kit/III-6",
+    start: Some(&[0.3, 0.6, 0.3, 1.2, 0.3, 0.8]),
+    note: "kit/III-6, a 6-joint stand-in for the thesis's assembly III (our kit/III has 4 joints, too few for the 6-D pose)",
+};
+/// Fig. 2.19: two-axis modules joined by skew and straight links, offset wrist, angled tool.
+const SETUP_2_19: TaskSetup = TaskSetup {
+    asm: "kit/IV-6",
+    start: Some(&[0.3, -0.6, 0.3, -1.2, 0.3, -0.8]),
+    note:
+        "kit/IV-6, a 6-joint stand-in for the thesis's assembly IV (our kit/IV has 5 joints, too few for the 6-D pose)",
+};
+/// Fig. 2.20: the lift at mid-stroke (0.15 m of −0.02…0.30 m), the large two-axis module bent
+/// (joint 4 at 1.2 rad). The earlier start (0, 0.5, 1.2, 0, 0.8, 0) was singular, σ_min(J) = 0:
+/// with joint 4 at 0 the axes of joints 3 and 5 coincide, so CLIK fell 0.11 m behind the board's
+/// strokes (test `old_kit_v_start_is_singular_and_the_clik_falls_behind`); the board was reachable.
+const SETUP_2_20: TaskSetup = TaskSetup {
+    asm: "kit/V",
+    start: Some(&[0.15, 0.0, -0.6, 1.2, 0.0, -1.2]),
+    note: "kit/V, the lift at mid-stroke and joint 4 bent (the earlier start, joint 4 at 0, was singular)",
+};
+/// Fig. 2.21: the default 7-joint start.
+const SETUP_2_21: TaskSetup = TaskSetup { asm: "kit/VI", start: None, note: "kit/VI" };
+
+/// Reference time of a `--quick` task run, s: the four strokes of the "M" (the full task, 12
+/// strokes of 1 s, takes ≈ 3× the wall time).
+const QUICK_TASK_S: f64 = 4.0;
+
+/// The thesis's PB gains of the task-space experiments (§2.6.4): K_r = Λ = 55·diag(1,1,1,1,½,½).
+const TASK_GAINS: &str = "[pb]\nk = 55.0\nweighted = true\n";
+
+fn fig2_18(ctx: &Ctx) -> Result<Outcome, String> {
+    task(ctx, SETUP_2_18)
+}
+fn fig2_19(ctx: &Ctx) -> Result<Outcome, String> {
+    task(ctx, SETUP_2_19)
+}
+fn fig2_20(ctx: &Ctx) -> Result<Outcome, String> {
+    task(ctx, SETUP_2_20)
+}
+fn fig2_21(ctx: &Ctx) -> Result<Outcome, String> {
+    task(ctx, SETUP_2_21)
+}
+
+/// Figs. 2.18–2.21: the whiteboard task through second-order CLIK feeding PB, on `setup`'s arm.
+fn task(ctx: &Ctx, setup: TaskSetup) -> Result<Outcome, String> {
+    // The whole 12 s task; `--quick` writes the "M" only (same code path, same thresholds).
+    let mut a = args(setup.asm, ControllerKind::Pb, ctx, None, QUICK_TASK_S);
     a.task = Some("whiteboard".into());
-    a.task_start = start;
+    a.task_start = setup.start.map(<[f64]>::to_vec);
+    a.gains_inline = Some(gains(TASK_GAINS)?);
     let f = ctx.run(&a)?;
     let r = &f.report;
     let (ik_p, ik_o, tool) = (
@@ -463,9 +502,13 @@ fn task(ctx: &Ctx, asm: &str, start: Option<Vec<f64>>) -> Result<Outcome, String
     ];
     // "High precision": CLIK ≤ 1 mm and 10 mrad; the tool within 1 cm (joint-space limited).
     let checks = [completed(&f) && ik_p <= 1e-3 && ik_o <= 1e-2, completed(&f) && tool <= 1e-2];
+    let start = match setup.start {
+        Some(q) => format!("start q = ({})", q.iter().map(|x| x.to_string()).collect::<Vec<_>>().join(", ")),
+        None => "default start q".into(),
+    };
     Ok(Outcome {
         panels,
-        metrics: json!({"assembly": asm, "ik_pos_err_m": ik_p, "ik_ori_err_rad": ik_o, "task_pos_err_m": tool, "max_err_rad": r.max_err_rad, "command": run_command(&a)}),
+        metrics: json!({"assembly": setup.asm, "task_start": setup.start, "ik_pos_err_m": ik_p, "ik_ori_err_rad": ik_o, "task_pos_err_m": tool, "max_err_rad": r.max_err_rad, "gains_toml": TASK_GAINS, "command": run_command(&a)}),
         measured: format!("CLIK ≤ {ik_p:.1e} m / {ik_o:.1e} rad; tool ≤ {tool:.1e} m"),
         verdict: Verdict::from_checks(&checks),
         reason: match &r.halted {
@@ -474,7 +517,12 @@ fn task(ctx: &Ctx, asm: &str, start: Option<Vec<f64>>) -> Result<Outcome, String
                 "CLIK error {ik_p:.1e} m, {ik_o:.1e} rad (precise: ≤ 1 mm, 10 mrad); tool position error {tool:.1e} m (≤ 1 cm)"
             ),
         },
-        conditions: format!("{}; whiteboard task (writes \"MR\"), CLIK gains of §2.6.4, PB", conditions(&f)),
+        conditions: format!(
+            "{}; {}, {start}; whiteboard task (writes \"MR\", 12 strokes of 1 s{}); PB K_r = Λ = 55·diag(1,1,1,1,½,½) as in §2.6.4, no K_I; CLIK gains ours (K_p = K_o = 900, K_v = K_ω = 60, κ = 10), not the thesis's K_p = 100², K_v = 200, K_o = 200, K_ω = 10, κ = 200",
+            conditions(&f),
+            setup.note,
+            if ctx.quick { format!("; --quick: the first {QUICK_TASK_S} s, the \"M\"") } else { String::new() },
+        ),
     })
 }
 
@@ -511,4 +559,93 @@ fn timing_2_6_4(ctx: &Ctx) -> Result<Outcome, String> {
 
 fn fmt_list(v: &[f64]) -> String {
     v.iter().map(|x| format!("{x:.2e}")).collect::<Vec<_>>().join(", ")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::control::clik::{Clik, ClikGains};
+    use crate::control::trajectory::spec::task_start;
+    use crate::control::trajectory::{TaskTrajectory, Whiteboard};
+    use crate::model::kinematics::{jacobian, tool_frame};
+    use crate::model::synthesis::synthesize;
+
+    /// What CLIK alone (no bus, no plant) does on the whiteboard task from a start configuration.
+    #[derive(Debug)]
+    struct ClikPath {
+        /// Largest CLIK position / orientation error after 0.5 s, m / rad.
+        pos: f64,
+        ori: f64,
+        /// Smallest singular value of J(q_d) along the path (m per rad for the position rows).
+        sigma_min: f64,
+        /// Smallest distance of a joint reference to its position limits, share of the joint's range.
+        limit_margin: f64,
+        /// Largest |q̇_d| / v_max over the joints.
+        speed_share: f64,
+    }
+
+    fn clik_path(asm: &str, q0: &[f64]) -> ClikPath {
+        let model = synthesize(&catalog::load_assembly(asm, None).unwrap().modules).unwrap().model;
+        let n = model.dof();
+        let task = Whiteboard::new(&tool_frame(&model, q0), 1.0);
+        let mut clik = Clik::new(&model, q0, ClikGains::default());
+        let dt = 1e-3;
+        let mut p =
+            ClikPath { pos: 0.0, ori: 0.0, sigma_min: f64::INFINITY, limit_margin: f64::INFINITY, speed_share: 0.0 };
+        for k in 0..=(task.duration() / dt).round() as usize {
+            let t = k as f64 * dt;
+            let e = clik.step(&model, &task.sample(t), dt);
+            if t > 0.5 {
+                p.pos = p.pos.max(e.position);
+                p.ori = p.ori.max(e.orientation);
+            }
+            let j = jacobian(&model, &clik.q[..n]);
+            p.sigma_min = p.sigma_min.min((j * j.transpose()).symmetric_eigenvalues().min().max(0.0).sqrt());
+            for (i, link) in model.links.iter().enumerate() {
+                let (lo, hi) = (link.limits.position_min, link.limits.position_max);
+                p.limit_margin = p.limit_margin.min((clik.q[i] - lo).min(hi - clik.q[i]) / (hi - lo));
+                p.speed_share = p.speed_share.max(clik.qd[i].abs() / link.limits.velocity_max);
+            }
+        }
+        p
+    }
+
+    /// Measured `clik_path` figures of the four setups (2026-12-18, `cargo test --release -p
+    /// modrob --lib reproduce::ch2 -- --nocapture`), the worst over the four: CLIK position and
+    /// orientation error (kit/IV-6, kit/V), σ_min(J) (kit/V), limit margin (kit/V), speed share
+    /// (kit/IV-6).
+    const MEASURED_POS_M: f64 = 2.2e-6;
+    const MEASURED_ORI_RAD: f64 = 5.0e-6;
+    const MEASURED_SIGMA_MIN: f64 = 0.034;
+    const MEASURED_LIMIT_MARGIN: f64 = 0.086;
+    const MEASURED_SPEED_SHARE: f64 = 0.62;
+
+    #[test]
+    fn every_task_setup_is_well_conditioned_inside_the_limits_and_solved_precisely() {
+        for s in [SETUP_2_18, SETUP_2_19, SETUP_2_20, SETUP_2_21] {
+            let dof = catalog::load_assembly(s.asm, None).unwrap().modules.iter().map(|m| m.data.joint_count()).sum();
+            let q0 = s.start.map_or_else(|| task_start(dof), <[f64]>::to_vec);
+            assert_eq!(q0.len(), dof, "{}", s.asm);
+            let p = clik_path(s.asm, &q0);
+            assert!(p.pos <= 3.0 * MEASURED_POS_M && p.ori <= 3.0 * MEASURED_ORI_RAD, "{}: {p:?}", s.asm);
+            // MEASURED_SIGMA_MIN / 1.7 = 0.02, CLIK's damping threshold ε: above it the solution
+            // is the undamped one.
+            assert!(p.sigma_min >= MEASURED_SIGMA_MIN / 1.7, "{}: {p:?}", s.asm);
+            assert!(p.limit_margin >= MEASURED_LIMIT_MARGIN / 3.0, "{}: {p:?}", s.asm);
+            assert!(p.speed_share <= 1.0 && p.speed_share <= 1.7 * MEASURED_SPEED_SHARE, "{}: {p:?}", s.asm);
+        }
+    }
+
+    /// Measured: the earlier kit/V start (and the same with the lift at mid-stroke) leaves CLIK
+    /// 0.11 m behind, σ_min(J) = 0.
+    const MEASURED_OLD_KIT_V_POS_M: f64 = 0.11;
+
+    #[test]
+    fn old_kit_v_start_is_singular_and_the_clik_falls_behind() {
+        for q0 in [[0.0, 0.5, 1.2, 0.0, 0.8, 0.0], [0.15, 0.5, 1.2, 0.0, 0.8, 0.0]] {
+            let p = clik_path("kit/V", &q0);
+            assert!(p.sigma_min < 1e-6, "{q0:?}: {p:?}");
+            assert!(p.pos >= MEASURED_OLD_KIT_V_POS_M / 3.0, "{q0:?}: {p:?}");
+        }
+    }
 }

@@ -240,6 +240,8 @@ fn every_builtin_assembly_resolves_with_its_dof() {
         ("kit/IV", 5),
         ("kit/V", 6),
         ("kit/VI", 7),
+        ("kit/III-6", 6),
+        ("kit/IV-6", 6),
         ("mixed7", 7),
     ];
     assert_eq!(dof, expected.map(|(n, d)| (n.to_string(), d)));
