@@ -632,7 +632,8 @@ mod tests {
             // is the undamped one.
             assert!(p.sigma_min >= MEASURED_SIGMA_MIN / 1.7, "{}: {p:?}", s.asm);
             assert!(p.limit_margin >= MEASURED_LIMIT_MARGIN / 3.0, "{}: {p:?}", s.asm);
-            assert!(p.speed_share <= 1.0 && p.speed_share <= 1.7 * MEASURED_SPEED_SHARE, "{}: {p:?}", s.asm);
+            // Every joint reference within its speed limit (1.0 is 1.6× the measured share).
+            assert!(p.speed_share <= 1.0, "{}: {p:?} (measured up to {MEASURED_SPEED_SHARE})", s.asm);
         }
     }
 
