@@ -19,6 +19,12 @@
 /// omega_n = 50.0
 /// zeta = 0.65
 /// integral_ratio = 0.1
+/// [clik]           # second-order CLIK of task runs (eqs. 2.40–2.41); defaults ω_n = 30 rad/s, ζ = 1
+/// kp = 900.0       # K_p, 1/s² (the thesis's Figs. 2.18–2.21: 100²)
+/// kv = 60.0        # K_v, 1/s (thesis: 200)
+/// ko = 900.0       # K_o, 1/s² (thesis: 200)
+/// kw = 60.0        # K_ω, 1/s (thesis: 10)
+/// kappa = 10.0     # κ, null-space damping, 1/s (thesis: 200)
 /// # Elastic-joint laws (ch. 4); a per-joint gain is a number (every joint) or a list.
 /// [eid]
 /// k_id = [1e6, 140e3, 7e3, 150]   # K_ID0..K_ID3 of eq. 4.15 (every joint)
@@ -80,6 +86,8 @@ pub struct Gains {
     pub ffwd_fbk: MotorPdGainsFile,
     #[serde(default)]
     pub elastic: ElasticCommonFile,
+    #[serde(default)]
+    pub clik: ClikGainsFile,
 }
 
 /// A per-joint gain in a gains file: one number for every joint, or one per joint.
@@ -135,6 +143,22 @@ pub struct HyGainsFile {
     pub lambda: Option<PerJoint>,
     /// `true`: start from eq. 4.55's 7R gains instead of §4.7.3's.
     pub eq_4_55: Option<bool>,
+}
+/// `[clik]`: the gains of the second-order CLIK (eqs. 2.40–2.41), each overriding
+/// [`ClikGains::default`](crate::control::clik::ClikGains).
+#[derive(Clone, Debug, Default, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ClikGainsFile {
+    /// K_p, 1/s².
+    pub kp: Option<f64>,
+    /// K_v, 1/s.
+    pub kv: Option<f64>,
+    /// K_o, 1/s².
+    pub ko: Option<f64>,
+    /// K_ω, 1/s.
+    pub kw: Option<f64>,
+    /// κ, null-space damping, 1/s.
+    pub kappa: Option<f64>,
 }
 /// `[epb]` (eqs. 4.21–4.27).
 #[derive(Clone, Debug, Default, PartialEq, serde::Deserialize)]
@@ -323,6 +347,11 @@ impl Gains {
             ("elastic.rigid_above", g.elastic.rigid_above, false),
             ("elastic.predict", g.elastic.predict, true),
             ("elastic.kkf_c", g.elastic.kkf_c, false),
+            ("clik.kp", g.clik.kp, false),
+            ("clik.kv", g.clik.kv, false),
+            ("clik.ko", g.clik.ko, false),
+            ("clik.kw", g.clik.kw, false),
+            ("clik.kappa", g.clik.kappa, true),
         ] {
             check(name, v, zero_ok)?;
         }
@@ -340,6 +369,21 @@ impl Gains {
 }
 
 impl Gains {
+    /// The CLIK gains of task runs (eqs. 2.40–2.41): [`ClikGains::default`](crate::control::clik::ClikGains)
+    /// overridden by `[clik]`.
+    pub fn clik(&self) -> crate::control::clik::ClikGains {
+        let d = crate::control::clik::ClikGains::default();
+        let c = &self.clik;
+        crate::control::clik::ClikGains {
+            kp: c.kp.unwrap_or(d.kp),
+            kv: c.kv.unwrap_or(d.kv),
+            ko: c.ko.unwrap_or(d.ko),
+            kw: c.kw.unwrap_or(d.kw),
+            kappa: c.kappa.unwrap_or(d.kappa),
+            ..d
+        }
+    }
+
     /// The gains and the q̈/q⁽³⁾ source of elastic law `law` on `n` joints sampled every `dt` s:
     /// §4.7.3's defaults overridden by the law's section and `[elastic]`.
     pub fn elastic(
@@ -417,5 +461,35 @@ impl Gains {
             }
         };
         Ok((g, d))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::control::clik::ClikGains;
+
+    #[test]
+    fn clik_section_overrides_the_defaults_and_bad_values_name_the_field() {
+        assert_eq!(Gains::default().clik(), ClikGains::default());
+        // The thesis's gains of Figs. 2.18–2.21; κ = 0 (no null-space damping) is allowed.
+        let g = Gains::from_toml("[clik]\nkp = 10000\nkv = 200\nko = 200\nkw = 10\nkappa = 0\n").unwrap().clik();
+        assert_eq!((g.kp, g.kv, g.ko, g.kw, g.kappa), (10000.0, 200.0, 200.0, 10.0, 0.0));
+        assert_eq!(
+            (g.sigma_threshold, g.lambda_max),
+            (ClikGains::default().sigma_threshold, ClikGains::default().lambda_max)
+        );
+        let partial = Gains::from_toml("[clik]\nko = 400\n").unwrap().clik();
+        assert_eq!(partial, ClikGains { ko: 400.0, ..ClikGains::default() });
+        for (bad, needle) in [
+            ("[clik]\nkp = 0\n", "clik.kp"),
+            ("[clik]\nkw = -1\n", "clik.kw"),
+            ("[clik]\nkappa = -0.5\n", "clik.kappa"),
+            ("[clik]\nkp = nan\n", "clik.kp"),
+            ("[clik]\nk_p = 1\n", "k_p"),
+        ] {
+            let e = Gains::from_toml(bad).unwrap_err();
+            assert!(e.to_string().contains(needle), "{bad:?}: {e}");
+        }
     }
 }

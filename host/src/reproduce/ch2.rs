@@ -442,8 +442,10 @@ const SETUP_2_19: TaskSetup = TaskSetup {
 };
 /// Fig. 2.20: the lift at mid-stroke (0.15 m of −0.02…0.30 m), the large two-axis module bent
 /// (joint 4 at 1.2 rad). The earlier start (0, 0.5, 1.2, 0, 0.8, 0) was singular, σ_min(J) = 0:
-/// with joint 4 at 0 the axes of joints 3 and 5 coincide, so CLIK fell 0.11 m behind the board's
-/// strokes (test `old_kit_v_start_is_singular_and_the_clik_falls_behind`); the board was reachable.
+/// with joint 4 at 0 the axes of joints 3 and 5 coincide. In the run with our earlier CLIK gains
+/// CLIK fell 0.11 m behind the board's strokes; with the figure's gains CLIK alone falls 2.2 cm /
+/// 0.13 rad behind at joint speeds 3.9× their limits (test
+/// `old_kit_v_start_is_singular_and_the_clik_falls_behind`). The board itself was reachable.
 const SETUP_2_20: TaskSetup = TaskSetup {
     asm: "kit/V",
     start: Some(&[0.15, 0.0, -0.6, 1.2, 0.0, -1.2]),
@@ -456,8 +458,11 @@ const SETUP_2_21: TaskSetup = TaskSetup { asm: "kit/VI", start: None, note: "kit
 /// strokes of 1 s, takes ≈ 3× the wall time).
 const QUICK_TASK_S: f64 = 4.0;
 
-/// The thesis's PB gains of the task-space experiments (§2.6.4): K_r = Λ = 55·diag(1,1,1,1,½,½).
-const TASK_GAINS: &str = "[pb]\nk = 55.0\nweighted = true\n";
+/// The thesis's gains of the task-space experiments (§2.6.4): PB K_r = Λ = 55·diag(1,1,1,1,½,½),
+/// CLIK K_p = 100², K_v = 200, K_o = 200, K_ω = 10, κ = 200 (its K_I = 20 I has no counterpart in
+/// our PB).
+const TASK_GAINS: &str =
+    "[pb]\nk = 55.0\nweighted = true\n[clik]\nkp = 10000.0\nkv = 200.0\nko = 200.0\nkw = 10.0\nkappa = 200.0\n";
 
 fn fig2_18(ctx: &Ctx) -> Result<Outcome, String> {
     task(ctx, SETUP_2_18)
@@ -518,7 +523,7 @@ fn task(ctx: &Ctx, setup: TaskSetup) -> Result<Outcome, String> {
             ),
         },
         conditions: format!(
-            "{}; {}, {start}; whiteboard task (writes \"MR\", 12 strokes of 1 s{}); PB K_r = Λ = 55·diag(1,1,1,1,½,½) as in §2.6.4, no K_I; CLIK gains ours (K_p = K_o = 900, K_v = K_ω = 60, κ = 10), not the thesis's K_p = 100², K_v = 200, K_o = 200, K_ω = 10, κ = 200",
+            "{}; {}, {start}; whiteboard task (writes \"MR\", 12 strokes of 1 s{}); the gains of §2.6.4: PB K_r = Λ = 55·diag(1,1,1,1,½,½), CLIK K_p = 100², K_v = 200, K_o = 200, K_ω = 10, κ = 200 (the thesis's K_I = 20 I not used)",
             conditions(&f),
             setup.note,
             if ctx.quick { format!("; --quick: the first {QUICK_TASK_S} s, the \"M\"") } else { String::new() },
@@ -564,13 +569,14 @@ fn fmt_list(v: &[f64]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::control::clik::{Clik, ClikGains};
+    use crate::control::clik::Clik;
     use crate::control::trajectory::spec::task_start;
     use crate::control::trajectory::{TaskTrajectory, Whiteboard};
     use crate::model::kinematics::{jacobian, tool_frame};
     use crate::model::synthesis::synthesize;
 
-    /// What CLIK alone (no bus, no plant) does on the whiteboard task from a start configuration.
+    /// What CLIK alone (no bus, no plant; the figures' gains) does on the whiteboard task from a
+    /// start configuration.
     #[derive(Debug)]
     struct ClikPath {
         /// Largest CLIK position / orientation error after 0.5 s, m / rad.
@@ -588,7 +594,7 @@ mod tests {
         let model = synthesize(&catalog::load_assembly(asm, None).unwrap().modules).unwrap().model;
         let n = model.dof();
         let task = Whiteboard::new(&tool_frame(&model, q0), 1.0);
-        let mut clik = Clik::new(&model, q0, ClikGains::default());
+        let mut clik = Clik::new(&model, q0, gains(TASK_GAINS).unwrap().clik());
         let dt = 1e-3;
         let mut p =
             ClikPath { pos: 0.0, ori: 0.0, sigma_min: f64::INFINITY, limit_margin: f64::INFINITY, speed_share: 0.0 };
@@ -614,39 +620,53 @@ mod tests {
     /// modrob --lib reproduce::ch2 -- --nocapture`), the worst over the four: CLIK position and
     /// orientation error (kit/IV-6, kit/V), σ_min(J) (kit/V), limit margin (kit/V), speed share
     /// (kit/IV-6).
-    const MEASURED_POS_M: f64 = 2.2e-6;
-    const MEASURED_ORI_RAD: f64 = 5.0e-6;
+    const MEASURED_POS_M: f64 = 2.1e-7;
+    const MEASURED_ORI_RAD: f64 = 3.0e-5;
     const MEASURED_SIGMA_MIN: f64 = 0.034;
     const MEASURED_LIMIT_MARGIN: f64 = 0.086;
     const MEASURED_SPEED_SHARE: f64 = 0.62;
 
     #[test]
     fn every_task_setup_is_well_conditioned_inside_the_limits_and_solved_precisely() {
-        for s in [SETUP_2_18, SETUP_2_19, SETUP_2_20, SETUP_2_21] {
-            let dof = catalog::load_assembly(s.asm, None).unwrap().modules.iter().map(|m| m.data.joint_count()).sum();
-            let q0 = s.start.map_or_else(|| task_start(dof), <[f64]>::to_vec);
-            assert_eq!(q0.len(), dof, "{}", s.asm);
-            let p = clik_path(s.asm, &q0);
-            assert!(p.pos <= 3.0 * MEASURED_POS_M && p.ori <= 3.0 * MEASURED_ORI_RAD, "{}: {p:?}", s.asm);
+        let paths: Vec<(&str, ClikPath)> = [SETUP_2_18, SETUP_2_19, SETUP_2_20, SETUP_2_21]
+            .iter()
+            .map(|s| {
+                let dof =
+                    catalog::load_assembly(s.asm, None).unwrap().modules.iter().map(|m| m.data.joint_count()).sum();
+                let q0 = s.start.map_or_else(|| task_start(dof), <[f64]>::to_vec);
+                assert_eq!(q0.len(), dof, "{}", s.asm);
+                (s.asm, clik_path(s.asm, &q0))
+            })
+            .collect();
+        for (asm, p) in &paths {
+            eprintln!("{asm}: {p:?}");
+        }
+        for (asm, p) in &paths {
+            assert!(p.pos <= 3.0 * MEASURED_POS_M && p.ori <= 3.0 * MEASURED_ORI_RAD, "{asm}: {p:?}");
             // MEASURED_SIGMA_MIN / 1.7 = 0.02, CLIK's damping threshold ε: above it the solution
             // is the undamped one.
-            assert!(p.sigma_min >= MEASURED_SIGMA_MIN / 1.7, "{}: {p:?}", s.asm);
-            assert!(p.limit_margin >= MEASURED_LIMIT_MARGIN / 3.0, "{}: {p:?}", s.asm);
+            assert!(p.sigma_min >= MEASURED_SIGMA_MIN / 1.7, "{asm}: {p:?}");
+            assert!(p.limit_margin >= MEASURED_LIMIT_MARGIN / 3.0, "{asm}: {p:?}");
             // Every joint reference within its speed limit (1.0 is 1.6× the measured share).
-            assert!(p.speed_share <= 1.0, "{}: {p:?} (measured up to {MEASURED_SPEED_SHARE})", s.asm);
+            assert!(p.speed_share <= 1.0, "{asm}: {p:?} (measured up to {MEASURED_SPEED_SHARE})");
         }
     }
 
-    /// Measured: the earlier kit/V start (and the same with the lift at mid-stroke) leaves CLIK
-    /// 0.11 m behind, σ_min(J) = 0.
-    const MEASURED_OLD_KIT_V_POS_M: f64 = 0.11;
+    /// Measured: the earlier kit/V start (and the same with the lift at mid-stroke) is singular,
+    /// σ_min(J) = 0; CLIK falls behind by (position m, orientation rad).
+    const MEASURED_OLD_KIT_V: [(f64, f64); 2] = [(0.022, 0.13), (0.022, 0.13)];
 
     #[test]
     fn old_kit_v_start_is_singular_and_the_clik_falls_behind() {
-        for q0 in [[0.0, 0.5, 1.2, 0.0, 0.8, 0.0], [0.15, 0.5, 1.2, 0.0, 0.8, 0.0]] {
-            let p = clik_path("kit/V", &q0);
+        let paths: Vec<_> = [[0.0, 0.5, 1.2, 0.0, 0.8, 0.0], [0.15, 0.5, 1.2, 0.0, 0.8, 0.0]]
+            .map(|q0| (q0, clik_path("kit/V", &q0)))
+            .into();
+        for (q0, p) in &paths {
+            eprintln!("kit/V {q0:?}: {p:?}");
+        }
+        for ((q0, p), (pos, ori)) in paths.iter().zip(MEASURED_OLD_KIT_V) {
             assert!(p.sigma_min < 1e-6, "{q0:?}: {p:?}");
-            assert!(p.pos >= MEASURED_OLD_KIT_V_POS_M / 3.0, "{q0:?}: {p:?}");
+            assert!(p.pos >= pos / 3.0 && p.ori >= ori / 3.0, "{q0:?}: {p:?}");
         }
     }
 }

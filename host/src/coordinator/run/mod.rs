@@ -470,6 +470,21 @@ mod task_tests {
     }
 
     #[test]
+    fn task_runs_take_the_clik_gains_of_the_gains_file() {
+        let m = load_assembly("lwa4p", None).unwrap().modules;
+        let model = crate::model::synthesis::synthesize(&m).unwrap().model;
+        let gains = crate::control::gains::Gains::from_toml("[clik]\nkp = 10000\nkappa = 200\n").unwrap();
+        let spec = RunSpec { task: Some(TaskSpec::Whiteboard), gains, ..RunSpec::default() };
+        match reference::Reference::build(&spec, &model).unwrap() {
+            reference::Reference::Task { clik, .. } => {
+                assert_eq!((clik.gains.kp, clik.gains.kappa), (10000.0, 200.0));
+                assert_eq!(clik.gains.kv, crate::control::clik::ClikGains::default().kv);
+            }
+            reference::Reference::Joint(_) => panic!("a task run has a task reference"),
+        }
+    }
+
+    #[test]
     fn task_file_starts_by_clik_at_its_first_pose_and_tracks() {
         let m = load_assembly("lwa4p", None).unwrap().modules;
         let model = crate::model::synthesis::synthesize(&m).unwrap().model;

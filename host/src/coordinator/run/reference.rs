@@ -2,7 +2,7 @@
 //! references by CLIK every cycle; repeated back to back when the run asks for it.
 
 use super::{RunError, RunSpec};
-use crate::control::clik::{Clik, ClikGains};
+use crate::control::clik::Clik;
 use crate::control::trajectory::spec::task_start;
 use crate::control::trajectory::{JointTrajectory, Sample, TaskTrajectory};
 use crate::model::{Model, MAX_DOF};
@@ -18,8 +18,8 @@ pub(super) enum Reference {
 }
 
 impl Reference {
-    /// Builds the run's reference for `model`; a task run starts CLIK at `spec.task_start` (default
-    /// [`task_start`]) moved onto the task's first pose.
+    /// Builds the run's reference for `model`; a task run starts CLIK (gains `spec.gains.clik()`)
+    /// at `spec.task_start` (default [`task_start`]) moved onto the task's first pose.
     pub(super) fn build(spec: &RunSpec, model: &Model) -> Result<Reference, RunError> {
         let n = model.dof();
         Ok(match &spec.task {
@@ -30,7 +30,7 @@ impl Reference {
                     return Err(RunError::Spec(format!("task start has {} values, the arm has {n} joints", q0.len())));
                 }
                 let (t, q0) = task.build(model, &q0).map_err(RunError::Spec)?;
-                Reference::Task { task: t, clik: Box::new(Clik::new(model, &q0, ClikGains::default())) }
+                Reference::Task { task: t, clik: Box::new(Clik::new(model, &q0, spec.gains.clik())) }
             }
         })
     }
