@@ -81,7 +81,8 @@ pub struct RunArgs {
     #[arg(long)]
     pub payload: Option<f64>,
     /// Gains file (TOML, one section per controller, every entry optional: `[id] omega_n, zeta,
-    /// ki`, `[pb] k, weighted`, `[pbafc]`, `[pid]`, `[ia_id]`, `[ia_pb]`, `[cr]`, `[ra]`, and for the
+    /// ki`, `[pb] k, weighted`, `[pbafc]`, `[pid]`, `[ia_id]`, `[ia_pb]`, `[cr]`, `[ra]`, the CLIK of
+    /// `--task` runs `[clik] kp, kv, ko, kw, kappa`, and for the
     /// elastic laws `[eid] k_id`, `[idpb]`/`[ffwd_idpb]`/`[epd]` `k_hy1, k_hy2, k_hy3, lambda,
     /// eq_4_55`, `[epb] kv, lambda_q, lambda_theta`, `[reg_pd]`/`[reg_pd_gravity]`/`[ffwd_fbk]`
     /// `motor_omega, motor_zeta`, `[elastic] virtual_omega, observer, kkf_c, kkf_acceleration`;
