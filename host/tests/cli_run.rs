@@ -287,3 +287,49 @@ fn elastic_laws_track_tum2r_over_the_bus() {
     assert_eq!((code, halted), (Some(0), None), "ffwd-fbk with 2 kg");
     assert!(ffwd <= 3.0 * 0.0442, "ffwd-fbk with 2 kg: {ffwd}");
 }
+
+/// CLIK position error of the 4 s `--task whiteboard` run below on kit/III-6, m (2026-12-18): with
+/// the thesis's CLIK gains of Figs. 2.18–2.21 (`[clik]` K_p = 100², K_v = 200, K_o = 200,
+/// K_ω = 10, κ = 200) and with the defaults (K_p = K_o = 900, K_v = K_ω = 60, κ = 10).
+const MEASURED_CLIK_THESIS_M: f64 = 2.1e-7;
+const MEASURED_CLIK_DEFAULT_M: f64 = 1.8e-6;
+
+#[test]
+fn the_gains_file_clik_section_reaches_the_task_run_and_bad_values_are_named() {
+    let dir = std::env::temp_dir().join(format!("modrob-cli-clik-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let thesis = dir.join("thesis.toml");
+    std::fs::write(&thesis, "[clik]\nkp = 10000\nkv = 200\nko = 200\nkw = 10\nkappa = 200\n").unwrap();
+    let bad = dir.join("bad.toml");
+    std::fs::write(&bad, "[clik]\nkp = 0\n").unwrap();
+    let task = [
+        "run",
+        "--bus",
+        "sim:kit/III-6",
+        "--task",
+        "whiteboard",
+        "--task-start",
+        "0.3,0.6,0.3,1.2,0.3,0.8",
+        "--duration",
+        "4",
+        "--json",
+    ];
+    let ik = |extra: &[&str]| {
+        let out = modrob(&[&task[..], extra].concat());
+        assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+        last_json(&out)["ik_pos_err_m"].as_f64().unwrap()
+    };
+    let with_thesis = ik(&["--gains", thesis.to_str().unwrap()]);
+    let with_default = ik(&[]);
+    assert!(with_thesis <= MEASURED_CLIK_THESIS_M * 3.0, "{with_thesis}");
+    // The stiffer K_p = 100² is what makes it smaller: the defaults stay above that bound.
+    assert!(
+        with_default > MEASURED_CLIK_THESIS_M * 3.0 && with_default <= MEASURED_CLIK_DEFAULT_M * 3.0,
+        "{with_default}"
+    );
+    let out = modrob(&[&task[..], &["--gains", bad.to_str().unwrap()]].concat());
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--gains") && err.contains("clik.kp"), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
+}
