@@ -222,22 +222,25 @@ fn a_drive_stopped_by_its_module_halts_the_run_with_exit_code_1() {
 /// --json`, 2026-12-17), where PB measures 7.51e-3. Guarded at 3×, which is also inside ε = 1e-2.
 const MEASURED_LWA4P_IA_PB_1KG_MAX_ERR_RAD: f64 = 2.712e-3;
 
+/// The run of the two IA-PB tests on the LWA 4P: Tab. B.1 twice with the unknown 1 kg payload.
+const IA_PB_LWA4P_1KG: [&str; 12] = [
+    "run",
+    "--bus",
+    "sim:lwa4p",
+    "--controller",
+    "ia-pb",
+    "--trajectory",
+    "b1",
+    "--repeat",
+    "2",
+    "--payload",
+    "1",
+    "--json",
+];
+
 #[test]
 fn ia_pb_over_the_bus_stays_within_epsilon_with_an_unknown_1_kg_payload() {
-    let out = modrob(&[
-        "run",
-        "--bus",
-        "sim:lwa4p",
-        "--controller",
-        "ia-pb",
-        "--trajectory",
-        "b1",
-        "--repeat",
-        "2",
-        "--payload",
-        "1",
-        "--json",
-    ]);
+    let out = modrob(&IA_PB_LWA4P_1KG);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let max = last_json(&out)["max_err_rad"].as_f64().unwrap();
     assert!(max <= MARGIN * MEASURED_LWA4P_IA_PB_1KG_MAX_ERR_RAD, "max ‖e‖ {max}");
@@ -299,22 +302,7 @@ const MEASURED_LWA4P_IA_PB_1KG_IC2_MAX_ERR_RAD: f64 = 2.813e-3;
 
 #[test]
 fn ia_pb_from_ic2_over_the_bus_stays_within_epsilon_after_its_transient() {
-    let out = modrob(&[
-        "run",
-        "--bus",
-        "sim:lwa4p",
-        "--controller",
-        "ia-pb",
-        "--trajectory",
-        "b1",
-        "--repeat",
-        "2",
-        "--payload",
-        "1",
-        "--initial-error",
-        "ic2",
-        "--json",
-    ]);
+    let out = modrob(&[&IA_PB_LWA4P_1KG[..], &["--initial-error", "ic2"]].concat());
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let j = last_json(&out);
     // Tracking really started from IC₂: ‖e(0)‖ = 2ε√6.

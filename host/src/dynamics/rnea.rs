@@ -187,6 +187,19 @@ pub(crate) fn forward_kinematics<const STAR: bool, K: Real>(
 ///
 /// # Panics
 /// If a slice is shorter than N = `dm.dof()`.
+/// The number type of the forces and torques of [`newton_euler`]: a [`Scalar`] into which the
+/// kinematic quantities `K` and the link parameters `P` multiply (f64; Taylor jets for the time
+/// derivatives; intervals for IANEA*, Alg. 4).
+pub trait Torque<K, P>:
+    Scalar + From<K> + Mul<K, Output = Self> + Mul<P, Output = Self> + Mul<f64, Output = Self>
+{
+}
+
+impl<K, P, S> Torque<K, P> for S where
+    S: Scalar + From<K> + Mul<K, Output = S> + Mul<P, Output = S> + Mul<f64, Output = S>
+{
+}
+
 #[allow(clippy::too_many_arguments)]
 #[inline]
 pub fn newton_euler<const STAR: bool, K, P, S>(
@@ -202,7 +215,7 @@ pub fn newton_euler<const STAR: bool, K, P, S>(
 ) where
     K: Real + Mul<P, Output = S>,
     P: Scalar,
-    S: Scalar + From<K> + Mul<K, Output = S> + Mul<P, Output = S> + Mul<f64, Output = S>,
+    S: Torque<K, P>,
 {
     let kin = forward_kinematics::<STAR, K>(dm, q, qd, qd_a, qdd, gravity);
     backward(dm, params, &kin, qd, qdd, terms, tau);
@@ -224,7 +237,7 @@ pub(crate) fn backward<K, P, S>(
 ) where
     K: Real + Mul<P, Output = S>,
     P: Scalar,
-    S: Scalar + From<K> + Mul<K, Output = S> + Mul<P, Output = S> + Mul<f64, Output = S>,
+    S: Torque<K, P>,
 {
     let n = dm.n;
     let joints = &dm.joints[..n];

@@ -17,6 +17,7 @@ use crate::coordinator::bus::BusSpec;
 use crate::scenario::robust::{
     run as run_scenario, ScenarioController as Sc, ScenarioId, ScenarioReport, ScenarioSpec, ScenarioTrace, EPSILON,
 };
+use crate::scenario::TrackingMetrics;
 use crate::telemetry::plot::PanelSpec;
 use serde_json::json;
 use std::rc::Rc;
@@ -118,13 +119,7 @@ fn scen(
 
 /// The `modrob scenario` command line of `spec`.
 fn scen_command(spec: &ScenarioSpec) -> String {
-    let mut s = format!(
-        "modrob scenario {} --controller {} --duration {} --seed {}",
-        spec.scenario.name(),
-        spec.controller.name(),
-        spec.duration,
-        spec.seed
-    );
+    let mut s = super::scenario_command(spec.scenario.name(), spec.controller.name(), spec.duration, spec.seed);
     if spec.ic_scale != 1.0 {
         s += &format!(" --ic-scale {}", spec.ic_scale);
     }
@@ -260,64 +255,61 @@ fn fig3_7(ctx: &Ctx) -> Result<Outcome, String> {
     })
 }
 
-fn fig3_8(ctx: &Ctx) -> Result<Outcome, String> {
-    let s = ScenarioId::S3;
+/// Figs. 3.8 and 3.9: IA-PB against the r-α tracker in scenario `s`; `judge` turns the two
+/// reports (IA-PB, r-α) into the checks, the measured line and the reason.
+fn pb_vs_ra(
+    ctx: &Ctx,
+    s: ScenarioId,
+    judge: impl Fn(&TrackingMetrics, &TrackingMetrics) -> (Vec<bool>, String, String),
+) -> Result<Outcome, String> {
     let (sp, pb, tp) = scen(ctx, s, Sc::IaPb, |_| {})?;
     let (sr, ra, tr) = scen(ctx, s, Sc::Ra, |_| {})?;
-    let enc = pb.tracking.enclosure_rate.unwrap_or(0.0);
-    let checks = [
-        ok_run(&pb) && pb.tracking.t_enter_s.is_some() && pb.tracking.max_err_rad <= EPSILON,
-        ok_run(&ra) && ra.tracking.t_enter_s.is_some() && ra.tracking.max_err_rad <= EPSILON,
-        enc == 1.0,
-    ];
+    let (checks, measured, reason) = judge(&pb.tracking, &ra.tracking);
     Ok(Outcome {
         panels: bed_panels(&[("IA-PB", &pb, &tp), ("r-α", &ra, &tr)], sp.duration, Some("IA-PB")),
         metrics: json!({"epsilon": EPSILON, "ia_pb": report_json(&sp, &pb), "ra": report_json(&sr, &ra)}),
-        measured: format!(
-            "max ‖e‖ (t ≥ 2 s) IA-PB {:.2e}, r-α {:.2e} rad; t_enter IA-PB {}, r-α {}; HF share IA-PB {:.3} %, r-α {:.0} %",
-            pb.tracking.max_err_rad,
-            ra.tracking.max_err_rad,
-            fmt_opt(pb.tracking.t_enter_s),
-            fmt_opt(ra.tracking.t_enter_s),
-            100.0 * pb.tracking.hf_power_frac,
-            100.0 * ra.tracking.hf_power_frac
-        ),
+        measured,
         verdict: Verdict::from_checks(&checks),
-        reason: format!(
-            "checks: IA-PB enters ε = 0.01 and stays (max ‖e‖ after 2 s ≤ ε) ({}), r-α does too ({}), [Φ] ⊇ w always ({})",
-            checks[0], checks[1], checks[2]
-        ),
+        reason,
         conditions: bed_conditions(s),
     })
 }
 
+fn fig3_8(ctx: &Ctx) -> Result<Outcome, String> {
+    pb_vs_ra(ctx, ScenarioId::S3, |pb, ra| {
+        let enters =
+            |m: &TrackingMetrics| m.diverged_at_s.is_none() && m.t_enter_s.is_some() && m.max_err_rad <= EPSILON;
+        let checks = vec![enters(pb), enters(ra), pb.enclosure_rate == Some(1.0)];
+        let (p, r) = (pb, ra);
+        let measured = format!(
+            "max ‖e‖ (t ≥ 2 s) IA-PB {:.2e}, r-α {:.2e} rad; t_enter IA-PB {}, r-α {}; HF share IA-PB {:.3} %, r-α {:.0} %",
+            p.max_err_rad, r.max_err_rad, fmt_opt(p.t_enter_s), fmt_opt(r.t_enter_s), 100.0 * p.hf_power_frac, 100.0 * r.hf_power_frac
+        );
+        let reason = format!(
+            "checks: IA-PB enters ε = 0.01 and stays (max ‖e‖ after 2 s ≤ ε) ({}), r-α does too ({}), [Φ] ⊇ w always ({})",
+            checks[0], checks[1], checks[2]
+        );
+        (checks, measured, reason)
+    })
+}
+
 fn fig3_9(ctx: &Ctx) -> Result<Outcome, String> {
-    let s = ScenarioId::S4;
-    let (sp, pb, tp) = scen(ctx, s, Sc::IaPb, |_| {})?;
-    let (sr, ra, tr) = scen(ctx, s, Sc::Ra, |_| {})?;
-    let checks = [
-        ok_run(&pb) && pb.tracking.max_err_rad <= EPSILON,
-        pb.tracking.tv_u_per_s < ra.tracking.tv_u_per_s && pb.tracking.hf_power_frac < ra.tracking.hf_power_frac,
-        pb.tracking.max_err_rad < ra.tracking.max_err_rad,
-    ];
-    Ok(Outcome {
-        panels: bed_panels(&[("IA-PB", &pb, &tp), ("r-α", &ra, &tr)], sp.duration, Some("IA-PB")),
-        metrics: json!({"epsilon": EPSILON, "ia_pb": report_json(&sp, &pb), "ra": report_json(&sr, &ra)}),
-        measured: format!(
+    pb_vs_ra(ctx, ScenarioId::S4, |pb, ra| {
+        let checks = vec![
+            pb.diverged_at_s.is_none() && pb.max_err_rad <= EPSILON,
+            pb.tv_u_per_s < ra.tv_u_per_s && pb.hf_power_frac < ra.hf_power_frac,
+            pb.max_err_rad < ra.max_err_rad,
+        ];
+        let (p, r) = (pb, ra);
+        let measured = format!(
             "max ‖e‖ IA-PB {:.2e}, r-α {:.2e} rad; tv(u) IA-PB {:.2e}, r-α {:.2e} N·m/s; HF share IA-PB {:.2} %, r-α {:.0} %",
-            pb.tracking.max_err_rad,
-            ra.tracking.max_err_rad,
-            pb.tracking.tv_u_per_s,
-            ra.tracking.tv_u_per_s,
-            100.0 * pb.tracking.hf_power_frac,
-            100.0 * ra.tracking.hf_power_frac
-        ),
-        verdict: Verdict::from_checks(&checks),
-        reason: format!(
+            p.max_err_rad, r.max_err_rad, p.tv_u_per_s, r.tv_u_per_s, 100.0 * p.hf_power_frac, 100.0 * r.hf_power_frac
+        );
+        let reason = format!(
             "checks: IA-PB's max ‖e‖ after 2 s ≤ ε = 0.01 ({}), its command smoother than r-α's (lower total variation and HF share) ({}), and it tracks closer than r-α ({})",
             checks[0], checks[1], checks[2]
-        ),
-        conditions: bed_conditions(s),
+        );
+        (checks, measured, reason)
     })
 }
 
@@ -658,17 +650,4 @@ fn timing3_6(ctx: &Ctx) -> Result<Outcome, String> {
         ),
         conditions: "this 2-core machine, release build, wall clock; lwa4p (6 DOF) with its records' bounds".into(),
     })
-}
-
-#[cfg(test)]
-mod tests {
-    #[test]
-    fn ids_unique_and_described() {
-        let e = super::experiments();
-        let mut ids: Vec<_> = e.iter().map(|x| x.id).collect();
-        ids.sort();
-        ids.dedup();
-        assert_eq!(ids.len(), e.len());
-        assert!(e.iter().all(|x| !x.title.is_empty() && !x.claim.is_empty() && x.cost_s >= 0.0));
-    }
 }

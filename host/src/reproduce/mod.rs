@@ -301,3 +301,22 @@ pub fn run_command(a: &RunArgs) -> String {
     }
     s
 }
+
+/// The start of a `modrob scenario` command line: scenario, controller, duration (s) and seed.
+pub(crate) fn scenario_command(scenario: &str, controller: &str, duration: f64, seed: u64) -> String {
+    format!("modrob scenario {scenario} --controller {controller} --duration {duration} --seed {seed}")
+}
+
+#[cfg(test)]
+mod tests {
+    /// Every experiment of every chapter has its own id, a title, a claim and a cost.
+    #[test]
+    fn ids_unique_and_described() {
+        let e = super::experiments();
+        let mut ids: Vec<_> = e.iter().map(|x| x.id).collect();
+        ids.sort();
+        ids.dedup();
+        assert_eq!(ids.len(), e.len());
+        assert!(e.iter().all(|x| !x.title.is_empty() && !x.claim.is_empty() && x.cost_s >= 0.0));
+    }
+}

@@ -21,13 +21,9 @@ pub(super) fn bed(
 }
 
 pub(super) fn bed_command(s: &ElasticScenarioSpec) -> String {
-    let mut c = format!(
-        "modrob scenario {} --controller {} --duration {:.2} --seed {}",
-        s.scenario.name(),
-        s.law.name(),
-        s.duration,
-        s.seed
-    );
+    // The duration to 10 ms, as the test bed's runs are given.
+    let d = (s.duration * 100.0).round() / 100.0;
+    let mut c = super::super::scenario_command(s.scenario.name(), s.law.name(), d, s.seed);
     if s.mismatch != 0.0 {
         c += &format!(" --mismatch {}", s.mismatch);
     }

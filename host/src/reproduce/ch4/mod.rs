@@ -112,16 +112,3 @@ mod arm;
 mod bed;
 use arm::*;
 use bed::*;
-
-#[cfg(test)]
-mod tests {
-    #[test]
-    fn ids_unique_and_described() {
-        let e = super::experiments();
-        let mut ids: Vec<_> = e.iter().map(|x| x.id).collect();
-        ids.sort();
-        ids.dedup();
-        assert_eq!(ids.len(), e.len());
-        assert!(e.iter().all(|x| !x.title.is_empty() && !x.claim.is_empty() && x.cost_s >= 0.0));
-    }
-}
