@@ -250,7 +250,8 @@ pub fn run_cmd(a: &ScenarioArgs) -> CmdResult {
     finish(a, &r, &r.tracking)
 }
 
-/// The metrics lines shared by both test beds (`extra`: (label, value) lines of one bed).
+/// The metrics lines shared by both test beds (`extra`: (label, value) lines of one bed). Labels
+/// are 20 characters wide: `max_label` comes padded to that.
 fn print_metrics(m: &crate::scenario::TrackingMetrics, max_label: &str, extra: &[(&str, String)]) {
     let opt = |x: Option<f64>| x.map_or("—".to_string(), |v| format!("{v:.4}"));
     println!("  {max_label}  {:.3e} rad", m.max_err_rad);
@@ -337,6 +338,6 @@ fn run_elastic(a: &ScenarioArgs, id: ElasticScenarioId) -> CmdResult {
         a.seed
     );
     let deflection = format!("{:.3e} rad", r.max_deflection_rad);
-    print_metrics(&r.tracking, "max ‖e‖              ", &[("max deflection θ − q", deflection)]);
+    print_metrics(&r.tracking, "max ‖e‖             ", &[("max deflection θ − q", deflection)]);
     finish(a, &r, &r.tracking)
 }
