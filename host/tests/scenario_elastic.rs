@@ -1,5 +1,5 @@
-//! The elastic-joint test bed of thesis §4.7.1 (`modrob scenario e2r|e6r`): the predictions of
-//! §4.7.3 on the 2R. Each figure was measured by `cargo run --release --bin modrob -- scenario
+//! The elastic-joint test bed of thesis §4.7.1 (`modrob scenario e2r|e6r|e7m`): the predictions of
+//! §4.7.3 on the 2R, and mixed7 on the bed (e7m). Each figure was measured by `cargo run --release --bin modrob -- scenario
 //! e2r --controller C [--mismatch X] [--noise --observer kkf --kkf-c 20] --json` on 2026-12-17
 //! (seed 1, plant RK4 at 1e-4 s, 1 kHz ZOH, model-based q̈/q⁽³⁾ unless the observer is named) and
 //! is kept next to its test; thresholds are the claims or within 3× of the figures.
@@ -129,4 +129,44 @@ fn combined_id_pb_with_lambda_beyond_the_sampling_bound_holds_only_with_the_cap(
     spec.gains.lambda_rate_max = 1e9;
     let (r, _) = run(&spec).expect("scenario runs");
     assert!(r.tracking.diverged_at_s.is_some(), "uncapped Λ = 2000 at 1 kHz should diverge: {r:?}");
+}
+
+/// mixed7 on the bed (e7m, Tab. B.2, the records' friction in the plant) with the bus's
+/// one-period command delay and one period of prediction, measured 2026-12-18 with `modrob
+/// scenario e7m --controller idpb --delay [--rate 500] --json`: at 1 kHz ID/PB tracks (max‖e‖
+/// 0.0519 rad, worst joint 3); at the 500 Hz the emulated bus carries for seven elastic joints it
+/// diverges at 1.23 s (the reproduce report's reason for Figs. 4.11–4.13).
+#[test]
+fn mixed7_on_the_bed_holds_with_the_bus_delay_at_1_khz_and_is_lost_at_500_hz() {
+    let delayed = |rate_hz: f64| {
+        let mut s = ElasticScenarioSpec { command_delay: true, rate_hz, ..ElasticScenarioSpec::new(E::E7m, L::Idpb) };
+        s.gains.predict = 1.0;
+        s
+    };
+    let r = go(delayed(1000.0));
+    assert!(r.tracking.max_err_rad < 3.0 * 0.0519, "ID/PB on e7m at 1 kHz: {r:?}");
+    // The per-joint maxima bound the norm's: max_i |e_i| ≤ max‖e‖ ≤ √n · max_i |e_i|.
+    assert_eq!(r.max_err_joint_rad.len(), 7, "{r:?}");
+    let worst = r.max_err_joint_rad.iter().copied().fold(0.0, f64::max);
+    assert!(worst <= r.tracking.max_err_rad + 1e-15 && r.tracking.max_err_rad <= 7f64.sqrt() * worst + 1e-15, "{r:?}");
+    let (slow, _) = run(&delayed(500.0)).unwrap();
+    let t = slow
+        .tracking
+        .diverged_at_s
+        .unwrap_or_else(|| panic!("ID/PB at 500 Hz with the delay now holds mixed7: {slow:?}"));
+    assert!(t < 11.0, "{slow:?}");
+}
+
+#[test]
+fn an_elastic_scenario_refuses_a_rate_it_cannot_run_and_names_it() {
+    for rate_hz in [0.0, -1.0, f64::NAN, 1e6] {
+        let e =
+            run(&ElasticScenarioSpec { rate_hz, ..ElasticScenarioSpec::new(E::E2r, L::Idpb) }).unwrap_err().to_string();
+        assert!(e.contains("rate"), "{rate_hz}: {e}");
+    }
+    // 20 kHz needs a plant step of at most 50 µs: the default 100 µs is refused, naming the step.
+    let e = run(&ElasticScenarioSpec { rate_hz: 20_000.0, ..ElasticScenarioSpec::new(E::E2r, L::Idpb) })
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("plant step"), "{e}");
 }

@@ -30,8 +30,14 @@ use std::process::ExitCode;
 /// −π/4 → 0, v_max 1.5 rad/s, a_max 3 rad/s²) at 1 kHz; --mismatch X makes the plant's last link
 /// heavier by X (0.1 = +10 %), --noise adds §4.7.3's measurement noise, --observer kkf estimates
 /// q̈, q⁽³⁾ with the kinematic Kalman filter (--kkf-c). Controllers: reg-pd, reg-pd-gravity,
-/// ffwd-fbk, eid, epb, idpb, ffwd-idpb, epd. The JSON adds "mismatch", "noise", "observer" and
-/// "max_deflection_rad"; "max_err_rad" is over the whole run.
+/// ffwd-fbk, eid, epb, idpb, ffwd-idpb, epd. The JSON adds "mismatch", "noise", "observer",
+/// "max_deflection_rad" and "max_err_joint_rad" (per joint); "max_err_rad" is over the whole run.
+///
+/// e7m (§4.8.2's arm on the same bed): the built-in mixed rigid/elastic 7R `mixed7` on App. B's
+/// Tab. B.2 from rest at its first point, no bus, exact sensors unless --noise; the controller
+/// treats joints 5–7 (K = 21000 N·m/rad ≥ --rigid-above) as rigid, the plant keeps all seven
+/// springs. With --rate 500 --delay it has the emulated bus's rate and one-period command delay,
+/// so a law's trouble on the emulated mixed7 can be told apart from the emulator's sensors.
 ///
 /// Exit code 1 if the run diverged.
 /// (t, Φ̲, Φ̄, w) of one joint at one sample.
@@ -39,48 +45,56 @@ type PhiPoint = (f64, f64, f64, f64);
 
 #[derive(Debug, clap::Args)]
 pub struct ScenarioArgs {
-    /// Scenario: s1–s4 (Tab. 3.3, ch. 3) or e2r, e6r (§4.7.1, ch. 4).
+    /// Scenario: s1–s4 (Tab. 3.3, ch. 3) or e2r, e6r (§4.7.1, ch. 4), e7m (mixed7 on the §4.7.1 bed).
     #[arg(value_enum)]
     pub scenario: ScenarioName,
     /// Controller. S1–S4: id (nominal inverse dynamics), cr (classical robust, eq. 3.45), ia-id,
-    /// ia-pb (interval-arithmetic robust control, §3.4.1), ra (r-α tracker, §3.5.2). e2r/e6r: the
+    /// ia-pb (interval-arithmetic robust control, §3.4.1), ra (r-α tracker, §3.5.2). e2r/e6r/e7m: the
     /// ch. 4 laws reg-pd, reg-pd-gravity, ffwd-fbk, eid, epb, idpb, ffwd-idpb, epd.
     #[arg(long, value_enum)]
     pub controller: ControllerKind,
-    /// Duration, s (default: 10 s for S1–S4; the reference plus 0.5 s = 5.44 s for e2r/e6r).
+    /// Duration, s (default: 10 s for S1–S4; the reference plus 0.5 s: 5.44 s for e2r/e6r, 11.5 s
+    /// for e7m).
     #[arg(long)]
     pub duration: Option<f64>,
-    /// e2r/e6r: the plant's last link is heavier by this fraction in mass and inertia (0.1 =
+    /// e2r/e6r/e7m: the plant's last link is heavier by this fraction in mass and inertia (0.1 =
     /// +10 %; negative = lighter).
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     pub mismatch: f64,
-    /// e2r/e6r: measurement noise of §4.7.3 (variance 1e-9 on q, θ; 1e-7 on q̇, θ̇).
+    /// e2r/e6r/e7m: measurement noise of §4.7.3 (variance 1e-9 on q, θ; 1e-7 on q̇, θ̇).
     #[arg(long)]
     pub noise: bool,
-    /// e2r/e6r: where q̈ and q⁽³⁾ come from: the model (eqs. 4.38–4.39) or the kinematic Kalman
+    /// e2r/e6r/e7m: where q̈ and q⁽³⁾ come from: the model (eqs. 4.38–4.39) or the kinematic Kalman
     /// filter of §4.7.2.
     #[arg(long, value_enum, default_value = "model")]
     pub observer: ObserverArg,
-    /// e2r/e6r with --observer kkf: the filter's tuning c (§4.7.3: 20 and 16).
+    /// e2r/e6r/e7m with --observer kkf: the filter's tuning c (§4.7.3: 20 and 16).
     #[arg(long, default_value_t = 20.0)]
     pub kkf_c: f64,
-    /// e2r/e6r with --observer kkf: feed only q and q̇ to the filter (no q̈ row from eq. 4.38).
+    /// e2r/e6r/e7m with --observer kkf: feed only q and q̇ to the filter (no q̈ row from eq. 4.38).
     #[arg(long)]
     pub kkf_no_acc: bool,
-    /// e2r/e6r with --observer kkf: how c is discretized (per-sample: var(w_k) = c, the default;
+    /// e2r/e6r/e7m with --observer kkf: how c is discretized (per-sample: var(w_k) = c, the default;
     /// continuous: c is the PSD of the snap, exact discretization).
     #[arg(long, value_enum, default_value = "per-sample")]
     pub kkf_noise: crate::control::elastic::kkf::KkfNoise,
-    /// e2r/e6r: override Λ of combined ID/PB (every joint; Fig. 4.3 uses 3, 9, 27).
+    /// e2r/e6r/e7m: override Λ of combined ID/PB (every joint; Fig. 4.3 uses 3, 9, 27).
     #[arg(long)]
     pub lambda: Option<f64>,
-    /// e2r/e6r: apply each command one sample late, as the coordinator's bus does (at the next
+    /// e2r/e6r/e7m: apply each command one sample late, as the coordinator's bus does (at the next
     /// SYNC); the controller then predicts one period ahead unless --predict says otherwise.
     #[arg(long)]
     pub delay: bool,
-    /// e2r/e6r: the controller's delay compensation, periods (default 1 with --delay, else 0).
+    /// e2r/e6r/e7m: the controller's delay compensation, periods (default 1 with --delay, else 0).
     #[arg(long)]
     pub predict: Option<f64>,
+    /// e2r/e6r/e7m: the controller treats a joint with stiffness K ≥ this as rigid (virtual
+    /// motor, §4.8.2), N·m/rad (default: `[elastic] rigid_above`, 20000 — e7m's joints 5–7).
+    #[arg(long)]
+    pub rigid_above: Option<f64>,
+    /// e2r/e6r/e7m: control rate, Hz (§4.7.1: 1000); the command is held over each period.
+    #[arg(long, default_value_t = crate::scenario::elastic::RATE_HZ)]
+    pub rate: f64,
     /// Seed of the noise, the disturbance, the sampled bounds of cr/ra and `--truth seed`.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -134,6 +148,7 @@ pub enum ScenarioName {
     S4,
     E2r,
     E6r,
+    E7m,
 }
 
 /// `--observer`.
@@ -158,6 +173,7 @@ pub fn run_cmd(a: &ScenarioArgs) -> CmdResult {
         ScenarioName::S4 => ScenarioId::S4,
         ScenarioName::E2r => return run_elastic(a, ElasticScenarioId::E2r),
         ScenarioName::E6r => return run_elastic(a, ElasticScenarioId::E6r),
+        ScenarioName::E7m => return run_elastic(a, ElasticScenarioId::E7m),
     };
     let controller = match a.controller {
         ControllerKind::Id => ScenarioController::Id,
@@ -167,7 +183,7 @@ pub fn run_cmd(a: &ScenarioArgs) -> CmdResult {
         ControllerKind::Ra => ScenarioController::Ra,
         other => {
             let what = if other.elastic_law().is_some() {
-                "is an elastic-joint law (ch. 4) and needs e2r or e6r"
+                "is an elastic-joint law (ch. 4) and needs e2r, e6r or e7m"
             } else {
                 "is not one of §3.5's controllers"
             };
@@ -308,6 +324,7 @@ fn run_elastic(a: &ScenarioArgs, id: ElasticScenarioId) -> CmdResult {
     }
     spec.seed = a.seed;
     spec.plant_step = a.plant_step;
+    spec.rate_hz = a.rate;
     spec.mismatch = a.mismatch;
     spec.noise = a.noise;
     if a.observer == ObserverArg::Kkf {
@@ -315,6 +332,9 @@ fn run_elastic(a: &ScenarioArgs, id: ElasticScenarioId) -> CmdResult {
     }
     if let Some(l) = a.lambda {
         spec.gains.lambda = [l; crate::model::MAX_DOF];
+    }
+    if let Some(k) = a.rigid_above {
+        spec.gains.rigid_above = k;
     }
     spec.command_delay = a.delay;
     spec.gains.predict = a.predict.unwrap_or(if a.delay { 1.0 } else { 0.0 });

@@ -8,7 +8,8 @@
 //!   scaled by 1 + X, so its centre of mass stays; §4.7.3's "additive 5 %/10 % mismatch of the
 //!   mass"), integrated by RK4 on (q, q̇, θ, θ̇) with the link side τ = K(θ − q) through the plant's
 //!   forward dynamics and the motor side J θ̈ = u − K(θ − q) (eq. 4.1), step
-//!   [`ElasticScenarioSpec::plant_step`] (10⁻⁴ s), the command held over each 1 ms sample (ZOH).
+//!   [`ElasticScenarioSpec::plant_step`] (10⁻⁴ s), the command held over each 1 ms sample (ZOH;
+//!   `--rate` changes the rate, e.g. to the 500 Hz the bus carries for mixed7).
 //!   §4.7.1 names no actuator limits: the catalog's torque limits are lifted (the 6R needs ≈ 220 N·m
 //!   at its base to hold itself horizontal, above the records' 200 N·m).
 //! * Reference (Fig. 4.1 is not in the text): every joint makes three rest-to-rest sin² moves,
@@ -20,6 +21,15 @@
 //!   `--observer kkf` estimates q̈ and q⁽³⁾ with the kinematic Kalman filter of §4.7.2 (R =
 //!   diag{10⁻⁹, 10⁻⁷, 20}, tuning c); otherwise eqs. 4.38–4.39 from the model.
 //!
+//! * `e7m` = catalog `mixed7` (§4.8.2's mixed rigid/elastic 7R, standing upright at q = 0) on the
+//!   same bed — no bus, exact sensors unless `--noise`, 1 kHz ZOH, the same mismatch of the last
+//!   link — so that a law's behaviour on that arm can be told apart from the bus's delay, its
+//!   500 Hz rate limit and the emulator's encoders. The controller treats joints 5–7 as rigid
+//!   (virtual motors, `[elastic] rigid_above`); the plant keeps all seven springs. Its reference is
+//!   App. B's Tab. B.2 (septic, 11 s), and the arm starts at rest at its first point in the
+//!   plant's static equilibrium. The drives' friction of the records acts on the motor side
+//!   (β_v θ̇ + β_c tanh(θ̇/ε), ε = 10⁻³ rad/s) in the plant, as in the emulator.
+//!
 //! Metrics ([`ElasticScenarioReport`]): the ch. 3 scenario keys with max‖e‖ over the **whole** run
 //! (the error starts at 0), plus `max_deflection_rad` = max over joints and time of |θ − q| of the
 //! plant.
@@ -27,7 +37,7 @@
 use super::hf_power_share;
 use crate::control::elastic::kkf::{KkfDesign, KkfNoise};
 use crate::control::elastic::{Derivatives, ElasticController, ElasticGains, ElasticLaw};
-use crate::control::trajectory::{JointTrajectory, Sin2};
+use crate::control::trajectory::{table_b2, JointTrajectory, Sin2};
 use crate::control::{JointController, Measurement};
 use crate::model::catalog::load_assembly;
 use crate::model::synthesis::synthesize;
@@ -39,7 +49,7 @@ use std::sync::Arc;
 
 /// The ε of `t_enter_s`, rad (as the ch. 3 scenarios).
 pub const EPSILON: f64 = 1e-2;
-/// Control rate of §4.7.1, Hz.
+/// Control rate of §4.7.1, Hz (the default of [`ElasticScenarioSpec::rate_hz`]).
 pub const RATE_HZ: f64 = 1000.0;
 /// Variances of the measurement noise of §4.7.3: positions rad², velocities (rad/s)².
 pub const NOISE_VARIANCE: [f64; 2] = [1e-9, 1e-7];
@@ -50,6 +60,7 @@ pub const NOISE_VARIANCE: [f64; 2] = [1e-9, 1e-7];
 pub enum ElasticScenarioId {
     E2r,
     E6r,
+    E7m,
 }
 
 impl ElasticScenarioId {
@@ -58,6 +69,7 @@ impl ElasticScenarioId {
         match self {
             ElasticScenarioId::E2r => "e2r",
             ElasticScenarioId::E6r => "e6r",
+            ElasticScenarioId::E7m => "e7m",
         }
     }
     /// The built-in assembly.
@@ -65,6 +77,14 @@ impl ElasticScenarioId {
         match self {
             ElasticScenarioId::E2r => "planar2-elastic",
             ElasticScenarioId::E6r => "planar6-elastic",
+            ElasticScenarioId::E7m => "mixed7",
+        }
+    }
+    /// The reference of the scenario for `n` joints (see the module doc).
+    pub fn reference(self, n: usize) -> Box<dyn JointTrajectory> {
+        match self {
+            ElasticScenarioId::E2r | ElasticScenarioId::E6r => Box::new(reference_trajectory(n)),
+            ElasticScenarioId::E7m => Box::new(table_b2()),
         }
     }
 }
@@ -84,8 +104,10 @@ pub struct ElasticScenarioSpec {
     /// Duration, s (default: the reference's 4.94 s plus 0.5 s).
     pub duration: f64,
     pub seed: u64,
-    /// RK4 step of the plant, s.
+    /// RK4 step of the plant, s (rounded down to divide the control period).
     pub plant_step: f64,
+    /// Control rate, Hz (§4.7.1: [`RATE_HZ`]); the command is held over each period (ZOH).
+    pub rate_hz: f64,
     /// The command computed at sample k acts from sample k + 1 on (as on the coordinator's bus,
     /// which applies it at the next SYNC) instead of at once (§4.7.1's ZOH).
     pub command_delay: bool,
@@ -101,16 +123,19 @@ impl ElasticScenarioSpec {
             noise: false,
             derivatives: Derivatives::Model,
             gains: ElasticGains::default(),
-            duration: reference_trajectory(1).duration() + 0.5,
+            duration: scenario.reference(1).duration() + 0.5,
             seed: 1,
             plant_step: 1e-4,
+            rate_hz: RATE_HZ,
             command_delay: false,
         }
     }
     /// The kinematic Kalman filter of §4.7.3 with tuning `c` (R = diag{10⁻⁹, 10⁻⁷, 20}, q̈ of
-    /// eq. 4.38 measured when `acceleration`).
+    /// eq. 4.38 measured when `acceleration`), designed for the spec's current rate: set
+    /// [`Self::rate_hz`] first.
     pub fn with_kkf(mut self, c: f64, acceleration: bool, noise: KkfNoise) -> Self {
-        self.derivatives = Derivatives::Kkf(KkfDesign { noise, ..KkfDesign::thesis(c, acceleration, 1.0 / RATE_HZ) });
+        self.derivatives =
+            Derivatives::Kkf(KkfDesign { noise, ..KkfDesign::thesis(c, acceleration, 1.0 / self.rate_hz) });
         self
     }
 }
@@ -129,6 +154,8 @@ pub struct ElasticScenarioReport {
     pub tracking: super::TrackingMetrics,
     /// max |θ − q| of the plant over joints and time, rad.
     pub max_deflection_rad: f64,
+    /// Per joint, max |e_i| over the run (until a divergence), rad.
+    pub max_err_joint_rad: Vec<f64>,
 }
 
 /// Time series of a run, for plots.
@@ -161,15 +188,33 @@ pub fn reference_trajectory(n: usize) -> Sin2 {
     Sin2::default_for(n)
 }
 
-/// Per joint (K, J, D) of the chain's elastic joints, in joint order; `None` for a rigid joint.
-fn motor_sides(chain: &[(ModuleData<f64>, usize)]) -> Vec<Option<(f64, f64, f64)>> {
+/// One elastic joint of the plant (eq. 4.1): stiffness K, N·m/rad; motor inertia J = σ_r² I_m,
+/// kg·m²; link damping D, N·m·s/rad; the drive's viscous β_v, N·m·s/rad, and Coulomb β_c, N·m,
+/// friction on the motor side.
+#[derive(Clone, Copy, Debug)]
+struct MotorSide {
+    k: f64,
+    j: f64,
+    d: f64,
+    viscous: f64,
+    coulomb: f64,
+}
+
+/// Smoothing band of the motor-side Coulomb friction, rad/s (as the emulator's plant).
+const COULOMB_EPSILON: f64 = 1e-3;
+
+/// The chain's elastic joints in joint order; `None` for a rigid joint.
+fn motor_sides(chain: &[(ModuleData<f64>, usize)]) -> Vec<Option<MotorSide>> {
     chain
         .iter()
         .flat_map(|(m, _)| m.units.iter())
         .filter_map(|u| match u {
-            Unit::Joint { unit, elastic, .. } => Some(elastic.map(|e| {
-                let j = unit.drive.gear_ratio * unit.drive.gear_ratio * unit.drive.rotor_inertia;
-                (e.stiffness, j, e.link_damping)
+            Unit::Joint { unit, elastic, .. } => Some(elastic.map(|e| MotorSide {
+                k: e.stiffness,
+                j: unit.drive.gear_ratio * unit.drive.gear_ratio * unit.drive.rotor_inertia,
+                d: e.link_damping,
+                viscous: unit.drive.viscous,
+                coulomb: unit.drive.coulomb,
             })),
             Unit::Link { .. } => None,
         })
@@ -181,8 +226,15 @@ pub fn run(spec: &ElasticScenarioSpec) -> Result<(ElasticScenarioReport, Elastic
     if !(spec.duration > 0.0 && spec.duration.is_finite()) {
         return Err(ElasticScenarioError::Spec(format!("duration {} s: must be > 0", spec.duration)));
     }
-    if !(spec.plant_step > 0.0 && spec.plant_step <= 1.0 / RATE_HZ) {
-        return Err(ElasticScenarioError::Spec(format!("plant step {} s: must be in (0, 1 ms]", spec.plant_step)));
+    if !(spec.rate_hz.is_finite() && (10.0..=100_000.0).contains(&spec.rate_hz)) {
+        return Err(ElasticScenarioError::Spec(format!("rate {} Hz: must be in [10, 100000]", spec.rate_hz)));
+    }
+    if !(spec.plant_step > 0.0 && spec.plant_step <= 1.0 / spec.rate_hz) {
+        return Err(ElasticScenarioError::Spec(format!(
+            "plant step {} s: must be in (0, {} s] (one control period)",
+            spec.plant_step,
+            1.0 / spec.rate_hz
+        )));
     }
     if !(spec.mismatch.is_finite() && spec.mismatch > -1.0) {
         return Err(ElasticScenarioError::Spec(format!("mismatch {}: must be > −1 (−100 %)", spec.mismatch)));
@@ -220,20 +272,22 @@ pub fn run(spec: &ElasticScenarioSpec) -> Result<(ElasticScenarioReport, Elastic
         return Err(ElasticScenarioError::Assembly(format!("{name}: the test bed needs every joint elastic")));
     };
     let mut ctrl = ElasticController::new(&model, spec.law, spec.gains, spec.derivatives)?;
-    let traj = reference_trajectory(n);
+    let traj = spec.scenario.reference(n);
 
-    let dt = 1.0 / RATE_HZ;
+    let dt = 1.0 / spec.rate_hz;
     let sub = (dt / spec.plant_step).ceil().max(1.0) as usize;
     let h = dt / sub as f64;
     let steps = (spec.duration / dt).round() as usize;
     let sigma = [NOISE_VARIANCE[0].sqrt(), NOISE_VARIANCE[1].sqrt()];
     let mut rng = SplitMix64(spec.seed ^ 0x0E1A_571C_0000_0001);
 
-    // State x = (q, q̇, θ, θ̇), from rest at q = 0 in the plant's static equilibrium.
+    // State x = (q, q̇, θ, θ̇), from rest at q_d(0) in the plant's static equilibrium.
     let mut x = vec![0.0; 4 * n];
-    let g0 = plant.inverse_dynamics(&vec![0.0; n], &vec![0.0; n], &vec![0.0; n]);
+    let q0 = traj.sample(0.0).derivs[0][..n].to_vec();
+    let g0 = plant.inverse_dynamics(&q0, &vec![0.0; n], &vec![0.0; n]);
     for i in 0..n {
-        x[2 * n + i] = g0[i] / kjd[i].0;
+        x[i] = q0[i];
+        x[2 * n + i] = q0[i] + g0[i] / kjd[i].k;
     }
     let mut deriv = |x: &[f64], u: &[f64], dx: &mut [f64]| {
         let (q, rest) = x.split_at(n);
@@ -241,17 +295,17 @@ pub fn run(spec: &ElasticScenarioSpec) -> Result<(ElasticScenarioReport, Elastic
         let (th, thd) = rest.split_at(n);
         let mut tau = [0.0; MAX_DOF];
         for i in 0..n {
-            let (k, _, d) = kjd[i];
-            tau[i] = k * (th[i] - q[i]) - d * qd[i];
+            tau[i] = kjd[i].k * (th[i] - q[i]) - kjd[i].d * qd[i];
         }
         let mut qdd = [0.0; MAX_DOF];
         plant.forward_dynamics(q, qd, &tau[..n], &mut qdd[..n]);
         for i in 0..n {
-            let (k, j, _) = kjd[i];
+            let m = kjd[i];
+            let friction = m.viscous * thd[i] + m.coulomb * (thd[i] / COULOMB_EPSILON).tanh();
             dx[i] = qd[i];
             dx[n + i] = qdd[i];
             dx[2 * n + i] = thd[i];
-            dx[3 * n + i] = (u[i] - k * (th[i] - q[i])) / j;
+            dx[3 * n + i] = (u[i] - m.k * (th[i] - q[i]) - friction) / m.j;
         }
     };
 
@@ -262,6 +316,7 @@ pub fn run(spec: &ElasticScenarioSpec) -> Result<(ElasticScenarioReport, Elastic
     };
     let mut us: Vec<Vec<f64>> = Vec::with_capacity(steps);
     let (mut max_err, mut max_defl, mut tv) = (0.0f64, 0.0f64, 0.0);
+    let mut max_err_joint = vec![0.0f64; n];
     let mut last_outside = None;
     let mut diverged = None;
     let mut u = [0.0; MAX_DOF];
@@ -275,6 +330,9 @@ pub fn run(spec: &ElasticScenarioSpec) -> Result<(ElasticScenarioReport, Elastic
         for i in 0..n {
             let e = r.derivs[0][i] - x[i];
             en2 += e * e;
+            if e.is_finite() {
+                max_err_joint[i] = max_err_joint[i].max(e.abs());
+            }
             max_defl = max_defl.max((x[2 * n + i] - x[i]).abs());
         }
         let en = en2.sqrt();
@@ -356,9 +414,10 @@ pub fn run(spec: &ElasticScenarioSpec) -> Result<(ElasticScenarioReport, Elastic
             last_outside,
             diverged,
             tv,
-            hf_power_share(&us, RATE_HZ, super::HF_EDGE_HZ),
+            hf_power_share(&us, spec.rate_hz, super::HF_EDGE_HZ),
         ),
         max_deflection_rad: max_defl,
+        max_err_joint_rad: max_err_joint,
     };
     Ok((report, trace))
 }

@@ -254,9 +254,10 @@ pub(super) fn mixed_args(c: ControllerKind, trajectory: &str, ctx: &Ctx, quick_s
 
 pub(super) const MIXED_OK_RAD: f64 = 0.1;
 
-/// Why the mixed arm's ID-type runs are lost on the emulated bus (measured 2026-12-18 on a
-/// bus-free copy of the §4.7.1 test bed with mixed7, exact model, no noise, no friction).
-pub(super) const MIXED_LIMIT: &str = "the arm, not a defect: bus-free with the exact model ID/PB tracks at 500 Hz when the command acts at once (3.6e-3 rad) but diverges in 0.09 s when it acts one period late as on this bus, and holds with that delay only at 5 kHz (1.4e-4 rad): mixed7's upright axes 1 and 3 (M'_eff ≈ 0.013 / 0.005 kg·m² on K = 6000 N·m/rad, link modes ≈ 680 / 1050 rad/s) are too fast for the 500 Hz the bus carries for 7 joints";
+/// Why the mixed arm's ID-type runs are lost on the emulated bus (measured 2026-12-18 with
+/// `modrob scenario e7m --controller idpb --delay [--rate 500]`: mixed7 on the §4.7.1 bed, exact
+/// model and sensors, the records' friction; guarded in `host/tests/scenario_elastic.rs`).
+pub(super) const MIXED_LIMIT: &str = "the arm, not a defect: bus-free with the exact model (modrob scenario e7m --controller idpb --delay), ID/PB with the bus's one-period command delay tracks Tab. B.2 at 1 kHz (0.052 rad) but diverges at 500 Hz (1.23 s), as every ch. 4 law does there (ffwd-fbk last, 7.0 s): mixed7's upright axes 1 and 3 (M_ii ≈ 0.038 / 0.0054 kg·m² on K = 6000 N·m/rad) and its wrist joint 6 (21000) have link modes ≈ 410 / 1060 / 1600 rad/s, too fast for the 500 Hz the bus carries for 7 elastic joints";
 
 pub(super) fn mixed_name(c: ControllerKind) -> &'static str {
     match c {
