@@ -92,6 +92,10 @@ pub struct ScenarioArgs {
     /// motor, §4.8.2), N·m/rad (default: `[elastic] rigid_above`, 20000 — e7m's joints 5–7).
     #[arg(long)]
     pub rigid_above: Option<f64>,
+    /// e2r/e6r/e7m: natural frequency of the controller's virtual motors of rigid joints, rad/s
+    /// (default: `[elastic] virtual_omega`, 20).
+    #[arg(long)]
+    pub virtual_omega: Option<f64>,
     /// e2r/e6r/e7m: control rate, Hz (§4.7.1: 1000); the command is held over each period.
     #[arg(long, default_value_t = crate::scenario::elastic::RATE_HZ)]
     pub rate: f64,
@@ -335,6 +339,9 @@ fn run_elastic(a: &ScenarioArgs, id: ElasticScenarioId) -> CmdResult {
     }
     if let Some(k) = a.rigid_above {
         spec.gains.rigid_above = k;
+    }
+    if let Some(w) = a.virtual_omega {
+        spec.gains.virtual_omega = w;
     }
     spec.command_delay = a.delay;
     spec.gains.predict = a.predict.unwrap_or(if a.delay { 1.0 } else { 0.0 });

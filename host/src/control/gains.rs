@@ -41,7 +41,7 @@
 /// motor_omega = 30.0              # K_P = J ω², K_D = 2ζJω
 /// motor_zeta = 1.0
 /// [elastic]                       # every elastic law
-/// virtual_omega = 100.0           # virtual motors of rigid joints, rad/s
+/// virtual_omega = 20.0            # virtual motors of rigid joints, rad/s
 /// rigid_above = 20000.0           # joints with K ≥ this are treated as rigid, N·m/rad
 /// predict = 1.0                   # delay compensation, periods (commands act at the next SYNC)
 /// observer = "model"              # or "kkf": q̈, q⁽³⁾ by the kinematic Kalman filter

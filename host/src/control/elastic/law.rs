@@ -44,7 +44,14 @@ pub struct ElasticGains {
     /// `epb`: Λ_θ, N·m·s/rad. Default 20.
     pub pb_lambda_theta: f64,
     /// Natural frequency ω_v of the virtual motors of rigid joints, rad/s (K_v = J_v ω_v²).
-    /// Default 100.
+    /// Default 20. §4.8.2 and [31] leave it open. Higher is not better at 1 kHz. On the bus-free
+    /// bed with the exact model (`modrob scenario e7m`, mixed7 on Tab. B.2, joints 5–7 virtual),
+    /// ID/PB's max‖e‖ is 4.6e-3 rad at ω_v = 10, 20 and 30, and 0.055 rad at 100, where the
+    /// virtual joints lag their reference by ≈ 13 ms. With the bus's one-period command delay
+    /// and one period of prediction it is 5.3e-3, 8.6e-3, 1.6e-2 and 5.2e-2 rad. The same happens
+    /// on planar2-elastic with joint 2 made stiff enough to be virtual: ID/PB's 0.093 rad at 100
+    /// becomes 7.6e-4 at 30, and it diverges at 300. Feedforward/feedback gains too: 2.6e-2 →
+    /// 1.7e-3 rad on e7m. Guarded in `host/tests/scenario_elastic.rs`.
     pub virtual_omega: f64,
     /// Joints whose record's stiffness K is at least this are treated as rigid (virtual motor),
     /// N·m/rad. Default 20000: §4.8.2 treats its 21000 N·m/rad joints, "in the order of the
@@ -70,7 +77,7 @@ impl Default for ElasticGains {
             pb_kv: 20.0,
             pb_lambda_q: 20.0,
             pb_lambda_theta: 20.0,
-            virtual_omega: 100.0,
+            virtual_omega: 20.0,
             rigid_above: 20_000.0,
             predict: 0.0,
         }

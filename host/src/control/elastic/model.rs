@@ -23,7 +23,7 @@ pub const MIN_VIRTUAL_INERTIA: f64 = 1e-4;
 /// * **Motor side** (eq. 4.1b): J_i θ̈_i + f_i(θ̇_i) + τ_e,i = u_i. Elastic joint: J = σ_r² I_m,
 ///   K from the record, f the drive's β_v θ̇ + β_c sign(·). Rigid joint: a **virtual motor** of
 ///   inertia J_v = max(σ_r² I_m, [`MIN_VIRTUAL_INERTIA`]) on a virtual spring
-///   K_v = J_v ω_v² (ω_v the `virtual_omega` of the gains, default 100 rad/s), without friction.
+///   K_v = J_v ω_v² (ω_v the `virtual_omega` of the gains, default 20 rad/s), without friction.
 ///   The controller integrates θ_v, θ̇_v itself (exactly, see `VirtualMotors`) and
 ///   commands the real drive τ_i = K_v (θ_v − q_i) + β_c sign(q̇_d,i): the link then obeys
 ///   M' q̈ + h' = K_v (θ_v − q) exactly as an elastic joint would, so every law of ch. 4 applies
