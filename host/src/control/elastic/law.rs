@@ -27,9 +27,10 @@ pub struct ElasticGains {
     /// inertia ([`ElasticModel::effective_inertia`]). Eq. 4.35, M ṙ + C r + Λ r = 0, makes r
     /// decay at the rates of M⁻¹Λ, s⁻¹; sampled every dt with the command one period late, that
     /// loop is unstable once Λ_i dt (M'⁻¹)_ii approaches 1. A joint with a small link-side inertia
-    /// — the vertical axes of an upright arm (mixed7 at q = 0: M'_11 = 0.013, M'_33 = 0.0054
-    /// kg·m², so eq. 4.55's Λ = 70, 40 gives rates of 5400 and 7400 s⁻¹ against 1/dt = 500 s⁻¹)
-    /// — therefore gets Λ_i = min(Λ_i, κ M'_eff,i(q)/dt). A time-varying diagonal Λ(t) > 0 keeps
+    /// — the roll axes of an upright arm (mixed7 at q = 0: M'_eff = 0.125 and 0.026 kg·m² on
+    /// axes 1 and 3, so eq. 4.55's Λ = 70, 40 gives rates of 560 and 1550 s⁻¹ against 1/dt =
+    /// 500 s⁻¹; 5400 and 7400 s⁻¹ before the arm had side offsets) — therefore gets
+    /// Λ_i = min(Λ_i, κ M'_eff,i(q)/dt). A time-varying diagonal Λ(t) > 0 keeps
     /// eq. 4.35's dissipation d/dt(½ rᵀM r) = −rᵀΛ r, so the continuous-time argument holds.
     pub lambda_rate_max: f64,
     /// Motor-side PD of `reg-pd`, `reg-pd-gravity`, `ffwd-fbk` (the thesis prints none): K_P =

@@ -221,10 +221,11 @@ fn eq_4_55_filters_are_hurwitz_and_sampleable_at_500_hz() {
     }
 }
 
-/// The online cap Λ_i ≤ κ M'_eff,i(q)/dt ([`ElasticGains::lambda_rate_max`]) on mixed7 upright
-/// (q = 0) at 500 Hz with eq. 4.55's Λ: binding on the vertical axes 1 and 3 (M'_eff ≈ 0.01,
-/// 0.005 kg·m², Λ = 70, 40 would decay r at ≫ 1/dt), not on the loaded shoulder joint 2
-/// (M'_eff ≈ 2 kg·m²), and exactly κ M'_eff/dt where binding.
+/// Combined ID/PB's Λ cap (ElasticGains::lambda_rate_max) on mixed7 standing upright (q = 0) at
+/// 500 Hz with eq. 4.55's Λ: it binds where the effective link inertia is small for the period —
+/// the elastic axes 1, 3 and 4 (M'_eff = 0.125, 0.026, 0.112 kg·m²: Λ = 70, 40, 40 would decay r
+/// faster than 1/dt) — at exactly κ M'_eff/dt, and not on the loaded shoulder joint 2 (M'_eff =
+/// 0.74 kg·m²) nor on the virtual wrist joints, whose rotors sit in M' (≈ 0.1 kg·m², Λ = 20).
 #[test]
 fn lambda_is_capped_where_the_link_inertia_is_small_for_the_sample_period() {
     let (m, _) = model("mixed7");
@@ -239,18 +240,22 @@ fn lambda_is_capped_where_the_link_inertia_is_small_for_the_sample_period() {
     let meas = Measurement { q: &q[..n], qd: &q[..n], theta: &th, theta_d: &q[..n] };
     let r = Sample { derivs: [[0.0; MAX_DOF]; 5] };
     let (dt, kappa) = (2e-3, ElasticGains::eq_4_55().lambda_rate_max);
+    let lambda = ElasticGains::eq_4_55().lambda;
     let mut u = [0.0; MAX_DOF];
     c.step_measured(&meas, &r, dt, &mut u);
     let used = c.lambda_used();
-    for i in [0, 2] {
+    for i in 0..n {
+        let cap = kappa * me[i] / dt;
         assert!(
-            (used[i] - kappa * me[i] / dt).abs() < 1e-9,
-            "joint {}: Λ {} vs κ M_eff/dt {}",
+            (used[i] - lambda[i].min(cap)).abs() < 1e-9,
+            "joint {}: Λ {} vs min(Λ, κ M_eff/dt = {cap})",
             i + 1,
-            used[i],
-            kappa * me[i] / dt
+            used[i]
         );
-        assert!(used[i] < 0.1 * ElasticGains::eq_4_55().lambda[i], "joint {}: Λ {}", i + 1, used[i]);
+    }
+    for i in [0, 2, 3] {
+        assert!(used[i] < 0.8 * lambda[i], "joint {}: Λ {} of {} does not bind", i + 1, used[i], lambda[i]);
     }
     assert_eq!(used[1], 40.0, "joint 2 keeps eq. 4.55's Λ");
+    assert_eq!(&used[4..n], &lambda[4..n], "the wrist keeps eq. 4.55's Λ");
 }

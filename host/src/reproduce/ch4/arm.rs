@@ -198,11 +198,10 @@ pub(super) fn tab4_3(ctx: &Ctx) -> Result<Outcome, String> {
 }
 
 pub(super) fn fig4_9(ctx: &Ctx) -> Result<Outcome, String> {
-    // The ID-type laws lose mixed7 within the first second (fig4.11); the closed-loop test runs
-    // the feedforward/feedback tracker, which tracks b2 until joint 5's limit at ≈ 9 s of reference.
+    // The closed-loop test runs the feedforward/feedback tracker, which tracks all of b2.
     let mut a = run_args("mixed7", ControllerKind::FfwdFbk, "b2");
     a.rate = 500.0;
-    a.duration = Some(ctx.secs(8.0, 2.5));
+    a.duration = ctx.quick.then_some(4.0);
     let f = ctx.run(&a)?;
     let c = model_check("mixed7", &f, 1.0 / a.rate)?;
     let rel: Vec<f64> = c.joints.iter().map(|j| j.relative).collect();
@@ -237,7 +236,7 @@ pub(super) fn fig4_9(ctx: &Ctx) -> Result<Outcome, String> {
         ),
         conditions: arm_conditions(
             &f,
-            "mixed7 at 500 Hz (1 kHz does not fit the bus), feedforward/feedback tracker on Tab. B.2 for 8 s of reference (2.5 s quick; joint 5 reaches its limit at ≈ 9 s): the ID-type laws cannot hold the arm (fig4.11)",
+            "mixed7 at 500 Hz (1 kHz does not fit the bus), feedforward/feedback tracker on Tab. B.2 (4 s of it quick)",
         ),
     })
 }
@@ -254,10 +253,10 @@ pub(super) fn mixed_args(c: ControllerKind, trajectory: &str, ctx: &Ctx, quick_s
 
 pub(super) const MIXED_OK_RAD: f64 = 0.1;
 
-/// Why the mixed arm's ID-type runs are lost on the emulated bus (measured 2026-12-18 with
-/// `modrob scenario e7m --controller idpb --delay [--rate 500]`: mixed7 on the §4.7.1 bed, exact
-/// model and sensors, the records' friction; guarded in `host/tests/scenario_elastic.rs`).
-pub(super) const MIXED_LIMIT: &str = "the arm, not a defect: bus-free with the exact model (modrob scenario e7m --controller idpb --delay), ID/PB with the bus's one-period command delay tracks Tab. B.2 at 1 kHz (0.052 rad) but diverges at 500 Hz (1.23 s), as every ch. 4 law does there (ffwd-fbk last, 7.0 s): mixed7's upright axes 1 and 3 (M_ii ≈ 0.038 / 0.0054 kg·m² on K = 6000 N·m/rad) and its wrist joint 6 (21000) have link modes ≈ 410 / 1060 / 1600 rad/s, too fast for the 500 Hz the bus carries for 7 elastic joints";
+/// What loses the mixed arm's runs (measured 2026-12-18 with `modrob scenario e7m --controller C
+/// --rate 500 --delay`: mixed7 on the §4.7.1 bed with the bus's rate and delay, exact model and
+/// sensors, the records' friction; guarded in `host/tests/scenario_elastic.rs`).
+pub(super) const MIXED_LIMIT: &str = "bus-free with the exact model at the bus's 500 Hz and one-period delay (modrob scenario e7m --rate 500 --delay), ID/PB holds mixed7 (0.016 rad) but ffwd-ID/PB diverges at 8.2 s and the reduced PD at 1.4 s (it has no gravity compensation: §4.8.2's u_PD with every link-side model term removed, on an arm whose shoulder carries ≈ 37 N·m); the emulated bus adds quantized encoders and differenced, filtered velocities";
 
 pub(super) fn mixed_name(c: ControllerKind) -> &'static str {
     match c {
