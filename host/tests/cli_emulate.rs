@@ -13,6 +13,11 @@
 //! [`ATTEMPTS`] times; it is recognised by [`rig_stalled`] from both processes' own
 //! measurements, so a halt of any other kind, or a watchdog fault without such a stall, still
 //! fails the test at once.
+//! Where the machine allows it (root or CAP_SYS_NICE, as on the CI machine) both processes run
+//! with `--rt`, as a coordinator is deployed: SCHED_FIFO and locked memory. Without it a CI run on
+//! 2026-12-18 saw both processes stall 15–17 ms at the same instant, 0.08 s into tracking, in
+//! three attempts in a row (page faults or preemption of the whole rig); with `--rt` on this
+//! machine the coordinator's worst period lateness was 0.34 ms and the emulator's 0.40 ms.
 
 use serde_json::Value;
 use std::path::Path;
@@ -23,8 +28,24 @@ fn modrob() -> Command {
     Command::new(env!("CARGO_BIN_EXE_modrob"))
 }
 
-/// Starts `modrob emulate` for `assembly` on `socket` and waits until it listens.
-fn emulator(assembly: &str, socket: &Path) -> Child {
+/// `["--rt"]` if real-time scheduling and memory locking are allowed here (a short in-process run
+/// with `--rt` succeeds), else nothing.
+fn rt_args() -> &'static [&'static str] {
+    let probe = modrob().args(["run", "--bus", "sim:kit/I", "--duration", "0.01", "--rt"]).output().unwrap();
+    if probe.status.success() {
+        &["--rt"]
+    } else {
+        eprintln!(
+            "--rt is not allowed here, the rig runs without it: {}",
+            String::from_utf8_lossy(&probe.stderr).trim()
+        );
+        &[]
+    }
+}
+
+/// Starts `modrob emulate` for `assembly` on `socket` (with `rt`, see [`rt_args`]) and waits
+/// until it listens.
+fn emulator(assembly: &str, socket: &Path, rt: &[&str]) -> Child {
     let child = modrob()
         .args([
             "emulate",
@@ -38,6 +59,7 @@ fn emulator(assembly: &str, socket: &Path) -> Child {
             "--socket",
         ])
         .arg(socket)
+        .args(rt)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -93,14 +115,19 @@ fn a_run_over_the_wall_clock_emulator_completes_and_kill_9_leaves_the_joints_hel
     assert!(entry.status.success());
     std::fs::write(&makers, &entry.stdout).unwrap();
     let trusted = ["--trusted-makers", makers.to_str().unwrap()];
+    let rt = rt_args();
 
     // 1. A run completes over the socket.
     for attempt in 1..=ATTEMPTS {
         let socket = dir.join(format!("a{attempt}.sock"));
-        let emu = emulator("kit/I", &socket);
+        let emu = emulator("kit/I", &socket, rt);
         let unix_bus = format!("unix:{}", socket.display());
-        let run =
-            modrob().args(["run", "--bus", &unix_bus, "--duration", "2", "--json"]).args(trusted).output().unwrap();
+        let run = modrob()
+            .args(["run", "--bus", &unix_bus, "--duration", "2", "--json"])
+            .args(trusted)
+            .args(rt)
+            .output()
+            .unwrap();
         let stdout = String::from_utf8_lossy(&run.stdout);
         let j = last_json(&run.stdout);
         let e = emu.wait_with_output().unwrap();
@@ -135,13 +162,14 @@ fn a_run_over_the_wall_clock_emulator_completes_and_kill_9_leaves_the_joints_hel
     // stops the run before the kill this part is about.
     for attempt in 1..=ATTEMPTS {
         let socket = dir.join(format!("b{attempt}.sock"));
-        let emu = emulator("kit/I", &socket);
+        let emu = emulator("kit/I", &socket, rt);
         let csv = dir.join(format!("b{attempt}.csv"));
         let unix_bus = format!("unix:{}", socket.display());
         let mut coordinator = modrob()
             .args(["run", "--bus", &unix_bus, "--duration", "60", "--json", "--csv"])
             .arg(&csv)
             .args(trusted)
+            .args(rt)
             .stdout(Stdio::piped())
             .stderr(Stdio::null())
             .spawn()
