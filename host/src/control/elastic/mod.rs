@@ -110,7 +110,7 @@ impl ElasticLaw {
 /// Why an elastic-joint controller could not be built.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ElasticError {
-    #[error("no joint of the assembly is elastic (no record carries a stiffness K): use a rigid-joint controller (id, pb, pbafc, pid, ...)")]
+    #[error("no joint of the assembly is elastic (no record carries a stiffness K below `[elastic] rigid_above`, 20000 N·m/rad unless set): use a rigid-joint controller (id, pb, pbafc, pid, ...)")]
     NoElasticJoint,
     #[error("joint {joint} is elastic but its record has no rotor inertia (eq. 4.1b needs J = σ_r² I_m > 0)")]
     NoRotorInertia { joint: usize },
