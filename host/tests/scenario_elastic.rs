@@ -160,6 +160,19 @@ fn mixed7_on_the_bed_holds_at_the_bus_rate_with_its_delay_and_needs_soft_virtual
     assert!(t < 11.0, "{stiff:?}");
 }
 
+/// The kinematic Kalman filter is designed for the bed's rate, whether the rate was set before
+/// or after the filter was chosen.
+#[test]
+fn the_observer_follows_the_bed_rate_set_after_it() {
+    let base = ElasticScenarioSpec { noise: true, ..mismatch(L::Idpb, 0.1) };
+    // 2 kHz: the filter holds there (max‖e‖ 0.0541 rad; `modrob scenario e2r --controller idpb
+    // --mismatch 0.1 --noise --observer kkf --rate 2000`), so a filter left at 1 kHz shows.
+    let before = ElasticScenarioSpec { rate_hz: 2000.0, ..base }.with_kkf(20.0, true, KkfNoise::PerSample);
+    let after = ElasticScenarioSpec { rate_hz: 2000.0, ..base.with_kkf(20.0, true, KkfNoise::PerSample) };
+    let (a, b) = (go(before), go(after));
+    assert_eq!(a.tracking.max_err_rad.to_bits(), b.tracking.max_err_rad.to_bits(), "{a:?}\n{b:?}");
+}
+
 #[test]
 fn an_elastic_scenario_refuses_a_rate_it_cannot_run_and_names_it() {
     for rate_hz in [0.0, -1.0, f64::NAN, 1e6] {

@@ -131,8 +131,8 @@ impl ElasticScenarioSpec {
         }
     }
     /// The kinematic Kalman filter of §4.7.3 with tuning `c` (R = diag{10⁻⁹, 10⁻⁷, 20}, q̈ of
-    /// eq. 4.38 measured when `acceleration`), designed for the spec's current rate: set
-    /// [`Self::rate_hz`] first.
+    /// eq. 4.38 measured when `acceleration`); [`run`] designs it for the spec's
+    /// [`Self::rate_hz`].
     pub fn with_kkf(mut self, c: f64, acceleration: bool, noise: KkfNoise) -> Self {
         self.derivatives =
             Derivatives::Kkf(KkfDesign { noise, ..KkfDesign::thesis(c, acceleration, 1.0 / self.rate_hz) });
@@ -271,7 +271,12 @@ pub fn run(spec: &ElasticScenarioSpec) -> Result<(ElasticScenarioReport, Elastic
     let Some(kjd) = sides.iter().copied().collect::<Option<Vec<_>>>() else {
         return Err(ElasticScenarioError::Assembly(format!("{name}: the test bed needs every joint elastic")));
     };
-    let mut ctrl = ElasticController::new(&model, spec.law, spec.gains, spec.derivatives)?;
+    // The filter is designed for the bed's own period, whatever rate it was built for.
+    let derivatives = match spec.derivatives {
+        Derivatives::Kkf(d) => Derivatives::Kkf(KkfDesign { dt: 1.0 / spec.rate_hz, ..d }),
+        model => model,
+    };
+    let mut ctrl = ElasticController::new(&model, spec.law, spec.gains, derivatives)?;
     let traj = spec.scenario.reference(n);
 
     let dt = 1.0 / spec.rate_hz;
