@@ -337,6 +337,58 @@ pub fn part_ids(modules: &[(ModuleData<f64>, usize)]) -> Vec<PartId> {
     ids
 }
 
+/// The modules as the plant sees them: every part's mass properties replaced by
+/// [`PlantOptions::body_truth`] and every drive's data by [`PlantOptions::drive_truth`] (joint
+/// index counted from the base over the chain), as [`Plant::from_modules`] applies them; without
+/// a truth the records themselves. A [`PlantOptions::payload`] comes last as one more module, on
+/// connector 0: a single link unit with identity kinematics whose body is the payload (the body's
+/// data frame is then the final output frame, as the payload's is), not touched by the body
+/// truth. [`Plant::from_modules`] builds from exactly this chain, so that the mapping cannot
+/// drift from the plant. This is what exact records of the emulated arm would say:
+/// the reference a host-side check of a model against the plant's truth starts from (e.g. the
+/// interval bounds of ch. 3), never an input of the plant's own physics beyond this mapping.
+pub fn true_modules(modules: &[(ModuleData<f64>, usize)], options: &PlantOptions) -> Vec<(ModuleData<f64>, usize)> {
+    let mut k = 0;
+    modules
+        .iter()
+        .enumerate()
+        .map(|(mi, (m, connector))| {
+            let mut m = m.clone();
+            for (ui, u) in m.units.iter_mut().enumerate() {
+                let id = |kind| PartId { module: mi, unit: ui, kind };
+                let body = |kind, b: &mut RigidBody<f64>| {
+                    if let Some(f) = &options.body_truth {
+                        *b = f(id(kind), b);
+                    }
+                };
+                match u {
+                    Unit::Joint { unit, .. } => {
+                        body(PartKind::Proximal, &mut unit.proximal_body);
+                        body(PartKind::Distal, &mut unit.distal_body);
+                        if let Some(f) = &options.drive_truth {
+                            unit.drive = f(k, &unit.drive);
+                        }
+                        k += 1;
+                    }
+                    Unit::Link { unit, .. } => body(PartKind::Link, &mut unit.body),
+                }
+            }
+            (m, *connector)
+        })
+        .chain(options.payload.map(|p| (payload_module(p), 0)))
+        .collect()
+}
+
+/// A module made of one link unit with identity kinematics and body `p` (a payload on the
+/// output frame of the module before it).
+fn payload_module(p: RigidBody<f64>) -> ModuleData<f64> {
+    let kinematics = LinkKinematics { a: 0.0, alpha: 0.0, p: 0.0, n: 0.0, delta_in: 0.0, delta_out: 0.0 };
+    let mut m = ModuleData { identity: Default::default(), units: Default::default(), alt_outputs: Default::default() };
+    // One unit always fits (MAX_UNITS ≥ 1).
+    let _ = m.units.push(Unit::Link { unit: protocol::LinkUnit { kinematics, body: p }, bounds: None });
+    m
+}
+
 impl Plant {
     /// Builds the plant from the modules in chain order, each with the output connector its
     /// successor hangs on (0 for single-connector modules; the last module's connector selects the
@@ -348,10 +400,9 @@ impl Plant {
         let mut frame = Isometry3::identity();
         // Parts of each moving body: (pose in body frame, true mass properties).
         let mut parts: Vec<Vec<(Isometry3<f64>, RigidBody<f64>)>> = Vec::new();
-        let truth = |id: PartId, b: &RigidBody<f64>| match &options.body_truth {
-            Some(f) => f(id, b),
-            None => *b,
-        };
+        // The truth is applied once, by the mapping host-side checks use as well.
+        let truthful = true_modules(modules, &options);
+        let modules = &truthful[..];
         let add_part = |parts: &mut Vec<Vec<_>>, body: Option<usize>, pose: Isometry3<f64>, b: RigidBody<f64>| {
             if let Some(k) = body {
                 parts[k].push((pose, b));
@@ -370,16 +421,12 @@ impl Plant {
             for (ui, u) in m.units.iter().enumerate() {
                 match u {
                     Unit::Joint { unit, elastic, .. } => {
-                        let pb = truth(PartId { module: mi, unit: ui, kind: PartKind::Proximal }, &unit.proximal_body);
-                        let db = truth(PartId { module: mi, unit: ui, kind: PartKind::Distal }, &unit.distal_body);
+                        let (pb, db) = (unit.proximal_body, unit.distal_body);
                         check_body(&pb, mi, ui)?;
                         check_body(&db, mi, ui)?;
                         add_part(&mut parts, body, frame, pb);
                         let pre = frame * proximal_tf(&unit.proximal) * rz(unit.delta_j);
-                        let drive = match &options.drive_truth {
-                            Some(f) => f(joints.len(), &unit.drive),
-                            None => unit.drive,
-                        };
+                        let drive = unit.drive;
                         let armature = drive.gear_ratio * drive.gear_ratio * drive.rotor_inertia;
                         if !(armature.is_finite() && armature >= 0.0 && drive.viscous >= 0.0 && drive.coulomb >= 0.0) {
                             return Err(PlantError::InvalidParameter { module: mi, unit: ui, what: "drive data" });
@@ -417,7 +464,7 @@ impl Plant {
                         add_part(&mut parts, body, frame, db);
                     }
                     Unit::Link { unit, .. } => {
-                        let b = truth(PartId { module: mi, unit: ui, kind: PartKind::Link }, &unit.body);
+                        let b = unit.body;
                         check_body(&b, mi, ui)?;
                         add_part(&mut parts, body, frame, b);
                         let k =
@@ -429,10 +476,6 @@ impl Plant {
         }
         if joints.is_empty() {
             return Err(PlantError::NoJoints);
-        }
-        if let Some(p) = options.payload {
-            check_body(&p, modules.len(), 0)?;
-            add_part(&mut parts, body, frame, p);
         }
         for (j, ps) in joints.iter_mut().zip(&parts) {
             j.inertia = ps.iter().map(|(pose, b)| placed_inertia(b, pose)).fold(Matrix6::zeros(), |s, i| s + i);
