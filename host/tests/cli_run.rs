@@ -411,3 +411,53 @@ fn the_gains_file_clik_section_reaches_the_task_run_and_bad_values_are_named() {
     assert!(err.contains("--gains") && err.contains("clik.kp"), "{err}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// IA-ID's \[Φ\] against the emulator's truth (issue 12, item 5): on the ideal lwa4p the truth
+/// is the records plus the payload, so with 1 kg (link 6 at 2.5 kg, inside Tab. 3.4's
+/// m₆ ∈ [1.5, 3] kg) every cycle's \[Φ\] contains w; with 2.5 kg (4 kg, outside [Δ]) it cannot.
+/// Measured 2026-12-18 (`modrob run --bus sim:lwa4p --controller ia-id --ideal --payload KG
+/// --duration 2 --json`): 1 kg rate 1, excess 0; 2.5 kg rate 0.141, worst excess 0.392 N·m.
+/// Guarded at 3×. `--plot` draws ‖u‖ and one \[Φ_J\]-with-w file per joint.
+#[test]
+fn ia_id_phi_contains_the_emulators_true_perturbation_when_the_payload_is_inside_its_bounds() {
+    let dir = std::env::temp_dir().join(format!("modrob-phi-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let run = |kg: &str, plot: bool| {
+        let mut a = vec![
+            "run",
+            "--bus",
+            "sim:lwa4p",
+            "--controller",
+            "ia-id",
+            "--ideal",
+            "--payload",
+            kg,
+            "--duration",
+            "2",
+            "--json",
+        ];
+        if plot {
+            a.extend(["--plot", dir.to_str().unwrap()]);
+        }
+        let out = modrob(&a);
+        assert!(out.status.success(), "{kg} kg: {}", String::from_utf8_lossy(&out.stderr));
+        last_json(&out)
+    };
+    let inside = run("1", true);
+    assert_eq!(inside["enclosure_rate"].as_f64(), Some(1.0), "{inside}");
+    assert_eq!(inside["enclosure_max_excess_nm"].as_f64(), Some(0.0), "{inside}");
+    let outside = run("2.5", false);
+    let rate = outside["enclosure_rate"].as_f64().unwrap();
+    let excess = outside["enclosure_max_excess_nm"].as_f64().unwrap();
+    assert!(rate <= 3.0 * 0.141, "rate {rate}");
+    assert!(excess >= 0.392 / 3.0, "excess {excess}");
+    assert!(dir.join("torque_norm.svg").exists());
+    for j in 1..=6 {
+        let svg = std::fs::read_to_string(dir.join(format!("phi{j}.svg"))).unwrap();
+        assert!(svg.contains("w at the truth"), "phi{j}.svg has no w");
+    }
+    // A law without [Φ] reports no enclosure.
+    let out = modrob(&["run", "--bus", "sim:lwa4p", "--controller", "id", "--duration", "0.5", "--json"]);
+    assert!(last_json(&out).get("enclosure_rate").is_none());
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -68,3 +68,66 @@ fn host_model_and_plant_agree_on_every_builtin_assembly() {
         }
     }
 }
+
+/// The truth an IA law's \[Φ\] is checked against on the emulator (`modrob run`'s
+/// `enclosure_rate`, `coordinator::bus::true_model`) is the plant's: on every rigid built-in
+/// assembly with the realistic reality gap and a box payload off the tool axis, the host's
+/// Newton-Euler torque of that model (friction left out) equals the plant's spatial RNEA, and the
+/// records alone do not — so a payload in the wrong frame, a drive truth on the wrong joint or a
+/// part left unperturbed fails here.
+#[test]
+fn the_emulators_true_model_has_the_plants_dynamics() {
+    use modrob::dynamics::{nea, DynModel};
+    use modrob::model::ModuleInstance;
+    let payload = sim::plant::arms::box_body(1.2, [0.02, -0.03, 0.05], [0.08, 0.05, 0.1]);
+    let mut checked = 0;
+    for info in builtin_assemblies() {
+        let loaded = load_assembly(&info.name, None).unwrap();
+        if loaded
+            .modules
+            .iter()
+            .any(|m| m.data.units.iter().any(|u| matches!(u, protocol::Unit::Joint { elastic: Some(_), .. })))
+        {
+            continue; // the plant's RNEA leaves the rotor of an elastic joint out
+        }
+        let options = sim::reality::RealityGap::seeded(7)
+            .apply(PlantOptions { payload: Some(payload), ..PlantOptions::default() });
+        let chain: Vec<_> = loaded.modules.iter().map(|m| (m.data.clone(), m.connector)).collect();
+        let plant = Plant::from_modules(&chain, options.clone()).unwrap();
+        let records: Vec<ModuleInstance> = loaded.modules.clone();
+        let no_friction = |mut dm: DynModel| {
+            for i in 0..dm.dof() {
+                let mut p = dm.links()[i];
+                (p.viscous, p.coulomb) = (0.0, 0.0);
+                dm.set_link_params(i, p);
+            }
+            dm
+        };
+        let truth = no_friction(modrob::coordinator::bus::true_model(&records, &options).unwrap());
+        let nominal = no_friction(DynModel::new(&synthesize(&records).unwrap().model));
+        let n = truth.dof();
+        let mut worst_nominal = 0.0f64;
+        for seed in 0..10 {
+            let (q, qd, qdd) = (positions(n, seed), positions(n, seed + 100), positions(n, seed + 200));
+            let want = plant.inverse_dynamics(&q, &qd, &qdd);
+            let (mut got, mut nom) = (vec![0.0; n], vec![0.0; n]);
+            nea(&truth, &q, &qd, &qdd, &mut got);
+            nea(&nominal, &q, &qd, &qdd, &mut nom);
+            for k in 0..n {
+                let tol = 1e-9 * (1.0 + want[k].abs());
+                assert!(
+                    (got[k] - want[k]).abs() < tol,
+                    "{} joint {}: truth {} plant {}",
+                    info.name,
+                    k + 1,
+                    got[k],
+                    want[k]
+                );
+                worst_nominal = worst_nominal.max((nom[k] - want[k]).abs());
+            }
+        }
+        assert!(worst_nominal > 1e-2, "{}: the records alone match the plant to {worst_nominal} N·m", info.name);
+        checked += 1;
+    }
+    assert!(checked >= 5, "only {checked} rigid built-in assemblies");
+}

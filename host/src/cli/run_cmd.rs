@@ -15,6 +15,7 @@ use crate::coordinator::link::Link;
 #[cfg(feature = "emulator")]
 use crate::coordinator::reassemble::Script;
 use crate::coordinator::run::{run, Hooks, RunError, RunReport, RunSpec, TickHook};
+use crate::dynamics::DynModel;
 #[cfg(feature = "emulator")]
 use crate::model::catalog;
 use crate::telemetry::{Recorder, Sample};
@@ -314,6 +315,8 @@ pub struct Finished {
     /// What the first discovery found, as `modrob demo` prints it: the modules in chain order,
     /// the synthesized D-H table and link masses, the controller and its gains.
     pub story: String,
+    /// An IA law's \[Φ\] against the emulator's truth, w per sample (`sim:` buses, one chain).
+    pub enclosure: Option<crate::telemetry::enclosure::EnclosureCheck>,
 }
 
 /// A progress bar on stderr fed from an atomic counter by its own thread, so that the control
@@ -356,6 +359,11 @@ impl Drop for Progress {
     }
 }
 
+/// The plant's true model for the records discovery downloaded, when it is known (the
+/// in-process emulator): what an IA law's \[Φ\] is checked against.
+type TruthFn<'a> = &'a dyn Fn(&[crate::model::ModuleInstance]) -> Result<DynModel, String>;
+
+/// Runs `spec` on `bus`. `truth`: see [`TruthFn`] ([`crate::telemetry::enclosure`]).
 fn drive<B: CanBus>(
     bus: B,
     spec: &RunSpec,
@@ -363,12 +371,13 @@ fn drive<B: CanBus>(
     expected: Option<usize>,
     label: &str,
     tick: Option<TickHook<'_, B>>,
+    truth: Option<TruthFn<'_>>,
 ) -> Result<Finished, Box<dyn std::error::Error>> {
     let start = std::time::Instant::now();
     let mut spec = spec.clone();
     spec.discover = DiscoverOptions { expected, trust: args.trust.trust()?, ..DiscoverOptions::default() };
     let mut link = Link::new(bus, spec.discover.poll_us);
-    let keep = args.plot.is_some() || args.keep_samples;
+    let keep = args.plot.is_some() || args.keep_samples || truth.is_some();
     let recorder = Recorder::new(args.log.as_deref(), args.csv.as_deref(), keep)?;
     let counter = Arc::new(AtomicU64::new(0));
     let nominal = match &spec.task {
@@ -383,6 +392,8 @@ fn drive<B: CanBus>(
         crate::coordinator::realtime::enter()?;
     }
     let mut story = None;
+    // The model the IA law's [Φ] is relative to and the true one, from the first discovery.
+    let mut models: Option<(DynModel, Result<DynModel, String>)> = None;
     let result = {
         let mut sink = |s: &Sample| {
             recorder.push(s);
@@ -401,6 +412,9 @@ fn drive<B: CanBus>(
                     eprintln!("{w}");
                 }
                 story = Some(super::demo::story(d, c));
+                if let (Some(n0), Some(f)) = (c.phi_model(), truth) {
+                    models = Some((n0.clone(), f(&d.instances)));
+                }
             }
         };
         let mut hooks: Hooks<'_, B> = Hooks {
@@ -418,7 +432,22 @@ fn drive<B: CanBus>(
     let signal = signals.finish();
     drop(progress);
     let recording = recorder.finish()?;
-    let report = result?;
+    let mut report = result?;
+    // [Φ] against the truth, for one chain only (a re-assembled arm has another truth).
+    let enclosure = match &models {
+        Some((n0, Ok(t))) if report.reassemblies.is_empty() => {
+            crate::telemetry::enclosure::check(&recording.samples, t, n0)
+        }
+        Some((_, Err(e))) => {
+            eprintln!("warning: [Φ] not checked against the emulator's truth: {e}");
+            None
+        }
+        _ => None,
+    };
+    if let Some(c) = &enclosure {
+        report.enclosure_rate = Some(c.rate());
+        report.enclosure_max_excess_nm = Some(c.max_excess_nm);
+    }
     if recording.dropped > 0 {
         eprintln!("warning: {} telemetry sample(s) dropped (logger too slow)", recording.dropped);
     }
@@ -429,6 +458,7 @@ fn drive<B: CanBus>(
                 dir,
                 &recording.samples,
                 &format!("{} on {label}, {} Hz", report.controller, report.rate_hz),
+                enclosure.as_ref().map(|c| &c.w[..]),
             )?
         }
         None => Vec::new(),
@@ -442,6 +472,7 @@ fn drive<B: CanBus>(
         signal,
         conditions: String::new(),
         story: story.unwrap_or_default(),
+        enclosure,
     })
 }
 
@@ -484,14 +515,18 @@ fn on_emulator<M: Medium + 'static>(
     args: &RunArgs,
     label: &str,
 ) -> Result<Finished, Box<dyn std::error::Error>> {
+    // The plant's truth, for an IA law's [Φ] (one chain: not with --reassemble).
+    let plant = options.plant.clone();
+    let truth = |records: &[crate::model::ModuleInstance]| crate::coordinator::bus::true_model(records, &plant);
+    let ia = matches!(args.controller, ControllerKind::IaId | ControllerKind::IaPb);
     let emu = Emulator::with_medium(asm, options, medium)?;
     match &args.reassemble {
-        None => drive(EmuBus::new(emu), spec, args, Some(asm.len()), label, None),
+        None => drive(EmuBus::new(emu), spec, args, Some(asm.len()), label, None, ia.then_some(&truth as TruthFn)),
         Some(path) => {
             let mut script = Script::from_file(path).map_err(|e| format!("--reassemble {}: {e}", path.display()))?;
             let mut tick = |bus: &mut EmuBus<M>, t: f64| script.tick(bus, t);
             // The chain changes: the module count is not known in advance.
-            let f = drive(EmuBus::new(emu), spec, args, None, label, Some(&mut tick))?;
+            let f = drive(EmuBus::new(emu), spec, args, None, label, Some(&mut tick), None)?;
             for (t, line, r) in &script.log {
                 if let Err(e) = r {
                     eprintln!("warning: --reassemble line {line} at t = {t:.3} s: {e}");
@@ -534,10 +569,10 @@ pub fn execute(args: &RunArgs) -> Result<Finished, Box<dyn std::error::Error>> {
             }
             match &args.bus {
                 BusSpec::Unix(path) => {
-                    drive(SocketBus::open_unix(path)?, &spec, args, None, &args.bus.to_string(), None)
+                    drive(SocketBus::open_unix(path)?, &spec, args, None, &args.bus.to_string(), None, None)
                 }
                 BusSpec::SocketCan(iface) => {
-                    drive(SocketBus::open(iface)?, &spec, args, None, &args.bus.to_string(), None)
+                    drive(SocketBus::open(iface)?, &spec, args, None, &args.bus.to_string(), None, None)
                 }
                 BusSpec::Sim(_) => unreachable!("matched above"),
             }
@@ -588,6 +623,12 @@ pub fn summary(f: &Finished) -> String {
         r.overruns,
         if r.bus_load.is_some() { " (virtual clock)" } else { "" }
     );
+    if let (Some(rate), Some(x)) = (r.enclosure_rate, r.enclosure_max_excess_nm) {
+        s += &format!(
+            "  [Φ] ⊇ w at the emulator's truth in {:.2} % of the cycles (worst excess {x:.3e} N·m; guaranteed only for a truth inside [Δ])\n",
+            100.0 * rate
+        );
+    }
     if r.saturated_cycles > 0 {
         s += &format!("  {} cycle(s) with a joint at its torque limit\n", r.saturated_cycles);
     }

@@ -82,7 +82,42 @@ pub struct PhiRecord {
     pub phi: [Interval; MAX_DOF],
 }
 
+impl Default for PhiRecord {
+    /// All arguments 0, \[Φ\] = 0.
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
 impl PhiRecord {
+    /// The perturbation this record's \[Φ\] must contain when `truth` is the plant's true model
+    /// and `nominal` the controller's (the same joints, N = `w.len()` ≤ both models' N):
+    /// w = NEA*(q, q̇, q̇_a, q̈_a, Δ_truth) − NEA*(q, q̇, q̇_a, q̈_a, Δ₀) − s, N·m (eqs. 3.5–3.6
+    /// and 3.26–3.27 with d = 0: a disturbance, bounded by the \[d\] inside \[Φ\], is not
+    /// part of it). Evaluated in f64, at the arguments the law used (measured states).
+    pub fn perturbation(&self, truth: &DynModel, nominal: &DynModel, w: &mut [f64]) {
+        let n = w.len();
+        let (mut wt, mut w0) = ([0.0; MAX_DOF], [0.0; MAX_DOF]);
+        let args = (&self.q[..n], &self.qd[..n], &self.qd_a[..n], &self.qdd_a[..n]);
+        nea_star(truth, args.0, args.1, args.2, args.3, &mut wt[..n]);
+        nea_star(nominal, args.0, args.1, args.2, args.3, &mut w0[..n]);
+        for j in 0..n {
+            w[j] = wt[j] - w0[j] - self.shift[j];
+        }
+    }
+
+    /// How far `w` (N = `w.len()` components) lies outside \[Φ\] at worst, N·m: 0 when
+    /// \[Φ\] ∋ w componentwise. w computed in f64 is allowed its own rounding, 1e-9·(1 + |w_j|).
+    pub fn excess(&self, w: &[f64]) -> f64 {
+        let mut worst = 0.0f64;
+        for (j, &wj) in w.iter().enumerate() {
+            let tol = 1e-9 * (1.0 + wj.abs());
+            let out = (self.phi[j].lo - tol - wj).max(wj - self.phi[j].hi - tol);
+            worst = worst.max(if out.is_nan() { f64::INFINITY } else { out });
+        }
+        worst
+    }
+
     fn new() -> Self {
         PhiRecord {
             q: [0.0; MAX_DOF],
@@ -306,6 +341,12 @@ impl JointController for IaId {
         self.core.command(|rho| kappa * rho * rho, &z[..n], tau)
     }
     fn reset(&mut self) {}
+    fn phi(&self) -> Option<&PhiRecord> {
+        Some(&self.core.rec)
+    }
+    fn phi_model(&self) -> Option<&DynModel> {
+        Some(&self.core.dm)
+    }
 }
 
 /// How IA-PB's κ(t), φ(t) integrate f(‖e‖).
@@ -510,12 +551,60 @@ impl JointController for IaPb {
         self.integral = 0.0;
         self.stop = SafeStop::new();
     }
+    fn phi(&self) -> Option<&PhiRecord> {
+        Some(&self.core.rec)
+    }
+    fn phi_model(&self) -> Option<&DynModel> {
+        Some(&self.core.dm)
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::dynamics::examples::planar2;
+
+    /// How far w lies outside \[Φ\]: 0 inside (up to w's own rounding), the distance to the
+    /// nearer bound outside, infinite for a NaN w.
+    #[test]
+    fn excess_measures_how_far_w_lies_outside_phi() {
+        let mut rec = PhiRecord::default();
+        rec.phi[0] = Interval::new(-1.0, 2.0);
+        rec.phi[1] = Interval::new(0.5, 0.5);
+        assert_eq!(rec.excess(&[2.0, 0.5]), 0.0);
+        assert_eq!(rec.excess(&[-1.0, 0.5 + 1e-12]), 0.0);
+        let e = rec.excess(&[2.25, 0.5]);
+        assert!((e - 0.25).abs() < 1e-8, "{e}");
+        let e = rec.excess(&[0.0, 0.0]);
+        assert!((e - 0.5).abs() < 1e-8, "{e}");
+        assert_eq!(rec.excess(&[f64::NAN, 0.5]), f64::INFINITY);
+    }
+
+    /// With the truth equal to the nominal model, w is −s (the known Coulomb shift) alone.
+    #[test]
+    fn perturbation_at_the_nominal_truth_is_minus_the_shift() {
+        let model = planar2();
+        let dm = DynModel::new(&model);
+        let mut rec = PhiRecord::default();
+        rec.q[..2].copy_from_slice(&[0.3, -0.4]);
+        rec.qd[..2].copy_from_slice(&[0.5, 0.2]);
+        rec.qd_a[..2].copy_from_slice(&[0.6, 0.1]);
+        rec.qdd_a[..2].copy_from_slice(&[1.0, -2.0]);
+        rec.shift[..2].copy_from_slice(&[0.7, -0.1]);
+        let mut w = [0.0; 2];
+        rec.perturbation(&dm, &dm, &mut w);
+        assert_eq!(w, [-0.7, 0.1]);
+        // A heavier truth moves w by the difference of the two models' NEA*.
+        let mut heavy = dm.clone();
+        let mut p = heavy.links()[1];
+        p.mass *= 1.5;
+        heavy.set_link_params(1, p);
+        rec.perturbation(&heavy, &dm, &mut w);
+        let (mut a, mut b) = ([0.0; 2], [0.0; 2]);
+        nea_star(&heavy, &rec.q[..2], &rec.qd[..2], &rec.qd_a[..2], &rec.qdd_a[..2], &mut a);
+        nea_star(&dm, &rec.q[..2], &rec.qd[..2], &rec.qd_a[..2], &rec.qdd_a[..2], &mut b);
+        assert!(w[1] != 0.1 && (w[1] - (a[1] - b[1] + 0.1)).abs() < 1e-12, "{w:?}");
+    }
 
     #[test]
     fn lyapunov_solution_solves_eq_3_13() {

@@ -99,6 +99,18 @@ pub trait JointController {
     fn uses_motor_side(&self) -> bool {
         false
     }
+    /// The interval bounds \[Φ\] of the closed-loop perturbation that the last step evaluated,
+    /// with their arguments (the IA laws of ch. 3, eqs. 3.7 and 3.28); `None` for every other law.
+    /// The run loop copies it into the telemetry, so that \[Φ\] can be drawn and checked
+    /// against a known truth off the cyclic path ([`PhiRecord::perturbation`]).
+    fn phi(&self) -> Option<&PhiRecord> {
+        None
+    }
+    /// The controller model (nominal Δ₀ and bounds \[Δ\]) that [`JointController::phi`]'s
+    /// \[Φ\] is relative to; `None` when `phi` is. Not called on the cyclic path.
+    fn phi_model(&self) -> Option<&crate::dynamics::DynModel> {
+        None
+    }
     /// Sets gain `name` to `factor` × its value at construction, for every joint (a
     /// [`schedule::GainSchedule`] row). No allocation on success. The default: no gain can be
     /// scheduled.

@@ -18,7 +18,9 @@ use crate::scenario::robust::{
     run as run_scenario, ScenarioController as Sc, ScenarioId, ScenarioReport, ScenarioSpec, ScenarioTrace, EPSILON,
 };
 use crate::scenario::TrackingMetrics;
+use crate::telemetry::enclosure::EnclosureCheck;
 use crate::telemetry::plot::PanelSpec;
+use crate::telemetry::Sample;
 use serde_json::json;
 use std::rc::Rc;
 
@@ -464,6 +466,25 @@ fn stop_text(f: &Finished) -> String {
     }
 }
 
+/// The joint whose \[Φ\] the arm figures draw: the shoulder, which carries the payload's moment.
+const PHI_JOINT: usize = 1;
+
+/// \[Φ_J\]'s bounds and w_J at the emulator's truth over time (Figs. 3.6–3.13), joint index `j`.
+fn phi_panel(samples: &[Sample], c: &EnclosureCheck, j: usize) -> PanelSpec {
+    let pick = |f: &dyn Fn(usize, &Sample) -> Option<f64>| -> Vec<(f64, f64)> {
+        samples.iter().enumerate().filter_map(|(k, s)| f(k, s).map(|v| (s.t, v))).collect()
+    };
+    time_panel(
+        &format!("[Φ_{}], w_{} [N·m]", j + 1, j + 1),
+        false,
+        vec![
+            ("Φ lower".into(), pick(&|_, s| s.phi.as_ref().map(|r| r.phi[j].lo))),
+            ("Φ upper".into(), pick(&|_, s| s.phi.as_ref().map(|r| r.phi[j].hi))),
+            ("w at the truth".into(), pick(&|k, _| c.w.get(k).map(|w| w[j]).filter(|v| v.is_finite()))),
+        ],
+    )
+}
+
 fn ia_id_vs_id(ctx: &Ctx, kg: f64, with_noise_check: bool) -> Result<Outcome, String> {
     let (ai, id) = arm(ctx, ControllerKind::Id, kg)?;
     let (aa, ia) = arm(ctx, ControllerKind::IaId, kg)?;
@@ -471,18 +492,42 @@ fn ia_id_vs_id(ctx: &Ctx, kg: f64, with_noise_check: bool) -> Result<Outcome, St
     let ratio = ea / ei;
     let rough = roughness(&ia) / roughness(&id).max(1e-12);
     let mut checks = vec![completed(&id) && completed(&ia) && ea < ei, ratio <= 0.5];
+    let enc = ia.enclosure.as_ref();
     if with_noise_check {
         checks.push(rough <= 3.0);
+        // Fig. 3.10's claim includes "[Φ] bounds the perturbation online".
+        checks.push(enc.is_some_and(|c| c.rate() == 1.0));
     }
+    let mut panels = vec![
+        time_panel(
+            "‖e‖ [rad]",
+            true,
+            vec![("ID".into(), err_norm(&id.samples)), ("IA-ID".into(), err_norm(&ia.samples))],
+        ),
+        time_panel(
+            "‖τ‖ [N·m]",
+            false,
+            vec![("ID".into(), tau_norm(&id.samples)), ("IA-ID".into(), tau_norm(&ia.samples))],
+        ),
+    ];
+    if let Some(c) = enc {
+        panels.push(phi_panel(&ia.samples, c, PHI_JOINT));
+    }
+    let enclosure_text = match enc {
+        Some(c) => format!(
+            "[Φ_ID] ⊇ w at the emulator's truth in {:.1} % of the cycles (worst excess {:.2e} N·m; w includes the reality gap of links 1–5, which carry no bounds: [Φ_ID]'s ‖d‖ ≤ 10 N·m stands for it, as in §3.6)",
+            100.0 * c.rate(),
+            c.max_excess_nm
+        ),
+        None => "[Φ] was not checked (no truth)".into(),
+    };
     Ok(Outcome {
-        panels: vec![
-            time_panel("‖e‖ [rad]", true, vec![("ID".into(), err_norm(&id.samples)), ("IA-ID".into(), err_norm(&ia.samples))]),
-            time_panel("‖τ‖ [N·m]", false, vec![("ID".into(), tau_norm(&id.samples)), ("IA-ID".into(), tau_norm(&ia.samples))]),
-        ],
+        panels,
         metrics: json!({
             "payload_kg": kg, "id_max_err_rad": ei, "ia_id_max_err_rad": ea, "ia_over_id": ratio,
             "id_rms_err_rad": id.report.rms_err_rad, "ia_id_rms_err_rad": ia.report.rms_err_rad,
             "ia_over_id_tau_step_rms": rough,
+            "enclosure_rate": enc.map(|c| c.rate()), "enclosure_max_excess_nm": enc.map(|c| c.max_excess_nm),
             "saturated_cycles": {"id": id.report.saturated_cycles, "ia_id": ia.report.saturated_cycles},
             "gains_toml": ARM_GAINS, "commands": [run_command(&ai), run_command(&aa)],
         }),
@@ -493,11 +538,11 @@ fn ia_id_vs_id(ctx: &Ctx, kg: f64, with_noise_check: bool) -> Result<Outcome, St
         ),
         verdict: Verdict::from_checks(&checks),
         reason: format!(
-            "checks: IA-ID below ID ({}), at most half of ID's max ‖e‖ as in the thesis's plots (×{ratio:.2}: {}){}; [Φ] is not in the arm's telemetry (its enclosure is checked on the test bed, fig3.6/3.7)",
+            "checks: IA-ID below ID ({}), at most half of ID's max ‖e‖ as in the thesis's plots (×{ratio:.2}: {}){}; {enclosure_text}",
             checks[0],
             checks[1],
             if with_noise_check {
-                format!(", noise amplification not significantly higher: RMS Δτ per sample ≤ 3× ID's ({})", checks[2])
+                format!(", noise amplification not significantly higher: RMS Δτ per sample ≤ 3× ID's ({}), [Φ_ID] contains w in every cycle ({})", checks[2], checks[3])
             } else {
                 String::new()
             }

@@ -32,7 +32,7 @@ use crate::control::{
     ClassicalRobust, CrGains, Enclosure, IaId, IaIdGains, IaPb, IaPbGains, IdGains, InverseDynamics, JointController,
     PhiRecord, RAlphaGains, RAlphaTracker,
 };
-use crate::dynamics::{enclosure::sampled_range, nea_star, DynModel};
+use crate::dynamics::{enclosure::sampled_range, DynModel};
 use crate::model::catalog::load_assembly;
 use crate::model::synthesis::synthesize;
 use crate::model::{Model, ModuleInstance, MAX_DOF};
@@ -423,19 +423,13 @@ pub fn run(spec: &ScenarioSpec) -> Result<(ScenarioReport, ScenarioTrace), Scena
         trace.e_norm.push((t, en));
         trace.u_norm.push((t, uk[0].hypot(uk[1])));
         if let Some(rec) = ctrl.phi() {
-            let (mut wt, mut w0) = ([0.0; 2], [0.0; 2]);
-            nea_star(&dm_truth, &rec.q[..2], &rec.qd[..2], &rec.qd_a[..2], &rec.qdd_a[..2], &mut wt);
-            nea_star(&dm0, &rec.q[..2], &rec.qd[..2], &rec.qd_a[..2], &rec.qdd_a[..2], &mut w0);
-            let mut inside = true;
+            let mut w = [0.0; 2];
+            rec.perturbation(&dm_truth, &dm0, &mut w);
             for j in 0..2 {
-                let w = wt[j] - w0[j] - rec.shift[j];
-                // The reference w itself is computed in f64: allow its rounding.
-                let tol = 1e-9 * (1.0 + w.abs());
-                inside &= rec.phi[j].lo - tol <= w && w <= rec.phi[j].hi + tol;
-                trace.phi[j].push((t, rec.phi[j].lo, rec.phi[j].hi, w));
+                trace.phi[j].push((t, rec.phi[j].lo, rec.phi[j].hi, w[j]));
             }
             enc_all += 1;
-            enc_in += inside as usize;
+            enc_in += (rec.excess(&w) == 0.0) as usize;
             if k % ratio_every == 0 {
                 let exact = sampled_range(&dm0, 5, &rec.q[..2], &rec.qd[..2], &rec.qd_a[..2], &rec.qdd_a[..2]);
                 for j in 0..2 {

@@ -65,6 +65,7 @@
 //! | `tool_pos_err` | ‖pos_d − pos‖, actual tool position error | m |
 
 mod csv_file;
+pub mod enclosure;
 mod mcap_file;
 pub mod plot;
 
@@ -78,6 +79,7 @@ pub use self::mcap_file::{
     read_mcap, TOPIC_ACTUAL, TOPIC_COMMANDS, TOPIC_CYCLE, TOPIC_DESIRED, TOPIC_ERRORS, TOPIC_MOTOR, TOPIC_TASK,
 };
 
+use crate::control::PhiRecord;
 use crate::model::MAX_DOF;
 use crossbeam_channel::{Receiver, Sender, TrySendError};
 use std::path::{Path, PathBuf};
@@ -140,6 +142,10 @@ pub struct Sample {
     /// Motor side of an arm with elastic joints (thesis eq. 4.1): θ and θ̇, link-referred, rad and
     /// rad/s (= q, q̇ for rigid joints). `None` on a rigid arm.
     pub motor: Option<MotorState>,
+    /// The IA laws' interval bounds \[Φ\] of this cycle with their arguments (ch. 3; `None` for
+    /// every other law): drawn by `--plot` and checked against the emulator's truth. Kept in
+    /// memory only: the MCAP and CSV files do not carry it.
+    pub phi: Option<PhiRecord>,
 }
 
 /// The motor side of one cycle (`/joint_states/motor`).
@@ -169,6 +175,7 @@ impl Sample {
             deadline_miss: false,
             task: None,
             motor: None,
+            phi: None,
         }
     }
     /// ‖e‖ over the `n` joints, rad.

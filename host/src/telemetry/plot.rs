@@ -67,11 +67,19 @@ pub enum PlotError {
 }
 
 /// Draws the standard plots of a run into `dir` (created if missing) and returns the files
-/// written: `joint_errors.svg`, `error_norm.svg`, `torques.svg` and, when any sample has task
-/// data, `task_errors.svg`. `title` heads every plot (e.g. the assembly and controller).
+/// written: `joint_errors.svg`, `error_norm.svg`, `torques.svg`, `torque_norm.svg` (‖u‖), when
+/// any sample has task data `task_errors.svg`, and when the samples carry an IA law's \[Φ\]
+/// one `phiJ.svg` per joint J with \[Φ_J\]'s bounds and, when `w` is given (one row per sample,
+/// NaN where unknown: [`crate::telemetry::enclosure::EnclosureCheck::w`]), the true perturbation
+/// w_J (Figs. 3.6–3.13). `title` heads every plot (e.g. the assembly and controller).
 ///
 /// Errors: [`PlotError::Empty`] for no samples (or no joints); I/O and drawing errors.
-pub fn plot_run(dir: &Path, samples: &[Sample], title: &str) -> Result<Vec<PathBuf>, PlotError> {
+pub fn plot_run(
+    dir: &Path,
+    samples: &[Sample],
+    title: &str,
+    w: Option<&[[f64; crate::model::MAX_DOF]]>,
+) -> Result<Vec<PathBuf>, PlotError> {
     let n = samples.iter().map(|s| s.n).max().unwrap_or(0).min(crate::model::MAX_DOF);
     if samples.is_empty() || n == 0 {
         return Err(PlotError::Empty(format!("{title}: no samples with joints")));
@@ -107,6 +115,36 @@ pub fn plot_run(dir: &Path, samples: &[Sample], title: &str) -> Result<Vec<PathB
     let series = per_joint(&|s, i| s.tau[i]);
     plot_series(&p, &format!("{title}: joint torques"), "t [s]", "τ [N·m]", &as_refs(&series))?;
     files.push(p);
+
+    let p = dir.join("torque_norm.svg");
+    let norm: Vec<(f64, f64)> =
+        samples.iter().map(|s| (s.t, s.tau[..s.n].iter().map(|x| x * x).sum::<f64>().sqrt())).collect();
+    plot_series(&p, &format!("{title}: command norm"), "t [s]", "‖u‖ [N·m]", &[("‖u‖", norm)])?;
+    files.push(p);
+
+    if samples.iter().any(|s| s.phi.is_some()) {
+        for j in 0..n {
+            let pick = |f: &dyn Fn(usize, &Sample) -> Option<f64>| -> Vec<(f64, f64)> {
+                samples.iter().enumerate().filter_map(|(k, s)| f(k, s).map(|v| (s.t, v))).collect()
+            };
+            let lo = pick(&|_, s| s.phi.as_ref().filter(|_| j < s.n).map(|r| r.phi[j].lo));
+            let hi = pick(&|_, s| s.phi.as_ref().filter(|_| j < s.n).map(|r| r.phi[j].hi));
+            let mut series = vec![("Φ lower", lo), ("Φ upper", hi)];
+            let what = match w {
+                Some(w) => {
+                    series.push((
+                        "w at the truth",
+                        pick(&|k, s| w.get(k).map(|row| row[j]).filter(|v| v.is_finite() && j < s.n)),
+                    ));
+                    format!("[Φ_{}] and w_{} at the truth", j + 1, j + 1)
+                }
+                None => format!("[Φ_{}]", j + 1),
+            };
+            let p = dir.join(format!("phi{}.svg", j + 1));
+            plot_series(&p, &format!("{title}: {what}"), "t [s]", "N·m", &series)?;
+            files.push(p);
+        }
+    }
 
     let tasks: Vec<(f64, &crate::telemetry::TaskSample)> =
         samples.iter().filter_map(|s| s.task.as_ref().map(|ts| (s.t, ts))).collect();
@@ -384,9 +422,9 @@ mod tests {
     #[test]
     fn plot_run_writes_joint_norm_and_torque_plots() {
         let d = tmpdir("run");
-        let files = plot_run(&d, &run(5000, false), "kit IV, inverse dynamics").unwrap();
+        let files = plot_run(&d, &run(5000, false), "kit IV, inverse dynamics", None).unwrap();
         let names: Vec<_> = files.iter().map(|f| f.file_name().unwrap().to_str().unwrap().to_string()).collect();
-        assert_eq!(names, ["joint_errors.svg", "error_norm.svg", "torques.svg"]);
+        assert_eq!(names, ["joint_errors.svg", "error_norm.svg", "torques.svg", "torque_norm.svg"]);
         for f in &files {
             let s = check_svg(f, "kit IV, inverse dynamics");
             assert!(s.len() < 400_000, "{}: {} bytes", f.display(), s.len());
@@ -401,18 +439,44 @@ mod tests {
     #[test]
     fn plot_run_adds_task_errors_for_clik_runs() {
         let d = tmpdir("task");
-        let files = plot_run(&d, &run(300, true), "CLIK circle").unwrap();
-        assert_eq!(files.len(), 4);
-        let s = check_svg(&files[3], "CLIK circle");
-        assert!(files[3].ends_with("task_errors.svg"));
+        let files = plot_run(&d, &run(300, true), "CLIK circle", None).unwrap();
+        assert_eq!(files.len(), 5);
+        let s = check_svg(&files[4], "CLIK circle");
+        assert!(files[4].ends_with("task_errors.svg"));
         assert!(s.contains("CLIK orientation error") && s.contains("CLIK position error"));
+        std::fs::remove_dir_all(&d).unwrap();
+    }
+
+    /// An IA law's samples get one \[Φ_J\] file per joint, with w when it is known.
+    #[test]
+    fn plot_run_draws_phi_per_joint_with_w_when_given() {
+        use crate::interval::Interval;
+        let mut samples = run(400, false);
+        let mut w = Vec::new();
+        for s in samples.iter_mut() {
+            let mut rec = crate::control::PhiRecord::default();
+            for j in 0..3 {
+                rec.phi[j] = Interval::new(-1.0 - s.t, 2.0 + s.t);
+            }
+            s.phi = Some(rec);
+            w.push([0.5; crate::model::MAX_DOF]);
+        }
+        let d = tmpdir("phi");
+        let files = plot_run(&d, &samples, "lwa4p ia-id", Some(&w)).unwrap();
+        let names: Vec<_> = files.iter().map(|f| f.file_name().unwrap().to_str().unwrap().to_string()).collect();
+        assert_eq!(names[4..], ["phi1.svg", "phi2.svg", "phi3.svg"]);
+        let s = check_svg(&files[5], "[Φ_2] and w_2 at the truth");
+        assert!(s.contains("Φ lower") && s.contains("Φ upper") && s.contains("w at the truth"));
+        let files = plot_run(&d, &samples, "lwa4p ia-id", None).unwrap();
+        let s = check_svg(&files[4], "[Φ_1]");
+        assert!(!s.contains("w at the truth"));
         std::fs::remove_dir_all(&d).unwrap();
     }
 
     #[test]
     fn empty_input_is_an_error() {
         let d = tmpdir("empty");
-        assert!(matches!(plot_run(&d, &[], "x"), Err(PlotError::Empty(_))));
+        assert!(matches!(plot_run(&d, &[], "x", None), Err(PlotError::Empty(_))));
         let p = d.join("e.svg");
         assert!(matches!(plot_series(&p, "x", "t", "y", &[]), Err(PlotError::Empty(_))));
         assert!(matches!(plot_series(&p, "x", "t", "y", &[("a", vec![])]), Err(PlotError::Empty(_))));

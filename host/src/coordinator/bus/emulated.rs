@@ -146,3 +146,24 @@ pub fn emulate(
 ) -> Result<EmuBus, sim::emulator::EmulatorError> {
     Ok(EmuBus::new(Emulator::new(&emulator_chain(modules), options)?))
 }
+
+/// The emulated plant's true model for the downloaded `records`: the records as the plant sees
+/// them (reality gap and payload, [`sim::plant::true_modules`]) synthesized by Alg. 1, with the
+/// plant's gravity and no bounds. Taken from the records at their f32 precision rather than from
+/// the plant's f64 catalog data: the two differ by < 1e-7 relative, which the degenerate bounds
+/// of an exactly known link would count as outside \[Δ\] (1.5e-7 N·m on lwa4p).
+pub fn true_model(
+    records: &[crate::model::ModuleInstance],
+    plant: &sim::plant::PlantOptions,
+) -> Result<crate::dynamics::DynModel, String> {
+    let chain: Vec<_> = records.iter().map(|m| (m.data.clone(), m.connector)).collect();
+    let modules: Vec<crate::model::ModuleInstance> = sim::plant::true_modules(&chain, plant)
+        .into_iter()
+        .map(|(data, connector)| crate::model::ModuleInstance { data, connector })
+        .collect();
+    let model =
+        crate::model::synthesis::synthesize(&modules).map_err(|e| format!("the emulator's true model: {e}"))?.model;
+    let mut dm = crate::dynamics::DynModel::with_gravity(&model, plant.gravity.into());
+    dm.set_bounds(None);
+    Ok(dm)
+}

@@ -13,7 +13,7 @@ mod socket;
 pub mod unix;
 
 #[cfg(feature = "emulator")]
-pub use emulated::{emulate, emulator_chain, sim_serial, EmuBus, EmuChain, EMU_TX_QUEUE};
+pub use emulated::{emulate, emulator_chain, sim_serial, true_model, EmuBus, EmuChain, EMU_TX_QUEUE};
 pub use socket::{AnyFrame, RxTimestamp, SocketBus, StampedFdSocket, TxError, SPIN_US, TX_RETRY_US};
 
 /// A frame as the coordinator sees it: 11-bit identifier, payload (up to 64 bytes, stored inline

@@ -205,6 +205,15 @@ pub struct RunReport {
     pub reassemblies: Vec<Reassembly>,
     /// Events that did not lead to a re-assembly (emergencies).
     pub events: Vec<String>,
+    /// IA laws on the in-process emulator (`modrob run --bus sim:…`, no re-assembly): the share
+    /// of cycles whose \[Φ\] contained the perturbation w at the emulator's truth
+    /// ([`crate::telemetry::enclosure`]). Guaranteed only when the truth lies inside \[Δ\],
+    /// which the realistic emulator's reality gap need not respect. `null` otherwise.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub enclosure_rate: Option<f64>,
+    /// With `enclosure_rate`: how far w lay outside \[Φ\] at worst, N·m (0 when always inside).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub enclosure_max_excess_nm: Option<f64>,
 }
 
 /// Why a run failed.
@@ -433,6 +442,8 @@ pub fn run<B: CanBus>(link: &mut Link<B>, spec: &RunSpec, hooks: &mut Hooks<'_, 
         compute_us_mean: m.compute_mean(),
         reassemblies,
         events,
+        enclosure_rate: None,
+        enclosure_max_excess_nm: None,
     })
 }
 

@@ -166,6 +166,7 @@ pub(super) fn track<B: CanBus>(
             m.theta_d[..n].copy_from_slice(cyc.theta_d());
             s.motor = Some(m);
         }
+        s.phi = a.controller.phi().copied();
         let err = s.err_norm();
         if track_start && p.metrics.initial_err.is_none() {
             p.metrics.initial_err = Some(err);
