@@ -136,7 +136,8 @@ pub struct RunArgs {
     /// wall clock at the start of the run plus the virtual bus time).
     #[arg(long)]
     pub capture: Option<PathBuf>,
-    /// Write SVG plots (joint errors, error norm, torques, task errors) into this directory.
+    /// Write SVG plots into this directory: joint errors, error norm, torques, torque norm ‖u‖, task
+    /// errors (task runs) and, for ia-id / ia-pb, each [Φ_J] with the true w_J (on a sim: bus).
     #[arg(long)]
     pub plot: Option<PathBuf>,
     /// Emulator only: a re-assembly script of timed `unplug K`, `plug K|all`, `power-cycle K`,
