@@ -172,9 +172,21 @@ pub struct ElasticController {
     hit: [bool; MAX_DOF],
     /// Λ as the last step used it (capped, see [`ElasticGains::lambda_rate_max`]), N·m·s/rad.
     lambda_used: [f64; MAX_DOF],
+    /// M'_eff,i(q) of the Λ cap as last computed, kg·m², and the steps since (refreshed every
+    /// [`M_EFF_REFRESH`] steps; `u32::MAX` = at the next step).
+    m_eff: [f64; MAX_DOF],
+    m_eff_age: u32,
     /// The last command u sent (for the prediction of θ), `None` after a reset.
     u_prev: Option<[f64; MAX_DOF]>,
 }
+
+/// Steps between two evaluations of M'_eff(q) for the Λ cap of `idpb`, `ffwd-idpb`, `epd`
+/// ([`ElasticGains::lambda_rate_max`]; the first step after construction or a reset evaluates
+/// it). The mass matrix and its factorization are a third of an ID/PB step on mixed7 (0.78 of
+/// 3.05 µs, `modrob bench --assembly mixed7`); M'(q) changes little in 8 periods (≤ 0.024 rad
+/// of motion at 1.5 rad/s and 500 Hz), against the cap's factor-2 margin (κ = 0.5). The step
+/// that refreshes it is the worst case: `control_cycle_idpb` reports the mean over steps.
+pub const M_EFF_REFRESH: u32 = 8;
 
 impl ElasticController {
     /// `law` on `model` with `gains`, q̈ and q⁽³⁾ per `derivatives`; saturation at the module
@@ -213,6 +225,8 @@ impl ElasticController {
             q3_est: [0.0; MAX_DOF],
             hit: [false; MAX_DOF],
             lambda_used: [0.0; MAX_DOF],
+            m_eff: [0.0; MAX_DOF],
+            m_eff_age: u32::MAX,
             u_prev: None,
         })
     }
@@ -470,6 +484,7 @@ impl JointController for ElasticController {
     }
     fn reset(&mut self) {
         self.virt_started = false;
+        self.m_eff_age = u32::MAX;
         if let Some(f) = &mut self.kkf {
             f.iter_mut().for_each(Kkf::reset);
         }
@@ -580,11 +595,16 @@ impl JointController for ElasticController {
         let (q, qd) = (&qp[..n], &qdp[..n]);
         let r = &rp;
         if matches!(self.law, ElasticLaw::Idpb | ElasticLaw::FfwdIdpb | ElasticLaw::Epd) {
-            // Λ_i ≤ κ M'_eff,i(q)/dt (ElasticGains::lambda_rate_max).
-            let mut m = [0.0; MAX_DOF];
-            self.em.effective_inertia(q, &mut m);
+            // Λ_i ≤ κ M'_eff,i(q)/dt (ElasticGains::lambda_rate_max), M'_eff refreshed every
+            // M_EFF_REFRESH steps; Λ itself (scheduled gains) is read every step.
+            if self.m_eff_age >= M_EFF_REFRESH - 1 {
+                self.em.effective_inertia(q, &mut self.m_eff);
+                self.m_eff_age = 0;
+            } else {
+                self.m_eff_age += 1;
+            }
             for i in 0..n {
-                self.lambda_used[i] = self.g.lambda[i].min(self.g.lambda_rate_max * m[i] / dt);
+                self.lambda_used[i] = self.g.lambda[i].min(self.g.lambda_rate_max * self.m_eff[i] / dt);
             }
         }
         let mut u = [0.0; MAX_DOF];

@@ -39,7 +39,7 @@ mod model;
 #[cfg(test)]
 mod tests;
 
-pub use law::{Derivatives, ElasticController, ElasticGains};
+pub use law::{Derivatives, ElasticController, ElasticGains, M_EFF_REFRESH};
 pub use model::{ElasticModel, MIN_VIRTUAL_INERTIA};
 
 /// The laws of ch. 4 (the CLI's `--controller` names).

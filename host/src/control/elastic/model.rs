@@ -172,12 +172,28 @@ impl ElasticModel {
         if cholesky_factor(n, &mut m).is_err() {
             return;
         }
+        // M' = L Lᵀ, so (M'⁻¹)_ii = Σ_{k ≥ i} (L⁻¹)_ki²: one triangular inverse (n³/6
+        // multiply-adds) instead of n solves (n³). X = L⁻¹ overwrites the upper triangle of `m`
+        // transposed (X_ki in m[i][k], k ≥ i), so L stays readable below the diagonal.
+        for j in 0..n {
+            m[j][j] = 1.0 / m[j][j];
+            for i in j + 1..n {
+                let mut s = 0.0;
+                for k in j..i {
+                    // L_ik (k < i: lower triangle) times X_kj (at m[j][k]; X_jj on the diagonal).
+                    s += m[i][k] * m[j][k];
+                }
+                // Column i is inverted later: m[i][i] still holds L_ii.
+                m[j][i] = -s / m[i][i];
+            }
+        }
         for i in 0..n {
-            let mut x = [0.0; MAX_DOF];
-            x[i] = 1.0;
-            cholesky_solve_factored(n, &m, &mut x[..]);
-            if x[i] > 0.0 {
-                out[i] = 1.0 / x[i];
+            let mut d = m[i][i] * m[i][i];
+            for k in i + 1..n {
+                d += m[i][k] * m[i][k];
+            }
+            if d > 0.0 {
+                out[i] = 1.0 / d;
             }
         }
     }

@@ -258,4 +258,56 @@ fn lambda_is_capped_where_the_link_inertia_is_small_for_the_sample_period() {
     }
     assert_eq!(used[1], 40.0, "joint 2 keeps eq. 4.55's Λ");
     assert_eq!(&used[4..n], &lambda[4..n], "the wrist keeps eq. 4.55's Λ");
+
+    // The cap's M'_eff is refreshed every M_EFF_REFRESH steps and at the first step after a
+    // reset: moved to a pose where joint 3's link inertia differs, the cap follows exactly then.
+    let mut q2 = [0.0; MAX_DOF];
+    q2[1] = 1.2;
+    q2[3] = -1.0;
+    let mut me2 = [0.0; MAX_DOF];
+    c.model().effective_inertia(&q2[..n], &mut me2);
+    assert!((me2[2] - me[2]).abs() > 0.05 * me[2], "joint 3's M'_eff {} vs {}", me2[2], me[2]);
+    let meas2 = Measurement { q: &q2[..n], qd: &q[..n], theta: &q2[..n], theta_d: &q[..n] };
+    let cap = |me: &[f64; MAX_DOF]| lambda[2].min(kappa * me[2] / dt);
+    for k in 1..M_EFF_REFRESH {
+        c.step_measured(&meas2, &r, dt, &mut u);
+        assert_eq!(c.lambda_used()[2], cap(&me), "step {k}: the cap of the first pose");
+    }
+    c.step_measured(&meas2, &r, dt, &mut u);
+    assert!((c.lambda_used()[2] - cap(&me2)).abs() < 1e-9, "refreshed: {} vs {}", c.lambda_used()[2], cap(&me2));
+    c.step_measured(&meas, &r, dt, &mut u);
+    c.reset();
+    c.step_measured(&meas2, &r, dt, &mut u);
+    assert!((c.lambda_used()[2] - cap(&me2)).abs() < 1e-9, "after a reset: {}", c.lambda_used()[2]);
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+    /// M'_eff,i = 1/(M'⁻¹)_ii from the triangular inverse of the Cholesky factor, against an
+    /// independent column of M'⁻¹: the change of eq. 4.38's q̈ when joint i's spring alone
+    /// transmits 1 N·m more (θ_i = q_i + 1/K_i), on mixed7 (elastic and virtual joints) and the
+    /// all-elastic planar 6R.
+    #[test]
+    fn effective_inertia_is_the_inverse_of_the_diagonal_of_the_inverse_inertia(
+        q in proptest::collection::vec(-2.0f64..2.0, 7),
+        qd in proptest::collection::vec(-1.0f64..1.0, 7),
+    ) {
+        for name in ["mixed7", "planar6-elastic"] {
+            let (m, _) = model(name);
+            let c = ElasticController::new(&m, ElasticLaw::Idpb, ElasticGains::default(), Derivatives::Model).unwrap();
+            let em = c.model();
+            let n = em.dof();
+            let mut me = [0.0; MAX_DOF];
+            em.effective_inertia(&q[..n], &mut me);
+            let (mut a0, mut a1, mut j) = ([0.0; MAX_DOF], [0.0; MAX_DOF], [0.0; MAX_DOF]);
+            em.accel_jerk(&q[..n], &qd[..n], &q[..n], &qd[..n], &mut a0, &mut j).unwrap();
+            for i in 0..n {
+                let mut th = q[..n].to_vec();
+                th[i] += 1.0 / em.stiffness(i);
+                em.accel_jerk(&q[..n], &qd[..n], &th, &qd[..n], &mut a1, &mut j).unwrap();
+                let minv_ii = a1[i] - a0[i];
+                prop_assert!((me[i] * minv_ii - 1.0).abs() < 1e-7, "{name} joint {}: M_eff {} vs 1/{}", i + 1, me[i], minv_ii);
+            }
+        }
+    }
 }
