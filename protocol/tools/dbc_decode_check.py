@@ -26,6 +26,7 @@ KINDS = [
     (0x100, 0x107, "command classic"),
     (0x108, 0x17F, "command fd"),
     (0x181, 0x1A0, "feedback"),
+    (0x1C1, 0x1E0, "elastic feedback"),
     (0x200, 0x220, "drive control"),
     (0x281, 0x2A0, "motor feedback"),
     (0x481, 0x4A0, "upload segment"),

@@ -57,6 +57,27 @@
 //! rad/s link-referred is still more than five times the largest joint velocity limit of the
 //! catalogs (1.5 rad/s), and the node quick-stops a joint long before (its link velocity limit);
 //! a value beyond it saturates at ±8 rad/s instead of wrapping.
+//!
+//! # Elastic feedback on CAN FD (16 bytes)
+//!
+//! On a CAN FD bus an elastic joint sends instead of those two frames **one** 16-byte frame
+//! [`ElasticFeedback`] on `ELASTIC_FEEDBACK_BASE + a + j` (`0x1C0 +`, [`super::ids`]; 16 is an FD
+//! payload size). Bytes 0–7 are exactly the [`Feedback`] layout; bytes 8–15 carry the motor side
+//! with the signals and resolutions of [`MotorFeedback`]. The motor frame's DriveState, Warning and
+//! CycleMod4 are dropped, not repeated: one frame is one sample, so the feedback half's fields are
+//! the motor side's too (and there is no pair of copies that could disagree). A rigid joint, and
+//! every joint on classic CAN, keeps the frames above.
+//!
+//! | bits    | signal        | resolution                          | range            |
+//! |---------|---------------|-------------------------------------|------------------|
+//! | 0–63    | as [`Feedback`] (DriveState, Warning, AuxKind, CycleMod4, Position, Velocity, Aux) | | |
+//! | 64–87   | MotorPosition | 2⁻²⁰ rad (0.95 µrad), θ link-referred | ±8 rad, wraps (host unwraps) |
+//! | 88–103  | MotorVelocity | 2⁻¹² rad/s (0.24 mrad/s), θ̇ link-referred | ±8 rad/s, saturates |
+//! | 104–127 | reserved (0)  |                                     |                  |
+//!
+//! On a bus at 1 / 5 Mbit/s one such frame takes 34 nominal + 193 data bits (CRC-17) against
+//! 2 × (34 + 113) for the two 8-byte frames: 72.6 µs instead of 90.4 µs, and one arbitration
+//! instead of two ([`super::timing`]).
 
 use super::signal::Signal;
 use super::FrameError;
@@ -82,6 +103,8 @@ pub const VELOCITY_LSB: f64 = 1.0 / 1024.0;
 pub const DEFLECTION_LSB: f64 = 1.0 / 65536.0;
 /// Motor-velocity resolution of [`MotorFeedback`], rad/s (or m/s) per count, link-referred.
 pub const MOTOR_VELOCITY_LSB: f64 = 1.0 / 4096.0;
+/// Elastic-feedback payload, bytes (CAN FD only, [`ElasticFeedback`]).
+pub const ELASTIC_FEEDBACK_LEN: usize = 16;
 
 const JOINT_NAMES: [&str; 32] = [
     "Tau00", "Tau01", "Tau02", "Tau03", "Tau04", "Tau05", "Tau06", "Tau07", "Tau08", "Tau09", "Tau10", "Tau11",
@@ -192,6 +215,12 @@ const MF_POSITION: Signal = Signal::int("MotorPosition", 8, 24).scaled(POSITION_
 const MF_VELOCITY: Signal = Signal::int("MotorVelocity", 32, 16).scaled(MOTOR_VELOCITY_LSB, "rad/s");
 /// Motor-feedback signals (bits 4–5 and 48–63 are reserved, zero).
 pub const MOTOR_FEEDBACK_SIGNALS: [Signal; 5] = [FB_STATE, FB_WARNING, FB_CYCLE, MF_POSITION, MF_VELOCITY];
+const EF_POSITION: Signal = Signal::int("MotorPosition", 64, 24).scaled(POSITION_LSB, "rad");
+const EF_VELOCITY: Signal = Signal::int("MotorVelocity", 88, 16).scaled(MOTOR_VELOCITY_LSB, "rad/s");
+/// Elastic-feedback signals: the [`FEEDBACK_SIGNALS`] in bytes 0–7, the motor side in bytes 8–12
+/// (bits 104–127 are reserved, zero).
+pub const ELASTIC_FEEDBACK_SIGNALS: [Signal; 9] =
+    [FB_STATE, FB_WARNING, FB_AUX_KIND, FB_CYCLE, FB_POSITION, FB_VELOCITY, FB_AUX, EF_POSITION, EF_VELOCITY];
 const DC_CONTROL: Signal = Signal::uint("Control", 0, 8);
 /// Drive-control signals.
 pub const DRIVE_CONTROL_SIGNALS: [Signal; 1] = [DC_CONTROL];
@@ -572,9 +601,100 @@ impl MotorFeedback {
     }
 }
 
+/// Feedback of one elastic joint on CAN FD (identifier `0x1C0 + a + j` for joint `j` of the module
+/// at address `a`, 16 bytes), sent instead of its [`Feedback`] and [`MotorFeedback`]: the link side
+/// in exactly the [`Feedback`] layout, the motor side of the same sample behind it. Raw counts; see
+/// the module doc ("Elastic feedback on CAN FD").
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ElasticFeedback {
+    /// The link side (bytes 0–7); its drive state, warning and cycle are the motor side's too.
+    pub link: Feedback,
+    /// Motor position θ, link-referred, [`POSITION_LSB`] per count, 24-bit signed (wraps).
+    pub motor_position: i32,
+    /// Motor velocity θ̇, link-referred, [`MOTOR_VELOCITY_LSB`] per count.
+    pub motor_velocity: i16,
+}
+
+impl ElasticFeedback {
+    /// Parses a 16-byte elastic-feedback payload; the reserved bits (104–127) must be zero.
+    pub fn parse(data: &[u8]) -> Result<ElasticFeedback, FrameError> {
+        exact(data, ELASTIC_FEEDBACK_LEN)?;
+        if data[13..].iter().any(|&b| b != 0) {
+            return Err(FrameError::Value { field: "reserved" });
+        }
+        Ok(ElasticFeedback {
+            link: Feedback::parse(&data[..FEEDBACK_LEN])?,
+            motor_position: EF_POSITION.get(data)? as i32,
+            motor_velocity: EF_VELOCITY.get(data)? as i16,
+        })
+    }
+    /// Writes the payload into `buf`, returns its length (16). `Err` if a position or `cycle_mod4`
+    /// is out of range.
+    pub fn emit(&self, buf: &mut [u8]) -> Result<usize, FrameError> {
+        room(buf, ELASTIC_FEEDBACK_LEN)?;
+        self.link.emit(buf)?;
+        EF_POSITION.put(buf, self.motor_position as i64)?;
+        EF_VELOCITY.put(buf, self.motor_velocity as i64)?;
+        Ok(ELASTIC_FEEDBACK_LEN)
+    }
+    /// The motor side as the [`MotorFeedback`] the joint would send on classic CAN (drive state,
+    /// warning and cycle from the link side).
+    pub fn motor(&self) -> MotorFeedback {
+        MotorFeedback {
+            drive: self.link.drive,
+            warning: self.link.warning,
+            cycle_mod4: self.link.cycle_mod4,
+            position: self.motor_position,
+            velocity: self.motor_velocity,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn elastic_feedback_is_the_feedback_layout_then_the_motor_side_and_rejects_reserved_bits() {
+        let link = Feedback {
+            drive: DriveState::OperationEnabled,
+            warning: true,
+            aux_kind: AuxKind::Deflection,
+            cycle_mod4: 3,
+            position: -1,
+            velocity: 0x1234,
+            aux: -2,
+        };
+        let ef = ElasticFeedback { link, motor_position: -2, motor_velocity: 0x5678 };
+        let mut buf = [0xA5u8; 16];
+        assert_eq!(ef.emit(&mut buf), Ok(16));
+        // Bytes 0–7: byte for byte what the 8-byte feedback frame carries.
+        let mut fb = [0u8; 8];
+        link.emit(&mut fb).unwrap();
+        assert_eq!(buf[..8], fb);
+        assert_eq!(buf[..8], [0b1110_1010, 0xFF, 0xFF, 0xFF, 0x34, 0x12, 0xFE, 0xFF]);
+        assert_eq!(buf[8..], [0xFE, 0xFF, 0xFF, 0x78, 0x56, 0, 0, 0]);
+        assert_eq!(ElasticFeedback::parse(&buf), Ok(ef));
+        let mf = ef.motor();
+        assert_eq!((mf.drive, mf.warning, mf.cycle_mod4), (link.drive, true, 3));
+        assert_eq!((mf.position, mf.velocity), (-2, 0x5678));
+        for (byte, bit) in [(13, 0), (14, 3), (15, 7)] {
+            let mut bad = buf;
+            bad[byte] |= 1 << bit;
+            assert_eq!(ElasticFeedback::parse(&bad), Err(FrameError::Value { field: "reserved" }), "{byte}.{bit}");
+        }
+        let mut bad = buf;
+        bad[0] = (bad[0] & !7) | 5;
+        assert_eq!(ElasticFeedback::parse(&bad), Err(FrameError::Value { field: "DriveState" }));
+        assert_eq!(ElasticFeedback::parse(&buf[..8]), Err(FrameError::Length { len: 8 }));
+        assert_eq!(ElasticFeedback::parse(&[0; 20]), Err(FrameError::Length { len: 20 }));
+        assert_eq!(ef.emit(&mut buf[..15]), Err(FrameError::BufferTooSmall));
+        let far = ElasticFeedback { motor_position: -(1 << 23) - 1, ..ef };
+        assert_eq!(far.emit(&mut buf), Err(FrameError::Value { field: "MotorPosition" }));
+        let bad_link = ElasticFeedback { link: Feedback { position: 1 << 23, ..link }, ..ef };
+        assert_eq!(bad_link.emit(&mut buf), Err(FrameError::Value { field: "Position" }));
+        assert_eq!(ELASTIC_FEEDBACK_LEN as u8, super::super::timing::FD_PAYLOAD_SIZES[10]);
+    }
 
     #[test]
     fn motor_feedback_layout_is_byte_exact_and_rejects_reserved_bits() {

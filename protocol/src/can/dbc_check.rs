@@ -43,7 +43,7 @@ fn value_tables(msg: &str, sig: &str) -> Option<&'static str> {
         ("NMT", "Command") => {
             Some(r#"1 "Start" 2 "Stop" 128 "EnterPreOperational" 129 "ResetNode" 130 "ResetCommunication""#)
         }
-        (m, "AuxKind") if m.starts_with("FEEDBACK") => Some(r#"0 "None" 1 "Torque" 2 "Deflection" 3 "Current""#),
+        (m, "AuxKind") if m.starts_with("FEEDBACK") || m.starts_with("ELASTIC_FEEDBACK") => Some(r#"0 "None" 1 "Torque" 2 "Deflection" 3 "Current""#),
         _ => None,
     }
 }
@@ -273,6 +273,24 @@ fn dbc_signals_decode_rust_encoded_frames() {
     assert_eq!(extract(&buf, sig("DriveState")), 2.0);
     assert_eq!(extract(&buf, sig("Warning")), 1.0);
     assert_eq!(extract(&buf, sig("CycleMod4")), 1.0);
+
+    let ef = cyclic::ElasticFeedback {
+        link: fb,
+        motor_position: Feedback::position_from_rad(-1.5),
+        motor_velocity: cyclic::MotorFeedback::velocity_from_rad_s(0.125),
+    };
+    let mut buf16 = [0u8; 16];
+    assert_eq!(ef.emit(&mut buf16), Ok(16));
+    let m = file.iter().find(|m| m.name == "ELASTIC_FEEDBACK_N7").unwrap();
+    assert_eq!((m.id, m.len, m.fd), (0x1C7, 16, true));
+    let sig = |n: &str| m.signals.iter().find(|s| s.name == n).unwrap();
+    assert_eq!(extract(&buf16, sig("Position")), -1.25);
+    assert_eq!(extract(&buf16, sig("Velocity")), 2.5);
+    assert_eq!(extract(&buf16, sig("DriveState")), 3.0);
+    assert_eq!(extract(&buf16, sig("AuxKind")), 1.0);
+    assert_eq!(extract(&buf16, sig("Aux")), -1234.0);
+    assert_eq!(extract(&buf16, sig("MotorPosition")), -1.5);
+    assert_eq!(extract(&buf16, sig("MotorVelocity")), 0.125);
 
     let cmd = cyclic::ClassicCommand { frame: 1, setpoints: heapless::Vec::from_slice(&[16384, -8192]).unwrap() };
     cmd.emit(&mut buf).unwrap();

@@ -17,6 +17,7 @@
 //! | `0x100 + k`, k<8   | host → all       | classic command frame k, joints 4k…4k+3 ([`super::cyclic::ClassicCommand`]) | 8 |
 //! | `0x108 + l`, l<11  | host → all       | CAN FD command frame, all joints ([`super::cyclic::FdCommand`]) | `COMMAND_FD_LENS[l]`, 2…64 |
 //! | `0x180 + n`        | node → host      | feedback of one joint ([`super::cyclic::Feedback`]); joint j of module a: n = a + j | 8 |
+//! | `0x1C0 + n`        | node → host      | CAN FD only: feedback of one elastic joint with its motor side ([`super::cyclic::ElasticFeedback`]); n as for `0x180 + n` | 16 |
 //! | `0x200 + n`        | host → node(s)   | drive control ([`super::cyclic::DriveControl`]), `0x200` = all | 1 |
 //! | `0x280 + n`        | node → host      | motor feedback of one elastic joint ([`super::cyclic::MotorFeedback`]); joint j of module a: n = a + j | 8 |
 //! | `0x480 + n`        | node → host      | record upload segment ([`super::transfer::Segment`]) | 8 |
@@ -31,12 +32,17 @@
 //! an identifier only one, describes the wire): short frames are padded, and the FD command frame,
 //! whose length follows the number of joints, has one identifier per padded size.
 //!
+//! The 16-byte elastic feedback of CAN FD has an identifier range of its own (`0x1C0 + n`, the upper
+//! half of the feedback's CANopen TPDO1 range, unused with 32 addresses) rather than sharing the
+//! feedback's `0x180 + n`: an identifier that carried 8 bytes from a rigid joint and 16 from an
+//! elastic one could not be described by the DBC, which gives an identifier one length.
+//!
 //! SYNC (0x080) and emergencies (0x081…) win arbitration over the cyclic commands, which win over
-//! feedback; management traffic has the lowest priority and cannot delay the cycle by more than one
-//! frame (non-preemptive blocking, Davis et al. 2007 §3). The one exception is drive control
-//! (0x200…), which outranks the motor feedback of elastic joints (0x280…, the CANopen TPDO2 range
-//! next to the feedback's TPDO1): the host sends it only on a state change (enable, quick stop),
-//! and a quick stop should not wait behind sensor data anyway.
+//! feedback (both forms); management traffic has the lowest priority and cannot delay the cycle by
+//! more than one frame (non-preemptive blocking, Davis et al. 2007 §3). The one exception is drive
+//! control (0x200…), which outranks the classic motor feedback of elastic joints (0x280…, the CANopen
+//! TPDO2 range next to the feedback's TPDO1): the host sends it only on a state change (enable, quick
+//! stop), and a quick stop should not wait behind sensor data anyway.
 
 /// Highest node address (addresses are `1..=MAX_NODES`).
 pub const MAX_NODES: usize = 32;
@@ -72,6 +78,10 @@ pub fn fd_command_len(id: u16) -> Option<usize> {
 }
 /// Feedback base; joint `j` of the module at address `a` sends on `FEEDBACK_BASE + a + j`.
 pub const FEEDBACK_BASE: u16 = 0x180;
+/// Elastic feedback base (CAN FD only, [`super::cyclic::ElasticFeedback`]); elastic joint `j` of
+/// the module at address `a` sends on `ELASTIC_FEEDBACK_BASE + a + j` instead of its feedback and
+/// motor-feedback frames.
+pub const ELASTIC_FEEDBACK_BASE: u16 = 0x1C0;
 /// Drive control base; `DRIVE_CONTROL_BASE` itself addresses every node.
 pub const DRIVE_CONTROL_BASE: u16 = 0x200;
 /// Motor feedback base (elastic joints only); joint `j` of the module at address `a` sends on
@@ -121,6 +131,9 @@ pub enum IdKind {
     Command(u8),
     CommandFd,
     Feedback(NodeId),
+    /// CAN FD feedback of the elastic joint with feedback identifier offset `n`, motor side
+    /// included.
+    ElasticFeedback(NodeId),
     /// `None` = all nodes.
     DriveControl(Option<NodeId>),
     /// Motor feedback of the elastic joint with feedback identifier offset `n`.
@@ -145,9 +158,10 @@ fn node_in(id: u16, base: u16) -> Option<NodeId> {
 /// Classifies an 11-bit identifier; `None` if it is not part of the plan.
 pub fn classify(id: u16) -> Option<IdKind> {
     type Ctor = fn(NodeId) -> IdKind;
-    let per_node: [(u16, Ctor); 9] = [
+    let per_node: [(u16, Ctor); 10] = [
         (EMCY_BASE, IdKind::Emergency),
         (FEEDBACK_BASE, IdKind::Feedback),
+        (ELASTIC_FEEDBACK_BASE, IdKind::ElasticFeedback),
         (DRIVE_CONTROL_BASE, |n| IdKind::DriveControl(Some(n))),
         (MOTOR_FEEDBACK_BASE, IdKind::MotorFeedback),
         (UPLOAD_SEGMENT_BASE, IdKind::UploadSegment),
@@ -188,8 +202,14 @@ mod tests {
                 seen[id as usize] = true;
             }
         }
-        // 5 singletons + 8 classic command frames + 11 FD command sizes + 9 per-node functions × MAX_NODES.
-        assert_eq!(count, 5 + COMMAND_FRAMES as usize + COMMAND_FD_LENS.len() + 9 * MAX_NODES);
+        // 5 singletons + 8 classic command frames + 11 FD command sizes + 10 per-node functions × MAX_NODES.
+        assert_eq!(count, 5 + COMMAND_FRAMES as usize + COMMAND_FD_LENS.len() + 10 * MAX_NODES);
+        assert_eq!(classify(0x1C1), Some(IdKind::ElasticFeedback(NodeId::new(1).unwrap())));
+        assert_eq!(classify(0x1E0), Some(IdKind::ElasticFeedback(NodeId::new(32).unwrap())));
+        assert_eq!((classify(0x1C0), classify(0x1E1)), (None, None));
+        // The elastic feedback lies between feedback and drive control, clear of both.
+        assert!(FEEDBACK_BASE + (MAX_NODES as u16) < ELASTIC_FEEDBACK_BASE);
+        assert!(ELASTIC_FEEDBACK_BASE + (MAX_NODES as u16) < DRIVE_CONTROL_BASE);
         assert_eq!(classify(0x281), Some(IdKind::MotorFeedback(NodeId::new(1).unwrap())));
         assert_eq!(classify(0x2A0), Some(IdKind::MotorFeedback(NodeId::new(32).unwrap())));
         assert_eq!((classify(0x280), classify(0x2A1)), (None, None));
@@ -235,6 +255,7 @@ mod tests {
                     | IdKind::Command(_)
                     | IdKind::CommandFd
                     | IdKind::Feedback(_)
+                    | IdKind::ElasticFeedback(_)
                     | IdKind::MotorFeedback(_)
                     | IdKind::Emergency(_)
             )
@@ -244,7 +265,8 @@ mod tests {
         let best_mgmt = all().filter(|(_, k)| !cyclic(k) && !exempt(k)).map(|(id, _)| id).min().unwrap();
         assert_eq!(worst_cyclic, MOTOR_FEEDBACK_BASE + MAX_NODES as u16);
         assert!(worst_cyclic < best_mgmt, "{worst_cyclic:#x} vs {best_mgmt:#x}");
-        // Without the motor frames the old rule holds: feedback beats drive control too.
+        // Without the classic motor frames the old rule holds: feedback (the FD elastic form
+        // included) beats drive control too.
         let worst_link = all().filter(|(_, k)| cyclic(k) && !matches!(k, IdKind::MotorFeedback(_))).map(|(id, _)| id);
         assert!(worst_link.max().unwrap() < DRIVE_CONTROL_BASE);
     }

@@ -171,6 +171,15 @@ pub const MESSAGES: &[MessageDef] = &[
         signals: &cyclic::FEEDBACK_SIGNALS,
     },
     MessageDef {
+        name: "ELASTIC_FEEDBACK",
+        id: ids::ELASTIC_FEEDBACK_BASE,
+        per_node: true,
+        len: cyclic::ELASTIC_FEEDBACK_LEN as u8,
+        fd: true,
+        sender: Sender::Module,
+        signals: &cyclic::ELASTIC_FEEDBACK_SIGNALS,
+    },
+    MessageDef {
         name: "DRIVE_ALL",
         id: ids::DRIVE_CONTROL_BASE,
         per_node: false,

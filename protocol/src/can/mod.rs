@@ -3,7 +3,7 @@
 //! | module          | content                                                                 |
 //! |-----------------|-------------------------------------------------------------------------|
 //! | [`ids`]         | identifier plan (11-bit, CANopen-style `function + node`, 32 addresses)  |
-//! | [`cyclic`]      | SYNC, command frames (4 joints per classic frame, all in one FD frame), feedback, motor feedback of elastic joints, CiA-402-like drive state machine |
+//! | [`cyclic`]      | SYNC, command frames (4 joints per classic frame, all in one FD frame), feedback, motor feedback of elastic joints (two 8-byte frames classic, one 16-byte frame FD), CiA-402-like drive state machine |
 //! | [`nmt`]         | NMT life cycle, boot-up/heartbeat (100 ms), emergency codes, receive acceptance table |
 //! | [`discovery`]   | chain-order discovery over the daisy-chain enable line                   |
 //! | [`transfer`]    | SDO-block-style record upload/download with CRC-32, abort codes, service mode |
@@ -24,7 +24,8 @@
 //! the drive state ([`cyclic::DriveState::apply`]), discovery and transfer requests are answered
 //! per [`discovery`] and [`transfer`] ([`transfer::Reassembler`] and [`transfer::Segmenter`] do the
 //! block bookkeeping). On SYNC `c` it samples its sensors, sends one [`cyclic::Feedback`] per joint
-//! tagged `c mod 4` (an elastic joint follows it with its [`cyclic::MotorFeedback`]), and applies
+//! tagged `c mod 4` (an elastic joint follows it with its [`cyclic::MotorFeedback`], or on CAN FD
+//! sends both sides in one [`cyclic::ElasticFeedback`] instead), and applies
 //! the set-points it received during cycle `c − 1`; a cycle without a valid set-point for every
 //! one of its joints (none received, or [`cyclic::SETPOINT_NONE`]) counts towards the command
 //! watchdog. A module with J joint units serves J consecutive joint indices and
@@ -78,6 +79,8 @@ pub enum Message {
     ClassicCommand(cyclic::ClassicCommand),
     FdCommand(cyclic::FdCommand),
     Feedback(NodeId, cyclic::Feedback),
+    /// CAN FD: an elastic joint's feedback with its motor side (16 bytes).
+    ElasticFeedback(NodeId, cyclic::ElasticFeedback),
     /// `None` = all nodes.
     DriveControl(Option<NodeId>, cyclic::DriveControl),
     MotorFeedback(NodeId, cyclic::MotorFeedback),
@@ -107,6 +110,7 @@ impl Message {
                 Message::FdCommand(cyclic::FdCommand::parse(data)?)
             }
             IdKind::Feedback(n) => Message::Feedback(n, cyclic::Feedback::parse(data)?),
+            IdKind::ElasticFeedback(n) => Message::ElasticFeedback(n, cyclic::ElasticFeedback::parse(data)?),
             IdKind::DriveControl(n) => Message::DriveControl(n, cyclic::DriveControl::parse(data)?),
             IdKind::MotorFeedback(n) => Message::MotorFeedback(n, cyclic::MotorFeedback::parse(data)?),
             IdKind::UploadSegment(n) => Message::UploadSegment(n, transfer::Segment::parse(data)?),
@@ -131,6 +135,7 @@ impl Message {
                 timing::fd_padded_len(2 * c.setpoints.len()).and_then(ids::fd_command_id).unwrap_or(ids::COMMAND_FD)
             }
             Message::Feedback(node, _) => ids::FEEDBACK_BASE + n(node),
+            Message::ElasticFeedback(node, _) => ids::ELASTIC_FEEDBACK_BASE + n(node),
             Message::DriveControl(node, _) => ids::DRIVE_CONTROL_BASE + node.as_ref().map_or(0, n),
             Message::MotorFeedback(node, _) => ids::MOTOR_FEEDBACK_BASE + n(node),
             Message::UploadSegment(node, _) => ids::UPLOAD_SEGMENT_BASE + n(node),
@@ -152,6 +157,7 @@ impl Message {
             Message::ClassicCommand(m) => m.emit(buf)?,
             Message::FdCommand(m) => m.emit(buf)?,
             Message::Feedback(_, m) => m.emit(buf)?,
+            Message::ElasticFeedback(_, m) => m.emit(buf)?,
             Message::DriveControl(_, m) => m.emit(buf)?,
             Message::MotorFeedback(_, m) => m.emit(buf)?,
             Message::UploadSegment(_, m) | Message::DownloadSegment(_, m) => m.emit(buf)?,

@@ -321,6 +321,7 @@ mod tests {
         for s in [NmtState::PreOperational, NmtState::Operational] {
             for kind in [
                 IdKind::Feedback(n),
+                IdKind::ElasticFeedback(n),
                 IdKind::MotorFeedback(n),
                 IdKind::Heartbeat(n),
                 IdKind::Emergency(n),

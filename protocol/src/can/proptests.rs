@@ -60,6 +60,12 @@ fn motor_feedback() -> impl Strategy<Value = MotorFeedback> {
     )
 }
 
+fn elastic_feedback() -> impl Strategy<Value = ElasticFeedback> {
+    (feedback(), -(1i32 << 23)..(1i32 << 23), any::<i16>()).prop_map(|(link, motor_position, motor_velocity)| {
+        ElasticFeedback { link, motor_position, motor_velocity }
+    })
+}
+
 fn bs() -> impl Strategy<Value = u8> {
     1u8..=MAX_BLOCK_SIZE
 }
@@ -164,6 +170,7 @@ fn message() -> impl Strategy<Value = Message> {
             .prop_map(|sp| Message::FdCommand(FdCommand { setpoints: heapless::Vec::from_slice(&sp).unwrap() })),
         (node(), feedback()).prop_map(|(n, f)| Message::Feedback(n, f)),
         (node(), motor_feedback()).prop_map(|(n, f)| Message::MotorFeedback(n, f)),
+        (node(), elastic_feedback()).prop_map(|(n, f)| Message::ElasticFeedback(n, f)),
         (proptest::option::of(node()), drive_control()).prop_map(|(n, c)| Message::DriveControl(n, c)),
         (node(), segment()).prop_map(|(n, s)| Message::UploadSegment(n, s)),
         (node(), segment()).prop_map(|(n, s)| Message::DownloadSegment(n, s)),
@@ -301,6 +308,26 @@ proptest! {
                 prop_assert_eq!(e, FrameError::BufferTooSmall);
             }
         }
+    }
+
+    #[test]
+    fn elastic_feedback_round_trips_and_carries_what_the_two_classic_frames_carry(
+        ef in elastic_feedback(), n in node(),
+    ) {
+        let mut buf = [0u8; MAX_PAYLOAD];
+        let (id, len) = Message::ElasticFeedback(n, ef).emit(&mut buf).unwrap();
+        prop_assert_eq!((id, len), (ids::ELASTIC_FEEDBACK_BASE + n.get() as u16, ELASTIC_FEEDBACK_LEN));
+        prop_assert_eq!(Message::parse(id, &buf[..len]), Ok(Message::ElasticFeedback(n, ef)));
+        // Bytes 0–7 are the feedback frame; the motor side decodes to the classic motor frame's
+        // values (same positions, same velocity resolution).
+        let mut fb = [0u8; 8];
+        let mut mf = [0u8; 8];
+        ef.link.emit(&mut fb).unwrap();
+        ef.motor().emit(&mut mf).unwrap();
+        prop_assert_eq!(&buf[..8], &fb[..]);
+        prop_assert_eq!(MotorFeedback::parse(&mf), Ok(ef.motor()));
+        prop_assert_eq!(&buf[8..13], &mf[1..6]);
+        prop_assert!(buf[13..16].iter().all(|&b| b == 0));
     }
 
     #[test]

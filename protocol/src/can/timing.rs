@@ -1,7 +1,8 @@
 //! Bus-timing model: the exact worst-case length of a CAN frame in bit times, and from it the cycle
 //! budget of modrob's cyclic layout ([`cycle_budget`], [`elastic_cycle_budget`]), counted per joint
 //! (a module with J joints has J command slots and sends J feedback frames; an elastic joint sends
-//! its motor-feedback frame besides).
+//! its motor-feedback frame besides on classic CAN, and one 16-byte
+//! [`super::cyclic::ElasticFeedback`] frame instead of both on CAN FD).
 //!
 //! # Classic CAN (ISO 11898-1, Bosch CAN 2.0)
 //!
@@ -184,18 +185,21 @@ pub enum Bus {
 ///
 /// One cycle = one SYNC ([`super::cyclic::SYNC_LEN`] bytes) + the command frames (classic: ⌈N/4⌉
 /// frames of up to 4 joints × 2 bytes; FD: one frame with all joints, padded to a DLC size) + one
-/// feedback frame of [`super::cyclic::FEEDBACK_LEN`] bytes per joint + one motor-feedback frame of
-/// as many bytes per elastic joint ([`super::cyclic::MotorFeedback`]); all 11-bit identifiers,
-/// worst-case stuffing. Acyclic traffic (heartbeats, emergencies, record transfer) is what the
+/// feedback frame of [`super::cyclic::FEEDBACK_LEN`] bytes per rigid joint + per elastic joint,
+/// on classic CAN that feedback frame and a motor-feedback frame of as many bytes
+/// ([`super::cyclic::MotorFeedback`]), on CAN FD one frame of
+/// [`super::cyclic::ELASTIC_FEEDBACK_LEN`] = 16 bytes ([`super::cyclic::ElasticFeedback`], CRC-17);
+/// all 11-bit identifiers, worst-case stuffing. Acyclic traffic (heartbeats, emergencies, record transfer) is what the
 /// `1 − load` margin is for.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct CycleBudget {
     /// Number of joints N.
     pub joints: usize,
-    /// Of those, the elastic joints E (each sends a motor-feedback frame).
+    /// Of those, the elastic joints E (each sends a motor-feedback frame on classic CAN, a 16-byte
+    /// feedback frame instead of the 8-byte one on CAN FD).
     pub elastic_joints: usize,
-    /// Frames per cycle: 1 SYNC + command frames + N feedback frames (one per joint) + E motor
-    /// feedback frames.
+    /// Frames per cycle: 1 SYNC + command frames + N feedback frames (one per joint) + on classic
+    /// CAN E motor-feedback frames.
     pub frames_per_cycle: usize,
     /// Worst-case bits per cycle, both phases (FD: nominal + data bits).
     pub bits_per_cycle: u32,
@@ -237,17 +241,18 @@ pub fn cycle_budget(joints: usize, bus: Bus, load: f64) -> Result<CycleBudget, T
     elastic_cycle_budget(joints, 0, bus, load)
 }
 
-/// Computes the [`CycleBudget`] of `joints` joints of which `elastic` are elastic (each adds its
-/// motor-feedback frame to the cycle) on `bus` at bus-load factor `load` ∈ (0, 1].
+/// Computes the [`CycleBudget`] of `joints` joints of which `elastic` are elastic (classic CAN:
+/// each adds its 8-byte motor-feedback frame to the cycle; CAN FD: each sends one 16-byte frame
+/// instead of its 8-byte feedback frame) on `bus` at bus-load factor `load` ∈ (0, 1].
 pub fn elastic_cycle_budget(joints: usize, elastic: usize, bus: Bus, load: f64) -> Result<CycleBudget, TimingError> {
-    use super::cyclic::{FEEDBACK_LEN, JOINTS_PER_CLASSIC_COMMAND, SYNC_LEN};
+    use super::cyclic::{ELASTIC_FEEDBACK_LEN, FEEDBACK_LEN, JOINTS_PER_CLASSIC_COMMAND, SYNC_LEN};
     if joints == 0 || joints > MAX_JOINTS {
         return Err(TimingError::Joints { joints });
     }
     if elastic > joints {
         return Err(TimingError::ElasticJoints { elastic, joints });
     }
-    // Feedback frames: one per joint, one more per elastic joint (same length).
+    // Classic feedback frames: one per joint, one more per elastic joint (same length).
     let feedback_frames = joints + elastic;
     // `!(x > 0)` also rejects NaN.
     if !(load > 0.0 && load <= 1.0) {
@@ -276,13 +281,15 @@ pub fn elastic_cycle_budget(joints: usize, elastic: usize, bus: Bus, load: f64) 
             let cmd_len = fd_padded_len(2 * joints).ok_or(TimingError::Joints { joints })?;
             let sync = fd_frame_bits(IdFormat::Base11, SYNC_LEN, true)?;
             let cmd = fd_frame_bits(IdFormat::Base11, cmd_len, true)?;
+            // One frame per joint: 8 bytes rigid, 16 bytes elastic (link and motor side).
             let fb = fd_frame_bits(IdFormat::Base11, FEEDBACK_LEN, true)?;
-            let n = feedback_frames as u32;
+            let efb = fd_frame_bits(IdFormat::Base11, ELASTIC_FEEDBACK_LEN, true)?;
+            let (r, e) = ((joints - elastic) as u32, elastic as u32);
             let total = FdFrameBits {
-                nominal: sync.nominal + cmd.nominal + n * fb.nominal,
-                data: sync.data + cmd.data + n * fb.data,
+                nominal: sync.nominal + cmd.nominal + r * fb.nominal + e * efb.nominal,
+                data: sync.data + cmd.data + r * fb.data + e * efb.data,
             };
-            (2 + feedback_frames, total.total(), total.data, total.duration_ns(nominal, data))
+            (2 + joints, total.total(), total.data, total.duration_ns(nominal, data))
         }
     };
     let bus_time_us = bus_ns / 1e3;
@@ -478,11 +485,14 @@ mod tests {
         assert_eq!((b.joints, b.elastic_joints), (6, 2));
         assert_eq!(b.frames_per_cycle, 1 + 2 + 6 + 2);
         assert_eq!(b.bits_per_cycle, 65 + 135 + 135 + 8 * 135);
+        // CAN FD: no extra frame; the two elastic joints' feedback frames are 16 bytes (34 + 193
+        // bits, see `fd_frame_lengths_match_a_hand_count_per_iso_11898_1_2015`) instead of 8
+        // (34 + 113): as `fd_budget_for_six_joints_meets_1500_hz_at_75_percent` plus 2 × 80 data
+        // bits.
         let f = elastic_cycle_budget(6, 2, fd, 1.0).unwrap();
-        assert_eq!(f.frames_per_cycle, 1 + 1 + 6 + 2);
-        // As `fd_budget_for_six_joints_meets_1500_hz_at_75_percent`, plus 2 × (34 + 113).
-        assert_eq!((f.bits_per_cycle, f.data_phase_bits), (272 + 874 + 2 * 147, 874 + 2 * 113));
-        assert!((f.bus_time_us - (446.8 + 2.0 * (34.0 + 113.0 * 0.2))).abs() < 1e-9, "{}", f.bus_time_us);
+        assert_eq!(f.frames_per_cycle, 1 + 1 + 6);
+        assert_eq!((f.bits_per_cycle, f.data_phase_bits), (272 + 874 + 2 * 80, 874 + 2 * 80));
+        assert!((f.bus_time_us - (446.8 + 2.0 * 80.0 * 0.2)).abs() < 1e-9, "{}", f.bus_time_us);
         // No elastic joint: exactly the rigid budget; all elastic: twice the feedback.
         assert_eq!(elastic_cycle_budget(6, 0, classic, 0.75), cycle_budget(6, classic, 0.75));
         let all = elastic_cycle_budget(6, 6, classic, 1.0).unwrap();
@@ -490,6 +500,28 @@ mod tests {
         assert!(all.max_rate_hz < b.max_rate_hz && b.max_rate_hz < cycle_budget(6, classic, 1.0).unwrap().max_rate_hz);
         assert_eq!(elastic_cycle_budget(6, 7, classic, 1.0), Err(TimingError::ElasticJoints { elastic: 7, joints: 6 }));
         assert_eq!(elastic_cycle_budget(0, 0, classic, 1.0), Err(TimingError::Joints { joints: 0 }));
+    }
+
+    #[test]
+    fn fd_budget_of_seven_elastic_joints_fits_1_khz_with_one_16_byte_frame_each() {
+        // The mixed7 arm: 7 joints, all elastic, at 1 / 5 Mbit/s and 75 % load. SYNC 34 + 43,
+        // command 14 B padded to 16 B 34 + 193, 7 × elastic feedback 16 B 34 + 193: nominal 9 × 34
+        // = 306 bits, data 43 + 193 + 7 × 193 = 1587 bits → 306 + 317.4 = 623.4 µs.
+        let fd = Bus::Fd { nominal: 1_000_000, data: 5_000_000 };
+        let b = elastic_cycle_budget(7, 7, fd, 0.75).unwrap();
+        assert_eq!(b.frames_per_cycle, 1 + 1 + 7);
+        assert_eq!((b.bits_per_cycle, b.data_phase_bits), (306 + 1587, 1587));
+        assert!((b.bus_time_us - 623.4).abs() < 1e-9, "{}", b.bus_time_us);
+        assert!(b.max_rate_hz >= 1000.0, "{}", b.max_rate_hz);
+        // Two 8-byte frames per elastic joint (the classic scheme on FD) would not fit 1 kHz:
+        // 16 × (34 + 113) + SYNC + command = 907.6 µs.
+        let two_frames = 34.0 + 43.0 * 0.2 + 34.0 + 193.0 * 0.2 + 14.0 * (34.0 + 113.0 * 0.2);
+        assert!((two_frames - 907.6_f64).abs() < 1e-9 && 0.75e6 / two_frames < 1000.0);
+        // Still below the rigid arm's rate, and each elastic joint costs the same 80 data bits.
+        let rigid = cycle_budget(7, fd, 0.75).unwrap();
+        assert!(b.max_rate_hz < rigid.max_rate_hz, "{} vs {}", b.max_rate_hz, rigid.max_rate_hz);
+        let one = elastic_cycle_budget(7, 1, fd, 1.0).unwrap();
+        assert!((one.bus_time_us - cycle_budget(7, fd, 1.0).unwrap().bus_time_us - 16.0).abs() < 1e-9);
     }
 
     #[test]
