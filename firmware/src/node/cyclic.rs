@@ -76,8 +76,10 @@ where
         // 4. Output.
         self.write_outputs();
         // 5. One feedback frame per joint, joint 0 first (urgent frames go to the queue's head, so
-        //    the joints go in reverse and a joint's motor frame before its feedback frame).
+        //    the joints go in reverse and a joint's motor frame before its feedback frame). An
+        //    elastic joint sends both sides in one 16-byte frame when its frames go out as CAN FD.
         let Some(address) = self.address else { return };
+        let fd = self.cfg.fd && B::Frame::new_fd(StandardId::ZERO, &[]).is_some();
         for j in (0..nj).rev() {
             let Some(id) = NodeId::new(address.get().saturating_add(j as u8)) else { continue };
             let (d, s) = (self.joints[j], self.last_sample[j]);
@@ -93,25 +95,13 @@ where
                     )
                 }
             };
-            let mut warning =
-                self.saturated & (1 << j) != 0 || sensor_ok & (1 << j) == 0 || self.record_state != RecordState::Valid;
-            if d.elastic {
-                match s.motor {
-                    Some(MotorSample { position, velocity }) => {
-                        let mf = MotorFeedback {
-                            drive: self.drive,
-                            warning,
-                            cycle_mod4: counter % 4,
-                            position: position_counts(position),
-                            velocity: motor_velocity_counts(velocity),
-                        };
-                        self.send(&Message::MotorFeedback(id, mf), true);
-                    }
-                    // An elastic joint without its motor side: no motor frame, and a warning.
-                    None => warning = true,
-                }
-            }
-            let fb = Feedback {
+            let motor = if d.elastic { s.motor } else { None };
+            // An elastic joint sampled without its motor side: no motor side on the bus, a warning.
+            let warning = (d.elastic && motor.is_none())
+                || self.saturated & (1 << j) != 0
+                || sensor_ok & (1 << j) == 0
+                || self.record_state != RecordState::Valid;
+            let link = Feedback {
                 drive: self.drive,
                 warning,
                 aux_kind,
@@ -120,7 +110,21 @@ where
                 velocity: velocity_counts(s.velocity),
                 aux,
             };
-            self.send(&Message::Feedback(id, fb), true);
+            let Some(MotorSample { position, velocity }) = motor else {
+                self.send(&Message::Feedback(id, link), true);
+                continue;
+            };
+            let ef = ElasticFeedback {
+                link,
+                motor_position: position_counts(position),
+                motor_velocity: motor_velocity_counts(velocity),
+            };
+            if fd {
+                self.send(&Message::ElasticFeedback(id, ef), true);
+            } else {
+                self.send(&Message::MotorFeedback(id, ef.motor()), true);
+                self.send(&Message::Feedback(id, link), true);
+            }
         }
     }
 }

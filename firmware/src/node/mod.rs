@@ -71,7 +71,9 @@
 //! 5. one feedback frame per joint with the drive state, tagged `c mod 4`, joint 0 first; a joint
 //!    whose unit is elastic ([`protocol::Elasticity`]) follows its feedback frame with a
 //!    [`protocol::can::cyclic::MotorFeedback`] of the same sample (θ, θ̇ link-referred, the
-//!    calibration offset added to θ as to q); a quick stop ends when every joint's deceleration is
+//!    calibration offset added to θ as to q), or, when its frames go out as CAN FD
+//!    ([`Config::fd`] and a controller that sends FD), sends both sides in one 16-byte
+//!    [`protocol::can::cyclic::ElasticFeedback`] instead; a quick stop ends when every joint's deceleration is
 //!    over (standstill or window).
 //!
 //! # Drive faults
@@ -116,7 +118,7 @@ use embedded_can::{nb::Can, Frame, Id, StandardId};
 use embedded_storage_async::nor_flash::NorFlash;
 use protocol::auth::{AuthOp, Nonce, TAG_LEN, UID_LEN};
 use protocol::can::cyclic::{
-    AuxKind, DriveControl, DriveState, Feedback, MotorFeedback, DEFLECTION_LSB, SETPOINT_NONE,
+    AuxKind, DriveControl, DriveState, ElasticFeedback, Feedback, DEFLECTION_LSB, SETPOINT_NONE,
 };
 use protocol::can::discovery::{self, NO_JOINT};
 use protocol::can::ids::{self, NodeId};
@@ -133,6 +135,9 @@ use protocol::{Hold, StopReaction, Unit, MAX_RECORD_LEN, MAX_UNITS};
 pub const RX_PER_POLL: usize = 32;
 /// Software transmit queue, frames.
 pub const TX_QUEUE: usize = 16;
+/// Largest payload the node sends, bytes: the 16-byte CAN FD feedback of an elastic joint
+/// (`protocol::can::cyclic::ElasticFeedback`); every other frame it sends has at most 8.
+const TX_PAYLOAD: usize = protocol::can::cyclic::ELASTIC_FEEDBACK_LEN;
 /// Default record buffer: the largest record plus the flash buffer slack.
 pub const DEFAULT_BUF: usize = MAX_RECORD_LEN + BUFFER_SLACK;
 /// Hard upper bound of the command watchdog, µs (issue 4: "at most 10 ms").
@@ -156,8 +161,10 @@ pub struct Config {
     /// Largest block size the node offers or accepts, 1..=127.
     pub block_size: u8,
     /// Send every frame as CAN FD with bit-rate switch (a CAN FD bus: the 8-byte feedback frames
-    /// then take a fraction of a classic frame's time, `protocol::can::timing`). Received frames
-    /// may be classic or FD either way. Default false.
+    /// then take a fraction of a classic frame's time, `protocol::can::timing`, and an elastic
+    /// joint sends one 16-byte `ElasticFeedback` instead of its two 8-byte frames). A controller
+    /// that cannot send FD ([`FdFrame::new_fd`] gives `None`) sends classic frames, the two-frame
+    /// scheme included. Received frames may be classic or FD either way. Default false.
     pub fd: bool,
     /// The MCU's 96-bit unique id (e.g. the STM32 UID registers), the second half of every
     /// service-mode nonce ([`protocol::auth::Nonce`]). Boards without one (QEMU) give a fixed id,
@@ -217,7 +224,8 @@ struct JointData {
     torque_constant: f32,
     /// σ_r.
     gear_ratio: f32,
-    /// The unit is elastic: the joint sends a motor-feedback frame.
+    /// The unit is elastic: the joint sends its motor side (a motor-feedback frame, or on CAN FD
+    /// the 16-byte elastic feedback).
     elastic: bool,
     /// What the joint does when the module stops it.
     stop: StopReaction<f32>,
@@ -250,7 +258,8 @@ struct StopRun {
 struct TxFrame {
     id: u16,
     len: u8,
-    data: [u8; 8],
+    /// Up to [`TX_PAYLOAD`] bytes: 8, or the 16 of an elastic joint's CAN FD feedback.
+    data: [u8; TX_PAYLOAD],
 }
 
 #[derive(Clone, Copy, Debug)]
@@ -891,10 +900,10 @@ where
     fn send(&mut self, msg: &Message, urgent: bool) {
         let mut buf = [0u8; protocol::can::MAX_PAYLOAD];
         let Ok((id, len)) = msg.emit(&mut buf) else { return };
-        if len > 8 {
+        if len > TX_PAYLOAD {
             return;
         }
-        let mut data = [0u8; 8];
+        let mut data = [0u8; TX_PAYLOAD];
         data[..len].copy_from_slice(&buf[..len]);
         let f = TxFrame { id, len: len as u8, data };
         if urgent {
@@ -937,8 +946,8 @@ where
 
 fn to_tx<Fr: Frame>(f: &Fr) -> Option<TxFrame> {
     let Id::Standard(id) = f.id() else { return None };
-    let len = f.data().len().min(8);
-    let mut data = [0u8; 8];
+    let len = f.data().len().min(TX_PAYLOAD);
+    let mut data = [0u8; TX_PAYLOAD];
     data[..len].copy_from_slice(&f.data()[..len]);
     Some(TxFrame { id: id.as_raw(), len: len as u8, data })
 }

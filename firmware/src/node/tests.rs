@@ -13,7 +13,8 @@ use core::convert::Infallible;
 use embedded_can::{ErrorKind, Frame, Id, StandardId};
 use protocol::auth::{self as auth, AuthOp, Nonce};
 use protocol::can::cyclic::{
-    ClassicCommand, DriveControl, DriveState, FdCommand, Feedback, MotorFeedback, Sync, SETPOINT_NONE,
+    ClassicCommand, DriveControl, DriveState, ElasticFeedback, FdCommand, Feedback, MotorFeedback, Sync,
+    SETPOINT_NONE,
 };
 use protocol::can::discovery::{Command, Reply};
 use protocol::can::ids::NodeId;
@@ -36,16 +37,28 @@ struct TFrame {
     id: Id,
     data: Vec<u8>,
     remote: bool,
+    /// Sent as a CAN FD frame.
+    fd: bool,
 }
 
-impl crate::FdFrame for TFrame {}
+std::thread_local! {
+    /// The test controller cannot send CAN FD (`FdFrame::new_fd` gives `None`); per test thread.
+    static CLASSIC_ONLY: Cell<bool> = const { Cell::new(false) };
+}
+
+impl crate::FdFrame for TFrame {
+    fn new_fd(id: StandardId, data: &[u8]) -> Option<Self> {
+        let ok = !CLASSIC_ONLY.with(Cell::get) && protocol::can::timing::fd_dlc(data.len()).is_some();
+        ok.then(|| TFrame { id: id.into(), data: data.to_vec(), remote: false, fd: true })
+    }
+}
 
 impl Frame for TFrame {
     fn new(id: impl Into<Id>, data: &[u8]) -> Option<Self> {
-        (data.len() <= 8).then(|| TFrame { id: id.into(), data: data.to_vec(), remote: false })
+        (data.len() <= 8).then(|| TFrame { id: id.into(), data: data.to_vec(), remote: false, fd: false })
     }
     fn new_remote(id: impl Into<Id>, dlc: usize) -> Option<Self> {
-        (dlc <= 8).then(|| TFrame { id: id.into(), data: std::vec![0; dlc], remote: true })
+        (dlc <= 8).then(|| TFrame { id: id.into(), data: std::vec![0; dlc], remote: true, fd: false })
     }
     fn is_extended(&self) -> bool {
         matches!(self.id, Id::Extended(_))
@@ -85,7 +98,9 @@ fn endpoint(bus: &Bus) -> TestCan {
 
 impl TestCan {
     fn send_raw(&self, id: u16, data: &[u8]) {
-        let f = TFrame::new(StandardId::new(id).unwrap(), data).unwrap();
+        self.send_frame(TFrame::new(StandardId::new(id).unwrap(), data).unwrap());
+    }
+    fn send_frame(&self, f: TFrame) {
         let mut b = self.bus.borrow_mut();
         for (i, q) in b.queues.iter_mut().enumerate() {
             if i != self.me {
@@ -102,8 +117,8 @@ impl embedded_can::nb::Can for TestCan {
         if self.bus.borrow().offline {
             return Err(nb::Error::WouldBlock);
         }
-        let Id::Standard(id) = frame.id else { return Err(nb::Error::Other(ErrorKind::Other)) };
-        self.send_raw(id.as_raw(), &frame.data);
+        let Id::Standard(_) = frame.id else { return Err(nb::Error::Other(ErrorKind::Other)) };
+        self.send_frame(frame.clone());
         Ok(None)
     }
     fn receive(&mut self) -> nb::Result<TFrame, ErrorKind> {
@@ -401,6 +416,17 @@ impl Host {
             .map(|f| {
                 let Id::Standard(id) = f.id else { panic!("extended frame on the bus") };
                 (id.as_raw(), f.data)
+            })
+            .collect()
+    }
+    /// Every frame received since the last call: identifier, payload, sent as CAN FD.
+    fn recv_frames(&self) -> Vec<(u16, Vec<u8>, bool)> {
+        let mut b = self.can.bus.borrow_mut();
+        b.queues[self.can.me]
+            .drain(..)
+            .map(|f| {
+                let Id::Standard(id) = f.id else { panic!("extended frame on the bus") };
+                (id.as_raw(), f.data, f.fd)
             })
             .collect()
     }
@@ -1693,6 +1719,69 @@ fn two_axis_module_sends_the_motor_frame_of_its_elastic_joint_only() {
     let mf = mf.expect("motor frame of the last good sample");
     assert!(mf.warning);
     assert_eq!((mf.cycle_mod4, mf.velocity), (2, MotorFeedback::velocity_from_rad_s(-0.5)));
+}
+
+/// The frames of one SYNC (counter 6) of a one-joint module, elastic or not, on a bus with `cfg`.
+fn frames_of_one_sync(cfg: Config, elastic_joint: bool, motor: Option<(f32, f32)>) -> Vec<(u16, Vec<u8>, bool)> {
+    let rec = if elastic_joint { elastic(joint_record(42, 1, 2.0), 0) } else { joint_record(42, 1, 2.0) };
+    let mut r = rig_with(store_with(Some(&bytes(&rec))), cfg);
+    r.enable();
+    r.joint.set(0.25, -0.25);
+    r.joint.set_motor_of(0, motor);
+    r.host.send(Message::Sync(Sync { counter: 6 }));
+    r.node.poll();
+    r.host.recv_frames()
+}
+
+#[test]
+fn elastic_joint_on_can_fd_sends_one_16_byte_frame_with_what_the_two_classic_frames_carry() {
+    let fd = Config { fd: true, ..Config::default() };
+    let motor = Some((0.2503, -1.3));
+    let classic = frames_of_one_sync(Config::default(), true, motor);
+    let [(0x181, fb, false), (0x281, mf, false)] = &classic[..] else { panic!("{classic:?}") };
+    let frames = frames_of_one_sync(fd, true, motor);
+    let [(0x1C1, data, true)] = &frames[..] else { panic!("one 16-byte FD frame on 0x1C1: {frames:?}") };
+    assert_eq!(data.len(), 16);
+    // Bytes 0–7 are the classic feedback frame, byte for byte; the motor side decodes to the
+    // classic motor frame.
+    assert_eq!(&data[..8], &fb[..]);
+    let ef = ElasticFeedback::parse(data).unwrap();
+    assert_eq!(Ok(ef.motor()), MotorFeedback::parse(mf));
+    assert_eq!(ef.motor_position, Feedback::position_from_rad(0.2503 + 0.0));
+    assert_eq!(ef.link.drive, DriveState::OperationEnabled);
+    assert!(!ef.link.warning);
+    // Without its motor side: the 8-byte feedback frame alone, warning.
+    let frames = frames_of_one_sync(fd, true, None);
+    let [(0x181, data, true)] = &frames[..] else { panic!("{frames:?}") };
+    assert!(Feedback::parse(data).unwrap().warning);
+    // A rigid joint on CAN FD: its 8-byte feedback frame, as on classic CAN.
+    let rigid = frames_of_one_sync(fd, false, motor);
+    let [(0x181, data, true)] = &rigid[..] else { panic!("{rigid:?}") };
+    let classic_rigid = frames_of_one_sync(Config::default(), false, motor);
+    assert_eq!(data, &classic_rigid[0].1);
+}
+
+#[test]
+fn elastic_joint_keeps_two_classic_frames_when_the_controller_cannot_send_fd() {
+    CLASSIC_ONLY.with(|c| c.set(true));
+    let frames = frames_of_one_sync(Config { fd: true, ..Config::default() }, true, Some((0.3, 0.5)));
+    CLASSIC_ONLY.with(|c| c.set(false));
+    let ids: Vec<(u16, usize, bool)> = frames.iter().map(|(id, d, fd)| (*id, d.len(), *fd)).collect();
+    assert_eq!(ids, [(0x181, 8, false), (0x281, 8, false)]);
+}
+
+#[test]
+fn two_axis_module_on_can_fd_sends_its_elastic_joint_as_one_frame() {
+    let rec = elastic(two_joint_record(42), 1);
+    let cfg = Config { fd: true, ..Config::default() };
+    let mut r = rig_with_joints(store_with(Some(&bytes(&rec))), cfg, fake_joints(2));
+    r.enable();
+    r.joint.set_motor_of(0, Some((0.3, 0.0)));
+    r.joint.set_motor_of(1, Some((0.25, -0.5)));
+    r.host.send(Message::Sync(Sync { counter: 1 }));
+    r.node.poll();
+    let ids: Vec<(u16, usize)> = r.host.recv_frames().into_iter().map(|(id, d, _)| (id, d.len())).collect();
+    assert_eq!(ids, [(0x181, 8), (0x1C2, 16)], "joint 0 rigid, joint 1 elastic");
 }
 
 // ---------------------------------------------------------------------------------------------
