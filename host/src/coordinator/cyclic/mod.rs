@@ -20,14 +20,17 @@
 //!
 //! # Elastic joints
 //!
-//! A joint whose record carries `protocol::Elasticity` also sends a motor-feedback frame per
-//! cycle (`MotorFeedback`, `0x280 + n`): the motor side θ, θ̇, link-referred, of the same sample.
+//! A joint whose record carries `protocol::Elasticity` also sends its motor side θ, θ̇,
+//! link-referred, of the same sample: on classic CAN in a second frame per cycle
+//! (`MotorFeedback`, `0x280 + n`), on CAN FD together with its feedback in one 16-byte frame
+//! (`ElasticFeedback`, `0x1C0 + n`); both forms are decoded, whichever a module sends.
 //! [`Cyclic::readings`] gives per joint `q, q̇, θ, θ̇` and which joints are elastic; a rigid joint
-//! has `θ = q`, `θ̇ = q̇`. The motor frame counts like a feedback frame: the cycle is complete only
-//! when every elastic joint's motor frame is in as well; one missing at the deadline is a deadline
+//! has `θ = q`, `θ̇ = q̇`. The motor side counts like a feedback frame: the cycle is complete only
+//! when every elastic joint's motor side is in as well; one missing at the deadline is a deadline
 //! miss and a lost feedback frame ([`CycleStats::feedback_lost`], of which
-//! [`CycleStats::motor_feedback_lost`]), and θ is extrapolated by `θ̇·T` as q is. θ is unwrapped
-//! like q, starting from the branch nearest the joint's q (the deflection is far below 8 rad).
+//! [`CycleStats::motor_feedback_lost`]; a lost 16-byte frame is one lost frame, and one lost motor
+//! side), and θ is extrapolated by `θ̇·T` as q is. θ is unwrapped like q, starting from the branch
+//! nearest the joint's q (the deflection is far below 8 rad).
 //!
 //! # Supervision ([`Event`])
 //!
@@ -153,12 +156,15 @@ pub struct CycleStats {
     pub cycles: u64,
     /// Cycles whose feedback was not complete at the deadline.
     pub deadline_misses: u64,
-    /// Feedback frames expected but not received by the deadline (the motor-feedback frames of
-    /// elastic joints included).
+    /// Feedback frames expected but not received by the deadline: per joint its feedback frame,
+    /// per elastic joint on classic CAN also its motor-feedback frame (on CAN FD its one 16-byte
+    /// frame carries both sides and counts once).
     pub feedback_lost: u64,
-    /// Of `feedback_lost`, the motor-feedback frames of elastic joints.
+    /// Of `feedback_lost`, the frames that carry an elastic joint's motor side (the motor-feedback
+    /// frame, or on CAN FD the 16-byte elastic feedback): the cycles in which a θ was extrapolated.
     pub motor_feedback_lost: u64,
-    /// Feedback frames (motor feedback included) of an earlier cycle received late (ignored).
+    /// Feedback frames (motor feedback and elastic feedback included) of an earlier cycle
+    /// received late (ignored).
     pub feedback_late: u64,
     /// Frames that did not parse as protocol messages.
     pub unparsable: u64,
@@ -171,8 +177,11 @@ struct JointSlot {
     node: NodeId,
     module: usize,
     torque_max: f64,
-    /// The record is elastic: a motor-feedback frame is expected every cycle.
+    /// The record is elastic: the motor side is expected every cycle.
     elastic: bool,
+    /// An elastic joint sends its motor side in its 16-byte CAN FD feedback frame (initially the
+    /// bus's mode, [`CyclicOptions::fd`]; then the form the joint last sent).
+    combined: bool,
     /// Unwrapped position, counts.
     counts: i64,
     last_raw: i32,
@@ -299,6 +308,7 @@ impl Cyclic {
                         module: k,
                         torque_max: tm,
                         elastic,
+                        combined: elastic && opt.fd,
                         counts: 0,
                         last_raw: 0,
                         seen: false,
@@ -456,7 +466,18 @@ impl Cyclic {
         };
         match m {
             Message::Feedback(node, fb) => self.on_feedback(node, &fb),
-            Message::MotorFeedback(node, mf) => self.on_motor_feedback(node, &mf),
+            Message::MotorFeedback(node, mf) => {
+                self.set_combined(node, false);
+                self.on_motor_feedback(node, &mf);
+            }
+            Message::ElasticFeedback(node, ef) => {
+                self.set_combined(node, true);
+                self.on_feedback(node, &ef.link);
+                // A late frame is counted once, by `on_feedback`.
+                if ef.link.cycle_mod4 == self.counter % 4 {
+                    self.on_motor_feedback(node, &ef.motor());
+                }
+            }
             Message::Heartbeat(node, hb) => {
                 if let Some(k) = self.module_of_node(node.get()) {
                     self.modules[k].last_heartbeat_us = f.t_us.max(self.modules[k].last_heartbeat_us);
@@ -512,6 +533,13 @@ impl Cyclic {
         }
     }
 
+    /// Records which form elastic joint `node` sends its motor side in (16-byte FD frame or not).
+    fn set_combined(&mut self, node: NodeId, combined: bool) {
+        if let Some(s) = self.joints.iter_mut().find(|s| s.node == node && s.elastic) {
+            s.combined = combined;
+        }
+    }
+
     fn on_motor_feedback(&mut self, node: NodeId, mf: &MotorFeedback) {
         // A motor frame of a joint that is not elastic (or not ours) is ignored.
         let Some(i) = self.joints.iter().position(|s| s.node == node && s.elastic) else { return };
@@ -532,6 +560,17 @@ impl Cyclic {
         self.theta[i] = s.motor_counts as f64 * POSITION_LSB;
         self.theta_d[i] = mf.velocity as f64 * MOTOR_VELOCITY_LSB;
         self.motor_fresh[i] = true;
+    }
+
+    /// How many of joint i's frames of this cycle are not in: its feedback frame, and an elastic
+    /// joint's motor-feedback frame — or on CAN FD its one 16-byte frame, which carries both.
+    fn frames_missing(&self, i: usize) -> usize {
+        let (link, motor) = (!self.fresh[i], !self.motor_fresh[i]);
+        if self.joints[i].combined && link {
+            1
+        } else {
+            link as usize + motor as usize
+        }
     }
 
     /// Whether joint i's frames of this cycle are all in (feedback, and motor feedback if elastic).
@@ -584,7 +623,8 @@ impl Cyclic {
                 self.theta[i] = self.q[i];
                 self.theta_d[i] = self.qd[i];
             } else if !self.motor_fresh[i] {
-                self.stats.feedback_lost += 1;
+                // The motor side's own frame, unless it is the 16-byte frame already counted.
+                self.stats.feedback_lost += (self.frames_missing(i) - !self.fresh[i] as usize) as u64;
                 self.stats.motor_feedback_lost += 1;
                 self.theta[i] += self.theta_d[i] * dt;
             }
@@ -725,7 +765,7 @@ impl Cyclic {
             }
             if bus.now_us() - start > timeout_us {
                 if !ever_complete {
-                    let missing = (0..n).map(|i| !self.fresh[i] as usize + !self.motor_fresh[i] as usize).sum();
+                    let missing = (0..n).map(|i| self.frames_missing(i)).sum();
                     return Err(CyclicError::FeedbackIncomplete {
                         joints: n,
                         deadline_us: self.opt.deadline_us,

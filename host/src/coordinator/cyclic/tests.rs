@@ -32,10 +32,13 @@ mod exchange {
     use crate::model::catalog::load_assembly;
     use protocol::can::ids::{classify, IdKind};
 
-    /// A bus that loses every motor-feedback frame while `drop_motor` is set.
+    /// A bus that loses every frame carrying a motor side (the classic motor-feedback frame, the
+    /// CAN FD 16-byte elastic feedback) while `drop_motor` is set, and counts the frames it
+    /// receives: feedback, motor feedback, elastic feedback.
     struct DropMotor<B> {
         inner: B,
         drop_motor: bool,
+        received: [u64; 3],
     }
 
     impl<B: CanBus> CanBus for DropMotor<B> {
@@ -47,9 +50,16 @@ mod exchange {
         }
         fn recv(&mut self) -> Result<Option<Frame>, BusError> {
             loop {
-                match self.inner.recv()? {
-                    Some(f) if self.drop_motor && matches!(classify(f.id), Some(IdKind::MotorFeedback(_))) => {}
-                    r => return Ok(r),
+                let Some(f) = self.inner.recv()? else { return Ok(None) };
+                let k = match classify(f.id) {
+                    Some(IdKind::Feedback(_)) => 0,
+                    Some(IdKind::MotorFeedback(_)) => 1,
+                    Some(IdKind::ElasticFeedback(_)) => 2,
+                    _ => return Ok(Some(f)),
+                };
+                self.received[k] += 1;
+                if !(self.drop_motor && k > 0) {
+                    return Ok(Some(f));
                 }
             }
         }
@@ -61,15 +71,16 @@ mod exchange {
         }
     }
 
-    /// `catalog`'s assembly on the ideal emulator at 500 Hz (FD), discovered, drives enabled with
-    /// zero torque.
-    fn enabled(catalog: &str) -> (Link<DropMotor<crate::coordinator::bus::EmuBus>>, Cyclic) {
+    /// `catalog`'s assembly on the ideal emulator at 500 Hz (CAN FD if `fd`, else classic),
+    /// discovered, drives enabled with zero torque.
+    fn enabled(catalog: &str, fd: bool) -> (Link<DropMotor<crate::coordinator::bus::EmuBus>>, Cyclic) {
         let m = load_assembly(catalog, None).unwrap().modules;
-        let bus = DropMotor { inner: emulate(&m, sim::presets::ideal(500.0, true)).unwrap(), drop_motor: false };
+        let inner = emulate(&m, sim::presets::ideal(500.0, fd)).unwrap();
+        let bus = DropMotor { inner, drop_motor: false, received: [0; 3] };
         let mut link = Link::new(bus, 100);
         let d = discover(&mut link, &Options::default()).unwrap();
         let tm: Vec<f64> = d.synthesis.model.links.iter().map(|l| l.limits.torque_max).collect();
-        let mut c = Cyclic::new(&d, &tm, CyclicOptions::for_rate(500.0, true)).unwrap();
+        let mut c = Cyclic::new(&d, &tm, CyclicOptions::for_rate(500.0, fd)).unwrap();
         c.enable(link.bus_mut(), 500_000, |_, _, tau| tau.fill(0.0)).unwrap();
         (link, c)
     }
@@ -87,10 +98,26 @@ mod exchange {
     /// arm falls under gravity with zero torque, so θ lags q), and a rigid arm's θ, θ̇ are its q, q̇.
     #[test]
     fn readings_carry_the_motor_side_of_elastic_joints_and_q_for_rigid_ones() {
-        let (mut link, mut c) = enabled("planar2-elastic");
+        for fd in [true, false] {
+            readings_carry_the_motor_side_of_elastic_joints(fd);
+        }
+        let (mut link, mut c) = enabled("planar2", true);
+        assert_eq!(c.elastic(), [false, false]);
+        for _ in 0..5 {
+            assert!(cycle(&mut link, &mut c));
+            let r = c.readings();
+            assert_eq!((r.theta, r.theta_d), (r.q, r.qd));
+        }
+    }
+
+    /// On CAN FD (`fd`) the motor side comes in each elastic joint's one 16-byte frame, on classic
+    /// CAN in a motor-feedback frame after its feedback: the readings are the same either way.
+    fn readings_carry_the_motor_side_of_elastic_joints(fd: bool) {
+        let (mut link, mut c) = enabled("planar2-elastic", fd);
         assert_eq!(c.elastic(), [true, true]);
         let lsb = 2.0 * std::f64::consts::PI / 65_536.0;
         let mut deflection: f64 = 0.0;
+        let before = link.bus().received;
         for k in 0..25 {
             c.sync(link.bus_mut()).unwrap();
             assert!(c.collect(link.bus_mut()).unwrap(), "cycle {k}: feedback and motor feedback complete");
@@ -106,38 +133,48 @@ mod exchange {
             c.command(link.bus_mut(), &[0.0; 2]).unwrap();
             c.wait_next(link.bus_mut()).unwrap();
         }
-        assert!(deflection > 2.0 * lsb, "θ − q on the wire {deflection:e} rad");
-        assert_eq!((c.stats().feedback_lost, c.stats().motor_feedback_lost), (0, 0));
-
-        let (mut link, mut c) = enabled("planar2");
-        assert_eq!(c.elastic(), [false, false]);
-        for _ in 0..5 {
-            assert!(cycle(&mut link, &mut c));
-            let r = c.readings();
-            assert_eq!((r.theta, r.theta_d), (r.q, r.qd));
-        }
+        assert!(deflection > 2.0 * lsb, "fd {fd}: θ − q on the wire {deflection:e} rad");
+        assert_eq!((c.stats().feedback_lost, c.stats().motor_feedback_lost), (0, 0), "fd {fd}");
+        // Per cycle and joint: one 16-byte frame on FD; a feedback and a motor frame on classic.
+        let r = link.bus().received;
+        let got = [r[0] - before[0], r[1] - before[1], r[2] - before[2]];
+        assert_eq!(got, if fd { [0, 0, 50] } else { [50, 50, 0] }, "fd {fd}");
     }
 
     /// A missing motor frame is handled like a missing feedback frame: the cycle is a deadline
     /// miss, the frame counts as lost (and as a lost motor frame), θ is extrapolated by θ̇·T; the
-    /// next complete cycle reads the motor side again.
+    /// next complete cycle reads the motor side again. On CAN FD the lost frame is the joint's one
+    /// 16-byte frame: one lost frame per joint (a lost motor side too), q extrapolated as well.
     #[test]
     fn a_missing_motor_frame_is_a_lost_feedback_frame_and_theta_is_extrapolated() {
-        let (mut link, mut c) = enabled("planar2-elastic");
+        for fd in [false, true] {
+            a_missing_motor_frame_is_a_lost_feedback_frame(fd);
+        }
+    }
+
+    fn a_missing_motor_frame_is_a_lost_feedback_frame(fd: bool) {
+        let (mut link, mut c) = enabled("planar2-elastic", fd);
         assert!(cycle(&mut link, &mut c));
         let before = c.stats();
         link.bus_mut().drop_motor = true;
         let (theta, theta_d) = (c.theta().to_vec(), c.theta_d().to_vec());
+        let (q, qd) = (c.q().to_vec(), c.qd().to_vec());
         c.sync(link.bus_mut()).unwrap();
-        assert!(!c.collect(link.bus_mut()).unwrap(), "incomplete without the motor frames");
+        assert!(!c.collect(link.bus_mut()).unwrap(), "fd {fd}: incomplete without the motor frames");
         let s = c.stats();
         assert_eq!(s.deadline_misses - before.deadline_misses, 1);
-        assert_eq!(s.motor_feedback_lost - before.motor_feedback_lost, 2);
-        assert_eq!(s.feedback_lost - before.feedback_lost, 2, "the link feedback arrived, the motor frames did not");
+        assert_eq!(s.motor_feedback_lost - before.motor_feedback_lost, 2, "fd {fd}");
+        // Classic: the link feedback arrived, the motor frames did not. FD: one frame per joint.
+        assert_eq!(s.feedback_lost - before.feedback_lost, 2, "fd {fd}");
         let dt = c.dt();
         for j in 0..2 {
             assert!((c.theta()[j] - (theta[j] + theta_d[j] * dt)).abs() < 1e-12, "joint {j} extrapolated");
             assert_eq!(c.theta_d()[j], theta_d[j]);
+            if fd {
+                assert!((c.q()[j] - (q[j] + qd[j] * dt)).abs() < 1e-12, "joint {j}: q extrapolated on FD");
+            } else {
+                assert_ne!(c.q()[j], q[j] + qd[j] * dt, "joint {j}: q measured on classic CAN");
+            }
         }
         c.command(link.bus_mut(), &[0.0; 2]).unwrap();
         c.wait_next(link.bus_mut()).unwrap();
