@@ -8,7 +8,8 @@ use std::process::ExitCode;
 
 /// Compute the highest cycle rate of the joints of N modules on classic CAN or CAN FD: one SYNC,
 /// the command frames (classic: 4 joints per frame; FD: all joints in one frame) and one feedback
-/// frame per joint (a two-axis module sends two) plus a motor-feedback frame per elastic joint,
+/// frame per joint (a two-axis module sends two); an elastic joint sends on classic CAN an 8-byte
+/// motor-feedback frame besides, on CAN FD one 16-byte frame instead of its 8-byte one;
 /// worst-case bit stuffing (Davis et al. 2007; ISO 11898-1:2015), at the given bus load. The
 /// budget depends on the joint counts only.
 #[derive(Debug, clap::Args)]
@@ -20,8 +21,10 @@ pub struct BusBudgetArgs {
     /// J-joint module occupies J bus addresses); default: one joint per module.
     #[arg(long)]
     pub joints: Option<usize>,
-    /// How many of those joints are elastic (0 to the joint count): each sends a second 8-byte
-    /// frame per cycle, its motor feedback (motor position and velocity, link-referred).
+    /// How many of those joints are elastic (0 to the joint count): each also sends its motor side
+    /// (motor position and velocity, link-referred) every cycle — on classic CAN as a second
+    /// 8-byte frame, on CAN FD (--fd-data-bitrate) in one 16-byte frame instead of the 8-byte
+    /// feedback frame.
     #[arg(long, value_name = "COUNT", default_value_t = 0)]
     pub elastic_joints: usize,
     /// Nominal (arbitration) bit rate, bit/s.
@@ -40,46 +43,11 @@ pub struct BusBudgetArgs {
 }
 
 pub fn run(args: &BusBudgetArgs) -> CmdResult {
-    let bus = match args.fd_data_bitrate {
-        None => Bus::Classic { bitrate: args.bitrate },
-        Some(data) => Bus::Fd { nominal: args.bitrate, data },
-    };
-    let joints = args.joints.unwrap_or(args.modules);
-    if args.modules == 0 || args.modules > MAX_NODES {
-        return Err(format!("{} modules: the bus addresses 1 to {MAX_NODES} modules", args.modules).into());
-    }
-    if joints > MAX_UNITS * args.modules || joints.max(args.modules) > MAX_NODES {
-        return Err(format!(
-            "{joints} joints on {} modules: at most {MAX_UNITS} joints per module and {MAX_NODES} bus addresses (a J-joint module takes J)",
-            args.modules
-        )
-        .into());
-    }
-    if args.elastic_joints > joints {
-        return Err(format!(
-            "--elastic-joints {}: more elastic joints than the {joints} joints on the bus",
-            args.elastic_joints
-        )
-        .into());
-    }
-    let b = elastic_cycle_budget(joints, args.elastic_joints, bus, args.load).map_err(|e| e.to_string())?;
+    let (bus, b) = budget(args)?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&to_json(args, &b))?);
     } else {
-        let kind = match bus {
-            Bus::Classic { bitrate } => format!("classic CAN {} kbit/s", bitrate / 1000),
-            Bus::Fd { nominal, data } => format!("CAN FD {}/{} kbit/s", nominal / 1000, data / 1000),
-        };
-        let elastic = match b.elastic_joints {
-            0 => String::new(),
-            e => format!(", {e} elastic: + one motor-feedback frame each"),
-        };
-        println!(
-            "{} joints of {} modules on {kind}, load ≤ {:.0} % (one feedback frame per joint{elastic})",
-            b.joints,
-            args.modules,
-            args.load * 100.0
-        );
+        println!("{}", headline(args, bus, &b));
         println!("  frames per cycle  {}", b.frames_per_cycle);
         println!(
             "  bits per cycle    {} (worst-case stuffing; {} at the data rate)",
@@ -90,6 +58,51 @@ pub fn run(args: &BusBudgetArgs) -> CmdResult {
         println!("  max rate          {:.1} Hz", b.max_rate_hz);
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The bus and the budget `args` ask for; `Err` names the argument that is out of range.
+fn budget(args: &BusBudgetArgs) -> Result<(Bus, CycleBudget), String> {
+    let bus = match args.fd_data_bitrate {
+        None => Bus::Classic { bitrate: args.bitrate },
+        Some(data) => Bus::Fd { nominal: args.bitrate, data },
+    };
+    let joints = args.joints.unwrap_or(args.modules);
+    if args.modules == 0 || args.modules > MAX_NODES {
+        return Err(format!("{} modules: the bus addresses 1 to {MAX_NODES} modules", args.modules));
+    }
+    if joints > MAX_UNITS * args.modules || joints.max(args.modules) > MAX_NODES {
+        return Err(format!(
+            "{joints} joints on {} modules: at most {MAX_UNITS} joints per module and {MAX_NODES} bus addresses (a J-joint module takes J)",
+            args.modules
+        ));
+    }
+    if args.elastic_joints > joints {
+        return Err(format!(
+            "--elastic-joints {}: more elastic joints than the {joints} joints on the bus",
+            args.elastic_joints
+        ));
+    }
+    let b = elastic_cycle_budget(joints, args.elastic_joints, bus, args.load).map_err(|e| e.to_string())?;
+    Ok((bus, b))
+}
+
+/// The first line of the text output: what was counted.
+fn headline(args: &BusBudgetArgs, bus: Bus, b: &CycleBudget) -> String {
+    let kind = match bus {
+        Bus::Classic { bitrate } => format!("classic CAN {} kbit/s", bitrate / 1000),
+        Bus::Fd { nominal, data } => format!("CAN FD {}/{} kbit/s", nominal / 1000, data / 1000),
+    };
+    let elastic = match (b.elastic_joints, bus) {
+        (0, _) => String::new(),
+        (e, Bus::Classic { .. }) => format!(", {e} elastic: + one 8-byte motor-feedback frame each"),
+        (e, Bus::Fd { .. }) => format!(", {e} elastic: one 16-byte frame each instead, motor side included"),
+    };
+    format!(
+        "{} joints of {} modules on {kind}, load ≤ {:.0} % (one 8-byte feedback frame per joint{elastic})",
+        b.joints,
+        args.modules,
+        args.load * 100.0
+    )
 }
 
 fn to_json(args: &BusBudgetArgs, b: &CycleBudget) -> serde_json::Value {
@@ -177,6 +190,24 @@ mod tests {
         // The default joint count (one per module) bounds it too.
         assert!(run(&BusBudgetArgs { elastic_joints: 7, ..args(6, None, 0.75) }).is_err());
         assert!(run(&BusBudgetArgs { elastic_joints: 6, ..args(6, Some(5_000_000), 0.75) }).is_ok());
+    }
+
+    #[test]
+    fn on_can_fd_seven_elastic_joints_send_one_16_byte_frame_each_and_fit_1_khz() {
+        // mixed7: 8 modules, 7 joints, all elastic, 1 / 5 Mbit/s, 75 % load.
+        let fd = BusBudgetArgs { joints: Some(7), elastic_joints: 7, ..args(8, Some(5_000_000), 0.75) };
+        let (bus, b) = budget(&fd).unwrap();
+        assert_eq!(b.frames_per_cycle, 1 + 1 + 7, "one frame per joint, elastic or not");
+        assert!(b.max_rate_hz >= 1000.0, "{}", b.max_rate_hz);
+        let rigid = budget(&BusBudgetArgs { elastic_joints: 0, ..fd }).unwrap().1;
+        assert!(b.max_rate_hz < rigid.max_rate_hz, "{} vs rigid {}", b.max_rate_hz, rigid.max_rate_hz);
+        assert!(headline(&fd, bus, &b).contains("7 elastic: one 16-byte frame each"), "{}", headline(&fd, bus, &b));
+        // Classic CAN keeps the two 8-byte frames: 1 + 2 + 14 frames, far below 1 kHz.
+        let classic = BusBudgetArgs { fd_data_bitrate: None, ..fd };
+        let (bus, c) = budget(&classic).unwrap();
+        assert_eq!(c.frames_per_cycle, 1 + 2 + 7 + 7);
+        assert!(c.max_rate_hz < 500.0, "{}", c.max_rate_hz);
+        assert!(headline(&classic, bus, &c).contains("+ one 8-byte motor-feedback frame each"));
     }
 
     #[test]

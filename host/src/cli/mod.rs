@@ -64,8 +64,8 @@ pub enum Command {
     /// Check a catalog (and an assembly) and report every problem; exit code 1 if any.
     Validate(validate_cmd::ValidateArgs),
     /// Worst-case CAN cycle budget: frames, bits, cycle time and highest rate for the joints of N
-    /// modules (one command slot and one feedback frame per joint, one motor-feedback frame per
-    /// elastic joint).
+    /// modules (one command slot and one feedback frame per joint; an elastic joint adds a
+    /// motor-feedback frame on classic CAN, and sends one 16-byte frame instead on CAN FD).
     BusBudget(bus_budget::BusBudgetArgs),
     /// Evaluate kinematics and dynamics (M, C, g, NEA, NEA*, IANEA*) of an assembly at given states.
     Eval(eval::EvalArgs),
