@@ -372,11 +372,14 @@ fn scara3_elastic() -> Vec<(ModuleData<f64>, usize, u32)> {
 }
 
 /// Runs 40 cycles of 2 ms with 2 % of torque_max (4 N·m) on joint 1 of the elastic arm and checks
-/// every joint's motor frame against the plant's θ at the sub-step boundaries of its cycle:
-/// within `theta_tol` (rad) in position and `theta_d_tol` (rad/s) in velocity. Returns the
+/// every joint's motor side against the plant's θ at the sub-step boundaries of its cycle:
+/// within `theta_tol` (rad) in position and `theta_d_tol` (rad/s) in velocity. The motor side
+/// comes in a motor-feedback frame after each feedback frame on classic CAN, in one 16-byte
+/// elastic-feedback frame per joint (and no other) when the nodes send CAN FD. Returns the
 /// largest |θ − q| seen in the frames, rad.
 fn motor_frames_follow_the_plant(options: EmulatorOptions, theta_tol: f64, theta_d_tol: f64) -> f64 {
     use protocol::can::cyclic::MotorFeedback;
+    let fd = options.node.fd;
     let (mut emu, mut host) = enabled(Emulator::new(&scara3_elastic(), options).unwrap());
     let mut max_deflection: f64 = 0.0;
     for c in 0..40u8 {
@@ -392,7 +395,15 @@ fn motor_frames_follow_the_plant(options: EmulatorOptions, theta_tol: f64, theta
             for (_, m) in host.recv() {
                 match m {
                     Message::Feedback(a, f) => fb.push((a.get(), f)),
-                    Message::MotorFeedback(a, f) => mf.push((a.get(), f)),
+                    Message::MotorFeedback(a, f) => {
+                        assert!(!fd, "cycle {c}: a motor-feedback frame on CAN FD");
+                        mf.push((a.get(), f))
+                    }
+                    Message::ElasticFeedback(a, f) => {
+                        assert!(fd, "cycle {c}: a 16-byte elastic frame on classic CAN");
+                        fb.push((a.get(), f.link));
+                        mf.push((a.get(), f.motor()));
+                    }
                     _ => {}
                 }
             }
@@ -433,6 +444,19 @@ fn elastic_joints_put_the_motor_encoder_on_the_bus_within_one_step_of_the_plant(
     let step = 2.0 * std::f64::consts::PI / o.encoder_counts;
     let noisy = EmulatorOptions { plant: EmulatorOptions::default().plant, ..o };
     motor_frames_follow_the_plant(noisy, (0.5 + 4.0 * 0.5) * step + POSITION_LSB, 3.0 * 3.8e-2);
+}
+
+#[test]
+fn on_can_fd_elastic_joints_put_both_sides_in_one_16_byte_frame_within_one_step_of_the_plant() {
+    let lsb = 2.0 * std::f64::consts::PI / 65_536.0;
+    let o = crate::presets::ideal(500.0, true);
+    assert!(o.node.fd);
+    let deflection = motor_frames_follow_the_plant(
+        o,
+        lsb / 2.0 + POSITION_LSB,
+        lsb / 2.0 + protocol::can::cyclic::MOTOR_VELOCITY_LSB,
+    );
+    assert!(deflection > 4.0 * lsb, "largest |θ − q| on the wire {deflection:e} rad");
 }
 
 /// Module 0's joints bound to `emu`'s plant: torque mode, 65 536-count encoders with `noise`
