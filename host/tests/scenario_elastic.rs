@@ -134,8 +134,8 @@ fn combined_id_pb_with_lambda_beyond_the_sampling_bound_holds_only_with_the_cap(
 /// mixed7 on the bed (e7m, Tab. B.2, the records' friction in the plant) with the bus's
 /// one-period command delay and one period of prediction, measured 2026-12-18 with `modrob
 /// scenario e7m --controller idpb --delay [--rate 500] [--virtual-omega 100] --json`: ID/PB
-/// tracks at 1 kHz (max‖e‖ 9.94e-3 rad) and at the 500 Hz the emulated bus carries for seven
-/// elastic joints (1.58e-2 rad) with the default virtual motors (ω_v = 20 rad/s); with ω_v = 100
+/// tracks at 1 kHz (max‖e‖ 9.94e-3 rad) and at the 500 Hz mixed7 runs at on the emulated bus
+/// (1.58e-2 rad) with the default virtual motors (ω_v = 20 rad/s); with ω_v = 100
 /// the virtual joints 5–7 lag and the 500 Hz run diverges at 5.88 s. (Before the arm's side
 /// offsets, its elastic roll axes 1 and 3 lost every model-based law at 500 Hz.)
 #[test]

@@ -208,7 +208,7 @@ fn at_equilibrium_every_law_commands_gravity() {
 
 /// Eq. 4.55 with K_HY1 and K_HY3 exchanged ([`ElasticGains::eq_4_55`]): every joint's eq. 4.36
 /// filter s³ + K_HY3 s² + K_HY2 s + K_HY1 is Hurwitz (K_HY3 K_HY2 > K_HY1), its poles sum to
-/// −K_HY3 with K_HY3 · dt < 1 at the bus's 500 Hz, and K_HY1 / K_HY2 ≥ 10 rad/s (no pole near 0).
+/// −K_HY3 with K_HY3 · dt < 1 at mixed7's 500 Hz, and K_HY1 / K_HY2 ≥ 10 rad/s (no pole near 0).
 /// As printed (K_HY3 = 2·10⁶, K_HY1 = 50) the last two fail on every joint.
 #[test]
 fn eq_4_55_filters_are_hurwitz_and_sampleable_at_500_hz() {

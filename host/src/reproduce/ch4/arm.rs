@@ -200,7 +200,7 @@ pub(super) fn tab4_3(ctx: &Ctx) -> Result<Outcome, String> {
 pub(super) fn fig4_9(ctx: &Ctx) -> Result<Outcome, String> {
     // The closed-loop test runs the feedforward/feedback tracker, which tracks all of b2.
     let mut a = run_args("mixed7", ControllerKind::FfwdFbk, "b2");
-    a.rate = 500.0;
+    a.rate = MIXED_RATE_HZ;
     a.duration = ctx.quick.then_some(4.0);
     let f = ctx.run(&a)?;
     let c = model_check("mixed7", &f, 1.0 / a.rate)?;
@@ -236,16 +236,29 @@ pub(super) fn fig4_9(ctx: &Ctx) -> Result<Outcome, String> {
         ),
         conditions: arm_conditions(
             &f,
-            "mixed7 at 500 Hz (1 kHz does not fit the bus), feedforward/feedback tracker on Tab. B.2 (4 s of it quick)",
+            "mixed7 at 500 Hz (1 kHz fits the CAN FD bus but loses the wrist roll, see MIXED_RATE_HZ in host/src/reproduce/ch4/arm.rs), feedforward/feedback tracker on Tab. B.2 (4 s of it quick)",
         ),
     })
 }
 
 pub(super) const GAINS_4_55: &str = "[idpb]\neq_4_55 = true\n[ffwd_idpb]\neq_4_55 = true\n[epd]\neq_4_55 = true\n";
 
+/// The rate of the mixed arm's runs, Hz. Since an elastic joint sends one 16-byte CAN FD frame
+/// 1 kHz fits the emulated bus (`modrob bus-budget --modules 8 --joints 7 --elastic-joints 7
+/// --fd-data-bitrate 5000000`: 1203 Hz at 75 % load, where two 8-byte frames each gave 826 Hz),
+/// but the figures stay at 500 Hz: measured 2026-12-18 (`modrob reproduce --only fig4.9 fig4.11
+/// fig4.12 fig4.13` with this set to 1000), 1 kHz improves ID/PB on Tab. B.2 (4.5e-2 → 2.4e-2
+/// rad) and keeps ffwd-ID/PB running where it stopped at 0.2 s, but stops four runs by the wrist
+/// roll's velocity limit (joint 7, 20.3 rad/s) after 5.6–13.2 s: its undamped link mode (K =
+/// 21 000 N·m/rad on a small link inertia, a joint the laws treat as rigid) grows at 1 kHz (on
+/// Tab. B.2 on the ideal emulator ID/PB and the feedforward/feedback tracker hold at 500 and
+/// 800 Hz and lose joint 7 at 1 kHz) — fig4.11 then passes 1 of 4 runs instead of 2, fig4.12 1 of
+/// 6 as before (another one), fig4.9 holds and fig4.13 does not either way.
+pub(super) const MIXED_RATE_HZ: f64 = 500.0;
+
 pub(super) fn mixed_args(c: ControllerKind, trajectory: &str, ctx: &Ctx, quick_s: f64) -> Result<RunArgs, String> {
     let mut a = run_args("mixed7", c, trajectory);
-    a.rate = 500.0;
+    a.rate = MIXED_RATE_HZ;
     a.duration = if ctx.quick { Some(quick_s) } else { None };
     a.gains_inline = Some(Gains::from_toml(GAINS_4_55).map_err(|e| format!("built-in gains: {e}"))?);
     Ok(a)
@@ -254,9 +267,9 @@ pub(super) fn mixed_args(c: ControllerKind, trajectory: &str, ctx: &Ctx, quick_s
 pub(super) const MIXED_OK_RAD: f64 = 0.1;
 
 /// What loses the mixed arm's runs (measured 2026-12-18 with `modrob scenario e7m --controller C
-/// --rate 500 --delay`: mixed7 on the §4.7.1 bed with the bus's rate and delay, exact model and
+/// --rate 500 --delay`: mixed7 on the §4.7.1 bed with the runs' rate and the bus's delay, exact model and
 /// sensors, the records' friction; guarded in `host/tests/scenario_elastic.rs`).
-pub(super) const MIXED_LIMIT: &str = "bus-free with the exact model at the bus's 500 Hz and one-period delay (modrob scenario e7m --rate 500 --delay), ID/PB holds mixed7 (0.016 rad) but ffwd-ID/PB diverges at 8.2 s and the reduced PD at 1.4 s (it has no gravity compensation: §4.8.2's u_PD with every link-side model term removed, on an arm whose shoulder carries ≈ 37 N·m); the emulated bus adds quantized encoders and differenced, filtered velocities";
+pub(super) const MIXED_LIMIT: &str = "bus-free with the exact model at the runs' 500 Hz and one-period delay (modrob scenario e7m --rate 500 --delay), ID/PB holds mixed7 (0.016 rad) but ffwd-ID/PB diverges at 8.2 s and the reduced PD at 1.4 s (it has no gravity compensation: §4.8.2's u_PD with every link-side model term removed, on an arm whose shoulder carries ≈ 37 N·m); the emulated bus adds quantized encoders and differenced, filtered velocities";
 
 pub(super) fn mixed_name(c: ControllerKind) -> &'static str {
     match c {

@@ -3,8 +3,9 @@
 //! (Figs. 4.6–4.13, Tab. 4.3, through `modrob run` and the model check of `modrob check-model`).
 //!
 //! The test-bed runs are cheap (< 0.5 s each); `--quick` runs the first 3 s of the reference.
-//! `mixed7` runs at 500 Hz: its 7 joints' feedback plus 7 motor frames do not fit a 1 kHz cycle
-//! on the emulated CAN FD bus (`modrob run` refuses: "the bus cannot carry this rate").
+//! `mixed7` runs at 500 Hz. Its 7 elastic joints fit a 1 kHz cycle on the emulated CAN FD bus
+//! (one 16-byte frame each), but at 1 kHz the wrist roll's undamped link mode stops more runs
+//! than the rate gains (`MIXED_RATE_HZ` in `arm.rs`, with the measurement).
 
 use super::{err_norm, run_command, tau_norm, time_panel, Ctx, Experiment, Outcome, Verdict};
 use crate::cli::run_cmd::{Finished, RunArgs};
