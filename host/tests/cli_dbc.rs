@@ -1,6 +1,7 @@
 //! `protocol/modrob.dbc` describes the wire exactly: captures of the emulator's traffic
 //! (`modrob run --capture`: discovery, NMT, heartbeats, record upload, SYNC, cyclic commands and
-//! feedback, drive control; CAN FD and classic; an elastic assembly for the motor feedback; and
+//! feedback, drive control; CAN FD and classic; an elastic assembly for the elastic feedback (FD)
+//! and the motor feedback (classic); and
 //! `modrob write-record --capture`: the service-mode challenge–response, download, commit) decode
 //! frame by frame with cantools in strict mode (`protocol/tools/dbc_decode_check.py`: a frame whose
 //! length differs from the DBC's or whose multiplexer value it does not define fails).
@@ -73,10 +74,29 @@ fn every_captured_frame_decodes_with_cantools_strict() {
         capture(&dir, "fd", &["run", "--bus", "sim:lwa4p", "--duration", "0.3"]),
         // Six joints at 1 kHz do not fit classic CAN (`modrob bus-budget`): 250 Hz.
         capture(&dir, "classic", &["run", "--bus", "sim:lwa4p", "--duration", "0.3", "--classic", "--rate", "250"]),
+        // Elastic joints: on CAN FD one 16-byte frame each, on classic CAN feedback + motor feedback.
         capture(
             &dir,
             "elastic",
             &["run", "--bus", "sim:tum2r/A", "--controller", "idpb", "--trajectory", "sin2", "--duration", "0.3"],
+        ),
+        capture(
+            &dir,
+            "elastic-classic",
+            &[
+                "run",
+                "--bus",
+                "sim:tum2r/A",
+                "--controller",
+                "idpb",
+                "--trajectory",
+                "sin2",
+                "--duration",
+                "0.3",
+                "--classic",
+                "--rate",
+                "500",
+            ],
         ),
     ];
     let root = repo();
@@ -104,6 +124,7 @@ fn every_captured_frame_decodes_with_cantools_strict() {
         "command classic",
         "command fd",
         "feedback",
+        "elastic feedback",
         "motor feedback",
         "drive control",
     ] {
