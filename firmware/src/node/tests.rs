@@ -13,8 +13,7 @@ use core::convert::Infallible;
 use embedded_can::{ErrorKind, Frame, Id, StandardId};
 use protocol::auth::{self as auth, AuthOp, Nonce};
 use protocol::can::cyclic::{
-    ClassicCommand, DriveControl, DriveState, ElasticFeedback, FdCommand, Feedback, MotorFeedback, Sync,
-    SETPOINT_NONE,
+    ClassicCommand, DriveControl, DriveState, ElasticFeedback, FdCommand, Feedback, MotorFeedback, Sync, SETPOINT_NONE,
 };
 use protocol::can::discovery::{Command, Reply};
 use protocol::can::ids::NodeId;

@@ -43,7 +43,9 @@ fn value_tables(msg: &str, sig: &str) -> Option<&'static str> {
         ("NMT", "Command") => {
             Some(r#"1 "Start" 2 "Stop" 128 "EnterPreOperational" 129 "ResetNode" 130 "ResetCommunication""#)
         }
-        (m, "AuxKind") if m.starts_with("FEEDBACK") || m.starts_with("ELASTIC_FEEDBACK") => Some(r#"0 "None" 1 "Torque" 2 "Deflection" 3 "Current""#),
+        (m, "AuxKind") if m.starts_with("FEEDBACK") || m.starts_with("ELASTIC_FEEDBACK") => {
+            Some(r#"0 "None" 1 "Torque" 2 "Deflection" 3 "Current""#)
+        }
         _ => None,
     }
 }

@@ -61,9 +61,8 @@ fn motor_feedback() -> impl Strategy<Value = MotorFeedback> {
 }
 
 fn elastic_feedback() -> impl Strategy<Value = ElasticFeedback> {
-    (feedback(), -(1i32 << 23)..(1i32 << 23), any::<i16>()).prop_map(|(link, motor_position, motor_velocity)| {
-        ElasticFeedback { link, motor_position, motor_velocity }
-    })
+    (feedback(), -(1i32 << 23)..(1i32 << 23), any::<i16>())
+        .prop_map(|(link, motor_position, motor_velocity)| ElasticFeedback { link, motor_position, motor_velocity })
 }
 
 fn bs() -> impl Strategy<Value = u8> {
