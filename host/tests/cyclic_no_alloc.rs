@@ -1,9 +1,13 @@
 //! Proves that the coordinator's cyclic path never touches the heap: `Cyclic::sync` + `collect` +
 //! a controller step + `Cyclic::command` (+ `wait_next`), cycle after cycle, over a fake
 //! [`CanBus`] whose queues are allocated once and that answers every SYNC with one feedback frame
-//! per joint (and sends the modules' heartbeats), counted by a global allocator.
+//! per joint (and sends the modules' heartbeats), counted by a global allocator. An elastic arm's
+//! joints answer as the firmware does: one 16-byte elastic-feedback frame on CAN FD, feedback plus
+//! motor feedback on classic CAN.
 
+use modrob::control::elastic::{Derivatives, ElasticController, ElasticGains, ElasticLaw};
 use modrob::control::trajectory::{table_b1, JointTrajectory};
+use modrob::control::Measurement;
 use modrob::control::{FrictionGuess, JointController, PassivityBased, PbGains};
 use modrob::coordinator::bus::{BusError, CanBus, Frame};
 use modrob::coordinator::cyclic::{Cyclic, CyclicOptions};
@@ -12,7 +16,7 @@ use modrob::coordinator::link::Link;
 use modrob::coordinator::run::torque_limits;
 use modrob::model::catalog::load_assembly;
 use modrob::model::MAX_DOF;
-use protocol::can::cyclic::{AuxKind, DriveState, Feedback, POSITION_LSB};
+use protocol::can::cyclic::{AuxKind, DriveState, ElasticFeedback, Feedback, MotorFeedback, POSITION_LSB};
 use protocol::can::ids::{self, NodeId};
 use protocol::can::nmt::{Heartbeat, NmtState};
 use protocol::can::Message;
@@ -37,6 +41,9 @@ struct FakeBus {
     next_heartbeat_us: u64,
     sent: u64,
     feedback_sent: u64,
+    /// Every joint is elastic (sends its motor side); `fd`: as one 16-byte frame.
+    elastic: bool,
+    fd: bool,
 }
 
 impl FakeBus {
@@ -55,6 +62,8 @@ impl FakeBus {
             next_heartbeat_us: 0,
             sent: 0,
             feedback_sent: 0,
+            elastic: false,
+            fd: false,
         }
     }
 
@@ -64,7 +73,7 @@ impl FakeBus {
         }
         let mut buf = [0u8; protocol::can::MAX_PAYLOAD];
         let (id, len) = m.emit(&mut buf).unwrap();
-        let mut f = Frame::new(id, &buf[..len], false).unwrap();
+        let mut f = Frame::new(id, &buf[..len], len > 8).unwrap();
         f.t_us = self.now_us + delay_us;
         self.rx.push_back(f);
     }
@@ -88,7 +97,27 @@ impl CanBus for FakeBus {
                     velocity: 0,
                     aux: 0,
                 };
-                self.push(&Message::Feedback(node, fb), 40 + 10 * i as u64);
+                let delay = 40 + 10 * i as u64;
+                // The motor side 1 mrad ahead of the link (a spring torque of K·1e-3).
+                let motor_position = ((q + 1e-3) / POSITION_LSB).round() as i32;
+                match (self.elastic, self.fd) {
+                    (false, _) => self.push(&Message::Feedback(node, fb), delay),
+                    (true, true) => {
+                        let ef = ElasticFeedback { link: fb, motor_position, motor_velocity: 0 };
+                        self.push(&Message::ElasticFeedback(node, ef), delay);
+                    }
+                    (true, false) => {
+                        self.push(&Message::Feedback(node, fb), delay);
+                        let mf = MotorFeedback {
+                            drive: fb.drive,
+                            warning: false,
+                            cycle_mod4: fb.cycle_mod4,
+                            position: motor_position,
+                            velocity: 0,
+                        };
+                        self.push(&Message::MotorFeedback(node, mf), delay + 5);
+                    }
+                }
                 self.feedback_sent += 1;
             }
         }
@@ -167,5 +196,61 @@ fn the_cyclic_path_does_not_allocate() {
         assert!(cyc.all_enabled());
         // The exchange really ran: positions follow the fake's sine.
         assert!(cyc.q().iter().any(|q| q.abs() > 1e-3), "{:?}", cyc.q());
+    }
+}
+
+/// The same for an elastic arm (tum2r/A, thesis §4.8.1) with combined ID/PB (eq. 4.40, q̈ and
+/// q⁽³⁾ from eqs. 4.38–4.39) stepping on the motor side as well: the 16-byte CAN FD frame and the
+/// classic two-frame form are decoded, unwrapped and fed to the law without an allocation.
+#[test]
+fn the_cyclic_path_of_an_elastic_arm_does_not_allocate() {
+    let m = load_assembly("tum2r/A", None).unwrap().modules;
+    let mut link = Link::new(modrob::coordinator::bus::emulate(&m, sim::presets::control(1000.0, true)).unwrap(), 100);
+    let d = discover(&mut link, &Options { expected: Some(m.len()), ..Options::default() }).unwrap();
+    drop(link);
+    let model = d.synthesis.model.clone();
+    let n = model.dof();
+    for fd in [true, false] {
+        let mut bus = FakeBus::new(&d);
+        (bus.elastic, bus.fd) = (true, fd);
+        let mut cyc = Cyclic::new(&d, &torque_limits(&d), CyclicOptions::for_rate(1000.0, fd)).unwrap();
+        assert!(cyc.elastic()[..n].iter().all(|&e| e), "tum2r/A's joints are elastic");
+        let mut controller =
+            ElasticController::new(&model, ElasticLaw::Idpb, ElasticGains::default(), Derivatives::Model).unwrap();
+        let reference = table_b1().resized(n);
+        let mut tau = [0.0; MAX_DOF];
+        let mut misses = 0u64;
+        let mut cycle = |bus: &mut FakeBus, cyc: &mut Cyclic, k: u64| {
+            cyc.sync(bus).unwrap();
+            if !cyc.collect(bus).unwrap() {
+                misses += 1;
+            }
+            let r = reference.sample(k as f64 * 1e-3);
+            let meas = Measurement { q: cyc.q(), qd: cyc.qd(), theta: cyc.theta(), theta_d: cyc.theta_d() };
+            controller.step_measured(&meas, &r, 1e-3, &mut tau[..n]);
+            cyc.command(bus, &tau[..n]).unwrap();
+            if let Some(e) = cyc.next_event() {
+                panic!("event {e}");
+            }
+            cyc.wait_next(bus).unwrap();
+        };
+        for k in 0..10 {
+            cycle(&mut bus, &mut cyc, k);
+        }
+        let count = allocations(|| {
+            for k in 10..2010 {
+                cycle(&mut bus, &mut cyc, k);
+            }
+        });
+        let st = cyc.stats();
+        eprintln!("elastic, fd {fd}: {count} allocations in 2000 cycles; stats {st:?}, misses {misses}");
+        assert_eq!(count, 0, "the elastic cyclic path allocated (fd {fd})");
+        assert_eq!(misses, 0);
+        assert_eq!((st.feedback_lost, st.motor_feedback_lost), (0, 0));
+        // The motor side really arrived: θ − q is the fake's 1 mrad, not θ = q.
+        for j in 0..n {
+            let defl = cyc.theta()[j] - cyc.q()[j];
+            assert!((defl - 1e-3).abs() < 1e-5, "fd {fd} joint {}: θ − q = {defl}", j + 1);
+        }
     }
 }
