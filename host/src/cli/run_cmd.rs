@@ -316,8 +316,11 @@ pub struct Finished {
     /// What the first discovery found, as `modrob demo` prints it: the modules in chain order,
     /// the synthesized D-H table and link masses, the controller and its gains.
     pub story: String,
-    /// An IA law's \[Φ\] against the emulator's truth, w per sample (`sim:` buses, one chain).
+    /// An IA law's \[Φ\] against the emulator's truth (`sim:` buses, one chain).
     pub enclosure: Option<crate::telemetry::enclosure::EnclosureCheck>,
+    /// With `enclosure` and kept `samples`: w per sample, aligned with them (NaN rows without
+    /// \[Φ\]), N·m; empty otherwise.
+    pub truth_w: Vec<[f64; crate::model::MAX_DOF]>,
 }
 
 /// A progress bar on stderr fed from an atomic counter by its own thread, so that the control
@@ -378,7 +381,7 @@ fn drive<B: CanBus>(
     let mut spec = spec.clone();
     spec.discover = DiscoverOptions { expected, trust: args.trust.trust()?, ..DiscoverOptions::default() };
     let mut link = Link::new(bus, spec.discover.poll_us);
-    let keep = args.plot.is_some() || args.keep_samples || truth.is_some();
+    let keep = args.plot.is_some() || args.keep_samples;
     let recorder = Recorder::new(args.log.as_deref(), args.csv.as_deref(), keep)?;
     let counter = Arc::new(AtomicU64::new(0));
     let nominal = match &spec.task {
@@ -393,11 +396,17 @@ fn drive<B: CanBus>(
         crate::coordinator::realtime::enter()?;
     }
     let mut story = None;
-    // The model the IA law's [Φ] is relative to and the true one, from the first discovery.
-    let mut models: Option<(DynModel, Result<DynModel, String>)> = None;
+    // The model the IA law's [Φ] is relative to and the true one, from the first discovery; the
+    // sink counts the cycles whose [Φ] contains w (two NEA* per cycle, no allocation, no stored
+    // samples: a truth exists only on the emulator, whose clock is virtual).
+    let models: std::cell::OnceCell<(DynModel, Result<DynModel, String>)> = std::cell::OnceCell::new();
+    let counts = std::cell::RefCell::new(crate::telemetry::enclosure::EnclosureCheck::default());
     let result = {
         let mut sink = |s: &Sample| {
             recorder.push(s);
+            if let Some((n0, Ok(t))) = models.get() {
+                counts.borrow_mut().add(s, t, n0);
+            }
         };
         let mut tick = tick;
         // Shorten the callback's trait-object lifetime to the hooks' one.
@@ -414,7 +423,7 @@ fn drive<B: CanBus>(
                 }
                 story = Some(super::demo::story(d, c));
                 if let (Some(n0), Some(f)) = (c.phi_model(), truth) {
-                    models = Some((n0.clone(), f(&d.instances)));
+                    let _ = models.set((n0.clone(), f(&d.instances)));
                 }
             }
         };
@@ -435,15 +444,18 @@ fn drive<B: CanBus>(
     let recording = recorder.finish()?;
     let mut report = result?;
     // [Φ] against the truth, for one chain only (a re-assembled arm has another truth).
-    let enclosure = match &models {
+    let (enclosure, truth_w) = match models.get() {
         Some((n0, Ok(t))) if report.reassemblies.is_empty() => {
-            crate::telemetry::enclosure::check(&recording.samples, t, n0)
+            let c = counts.into_inner();
+            // w for the plots and the caller, when the samples are kept anyway.
+            let w = crate::telemetry::enclosure::perturbations(&recording.samples, t, n0);
+            ((c.samples > 0).then_some(c), w)
         }
         Some((_, Err(e))) => {
             eprintln!("warning: [Φ] not checked against the emulator's truth: {e}");
-            None
+            (None, Vec::new())
         }
-        _ => None,
+        _ => (None, Vec::new()),
     };
     if let Some(c) = &enclosure {
         report.enclosure_rate = Some(c.rate());
@@ -459,7 +471,7 @@ fn drive<B: CanBus>(
                 dir,
                 &recording.samples,
                 &format!("{} on {label}, {} Hz", report.controller, report.rate_hz),
-                enclosure.as_ref().map(|c| &c.w[..]),
+                (enclosure.is_some() && !truth_w.is_empty()).then_some(&truth_w[..]),
             )?
         }
         None => Vec::new(),
@@ -474,6 +486,7 @@ fn drive<B: CanBus>(
         conditions: String::new(),
         story: story.unwrap_or_default(),
         enclosure,
+        truth_w,
     })
 }
 

@@ -14,11 +14,11 @@ use crate::control::factory::ControllerKind;
 use crate::control::gains::Gains;
 use crate::control::IntegralMode;
 use crate::coordinator::bus::BusSpec;
+use crate::model::MAX_DOF;
 use crate::scenario::robust::{
     run as run_scenario, ScenarioController as Sc, ScenarioId, ScenarioReport, ScenarioSpec, ScenarioTrace, EPSILON,
 };
 use crate::scenario::TrackingMetrics;
-use crate::telemetry::enclosure::EnclosureCheck;
 use crate::telemetry::plot::PanelSpec;
 use crate::telemetry::Sample;
 use serde_json::json;
@@ -470,7 +470,7 @@ fn stop_text(f: &Finished) -> String {
 const PHI_JOINT: usize = 1;
 
 /// \[Φ_J\]'s bounds and w_J at the emulator's truth over time (Figs. 3.6–3.13), joint index `j`.
-fn phi_panel(samples: &[Sample], c: &EnclosureCheck, j: usize) -> PanelSpec {
+fn phi_panel(samples: &[Sample], truth_w: &[[f64; MAX_DOF]], j: usize) -> PanelSpec {
     let pick = |f: &dyn Fn(usize, &Sample) -> Option<f64>| -> Vec<(f64, f64)> {
         samples.iter().enumerate().filter_map(|(k, s)| f(k, s).map(|v| (s.t, v))).collect()
     };
@@ -480,7 +480,7 @@ fn phi_panel(samples: &[Sample], c: &EnclosureCheck, j: usize) -> PanelSpec {
         vec![
             ("Φ lower".into(), pick(&|_, s| s.phi.as_ref().map(|r| r.phi[j].lo))),
             ("Φ upper".into(), pick(&|_, s| s.phi.as_ref().map(|r| r.phi[j].hi))),
-            ("w at the truth".into(), pick(&|k, _| c.w.get(k).map(|w| w[j]).filter(|v| v.is_finite()))),
+            ("w at the truth".into(), pick(&|k, _| truth_w.get(k).map(|w| w[j]).filter(|v| v.is_finite()))),
         ],
     )
 }
@@ -510,8 +510,8 @@ fn ia_id_vs_id(ctx: &Ctx, kg: f64, with_noise_check: bool) -> Result<Outcome, St
             vec![("ID".into(), tau_norm(&id.samples)), ("IA-ID".into(), tau_norm(&ia.samples))],
         ),
     ];
-    if let Some(c) = enc {
-        panels.push(phi_panel(&ia.samples, c, PHI_JOINT));
+    if enc.is_some() {
+        panels.push(phi_panel(&ia.samples, &ia.truth_w, PHI_JOINT));
     }
     let enclosure_text = match enc {
         Some(c) => format!(

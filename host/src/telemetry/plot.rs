@@ -70,7 +70,7 @@ pub enum PlotError {
 /// written: `joint_errors.svg`, `error_norm.svg`, `torques.svg`, `torque_norm.svg` (‖u‖), when
 /// any sample has task data `task_errors.svg`, and when the samples carry an IA law's \[Φ\]
 /// one `phiJ.svg` per joint J with \[Φ_J\]'s bounds and, when `w` is given (one row per sample,
-/// NaN where unknown: [`crate::telemetry::enclosure::EnclosureCheck::w`]), the true perturbation
+/// NaN where unknown: [`crate::telemetry::enclosure::perturbations`]), the true perturbation
 /// w_J (Figs. 3.6–3.13). `title` heads every plot (e.g. the assembly and controller).
 ///
 /// Errors: [`PlotError::Empty`] for no samples (or no joints); I/O and drawing errors.
