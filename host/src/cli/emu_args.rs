@@ -23,6 +23,11 @@ pub struct EmuArgs {
     /// deviation; default 0).
     #[arg(long, value_name = "SIGMA")]
     pub velocity_noise: Option<f64>,
+    /// Emulator only: cut-off of the drives' first-order velocity filter on the differenced
+    /// encoder position, Hz (default 200; its lag is 1/(2π·HZ) s, 0.8 ms at 200 Hz). Not with
+    /// --ideal, whose drives report the plant's true velocity.
+    #[arg(long, value_name = "HZ")]
+    pub velocity_cutoff: Option<f64>,
     /// Emulator only: bounded input disturbance on every joint, N·m (N): uniform in ±NM, drawn
     /// anew every 1 ms from the reality seed (thesis §3.6; default 0).
     #[arg(long, value_name = "NM")]
@@ -58,6 +63,17 @@ impl EmuArgs {
             }
             o.velocity_noise = s;
         }
+        if let Some(f) = self.velocity_cutoff {
+            if self.ideal {
+                return Err(format!(
+                    "--velocity-cutoff {f}: the --ideal arm reports the plant's true velocity, no filter; give one of the two"
+                ));
+            }
+            if !(f.is_finite() && f > 0.0) {
+                return Err(format!("--velocity-cutoff {f}: must be a finite cut-off > 0 Hz"));
+            }
+            o.velocity = sim::emulator::VelocitySensing::Differenced { cutoff_hz: f };
+        }
         if let Some(d) = self.disturbance {
             if !(d.is_finite() && d >= 0.0) {
                 return Err(format!("--disturbance {d}: must be ≥ 0 N·m"));
@@ -83,9 +99,10 @@ impl EmuArgs {
             s + ")"
         } else {
             format!(
-                "realistic arm (reality gap seed {}, encoder noise {} counts, differenced velocity{}{})",
+                "realistic arm (reality gap seed {}, encoder noise {} counts, differenced velocity filtered at {} Hz{}{})",
                 self.reality_seed.unwrap_or(1),
                 self.encoder_noise.unwrap_or(0.5),
+                self.velocity_cutoff.unwrap_or(200.0),
                 self.velocity_noise
                     .filter(|v| *v > 0.0)
                     .map_or(String::new(), |v| format!(", velocity noise {v} rad/s")),
@@ -94,5 +111,27 @@ impl EmuArgs {
                     .map_or(String::new(), |d| format!(", input disturbance ±{d} N·m"))
             )
         }
+    }
+}
+
+#[cfg(all(test, feature = "emulator"))]
+mod tests {
+    use super::EmuArgs;
+    use sim::emulator::VelocitySensing;
+
+    #[test]
+    fn velocity_cutoff_sets_the_drives_filter_and_bad_values_are_named() {
+        let a = EmuArgs { velocity_cutoff: Some(1000.0), ..Default::default() };
+        let o = a.options(1000.0, true).unwrap();
+        assert_eq!(o.velocity, VelocitySensing::Differenced { cutoff_hz: 1000.0 });
+        assert!(a.conditions().contains("filtered at 1000 Hz"), "{}", a.conditions());
+        let d = EmuArgs::default().options(1000.0, true).unwrap();
+        assert_eq!(d.velocity, VelocitySensing::Differenced { cutoff_hz: sim::presets::REALISTIC_VELOCITY_CUTOFF_HZ });
+        for bad in [0.0, -5.0, f64::NAN, f64::INFINITY] {
+            let e = EmuArgs { velocity_cutoff: Some(bad), ..Default::default() }.options(1000.0, true).unwrap_err();
+            assert!(e.starts_with("--velocity-cutoff") && e.contains("> 0 Hz"), "{e}");
+        }
+        let e = EmuArgs { ideal: true, velocity_cutoff: Some(500.0), ..Default::default() }.options(1000.0, true);
+        assert!(e.unwrap_err().contains("--ideal"));
     }
 }
