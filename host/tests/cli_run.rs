@@ -292,6 +292,46 @@ fn elastic_laws_track_tum2r_over_the_bus() {
     assert!(ffwd <= 3.0 * 0.0442, "ffwd-fbk with 2 kg: {ffwd}");
 }
 
+/// The kinematic Kalman filter on the realistic bus (tum2r/A, combined ID/PB, sin², c = 3000, q and
+/// q̇ only): the drives difference their encoders and filter at 200 Hz (τ = 0.80 ms). Modelling
+/// that filter in the KKF's q̇ row (`kkf_velocity_filter_hz = 200`) tracks at 6.83e-3 rad with no
+/// saturated cycle; taking the lagged q̇ as the present one, 0.150 rad with 2831 saturated cycles.
+/// Measured 2026-12-18 with `modrob run --bus sim:tum2r/A --controller idpb --trajectory sin2
+/// --gains FILE --json`. Guarded at 3× and by a factor 5 between the two.
+#[test]
+fn the_kkf_modelling_the_drives_velocity_filter_tracks_tum2r_over_the_bus() {
+    let dir = std::env::temp_dir().join(format!("modrob-cli-run-kkf-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let run = |lag: bool| {
+        let f = dir.join(format!("kkf-{lag}.toml"));
+        let mut toml = "[elastic]\nobserver = \"kkf\"\nkkf_c = 3000\nkkf_acceleration = false\n".to_string();
+        if lag {
+            toml += "kkf_velocity_filter_hz = 200\n";
+        }
+        std::fs::write(&f, toml).unwrap();
+        let out = modrob(&[
+            "run",
+            "--bus",
+            "sim:tum2r/A",
+            "--controller",
+            "idpb",
+            "--trajectory",
+            "sin2",
+            "--gains",
+            f.to_str().unwrap(),
+            "--json",
+        ]);
+        let j = last_json(&out);
+        (out.status.code(), j["max_err_rad"].as_f64().unwrap(), j["saturated_cycles"].as_u64().unwrap())
+    };
+    let (code, modelled, sat) = run(true);
+    assert_eq!(code, Some(0), "modelled lag");
+    assert!(modelled <= 3.0 * 6.83e-3 && sat <= 50, "modelled lag: {modelled} rad, {sat} saturated cycles");
+    let (_, plain, _) = run(false);
+    assert!(plain > 5.0 * modelled, "unmodelled lag {plain} vs modelled {modelled}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
 /// IA-PB from §3.6's IC₂ (`--initial-error ic2`: q(0) − q_d(0) = 2ε(1, −1, 1, −1, 1, −1), ε = 1e-2)
 /// on the realistic emulated LWA 4P (reality gap seed 1) with the unknown 1 kg payload, Tab. B.1
 /// twice at 1 kHz, default gains: ‖e(0)‖ = 4.900e-2 rad, inside ε after 0.08 s, then max ‖e‖ after

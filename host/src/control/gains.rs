@@ -48,6 +48,7 @@
 /// kkf_c = 20.0
 /// kkf_acceleration = true         # feed eq. 4.38's q̈ to the filter
 /// kkf_r = [1e-9, 1e-7, 20]        # variances of the measured q, q̇, q̈
+/// kkf_velocity_filter_hz = 200.0  # the drives' velocity filter, modelled in the q̇ row (absent: none)
 /// ```
 #[derive(Clone, Debug, Default, PartialEq, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -195,6 +196,11 @@ pub struct ElasticCommonFile {
     pub kkf_r: Option<[f64; 3]>,
     pub kkf_acceleration: Option<bool>,
     pub kkf_noise: Option<crate::control::elastic::kkf::KkfNoise>,
+    /// Cut-off of the drives' first-order velocity filter, Hz, that the filter models in its q̇
+    /// row (τ = 1/(2π f); absent: q̇ taken as measured directly, as the thesis does; the
+    /// emulator's realistic drives filter at 200 Hz, `--velocity-cutoff`). See
+    /// [`KkfDesign::velocity_lag`](crate::control::elastic::kkf::KkfDesign::velocity_lag).
+    pub kkf_velocity_filter_hz: Option<f64>,
 }
 
 /// `[elastic] observer`.
@@ -347,6 +353,7 @@ impl Gains {
             ("elastic.rigid_above", g.elastic.rigid_above, false),
             ("elastic.predict", g.elastic.predict, true),
             ("elastic.kkf_c", g.elastic.kkf_c, false),
+            ("elastic.kkf_velocity_filter_hz", g.elastic.kkf_velocity_filter_hz, false),
             ("clik.kp", g.clik.kp, false),
             ("clik.kv", g.clik.kv, false),
             ("clik.ko", g.clik.ko, false),
@@ -450,14 +457,25 @@ impl Gains {
         g.predict = e.predict.unwrap_or(1.0);
         let d = match e.observer.unwrap_or(ObserverFile::Model) {
             ObserverFile::Model => {
-                if e.kkf_c.is_some() || e.kkf_acceleration.is_some() || e.kkf_noise.is_some() || e.kkf_r.is_some() {
+                if e.kkf_c.is_some()
+                    || e.kkf_acceleration.is_some()
+                    || e.kkf_noise.is_some()
+                    || e.kkf_r.is_some()
+                    || e.kkf_velocity_filter_hz.is_some()
+                {
                     return Err("elastic.kkf_*: set observer = \"kkf\" to use the Kalman filter".into());
                 }
                 Derivatives::Model
             }
             ObserverFile::Kkf => {
                 let t = KkfDesign::thesis(e.kkf_c.unwrap_or(20.0), e.kkf_acceleration.unwrap_or(true), dt);
-                Derivatives::Kkf(KkfDesign { noise: e.kkf_noise.unwrap_or_default(), r: e.kkf_r.unwrap_or(t.r), ..t })
+                let velocity_lag = e.kkf_velocity_filter_hz.map_or(0.0, |f| 1.0 / (2.0 * std::f64::consts::PI * f));
+                Derivatives::Kkf(KkfDesign {
+                    noise: e.kkf_noise.unwrap_or_default(),
+                    r: e.kkf_r.unwrap_or(t.r),
+                    velocity_lag,
+                    ..t
+                })
             }
         };
         Ok((g, d))
@@ -490,6 +508,27 @@ mod tests {
         ] {
             let e = Gains::from_toml(bad).unwrap_err();
             assert!(e.to_string().contains(needle), "{bad:?}: {e}");
+        }
+    }
+
+    #[test]
+    fn kkf_velocity_filter_sets_the_filters_lag_and_needs_the_filter() {
+        use crate::control::elastic::{Derivatives, ElasticLaw};
+        let toml = "[elastic]\nobserver = \"kkf\"\nkkf_c = 3000\nkkf_velocity_filter_hz = 200\n";
+        let (_, d) = Gains::from_toml(toml).unwrap().elastic(ElasticLaw::Idpb, 2, 1e-3).unwrap();
+        let Derivatives::Kkf(k) = d else { panic!("{d:?}") };
+        assert!((k.velocity_lag - 1.0 / (2.0 * std::f64::consts::PI * 200.0)).abs() < 1e-15, "{k:?}");
+        assert_eq!(k.c, 3000.0);
+        let (_, d) =
+            Gains::from_toml("[elastic]\nobserver = \"kkf\"\n").unwrap().elastic(ElasticLaw::Idpb, 2, 1e-3).unwrap();
+        let Derivatives::Kkf(k) = d else { panic!("{d:?}") };
+        assert_eq!(k.velocity_lag, 0.0, "absent: the thesis's filter");
+        let e =
+            Gains::from_toml("[elastic]\nkkf_velocity_filter_hz = 200\n").unwrap().elastic(ElasticLaw::Idpb, 2, 1e-3);
+        assert!(e.unwrap_err().contains("set observer = \"kkf\""));
+        for bad in ["0", "-200", "nan"] {
+            let e = Gains::from_toml(&format!("[elastic]\nobserver = \"kkf\"\nkkf_velocity_filter_hz = {bad}\n"));
+            assert!(e.unwrap_err().to_string().contains("elastic.kkf_velocity_filter_hz"), "{bad}");
         }
     }
 }

@@ -24,6 +24,17 @@
 //! --observer kkf --kkf-noise continuous`). Either way c enters through its 8th root: c = 16
 //! instead of 20 moves the poles by 3 %.
 //!
+//! # A drive's velocity filter
+//! A drive that differences its encoder and low-pass filters the result (first order, time
+//! constant τ = 1/(2π f_c)) reports ≈ q̇(t) − τ q̈(t) + τ² q⁽³⁾(t), the Taylor series of
+//! 1/(1 + τs) up to the filter's last state. With [`KkfDesign::velocity_lag`] = τ the velocity row
+//! of C is (0, 1, −τ, τ²) instead of (0, 1, 0, 0), so the filter does not take the lagged q̇ for
+//! the present one. The thesis's filter has τ = 0 (`[elastic] kkf_velocity_filter_hz` of the
+//! gains file sets τ). On the realistic emulated tum2r/A (200 Hz drive filter, τ = 0.80 ms),
+//! combined ID/PB with this filter (c = 3000, q and q̇ only) tracks the sin² moves at 6.8e-3 rad
+//! with the lag modelled and 0.150 rad (2831 saturated cycles) without (`modrob run --bus
+//! sim:tum2r/A --controller idpb --trajectory sin2 --gains FILE`, 2026-12-18; the README).
+//!
 //! The filter runs with its steady-state gain (the Riccati recursion is iterated to convergence at
 //! construction): one 4×3 multiply-add per joint and sample, no allocation.
 
@@ -61,6 +72,9 @@ pub struct KkfDesign {
     pub noise: KkfNoise,
     /// Sample period T, s.
     pub dt: f64,
+    /// Time constant τ of a first-order filter the measured q̇ went through (a drive's velocity
+    /// filter), s; 0 = q̇ measured directly (the thesis). See the module doc.
+    pub velocity_lag: f64,
 }
 
 impl KkfDesign {
@@ -72,6 +86,7 @@ impl KkfDesign {
             rows: KkfRows { position: true, velocity: true, acceleration },
             noise: KkfNoise::PerSample,
             dt,
+            velocity_lag: 0.0,
         }
     }
 }
@@ -93,6 +108,8 @@ pub struct Kkf {
     ad: [[f64; 4]; 4],
     /// Steady-state gain, 4 × (measured rows); unused columns are 0.
     gain: [[f64; 3]; 4],
+    /// Rows of C (measured q, q̇, q̈ as functions of the state); unmeasured rows unused.
+    cm: [[f64; 4]; 3],
     rows: [bool; 3],
     x: [f64; 4],
     started: bool,
@@ -111,6 +128,9 @@ impl Kkf {
             if !(value.is_finite() && value > 0.0) {
                 return Err(KkfError::Parameter { what, value });
             }
+        }
+        if !(d.velocity_lag.is_finite() && d.velocity_lag >= 0.0) {
+            return Err(KkfError::Parameter { what: "velocity_lag (≥ 0)", value: d.velocity_lag });
         }
         let rows = [d.rows.position, d.rows.velocity, d.rows.acceleration];
         if !rows[0] {
@@ -147,11 +167,15 @@ impl Kkf {
         let a = M4::from_fn(|i, j| ad[i][j]);
         // C (3×4) with the unmeasured rows zero and their R huge: the same gain as dropping them,
         // with fixed sizes.
+        let tau = d.velocity_lag;
+        let cm = [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, -tau, tau * tau], [0.0, 0.0, 1.0, 0.0]];
         let mut c = SMatrix::<f64, 3, 4>::zeros();
         let mut r = SMatrix::<f64, 3, 3>::zeros();
         for k in 0..3 {
             if rows[k] {
-                c[(k, k)] = 1.0;
+                for j in 0..4 {
+                    c[(k, j)] = cm[k][j];
+                }
                 r[(k, k)] = d.r[k];
             } else {
                 r[(k, k)] = 1.0;
@@ -183,7 +207,7 @@ impl Kkf {
                 g[i][k] = if rows[k] { gain[(i, k)] } else { 0.0 };
             }
         }
-        Ok(Kkf { ad, gain: g, rows, x: [0.0; 4], started: false })
+        Ok(Kkf { ad, gain: g, cm, rows, x: [0.0; 4], started: false })
     }
 
     /// One sample: `y` = measured [q, q̇, q̈] (unused entries ignored). Returns the estimate
@@ -201,7 +225,7 @@ impl Kkf {
         let mut innov = [0.0; 3];
         for k in 0..3 {
             if self.rows[k] {
-                innov[k] = y[k] - xp[k];
+                innov[k] = y[k] - (0..4).map(|j| self.cm[k][j] * xp[j]).sum::<f64>();
             }
         }
         for i in 0..4 {
@@ -225,10 +249,8 @@ impl Kkf {
         let a = M4::from_fn(|i, j| self.ad[i][j]);
         let mut lc = M4::zeros();
         for i in 0..4 {
-            for k in 0..3 {
-                if self.rows[k] {
-                    lc[(i, k)] = self.gain[i][k];
-                }
+            for j in 0..4 {
+                lc[(i, j)] = (0..3).filter(|&k| self.rows[k]).map(|k| self.gain[i][k] * self.cm[k][j]).sum();
             }
         }
         let f = (M4::identity() - lc) * a;
@@ -256,7 +278,7 @@ mod tests {
         for ((c, r, dt), noise) in cases.into_iter().flat_map(|x| [(x, KkfNoise::Continuous), (x, KkfNoise::PerSample)])
         {
             let rows = KkfRows { position: true, velocity: false, acceleration: false };
-            let f = Kkf::new(&KkfDesign { c, r: [r, 1.0, 1.0], rows, noise, dt }).unwrap();
+            let f = Kkf::new(&KkfDesign { c, r: [r, 1.0, 1.0], rows, noise, dt, velocity_lag: 0.0 }).unwrap();
             let psd = if noise == KkfNoise::Continuous { c } else { c / dt };
             let w0 = (psd / (r * dt)).powf(0.125);
             let mut angles: Vec<f64> = Vec::new();
@@ -294,12 +316,49 @@ mod tests {
         }
     }
 
+    /// q = t³ (jerk 6) seen through a drive's 200 Hz first-order velocity filter (τ = 0.80 ms,
+    /// its exact response): in steady state the filter reports 3(t² − 2τt + 2τ²), which the row
+    /// (0, 1, −τ, τ²) reproduces exactly, so the modelled filter converges to the true q̈ and
+    /// q⁽³⁾; taken as q̇ itself, the lag biases both. Measured with
+    /// `cargo test -p modrob --lib velocity_lag -- --nocapture` (2026-12-18, c = 3000 as the
+    /// tum2r/A runs use): unmodelled, q̈ off by 0.83 % and q⁽³⁾ by 75 %; modelled, 3e-12 and 2e-9
+    /// (with a delay's τ²/2 in the row instead of the filter's τ²: 9e-7 and 2.4e-4, which fails).
+    #[test]
+    fn velocity_lag_modelled_in_the_velocity_row_removes_its_bias() {
+        let dt = 1e-3;
+        let tau = 1.0 / (2.0 * std::f64::consts::PI * 200.0);
+        let bias = |lag: f64| {
+            let d = KkfDesign { velocity_lag: lag, ..KkfDesign::thesis(3000.0, false, dt) };
+            let mut f = Kkf::new(&d).unwrap();
+            for z in f.poles() {
+                assert!(z.0.hypot(z.1) < 1.0, "lag {lag}: pole {z:?}");
+            }
+            let mut x = [0.0; 4];
+            let mut t = 0.0;
+            for k in 1..=4000 {
+                t = k as f64 * dt;
+                // The filter's exact response to q̇ = 3t² from rest.
+                let v_f = 3.0 * (t * t - 2.0 * tau * t + 2.0 * tau * tau) - 6.0 * tau * tau * (-t / tau).exp();
+                x = f.update([t * t * t, v_f, 0.0]);
+            }
+            ((x[2] - 6.0 * t).abs() / (6.0 * t), (x[3] - 6.0).abs() / 6.0)
+        };
+        let (plain, modelled) = (bias(0.0), bias(tau));
+        println!("velocity_lag: relative error of q̈, q⁽³⁾ at t = 4 s: unmodelled {plain:?}, modelled {modelled:?}");
+        assert!(plain.0 > 0.004 && plain.1 > 0.3, "the unmodelled lag should bias the estimates: {plain:?}");
+        assert!(modelled.0 < 1e-6 && modelled.1 < 1e-6, "modelled lag: {modelled:?}");
+    }
+
     #[test]
     fn bad_designs_are_refused() {
         assert!(matches!(Kkf::new(&KkfDesign::thesis(0.0, true, 1e-3)), Err(KkfError::Parameter { what: "c", .. })));
         assert!(matches!(Kkf::new(&KkfDesign::thesis(20.0, true, f64::NAN)), Err(KkfError::Parameter { .. })));
         let rows = KkfRows { position: false, velocity: true, acceleration: false };
-        let d = KkfDesign { c: 1.0, r: [1.0; 3], rows, noise: KkfNoise::PerSample, dt: 1e-3 };
+        let d = KkfDesign { c: 1.0, r: [1.0; 3], rows, noise: KkfNoise::PerSample, dt: 1e-3, velocity_lag: 0.0 };
         assert_eq!(Kkf::new(&d), Err(KkfError::NoPosition));
+        for lag in [-1e-3, f64::NAN] {
+            let d = KkfDesign { velocity_lag: lag, ..KkfDesign::thesis(20.0, false, 1e-3) };
+            assert!(matches!(Kkf::new(&d), Err(KkfError::Parameter { what: "velocity_lag (≥ 0)", .. })));
+        }
     }
 }
