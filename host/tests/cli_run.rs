@@ -263,7 +263,8 @@ fn ia_pb_over_the_bus_stays_within_epsilon_with_an_unknown_1_kg_payload() {
 /// compensation). Measured 2026-12-17 (`modrob run --bus sim:tum2r/A --controller C --trajectory
 /// sin2 [--payload 2] --json`): ID 0.346, ID/PB 0.0118, ffwd-fbk 6.85e-4 rad; with an unknown 2 kg
 /// payload ffwd-fbk 0.0442 rad while ID and ID/PB halt within 0.16 s (eq. 4.38's q̈ is biased by
-/// the payload: see the issue note).
+/// the payload; with the KKF instead, ID/PB sags by its static stiffness J K⁻¹ Λ K_HY1 ≈ 39 N·m/rad:
+/// README, Fig. 4.7).
 #[test]
 fn elastic_laws_track_tum2r_over_the_bus() {
     let run = |controller: &str, payload: &str| {
