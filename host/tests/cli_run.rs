@@ -295,15 +295,17 @@ fn elastic_laws_track_tum2r_over_the_bus() {
 
 /// The kinematic Kalman filter on the realistic bus (tum2r/A, combined ID/PB, sin², c = 3000, q and
 /// q̇ only): the drives difference their encoders and filter at 200 Hz (τ = 0.80 ms). Modelling
-/// that filter in the KKF's q̇ row (`kkf_velocity_filter_hz = 200`) tracks at 6.83e-3 rad with no
-/// saturated cycle; taking the lagged q̇ as the present one, 0.150 rad with 2831 saturated cycles.
+/// that filter in the KKF's q̇ row (`kkf_velocity_filter_hz = 200`; the law then takes the filter's
+/// present q̇ instead of the lagged measurement) tracks at 7.51e-3 rad with no saturated cycle
+/// (reality seed 2: 6.82e-3 rad, 15 saturated cycles; before the law took the filter's q̇ it was
+/// 4.37e-2 there); taking the lagged q̇ as the present one, 0.150 rad with 2831 saturated cycles.
 /// Measured 2026-12-18 with `modrob run --bus sim:tum2r/A --controller idpb --trajectory sin2
-/// --gains FILE --json`. Guarded at 3× and by a factor 5 between the two.
+/// [--reality-seed 2] --gains FILE --json`. Guarded at 3× and by a factor 5 between the two.
 #[test]
 fn the_kkf_modelling_the_drives_velocity_filter_tracks_tum2r_over_the_bus() {
     let dir = std::env::temp_dir().join(format!("modrob-cli-run-kkf-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    let run = |lag: bool| {
+    let run = |lag: bool, seed: &str| {
         let f = dir.join(format!("kkf-{lag}.toml"));
         let mut toml = "[elastic]\nobserver = \"kkf\"\nkkf_c = 3000\nkkf_acceleration = false\n".to_string();
         if lag {
@@ -318,6 +320,8 @@ fn the_kkf_modelling_the_drives_velocity_filter_tracks_tum2r_over_the_bus() {
             "idpb",
             "--trajectory",
             "sin2",
+            "--reality-seed",
+            seed,
             "--gains",
             f.to_str().unwrap(),
             "--json",
@@ -325,11 +329,13 @@ fn the_kkf_modelling_the_drives_velocity_filter_tracks_tum2r_over_the_bus() {
         let j = last_json(&out);
         (out.status.code(), j["max_err_rad"].as_f64().unwrap(), j["saturated_cycles"].as_u64().unwrap())
     };
-    let (code, modelled, sat) = run(true);
-    assert_eq!(code, Some(0), "modelled lag");
-    assert!(modelled <= 3.0 * 6.83e-3 && sat <= 50, "modelled lag: {modelled} rad, {sat} saturated cycles");
-    let (_, plain, _) = run(false);
-    assert!(plain > 5.0 * modelled, "unmodelled lag {plain} vs modelled {modelled}");
+    for (seed, measured) in [("1", 7.51e-3), ("2", 6.82e-3)] {
+        let (code, modelled, sat) = run(true, seed);
+        assert_eq!(code, Some(0), "modelled lag, seed {seed}");
+        assert!(modelled <= 3.0 * measured && sat <= 50, "seed {seed}: {modelled} rad, {sat} saturated cycles");
+    }
+    let (_, plain, _) = run(false, "1");
+    assert!(plain > 5.0 * 7.51e-3, "unmodelled lag {plain}");
     std::fs::remove_dir_all(&dir).ok();
 }
 

@@ -30,10 +30,12 @@
 //! 1/(1 + τs) up to the filter's last state. With [`KkfDesign::velocity_lag`] = τ the velocity row
 //! of C is (0, 1, −τ, τ²) instead of (0, 1, 0, 0), so the filter does not take the lagged q̇ for
 //! the present one. The thesis's filter has τ = 0 (`[elastic] kkf_velocity_filter_hz` of the
-//! gains file sets τ). On the realistic emulated tum2r/A (200 Hz drive filter, τ = 0.80 ms),
-//! combined ID/PB with this filter (c = 3000, q and q̇ only) tracks the sin² moves at 6.8e-3 rad
-//! with the lag modelled and 0.150 rad (2831 saturated cycles) without (`modrob run --bus
-//! sim:tum2r/A --controller idpb --trajectory sin2 --gains FILE`, 2026-12-18; the README).
+//! gains file sets τ; the elastic laws then also take the filter's q̇ estimate, the present
+//! velocity, instead of the lagged measurement). On the realistic emulated tum2r/A (200 Hz drive
+//! filter, τ = 0.80 ms), combined ID/PB with this filter (c = 3000, q and q̇ only) tracks the sin²
+//! moves at 7.5e-3 rad with the lag modelled and 0.150 rad (2831 saturated cycles) without
+//! (`modrob run --bus sim:tum2r/A --controller idpb --trajectory sin2 --gains FILE`, 2026-12-18;
+//! the README).
 //!
 //! The filter runs with its steady-state gain (the Riccati recursion is iterated to convergence at
 //! construction): one 4×3 multiply-add per joint and sample, no allocation.
@@ -232,6 +234,12 @@ impl Kkf {
             self.x[i] = xp[i] + (0..3).map(|k| self.gain[i][k] * innov[k]).sum::<f64>();
         }
         self.x
+    }
+
+    /// Whether the filter models a lag of the measured q̇ ([`KkfDesign::velocity_lag`] > 0): its
+    /// q̇ estimate is then the present velocity, the measurement a lagged one.
+    pub fn models_velocity_lag(&self) -> bool {
+        self.rows[1] && self.cm[1][2] != 0.0
     }
 
     /// Whether the filter takes the model-based q̈ (eq. 4.38) as a measurement.

@@ -167,6 +167,9 @@ pub struct ElasticController {
     virt_theta: [f64; MAX_DOF],
     virt_theta_d: [f64; MAX_DOF],
     virt_started: bool,
+    /// The KKF's q̇ estimate (used instead of the measured q̇ when the filter models the drives'
+    /// velocity lag), rad/s.
+    qd_est: [f64; MAX_DOF],
     qdd_est: [f64; MAX_DOF],
     q3_est: [f64; MAX_DOF],
     hit: [bool; MAX_DOF],
@@ -221,6 +224,7 @@ impl ElasticController {
             virt_theta: [0.0; MAX_DOF],
             virt_theta_d: [0.0; MAX_DOF],
             virt_started: false,
+            qd_est: [0.0; MAX_DOF],
             qdd_est: [0.0; MAX_DOF],
             q3_est: [0.0; MAX_DOF],
             hit: [false; MAX_DOF],
@@ -291,6 +295,7 @@ impl ElasticController {
         if let Some(f) = &mut self.kkf {
             for i in 0..n {
                 let x = f[i].update([q[i], qd[i], qdd[i]]);
+                self.qd_est[i] = x[1];
                 qdd[i] = x[2];
                 q3[i] = x[3];
             }
@@ -557,6 +562,12 @@ impl JointController for ElasticController {
         let (mut qp, mut qdp) = ([0.0; MAX_DOF], [0.0; MAX_DOF]);
         qp[..n].copy_from_slice(q);
         qdp[..n].copy_from_slice(qd);
+        if self.kkf.as_ref().is_some_and(|f| f[0].models_velocity_lag()) {
+            // The measured q̇ lags (the drives' filter); the filter's estimate is the present one.
+            qdp[..n].copy_from_slice(&self.qd_est[..n]);
+        }
+        let qdm = qdp;
+        let qd = &qdm[..n];
         let mut rp = *r;
         if h > 0.0 {
             // Where the arm and the reference will be when this command starts to act.
