@@ -556,13 +556,14 @@ impl JointController for ElasticController {
             };
         }
         let h = self.g.predict * dt;
-        if self.law.needs_jerk() || h > 0.0 {
+        let estimated = self.law.needs_jerk() || h > 0.0;
+        if estimated {
             self.estimate(q, qd, &th, &thd);
         }
         let (mut qp, mut qdp) = ([0.0; MAX_DOF], [0.0; MAX_DOF]);
         qp[..n].copy_from_slice(q);
         qdp[..n].copy_from_slice(qd);
-        if self.kkf.as_ref().is_some_and(|f| f[0].models_velocity_lag()) {
+        if estimated && self.kkf.as_ref().is_some_and(|f| f[0].models_velocity_lag()) {
             // The measured q̇ lags (the drives' filter); the filter's estimate is the present one.
             qdp[..n].copy_from_slice(&self.qd_est[..n]);
         }

@@ -206,6 +206,32 @@ fn at_equilibrium_every_law_commands_gravity() {
     }
 }
 
+/// With a KKF that models the drives' velocity lag the laws take its q̇ — but only at steps where
+/// it ran. `epd` needs no jerk; with `predict = 0` the filter does not run, and the law must then
+/// see the measured q̇ (a stale filter estimate would be 0 here): its command moves with q̇ as
+/// the same law's does without the filter.
+#[test]
+fn a_law_that_skips_the_filter_uses_the_measured_velocity() {
+    use crate::control::elastic::kkf::KkfDesign;
+    let (m, _) = model("planar2-elastic");
+    let q = [0.3, -0.5];
+    let mut r = Sample { derivs: [[0.0; MAX_DOF]; 5] };
+    r.derivs[0][..2].copy_from_slice(&q);
+    let gains = ElasticGains { predict: 0.0, ..ElasticGains::default() };
+    let lag = Derivatives::Kkf(KkfDesign { velocity_lag: 8e-4, ..KkfDesign::thesis(3000.0, false, 1e-3) });
+    let command = |d: Derivatives, qd: [f64; 2]| {
+        let mut c = ElasticController::new(&m, ElasticLaw::Epd, gains, d).unwrap();
+        let mut u = [0.0; MAX_DOF];
+        c.step_measured(&Measurement { q: &q, qd: &qd, theta: &q, theta_d: &qd }, &r, 1e-3, &mut u);
+        [u[0], u[1]]
+    };
+    for qd in [[0.0, 0.0], [0.4, -0.2]] {
+        let (with, without) = (command(lag, qd), command(Derivatives::Model, qd));
+        assert_eq!(with, without, "q̇ {qd:?}");
+    }
+    assert_ne!(command(lag, [0.0, 0.0]), command(lag, [0.4, -0.2]), "the command must depend on q̇");
+}
+
 /// Eq. 4.55 with K_HY1 and K_HY3 exchanged ([`ElasticGains::eq_4_55`]): every joint's eq. 4.36
 /// filter s³ + K_HY3 s² + K_HY2 s + K_HY1 is Hurwitz (K_HY3 K_HY2 > K_HY1), its poles sum to
 /// −K_HY3 with K_HY3 · dt < 1 at mixed7's 500 Hz, and K_HY1 / K_HY2 ≥ 10 rad/s (no pole near 0).
