@@ -339,6 +339,44 @@ fn the_kkf_modelling_the_drives_velocity_filter_tracks_tum2r_over_the_bus() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+/// Inverse-dynamics tracking (eqs. 4.11–4.16) with the kinematic Kalman filter as Fig. 4.7 runs it
+/// (realistic tum2r/A, sin², c = 10⁴ on q, q̇ and eq. 4.38's q̈, the drives' 200 Hz velocity filter
+/// modelled): 3.97e-2 rad on reality seed 1, 0.146 on seed 2, where the model's q̈, q⁽³⁾
+/// (eqs. 4.38–4.39) lose the arm (‖e‖ > 0.5 rad after 0.68 s; seed 1: 0.32 rad). Measured
+/// 2026-12-18 with `modrob run --bus sim:tum2r/A --controller eid --trajectory sin2
+/// [--reality-seed 2] [--gains FILE] --json`; guarded at 3×.
+#[test]
+fn inverse_dynamics_tracking_on_tum2r_needs_the_kalman_filter() {
+    let dir = std::env::temp_dir().join(format!("modrob-cli-run-eid-kkf-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let gains = dir.join("fig4_7.toml");
+    std::fs::write(
+        &gains,
+        "[elastic]\nobserver = \"kkf\"\nkkf_c = 1e4\nkkf_acceleration = true\nkkf_velocity_filter_hz = 200\n",
+    )
+    .unwrap();
+    let run = |seed: &str, kkf: bool| {
+        let mut args =
+            vec!["run", "--bus", "sim:tum2r/A", "--controller", "eid", "--trajectory", "sin2", "--reality-seed", seed];
+        if kkf {
+            args.extend(["--gains", gains.to_str().unwrap()]);
+        }
+        args.push("--json");
+        let out = modrob(&args);
+        let j = last_json(&out);
+        (out.status.code(), j["max_err_rad"].as_f64().unwrap(), j["unstable_at_s"].as_f64())
+    };
+    for (seed, measured) in [("1", 3.97e-2), ("2", 0.146)] {
+        let (code, err, unstable) = run(seed, true);
+        assert_eq!((code, unstable), (Some(0), None), "eid with the filter, seed {seed}");
+        assert!(err <= 3.0 * measured, "eid with the filter, seed {seed}: {err} rad");
+    }
+    let (code, _, unstable) = run("2", false);
+    assert_eq!(code, Some(1), "eid with the model's q̈, q⁽³⁾, seed 2, should be lost");
+    assert!(unstable.is_some_and(|t| t < 3.0 * 0.68), "eid with the model, seed 2: unstable at {unstable:?}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
 /// IA-PB from §3.6's IC₂ (`--initial-error ic2`: q(0) − q_d(0) = 2ε(1, −1, 1, −1, 1, −1), ε = 1e-2)
 /// on the realistic emulated LWA 4P (reality gap seed 1) with the unknown 1 kg payload, Tab. B.1
 /// twice at 1 kHz, default gains: ‖e(0)‖ = 4.900e-2 rad, inside ε after 0.08 s, then max ‖e‖ after

@@ -106,13 +106,28 @@ pub(super) fn fig4_6(ctx: &Ctx) -> Result<Outcome, String> {
 /// One run of Fig. 4.7: controller, payload (kg), arguments, result.
 pub(super) type PayloadRun = (ControllerKind, f64, RunArgs, Rc<Finished>);
 
-/// Fig. 4.7's runs: ID and ID/PB on tum2r/A, without and with a 2 kg payload.
+/// Fig. 4.7's observer: q̈ and q⁽³⁾ from the kinematic Kalman filter, as the thesis's experiments
+/// used it (§4.8.1: "the use of the observer has been necessary"), on q, q̇ and eq. 4.38's q̈, with
+/// the drives' 200 Hz velocity filter modelled in the q̇ row (`kkf_velocity_filter_hz`). c = 10⁴
+/// is the one value for both laws: measured 2026-12-18 on the realistic tum2r/A (reality seed 1,
+/// `modrob run --bus sim:tum2r/A --controller eid|idpb --trajectory sin2 --gains GAINS.toml`),
+/// ID loses the arm at c = 100 … 5000 and tracks at 10⁴ (3.97e-2 rad), 2·10⁴ (4.28e-2) and 3·10⁴
+/// (4.70e-2), ID/PB 7.6e-3 … 8.1e-3 rad for c = 3000 … 10⁴ and 1.15e-2 at 2·10⁴; with the model's
+/// q̈, q⁽³⁾ (eqs. 4.38–4.39) ID reaches 0.32 rad on seed 1 and is lost on seeds 2 and 3 — its
+/// q̈ = M⁻¹(K(θ − q) − n) turns the encoders' quantization into noise, as §4.7's observer
+/// discussion says.
+pub(super) const GAINS_FIG4_7: &str =
+    "[elastic]\nobserver = \"kkf\"\nkkf_c = 1e4\nkkf_acceleration = true\nkkf_velocity_filter_hz = 200\n";
+
+/// Fig. 4.7's runs: ID and ID/PB on tum2r/A, without and with a 2 kg payload, with the observer of
+/// [`GAINS_FIG4_7`].
 pub(super) fn fig4_7_runs(ctx: &Ctx) -> Result<Vec<PayloadRun>, String> {
     let mut v = Vec::new();
     for kg in [0.0, 2.0] {
         for c in [ControllerKind::Eid, ControllerKind::Idpb] {
             let mut a = run_args("tum2r/A", c, "sin2");
             a.duration = if ctx.quick { Some(2.0) } else { None };
+            a.gains_inline = Some(Gains::from_toml(GAINS_FIG4_7).map_err(|e| format!("built-in gains: {e}"))?);
             if kg > 0.0 {
                 a.payload = Some(kg);
             }
@@ -145,7 +160,7 @@ pub(super) fn fig4_7(ctx: &Ctx) -> Result<Outcome, String> {
     };
     Ok(Outcome {
         panels: vec![panel(0.0, false), panel(2.0, false), panel(0.0, true), panel(2.0, true)],
-        metrics: json!({"acceptable_rad": OK_RAD, "runs": runs.iter().map(|r| json!({"controller": r.0.name(), "payload_kg": r.1, "completed": completed(&r.3), "max_err_rad": r.3.report.max_err_rad, "duration_s": r.3.report.duration_s, "halted": r.3.report.halted, "unstable_at_s": r.3.report.unstable_at_s, "command": run_command(&r.2)})).collect::<Vec<_>>()}),
+        metrics: json!({"acceptable_rad": OK_RAD, "gains_toml": GAINS_FIG4_7, "runs": runs.iter().map(|r| json!({"controller": r.0.name(), "payload_kg": r.1, "completed": completed(&r.3), "max_err_rad": r.3.report.max_err_rad, "duration_s": r.3.report.duration_s, "halted": r.3.report.halted, "unstable_at_s": r.3.report.unstable_at_s, "command": run_command(&r.2)})).collect::<Vec<_>>()}),
         measured: runs.iter().map(|r| format!("{} {} kg: {}", name(r.0), r.1, result_text(&r.3))).collect::<Vec<_>>().join("; "),
         verdict: Verdict::from_checks(&checks),
         reason: format!(
@@ -153,7 +168,7 @@ pub(super) fn fig4_7(ctx: &Ctx) -> Result<Outcome, String> {
         ),
         conditions: arm_conditions(
             &runs[0].3,
-            "tum2r/A (assembly (a)), sin² moves, §4.7.3's gains, q̈ and q⁽³⁾ from the model (the thesis used the KKF here)",
+            "tum2r/A (assembly (a)), sin² moves, §4.7.3's gains, q̈ and q⁽³⁾ from the kinematic Kalman filter as in the thesis (c = 10⁴, on q, q̇ and eq. 4.38's q̈, the drives' 200 Hz velocity filter modelled: GAINS.toml in the metrics)",
         ),
     })
 }
