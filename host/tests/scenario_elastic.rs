@@ -134,10 +134,11 @@ fn combined_id_pb_with_lambda_beyond_the_sampling_bound_holds_only_with_the_cap(
 /// mixed7 on the bed (e7m, Tab. B.2, the records' friction in the plant) with the bus's
 /// one-period command delay and one period of prediction, measured 2026-12-18 with `modrob
 /// scenario e7m --controller idpb --delay [--rate 500] [--virtual-omega 100] --json`: ID/PB
-/// tracks at 1 kHz (max‖e‖ 9.94e-3 rad) and at the 500 Hz mixed7 runs at on the emulated bus
-/// (1.58e-2 rad) with the default virtual motors (ω_v = 20 rad/s); with ω_v = 100
-/// the virtual joints 5–7 lag and the 500 Hz run diverges at 5.88 s. (Before the arm's side
-/// offsets, its elastic roll axes 1 and 3 lost every model-based law at 500 Hz.)
+/// tracks at 1 kHz (max‖e‖ 9.88e-3 rad) and at 500 Hz (1.52e-2 rad) with the default virtual
+/// motors (ω_v = 20 rad/s); with ω_v = 100 the virtual joints 5–7 lag and the 500 Hz run is 5.9×
+/// worse (8.97e-2 rad; it diverged at 5.88 s before the wrist's link damping D = 0.5 N·m·s/rad
+/// was in the records). (Before the arm's side offsets, its elastic roll axes 1 and 3 lost every
+/// model-based law at 500 Hz.)
 #[test]
 fn mixed7_on_the_bed_holds_at_the_bus_rate_with_its_delay_and_needs_soft_virtual_motors() {
     let delayed = |rate_hz: f64, virtual_omega: f64| {
@@ -147,17 +148,19 @@ fn mixed7_on_the_bed_holds_at_the_bus_rate_with_its_delay_and_needs_soft_virtual
         s
     };
     let fast = go(delayed(1000.0, 20.0));
-    assert!(fast.tracking.max_err_rad < 3.0 * 9.94e-3, "ID/PB on e7m at 1 kHz: {fast:?}");
+    assert!(fast.tracking.max_err_rad < 3.0 * 9.88e-3, "ID/PB on e7m at 1 kHz: {fast:?}");
     let r = go(delayed(500.0, 20.0));
-    assert!(r.tracking.max_err_rad < 3.0 * 1.58e-2, "ID/PB on e7m at 500 Hz: {r:?}");
+    assert!(r.tracking.max_err_rad < 3.0 * 1.52e-2, "ID/PB on e7m at 500 Hz: {r:?}");
     // The per-joint maxima bound the norm's: max_i |e_i| ≤ max‖e‖ ≤ √n · max_i |e_i|.
     assert_eq!(r.max_err_joint_rad.len(), 7, "{r:?}");
     let worst = r.max_err_joint_rad.iter().copied().fold(0.0, f64::max);
     assert!(worst <= r.tracking.max_err_rad + 1e-15 && r.tracking.max_err_rad <= 7f64.sqrt() * worst + 1e-15, "{r:?}");
     // The default's reason: stiffer virtual motors make the virtual joints lag, and the loop is lost.
     let (stiff, _) = run(&delayed(500.0, 100.0)).unwrap();
-    let t = stiff.tracking.diverged_at_s.unwrap_or_else(|| panic!("ω_v = 100 at 500 Hz now holds mixed7: {stiff:?}"));
-    assert!(t < 11.0, "{stiff:?}");
+    assert!(
+        stiff.tracking.diverged_at_s.is_some() || stiff.tracking.max_err_rad > 3.0 * r.tracking.max_err_rad,
+        "ω_v = 100 at 500 Hz now tracks mixed7 as well as ω_v = 20: {stiff:?}\n{r:?}"
+    );
 }
 
 /// The kinematic Kalman filter is designed for the bed's rate, whether the rate was set before

@@ -18,7 +18,8 @@ pub const MIN_VIRTUAL_INERTIA: f64 = 1e-4;
 /// * **Link side** (eq. 4.1a): M'(q) q̈ + h'(q, q̇) = τ_e with τ_e,i = K_i (θ_i − q_i). For an elastic
 ///   joint the row is the record's rigid links plus its link damping D_i q̇_i (eq. 4.2). For a rigid
 ///   joint the drive's rotor inertia σ_r² I_m sits in M' as armature and its viscous friction
-///   β_v q̇ in h' (they act on the link, not behind a spring); its Coulomb friction β_c is
+///   β_v q̇ in h' (they act on the link, not behind a spring), plus the link damping D of a
+///   spring treated as rigid (below); its Coulomb friction β_c is
 ///   compensated separately in the drive command at sign(q̇_d).
 /// * **Motor side** (eq. 4.1b): J_i θ̈_i + f_i(θ̇_i) + τ_e,i = u_i. Elastic joint: J = σ_r² I_m,
 ///   K from the record, f the drive's β_v θ̇ + β_c sign(·). Rigid joint: a **virtual motor** of
@@ -30,12 +31,12 @@ pub const MIN_VIRTUAL_INERTIA: f64 = 1e-4;
 ///   to the whole arm.
 /// * A joint whose record carries a stiffness of at least `rigid_above` is treated as rigid in
 ///   this sense (§4.8.2: the 21000 N·m/rad joints of its 7R arm); its physical spring is then an
-///   unmodelled high-frequency mode.
+///   unmodelled high-frequency mode, and its link damping D (eq. 4.2) joins β_v in h'.
 #[derive(Clone, Debug)]
 pub struct ElasticModel {
     /// Joint geometry (the parameters live in `link` and `inertial`).
     pub(super) dm: DynModel,
-    /// Link-side parameters: viscous = D (elastic) or β_v (rigid), Coulomb 0, rotor 0 (elastic) or
+    /// Link-side parameters: viscous = D (elastic) or β_v + D (rigid), Coulomb 0, rotor 0 (elastic) or
     /// σ_r² I_m (rigid), so that NEA with [`JointTerms::Drive`] is M' q̈ + h'.
     pub(super) link: [LinkParams<f64>; MAX_DOF],
     /// `link` without viscous terms: NEA*₀ with these is M' a + C(q, q̇) v.
@@ -102,7 +103,9 @@ impl ElasticModel {
                     em.j[i] = p.rotor.max(MIN_VIRTUAL_INERTIA);
                     em.k[i] = em.j[i] * virtual_omega * virtual_omega;
                     em.link_coulomb[i] = p.coulomb;
-                    em.link[i] = LinkParams { coulomb: 0.0, ..p };
+                    // A stiff spring treated as rigid keeps its record's link damping D (eq. 4.2):
+                    // with θ̇ ≈ q̇ the drive's β_v θ̇ and D q̇ add up to (β_v + D) q̇.
+                    em.link[i] = LinkParams { coulomb: 0.0, viscous: p.viscous + p.link_damping, ..p };
                 }
             }
             em.kinv[i] = 1.0 / em.k[i];

@@ -9,6 +9,7 @@ use crate::control::{JointController, Measurement};
 use crate::model::catalog::load_assembly;
 use crate::model::synthesis::synthesize;
 use crate::model::{Model, MAX_DOF};
+use crate::scalar::Jet2;
 use proptest::prelude::*;
 
 fn model(name: &str) -> (Model, Vec<(protocol::ModuleData<f64>, usize)>) {
@@ -336,4 +337,39 @@ proptest! {
             }
         }
     }
+}
+
+/// A stiff spring treated as rigid keeps its record's link damping D (eq. 4.2) in the link side:
+/// on mixed7 (joints 5–7 have K = 21000 ≥ `rigid_above` and D = 0.5 N·m·s/rad) moving one joint
+/// at q̇_j adds exactly D_j q̇_j to row j of M' q̈ + h' against the same model with D = 0, for the
+/// elastic joints (D in h' as the link's own damping) and for the rigid ones (β_v + D).
+#[test]
+fn link_damping_stays_in_the_model_of_a_joint_treated_as_rigid() {
+    let (m, _) = model("mixed7");
+    let mut undamped = m.clone();
+    for l in undamped.links.iter_mut() {
+        if let Some(e) = l.elastic.as_mut() {
+            e.link_damping = 0.0;
+        }
+    }
+    let (em, em0) =
+        (ElasticModel::new(&m, 20.0, 20000.0).unwrap(), ElasticModel::new(&undamped, 20.0, 20000.0).unwrap());
+    let n = em.dof();
+    let q = [0.3, 0.2, -0.4, 0.9, 0.1, -0.5, 0.7];
+    let zero = [0.0; MAX_DOF];
+    let mut rigid_seen = false;
+    for j in 0..n {
+        let d = m.links[j].elastic.map_or(0.0, |e| e.link_damping);
+        rigid_seen |= !em.is_elastic(j) && d > 0.0;
+        let mut qd = [0.0; MAX_DOF];
+        qd[j] = 1.5;
+        let (mut a, mut b) = ([Jet2::default(); MAX_DOF], [Jet2::default(); MAX_DOF]);
+        em.link_jets(&q, &qd[..n], &zero[..n], &zero[..n], &zero[..n], &mut a);
+        em0.link_jets(&q, &qd[..n], &zero[..n], &zero[..n], &zero[..n], &mut b);
+        for i in 0..n {
+            let want = if i == j { d * qd[j] } else { 0.0 };
+            assert!((a[i].v - b[i].v - want).abs() < 1e-9, "joint {j} moving, row {i}: {} vs {want}", a[i].v - b[i].v);
+        }
+    }
+    assert!(rigid_seen, "mixed7 should have a damped spring treated as rigid");
 }
