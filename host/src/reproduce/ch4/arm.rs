@@ -251,7 +251,7 @@ pub(super) fn fig4_9(ctx: &Ctx) -> Result<Outcome, String> {
         ),
         conditions: arm_conditions(
             &f,
-            "mixed7 at 500 Hz (1 kHz fits the CAN FD bus but loses the wrist roll, see MIXED_RATE_HZ in host/src/reproduce/ch4/arm.rs), feedforward/feedback tracker on Tab. B.2 (4 s of it quick)",
+            &format!("mixed7 at {MIXED_RATE_HZ} Hz (MIXED_RATE_HZ in host/src/reproduce/ch4/arm.rs), feedforward/feedback tracker on Tab. B.2 (4 s of it quick)"),
         ),
     })
 }
@@ -260,16 +260,13 @@ pub(super) const GAINS_4_55: &str = "[idpb]\neq_4_55 = true\n[ffwd_idpb]\neq_4_5
 
 /// The rate of the mixed arm's runs, Hz. Since an elastic joint sends one 16-byte CAN FD frame
 /// 1 kHz fits the emulated bus (`modrob bus-budget --modules 8 --joints 7 --elastic-joints 7
-/// --fd-data-bitrate 5000000`: 1203 Hz at 75 % load, where two 8-byte frames each gave 826 Hz),
-/// but the figures stay at 500 Hz: measured 2026-12-18 (`modrob reproduce --only fig4.9 fig4.11
-/// fig4.12 fig4.13` with this set to 1000), 1 kHz improves ID/PB on Tab. B.2 (4.5e-2 → 2.4e-2
-/// rad) and keeps ffwd-ID/PB running where it stopped at 0.2 s, but stops four runs by the wrist
-/// roll's velocity limit (joint 7, 20.3 rad/s) after 5.6–13.2 s: its undamped link mode (K =
-/// 21 000 N·m/rad on a small link inertia, a joint the laws treat as rigid) grows at 1 kHz (on
-/// Tab. B.2 on the ideal emulator ID/PB and the feedforward/feedback tracker hold at 500 and
-/// 800 Hz and lose joint 7 at 1 kHz) — fig4.11 then passes 1 of 4 runs instead of 2, fig4.12 1 of
-/// 6 as before (another one), fig4.9 holds and fig4.13 does not either way.
-pub(super) const MIXED_RATE_HZ: f64 = 500.0;
+/// --fd-data-bitrate 5000000`: 1203 Hz at 75 % load; the runs load it 66 %). Measured 2026-12-18
+/// (`modrob reproduce --only fig4.9 fig4.11 fig4.12 fig4.13`): at 500 Hz ffwd-ID/PB and the
+/// reduced PD lose the arm in the first 0.2–1.2 s of every run; at 1 kHz ffwd-ID/PB completes
+/// all five of its runs, and ID/PB tracks Tab. B.2 at 2.3e-2 rad instead of 4.5e-2. 1 kHz needs
+/// the wrist's link damping (`host/catalogs/mixed7.toml`): with undamped 21 000 N·m/rad springs
+/// the wrist roll's link mode rang until joint 7's velocity limit stopped four runs.
+pub(super) const MIXED_RATE_HZ: f64 = 1000.0;
 
 pub(super) fn mixed_args(c: ControllerKind, trajectory: &str, ctx: &Ctx, quick_s: f64) -> Result<RunArgs, String> {
     let mut a = run_args("mixed7", c, trajectory);
@@ -282,9 +279,9 @@ pub(super) fn mixed_args(c: ControllerKind, trajectory: &str, ctx: &Ctx, quick_s
 pub(super) const MIXED_OK_RAD: f64 = 0.1;
 
 /// What loses the mixed arm's runs (measured 2026-12-18 with `modrob scenario e7m --controller C
-/// --rate 500 --delay`: mixed7 on the §4.7.1 bed with the runs' rate and the bus's delay, exact model and
+/// --delay`: mixed7 on the §4.7.1 bed with the runs' rate and the bus's delay, exact model and
 /// sensors, the records' friction; guarded in `host/tests/scenario_elastic.rs`).
-pub(super) const MIXED_LIMIT: &str = "bus-free with the exact model at the runs' 500 Hz and one-period delay (modrob scenario e7m --rate 500 --delay), ID/PB holds mixed7 (0.016 rad) but ffwd-ID/PB diverges at 8.2 s and the reduced PD at 1.4 s (it has no gravity compensation: §4.8.2's u_PD with every link-side model term removed, on an arm whose shoulder carries ≈ 37 N·m); the emulated bus adds quantized encoders and differenced, filtered velocities";
+pub(super) const MIXED_LIMIT: &str = "bus-free with the exact model at the runs' 1 kHz and one-period delay (modrob scenario e7m --delay), ID/PB (9.9e-3 rad) and ffwd-ID/PB (9.4e-3 rad) hold mixed7 but the reduced PD diverges at 1.6 s (it has no gravity compensation: §4.8.2's u_PD with every link-side model term removed, on an arm whose shoulder carries ≈ 37 N·m); the emulated bus adds quantized encoders and differenced velocities filtered at 200 Hz";
 
 pub(super) fn mixed_name(c: ControllerKind) -> &'static str {
     match c {
@@ -342,7 +339,7 @@ pub(super) fn fig4_11(ctx: &Ctx) -> Result<Outcome, String> {
     mixed_outcome(
         ctx,
         runs,
-        "mixed7 at 500 Hz, Tab. B.2 (fast), eq. 4.55's gains, q̈ and q⁽³⁾ from the model; the last run on the ideal emulator",
+        &format!("mixed7 at {MIXED_RATE_HZ} Hz, Tab. B.2 (fast), eq. 4.55's gains, q̈ and q⁽³⁾ from the model; the last run on the ideal emulator"),
         &[],
     )
 }
@@ -363,7 +360,7 @@ pub(super) fn fig4_12(ctx: &Ctx) -> Result<Outcome, String> {
     mixed_outcome(
         ctx,
         runs,
-        "mixed7 at 500 Hz, Tab. B.3 (slower), payloads 0 / 2 / 4 kg unknown to the controller, eq. 4.55's gains",
+        &format!("mixed7 at {MIXED_RATE_HZ} Hz, Tab. B.3 (slower), payloads 0 / 2 / 4 kg unknown to the controller, eq. 4.55's gains"),
         &[],
     )
 }
@@ -382,10 +379,47 @@ pub(super) fn fig4_13(ctx: &Ctx) -> Result<Outcome, String> {
     }
     let out = mixed_outcome(
         ctx,
-        runs,
-        &format!("mixed7 at 500 Hz, Tab. B.4 (sawing), eq. 4.55's gains, Λ × 0.75 from {t1} s and × 0.5 from {t2} s"),
+        runs.clone(),
+        &format!(
+            "mixed7 at {MIXED_RATE_HZ} Hz, Tab. B.4 (sawing), eq. 4.55's gains, Λ × 0.75 from {t1} s and × 0.5 from {t2} s"
+        ),
         &[format!("--gain-schedule SCHEDULE.csv with: {}", text.replace('\n', "; "))],
     );
+    // The thesis's measure: the error's peak-to-peak oscillation in each phase (its ffwd-ID/PB
+    // 0.046 → 0.065 rad, PD 0.128 → 0.205 rad). The runs are cached: no second run.
+    let phases = [(0.5, t1), (t1, t2), (t2, f64::INFINITY)];
+    let mut pp_all = Vec::new();
+    let result = out.and_then(|mut o| {
+        for (label, a) in &runs {
+            let f = ctx.run(a)?;
+            if completed(&f) {
+                let pp = phases.map(|(lo, hi)| peak_to_peak(&f.samples, lo, hi));
+                o.measured += &format!(
+                    "; {label} peak-to-peak joint error at Λ × 1 / 0.75 / 0.5: {:.3} / {:.3} / {:.3} rad",
+                    pp[0], pp[1], pp[2]
+                );
+                pp_all.push(
+                    json!({"run": label, "phases_s": phases.map(|p| [p.0, p.1.min(1e9)]), "peak_to_peak_rad": pp}),
+                );
+            }
+        }
+        o.metrics["peak_to_peak"] = json!(pp_all);
+        Ok(o)
+    });
     let _ = std::fs::remove_file(&path);
-    out
+    result
+}
+
+/// The largest peak-to-peak tracking error of any joint, max_j (max e_j − min e_j), over the
+/// samples with `lo ≤ t < hi` (s), rad; 0 without samples.
+fn peak_to_peak(samples: &[crate::telemetry::Sample], lo: f64, hi: f64) -> f64 {
+    let window: Vec<&crate::telemetry::Sample> = samples.iter().filter(|s| s.t >= lo && s.t < hi).collect();
+    let n = window.first().map_or(0, |s| s.n);
+    (0..n)
+        .map(|j| {
+            let (mn, mx) =
+                window.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), s| (a.min(s.e[j]), b.max(s.e[j])));
+            mx - mn
+        })
+        .fold(0.0, f64::max)
 }

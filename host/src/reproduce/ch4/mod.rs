@@ -3,9 +3,9 @@
 //! (Figs. 4.6–4.13, Tab. 4.3, through `modrob run` and the model check of `modrob check-model`).
 //!
 //! The test-bed runs are cheap (< 0.5 s each); `--quick` runs the first 3 s of the reference.
-//! `mixed7` runs at 500 Hz. Its 7 elastic joints fit a 1 kHz cycle on the emulated CAN FD bus
-//! (one 16-byte frame each), but at 1 kHz the wrist roll's undamped link mode stops more runs
-//! than the rate gains (`MIXED_RATE_HZ` in `arm.rs`, with the measurement).
+//! `mixed7` runs at 1 kHz: its 7 elastic joints fit that cycle on the emulated CAN FD bus (one
+//! 16-byte frame each), and at 500 Hz ffwd-ID/PB and the reduced PD lose the arm at once
+//! (`MIXED_RATE_HZ` in `arm.rs`, with the measurement).
 
 use super::{err_norm, run_command, tau_norm, time_panel, Ctx, Experiment, Outcome, Verdict};
 use crate::cli::run_cmd::{Finished, RunArgs};
