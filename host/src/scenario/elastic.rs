@@ -9,7 +9,7 @@
 //!   mass"), integrated by RK4 on (q, q̇, θ, θ̇) with the link side τ = K(θ − q) through the plant's
 //!   forward dynamics and the motor side J θ̈ = u − K(θ − q) (eq. 4.1), step
 //!   [`ElasticScenarioSpec::plant_step`] (10⁻⁴ s), the command held over each 1 ms sample (ZOH;
-//!   `--rate` changes the rate, e.g. to the 500 Hz mixed7 runs at on the emulated bus).
+//!   `--rate` changes the rate, e.g. to 500 Hz, where the model-based laws lose mixed7).
 //!   §4.7.1 names no actuator limits: the catalog's torque limits are lifted (the 6R needs ≈ 220 N·m
 //!   at its base to hold itself horizontal, above the records' 200 N·m).
 //! * Reference (Fig. 4.1 is not in the text): every joint makes three rest-to-rest sin² moves,
@@ -24,7 +24,7 @@
 //! * `e7m` = catalog `mixed7` (§4.8.2's mixed rigid/elastic 7R, standing upright at q = 0) on the
 //!   same bed — no bus, exact sensors unless `--noise`, 1 kHz ZOH, the same mismatch of the last
 //!   link — so that a law's behaviour on that arm can be told apart from the bus's delay, its
-//!   500 Hz rate and the emulator's encoders. The controller treats joints 5–7 as rigid
+//!   rate and the emulator's encoders. The controller treats joints 5–7 as rigid
 //!   (virtual motors, `[elastic] rigid_above`); the plant keeps all seven springs. Its reference is
 //!   App. B's Tab. B.2 (septic, 11 s), and the arm starts at rest at its first point in the
 //!   plant's static equilibrium. The drives' friction of the records acts on the motor side
