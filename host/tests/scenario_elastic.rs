@@ -155,7 +155,7 @@ fn mixed7_on_the_bed_holds_at_the_bus_rate_with_its_delay_and_needs_soft_virtual
     assert_eq!(r.max_err_joint_rad.len(), 7, "{r:?}");
     let worst = r.max_err_joint_rad.iter().copied().fold(0.0, f64::max);
     assert!(worst <= r.tracking.max_err_rad + 1e-15 && r.tracking.max_err_rad <= 7f64.sqrt() * worst + 1e-15, "{r:?}");
-    // The default's reason: stiffer virtual motors make the virtual joints lag, and the loop is lost.
+    // The default's reason: stiffer virtual motors make the virtual joints lag, and the error grows.
     let (stiff, _) = run(&delayed(500.0, 100.0)).unwrap();
     assert!(
         stiff.tracking.diverged_at_s.is_some() || stiff.tracking.max_err_rad > 3.0 * r.tracking.max_err_rad,

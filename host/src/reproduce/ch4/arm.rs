@@ -281,7 +281,7 @@ pub(super) const MIXED_OK_RAD: f64 = 0.1;
 /// What loses the mixed arm's runs (measured 2026-12-18 with `modrob scenario e7m --controller C
 /// --delay`: mixed7 on the §4.7.1 bed with the runs' rate and the bus's delay, exact model and
 /// sensors, the records' friction; guarded in `host/tests/scenario_elastic.rs`).
-pub(super) const MIXED_LIMIT: &str = "bus-free with the exact model at the runs' 1 kHz and one-period delay (modrob scenario e7m --delay), ID/PB (9.9e-3 rad) and ffwd-ID/PB (9.4e-3 rad) hold mixed7 but the reduced PD diverges at 1.6 s (it has no gravity compensation: §4.8.2's u_PD with every link-side model term removed, on an arm whose shoulder carries ≈ 37 N·m); the emulated bus adds quantized encoders and differenced velocities filtered at 200 Hz";
+pub(super) const MIXED_LIMIT: &str = "bus-free with the exact model at the runs' 1 kHz and one-period delay (modrob scenario e7m --delay), ID/PB (9.9e-3 rad) and ffwd-ID/PB (9.4e-3 rad) hold mixed7 but the reduced PD diverges at 1.6 s (§4.8.2's u_PD, every link-side model term removed: a PD on the link error through the springs; hung from the ceiling, where q = 0 is a stable equilibrium, mixed7 still loses joint 3 under it on the emulated bus); the emulated bus adds quantized encoders and differenced velocities filtered at 200 Hz";
 
 pub(super) fn mixed_name(c: ControllerKind) -> &'static str {
     match c {
