@@ -14,6 +14,26 @@ fn last_json(out: &std::process::Output) -> Value {
     serde_json::from_str(text.lines().last().expect("some output")).unwrap_or_else(|e| panic!("{e}: {text}"))
 }
 
+/// `modrob run --bus sim:tum2r/A --controller LAW --trajectory sin2 --reality-seed SEED [--gains
+/// FILE] --json` on the realistic emulator, with `gains` (a TOML text, if any) written to a file
+/// of its own: the exit code and the JSON line.
+fn tum2r_sin2(law: &str, seed: &str, gains: Option<&str>) -> (Option<i32>, Value) {
+    let mut args =
+        vec!["run", "--bus", "sim:tum2r/A", "--controller", law, "--trajectory", "sin2", "--reality-seed", seed];
+    static RUNS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    let k = RUNS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let file = std::env::temp_dir().join(format!("modrob-cli-run-gains-{}-{k}.toml", std::process::id()));
+    let path = file.to_str().unwrap().to_string();
+    if let Some(text) = gains {
+        std::fs::write(&file, text).unwrap();
+        args.extend(["--gains", path.as_str()]);
+    }
+    args.push("--json");
+    let out = modrob(&args);
+    std::fs::remove_file(&file).ok();
+    (out.status.code(), last_json(&out))
+}
+
 #[test]
 fn run_writes_logs_and_a_json_summary_that_agree() {
     let dir = std::env::temp_dir().join(format!("modrob-cli-run-{}", std::process::id()));
@@ -303,31 +323,13 @@ fn elastic_laws_track_tum2r_over_the_bus() {
 /// [--reality-seed 2] --gains FILE --json`. Guarded at 3× and by a factor 5 between the two.
 #[test]
 fn the_kkf_modelling_the_drives_velocity_filter_tracks_tum2r_over_the_bus() {
-    let dir = std::env::temp_dir().join(format!("modrob-cli-run-kkf-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
     let run = |lag: bool, seed: &str| {
-        let f = dir.join(format!("kkf-{lag}.toml"));
         let mut toml = "[elastic]\nobserver = \"kkf\"\nkkf_c = 3000\nkkf_acceleration = false\n".to_string();
         if lag {
             toml += "kkf_velocity_filter_hz = 200\n";
         }
-        std::fs::write(&f, toml).unwrap();
-        let out = modrob(&[
-            "run",
-            "--bus",
-            "sim:tum2r/A",
-            "--controller",
-            "idpb",
-            "--trajectory",
-            "sin2",
-            "--reality-seed",
-            seed,
-            "--gains",
-            f.to_str().unwrap(),
-            "--json",
-        ]);
-        let j = last_json(&out);
-        (out.status.code(), j["max_err_rad"].as_f64().unwrap(), j["saturated_cycles"].as_u64().unwrap())
+        let (code, j) = tum2r_sin2("idpb", seed, Some(&toml));
+        (code, j["max_err_rad"].as_f64().unwrap(), j["saturated_cycles"].as_u64().unwrap())
     };
     for (seed, measured) in [("1", 7.51e-3), ("2", 6.82e-3)] {
         let (code, modelled, sat) = run(true, seed);
@@ -336,7 +338,6 @@ fn the_kkf_modelling_the_drives_velocity_filter_tracks_tum2r_over_the_bus() {
     }
     let (_, plain, _) = run(false, "1");
     assert!(plain > 5.0 * 7.51e-3, "unmodelled lag {plain}");
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 /// Inverse-dynamics tracking (eqs. 4.11–4.16) with the kinematic Kalman filter as Fig. 4.7 runs it
@@ -347,24 +348,10 @@ fn the_kkf_modelling_the_drives_velocity_filter_tracks_tum2r_over_the_bus() {
 /// [--reality-seed 2] [--gains FILE] --json`; guarded at 3×.
 #[test]
 fn inverse_dynamics_tracking_on_tum2r_needs_the_kalman_filter() {
-    let dir = std::env::temp_dir().join(format!("modrob-cli-run-eid-kkf-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let gains = dir.join("fig4_7.toml");
-    std::fs::write(
-        &gains,
-        "[elastic]\nobserver = \"kkf\"\nkkf_c = 1e4\nkkf_acceleration = true\nkkf_velocity_filter_hz = 200\n",
-    )
-    .unwrap();
-    let run = |seed: &str, kkf: bool| {
-        let mut args =
-            vec!["run", "--bus", "sim:tum2r/A", "--controller", "eid", "--trajectory", "sin2", "--reality-seed", seed];
-        if kkf {
-            args.extend(["--gains", gains.to_str().unwrap()]);
-        }
-        args.push("--json");
-        let out = modrob(&args);
-        let j = last_json(&out);
-        (out.status.code(), j["max_err_rad"].as_f64().unwrap(), j["unstable_at_s"].as_f64())
+    let kkf = "[elastic]\nobserver = \"kkf\"\nkkf_c = 1e4\nkkf_acceleration = true\nkkf_velocity_filter_hz = 200\n";
+    let run = |seed: &str, filter: bool| {
+        let (code, j) = tum2r_sin2("eid", seed, filter.then_some(kkf));
+        (code, j["max_err_rad"].as_f64().unwrap(), j["unstable_at_s"].as_f64())
     };
     for (seed, measured) in [("1", 3.97e-2), ("2", 0.146)] {
         let (code, err, unstable) = run(seed, true);
@@ -374,7 +361,6 @@ fn inverse_dynamics_tracking_on_tum2r_needs_the_kalman_filter() {
     let (code, _, unstable) = run("2", false);
     assert_eq!(code, Some(1), "eid with the model's q̈, q⁽³⁾, seed 2, should be lost");
     assert!(unstable.is_some_and(|t| t < 3.0 * 0.68), "eid with the model, seed 2: unstable at {unstable:?}");
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 /// IA-PB from §3.6's IC₂ (`--initial-error ic2`: q(0) − q_d(0) = 2ε(1, −1, 1, −1, 1, −1), ε = 1e-2)

@@ -146,6 +146,41 @@ impl CanBus for FakeBus {
     }
 }
 
+/// The coordinator's 1 kHz cycle on `bus`: SYNC, collect the feedback, `law(cyc, t, τ)` (t the
+/// reference time, s; τ the n joint commands, N·m), command, wait. 10 warm-up cycles outside the
+/// count (the first ones set up the position unwrapping), then the allocations of 2000 cycles (2 s)
+/// are counted. Returns (allocations, cycles whose feedback missed the deadline); an event fails.
+fn counted_cycles(
+    bus: &mut FakeBus,
+    cyc: &mut Cyclic,
+    n: usize,
+    mut law: impl FnMut(&Cyclic, f64, &mut [f64]),
+) -> (usize, u64) {
+    let mut tau = [0.0; MAX_DOF];
+    let mut misses = 0u64;
+    let mut cycle = |bus: &mut FakeBus, cyc: &mut Cyclic, k: u64| {
+        cyc.sync(bus).unwrap();
+        if !cyc.collect(bus).unwrap() {
+            misses += 1;
+        }
+        law(cyc, k as f64 * 1e-3, &mut tau[..n]);
+        cyc.command(bus, &tau[..n]).unwrap();
+        if let Some(e) = cyc.next_event() {
+            panic!("event {e}");
+        }
+        cyc.wait_next(bus).unwrap();
+    };
+    for k in 0..10 {
+        cycle(bus, cyc, k);
+    }
+    let count = allocations(|| {
+        for k in 10..2010 {
+            cycle(bus, cyc, k);
+        }
+    });
+    (count, misses)
+}
+
 #[test]
 fn the_counter_sees_an_allocation() {
     assert_eq!(allocations(|| drop(std::hint::black_box(vec![1u8; 10]))), 1);
@@ -164,29 +199,8 @@ fn the_cyclic_path_does_not_allocate() {
         let mut cyc = Cyclic::new(&d, &torque_limits(&d), CyclicOptions::for_rate(1000.0, fd)).unwrap();
         let mut controller = PassivityBased::new(&model, PbGains::default_for(n), FrictionGuess::Nominal);
         let reference = table_b1().resized(n);
-        let mut tau = [0.0; MAX_DOF];
-        let mut misses = 0u64;
-        let mut cycle = |bus: &mut FakeBus, cyc: &mut Cyclic, k: u64| {
-            cyc.sync(bus).unwrap();
-            if !cyc.collect(bus).unwrap() {
-                misses += 1;
-            }
-            let r = reference.sample(k as f64 * 1e-3);
-            controller.step(cyc.q(), cyc.qd(), &r, 1e-3, &mut tau[..n]);
-            cyc.command(bus, &tau[..n]).unwrap();
-            if let Some(e) = cyc.next_event() {
-                panic!("event {e}");
-            }
-            cyc.wait_next(bus).unwrap();
-        };
-        // Warm-up outside the count (the first cycles set up the unwrapping), then 2 s counted.
-        for k in 0..10 {
-            cycle(&mut bus, &mut cyc, k);
-        }
-        let count = allocations(|| {
-            for k in 10..2010 {
-                cycle(&mut bus, &mut cyc, k);
-            }
+        let (count, misses) = counted_cycles(&mut bus, &mut cyc, n, |cyc, t, tau| {
+            controller.step(cyc.q(), cyc.qd(), &reference.sample(t), 1e-3, tau);
         });
         let st = cyc.stats();
         eprintln!("fd {fd}: {count} allocations in 2000 cycles; {} frames sent, {} feedback frames, stats {st:?}, misses {misses}", bus.sent, bus.feedback_sent);
@@ -218,29 +232,9 @@ fn the_cyclic_path_of_an_elastic_arm_does_not_allocate() {
         let mut controller =
             ElasticController::new(&model, ElasticLaw::Idpb, ElasticGains::default(), Derivatives::Model).unwrap();
         let reference = table_b1().resized(n);
-        let mut tau = [0.0; MAX_DOF];
-        let mut misses = 0u64;
-        let mut cycle = |bus: &mut FakeBus, cyc: &mut Cyclic, k: u64| {
-            cyc.sync(bus).unwrap();
-            if !cyc.collect(bus).unwrap() {
-                misses += 1;
-            }
-            let r = reference.sample(k as f64 * 1e-3);
+        let (count, misses) = counted_cycles(&mut bus, &mut cyc, n, |cyc, t, tau| {
             let meas = Measurement { q: cyc.q(), qd: cyc.qd(), theta: cyc.theta(), theta_d: cyc.theta_d() };
-            controller.step_measured(&meas, &r, 1e-3, &mut tau[..n]);
-            cyc.command(bus, &tau[..n]).unwrap();
-            if let Some(e) = cyc.next_event() {
-                panic!("event {e}");
-            }
-            cyc.wait_next(bus).unwrap();
-        };
-        for k in 0..10 {
-            cycle(&mut bus, &mut cyc, k);
-        }
-        let count = allocations(|| {
-            for k in 10..2010 {
-                cycle(&mut bus, &mut cyc, k);
-            }
+            controller.step_measured(&meas, &reference.sample(t), 1e-3, tau);
         });
         let st = cyc.stats();
         eprintln!("elastic, fd {fd}: {count} allocations in 2000 cycles; stats {st:?}, misses {misses}");
