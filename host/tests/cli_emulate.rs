@@ -72,9 +72,13 @@ fn emulator(assembly: &str, socket: &Path, rt: &[&str]) -> Child {
     child
 }
 
-fn last_json(out: &[u8]) -> Value {
-    let text = String::from_utf8_lossy(out);
-    serde_json::from_str(text.lines().last().unwrap_or("")).unwrap_or_else(|e| panic!("{e}: {text}"))
+/// The JSON last line of a process's stdout; a failure shows its stdout and stderr (a run that
+/// printed nothing says why only on stderr).
+fn last_json(out: &std::process::Output) -> Value {
+    let text = String::from_utf8_lossy(&out.stdout);
+    serde_json::from_str(text.lines().last().unwrap_or("")).unwrap_or_else(|e| {
+        panic!("{e}: exit {:?}, stdout: {text}\nstderr: {}", out.status.code(), String::from_utf8_lossy(&out.stderr))
+    })
 }
 
 /// How many times a scenario is tried when a scheduler stall of the rig faults a drive.
@@ -129,10 +133,10 @@ fn a_run_over_the_wall_clock_emulator_completes_and_kill_9_leaves_the_joints_hel
             .output()
             .unwrap();
         let stdout = String::from_utf8_lossy(&run.stdout);
-        let j = last_json(&run.stdout);
+        let j = last_json(&run);
         let e = emu.wait_with_output().unwrap();
         assert!(e.status.success(), "{}", String::from_utf8_lossy(&e.stderr));
-        let ej = last_json(&e.stdout);
+        let ej = last_json(&e);
         if !run.status.success() && attempt < ATTEMPTS && rig_stalled(&j, &ej) {
             eprintln!(
                 "attempt {attempt}: a stall of the rig faulted a drive, as it must; again.\n{stdout}\nemulator: {ej}"
@@ -187,9 +191,9 @@ fn a_run_over_the_wall_clock_emulator_completes_and_kill_9_leaves_the_joints_hel
         }
         if ended_early {
             let out = coordinator.wait_with_output().unwrap();
-            let j = last_json(&out.stdout);
+            let j = last_json(&out);
             let e = emu.wait_with_output().unwrap();
-            let ej = last_json(&e.stdout);
+            let ej = last_json(&e);
             assert!(
                 attempt < ATTEMPTS && rig_stalled(&j, &ej),
                 "the coordinator stopped before the kill: {j}\nemulator: {ej}"
@@ -201,7 +205,7 @@ fn a_run_over_the_wall_clock_emulator_completes_and_kill_9_leaves_the_joints_hel
         let _ = coordinator.wait();
         let e = emu.wait_with_output().unwrap();
         assert!(e.status.success(), "{}", String::from_utf8_lossy(&e.stderr));
-        let ej = last_json(&e.stdout);
+        let ej = last_json(&e);
         eprintln!("kill -9: {ej}");
         let held = ej["held_after_us"].as_u64().unwrap_or_else(|| panic!("the joints were not held: {ej}"));
         assert!(held <= hold_bound_us(&ej), "held {held} µs after the last frame: {ej}");
